@@ -1,0 +1,34 @@
+# perifem: `make demo` and `make test` each set themselves up (tools/setup.sh, idempotent).
+SHELL := /bin/bash
+VENV  := .venv
+PY    := $(VENV)/bin/python
+NP    ?= 2
+# Open MPI refuses root without these; 2 cores need oversubscription for any extra rank.
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+export OMPI_MCA_rmaps_base_oversubscribe := 1
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
+MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
+PYTEST := -m pytest -p no:cacheprovider
+
+.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility
+
+setup:
+	@bash tools/setup.sh
+
+demo: setup
+	$(VENV)/bin/perifem demo --out results/demo
+
+test: setup
+	$(PY) $(PYTEST) -q --with-mpi
+	$(MPIRUN) $(PY) $(PYTEST) -q --with-mpi -m mpi
+
+test-serial: setup
+	$(PY) $(PYTEST) -q --with-mpi
+
+test-mpi: setup
+	$(MPIRUN) $(PY) $(PYTEST) -q --with-mpi -m mpi
+
+shapes-figure: setup
+	$(PY) experiments/shapes_gallery.py
