@@ -10,7 +10,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
-PYTEST := -m pytest -p no:cacheprovider
+PYTEST := -m pytest -p no:cacheprovider --color=no
 
 .PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility
 

@@ -1,0 +1,1 @@
+"""Output: XDMF time series (:mod:`.xdmf`)."""
