@@ -1,0 +1,1 @@
+"""Seeded random initial placements of grains (:mod:`.random_2d`)."""

@@ -1,0 +1,150 @@
+"""Seeded random packings of identical 2D grains in a rectangle (random sequential addition).
+
+Grains are placed one after another at uniformly random orientations and positions in the
+bottom part of the container (its full width, up to a fill height), each accepted only when its
+polygon, dilated by half the requested ``gap``, overlaps none already placed and stays inside the
+container. Candidates are tested in vectorised batches against a shapely STRtree. The fill height
+comes from the requested packing fraction (height = N |D| / (phi W)) or is given directly; a
+request that random sequential addition cannot meet (too dense, or grains wider than the box)
+is refused with an error that says how far it got, before any simulation work.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+
+@dataclass(frozen=True)
+class Packing2D:
+    """A placement of identical grains.
+
+    Attributes
+    ----------
+    angles : ndarray, shape (n,)
+        Rotation of each grain (rad, counter-clockwise, about its reference origin).
+    positions : ndarray, shape (n, 2)
+        Translation of each grain (m).
+    fill_height : float
+        Height of the filled region above the container floor (m).
+    packing_fraction : float
+        Grain area over the filled region's area.
+    attempts : int
+        Candidates tried in all.
+    """
+
+    angles: np.ndarray
+    positions: np.ndarray
+    fill_height: float
+    packing_fraction: float
+    attempts: int
+
+    def polygons(self, grain: Polygon) -> np.ndarray:
+        """The placed grains as an array of polygons."""
+        return place(grain, self.angles, self.positions)
+
+
+def place(grain: Polygon, angles: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Rigid copies z + R(angle) D of a polygon, vectorised (array of polygons)."""
+    coords = np.asarray(grain.exterior.coords)
+    holes = [np.asarray(r.coords) for r in grain.interiors]
+    c, s = np.cos(angles), np.sin(angles)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (n, 2, 2)
+
+    def move(ring):
+        return np.einsum("nij,mj->nmi", rot, ring) + positions[:, None, :]
+
+    shells = move(coords)
+    if not holes:
+        return shapely.polygons(shells)
+    moved = [move(h) for h in holes]
+    return np.array([Polygon(shells[k], [m[k] for m in moved]) for k in range(len(angles))])
+
+
+def random_packing(grain: Polygon, count: int, container: tuple[float, float, float, float], *,
+                   seed: int, packing_fraction: float | None = None, height: float | None = None,
+                   gap: float = 0.0, batch: int = 64, max_attempts_per_grain: int = 4000) -> Packing2D:
+    """Place ``count`` non-overlapping copies of ``grain`` at random in a rectangle.
+
+    Parameters
+    ----------
+    grain : Polygon
+        The grain at its physical size (m), reference origin at its centre.
+    count : int
+        Number of grains, >= 1.
+    container : (xmin, ymin, xmax, ymax)
+        Container rectangle (m).
+    seed : int
+        Seed of numpy's default generator: the same seed gives the same packing.
+    packing_fraction : float, optional
+        Requested grain area over the filled area, in (0, 1); sets the fill height.
+    height : float, optional
+        Fill height (m) instead of ``packing_fraction`` (default: the whole container).
+    gap : float
+        Minimum distance between grains and to the walls (m), e.g. the contact radius, so that
+        no contact is active at t = 0.
+    batch : int
+        Candidates tested per vectorised batch.
+    max_attempts_per_grain : int
+        Give up (``ValueError``) after this many rejected candidates for one grain.
+
+    Raises
+    ------
+    ValueError
+        Invalid request, or a packing that random sequential addition cannot reach.
+    """
+    xmin, ymin, xmax, ymax = map(float, container)
+    width, box_height = xmax - xmin, ymax - ymin
+    if count < 1:
+        raise ValueError(f"count = {count} must be >= 1")
+    if width <= 0 or box_height <= 0:
+        raise ValueError(f"container {container} must have positive extent")
+    if gap < 0:
+        raise ValueError(f"gap = {gap:g} must be >= 0 (m)")
+    if packing_fraction is not None and height is not None:
+        raise ValueError("give packing_fraction or height, not both")
+    if packing_fraction is not None:
+        if not 0 < packing_fraction < 1:
+            raise ValueError(f"packing_fraction = {packing_fraction:g} is outside its valid range (0, 1)")
+        height = count * grain.area / (packing_fraction * width)
+    height = box_height if height is None else float(height)
+    if not 0 < height <= box_height * (1 + 1e-12):
+        raise ValueError(f"fill height {height:.4g} m does not fit the container height {box_height:.4g} m"
+                         + (f" (packing_fraction = {packing_fraction:g} with {count} grains needs it;"
+                            " raise packing_fraction or enlarge the container)" if packing_fraction else ""))
+    radius = float(np.max(np.hypot(*np.asarray(grain.exterior.coords).T))) + gap
+    lo = np.array([xmin + radius, ymin + radius])
+    hi = np.array([xmax - radius, ymin + height - radius])
+    if np.any(hi < lo):
+        raise ValueError(f"a grain of outer radius {radius:.4g} m (with gap) does not fit the "
+                         f"{width:.4g} m x {height:.4g} m fill region")
+    rng = np.random.default_rng(seed)
+    body = grain.buffer(gap / 2, quad_segs=4) if gap > 0 else grain
+    placed: list[Polygon] = []
+    angles, positions = np.empty(count), np.empty((count, 2))
+    attempts = 0
+    for k in range(count):
+        tree = shapely.STRtree(placed) if placed else None
+        for _ in range(0, max_attempts_per_grain, batch):
+            a = rng.uniform(0.0, 2 * np.pi, batch)
+            z = lo + (hi - lo) * rng.random((batch, 2))
+            cand = place(body, a, z)
+            attempts += batch
+            ok = np.ones(batch, dtype=bool)
+            if tree is not None:
+                hits = tree.query(cand, predicate="intersects")
+                ok[hits[0]] = False
+            if ok.any():
+                j = int(np.argmax(ok))
+                angles[k], positions[k] = a[j], z[j]
+                placed.append(cand[j])
+                break
+        else:
+            reached = k * grain.area / (width * height)
+            raise ValueError(
+                f"random packing: placed only {k} of {count} grains (packing fraction {reached:.3f} of the "
+                f"requested {count * grain.area / (width * height):.3f}) after {max_attempts_per_grain} "
+                "attempts for the next one; lower packing_fraction, raise height or enlarge the container")
+    return Packing2D(angles, positions, height, count * grain.area / (width * height), attempts)
