@@ -32,3 +32,6 @@ test-mpi: setup
 
 shapes-figure: setup
 	$(PY) experiments/shapes_gallery.py
+
+bench-pd: setup
+	$(PY) experiments/bench/bench_pd.py

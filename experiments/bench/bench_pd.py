@@ -1,0 +1,143 @@
+"""Benchmark of the PMB bond operator: bond updates per second per core, serial and 2 ranks.
+
+Runs 2D and 3D lattices with about 1e5 and 1e6 bonds (delta = 3 h, partial volumes), full
+velocity-Verlet steps with breakage checks and damage kept current every step, then re-runs
+itself under ``mpirun -n 2`` and writes everything to ``experiments/bench/results/pd.json``:
+per case "dim", "bonds", "ranks", "bond_updates_per_second_per_core", "seconds_per_step" and
+"split" (seconds per step in MatMult, elementwise, MatMultTranspose, damage, Verlet update; the
+slowest rank), from the best of 5 timed batches (the machine is shared; the median is kept too), plus the fraction of the ~5e8 bonds/s bandwidth bound (design.md section 3).
+
+Usage: ``python experiments/bench/bench_pd.py [--out PATH] [--seconds S]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.mesh.nodes import lattice
+from perifem.pd import PMB, BondOperator, VelocityVerlet, find_bonds
+
+BANDWIDTH_BOUND = 5e8  # bonds/s: ~50 bytes per bond at ~28 GB/s (design.md section 3)
+CASES = ((2, 1e5), (2, 1e6), (3, 1e5), (3, 1e6))
+BONDS_PER_NODE = {2: 19.0, 3: 88.0}  # interior, delta = 3h with partial volumes
+SURFACE_LAYERS = {2: 3.5, 3: 1.2}  # extra nodes per side making up for the surface deficit
+BATCHES = 5  # timed batches per case; the best is reported (the machine is shared)
+OUT = Path(__file__).resolve().parent / "results" / "pd.json"
+
+
+def side_for(dim: int, bonds: float) -> int:
+    """Lattice nodes per side giving about ``bonds`` bonds (surface layers lose some)."""
+    return int(round((bonds / BONDS_PER_NODE[dim]) ** (1.0 / dim) + SURFACE_LAYERS[dim]))
+
+
+def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float) -> dict:
+    h = 1e-3
+    side = side_for(dim, bonds)
+    cloud = lattice(comm, (0.0,) * dim, (side * h,) * dim, h)
+    mat = PMB(E=1e9, rho=1e3, delta=3 * h, dim=dim, Gc=100.0)  # s0 ~ 7e-3: checked, rarely met
+    t0 = time.perf_counter()
+    op = BondOperator(cloud, find_bonds(cloud, mat.delta), mat)
+    setup = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+    integ = VelocityVerlet(op, quiet=True)
+    phase = cloud.x / (side * h) * 2 * np.pi
+    integ.set_velocity(np.sin(phase + np.arange(dim)))  # smooth, 1 m/s: strains ~ v / c ~ 1e-3
+    for _ in range(3):
+        integ.step()
+        op.damage()
+    nb = op.bonds.n_global
+    # batches of about seconds / BATCHES at a first guess of 2e7 bonds/s/core; best batch wins
+    n_steps = comm.bcast(max(3, int(seconds / BATCHES * 2e7 * comm.size / nb)))
+    batches = []
+    for _ in range(BATCHES):
+        for key in op.timings:
+            op.timings[key] = 0.0
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            integ.step()
+            op.damage()
+        comm.Barrier()
+        wall = comm.bcast(time.perf_counter() - t0)
+        own = dict(op.timings)
+        own["verlet_update"] = wall - sum(op.timings.values())
+        split = {k: comm.allreduce(v, op=MPI.MAX) / n_steps for k, v in own.items()}
+        batches.append((wall / n_steps, split))
+    per_step, split = min(batches, key=lambda b: b[0])
+    median = float(np.median([b[0] for b in batches]))
+    t0 = time.perf_counter()
+    for _ in range(5):
+        op.incident_sum(op.mu.astype(float))  # what a damage update costs when bonds broke
+    damage_product = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX) / 5
+    rate = nb / per_step / comm.size
+    return {"dim": dim, "bonds": nb, "nodes": cloud.n_global, "ranks": comm.size,
+            "steps_per_batch": n_steps, "batches": BATCHES, "seconds_per_step": per_step,
+            "median_seconds_per_step": median,
+            "bond_updates_per_second_per_core": rate,
+            "fraction_of_bandwidth_bound": rate / BANDWIDTH_BOUND,
+            "split_seconds_per_step": split, "broken_bonds": op.n_broken,
+            "damage_product_seconds": damage_product,
+            "kernel": op.kernel_name, "matrix": op.matrix_storage,
+            "setup_seconds": setup, "load_average_1min": os.getloadavg()[0]}
+
+
+def run_all(seconds: float) -> list[dict]:
+    comm = MPI.COMM_WORLD
+    results = []
+    for dim, bonds in CASES:
+        res = run_case(comm, dim, bonds, seconds)
+        if comm.rank == 0:
+            print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds {res['ranks']} rank(s): "
+                  f"{res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
+                  f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
+        results.append(res)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--seconds", type=float, default=2.0, help="timed seconds per case")
+    parser.add_argument("--ranks", type=int, default=2, help="ranks of the parallel re-run (0: skip)")
+    parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    results = run_all(args.seconds)
+    if args.child is not None:
+        if MPI.COMM_WORLD.rank == 0:
+            args.child.write_text(json.dumps(results))
+        return 0
+    if args.ranks > 1:
+        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        with tempfile.TemporaryDirectory() as tmp:
+            child = Path(tmp) / "child.json"
+            subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks),
+                            sys.executable, __file__, "--seconds", str(args.seconds),
+                            "--child", str(child)], env=env, check=True)
+            results += json.loads(child.read_text())
+    report = {"benchmark": "pd", "bandwidth_bound_bonds_per_second": BANDWIDTH_BOUND,
+              "machine": {"node": platform.node(), "cpus": os.cpu_count(),
+                          "load_average": os.getloadavg()},
+              "notes": "velocity-Verlet steps, PMB with breakage check and damage kept current "
+                       "(one allreduce per step; the W^T product only when bonds broke, its cost is "
+                       "damage_product_seconds); bonds = unordered pairs; per core = per rank; "
+                       "seconds_per_step and split (slowest rank) from the best of `batches` "
+                       "batches, median_seconds_per_step over all",
+              "cases": results}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"bench-pd: wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,115 @@
+r"""Elementwise PMB bond kernels: ``eta <- t eta`` with :math:`t = k\mu/r - k\mu/r_0`, breaking.
+
+Two interchangeable implementations with identical floating-point operations (results agree
+bit for bit):
+
+* ``"numpy"``: in-place ufuncs on cache-sized chunks of bonds (a loop over chunks, not bonds);
+* ``"numba"``: one fused pass per bond (reads eta, k mu, k mu / r0, rc^2 once), used when numba
+  is importable (Debian ``python3-numba``).
+
+``PERIFEM_PD_KERNEL=numpy`` forces the numpy kernel.
+"""
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from typing import Callable
+
+import numpy as np
+
+CHUNK = 8192
+"""Bonds per numpy chunk (temporaries stay in cache)."""
+
+Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray], int]
+"""``n = kernel(eta, kmu, kmu_r0, rc2, breaking, flags)``: eta (nb, dim) updated in place; when
+``breaking``, n bonds have r^2 > rc2: their force is zero and, if n > 0, ``flags`` (bool, nb)
+marks them."""
+
+
+def numpy_kernel(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.ndarray,
+                 breaking: bool, flags: np.ndarray) -> int:
+    """Chunked in-place numpy implementation of :data:`Kernel`."""
+    nb, dim = eta.shape
+    m = min(CHUNK, max(nb, 1))
+    r2_buf, t_buf = np.empty(m), np.empty(m)
+    count = 0
+    for a in range(0, nb, CHUNK):
+        b = min(a + CHUNK, nb)
+        e, r2, t = eta[a:b], r2_buf[: b - a], t_buf[: b - a]
+        np.multiply(e[:, 0], e[:, 0], out=r2)
+        for d in range(1, dim):  # strided components: twice as fast as einsum
+            np.multiply(e[:, d], e[:, d], out=t)
+            np.add(r2, t, out=r2)
+        np.sqrt(r2, out=t)
+        np.divide(kmu[a:b], t, out=t)
+        np.subtract(t, kmu_r0[a:b], out=t)
+        if breaking:
+            brk = flags[a:b]
+            np.greater(r2, rc2[a:b], out=brk)
+            if brk.any():
+                idx = np.flatnonzero(brk)
+                t[idx] = 0.0
+                count += len(idx)
+        np.multiply(e, t[:, None], out=e)
+    return count
+
+
+@functools.lru_cache(maxsize=None)
+def _numba_kernel() -> Kernel | None:
+    """The fused kernel: one branch-free (vectorizable) pass, specialised for dim 2 and 3."""
+    try:
+        with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import numba
+    except ImportError:
+        return None
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False)
+
+    @jit
+    def pass2(e, kmu, kmu_r0, rc2, breaking, flags):  # pragma: no cover - compiled
+        count = 0
+        for b in range(kmu.shape[0]):
+            x, y = e[2 * b], e[2 * b + 1]
+            r2 = x * x + y * y
+            t = kmu[b] / np.sqrt(r2) - kmu_r0[b]
+            over = breaking and r2 > rc2[b]
+            flags[b] = over
+            count += over
+            t = 0.0 if over else t
+            e[2 * b], e[2 * b + 1] = x * t, y * t
+        return count
+
+    @jit
+    def pass3(e, kmu, kmu_r0, rc2, breaking, flags):  # pragma: no cover - compiled
+        count = 0
+        for b in range(kmu.shape[0]):
+            x, y, z = e[3 * b], e[3 * b + 1], e[3 * b + 2]
+            r2 = x * x + y * y + z * z
+            t = kmu[b] / np.sqrt(r2) - kmu_r0[b]
+            over = breaking and r2 > rc2[b]
+            flags[b] = over
+            count += over
+            t = 0.0 if over else t
+            e[3 * b], e[3 * b + 1], e[3 * b + 2] = x * t, y * t, z * t
+        return count
+
+    def fused(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.ndarray,
+              breaking: bool, flags: np.ndarray) -> int:
+        return (pass2 if eta.shape[1] == 2 else pass3)(eta.reshape(-1), kmu, kmu_r0, rc2, breaking, flags)
+
+    return fused
+
+
+def get_kernel(name: str | None = None) -> tuple[str, Kernel]:
+    """The kernel ``name`` ("numpy" or "numba"); default: $PERIFEM_PD_KERNEL, else numba if
+    importable, else numpy."""
+    name = name or os.environ.get("PERIFEM_PD_KERNEL") or "auto"
+    if name not in ("auto", "numpy", "numba"):
+        raise ValueError(f"PD kernel {name!r} is not 'numpy' or 'numba'")
+    fused = _numba_kernel() if name != "numpy" else None
+    if fused is None:
+        if name == "numba":
+            raise ValueError("PD kernel 'numba' requested but numba is not importable")
+        return "numpy", numpy_kernel
+    return "numba", fused
