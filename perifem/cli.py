@@ -14,6 +14,7 @@ COMMAND_MODULES = (
     "perifem.shapes.cli",
     "perifem.mesh.cli",
     "perifem.scene.cli",
+    "perifem.peridem.cli",
     "perifem.demo",
 )
 

@@ -1,0 +1,457 @@
+"""Convert a PeriDEM 2D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
+
+:func:`import_peridem` reads the deck (:mod:`.yaml_input`), the meshes (:mod:`.gmsh22`) and the
+placement file, builds the scene as a dict of the perifem schema, writes it as TOML next to one
+placement CSV per grain type, and validates the result with :func:`perifem.scene.load_scene`.
+
+How PeriDEM's scene maps:
+
+- zones that are not walls become grain types with their mesh as ``mesh_file`` (the mesh is the
+  grain at the zone's reference radius ``size``; each grain's ``size`` column is its radius from
+  the placement file, i.e. PeriDEM's radius scale). Particles of one zone that differ in
+  constraint or initial velocity get grain types of their own (``zone1_circle_fixed``,
+  ``zone2_circle_v1``), so per-particle settings need no per-particle keys;
+- wall zones become ``kind = "mesh"`` walls; all dofs constrained gives ``fixed = true`` with the
+  velocity of their linear ``Displacement_BC`` (a moving lid);
+- each contact law is written per pair with an absolute contact radius,
+  ``Contact_Radius_Factor`` times the smaller of the two zones' smallest mesh edges;
+  ``Damping_On = false`` is restitution 1 and ``Friction_On = false`` is friction 0; damping acts
+  on particle centres as in PeriDEM. Contact between two walls is dropped (walls do not move
+  against each other's contact in perifem);
+- PeriDEM's ``dt = Final_Time / Time_Steps`` is kept (``force_dt = true``: the run reports its
+  stability margin instead of refusing it).
+
+Settings the scene schema cannot hold yet (``Beta_n_Factor``, PeriDEM's symplectic-Euler
+integrator) go into a ``[peridem]`` table when :data:`EMIT_EXTENSIONS` is true; while false the
+output validates against today's schema and those settings are only named in the header comment.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from perifem.peridem.gmsh22 import TriMesh, read_msh22, regenerate
+from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
+
+__all__ = ["EMIT_EXTENSIONS", "Conversion", "import_peridem", "read_placement", "to_toml"]
+
+#: Emit the ``[peridem]`` table of settings the scene schema lacks (see the module docstring).
+EMIT_EXTENSIONS = False
+#: Tolerances of the check that a grain mesh is its zone's shape at the reference radius.
+AREA_TOLERANCE = 0.05
+CENTRE_TOLERANCE = 1e-3
+
+
+@dataclass
+class Conversion:
+    """What :func:`import_peridem` produced.
+
+    Attributes
+    ----------
+    deck : PeriDEMInput
+    scene : dict
+        The scene as written (TOML structure).
+    toml : str
+        The TOML text.
+    out : Path
+        The scene file.
+    meshes : dict
+        Zone number -> TriMesh actually referenced.
+    particle_ids : dict
+        Grain-type or wall name -> PeriDEM particle ids, in placement-row order.
+    placements : dict
+        Grain-type name -> array (n, 4) of x, y, theta, size.
+    zone_of : dict
+        Grain-type or wall name -> PeriDEM zone number.
+    """
+
+    deck: PeriDEMInput
+    scene: dict
+    toml: str
+    out: Path
+    meshes: dict = field(default_factory=dict)
+    particle_ids: dict = field(default_factory=dict)
+    placements: dict = field(default_factory=dict)
+    zone_of: dict = field(default_factory=dict)
+
+    @property
+    def n_grains(self) -> int:
+        """Number of grains (PeriDEM particles that are not walls)."""
+        return sum(len(p) for p in self.placements.values())
+
+    def grain_nodes(self) -> int:
+        """Nodes of all grains: reference mesh nodes times placements."""
+        return sum(self.meshes[self.zone_of[name]].n_nodes * len(p) for name, p in self.placements.items())
+
+    def wall_nodes(self) -> int:
+        """Nodes of all meshed walls."""
+        return sum(self.meshes[z.index].n_nodes for z in self.deck.zones if z.is_wall)
+
+    def summary(self) -> str:
+        """One line of counts: grains, walls, nodes, zones."""
+        n, w = self.grain_nodes(), self.wall_nodes()
+        walls = sum(z.is_wall for z in self.deck.zones)
+        return (f"{self.n_grains} grains ({n} nodes) and {walls} meshed wall(s) ({w} nodes): {n + w} nodes "
+                f"in {len(self.deck.zones)} zones")
+
+
+# --- TOML writer --------------------------------------------------------------------------------
+_BARE = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _key(k: str) -> str:
+    return k if _BARE.fullmatch(k) else _string(k)
+
+
+def _string(s: str) -> str:
+    out = s.replace("\\", "\\\\").replace('"', '\\"')
+    out = re.sub(r"[\x00-\x1f\x7f]", lambda m: f"\\u{ord(m.group()):04x}", out)
+    return f'"{out}"'
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)  # shortest round-trip form, valid TOML (1e-06, 3.0000000000000004e-07)
+    if isinstance(v, str):
+        return _string(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }" if v else "{}"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+def _emit(table: dict, path: list[str], lines: list[str], inline_dicts: bool) -> None:
+    for k, v in table.items():
+        if (not isinstance(v, dict) or inline_dicts) and not _is_table_array(v):
+            lines.append(f"{_key(k)} = {_value(v)}")
+    for k, v in table.items():
+        sub = path + [_key(k)]
+        if isinstance(v, dict) and not inline_dicts:
+            if not v or any(not isinstance(x, dict) for x in v.values()):  # else only sub-tables
+                lines += ["", f"[{'.'.join(sub)}]"]
+            _emit(v, sub, lines, False)
+        elif _is_table_array(v):
+            for item in v:
+                lines += ["", f"[[{'.'.join(sub)}]]"]
+                _emit(item, sub, lines, True)
+
+
+def to_toml(doc: dict, comment: str = "") -> str:
+    """TOML text of a dict of str, bool, int, float, lists and nested dicts.
+
+    Dicts become ``[tables]``, lists of dicts ``[[arrays of tables]]``; a dict inside an array
+    entry is written inline. ``comment`` lines go on top as ``#`` comments.
+    """
+    lines = [f"# {c}".rstrip() for c in comment.splitlines()] if comment else []
+    if lines:
+        lines.append("")
+    _emit(doc, [], lines, False)
+    while lines and lines[0] == "":
+        lines.pop(0)
+    return "\n".join(lines) + "\n"
+
+
+# --- placement file -----------------------------------------------------------------------------
+def read_placement(deck: PeriDEMInput) -> np.ndarray:
+    """PeriDEM's placement rows as an array (n, 5): zone (from 1), x, y, radius, orientation (rad).
+
+    Column 0 of the file is the 0-based zone of the particle, then x, y, z, r and (for
+    ``loc_rad_orient``) the orientation; the file's row order is PeriDEM's particle numbering.
+    """
+    path = deck.placement_file
+    ncol = 6 if deck.placement_format == "loc_rad_orient" else 5
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+        cells = [c.strip() for c in line.split(",")]
+        if not line.strip() or (lineno == 1 and not re.fullmatch(r"[-+.\deE]+", cells[0])):
+            continue
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            raise ValueError(f"{path}:{lineno}: not a row of numbers: {line!r}") from None
+        if len(vals) != ncol:
+            raise ValueError(f"{path}:{lineno}: {len(vals)} columns, {deck.placement_format} has {ncol}")
+        rows.append(vals + [0.0] * (6 - ncol))
+    if not rows:
+        raise ValueError(f"{path}: no particles")
+    a = np.asarray(rows)
+    zone = a[:, 0] + 1
+    bad = np.flatnonzero((zone != np.round(zone)) | (zone < 1) | (zone > len(deck.zones)))
+    if bad.size == 0:
+        walls = np.array([z.is_wall for z in deck.zones])
+        bad = np.flatnonzero(walls[zone.astype(int) - 1])
+    if bad.size:
+        raise ValueError(f"{path}: particle {bad[0]} has zone index {a[bad[0], 0]:g}, not a particle zone "
+                         f"(0-based, of {len(deck.zones)} zones)")
+    bad = np.flatnonzero((a[:, 3] != 0.0) | (a[:, 4] <= 0.0))
+    if bad.size:
+        raise ValueError(f"{path}: particle {bad[0]} needs z = 0 and a positive radius")
+    return np.column_stack([zone, a[:, 1], a[:, 2], a[:, 4], a[:, 5]])
+
+
+# --- particle states ----------------------------------------------------------------------------
+@dataclass
+class _State:
+    """Per-particle prescriptions: fixed grains, initial velocities, wall dof rates."""
+
+    fixed: np.ndarray
+    velocity: np.ndarray
+    wall_rates: dict = field(default_factory=dict)
+
+
+def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
+    """Prescriptions of the grains (zone numbers ``zone``, in particle order) and wall bodies."""
+    walls = [z for z in deck.zones if z.is_wall]
+    n_grains = len(zone)
+    n_all = n_grains + len(walls)
+    constrained = np.array([z.all_dofs_constrained for z in deck.zones])
+    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, 2)), {w.index: {} for w in walls})
+    for s in deck.displacements:
+        for p in s.particles:
+            if p >= n_all:
+                raise PeriDEMInputError(f"{s.key}.Particle_List: particle {p} does not exist ({n_grains} "
+                                        f"particles, then {len(walls)} wall(s))", f"{s.key}.Particle_List")
+            if p < n_grains:
+                if s.directions != (0, 1) or s.velocity != 0.0:
+                    raise PeriDEMInputError(f"{s.key}: particle {p} is a grain; only holding all its dofs at "
+                                            "zero (a fixed particle) is supported", s.key)
+                st.fixed[p] = True
+                continue
+            rates = st.wall_rates[walls[p - n_grains].index]
+            for d in s.directions:
+                if rates.get(d, s.velocity) != s.velocity:
+                    raise PeriDEMInputError(f"{s.key}: direction {d + 1} of particle {p} is prescribed twice "
+                                            "with different rates", s.key)
+                rates[d] = s.velocity
+    for v in deck.velocities:
+        for p in v.particles:
+            if p >= n_grains:
+                raise PeriDEMInputError(f"{v.key}.Particle_List: particle {p} is not a grain (initial velocities "
+                                        "of walls are not supported)", f"{v.key}.Particle_List")
+            if st.fixed[p] and any(v.velocity):
+                raise PeriDEMInputError(f"{v.key}: particle {p} is fixed by Displacement_BC", v.key)
+            st.velocity[p] = v.velocity
+    return st
+
+
+def _wall_motion(zone: ZoneSpec, rates: dict) -> tuple[bool, list[float] | None]:
+    """(fixed, velocity) of a wall body."""
+    if zone.all_dofs_constrained or sorted(rates) == [0, 1]:
+        return True, [float(rates.get(d, 0.0)) for d in range(2)]
+    if rates:
+        raise PeriDEMInputError(f"Displacement_BC: wall zone {zone.index} has only direction(s) "
+                                f"{[d + 1 for d in sorted(rates)]} prescribed; partly constrained bodies are "
+                                "not supported", "Displacement_BC")
+    return False, None
+
+
+# --- meshes -------------------------------------------------------------------------------------
+def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, TriMesh]]:
+    out, cache = {}, {}
+    for z in deck.zones:
+        src = z.mesh_file
+        if mesh_dir is not None:
+            if src not in cache:
+                cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name)
+            src = cache[src]
+        out[z.index] = (src, read_msh22(src))
+    return out
+
+
+def _check_grain_mesh(zone: ZoneSpec, mesh: TriMesh) -> None:
+    from perifem.shapes import get_family
+
+    family, params = zone.family()
+    fam = get_family(family)
+    exact = fam.exact_measure(fam.resolve(params)) * zone.radius**2
+    path = f"Mesh.Zone_{zone.index}.File"
+    if abs(mesh.area() / exact - 1.0) > AREA_TOLERANCE:
+        raise PeriDEMInputError(f"{path}: mesh area {mesh.area():.4g} m^2 is not that of a {zone.shape} of radius "
+                                f"{zone.radius:g} m ({exact:.4g} m^2)", path)
+    if np.linalg.norm(mesh.centroid()) > CENTRE_TOLERANCE * zone.radius:
+        raise PeriDEMInputError(f"{path}: mesh is not centred at its centroid ({mesh.centroid()} m)", path)
+
+
+# --- the scene ----------------------------------------------------------------------------------
+def _rel(path: Path, base: Path) -> str:
+    return Path(os.path.relpath(path.resolve(), base.resolve())).as_posix()
+
+
+def _group_name(zone: ZoneSpec, fixed: bool, velocity: tuple, velocities: list) -> str:
+    """``zone<k>_<shape>``, with ``_fixed`` or ``_v<n>`` (n-th distinct initial velocity) appended."""
+    base = f"zone{zone.index}_{zone.shape}"
+    if fixed:
+        return base + "_fixed"
+    if any(velocity):
+        return f"{base}_v{velocities.index(velocity) + 1}"
+    return base
+
+
+def _material_table(zone: ZoneSpec) -> dict:
+    m = zone.material
+    return {"rho": m.rho, "K": m.K, "G": m.G, "Gc": m.Gc, "model": m.model, "influence": m.influence}
+
+
+def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) -> tuple[dict, float]:
+    pair = (min(za, zb), max(za, zb))
+    law = deck.contact.get(pair)
+    key = f"Contact.Zone_{pair[0]}{pair[1]}"
+    if law is None:
+        raise PeriDEMInputError(f"{key}: missing (needed for {where})", key)
+    if law.Kn <= 0.0:
+        raise PeriDEMInputError(f"{key}.Kn = 0 (no contact) between {where}: perifem cannot switch off "
+                                "contact of a grain", f"{key}.Kn")
+    return {"Kn": law.Kn, "contact_radius": law.radius_factor * min(h[za], h[zb]),
+            "restitution": law.restitution if law.damping_on else 1.0,
+            "friction": law.friction if law.friction_on else 0.0, "damping": "centre"}, law.beta_n_factor
+
+
+def _header(deck: PeriDEMInput, conv_counts: str) -> str:
+    ext = "written in [peridem]" if EMIT_EXTENSIONS else "not expressible yet (see perifem.peridem.convert)"
+    return "\n".join([
+        f"Imported from PeriDEM: {deck.path}",
+        f"dt = Final_Time / Time_Steps = {deck.final_time!r} / {deck.time_steps} s (kept: force_dt = true)",
+        conv_counts,
+        "Grain meshes are the zones' reference grains at radius `size`; the placement `size` column",
+        "is each grain's radius (PeriDEM's radius scale). Contact radii are absolute:",
+        "Contact_Radius_Factor x the smaller smallest mesh edge of the two zones.",
+        f"PeriDEM time scheme {deck.time_scheme!r} and Beta_n_Factor: {ext}.",
+    ])
+
+
+def _grain_types(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict, h: dict, out: Path):
+    """``[[grains]]`` entries: one per zone and (fixed, initial velocity), with their placements."""
+    grains, ids, placements, zone_of, velocities = [], {}, {}, {}, []
+    for z in deck.zones:
+        mine = np.flatnonzero(rows[:, 0] == z.index)
+        if z.is_wall or not mine.size:
+            continue
+        _check_grain_mesh(z, meshes[z.index][1])
+        keys = [(bool(st.fixed[p]), tuple(float(c) for c in st.velocity[p])) for p in mine]
+        for fixed, vel in dict.fromkeys(keys):
+            if any(vel) and vel not in velocities:
+                velocities.append(vel)
+            name = _group_name(z, fixed, vel, velocities)
+            family, params = z.family()
+            m = z.material
+            grains.append({
+                "name": name, "family": family, "params": params, "size": z.radius,
+                "horizon": m.horizon, "horizon_factor": m.horizon / h[z.index],
+                "mesh_file": _rel(meshes[z.index][0], out.parent), "material": f"zone{m.source}",
+                "placement": f"{out.stem}.{name}.csv", "velocity": list(vel), "fixed": fixed,
+            })
+            ids[name] = mine[[k == (fixed, vel) for k in keys]]
+            zone_of[name] = z.index
+            placements[name] = rows[ids[name]][:, [1, 2, 4, 3]]
+    return grains, ids, placements, zone_of
+
+
+def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: bool = False) -> Conversion:
+    """Convert a PeriDEM 2D scene into a perifem scene file.
+
+    Parameters
+    ----------
+    input_yaml : path
+        PeriDEM's ``input_0.yaml``.
+    out : path
+        The TOML scene to write; one placement CSV per grain type is written next to it
+        (``<stem>.<grain type>.csv``).
+    regenerate_meshes : bool
+        Mesh each zone's ``.geo`` (next to its ``.msh``) again with Gmsh into ``<stem>_meshes/``
+        instead of reading the ``.msh`` files.
+
+    Returns
+    -------
+    Conversion
+
+    Raises
+    ------
+    PeriDEMInputError
+        A physics key that cannot be mapped (the message names its path in the deck).
+    perifem.scene.SceneError
+        The converted scene does not validate.
+
+    Warns
+    -----
+    IgnoredKeysWarning
+        The deck's keys without physical meaning here, in one warning.
+    """
+    from perifem.scene.load import load_scene
+
+    deck = read_input(input_yaml)
+    out = Path(out)
+    out_dir = out.parent
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meshes = _meshes(deck, out_dir / f"{out.stem}_meshes" if regenerate_meshes else None)
+    h = {k: m.min_edge() for k, (_, m) in meshes.items()}
+    rows = read_placement(deck)
+    st = _states(deck, rows[:, 0])
+
+    materials = {f"zone{z.material.source}": _material_table(z) for z in deck.zones}
+    grains, ids, placements, zone_of = _grain_types(deck, rows, st, meshes, h, out)
+    walls = []
+    for w, z in enumerate(z for z in deck.zones if z.is_wall):
+        fixed, vel = _wall_motion(z, st.wall_rates[z.index])
+        name = f"zone{z.index}_wall"
+        walls.append({"kind": "mesh", "name": name, "mesh_file": _rel(meshes[z.index][0], out_dir),
+                      "fixed": fixed, "material": f"zone{z.material.source}"}
+                     | ({"velocity": vel} if vel is not None else {}))
+        ids[name], zone_of[name] = np.array([len(rows) + w]), z.index  # walls follow the placed particles
+
+    pairs, ext_pairs = [], []
+    names = [g["name"] for g in grains]
+    for i, a in enumerate(names):
+        for b in names[i:] + [w["name"] for w in walls]:
+            law, beta = _law(deck, zone_of[a], zone_of[b], h, f"{a} and {b}")
+            pairs.append({"between": [a, b], **law})
+            if law["restitution"] < 1.0:
+                ext_pairs.append({"between": [a, b], "beta_n_factor": beta})
+    contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
+    contact["pairs"] = pairs
+
+    conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of)
+    counts = conv.summary()
+    scene: dict[str, Any] = {
+        "description": f"PeriDEM scene {deck.path.parent.name}: {counts}",
+        "packing": {"dim": 2, "container": list(deck.container)},
+        "model": {"kind": "peridynamic"},
+        "materials": materials,
+        "grains": grains,
+    }
+    if walls:
+        scene["walls"] = walls
+    scene["loads"] = {"gravity": list(deck.gravity)}
+    scene["time"] = {"dt": deck.dt, "steps": deck.time_steps, "force_dt": True}
+    scene["contact"] = contact
+    if deck.output_interval is not None:
+        scene["output"] = {"every": deck.output_interval}
+    if EMIT_EXTENSIONS:
+        scene["peridem"] = {"integrator": "symplectic_euler" if deck.time_scheme == "central_difference"
+                            else "velocity_verlet", "pairs": ext_pairs}
+
+    for name, p in placements.items():
+        lines = ["x,y,theta,size"] + [",".join(repr(float(v)) for v in row) for row in p]
+        (out_dir / f"{out.stem}.{name}.csv").write_text("\n".join(lines) + "\n")
+    conv.scene, conv.toml = scene, to_toml(scene, _header(deck, counts))
+    out.write_text(conv.toml)
+    load_scene(out)
+    return conv
