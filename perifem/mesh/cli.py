@@ -24,10 +24,12 @@ def _mesh(args: argparse.Namespace) -> int:
     factor = parse_value(args.factor) if args.factor is not None else None
     if h is None and horizon is None:
         h = 0.05 * size
+    if args.msh == "":
+        args.msh = Path("meshes") / f"{args.family}.msh"
     ref = None
     if comm.rank == 0:
         ref = mesh_grain(args.family, params, size=size, h=h, horizon=horizon, factor=factor,
-                         msh_path=out / f"{args.family}.msh" if args.msh else None)
+                         msh_path=args.msh)
     ref = comm.bcast(ref, root=0)
     msh = reference_to_dolfinx(ref, comm)
     space = scalar_space(msh)
@@ -66,6 +68,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--horizon", help="peridynamic horizon (m): with --factor, h = horizon/factor")
     p.add_argument("--factor", help="horizon-to-mesh-size ratio")
     p.add_argument("--out", default="results/mesh", help="output folder (default results/mesh)")
-    p.add_argument("--msh", action="store_true", help="also write the Gmsh .msh file")
+    p.add_argument("--msh", nargs="?", const="", default=None, metavar="PATH",
+                   help="also write the Gmsh .msh file (default path meshes/FAMILY.msh)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_mesh)

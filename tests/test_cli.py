@@ -1,0 +1,48 @@
+"""The perifem command: every subcommand has --help; mesh and shapes report real numbers."""
+import json
+
+import pytest
+
+from perifem.cli import build_parser, main
+
+
+def _subcommands():
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    return sorted(action.choices)
+
+
+@pytest.mark.parametrize("command", _subcommands())
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main([command, "--help"])
+    assert stop.value.code == 0
+    assert "usage: perifem " + command in capsys.readouterr().out
+
+
+def test_mesh_reports_area_error(capsys, tmp_path):
+    assert main(["mesh", "cross", "--set", "hook=1.0", "--size", "1e-3", "--h", "1e-4",
+                 "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    a, w, k = 1e-3, 0.25e-3, 1e-3  # 4 a w - w^2 + 4 k w: two crossing bars and four caps
+    assert report["measure_exact"] == pytest.approx(4 * a * w - w * w + 4 * k * w, rel=1e-12)
+    assert abs(report["relative_error"]) < 1e-12
+    assert (tmp_path / "cross.xdmf").exists()
+
+
+def test_mesh_curved_error_is_second_order_small(capsys, tmp_path):
+    assert main(["mesh", "pacman", "--set", "mouth=60deg", "--h", "0.05", "--out", str(tmp_path), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert -2e-3 < report["relative_error"] < 0  # inscribed arcs: slightly too small
+
+
+def test_bad_parameter_exit_code(capsys, tmp_path):
+    assert main(["mesh", "cross", "--set", "hook=2.5", "--out", str(tmp_path)]) == 2
+    assert "hook = 2.5 must be < 2*arm = 2" in capsys.readouterr().err
+
+
+def test_shapes_json_lists_ranges(capsys):
+    assert main(["shapes", "--json"]) == 0
+    data = {f["family"]: f for f in json.loads(capsys.readouterr().out)}
+    assert data["cross"]["params"][0]["name"] == "hook"
+    assert data["cshape"]["params"][1]["range"] == "(0, 1)"
