@@ -50,3 +50,11 @@ def test_packing_is_reproducible_by_seed():
 def test_impossible_requests_are_refused(kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
         random_packing(_cross(), seed=1, max_attempts_per_grain=512, **kwargs)
+
+
+def test_packing_avoids_obstacles():
+    grain, gap = _cross(), 1e-4
+    wall = shapely.box(0.0, 0.0, 0.02, 0.01)  # a block filling the bottom
+    p = random_packing(grain, 10, (0, 0, 0.02, 0.04), seed=2, gap=gap, obstacles=[wall])
+    polys = p.polygons(grain)
+    assert shapely.distance(polys, wall).min() >= gap * (1 - 1e-9)

@@ -65,7 +65,8 @@ def place(grain: Polygon, angles: np.ndarray, positions: np.ndarray) -> np.ndarr
 
 def random_packing(grain: Polygon, count: int, container: tuple[float, float, float, float], *,
                    seed: int, packing_fraction: float | None = None, height: float | None = None,
-                   gap: float = 0.0, batch: int = 64, max_attempts_per_grain: int = 4000) -> Packing2D:
+                   gap: float = 0.0, obstacles: list[Polygon] | None = None, batch: int = 64,
+                   max_attempts_per_grain: int = 4000) -> Packing2D:
     """Place ``count`` non-overlapping copies of ``grain`` at random in a rectangle.
 
     Parameters
@@ -85,6 +86,8 @@ def random_packing(grain: Polygon, count: int, container: tuple[float, float, fl
     gap : float
         Minimum distance between grains and to the walls (m), e.g. the contact radius, so that
         no contact is active at t = 0.
+    obstacles : list of Polygon, optional
+        Grains already in the container (m): new grains keep the gap to them too.
     batch : int
         Candidates tested per vectorised batch.
     max_attempts_per_grain : int
@@ -122,7 +125,7 @@ def random_packing(grain: Polygon, count: int, container: tuple[float, float, fl
                          f"{width:.4g} m x {height:.4g} m fill region")
     rng = np.random.default_rng(seed)
     body = grain.buffer(gap / 2, quad_segs=4) if gap > 0 else grain
-    placed: list[Polygon] = []
+    placed: list[Polygon] = [o.buffer(gap / 2, quad_segs=4) if gap > 0 else o for o in obstacles or []]
     angles, positions = np.empty(count), np.empty((count, 2))
     attempts = 0
     for k in range(count):

@@ -1,0 +1,1 @@
+"""Coupled PeriDEM runs: scene -> grains (:mod:`.build`) -> models -> time stepping -> output."""

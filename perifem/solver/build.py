@@ -1,0 +1,193 @@
+"""From a validated scene to the grains of a run: reference meshes, placements, one distributed mesh.
+
+Each grain type is meshed once (Gmsh, or read from its ``mesh_file``); a grain is a rigid copy of
+its type's reference mesh, placed from the type's placement CSV or by the seeded random packing
+of :mod:`perifem.packing`. A CSV ``size`` column scales a copy: copies of one type at different
+sizes get one reference mesh per distinct size. All copies go into one DOLFINx mesh distributed
+grain-aware over the ranks (:mod:`perifem.mesh.assembly`), whose owned P1 nodes form the
+:class:`~perifem.mesh.nodes.NodeCloud` every model works on.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from mpi4py import MPI
+
+from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
+from perifem.mesh.fem import node_cloud, scalar_space
+from perifem.mesh.grain import ReferenceMesh, mesh_grain
+from perifem.mesh.nodes import NodeCloud
+from perifem.packing.random_2d import random_packing
+
+
+@dataclass
+class GrainSystem:
+    """The grains of a scene on this rank.
+
+    Attributes
+    ----------
+    references : list of ReferenceMesh
+        One reference mesh per (grain type, size).
+    reference_type : ndarray, shape (n_refs,)
+        Scene grain-type index of each reference mesh.
+    grain_ref : ndarray, shape (n_grains,)
+        Reference-mesh index of each grain (global grain numbering).
+    transforms : list of RigidTransform
+        Placement of each grain.
+    mesh, cell_tags
+        The distributed DOLFINx mesh and its per-cell grain tags.
+    cloud : NodeCloud
+        Owned nodes (P1 dof order).
+    node_type : ndarray, shape (n_owned,)
+        Scene grain-type index of each owned node.
+    """
+
+    references: list[ReferenceMesh]
+    reference_type: np.ndarray
+    grain_ref: np.ndarray
+    transforms: list[RigidTransform]
+    mesh: Any
+    cell_tags: Any
+    cloud: NodeCloud
+
+    @property
+    def grain_type(self) -> np.ndarray:
+        """Scene grain-type index of each grain."""
+        return self.reference_type[self.grain_ref]
+
+    @property
+    def node_type(self) -> np.ndarray:
+        """Scene grain-type index of each owned node."""
+        return self.grain_type[self.cloud.grain]
+
+    @property
+    def n_grains(self) -> int:
+        """Number of grains."""
+        return len(self.grain_ref)
+
+
+def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of a placement CSV: positions (n, dim) m, rotations (n, dim, dim), sizes (n,) or NaN."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    pos = np.array([[float(r[c]) for c in ("x", "y", "z")[:dim]] for r in rows]).reshape(-1, dim)
+    if dim == 2:
+        rot = np.array([RigidTransform.planar(float(r["theta"]), (0, 0)).rotation for r in rows])
+    else:
+        q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows])
+        rot = quaternion_matrices(q)
+    size = np.array([float(r["size"]) if r.get("size") not in (None, "") else math.nan for r in rows])
+    return pos, rot.reshape(-1, dim, dim), size
+
+
+def quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) = (w, x, y, z), normalised first."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def reference_mesh(grain: Any) -> ReferenceMesh:
+    """Mesh one grain type of a scene (serial: call on one rank)."""
+    if grain.mesh_file is not None:
+        from perifem.peridem.gmsh22 import read_msh22
+
+        tri = read_msh22(grain.mesh_file)
+        ref = ReferenceMesh(grain.family, dict(grain.params), grain.size, grain.mesh_size,
+                            tri.points, tri.triangles, float("nan"), {"mesh_file": str(grain.mesh_file)})
+        ref.exact_measure = ref.measure()
+        return ref
+    return mesh_grain(grain.family, dict(grain.params), size=grain.size, h=grain.mesh_size)
+
+
+def scaled(ref: ReferenceMesh, size: float) -> ReferenceMesh:
+    """The reference mesh of a grain of the same shape at another ``size`` (m)."""
+    k = size / ref.size
+    return dataclasses.replace(ref, size=size, h=ref.h * k, points=ref.points * k,
+                               exact_measure=ref.exact_measure * k**ref.dim)
+
+
+def _outline(ref: ReferenceMesh) -> shapely.Geometry:
+    """The 2D outline of a reference mesh (union of its triangles)."""
+    return shapely.union_all(shapely.polygons(ref.points[ref.cells]))
+
+
+def place_grains(scene: Any, refs: list[ReferenceMesh]) -> tuple[list[int], list[RigidTransform], list[ReferenceMesh], list[int]]:
+    """Placements of every grain (serial).
+
+    Returns (grain_ref, transforms, references, reference_type): types with a placement CSV are
+    placed first; random types are packed after them, avoiding the grains already placed.
+    """
+    dim = scene.packing.dim
+    references, reference_type, key_of = [], [], {}
+    grain_ref: list[int] = []
+    transforms: list[RigidTransform] = []
+
+    def ref_index(t: int, size: float) -> int:
+        key = (t, round(size, 15))
+        if key not in key_of:
+            key_of[key] = len(references)
+            references.append(scaled(refs[t], size) if size != refs[t].size else refs[t])
+            reference_type.append(t)
+        return key_of[key]
+
+    for t, g in enumerate(scene.grains):
+        if g.placement is None:
+            continue
+        pos, rot, sizes = read_placement(g.placement, dim)
+        for p, r, s in zip(pos, rot, sizes):
+            grain_ref.append(ref_index(t, g.size if math.isnan(s) else s))
+            transforms.append(RigidTransform(r, p))
+    random_types = [t for t, g in enumerate(scene.grains) if g.placement is None]
+    if random_types:
+        if dim != 2:
+            raise ValueError("random packing is implemented in 2D only; give a placement CSV in 3D")
+        obstacles = [shapely.affinity.affine_transform(_outline(references[k]),
+                                                       [*tr.rotation.ravel(), *tr.translation])
+                     for k, tr in zip(grain_ref, transforms)]
+        pk = scene.packing
+        gap = max(_contact_radius(scene, scene.grains[t]) for t in random_types)
+        for n, t in enumerate(random_types):
+            g = scene.grains[t]
+            packing = random_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
+                                     packing_fraction=pk.packing_fraction if len(random_types) == 1 else None,
+                                     height=pk.height, gap=gap, obstacles=obstacles)
+            for a, z in zip(packing.angles, packing.positions):
+                grain_ref.append(ref_index(t, g.size))
+                transforms.append(RigidTransform.planar(float(a), z))
+            obstacles += list(packing.polygons(_outline(refs[t])))
+    return grain_ref, transforms, references, reference_type
+
+
+def _contact_radius(scene: Any, grain: Any) -> float:
+    """Contact radius (m) of a grain type with itself, from the scene's contact law."""
+    law = scene.contact.law(grain.name, grain.name)
+    return law.contact_radius if law.contact_radius is not None else law.contact_radius_factor * grain.mesh_size
+
+
+def build_grains(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD) -> GrainSystem:
+    """Mesh, place and distribute the grains of ``scene`` (collective).
+
+    Gmsh and the packing run on rank 0; the result is broadcast, then the DOLFINx mesh is
+    distributed whole grains per rank.
+    """
+    payload = None
+    if comm.rank == 0:
+        refs = [reference_mesh(g) for g in scene.grains]
+        payload = place_grains(scene, refs)
+    grain_ref, transforms, references, reference_type = comm.bcast(payload, root=0)
+    asm = stack_grains(references, grain_ref, transforms) if comm.rank == 0 else None
+    msh, tags = distribute(asm, comm)
+    cloud = node_cloud(scalar_space(msh), tags)
+    return GrainSystem(references, np.asarray(reference_type, dtype=np.int64),
+                       np.asarray(grain_ref, dtype=np.int64), transforms, msh, tags, cloud)
