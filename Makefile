@@ -35,3 +35,6 @@ shapes-figure: setup
 
 bench-pd: setup
 	$(PY) experiments/bench/bench_pd.py
+
+bench-contact: setup
+	$(PY) experiments/bench/bench_contact.py

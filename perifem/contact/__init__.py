@@ -1,0 +1,190 @@
+"""Contact between grains and with walls (issue 5, design.md section 4), as a pure force provider.
+
+:class:`ContactModel` adds the node-to-node contact forces between grains to a nodal force array:
+``stats = model.forces(x, v, out)`` with the positions and velocities of the owned nodes of the
+rank (the halo of other ranks' boundary nodes is exchanged inside, collectively). Walls are a
+separate provider, :class:`perifem.contact.walls.WallSet`. The law is in :mod:`.law`, search in
+:mod:`.search`, the MPI halo in :mod:`.halo`, time-step limits in :mod:`.timestep`, the
+restitution calibration in :mod:`.calibrate`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact.halo import Halo
+from perifem.contact.law import (ContactNodes, LawTable, PairHistory, PairLaw, bulk_modulus, evaluate_pairs,
+                                 kn_from_materials, laws_from_scene, tsuji_zeta)
+from perifem.contact.search import VerletList, brute_force_pairs, candidate_pairs
+from perifem.contact.walls import AnalyticWall, WallSet
+
+__all__ = ["AnalyticWall", "WallSet", "ContactModel", "ContactNodes", "ContactStats", "LawTable", "PairLaw",
+           "bulk_modulus",
+           "brute_force_pairs", "candidate_pairs", "kn_from_materials", "laws_from_scene", "tsuji_zeta"]
+
+
+@dataclass
+class ContactStats:
+    """Outcome of one contact evaluation (global over ranks after :meth:`reduce`; pairs with a
+    halo node count 1/2 on each of the two ranks that evaluate them).
+
+    Attributes
+    ----------
+    n_candidates : int
+        Pairs in the Verlet list.
+    n_active : int
+        Pairs within their contact radius.
+    n_sliding : int
+        Active pairs at the Coulomb limit.
+    min_distance_ratio : float
+        Smallest r / Rc over active pairs (1 when none): the deepest penetration.
+    max_overlap : float
+        Largest Rc - r over active pairs (m; 0 when none).
+    max_partners : int
+        Most active partners of one node.
+    energy : float
+        Elastic energy of the contact springs (J).
+    rebuilt : bool
+        Whether the Verlet list (and halo) was rebuilt in this evaluation.
+    """
+
+    n_candidates: int = 0
+    n_active: int = 0
+    n_sliding: int = 0
+    min_distance_ratio: float = 1.0
+    max_overlap: float = 0.0
+    max_partners: int = 0
+    energy: float = 0.0
+    rebuilt: bool = False
+
+    def reduce(self, comm: MPI.Comm) -> "ContactStats":
+        """Global values (collective): sums of counts and energy, extremes of the rest."""
+        if comm.size == 1:
+            return self
+        s = np.array([self.n_active, self.n_sliding, self.energy, self.n_candidates], dtype=float)
+        m = np.array([-self.min_distance_ratio, self.max_overlap, self.max_partners], dtype=float)
+        comm.Allreduce(MPI.IN_PLACE, s, op=MPI.SUM)
+        comm.Allreduce(MPI.IN_PLACE, m, op=MPI.MAX)
+        return ContactStats(int(round(s[3])), int(round(s[0])), int(round(s[1])), float(-m[0]), float(m[1]),
+                            int(m[2]), float(s[2]),
+                            self.rebuilt)
+
+
+class ContactModel:
+    """Node-to-node contact forces between grains (see :mod:`perifem.contact.law`).
+
+    Parameters
+    ----------
+    nodes : ContactNodes
+        Owned nodes of this rank (only ``boundary`` ones take part).
+    laws : LawTable
+        Law of each pair of grain types.
+    skin : float, optional
+        Verlet skin (m); default half the largest contact radius.
+    reduce_stats : bool
+        Return global :class:`ContactStats` (two small allreduces per call).
+    """
+
+    def __init__(self, nodes: ContactNodes, laws: LawTable, skin: float | None = None,
+                 reduce_stats: bool = True) -> None:
+        self.nodes, self.laws = nodes, laws
+        self.comm = nodes.comm
+        self.bidx = np.flatnonzero(nodes.boundary)
+        self.nb = len(self.bidx)
+        self.verlet = VerletList(laws.max_rc, 0.5 * laws.max_rc if skin is None else skin)
+        self.halo = Halo(self.comm)
+        self.history: PairHistory | None = None
+        self.reduce_stats = reduce_stats
+        local_max = int(nodes.gid.max()) + 1 if nodes.n else 0
+        self.key_base = int(self.comm.allreduce(local_max, op=MPI.MAX))
+        self._ints = np.column_stack([nodes.gid[self.bidx], nodes.grain[self.bidx], nodes.gtype[self.bidx]])
+        self._vm = np.column_stack([nodes.volume[self.bidx], nodes.mass[self.bidx]])
+
+    @property
+    def builds(self) -> int:
+        """Number of Verlet-list builds so far."""
+        return self.verlet.builds
+
+    def _rebuild(self, xb: np.ndarray, vb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dim = xb.shape[1]
+        radius = self.verlet.radius
+        ints_h, floats_h = self.halo.build(xb, self._ints[:, 1], self._ints,
+                                           np.hstack([xb, vb, self._vm]), radius)
+        ints = np.vstack([self._ints, ints_h])
+        self.c_gid, self.c_grain, self.c_type = ints[:, 0], ints[:, 1], ints[:, 2]
+        vol = np.concatenate([self._vm[:, 0], floats_h[:, 2 * dim]])
+        mass = np.concatenate([self._vm[:, 1], floats_h[:, 2 * dim + 1]])
+        X = np.vstack([xb, floats_h[:, :dim]])
+        V = np.vstack([vb, floats_h[:, dim:2 * dim]])
+        need = np.arange(len(X)) < self.nb
+        pairs = self.verlet.build(X, self.c_grain, self.c_gid, need, x_ref=xb)
+        a, b = pairs[:, 0], pairs[:, 1]
+        self.pa, self.pb = a, b
+        self.plaw = self.laws.lookup(self.c_type[a], self.c_type[b])
+        self.pk = self.plaw["Kn"] * vol[a] * vol[b]
+        self.pm = mass[a] * mass[b] / (mass[a] + mass[b])
+        self.pkey = self.c_gid[a] * self.key_base + self.c_gid[b]
+        self.pweight = np.where((a < self.nb) & (b < self.nb), 1.0, 0.5)
+        return X, V
+
+    def _count(self, which: np.ndarray) -> float:
+        """Pairs counted once over all ranks: a pair with a halo node weighs 1/2 on each rank."""
+        w = float(self.pweight[which].sum())
+        return w if self.comm.size > 1 else int(round(w))
+
+    def forces(self, x: np.ndarray, v: np.ndarray, out: np.ndarray) -> ContactStats:
+        """Add the contact forces (N) of the current state to ``out`` (collective).
+
+        Parameters
+        ----------
+        x, v : ndarray (n, dim)
+            Positions (m) and velocities (m/s) of the owned nodes.
+        out : ndarray (n, dim)
+            Nodal forces, added to in place.
+        """
+        xb, vb = x[self.bidx], v[self.bidx]
+        dim = x.shape[1]
+        if self.history is None:
+            self.history = PairHistory(dim)
+        moved = self.verlet.max_displacement(xb) if self.nb else 0.0
+        moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
+        rebuilt = moved > 0.5 * self.verlet.skin or self.verlet.builds == 0
+        if rebuilt:
+            X, V = self._rebuild(xb, vb)
+        else:
+            hx, hv = self.halo.update(xb, vb)
+            X, V = np.vstack([xb, hx]), np.vstack([vb, hv])
+        a, b = self.pa, self.pb
+        d = X[b] - X[a]
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        act = np.flatnonzero(r < self.plaw["Rc"])
+        stats = ContactStats(n_candidates=self._count(np.arange(len(a))), rebuilt=bool(rebuilt))
+        if len(act):
+            aa, bb, ra = a[act], b[act], r[act]
+            e = d[act] / np.maximum(ra, 1e-300)[:, None]
+            rel = -d[act]
+            keys = self.pkey[act]
+            xi_old, rel_prev = self.history.fetch(keys, rel)
+            law = {f: arr[act] for f, arr in self.plaw.items()}
+            res = evaluate_pairs(e, ra, V[aa] - V[bb], rel, rel_prev, xi_old, self.pk[act], self.pm[act], law)
+            self.history.store(keys, res.xi, rel)
+            n_all = len(X)
+            idx = np.concatenate([aa, bb])
+            acc = np.empty((self.nb, dim))
+            for k in range(dim):  # loop over the spatial dimension only
+                w = np.concatenate([res.force[:, k], -res.force[:, k]])
+                acc[:, k] = np.bincount(idx, weights=w, minlength=n_all)[:self.nb]
+            out[self.bidx] += acc
+            partners = np.bincount(idx, minlength=n_all)[:self.nb]
+            stats.n_active = self._count(act)
+            stats.n_sliding = self._count(act[res.sliding])
+            stats.min_distance_ratio = float((ra / law["Rc"]).min())
+            stats.max_overlap = float((law["Rc"] - ra).max())
+            stats.max_partners = int(partners.max()) if self.nb else 0
+            stats.energy = float((res.energy * self.pweight[act]).sum())
+        else:
+            self.history.store(np.zeros(0, np.int64), np.zeros((0, dim)), np.zeros((0, dim)))
+        return stats.reduce(self.comm) if self.reduce_stats else stats
+

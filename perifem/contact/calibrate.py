@@ -1,0 +1,176 @@
+r"""Restitution coefficient -> damping ratio, calibrated on a two-grain collision.
+
+Tsuji's :math:`\zeta = -\ln e/\sqrt{\pi^2 + \ln^2 e}` is exact for one linear spring-dashpot.
+Node-to-node contact is neither linear (the number of pairs within Rc grows with the overlap) nor
+a single spring, and the clip :math:`F_n \ge 0` removes the attractive end of the dashpot force,
+so the measured restitution of two grains differs. :func:`calibrate_zeta` starts from Tsuji's
+value and solves :math:`e(\zeta) = e_{target}` by a safeguarded secant on the simulated head-on
+collision of two identical rigid grains (:func:`two_grain_collision`, the same nodes, law and
+damping as in a bulk run; restitution along the line of centres);
+:func:`restitution_table` tabulates :math:`e(\zeta)` beside Tsuji's
+:math:`e = \exp(-\pi\zeta/\sqrt{1-\zeta^2})`.
+
+The calibration depends weakly on the impact speed and on the mesh of the grain: calibrate with
+the grain type and the typical impact speed of the scene.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact.law import ContactNodes, LawTable, PairLaw, tsuji_zeta
+from perifem.contact.timestep import max_partners
+
+__all__ = ["Collision", "rigid_contact_nodes", "two_grain_collision", "restitution_table", "calibrate_zeta",
+           "tsuji_restitution"]
+
+
+def tsuji_restitution(zeta: float) -> float:
+    """Restitution of a linear spring-dashpot of damping ratio zeta < 1: exp(-pi zeta / sqrt(1 - zeta^2))."""
+    return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta)) if zeta < 1 else 0.0
+
+
+def rigid_contact_nodes(system, comm: MPI.Comm = MPI.COMM_SELF, grain_offset: int = 0,
+                        gid_offset: int = 0) -> ContactNodes:
+    """Contact nodes of a :class:`perifem.rigid.RigidSystem` built by ``from_templates`` (all boundary).
+
+    ``grain_offset``/``gid_offset`` shift grain and node ids to their global values when the
+    grains of a scene are split over ranks.
+    """
+    n = len(system.node_body)
+    return ContactNodes(comm, system.node_volume, system.node_mass, system.node_body + grain_offset,
+                        system.node_type, np.arange(n) + gid_offset, np.ones(n, dtype=bool))
+
+
+@dataclass
+class Collision:
+    """Outcome of a head-on collision of two identical grains.
+
+    Attributes
+    ----------
+    restitution : float
+        -(relative normal velocity after) / (before).
+    energy_ratio : float
+        Kinetic energy after / before.
+    momentum_error : float
+        |change of total momentum| / (m * speed).
+    min_distance_ratio : float
+        Deepest penetration, smallest r/Rc.
+    steps, contact_steps : int
+        Steps run, steps with active pairs.
+    dt : float
+        Time step (s).
+    """
+
+    restitution: float
+    energy_ratio: float
+    momentum_error: float
+    min_distance_ratio: float
+    steps: int
+    contact_steps: int
+    dt: float
+
+
+def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact: int = 60,
+                        max_steps: int = 200000, angle: float = 0.0) -> Collision:
+    """Head-on collision of two copies of a rigid grain template at relative speed ``speed`` (m/s).
+
+    Grain 0 moves along +x at speed/2, grain 1 (turned by pi + ``angle``) along -x; they start with
+    their extreme nodes 1.05 Rc apart. The step resolves the estimated contact duration
+    pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps.
+    """
+    from perifem.contact import ContactModel
+    from perifem.rigid import RigidSystem
+
+    body, dim = template.body, template.body.dim
+    if dim != 2:
+        raise ValueError("two_grain_collision: 2D templates only")
+    reach = float((template.points[:, 0] - body.centroid[0]).max())
+    c, s = math.cos(math.pi + angle), math.sin(math.pi + angle)
+    turned = (template.points - body.centroid) @ np.array([[c, -s], [s, c]]).T
+    sep = reach - float(turned[:, 0].min()) + 1.05 * law.Rc
+    pos = np.array([[0.0, 0.0], [sep, 0.0]])
+    vel = np.array([[0.5 * speed, 0.0], [-0.5 * speed, 0.0]])
+    k = law.Kn * float(template.volume.max()) ** 2
+    partners = max_partners(template.points, law.Rc, surfaces=1)
+    duration = math.pi * math.sqrt(0.5 * body.mass / (partners * k))
+    dt = duration / steps_per_contact
+    system = RigidSystem.from_templates([template], [0, 0], pos, [0.0, math.pi + angle], velocity=vel, dt=dt)
+    model = ContactModel(rigid_contact_nodes(system), LawTable.uniform(law))
+    record = {"active": 0, "min": 1.0}
+
+    def force(x, v, t):
+        f = np.zeros_like(x)
+        st = model.forces(x, v, f)
+        record["active"] = st.n_active
+        record["min"] = min(record["min"], st.min_distance_ratio)
+        return f
+
+    system.set_force_fn(force)
+    p0, e0 = system.momentum(), system.kinetic_energy()
+    started, contact_steps = False, 0
+    for _ in range(max_steps):
+        system.step()
+        if record["active"]:
+            started = True
+            contact_steps += 1
+        elif started and system.v[0, 0] < system.v[1, 0]:
+            break
+    v_after = system.v[0, 0] - system.v[1, 0]
+    return Collision(restitution=-v_after / speed, energy_ratio=system.kinetic_energy() / e0,
+                     momentum_error=float(np.linalg.norm(system.momentum() - p0)) / (body.mass * speed),
+                     min_distance_ratio=record["min"], steps=system.steps, contact_steps=contact_steps, dt=dt)
+
+
+def restitution_table(template, law: PairLaw, speed: float, zetas, **kwargs) -> list[dict]:
+    """Measured e(zeta) beside Tsuji's linear-oscillator value, one row per damping ratio."""
+    rows = []
+    for z in zetas:  # one simulation per tabulated value
+        col = two_grain_collision(template, replace(law, zeta=float(z)), speed, **kwargs)
+        rows.append({"zeta": float(z), "restitution": col.restitution, "tsuji": tsuji_restitution(float(z)),
+                     "contact_steps": col.contact_steps})
+    return rows
+
+
+def calibrate_zeta(target: float, template, law: PairLaw, speed: float, rtol: float = 2e-3,
+                   max_iter: int = 20, **kwargs) -> tuple[float, float]:
+    """Damping ratio giving the measured restitution ``target`` in a two-grain collision.
+
+    Secant iteration on e(zeta) from Tsuji's value, kept inside a bracket (e decreases with zeta)
+    and falling back to bisection.
+
+    Returns
+    -------
+    zeta, restitution : float
+        The calibrated ratio and the restitution measured with it.
+    """
+    if not 0.0 < target <= 1.0:
+        raise ValueError(f"calibrate_zeta: target restitution {target} must be in (0, 1]")
+
+    def e_of(z: float) -> float:
+        return two_grain_collision(template, replace(law, zeta=z), speed, **kwargs).restitution
+
+    lo, hi = 0.0, None  # e(lo) >= target >= e(hi)
+    z0 = tsuji_zeta(target)
+    e_prev, z_prev = e_of(0.0), 0.0
+    if e_prev <= target:
+        return 0.0, e_prev
+    z, e = z0, e_of(z0)
+    for _ in range(max_iter):
+        if abs(e - target) <= rtol * target:
+            return z, e
+        if e > target:
+            lo = z
+        else:
+            hi = z
+        slope = (e - e_prev) / (z - z_prev) if z != z_prev else 0.0
+        z_new = z - (e - target) / slope if slope < 0 else math.nan
+        upper = hi if hi is not None else 4.0 * max(z, 0.05)
+        if not (lo < z_new < upper):
+            z_new = 0.5 * (lo + upper) if hi is not None else min(2.0 * max(z, 0.05), upper)
+        z_prev, e_prev = z, e
+        z, e = z_new, e_of(z_new)
+    return z, e

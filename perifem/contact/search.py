@@ -1,0 +1,160 @@
+"""Contact search: grain bounding-box broad phase, k-d tree narrow phase, Verlet skin.
+
+Only boundary nodes take part (interior nodes never touch). A candidate list holds every pair of
+nodes of different grains closer than ``cutoff + skin``; it stays valid while no node has moved
+more than ``skin / 2`` since it was built (two nodes then approach by at most ``skin``), so the
+rebuild is triggered by the largest displacement, never by a fixed interval.
+
+The broad phase keeps only nodes of grains whose boxes, enlarged by half the search radius on
+each side, overlap another grain's; the narrow phase is :meth:`scipy.spatial.cKDTree.query_pairs`
+on those nodes. :func:`brute_force_pairs` (all pairs, chunked) is the reference and the benchmark
+baseline.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["grain_boxes", "overlapping_grains", "candidate_pairs", "brute_force_pairs", "VerletList"]
+
+
+def grain_boxes(x: np.ndarray, grain: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Axis-aligned bounding boxes of the nodes of each grain.
+
+    Returns
+    -------
+    ids : ndarray (G,)
+        Grain ids present, sorted.
+    lower, upper : ndarray (G, dim)
+        Box corners (m).
+    """
+    order = np.argsort(grain, kind="stable")
+    g = grain[order]
+    ids, start = np.unique(g, return_index=True)
+    xs = x[order]
+    if len(ids) == 0:
+        return ids, np.zeros((0, x.shape[1])), np.zeros((0, x.shape[1]))
+    return ids, np.minimum.reduceat(xs, start, axis=0), np.maximum.reduceat(xs, start, axis=0)
+
+
+def overlapping_grains(lower: np.ndarray, upper: np.ndarray, pad: float) -> np.ndarray:
+    """Pairs (p, q), p < q, of boxes that overlap after padding each side by ``pad``.
+
+    A k-d tree over box centres with the largest half-diagonal finds candidates; the exact
+    axis-aligned test filters them.
+    """
+    if len(lower) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    lo, hi = lower - pad, upper + pad
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    reach = 2.0 * float(np.linalg.norm(half, axis=1).max())
+    pairs = cKDTree(centre).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs.astype(np.int64)
+    p, q = pairs[:, 0], pairs[:, 1]
+    ok = np.all((lo[p] <= hi[q]) & (lo[q] <= hi[p]), axis=1)
+    return pairs[ok].astype(np.int64)
+
+
+def _canonical(pairs: np.ndarray, gid: np.ndarray) -> np.ndarray:
+    """Orient pairs so that the first node has the smaller global id; sort by (gid_a, gid_b)."""
+    if len(pairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    swap = gid[pairs[:, 0]] > gid[pairs[:, 1]]
+    pairs = np.where(swap[:, None], pairs[:, ::-1], pairs)
+    order = np.lexsort((gid[pairs[:, 1]], gid[pairs[:, 0]]))
+    return np.ascontiguousarray(pairs[order], dtype=np.int64)
+
+
+def candidate_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: float,
+                    need: np.ndarray | None = None) -> np.ndarray:
+    """Node pairs of different grains closer than ``radius`` (broad + narrow phase).
+
+    Parameters
+    ----------
+    x : ndarray (n, dim)
+        Node positions (m).
+    grain : ndarray (n,)
+        Grain id of each node.
+    gid : ndarray (n,)
+        Global node ids (for the canonical orientation and order).
+    radius : float
+        Search radius (m).
+    need : ndarray (n,), bool, optional
+        Keep only pairs with at least one such node (the owned nodes of a rank).
+
+    Returns
+    -------
+    ndarray (m, 2), int64
+        Indices into ``x``, first node of smaller global id, sorted by (gid_a, gid_b).
+    """
+    ids, lower, upper = grain_boxes(x, grain)
+    gpairs = overlapping_grains(lower, upper, 0.5 * radius)
+    if len(gpairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    active_grain = np.zeros(len(ids), dtype=bool)
+    active_grain[gpairs.ravel()] = True
+    slot = np.searchsorted(ids, grain)
+    sel = np.flatnonzero(active_grain[slot])
+    pairs = cKDTree(x[sel]).query_pairs(radius, output_type="ndarray")
+    pairs = sel[pairs] if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+    keep = grain[pairs[:, 0]] != grain[pairs[:, 1]]
+    if need is not None:
+        keep &= need[pairs[:, 0]] | need[pairs[:, 1]]
+    return _canonical(pairs[keep], gid)
+
+
+def brute_force_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: float,
+                      chunk: int = 2048) -> np.ndarray:
+    """Same result as :func:`candidate_pairs` by testing all node pairs (chunked; the baseline)."""
+    out = []
+    r2 = radius * radius
+    for s in range(0, len(x), chunk):
+        xa = x[s:s + chunk]
+        d2 = ((xa[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+        ia, ib = np.nonzero(d2 < r2)
+        ia += s
+        keep = (ia < ib) & (grain[ia] != grain[ib])
+        out.append(np.column_stack([ia[keep], ib[keep]]))
+    pairs = np.vstack(out) if out else np.zeros((0, 2), dtype=np.int64)
+    return _canonical(pairs, gid)
+
+
+class VerletList:
+    """Candidate pairs within ``cutoff + skin``, rebuilt when a node has moved more than ``skin/2``.
+
+    Parameters
+    ----------
+    cutoff : float
+        Largest contact radius (m).
+    skin : float
+        Verlet skin (m), > 0.
+    """
+
+    def __init__(self, cutoff: float, skin: float) -> None:
+        if not (cutoff > 0 and skin > 0):
+            raise ValueError("VerletList: cutoff and skin must be > 0")
+        self.cutoff, self.skin = float(cutoff), float(skin)
+        self.pairs = np.zeros((0, 2), dtype=np.int64)
+        self.x_built: np.ndarray | None = None
+        self.builds = 0
+
+    @property
+    def radius(self) -> float:
+        """Search radius cutoff + skin (m)."""
+        return self.cutoff + self.skin
+
+    def max_displacement(self, x: np.ndarray) -> float:
+        """Largest displacement of a node since the last build (inf before the first)."""
+        if self.x_built is None or self.x_built.shape != x.shape:
+            return np.inf
+        return float(np.sqrt(((x - self.x_built) ** 2).sum(axis=1).max())) if len(x) else 0.0
+
+    def build(self, x: np.ndarray, grain: np.ndarray, gid: np.ndarray, need: np.ndarray | None = None,
+              x_ref: np.ndarray | None = None) -> np.ndarray:
+        """Rebuild from positions ``x``; ``x_ref`` (default ``x``) are the positions whose
+        displacement is watched later (the owned nodes)."""
+        self.pairs = candidate_pairs(x, grain, gid, self.radius, need)
+        self.x_built = (x if x_ref is None else x_ref).copy()
+        self.builds += 1
+        return self.pairs

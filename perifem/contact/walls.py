@@ -1,0 +1,182 @@
+"""Analytic walls: planes (half-spaces), boxes (inside of), moving lids; same law as grain contact.
+
+A plane holds the grains on the side its unit normal *n* points to. A boundary node at signed
+distance ``s = (x - p) . n`` below the pair's contact radius feels the law of
+:mod:`perifem.contact.law` with the wall as its mirror node (volume V_i, infinite mass): normal
+force ``Kn V_i^2 (Rc - s) + c v_n`` (clipped >= 0) along *n*, friction with per-(node, plane)
+history. A box is its 2 dim inward-facing faces. Walls move with a prescribed constant velocity
+(point p(t) = p0 + u t), or, for a plane with ``force`` and ``mass``, as a lid along its normal
+driven by that force and the grains' reaction (:meth:`WallSet.advance`, symplectic Euler with the
+reaction of the last evaluation: stable and accurate while the lid's contact frequency
+sqrt(k_contact / mass) times dt stays well below 1, i.e. for a lid much heavier than a node).
+
+The reaction of a wall is the total force the grains exert on it (N; minus the sum of the wall
+forces on the nodes), summed over ranks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact.law import _FIELDS, ContactNodes, PairHistory, PairLaw, evaluate_pairs
+
+__all__ = ["AnalyticWall", "WallSet"]
+
+
+@dataclass(frozen=True)
+class AnalyticWall:
+    """One analytic wall.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"plane", "box"}
+    point, normal : tuple of float
+        A point on the plane (m) and the unit normal towards the grains (plane).
+    bounds : tuple of float
+        Box [lower..., upper...] (m) holding the grains inside (box).
+    velocity : tuple of float, optional
+        Prescribed velocity (m/s).
+    force : tuple of float, optional
+        Prescribed force (N) on a force-controlled plane (with ``mass``, kg).
+    """
+
+    name: str
+    kind: str = "plane"
+    point: tuple = ()
+    normal: tuple = ()
+    bounds: tuple = ()
+    velocity: tuple | None = None
+    force: tuple | None = None
+    mass: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("plane", "box"):
+            raise ValueError(f"AnalyticWall {self.name!r}: kind {self.kind!r} is not 'plane' or 'box'")
+        if self.force is not None and (self.kind != "plane" or not (self.mass or 0) > 0):
+            raise ValueError(f"AnalyticWall {self.name!r}: a force-controlled wall is a plane with a mass > 0")
+
+    @staticmethod
+    def from_scene(wall: Any) -> "AnalyticWall":
+        """From a validated :class:`perifem.scene.Wall` of kind plane or box."""
+        if wall.kind == "mesh":
+            raise ValueError(f"wall {wall.name!r}: meshed walls are not analytic walls")
+        return AnalyticWall(wall.name, wall.kind, wall.point or (), wall.normal or (), wall.bounds or (),
+                            wall.velocity, wall.force, wall.mass)
+
+    def planes(self, dim: int) -> tuple[np.ndarray, np.ndarray]:
+        """Points and unit normals (k, dim) of the faces."""
+        if self.kind == "plane":
+            n = np.asarray(self.normal, float)
+            return np.asarray(self.point, float)[None, :], (n / np.linalg.norm(n))[None, :]
+        lo, hi = np.asarray(self.bounds[:dim], float), np.asarray(self.bounds[dim:], float)
+        eye = np.eye(dim)
+        return np.vstack([np.tile(lo, (dim, 1)), np.tile(hi, (dim, 1))]), np.vstack([eye, -eye])
+
+
+class WallSet:
+    """Forces of analytic walls on the boundary nodes of this rank.
+
+    Parameters
+    ----------
+    nodes : ContactNodes
+        Owned nodes (only ``boundary`` ones touch walls).
+    walls : sequence of AnalyticWall
+    laws : mapping (wall index, grain type) -> PairLaw, or a PairLaw for all
+        The wall's Kn is per unit grain-node volume squared (mirror node, see module docstring).
+    n_types : int
+        Number of grain types.
+    """
+
+    def __init__(self, nodes: ContactNodes, walls: Sequence[AnalyticWall],
+                 laws: Mapping[tuple[int, int], PairLaw] | PairLaw, n_types: int = 1) -> None:
+        self.nodes, self.walls = nodes, list(walls)
+        self.comm = nodes.comm
+        self.bidx = np.flatnonzero(nodes.boundary)
+        dim = None
+        pts, nrm, owner = [], [], []
+        for w_i, w in enumerate(self.walls):
+            dim = len(w.point) if w.kind == "plane" else len(w.bounds) // 2
+            p, n = w.planes(dim)
+            pts.append(p), nrm.append(n), owner.append(np.full(len(p), w_i))
+        self.p0 = np.vstack(pts) if pts else np.zeros((0, 1))
+        self.normal = np.vstack(nrm) if nrm else np.zeros((0, 1))
+        self.plane_wall = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+        nw = len(self.walls)
+        self.table = {f: np.empty((nw, n_types)) for f in _FIELDS}
+        for w_i in range(nw):
+            for t in range(n_types):
+                law = laws if isinstance(laws, PairLaw) else laws[(w_i, t)]
+                for f in _FIELDS:
+                    self.table[f][w_i, t] = getattr(law, f)
+        self.offset = np.zeros_like(self.p0)  # displacement of force-controlled planes (m)
+        self.wall_velocity = np.array([w.velocity if w.velocity is not None else (0.0,) * (dim or 0)
+                                       for w in self.walls], float).reshape(nw, -1)
+        self.reactions = np.zeros((nw, dim or 0))
+        self.history = PairHistory(dim or 1)
+        self.max_overlap, self.energy = 0.0, 0.0
+
+    def plane_points(self, t: float) -> np.ndarray:
+        """Current points of the planes (m) at time ``t`` (s)."""
+        moving = np.array([w.force is None for w in self.walls])[self.plane_wall]
+        drift = np.where(moving[:, None], self.wall_velocity[self.plane_wall] * t, 0.0)
+        return self.p0 + drift + self.offset
+
+    def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
+        """Add wall forces (N) on the owned nodes to ``out``; return the reactions (n_walls, dim).
+
+        Collective (one allreduce of the reactions). Also sets ``max_overlap`` (m) and ``energy``
+        (J, global).
+        """
+        dim = x.shape[1]
+        nw = len(self.walls)
+        if nw == 0:
+            return np.zeros((0, dim))
+        xb, vb = x[self.bidx], v[self.bidx]
+        gt = self.nodes.gtype[self.bidx]
+        P = self.plane_points(t)
+        s = np.einsum("npd,pd->np", xb[:, None, :] - P[None, :, :], self.normal)
+        rc = self.table["Rc"][self.plane_wall[None, :], gt[:, None]]
+        node, plane = np.nonzero(s < rc)
+        wall = self.plane_wall[plane]
+        keys = self.nodes.gid[self.bidx][node] * len(P) + plane
+        order = np.argsort(keys, kind="stable")
+        node, plane, wall, keys = node[order], plane[order], wall[order], keys[order]
+        law = {f: self.table[f][wall, gt[node]] for f in _FIELDS}
+        vol = self.nodes.volume[self.bidx][node]
+        e = -self.normal[plane]
+        rel = xb[node] - P[plane]
+        wv = self.wall_velocity[wall]
+        xi_old, rel_prev = self.history.fetch(keys, rel)
+        res = evaluate_pairs(e, s[node, plane], vb[node] - wv, rel, rel_prev, xi_old,
+                             law["Kn"] * vol**2, self.nodes.mass[self.bidx][node], law)
+        self.history.store(keys, res.xi, rel)
+        acc = np.zeros((len(self.bidx), dim))
+        react = np.zeros((nw, dim))
+        for k in range(dim):  # spatial dimension only
+            acc[:, k] = np.bincount(node, weights=res.force[:, k], minlength=len(self.bidx))
+            react[:, k] = -np.bincount(wall, weights=res.force[:, k], minlength=nw)
+        out[self.bidx] += acc
+        overlap = float((law["Rc"] - s[node, plane]).max()) if len(node) else 0.0
+        energy = float(res.energy.sum())
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, react, op=MPI.SUM)
+            overlap = self.comm.allreduce(overlap, op=MPI.MAX)
+            energy = self.comm.allreduce(energy, op=MPI.SUM)
+        self.reactions, self.max_overlap, self.energy = react, overlap, energy
+        return react
+
+    def advance(self, dt: float) -> None:
+        """Move force-controlled planes by one step (s) along their normal: symplectic Euler with
+        the prescribed force plus the last reactions."""
+        for w_i, w in enumerate(self.walls):
+            if w.force is None:
+                continue
+            plane = np.flatnonzero(self.plane_wall == w_i)
+            n = self.normal[plane[0]]
+            accel = float(np.dot(np.asarray(w.force, float) + self.reactions[w_i], n)) / w.mass
+            self.wall_velocity[w_i] += dt * accel * n
+            self.offset[plane] += dt * self.wall_velocity[w_i]

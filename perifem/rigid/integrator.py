@@ -1,0 +1,275 @@
+r"""Symplectic time stepping of rigid grains carrying contact nodes (issue 8).
+
+Translation: velocity Verlet. Rotation:
+
+* 2D: leapfrog of (angle, angular velocity): half kick of :math:`\omega` by the torque, drift of
+  the angle, force evaluation, half kick; with the translation it is the Verlet map of a
+  separable Hamiltonian, hence symplectic.
+* 3D: the splitting of Dullweber, Leimkuhler & McLachlan (1997): the body-frame angular momentum
+  :math:`\pi` gets half kicks by the body-frame torque :math:`Q^T\tau`; the free rotor
+  :math:`H = \sum_k \pi_k^2/(2 I_k)` (principal moments) is split into its three exactly solvable
+  parts, applied as :math:`R_1(h/2) R_2(h/2) R_3(h) R_2(h/2) R_1(h/2)`. Part *k* rotates :math:`\pi`
+  by :math:`-\phi` and the orientation by :math:`+\phi` about principal axis *k*,
+  :math:`\phi = h\pi_k/I_k`. Every part is an exact flow, so the map is symplectic and
+  time-reversible, conserves the space angular momentum :math:`Q\pi` exactly and the energy to
+  O(h^2) without drift. Orientations are unit quaternions of the principal frame.
+
+Forces come from a callback ``force_fn(x, v, t) -> f`` on the contact nodes (positions, velocities,
+nodal forces (n, dim)); node forces are reduced to body forces and torques with ``bincount``.
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from perifem.rigid.body import GrainTemplate, RigidBody
+
+__all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quaternion_multiply"]
+
+ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
+
+
+def quaternion_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product p q of (n, 4) quaternions (w, x, y, z)."""
+    pw, pv = p[:, :1], p[:, 1:]
+    qw, qv = q[:, :1], q[:, 1:]
+    w = pw * qw - np.sum(pv * qv, axis=1, keepdims=True)
+    v = pw * qv + qw * pv + np.cross(pv, qv)
+    return np.hstack([w, v])
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4)."""
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (4,) of a rotation matrix (3, 3) (Shepperd's method)."""
+    t = np.trace(R)
+    k = int(np.argmax([t, R[0, 0], R[1, 1], R[2, 2]]))
+    if k == 0:
+        s = 2.0 * np.sqrt(1.0 + t)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i, j, m = (k - 1), k % 3, (k + 1) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[m, m])
+        q = np.zeros(4)
+        q[0] = (R[m, j] - R[j, m]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + m] = (R[m, i] + R[i, m]) / s
+        return q / np.linalg.norm(q)
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+class RigidSystem:
+    """Rigid grains with contact nodes, stepped by the symplectic scheme of the module docstring.
+
+    Parameters
+    ----------
+    bodies : sequence of RigidBody
+        One per grain.
+    node_body : ndarray (n,), int
+        Body of each contact node.
+    node_ref : ndarray (n, dim)
+        Node positions in the body's reference frame (m; the frame of ``RigidBody.centroid``).
+    position : ndarray (N, dim)
+        Centroid positions (m).
+    orientation : ndarray (N,) or (N, 4)
+        2D angles (rad) or 3D unit quaternions (w, x, y, z) of the reference frames.
+    velocity : ndarray (N, dim), optional
+        Centroid velocities (m/s).
+    omega : ndarray (N,) or (N, 3), optional
+        Angular velocities (rad/s; 3D in the space frame).
+    force_fn : callable, optional
+        ``force_fn(x, v, t)`` -> nodal forces (n, dim) in N.
+    gravity : array-like (dim,), optional
+        m/s^2.
+    dt : float
+        Time step (s).
+    fixed : ndarray (N,), bool, optional
+        Bodies held at rest.
+    """
+
+    def __init__(self, bodies: Sequence[RigidBody], node_body: np.ndarray, node_ref: np.ndarray,
+                 position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray | None = None,
+                 omega: np.ndarray | None = None, force_fn: ForceFn | None = None,
+                 gravity: Sequence[float] | None = None, dt: float = 1e-6,
+                 fixed: np.ndarray | None = None) -> None:
+        self.dim = dim = len(bodies[0].centroid)
+        nb = len(bodies)
+        self.mass = np.array([b.mass for b in bodies], float)
+        self.node_body = np.asarray(node_body, dtype=np.int64)
+        centroid = np.array([b.centroid for b in bodies], float)
+        r0 = np.asarray(node_ref, float) - centroid[self.node_body]
+        self.x = np.array(position, float).reshape(nb, dim)
+        self.v = np.zeros((nb, dim)) if velocity is None else np.array(velocity, float).reshape(nb, dim)
+        self.force_fn, self.dt, self.t, self.steps = force_fn, float(dt), 0.0, 0
+        self.gravity = np.zeros(dim) if gravity is None else np.asarray(gravity, float)
+        self.fixed = np.zeros(nb, bool) if fixed is None else np.asarray(fixed, bool)
+        if dim == 2:
+            self.inertia = np.array([float(b.inertia) for b in bodies])
+            self.r_body = r0
+            self.theta = np.array(orientation, float).reshape(nb)
+            self.omega = np.zeros(nb) if omega is None else np.array(omega, float).reshape(nb)
+        else:
+            self.inertia = np.empty((nb, 3))
+            axes = np.empty((nb, 3, 3))
+            for k, b in enumerate(bodies):  # once per body at set-up
+                w, P = np.linalg.eigh(b.inertia)
+                if np.linalg.det(P) < 0:
+                    P[:, 2] *= -1
+                self.inertia[k], axes[k] = w, P
+            # principal frame Q = R(q_user) P; node offsets in the principal frame
+            self.r_body = np.einsum("nji,nj->ni", axes[self.node_body], r0)
+            q_user = np.array(orientation, float).reshape(nb, 4)
+            q_axes = np.array([matrix_to_quaternion(P) for P in axes])
+            self.q = quaternion_multiply(q_user / np.linalg.norm(q_user, axis=1, keepdims=True), q_axes)
+            w_space = np.zeros((nb, 3)) if omega is None else np.array(omega, float).reshape(nb, 3)
+            self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q), w_space)
+        self.v[self.fixed] = 0.0
+        self._zero_spin_of_fixed()
+        self.force, self.torque = self._body_loads()
+
+    def _zero_spin_of_fixed(self) -> None:
+        if self.dim == 2:
+            self.omega[self.fixed] = 0.0
+        else:
+            self.pi[self.fixed] = 0.0
+
+    @staticmethod
+    def from_templates(templates: Sequence[GrainTemplate], types: Sequence[int], position: np.ndarray,
+                       orientation: np.ndarray, **kwargs) -> "RigidSystem":
+        """Grains of the given types (indices into ``templates``) at centroid ``position``.
+
+        Sets ``node_volume``, ``node_mass`` (rho V) and ``node_type`` of the contact nodes; the
+        other keyword arguments go to :class:`RigidSystem`.
+        """
+        types = np.asarray(types, dtype=np.int64)
+        sizes = np.array([len(templates[t].points) for t in types])
+        node_body = np.repeat(np.arange(len(types)), sizes)
+        node_ref = np.vstack([templates[t].points for t in types])
+        system = RigidSystem([templates[t].body for t in types], node_body, node_ref, position, orientation,
+                             **kwargs)
+        system.node_volume = np.concatenate([templates[t].volume for t in types])
+        system.node_mass = np.concatenate([templates[t].volume * templates[t].rho for t in types])
+        system.node_type = np.repeat(types, sizes)
+        return system
+
+    def set_force_fn(self, force_fn: ForceFn | None) -> None:
+        """Set the nodal force callback and re-evaluate the loads of the current state."""
+        self.force_fn = force_fn
+        self.force, self.torque = self._body_loads()
+
+    # --- kinematics --------------------------------------------------------------------------
+    def rotation(self) -> np.ndarray:
+        """Rotation matrices (N, dim, dim) from the body (principal in 3D) frame to space."""
+        if self.dim == 2:
+            c, s = np.cos(self.theta), np.sin(self.theta)
+            return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        return quaternion_to_matrix(self.q)
+
+    def angular_velocity(self) -> np.ndarray:
+        """Space-frame angular velocities (N,) in 2D, (N, 3) in 3D (rad/s)."""
+        if self.dim == 2:
+            return self.omega
+        return np.einsum("nij,nj->ni", self.rotation(), self.pi / self.inertia)
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of the contact nodes, (n, dim) each."""
+        b = self.node_body
+        arm = np.einsum("nij,nj->ni", self.rotation()[b], self.r_body)
+        w = self.angular_velocity()[b]
+        if self.dim == 2:
+            spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]])
+        else:
+            spin = np.cross(w, arm)
+        return self.x[b] + arm, self.v[b] + spin
+
+    def _body_loads(self) -> tuple[np.ndarray, np.ndarray]:
+        nb, dim = len(self.mass), self.dim
+        force = self.mass[:, None] * self.gravity[None, :]
+        torque = np.zeros(nb if dim == 2 else (nb, 3))
+        if self.force_fn is not None:
+            xn, vn = self.node_state()
+            f = self.force_fn(xn, vn, self.t)
+            arm = xn - self.x[self.node_body]
+            for k in range(dim):  # spatial dimension only
+                force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
+            if dim == 2:
+                torque = np.bincount(self.node_body, weights=arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0],
+                                     minlength=nb)
+            else:
+                tn = np.cross(arm, f)
+                torque = np.column_stack([np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
+                                          for k in range(3)])
+        return force, torque
+
+    # --- stepping ----------------------------------------------------------------------------
+    def _kick(self, h: float) -> None:
+        free = ~self.fixed
+        self.v[free] += h * self.force[free] / self.mass[free, None]
+        if self.dim == 2:
+            self.omega[free] += h * self.torque[free] / self.inertia[free]
+        else:
+            body_torque = np.einsum("nji,nj->ni", self.rotation(), self.torque)
+            self.pi[free] += h * body_torque[free]
+
+    def _rotate_axis(self, k: int, h: float) -> None:
+        phi = h * self.pi[:, k] / self.inertia[:, k]
+        c, s = np.cos(phi), np.sin(phi)
+        i, j = (k + 1) % 3, (k + 2) % 3
+        pi_i, pi_j = self.pi[:, i].copy(), self.pi[:, j].copy()
+        self.pi[:, i] = c * pi_i + s * pi_j
+        self.pi[:, j] = -s * pi_i + c * pi_j
+        dq = np.zeros((len(phi), 4))
+        dq[:, 0] = np.cos(0.5 * phi)
+        dq[:, 1 + k] = np.sin(0.5 * phi)
+        self.q = quaternion_multiply(self.q, dq)
+
+    def _drift(self, h: float) -> None:
+        self.x += h * self.v
+        if self.dim == 2:
+            self.theta += h * self.omega
+        else:
+            for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
+                self._rotate_axis(k, frac * h)
+            self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``dt``."""
+        h = self.dt
+        for _ in range(n):
+            self._kick(0.5 * h)
+            self._drift(h)
+            self.t += h
+            self.steps += 1
+            self.force, self.torque = self._body_loads()
+            self._kick(0.5 * h)
+
+    # --- invariants --------------------------------------------------------------------------
+    def kinetic_energy(self) -> float:
+        """Translational plus rotational kinetic energy (J)."""
+        trans = 0.5 * float((self.mass * (self.v**2).sum(axis=1)).sum())
+        if self.dim == 2:
+            return trans + 0.5 * float((self.inertia * self.omega**2).sum())
+        return trans + 0.5 * float((self.pi**2 / self.inertia).sum())
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum (kg m/s)."""
+        return (self.mass[:, None] * self.v).sum(axis=0)
+
+    def angular_momentum(self) -> np.ndarray | float:
+        """Total angular momentum about the origin (kg m^2/s): scalar in 2D, (3,) in 3D."""
+        mv = self.mass[:, None] * self.v
+        if self.dim == 2:
+            orbital = float((self.x[:, 0] * mv[:, 1] - self.x[:, 1] * mv[:, 0]).sum())
+            return orbital + float((self.inertia * self.omega).sum())
+        spin = np.einsum("nij,nj->ni", self.rotation(), self.pi)
+        return np.cross(self.x, mv).sum(axis=0) + spin.sum(axis=0)
