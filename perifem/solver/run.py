@@ -1,0 +1,324 @@
+"""``perifem run SCENE.toml``: peridynamic grains with contact and walls, from a scene file.
+
+The run, in order, with every check before the first step:
+
+1. validate the scene, mesh and place the grains, distribute them whole per rank;
+2. build one PMB bond operator per (material, horizon) group, bonds filtered by the grain
+   meshes (no bond across a mouth), the contact model of the boundary nodes and the walls;
+3. time step: the smaller of the peridynamic (Silling-Askari) and contact limits times the
+   scene's safety factor; a user ``dt`` above it is refused (naming ``time.dt`` and the limit)
+   unless ``time.force_dt``; the largest initial approach speed is checked against what the
+   contact can stop within Rc/2;
+4. step with velocity Verlet; every ``output.every`` steps: XDMF fields, energy history and a
+   progress line (step, simulated time, kinetic energy, contacts, ETA) on rank 0; stop at
+   ``t_end``/``steps`` or when every grain's rigid-body kinetic energy stays below
+   ``stop.settle_tolerance`` for ``stop.settle_window``; NaN/Inf stops with an error;
+5. write ``summary.json`` (heights, packing fraction, steps, seconds, provenance) and PNG
+   snapshots of the initial and final packing.
+
+Material moduli: the PMB micromodulus is built from Young's modulus E; a material given by its
+bulk modulus K gets the E of the bond-based model with that K (nu = 1/3 in 2D plane stress,
+E = 4K/3; nu = 1/4 in 3D, E = 3K/2).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact import ContactModel, ContactNodes
+from perifem.contact.law import laws_from_scene
+from perifem.contact.timestep import admissible_speed, max_partners, node_contact_time_step
+from perifem.contact.walls import AnalyticWall, WallSet
+from perifem.pd.bonds import Bonds, find_bonds
+from perifem.pd.history import EnergyHistory
+from perifem.pd.material import PMB
+from perifem.pd.operator import BondOperator
+from perifem.pd.segment import mesh_segment_filter
+from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.stepper import CoupledStepper, stable_time_step
+
+
+def young_modulus(material: Any, dim: int) -> float:
+    """E (Pa) of a scene material for the bond-based model (see the module docstring)."""
+    if material.E is not None:
+        return float(material.E)
+    return float(material.K) * (4.0 / 3.0 if dim == 2 else 1.5)
+
+
+def _subset(bonds: Bonds, keep: np.ndarray, comm: MPI.Comm) -> Bonds:
+    return Bonds(bonds.i[keep], bonds.j[keep], bonds.xi[keep], bonds.vol_i[keep], bonds.vol_j[keep],
+                 bonds.beta[keep], bonds.delta, comm.allreduce(int(keep.sum()), op=MPI.SUM))
+
+
+def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
+    """One PMB operator per (material, horizon) group of grain types (collective)."""
+    cloud, comm = system.cloud, system.cloud.comm
+    dim = cloud.dim
+    seg = mesh_segment_filter(system.references, system.grain_ref, system.transforms)
+    node_type = system.node_type
+    groups: dict[tuple[str, float], list[int]] = {}
+    for t, g in enumerate(scene.grains):
+        if g.model == "rigid":
+            raise ValueError(f"grains[{t}].model = 'rigid': perifem run steps peridynamic grains only "
+                             "so far (the rigid model is tested on its own, perifem.rigid)")
+        groups.setdefault((g.material, g.horizon), []).append(t)
+    ops = []
+    for (mat_name, horizon), types in groups.items():
+        m = scene.materials[mat_name]
+        if m.model != "pmb":
+            raise ValueError(f"materials.{mat_name}.model = {m.model!r}: only 'pmb' is implemented so far")
+        gc = None if (m.Gc is None or math.isinf(m.Gc)) else m.Gc
+        material = PMB(E=young_modulus(m, dim), rho=m.rho, delta=horizon, dim=dim, Gc=gc, influence=m.influence)
+        bonds = find_bonds(cloud, horizon, seg)
+        index = bonds.i - cloud.offset
+        keep = np.isin(node_type[index], types)
+        ops.append(BondOperator(cloud, _subset(bonds, keep, comm), material))
+    return ops
+
+
+@dataclass
+class TimeStep:
+    """The step used and the limits it came from (s)."""
+
+    dt: float
+    limit: float
+    pd: float
+    contact: float
+    source: str
+
+
+def contact_time_limit(scene: Any, system: GrainSystem, laws: Any, wall_laws: dict) -> float:
+    """Contact stable step (s): node pairs of every grain-type pair and every wall, with damping."""
+    limit = math.inf
+    refs = {int(t): system.references[k] for k, t in enumerate(system.reference_type)}
+    from perifem.rigid.body import boundary_mask, lumped_volumes
+
+    vmax, partners = {}, {}
+    for t, ref in refs.items():
+        vol = lumped_volumes(ref.points, ref.cells)
+        vmax[t] = float(vol.max())
+        mask = boundary_mask(ref.cells, len(ref.points))
+        partners[t] = ref.points[mask]
+    rho = {t: scene.materials[g.material].rho for t, g in enumerate(scene.grains)}
+    for (a, b), law in laws.laws.items():
+        if a in refs and b in refs:
+            p = max_partners(partners[a], law.Rc)
+            limit = min(limit, node_contact_time_step(law.Kn, vmax[a], rho[a], vmax[b], rho[b], law.zeta, p))
+    for (w, t), law in wall_laws.items():
+        if t in refs:
+            p = max_partners(partners[t], law.Rc)
+            limit = min(limit, node_contact_time_step(law.Kn, vmax[t], rho[t], vmax[t], math.inf, law.zeta, p))
+    return limit
+
+
+def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) -> TimeStep:
+    """Apply the safety factor; refuse a user dt above the limit unless forced."""
+    limit, parts = stable_time_step(ops, contact_limit)
+    source = "peridynamics (Silling-Askari)" if parts["pd_silling_askari"] <= contact_limit else "contact"
+    ts = scene.time
+    if ts.dt is None:
+        return TimeStep(ts.safety_factor * limit, limit, parts["pd_silling_askari"], contact_limit, source)
+    if ts.dt > limit and not ts.force_dt:
+        sharp = limit
+        if parts["pd_silling_askari"] < contact_limit:  # the sufficient PD bound may be pessimistic
+            from perifem.pd.integrator import sharp_time_step
+
+            sharp = min(min(sharp_time_step(op)[0] for op in ops), contact_limit)
+        if ts.dt > sharp:
+            raise ValueError(f"time.dt = {ts.dt:.6g} s exceeds the stable limit {sharp:.6g} s "
+                             f"(peridynamics {parts['pd_silling_askari']:.4g} s, contact {contact_limit:.4g} s); "
+                             "lower time.dt or set time.force_dt = true")
+    return TimeStep(float(ts.dt), limit, parts["pd_silling_askari"], contact_limit, "user")
+
+
+def heights(stepper: CoupledStepper, floor: float) -> tuple[float, float]:
+    """Maximum node height and the volume-weighted 95th percentile height (m) above ``floor``."""
+    comm = stepper.comm
+    z = stepper.x[:, -1] - floor
+    zs = comm.gather(z, root=0)
+    ws = comm.gather(stepper.cloud.volume, root=0)
+    out = None
+    if comm.rank == 0:
+        z_all, w_all = np.concatenate(zs), np.concatenate(ws)
+        order = np.argsort(z_all)
+        cw = np.cumsum(w_all[order])
+        p95 = float(z_all[order][np.searchsorted(cw, 0.95 * cw[-1])])
+        out = (float(z_all.max()), p95)
+    return comm.bcast(out, root=0)
+
+
+def _snapshot(path: Path, stepper: CoupledStepper, title: str) -> None:
+    comm = stepper.comm
+    xs = comm.gather(stepper.x, root=0)
+    gs = comm.gather(stepper.cloud.grain, root=0)
+    if comm.rank != 0 or stepper.dim != 2:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, g = np.vstack(xs), np.concatenate(gs)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.scatter(x[:, 0] * 1e3, x[:, 1] * 1e3, s=1.0, c=g % 10, cmap="tab10", linewidths=0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _provenance(scene: Any, comm: MPI.Comm) -> dict:
+    import dolfinx
+    import petsc4py
+
+    import perifem
+
+    return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
+            "numpy": np.__version__, "scene": str(scene.source), "seed": scene.packing.seed, "ranks": comm.size}
+
+
+def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
+              comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
+    """Run a validated scene; returns the summary (also written to ``out/summary.json``)."""
+    from perifem.io.xdmf import FieldSeries
+
+    start = time.perf_counter()
+    log = (lambda msg: print(f"perifem run: {msg}", file=sys.stderr, flush=True)) if (comm.rank == 0 and not quiet) \
+        else (lambda msg: None)
+    if any(w.kind == "mesh" for w in scene.walls):
+        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
+                         "use analytic planes or boxes")
+    system = build_grains(scene, comm)
+    cloud = system.cloud
+    dim = cloud.dim
+    log(f"{system.n_grains} grains, {cloud.n_global} nodes on {comm.size} rank(s)")
+    ops = bond_operators(scene, system)
+    n_bonds = sum(op.bonds.n_global for op in ops)
+    grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
+    nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
+    laws, wall_laws = laws_from_scene(scene)
+    contact = ContactModel(nodes, laws)
+    walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
+        if scene.walls else None
+    ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
+    log(f"dt = {ts.dt:.4g} s (limit {ts.limit:.4g} s from {ts.source}; PD {ts.pd:.4g} s, contact "
+        f"{ts.contact:.4g} s); {n_bonds} bonds")
+    mass = grain_rho[cloud.grain] * cloud.volume
+    fixed = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)[cloud.grain]
+    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed)
+    velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
+    stepper.set_velocity(velocity[cloud.grain])
+    vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
+    stiff = min(law.Kn for law in laws.laws.values())
+    v_admissible = admissible_speed(stiff * float(cloud.volume.max()) ** 2, float(mass.max()),
+                                    min(law.Rc for law in laws.laws.values()))
+    if vmax > v_admissible:
+        log(f"warning: initial speed {vmax:.3g} m/s exceeds what contact stops within Rc/2 "
+            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
+
+    n_steps = scene.time.steps or math.ceil(scene.time.t_end / ts.dt - 1e-9)
+    if max_steps is not None:
+        n_steps = min(n_steps, max_steps)
+    every = max(1, scene.output.every)
+    out = Path(out)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    floor = scene.packing.container[dim - 1]
+    h0 = heights(stepper, floor)
+    _snapshot(out / "initial.png", stepper, "initial")
+    series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
+    history = EnergyHistory()
+
+    def output() -> float:
+        ke, ee = stepper.kinetic_energy(), stepper.elastic_energy()
+        history.record(stepper.step_count, stepper.time, ke, ee, sum(op.n_broken for op in ops))
+        if series is not None:
+            series.write(stepper.time, {"displacement": stepper.x - cloud.x, "velocity": stepper.v,
+                                        "damage": stepper.damage(), "grain": cloud.grain.astype(float)})
+        return ke
+
+    output()
+    p0 = stepper.momentum()
+    tol, window = scene.stop.settle_tolerance, scene.stop.settle_window
+    settled, calm_since, t0 = False, None, time.perf_counter()
+    for k in range(1, n_steps + 1):
+        stepper.step()
+        if k % every == 0 or k == n_steps:
+            if not stepper.finite():
+                raise FloatingPointError(
+                    f"non-finite positions or velocities at step {k} (t = {stepper.time:.6g} s); the last "
+                    f"good fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; "
+                    "lower time.dt or check the contact stiffness")
+            ke = output()
+            if tol is not None:
+                calm = stepper.max_grain_rigid_energy() < tol
+                calm_since = (calm_since if calm_since is not None else stepper.time) if calm else None
+                settled = calm_since is not None and stepper.time - calm_since >= window
+            elapsed = time.perf_counter() - t0
+            log(f"step {k}/{n_steps} t = {stepper.time:.6g} s KE = {ke:.4g} J contacts = "
+                f"{stepper.stats.contacts} ETA {elapsed / k * (n_steps - k):.0f} s")
+            if settled:
+                log(f"settled at t = {stepper.time:.6g} s (every grain's rigid-body KE < {tol:g} J for {window:g} s)")
+                break
+    if series is not None:
+        series.close()
+    h1 = heights(stepper, floor)
+    _snapshot(out / "final.png", stepper, f"t = {stepper.time:.4g} s")
+    history.write_csv(out / "energy.csv", comm)
+    width = scene.packing.container[dim] - scene.packing.container[0]
+    if dim == 3:
+        width *= scene.packing.container[4] - scene.packing.container[1]
+    volume = comm.allreduce(float(cloud.volume.sum()), op=MPI.SUM)
+    summary = {
+        "grains": system.n_grains, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
+        "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
+        "seconds": time.perf_counter() - start, "simulated_time": stepper.time,
+        "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
+        "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
+        "momentum_final": stepper.momentum().tolist(),
+        "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
+        "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
+        "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
+        "settled": bool(settled), "model": "peridynamic", "broken_bonds": sum(op.n_broken for op in ops),
+        "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
+        "wall_reactions": stepper.stats.wall_reactions.tolist(),
+        "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
+        "png": [str(out / "initial.png"), str(out / "final.png")], "provenance": _provenance(scene, comm),
+    }
+    if comm.rank == 0:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        log(f"wrote {out / 'summary.json'}, {out / 'fields.xdmf'}, energy.csv, initial.png, final.png")
+    return summary
+
+
+def _main(args: argparse.Namespace) -> int:
+    from perifem.scene.load import load_scene
+
+    scene = load_scene(args.scene)
+    out = Path(args.out) if args.out else Path(scene.output.dir)
+    run_scene(scene, out, quiet=args.quiet, max_steps=args.max_steps)
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register ``perifem run``."""
+    p = sub.add_parser("run", help="run a scene (peridynamic grains, contact, walls)",
+                       description="Validate SCENE.toml, build the grains, and step them; writes XDMF "
+                       "fields, energy.csv, summary.json and PNG snapshots to --out (default: the "
+                       "scene's output.dir). Works under mpirun.")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", help="output folder")
+    p.add_argument("--max-steps", type=int, help="stop after this many steps at the latest")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_main)

@@ -1,0 +1,179 @@
+"""Velocity-Verlet stepping of peridynamic grains with contact, walls and gravity.
+
+All owned nodes of a rank advance together: accelerations are the sum of the peridynamic bond
+forces (one :class:`~perifem.pd.operator.BondOperator` per material), the node-to-node contact
+forces (boundary nodes), the wall forces and gravity, over the nodal masses. Velocity-dependent
+forces (contact damping, friction) see the half-step velocity v(t + dt/2), the usual DEM choice
+that keeps the scheme explicit. Fixed grains keep zero velocity.
+
+Per-grain rigid-body kinetic energy (centre velocity and spin, from nodal momenta) measures
+settling: undamped peridynamic vibration never dies out, the motion of grain centres does.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact import ContactModel
+from perifem.contact.walls import WallSet
+from perifem.mesh.nodes import NodeCloud
+from perifem.pd.operator import BondOperator
+
+
+@dataclass
+class StepStats:
+    """What the last force evaluation saw."""
+
+    contacts: int = 0
+    min_distance_ratio: float = 1.0
+    wall_reactions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+class CoupledStepper:
+    """Velocity Verlet for all nodes of the grains of one rank (collective methods).
+
+    Parameters
+    ----------
+    cloud : NodeCloud
+    mass : ndarray (n,)
+        Nodal masses (kg).
+    operators : sequence of BondOperator
+        Peridynamic operators (their bonds; forces add).
+    contact : ContactModel, optional
+    walls : WallSet, optional
+    gravity : array-like (dim,)
+        m/s^2.
+    dt : float
+        Time step (s).
+    fixed : ndarray (n,), bool, optional
+        Nodes held at rest.
+    """
+
+    def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
+                 contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
+                 dt: float, fixed: np.ndarray | None = None) -> None:
+        self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
+        self.mass = np.asarray(mass, dtype=float)
+        self.operators, self.contact, self.walls = list(operators), contact, walls
+        self.gravity = np.asarray(gravity, dtype=float)
+        self.dt = float(dt)
+        self.fixed = np.zeros(cloud.n, bool) if fixed is None else np.asarray(fixed, bool)
+        self.x = cloud.x.copy()
+        self.v = np.zeros_like(self.x)
+        self.a = np.zeros_like(self.x)
+        self.time, self.step_count = 0.0, 0
+        self.stats = StepStats()
+        self._force = np.zeros_like(self.x)
+        self._accelerations(self.v)
+
+    def set_velocity(self, v: np.ndarray) -> None:
+        """Set nodal velocities (n, dim) in m/s (zero on fixed nodes)."""
+        self.v[:] = v
+        self.v[self.fixed] = 0.0
+        self._accelerations(self.v)
+
+    def _accelerations(self, v: np.ndarray) -> None:
+        f = self._force
+        f[:] = 0.0
+        y = self.x.reshape(-1)
+        for op in self.operators:
+            f += op.forces(y).reshape(-1, self.dim)
+        contacts, dmin = 0, 1.0
+        if self.contact is not None:
+            st = self.contact.forces(self.x, v, f)
+            contacts, dmin = st.n_active, st.min_distance_ratio
+        reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
+        self.stats = StepStats(contacts, dmin, reactions)
+        np.divide(f, self.mass[:, None], out=self.a)
+        self.a += self.gravity
+        self.a[self.fixed] = 0.0
+
+    def step(self) -> None:
+        """One step: half kick, drift, forces at v(t + dt/2), half kick."""
+        half = 0.5 * self.dt
+        self.v += half * self.a
+        self.x += self.dt * self.v
+        self.time += self.dt
+        self.step_count += 1
+        if self.walls is not None:
+            self.walls.advance(self.dt)
+        self._accelerations(self.v)
+        self.v += half * self.a
+
+    # --- diagnostics (collective) ------------------------------------------------------------
+    def kinetic_energy(self) -> float:
+        """Total kinetic energy (J) of all nodes over all ranks."""
+        return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self.mass, self.v, self.v)), op=MPI.SUM)
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum (kg m/s per unit thickness in 2D) over all ranks."""
+        return self.comm.allreduce(np.einsum("n,nd->d", self.mass, self.v), op=MPI.SUM)
+
+    def elastic_energy(self) -> float:
+        """Total bond energy (J) over all ranks."""
+        y = self.x.reshape(-1)
+        return float(sum(op.elastic_energy(y) for op in self.operators))
+
+    def damage(self) -> np.ndarray:
+        """Nodal damage (broken bond volume fraction), the largest over the operators."""
+        out = np.zeros(self.cloud.n)
+        for op in self.operators:
+            np.maximum(out, op.damage(), out=out)
+        return out
+
+    def grain_rigid_energy(self) -> np.ndarray:
+        """Rigid-body kinetic energy (J) of each grain on this rank: centre motion plus spin.
+
+        Indexed by global grain id (zeros for grains of other ranks; whole grains per rank).
+        """
+        g = self.cloud.grain
+        n_grains = int(self.comm.allreduce(int(g.max()) + 1 if len(g) else 0, op=MPI.MAX))
+        m = np.bincount(g, weights=self.mass, minlength=n_grains)
+        safe = np.where(m > 0, m, 1.0)
+        p = np.stack([np.bincount(g, weights=self.mass * self.v[:, d], minlength=n_grains)
+                      for d in range(self.dim)], 1)
+        c = np.stack([np.bincount(g, weights=self.mass * self.x[:, d], minlength=n_grains)
+                      for d in range(self.dim)], 1) / safe[:, None]
+        energy = 0.5 * np.einsum("gd,gd->g", p, p) / safe
+        r = self.x - c[g]
+        u = self.v - (p / safe[:, None])[g]
+        if self.dim == 2:
+            ang = np.bincount(g, weights=self.mass * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]), minlength=n_grains)
+            inertia = np.bincount(g, weights=self.mass * np.einsum("nd,nd->n", r, r), minlength=n_grains)
+            energy += 0.5 * ang**2 / np.where(inertia > 0, inertia, 1.0)
+        else:
+            ang = np.stack([np.bincount(g, weights=self.mass * w, minlength=n_grains)
+                            for w in np.cross(r, u).T], 1)
+            rr = np.einsum("nd,nd->n", r, r)
+            tensor = np.zeros((n_grains, 3, 3))
+            for i in range(3):
+                for j in range(3):
+                    w = self.mass * ((rr if i == j else 0.0) - r[:, i] * r[:, j])
+                    tensor[:, i, j] = np.bincount(g, weights=w, minlength=n_grains)
+            ok = m > 0
+            omega = np.zeros_like(ang)
+            omega[ok] = np.linalg.solve(tensor[ok], ang[ok][..., None])[..., 0]
+            energy += 0.5 * np.einsum("gd,gd->g", ang, omega)
+        return energy
+
+    def max_grain_rigid_energy(self) -> float:
+        """Largest per-grain rigid-body kinetic energy (J) over all ranks."""
+        e = self.grain_rigid_energy()
+        return self.comm.allreduce(float(e.max()) if e.size else 0.0, op=MPI.MAX)
+
+    def finite(self) -> bool:
+        """Whether positions and velocities are finite on every rank."""
+        ok = bool(np.isfinite(self.x).all() and np.isfinite(self.v).all())
+        return bool(self.comm.allreduce(ok, op=MPI.LAND))
+
+
+def stable_time_step(operators: Sequence[BondOperator], contact_limit: float) -> tuple[float, dict]:
+    """The smaller of the peridynamic (Silling-Askari) and contact limits (s), with both."""
+    from perifem.pd.integrator import silling_askari_time_step
+
+    pd = min((silling_askari_time_step(op) for op in operators), default=math.inf)
+    return min(pd, contact_limit), {"pd_silling_askari": pd, "contact": contact_limit}

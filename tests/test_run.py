@@ -1,0 +1,71 @@
+"""perifem run: peridynamic grains with contact and walls, end to end from scene files."""
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.cli import main
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+
+VALIDATION = Path(__file__).parents[1] / "experiments" / "validation"
+
+
+def _out(tmp_path_factory, comm):
+    return Path(comm.bcast(str(tmp_path_factory.mktemp("run")) if comm.rank == 0 else None))
+
+
+@pytest.mark.mpi
+def test_elastic_collision_conserves_momentum_and_energy(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    out = _out(tmp_path_factory, comm)
+    s = run_scene(load_scene(VALIDATION / "pd_two_disks.toml"), out, quiet=True, comm=comm)
+    p0, p1 = np.array(s["momentum_initial"]), np.array(s["momentum_final"])
+    grain_momentum = 2 * (s["kinetic_energy_initial"] / 2) / 0.5  # |m v| of one disk, v = 0.5 m/s
+    assert np.abs(p1 - p0).max() < 1e-12 * grain_momentum
+    # the disks bounced: kinetic energy came back, the rest sits in vibration (elastic + kinetic)
+    e1 = s["kinetic_energy_final"] + s["elastic_energy_final"]
+    assert e1 == pytest.approx(s["kinetic_energy_initial"], rel=1e-2)
+    if comm.rank == 0:
+        import csv
+
+        rows = list(csv.DictReader(open(out / "energy.csv")))
+        contact_seen = [float(r["elastic"]) for r in rows]
+        assert max(contact_seen) > 0  # the grains deformed on impact
+        assert json.loads((out / "summary.json").read_text())["steps"] == 3000
+
+
+def test_grains_move_apart_after_bounce(tmp_path):
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    s = run_scene(scene, tmp_path, quiet=True, comm=MPI.COMM_SELF)
+    # total momentum zero, but each grain reversed: the final KE is that of receding grains
+    assert abs(s["momentum_final"][0]) < 1e-15
+    assert s["kinetic_energy_final"] > 0.95 * s["kinetic_energy_initial"]
+    assert s["grains"] == 2 and s["nodes"] == 246 and s["bonds"] > 0
+    for key in ("grains", "nodes", "steps", "seconds", "simulated_time", "kinetic_energy_final", "height_max",
+                "height_p95", "packing_fraction", "settled", "height_change"):
+        assert key in s
+    assert s["simulated_time"] == pytest.approx(3000 * s["dt"])
+    assert (tmp_path / "fields.xdmf").exists() and (tmp_path / "initial.png").exists()
+
+
+def test_dt_above_the_limit_is_refused_before_any_step(tmp_path, capsys):
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    bad = dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=1e-6))
+    with pytest.raises(ValueError, match=r"time.dt = 1e-06 s exceeds the stable limit .* s"):
+        run_scene(bad, tmp_path, quiet=True, comm=MPI.COMM_SELF)
+    assert not (tmp_path / "fields.xdmf").exists()
+
+
+def test_run_command_reports_errors(tmp_path, capsys):
+    import shutil
+
+    for csv_file in VALIDATION.glob("collision_*.csv"):
+        shutil.copy(csv_file, tmp_path)
+    broken = tmp_path / "bad.toml"
+    broken.write_text((VALIDATION / "pd_two_disks.toml").read_text().replace("steps = 3000", "stepz = 3000"))
+    assert main(["run", str(broken), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown key 'time.stepz'" in capsys.readouterr().err
