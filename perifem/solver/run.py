@@ -44,6 +44,7 @@ from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.report import heights, provenance, snapshot
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -140,54 +141,6 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
     return TimeStep(float(ts.dt), limit, parts["pd_silling_askari"], contact_limit, "user")
 
 
-def heights(stepper: CoupledStepper, floor: float) -> tuple[float, float]:
-    """Maximum node height and the volume-weighted 95th percentile height (m) above ``floor``."""
-    comm = stepper.comm
-    z = stepper.x[:, -1] - floor
-    zs = comm.gather(z, root=0)
-    ws = comm.gather(stepper.cloud.volume, root=0)
-    out = None
-    if comm.rank == 0:
-        z_all, w_all = np.concatenate(zs), np.concatenate(ws)
-        order = np.argsort(z_all)
-        cw = np.cumsum(w_all[order])
-        p95 = float(z_all[order][np.searchsorted(cw, 0.95 * cw[-1])])
-        out = (float(z_all.max()), p95)
-    return comm.bcast(out, root=0)
-
-
-def _snapshot(path: Path, stepper: CoupledStepper, title: str) -> None:
-    comm = stepper.comm
-    xs = comm.gather(stepper.x, root=0)
-    gs = comm.gather(stepper.cloud.grain, root=0)
-    if comm.rank != 0 or stepper.dim != 2:
-        return
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    x, g = np.vstack(xs), np.concatenate(gs)
-    fig, ax = plt.subplots(figsize=(5, 5))
-    ax.scatter(x[:, 0] * 1e3, x[:, 1] * 1e3, s=1.0, c=g % 10, cmap="tab10", linewidths=0)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_title(title)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-
-
-def _provenance(scene: Any, comm: MPI.Comm) -> dict:
-    import dolfinx
-    import petsc4py
-
-    import perifem
-
-    return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
-            "numpy": np.__version__, "scene": str(scene.source), "seed": scene.packing.seed, "ranks": comm.size}
-
-
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
               comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
     """Run a validated scene; returns the summary (also written to ``out/summary.json``)."""
@@ -196,6 +149,15 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     start = time.perf_counter()
     log = (lambda msg: print(f"perifem run: {msg}", file=sys.stderr, flush=True)) if (comm.rank == 0 and not quiet) \
         else (lambda msg: None)
+    from perifem.solver.model_choice import choose_models
+
+    choice = choose_models(scene)
+    for line in choice.reasons:
+        log(line)
+    if choice.all_rigid:
+        from perifem.solver.rigid_run import run_rigid
+
+        return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
     if any(w.kind == "mesh" for w in scene.walls):
         raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
                          "use analytic planes or boxes")
@@ -235,8 +197,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
-    h0 = heights(stepper, floor)
-    _snapshot(out / "initial.png", stepper, "initial")
+    h0 = heights(stepper.x, cloud.volume, floor, comm)
+    snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
     series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
 
@@ -273,8 +235,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                 break
     if series is not None:
         series.close()
-    h1 = heights(stepper, floor)
-    _snapshot(out / "final.png", stepper, f"t = {stepper.time:.4g} s")
+    h1 = heights(stepper.x, cloud.volume, floor, comm)
+    snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     width = scene.packing.container[dim] - scene.packing.container[0]
     if dim == 3:
@@ -294,7 +256,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_reactions": stepper.stats.wall_reactions.tolist(),
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
-        "png": [str(out / "initial.png"), str(out / "final.png")], "provenance": _provenance(scene, comm),
+        "png": [str(out / "initial.png"), str(out / "final.png")], "provenance": provenance(scene, comm),
     }
     if comm.rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
