@@ -38,3 +38,6 @@ bench-pd: setup
 
 bench-contact: setup
 	$(PY) experiments/bench/bench_contact.py
+
+bench-tables: setup
+	$(PY) experiments/bench/tables.py

@@ -12,6 +12,7 @@ from mpi4py import MPI
 from perifem.mesh.nodes import NodeCloud, lattice
 from perifem.pd import (BlowUpError, BondOperator, EnergyHistory, PMB, VelocityVerlet, find_bonds,
                         polygon_segment_filter, sharp_time_step)
+from perifem.pd.verification import box_body, interior_modulus, plate_modulus, strip_wave_speed, uniaxial
 from perifem.shapes import get_family
 
 SELF = MPI.COMM_SELF
@@ -20,17 +21,8 @@ E, RHO = 1e9, 1e3
 
 def body(dim: int, n: int, m: float, h: float = 1e-3, Gc: float | None = None,
          influence: str = "constant", correction: bool = True, segment_filter=None):
-    """Box lattice of n^dim nodes, horizon m h, with its operator."""
-    cloud = lattice(SELF, (0.0,) * dim, (n * h,) * dim, h)
-    mat = PMB(E=E, rho=RHO, delta=m * h, dim=dim, Gc=Gc, influence=influence)
-    bonds = find_bonds(cloud, mat.delta, segment_filter=segment_filter)
-    return cloud, BondOperator(cloud, bonds, mat, correction=correction)
-
-
-def uniaxial(x: np.ndarray, eps: float, nu: float) -> np.ndarray:
-    """Homogeneous uniaxial-stress deformation along x (lateral contraction -nu eps)."""
-    dim = x.shape[1]
-    return x @ np.diag([1.0 + eps] + [1.0 - nu * eps] * (dim - 1))
+    """Box lattice of n^dim nodes, horizon m h, with its operator (E, RHO of this module)."""
+    return box_body(dim, n, m, E, RHO, h, Gc, influence, correction, segment_filter)
 
 
 def rotation(dim: int, angle: float) -> np.ndarray:
@@ -121,33 +113,12 @@ def test_rigid_motion_breaks_no_bond():
 
 
 # --- elasticity --------------------------------------------------------------------------------
-def interior_modulus(dim: int, m: float, influence: str = "constant") -> tuple[float, float]:
-    """(E, nu) of the bulk: E = 2 W / eps^2 from the energy density of the centre node of a box
-    whose centre sees only full horizons two layers deep, under uniaxial stress; nu is the lateral
-    contraction minimising W at fixed axial strain (zero lateral stress)."""
-    n = 2 * (2 * math.ceil(m + 0.5) + 1) + 1
-    cloud, op = body(dim, n, m, influence=influence)
-    eps = 1e-6
-    centre = np.argmin(np.linalg.norm(cloud.x - cloud.x.mean(axis=0), axis=1))
-    nus = op.material.nu + np.array([-0.1, 0.0, 0.1])
-    W = [op.energy_density(uniaxial(cloud.x, eps, nu))[centre] for nu in nus]
-    a, b, _ = np.polyfit(nus, W, 2)
-    return 2 * W[1] / eps**2, -b / (2 * a)
-
-
-def plate_modulus(dim: int, n: int, m: float) -> float:
-    """E from the total elastic energy of a whole plate / box (with its free surfaces)."""
-    cloud, op = body(dim, n, m, h=1.0 / n)
-    eps = 1e-6
-    return 2 * op.elastic_energy(uniaxial(cloud.x, eps, op.material.nu)) / eps**2
-
-
 @pytest.mark.parametrize("dim,m,influence", [(2, 4.0, "constant"), (2, 4.0, "conical"),
                                              (3, 3.0, "constant")])
 def test_uniaxial_stress_recovers_E_and_nu(dim, m, influence):
     """The bulk recovers the model's own E within 3% and its fixed nu (1/3 in 2D plane stress,
     1/4 in 3D) within 3%."""
-    modulus, nu = interior_modulus(dim, m, influence)
+    modulus, nu = interior_modulus(dim, m, E, RHO, influence)
     assert modulus == pytest.approx(E, rel=0.03)
     assert nu == pytest.approx(1 / 3 if dim == 2 else 0.25, rel=0.03)
 
@@ -156,7 +127,7 @@ def test_uniaxial_stress_recovers_E_and_nu(dim, m, influence):
 def test_uniaxial_plate_converges_at_fixed_ratio(dim, m, sizes):
     """At fixed delta/h the free-surface layer shrinks with h: the plate's E error decreases
     towards the bulk value, and the finest plate is within 3% (2D) / 6% (3D, coarse) of E."""
-    errors = [abs(plate_modulus(dim, n, m) / E - 1) for n in sizes]
+    errors = [abs(plate_modulus(dim, n, m, E, RHO) / E - 1) for n in sizes]
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < (0.03 if dim == 2 else 0.06)
 
@@ -165,41 +136,7 @@ def test_uniaxial_plate_converges_at_fixed_ratio(dim, m, sizes):
 def test_wave_speed_in_strip():
     """A right-going smooth pulse (length 40 delta) in a free strip 8 delta wide travels at the
     bar speed sqrt(E/rho) within 5%: peak-centroid positions fitted over time."""
-    h, m = 1e-3, 3.0
-    delta = m * h
-    lam = 40 * delta
-    n_x, n_y = round(2.4 * lam / h), round(8 * delta / h)
-    cloud = lattice(SELF, (0.0, 0.0), (n_x * h, n_y * h), h)
-    mat = PMB(E=E, rho=RHO, delta=delta, dim=2)
-    op = BondOperator(cloud, find_bonds(cloud, delta), mat)
-    integ = VelocityVerlet(op, quiet=True)
-    c = mat.wave_speed
-    x = cloud.x[:, 0]
-    xi = (x - 0.6 * lam) / lam
-    inside = np.abs(xi) < 0.5
-    amp = 1e-6
-    y = cloud.x.copy()
-    y[:, 0] += amp * np.where(inside, np.cos(np.pi * xi) ** 2, 0.0)
-    v = np.zeros_like(y)
-    v[:, 0] = c * amp * np.pi / lam * np.where(inside, np.sin(2 * np.pi * xi), 0.0)  # -c du/dx
-    integ.set_positions(y)
-    integ.set_velocity(v)
-    column = np.rint(x / h - 0.5).astype(int)
-    centres = (np.arange(n_x) + 0.5) * h
-
-    def pulse_position() -> float:
-        profile = np.bincount(column, weights=integ.v[0::2], minlength=n_x)
-        near = np.abs(centres - centres[np.argmax(profile)]) < 0.5 * lam
-        w = near * np.clip(profile, 0.0, None)
-        return float(np.sum(w * centres) / np.sum(w))
-
-    steps = int(1.0 * lam / c / integ.dt) // 8
-    times, positions = [], []
-    for _ in range(8):
-        integ.run(steps)
-        times.append(integ.time)
-        positions.append(pulse_position())
-    speed = np.polyfit(times, positions, 1)[0]
+    speed, c = strip_wave_speed(E, RHO)
     assert speed == pytest.approx(c, rel=0.05)
 
 

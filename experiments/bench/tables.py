@@ -1,0 +1,68 @@
+# # Benchmark tables for the README
+#
+# Every benchmark writes JSON under `experiments/bench/results/`; this script turns each into a
+# markdown table and rewrites the README between the markers `<!-- bench:NAME -->` and
+# `<!-- /bench:NAME -->`, so that the numbers shown are exactly the measured ones.
+#
+#     .venv/bin/python experiments/bench/tables.py        # (make bench-tables)
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "experiments" / "bench" / "results"
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def pd_table(data: dict) -> str:
+    """Bond updates per second per core of the PMB step, with its time split."""
+    head = ["dim", "bonds", "ranks", "bond updates/s/core", "of bandwidth bound", "s/step",
+            "MatMult", "elementwise", "transpose"]
+    lines = [_row(head), _row(["---"] * len(head))]
+    for c in data["cases"]:
+        split = c["split_seconds_per_step"]
+        lines.append(_row([c["dim"], c["bonds"], c["ranks"], f"{c['bond_updates_per_second_per_core']:.3g}",
+                           f"{c['fraction_of_bandwidth_bound']:.0%}", f"{c['seconds_per_step']:.3g}",
+                           f"{split['matmult']:.2g}", f"{split['elementwise']:.2g}", f"{split['transpose']:.2g}"]))
+    load = data.get("machine", {}).get("load_average", ["?"])[0]
+    lines.append(f"\nKernel {data['cases'][0].get('kernel')}, matrix {data['cases'][0].get('matrix')}; "
+                 f"1-min load average during the run {load:.1f} on {data['machine']['cpus']} cores.")
+    return "\n".join(lines)
+
+
+def contact_table(data: dict) -> str:
+    """Contact search + force time per step against grain count, beside brute force."""
+    head = ["grains", "boundary nodes", "s/step", "brute force s/step", "speed-up"]
+    lines = [_row(head), _row(["---"] * len(head))]
+    cases = list(data["cases"]) + ([data["peridem_like"]] if "peridem_like" in data else [])
+    for c in cases:
+        lines.append(_row([c["grains"], c["boundary_nodes"], f"{c['seconds_per_step']:.3g}",
+                           f"{c['brute_force_seconds_per_step']:.3g}", f"{c['speedup_vs_brute_force']:.0f}x"]))
+    return "\n".join(lines)
+
+
+TABLES = {"pd": pd_table, "contact": contact_table}
+
+
+def update_readme(readme: Path = ROOT / "README.md") -> list[str]:
+    """Rewrite every marked table whose JSON exists; returns the names updated."""
+    text = readme.read_text()
+    done = []
+    for name, make in TABLES.items():
+        path = RESULTS / f"{name}.json"
+        pattern = re.compile(rf"(<!-- bench:{name} -->\n).*?(\n<!-- /bench:{name} -->)", re.S)
+        if path.exists() and pattern.search(text):
+            table = make(json.loads(path.read_text()))
+            text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+            done.append(name)
+    readme.write_text(text)
+    return done
+
+
+if __name__ == "__main__":
+    print("updated:", ", ".join(update_readme()) or "nothing")
