@@ -55,10 +55,10 @@ def update_readme(readme: Path = ROOT / "README.md") -> list[str]:
     done = []
     for name, make in TABLES.items():
         path = RESULTS / f"{name}.json"
-        pattern = re.compile(rf"(<!-- bench:{name} -->\n).*?(\n<!-- /bench:{name} -->)", re.S)
+        pattern = re.compile(rf"(<!-- bench:{name} -->\n)(?:.*?\n)?(<!-- /bench:{name} -->)", re.S)
         if path.exists() and pattern.search(text):
             table = make(json.loads(path.read_text()))
-            text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+            text = pattern.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text)
             done.append(name)
     readme.write_text(text)
     return done
