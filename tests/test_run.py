@@ -49,6 +49,7 @@ def test_grains_move_apart_after_bounce(tmp_path):
                 "height_p95", "packing_fraction", "settled", "height_change"):
         assert key in s
     assert s["simulated_time"] == pytest.approx(3000 * s["dt"])
+    assert s["deepest_penetration_ratio"] < 1.0 and s["penetration_ok"]  # contact, no pass-through
     assert (tmp_path / "fields.xdmf").exists() and (tmp_path / "initial.png").exists()
 
 

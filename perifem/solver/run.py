@@ -36,7 +36,7 @@ from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes
 from perifem.contact.law import laws_from_scene
-from perifem.contact.timestep import admissible_speed, max_partners, node_contact_time_step
+from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, node_contact_time_step
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.bonds import Bonds, find_bonds
 from perifem.pd.history import EnergyHistory
@@ -212,10 +212,12 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
 
     output()
     p0 = stepper.momentum()
+    penetration = PenetrationMonitor()
     tol, window = scene.stop.settle_tolerance, scene.stop.settle_window
     settled, calm_since, t0 = False, None, time.perf_counter()
     for k in range(1, n_steps + 1):
         stepper.step()
+        penetration.update(stepper.stats.contact, k)
         if k % every == 0 or k == n_steps:
             if not stepper.finite():
                 raise FloatingPointError(
@@ -233,6 +235,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             if settled:
                 log(f"settled at t = {stepper.time:.6g} s (every grain's rigid-body KE < {tol:g} J for {window:g} s)")
                 break
+    log(penetration.report())
     if series is not None:
         series.close()
     h1 = heights(stepper.x, cloud.volume, floor, comm)
@@ -255,6 +258,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "settled": bool(settled), "model": "peridynamic", "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_reactions": stepper.stats.wall_reactions.tolist(),
+        "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
         "png": [str(out / "initial.png"), str(out / "final.png")], "provenance": provenance(scene, comm),
     }

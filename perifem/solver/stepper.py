@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 from mpi4py import MPI
 
-from perifem.contact import ContactModel
+from perifem.contact import ContactModel, ContactStats
 from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.operator import BondOperator
@@ -31,6 +31,7 @@ class StepStats:
     contacts: int = 0
     min_distance_ratio: float = 1.0
     wall_reactions: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    contact: ContactStats = field(default_factory=ContactStats)
 
 
 class CoupledStepper:
@@ -82,12 +83,9 @@ class CoupledStepper:
         y = self.x.reshape(-1)
         for op in self.operators:
             f += op.forces(y).reshape(-1, self.dim)
-        contacts, dmin = 0, 1.0
-        if self.contact is not None:
-            st = self.contact.forces(self.x, v, f)
-            contacts, dmin = st.n_active, st.min_distance_ratio
+        st = self.contact.forces(self.x, v, f) if self.contact is not None else ContactStats()
         reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
-        self.stats = StepStats(contacts, dmin, reactions)
+        self.stats = StepStats(st.n_active, st.min_distance_ratio, reactions, st)
         np.divide(f, self.mass[:, None], out=self.a)
         self.a += self.gravity
         self.a[self.fixed] = 0.0
