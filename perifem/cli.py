@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "perifem.mesh.cli",
     "perifem.scene.cli",
     "perifem.peridem.cli",
+    "perifem.accessibility.cli",
     "perifem.solver.run",
     "perifem.demo",
 )

@@ -46,3 +46,15 @@ def test_shapes_json_lists_ranges(capsys):
     data = {f["family"]: f for f in json.loads(capsys.readouterr().out)}
     assert data["cross"]["params"][0]["name"] == "hook"
     assert data["cshape"]["params"][1]["range"] == "(0, 1)"
+
+
+def test_accessibility_json_keys_and_fft_bracket(capsys):
+    assert main(["accessibility", "cross", "--set", "hook=1.0", "--json"]) == 0
+    exact = json.loads(capsys.readouterr().out)
+    assert set(exact) >= {"accessibility", "inaccessibility", "angular_coverage", "grain_area", "hull_area",
+                          "rotations", "arc_segments", "method", "inaccessibility_bracket", "seconds"}
+    assert exact["grain_area"] == pytest.approx(1.9375)
+    assert main(["accessibility", "cross", "--set", "hook=1.0", "--method", "fft", "--pixel", "0.04", "--json"]) == 0
+    fft = json.loads(capsys.readouterr().out)
+    lo, hi = fft["inaccessibility_bracket"]
+    assert lo <= exact["inaccessibility"] <= hi  # the certified FFT bracket holds the exact value

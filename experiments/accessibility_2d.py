@@ -1,0 +1,358 @@
+# # Accessibility of non-convex grains in 2D
+#
+# This script reproduces the accessibility study of the paper (its Figures 2-5 and Table 2)
+# with the exact per-rotation method of `perifem.accessibility.exact`, and adds what the paper
+# left open: the error of every number, the angular-coverage field and the discontinuities of
+# the accessibility as a shape parameter varies (its empty Section 3).
+#
+# Run from the repository root (about 5 minutes on 2 cores; `--quick` for a smoke run):
+#
+#     .venv/bin/python experiments/accessibility_2d.py
+#     mpirun -n 2 .venv/bin/python experiments/accessibility_2d.py   # the sweeps split over ranks
+#
+# Outputs go to `experiments/results/accessibility_2d/` (PNG figures, `summary.json`,
+# `summary.md`).
+#
+# ## Definitions
+#
+# For a grain D with convex hull H, a copy placed at rotation R and translation z is
+# admissible when it does not overlap D (an intersection of positive area; touching is
+# allowed). The accessible set Acc is the union of all admissible copies;
+# A = |Acc ∩ H| / |H| and I = |H \ (D ∪ Acc)| / |H|, so that A + I + |D|/|H| = 1.
+# Per rotation the admissible translations are exactly the complement of the Minkowski sum
+# D ⊕ (−R D), and the covered set is the Minkowski sum of that free set with R D: the only
+# discretization left is the rotation sampling (plus the polygonal arcs), and both are reported
+# as a bracket on I.
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import shapely  # noqa: E402
+
+from perifem.accessibility.baseline import accessibility_baseline  # noqa: E402
+from perifem.accessibility.exact import Grain, accessibility, accessibility_family  # noqa: E402
+from perifem.accessibility.minkowski import as_areal, polygon_parts  # noqa: E402
+from perifem.accessibility.sweep import run_sweep, write_sweep  # noqa: E402
+from perifem.shapes import get_family  # noqa: E402
+
+OUT = ROOT / "experiments" / "results" / "accessibility_2d"
+RES = 128  # arc segments per full turn
+DEG = math.pi / 180
+
+
+def draw(ax, geom, **kw):
+    """Fill every polygon part of a shapely geometry (holes drawn in white)."""
+    for p in polygon_parts(geom):
+        ax.fill(*p.exterior.xy, **kw)
+        for ring in p.interiors:
+            ax.fill(*ring.xy, color="white", lw=0)
+
+
+# ## Figure 2: the accessible area inside the hull
+#
+# Grey: Acc ∩ H; blue: the grain; white inside the hull outline: the inaccessible region.
+# C-shapes (inner radius 0.75) at mouth 20, 30, 40, 60 degrees; pacmen at 20, 40, 60, 90;
+# crosses (arm 1, width 0.25) at hook 1/3, 3/4, 1, 1.5. Every number carries its bracket.
+FIG2 = [("cshape", "mouth", [20 * DEG, 30 * DEG, 40 * DEG, 60 * DEG]),
+        ("pacman", "mouth", [20 * DEG, 40 * DEG, 60 * DEG, 90 * DEG]),
+        ("cross", "hook", [1 / 3, 3 / 4, 1.0, 1.5])]
+
+
+def figure2(rotations: int) -> list[dict]:
+    fig, axes = plt.subplots(3, 4, figsize=(11, 8.4))
+    rows = []
+    for i, (family, param, values) in enumerate(FIG2):
+        for j, v in enumerate(values):
+            r = accessibility_family(family, {param: v}, resolution=RES, rotations=rotations, coverage=False)
+            grain = r.extra["polygon"]
+            ax = axes[i, j]
+            ax.plot(*grain.convex_hull.exterior.xy, color="k", lw=0.8)
+            draw(ax, r.accessible, color="0.7", lw=0)
+            draw(ax, grain, color="tab:blue", lw=0)
+            lo, hi = r.inaccessibility_bracket
+            label = f"{v / DEG:.0f}°" if param == "mouth" else f"{v:.3g}"
+            ax.set_title(f"{family} {param}={label}\nA={r.accessibility:.3f}  I={r.inaccessibility:.4f}\n"
+                         f"I ∈ [{lo:.4f}, {hi:.4f}]", fontsize=8)
+            ax.set_aspect("equal")
+            ax.axis("off")
+            rows.append({"family": family, param: v, "A": r.accessibility, "I": r.inaccessibility,
+                         "bracket": [lo, hi], "rotations": r.rotations, "seconds": r.seconds})
+    fig.tight_layout()
+    fig.savefig(OUT / "figure2_accessible_area.png", dpi=130)
+    plt.close(fig)
+    return rows
+
+
+# ## Figure 3: accessibility against the shape parameter
+#
+# Pacman and C-shape mouth in [0, pi]; cross hook in [0.4, 2.0) (arm 1, width 0.25; the
+# caps of neighbouring arms touch at hook = 2 arm = 2, the end of the valid range). Each value
+# is refined in rotation until I changes by less than 1e-3 (`tol`), with the arc-resolution
+# error folded into the bracket. The sweeps split over MPI ranks when launched with mpirun.
+def figure3(n_values: int, comm) -> dict | None:
+    sweeps = [("pacman", "mouth", 0.0, math.pi), ("cshape", "mouth", 0.0, math.pi),
+              ("cross", "hook", 0.4, 1.99)]
+    out = {}
+    for family, param, lo, hi in sweeps:
+        values = list(np.linspace(lo, hi, n_values))
+        res = run_sweep(family, param, values, comm=comm, resolution=RES, rotations=36, tol=1e-3,
+                        coverage=False)
+        if res is not None:
+            write_sweep(res, OUT)
+            out[family] = res
+    if not out:
+        return None
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    for ax, (family, param, _, _) in zip(axes, sweeps):
+        rows = out[family]["rows"]
+        x = np.array([r["value"] for r in rows])
+        x = x / DEG if param == "mouth" else x
+        ax.plot(x, [r["accessibility"] for r in rows], "o-", ms=3, label="A")
+        ax.plot(x, [r["inaccessibility"] for r in rows], "s-", ms=3, label="I")
+        ax.fill_between(x, [r["i_lower"] for r in rows], [r["i_upper"] for r in rows], color="C1", alpha=0.3)
+        ax.set_xlabel(f"{param} ({'deg' if param == 'mouth' else 'nominal units'})")
+        ax.set_title(family)
+        ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(OUT / "figure3_accessibility_vs_parameter.png", dpi=130)
+    plt.close(fig)
+    return {f: {"seconds": v["seconds"], "ranks": v["ranks"]} for f, v in out.items()}
+
+
+# ## Figures 4-5: the accessible region around a fixed grain
+#
+# The same construction with the target region enlarged from the hull to a window around the
+# grain: green is every point that some admissible copy covers. Away from the grain everything
+# is accessible; what is left white are the pockets that no copy can reach.
+def figure45(rotations: int) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
+    for ax, (family, params) in zip(axes, [("cshape", {"mouth": 30 * DEG}), ("pacman", {"mouth": 60 * DEG})]):
+        poly = get_family(family).make(params, resolution=RES)
+        grain = Grain.build(poly)
+        window = shapely.difference(shapely.box(-2.2, -2.2, 2.2, 2.2), grain.polygon)
+        angles = 2 * math.pi * np.arange(rotations) / rotations
+        covered = [grain.covered(float(t), window) for t in angles]
+        acc = as_areal(shapely.union_all(np.array(covered, dtype=object)))
+        draw(ax, acc, color="tab:green", alpha=0.6, lw=0)
+        draw(ax, grain.polygon, color="tab:blue", lw=0)
+        ax.set_title(f"Accessible region (green) around a fixed {family}\n({rotations} rotations, exact)", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlim(-2.2, 2.2)
+        ax.set_ylim(-2.2, 2.2)
+    fig.tight_layout()
+    fig.savefig(OUT / "figure45_accessible_region.png", dpi=130)
+    plt.close(fig)
+
+
+# ## The angular-coverage field
+#
+# c(p) is the fraction of rotations for which some admissible copy covers p (uniform rotation
+# samples only: the critical angles have measure zero). c > 0 implies accessible, but not the
+# converse: a point reached only by an exact fit has c = 0. The field shows *how easily* the
+# pockets are entered, which the binary A/I does not.
+def coverage_figure(rotations: int) -> list[dict]:
+    cases = [("pacman", {"mouth": 60 * DEG}), ("cshape", {"mouth": 30 * DEG}), ("cross", {"hook": 1.0})]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4))
+    rows = []
+    for ax, (family, params) in zip(axes, cases):
+        r = accessibility_family(family, params, resolution=RES, rotations=rotations, coverage=True,
+                                 arc_check=False)
+        draw(ax, r.extra["polygon"], color="tab:blue", lw=0)
+        ax.plot(*r.extra["polygon"].convex_hull.exterior.xy, color="k", lw=0.8)
+        pts, c = r.coverage_points, r.coverage_values
+        sc = ax.scatter(pts[:, 0], pts[:, 1], c=c, s=4, cmap="viridis", vmin=0, vmax=1)
+        ax.set_title(f"{family}: mean coverage {r.angular_coverage:.3f}", fontsize=9)
+        ax.set_aspect("equal")
+        ax.axis("off")
+        rows.append({"family": family, "params": params, "angular_coverage": r.angular_coverage})
+    fig.colorbar(sc, ax=list(axes), shrink=0.8, label="c(p)")
+    fig.savefig(OUT / "angular_coverage.png", dpi=130)
+    plt.close(fig)
+    return rows
+
+
+# ## Comparison with the paper's brute-force values (its Table 2)
+#
+# The paper reports I = 0.0473, 0.0166, 0.0078 for crosses with hook 1, 0.75, 0.5, and says its
+# brute-force numbers over-estimate I by 2.5-10x. Its Algorithm 1 is replicated in
+# `perifem.accessibility.baseline` (translation grid 0.2, rotation step 5 degrees, touching
+# counted as overlap); we list the converged exact value, the replica, and the paper.
+PAPER_TABLE2 = {1.0: 0.0473, 0.75: 0.0166, 0.5: 0.0078}
+
+
+def table2() -> list[dict]:
+    rows = []
+    for hook, paper in PAPER_TABLE2.items():
+        r = accessibility_family("cross", {"hook": hook}, rotations=144, tol=1e-4, coverage=False)
+        b = accessibility_baseline(get_family("cross").make({"hook": hook}))
+        rows.append({"hook": hook, "I_exact": r.inaccessibility, "bracket": list(r.inaccessibility_bracket),
+                     "I_baseline_replica": b.inaccessibility, "I_paper": paper})
+    return rows
+
+
+# ## Discontinuities (the paper's Section 3)
+#
+# A and I jump where a fit appears or disappears as a parameter varies. Each jump is located by
+# bisection to 1e-4 (rad or length): `x` is "above" when I(x) is closer to I at the upper end of
+# the bracketing interval than to I at the lower end (pacman: when I < `I_FLOOR` = 1e-8).
+#
+# * **cross, hook = arm − width/2 = 0.875**: below it a copy's cap lies inside the pocket
+#   between two arms, its own arm leaving through the column between a cap end and the next
+#   arm's cap (c − w/2 >= hook/2 and c + hook/2 <= arm); above it the pocket corners empty.
+# * **cross, hook = 2 (arm − width) = 1.5**: below it a copy's arm (width w) slides straight
+#   into the pocket between the end of one cap (at hook/2) and the face of the other (at arm).
+#   At equality the fit is exact and counts as inaccessible (zero-width free channel).
+# * **cross, hook = 2 arm**: the caps of neighbouring arms touch; the family ends there.
+# * **pacman, mouth = 90 degrees**: the copy's sharpest convex corner (between the mouth edge and
+#   the arc) is a right angle; it fills the mouth apex only if the mouth is at least that wide.
+#   With polygonal arcs the corner is sharper by about half an arc segment, pi/res, so the
+#   threshold moves to about 90° − 180°/res: an arc-resolution effect of first order in 1/res,
+#   not a sampling one. Just below it I is tiny (it grows from zero, and residuals of 1e-10 come
+#   and go with the polygon's corner rounding), so "I > 0" is tested as I > `I_FLOOR` = 1e-8,
+#   which places the located value a further 0.1-0.4 degrees lower (measured: 87.1°, 88.4°,
+#   88.9° at 64, 128, 256 segments per turn; with a 1e-12 floor: 87.2°, 88.6°, 89.1-89.3°).
+# * **C-shape, first entry into the cavity**: I drops when a copy's end (radial width 1 − r)
+#   first passes between the inner mouth corners, 2 r sin(mouth/2) apart: mouth =
+#   2 asin((1 − r) / (2 r)) = 19.19 degrees for r = 0.75. Polygonal arcs make the band slightly
+#   thinner (by the sagitta of a segment), which moves the located value a little lower (19.18°
+#   at 96 segments). Near this threshold the admissible rotations shrink to a point, which a
+#   uniform rotation sample would find late; the critical angles (mouth edge anti-parallel to
+#   mouth edge) contain that point, so the located value is the same with 36 and 144 rotations.
+I_FLOOR = 1e-8
+"""I below this counts as zero when locating a threshold: the 1e-9-wide channels dropped by
+design (`perifem.accessibility.exact.CHANNEL`) and the polygon's corner rounding leave residuals
+of 1e-10 to 1e-9 near an exact fit, which are not monotone in the parameter."""
+
+
+def locate(f, lo: float, hi: float, tol: float = 1e-4, above=None) -> tuple[float, float, int]:
+    """Bisection for the jump of ``f`` in ``[lo, hi]``; returns (lower, upper, evaluations)."""
+    f_lo, f_hi = f(lo), f(hi)
+    is_above = above or (lambda v: abs(v - f_hi) < abs(v - f_lo))
+    n = 2
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if is_above(f(mid)):
+            hi = mid
+        else:
+            lo = mid
+        n += 1
+    return lo, hi, n
+
+
+def discontinuities(quick: bool) -> list[dict]:
+    out = []
+
+    def cross_i(rotations):
+        return lambda h: accessibility(get_family("cross").make({"hook": h}), symmetry=4, rotations=rotations,
+                                       coverage=False).inaccessibility
+
+    for name, lo, hi, exact in [("cross cap in pocket", 0.8, 0.95, 0.875),
+                                ("cross arm between caps", 1.45, 1.55, 1.5)]:
+        a, b, n = locate(cross_i(36), lo, hi)
+        out.append({"jump": name, "analytic": exact, "located": [a, b], "rotations": 36, "evaluations": n})
+
+    def pacman_i(res):
+        return lambda m: accessibility_family("pacman", {"mouth": m}, resolution=res, rotations=36,
+                                              coverage=False, arc_check=False).inaccessibility
+
+    for res in ([64, 128] if quick else [64, 128, 256]):
+        a, b, n = locate(pacman_i(res), 80 * DEG, 100 * DEG, above=lambda v: v < I_FLOOR)
+        out.append({"jump": "pacman I > 0", "analytic": math.pi / 2, "analytic_polygon": math.pi / 2 - math.pi / res,
+                    "located": [a, b], "arc_segments": res, "evaluations": n})
+
+    def cshape_i(rotations, res=96):
+        return lambda m: accessibility_family("cshape", {"mouth": m}, resolution=res, rotations=rotations,
+                                              coverage=False, arc_check=False).inaccessibility
+
+    for rotations in ([36] if quick else [36, 144]):
+        a, b, n = locate(cshape_i(rotations), 14 * DEG, 23 * DEG)
+        out.append({"jump": "cshape first entry", "analytic": 2 * math.asin(0.25 / 1.5), "located": [a, b],
+                    "rotations": rotations, "arc_segments": 96, "evaluations": n})
+    for row in out:
+        print(f"  {row['jump']}: located in [{row['located'][0]:.5f}, {row['located'][1]:.5f}] "
+              f"(analytic {row['analytic']})", flush=True)
+    return out
+
+
+def discontinuity_figure() -> None:
+    """I on both sides of each jump, drawn: the geometry that appears or disappears."""
+    cases = [("cross", {"hook": 0.86}), ("cross", {"hook": 0.89}), ("cross", {"hook": 1.49}),
+             ("cross", {"hook": 1.51}), ("cshape", {"mouth": 17 * DEG}), ("cshape", {"mouth": 21 * DEG})]
+    fig, axes = plt.subplots(1, 6, figsize=(15, 3))
+    for ax, (family, params) in zip(axes, cases):
+        r = accessibility_family(family, params, resolution=96, rotations=72, coverage=False, arc_check=False)
+        ax.plot(*r.extra["polygon"].convex_hull.exterior.xy, color="k", lw=0.8)
+        draw(ax, r.accessible, color="0.7", lw=0)
+        draw(ax, r.extra["polygon"], color="tab:blue", lw=0)
+        (k, v), = params.items()
+        ax.set_title(f"{family} {k}={v / DEG:.0f}°\nI={r.inaccessibility:.4f}" if k == "mouth"
+                     else f"{family} {k}={v:g}\nI={r.inaccessibility:.4f}", fontsize=8)
+        ax.set_aspect("equal")
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(OUT / "discontinuities.png", dpi=130)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="2D accessibility study (paper Figures 2-5, Table 2, Section 3)")
+    ap.add_argument("--quick", action="store_true", help="fewer rotations and sweep values")
+    args = ap.parse_args()
+    try:
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
+    except ImportError:
+        comm = None
+    rank = 0 if comm is None else comm.Get_rank()
+    OUT.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sweep_info = figure3(12 if args.quick else 46, comm)
+    if rank != 0:
+        return
+    summary = {"figure3_sweeps": sweep_info}
+    summary["figure2"] = figure2(36 if args.quick else 72)
+    figure45(12 if args.quick else 36)
+    summary["coverage"] = coverage_figure(24 if args.quick else 72)
+    summary["table2"] = table2()
+    summary["discontinuities"] = discontinuities(args.quick)
+    discontinuity_figure()
+    summary["seconds"] = time.perf_counter() - t0
+    (OUT / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    lines = ["| hook | I exact [bracket] | I Algorithm 1 replica | I paper (Table 2) |", "|---|---|---|---|"]
+    for r in summary["table2"]:
+        lines.append(f"| {r['hook']} | {r['I_exact']:.4f} [{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] | "
+                     f"{r['I_baseline_replica']:.4f} | {r['I_paper']} |")
+    lines += ["", "| figure 2 case | A | I [bracket] |", "|---|---|---|"]
+    for r in summary["figure2"]:
+        key = "mouth" if "mouth" in r else "hook"
+        val = f"{r[key] / DEG:.0f}°" if key == "mouth" else f"{r[key]:.3g}"
+        lines.append(f"| {r['family']} {key}={val} | {r['A']:.4f} | {r['I']:.4f} "
+                     f"[{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] |")
+    lines += ["", "| jump | analytic | located (bisection) | sampling |", "|---|---|---|---|"]
+    for r in summary["discontinuities"]:
+        samp = ", ".join(f"{k}={r[k]}" for k in ("rotations", "critical_angles", "arc_segments") if k in r)
+        ana = "-" if r["analytic"] is None else f"{r['analytic']:.5f}"
+        if "analytic_polygon" in r:
+            ana += f" (polygon {r['analytic_polygon']:.5f})"
+        lines.append(f"| {r['jump']} | {ana} | [{r['located'][0]:.5f}, {r['located'][1]:.5f}] | {samp} |")
+    (OUT / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""``perifem accessibility``: one grain, or a parameter sweep (``perifem accessibility sweep``).
+
+Examples
+--------
+``perifem accessibility pacman --set mouth=60deg --step 2deg --json``
+``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg --out results/sweep``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from perifem.accessibility.exact import DEFAULT_ROTATIONS
+from perifem.shapes import parse_value
+
+
+def _set_pairs(items: list[str] | None) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _rotations(args: argparse.Namespace) -> int:
+    if args.step_rot is not None and args.rotations is not None:
+        raise ValueError("give --rotations or --step, not both")
+    if args.step_rot is not None:
+        step = parse_value(args.step_rot)
+        if not 0 < step <= 2 * math.pi:
+            raise ValueError(f"--step = {args.step_rot} must be in (0, 360deg]")
+        return max(1, int(round(2 * math.pi / step)))
+    return DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)
+
+
+def _one(args: argparse.Namespace) -> int:
+    from perifem.accessibility.exact import accessibility_family
+    from perifem.shapes import get_family
+
+    fam = get_family(args.target)
+    if fam.dim != 2:
+        raise ValueError(f"family {args.target!r} is {fam.dim}D; `perifem accessibility` is 2D")
+    params = _set_pairs(args.set)
+    res = args.resolution if fam.curved else None
+    if args.method == "exact":
+        r = accessibility_family(args.target, params, resolution=args.resolution, rotations=_rotations(args),
+                                 offset=args.offset, tol=args.tol, coverage=not args.no_coverage,
+                                 arc_check=not args.no_arc_check)
+    else:
+        poly = fam.make(params, resolution=res)
+        if args.offset > 0:
+            poly = poly.buffer(args.offset, quad_segs=max(4, (res or 64) // 4))
+        if args.method == "baseline":
+            from perifem.accessibility.baseline import accessibility_baseline
+
+            r = accessibility_baseline(poly, arc_segments=res)
+        else:
+            from perifem.accessibility.fft import accessibility_fft
+
+            r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
+                                  symmetry=fam.symmetry(fam.resolve(params)) or 1).to_result()
+    if args.json:
+        print(r.to_json())
+    else:
+        lo, hi = r.inaccessibility_bracket
+        print(f"{args.target} {fam.resolve(params)} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
+        print(f"  accessibility A     = {r.accessibility:.6f}")
+        print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
+        print(f"  angular coverage    = {r.angular_coverage:.6f}")
+        print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from perifem.accessibility.sweep import run_sweep, sweep_values, write_sweep
+
+    if not (args.family and args.param and args.start is not None and args.stop is not None and args.step_rot):
+        raise ValueError("sweep needs --family, --param, --from, --to and --step")
+    values = sweep_values(parse_value(args.start), parse_value(args.stop), parse_value(args.step_rot))
+    comm = None
+    try:
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.Get_size() > 1:
+            comm = MPI.COMM_WORLD
+    except ImportError:
+        pass
+    if args.method == "baseline":
+        opts = {"resolution": args.resolution}
+    else:
+        opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
+                "offset": args.offset, "arc_check": not args.no_arc_check,
+                "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
+    result = run_sweep(args.family, args.param, values, _set_pairs(args.set), comm=comm,
+                       method=args.method, **opts)
+    if result is None:
+        return 0
+    paths = write_sweep(result, args.out)
+    if args.json:
+        print(json.dumps({"rows": result["rows"], "seconds": result["seconds"]}, default=float))
+    elif not args.quiet:
+        print(f"sweep of {len(values)} values on {result['ranks']} rank(s) in {result['seconds']:.1f} s; "
+              f"wrote {', '.join(str(p) for p in paths.values())}", file=sys.stderr)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    return _sweep(args) if args.target == "sweep" else _one(args)
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``perifem accessibility``."""
+    p = subparsers.add_parser(
+        "accessibility", help="accessibility A, inaccessibility I and angular coverage of a 2D grain",
+        description="Exact per-rotation accessibility (design.md section 2). "
+        "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks).")
+    p.add_argument("target", metavar="FAMILY|sweep")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
+    p.add_argument("--rotations", type=int, default=None,
+                   help="uniform rotations per full turn (default 72); exclusive with --step for one grain")
+    p.add_argument("--step", dest="step_rot", default=None,
+                   help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
+    p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
+    p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
+    p.add_argument("--method", choices=("exact", "baseline", "fft"), default="exact")
+    p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
+    p.add_argument("--tol", type=float, default=None, help="refine rotations until the I change is below TOL")
+    p.add_argument("--no-coverage", action="store_true", help="skip the angular-coverage field (faster)")
+    p.add_argument("--no-arc-check", action="store_true", help="skip the half-resolution arc error estimate")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--family", help="sweep: family")
+    p.add_argument("--param", help="sweep: swept parameter")
+    p.add_argument("--from", dest="start", help="sweep: first value (rad or deg suffix)")
+    p.add_argument("--to", dest="stop", help="sweep: last value")
+    p.add_argument("--out", default="results/accessibility_sweep", help="sweep: output folder")
+    p.set_defaults(func=_run)
