@@ -58,3 +58,12 @@ def test_accessibility_json_keys_and_fft_bracket(capsys):
     fft = json.loads(capsys.readouterr().out)
     lo, hi = fft["inaccessibility_bracket"]
     assert lo <= exact["inaccessibility"] <= hi  # the certified FFT bracket holds the exact value
+
+
+def test_accessibility_3d_json(capsys):
+    assert main(["accessibility", "sphere_pacman", "--set", "mouth=0", "--dim", "3", "--voxel-size", "0.15",
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["voxel_size"] == 0.15 and r["method"] == "fft3d"
+    lo, hi = r["inaccessibility_bracket"]
+    assert lo <= 0.0 <= hi  # a ball is convex: I = 0 within the voxel bracket

@@ -13,17 +13,7 @@ import math
 import sys
 
 from perifem.accessibility.exact import DEFAULT_ROTATIONS
-from perifem.shapes import parse_value
-
-
-def _set_pairs(items: list[str] | None) -> dict[str, str]:
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
+from perifem.shapes import parse_assignments, parse_value
 
 
 def _rotations(args: argparse.Namespace) -> int:
@@ -44,7 +34,7 @@ def _one(args: argparse.Namespace) -> int:
     fam = get_family(args.target)
     if fam.dim != 2:
         raise ValueError(f"family {args.target!r} is {fam.dim}D; `perifem accessibility` is 2D")
-    params = _set_pairs(args.set)
+    params = parse_assignments(args.set)
     res = args.resolution if fam.curved else None
     if args.method == "exact":
         r = accessibility_family(args.target, params, resolution=args.resolution, rotations=_rotations(args),
@@ -95,7 +85,7 @@ def _sweep(args: argparse.Namespace) -> int:
         opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
                 "offset": args.offset, "arc_check": not args.no_arc_check,
                 "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
-    result = run_sweep(args.family, args.param, values, _set_pairs(args.set), comm=comm,
+    result = run_sweep(args.family, args.param, values, parse_assignments(args.set), comm=comm,
                        method=args.method, **opts)
     if result is None:
         return 0
@@ -109,6 +99,10 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.dim == 3:
+        from perifem.accessibility.cli3d import run_3d
+
+        return run_3d(args)
     return _sweep(args) if args.target == "sweep" else _one(args)
 
 
@@ -137,4 +131,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--from", dest="start", help="sweep: first value (rad or deg suffix)")
     p.add_argument("--to", dest="stop", help="sweep: last value")
     p.add_argument("--out", default="results/accessibility_sweep", help="sweep: output folder")
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2,
+                   help="3: voxel-FFT accessibility of a 3D family (options below)")
+    from perifem.accessibility.cli3d import add_3d_options
+
+    add_3d_options(p)
     p.set_defaults(func=_run)
