@@ -37,15 +37,15 @@ from shapely.geometry import Polygon
 
 
 @dataclass(frozen=True)
-class PixelGrid:
-    """Square lattice of ``(2M+1)^2`` pixels of side ``h`` centred at the origin.
+class CentredLattice:
+    """Lattice of ``2M+1`` cells of side ``h`` per axis, centred at the origin (2D pixels, 3D voxels).
 
     Attributes
     ----------
     h : float
-        Pixel side (same length unit as the polygon).
+        Cell side (same length unit as the geometry).
     M : int
-        Half-width in pixels; centres at ``h * k`` for ``k = -M..M``.
+        Half-width in cells; centres at ``h * k`` for ``k = -M..M``.
     """
 
     h: float
@@ -53,13 +53,18 @@ class PixelGrid:
 
     @property
     def n(self) -> int:
-        """Pixels per side."""
+        """Cells per side."""
         return 2 * self.M + 1
 
     @property
     def coords(self) -> np.ndarray:
-        """Pixel-centre coordinates along one axis, shape ``(n,)``."""
+        """Cell-centre coordinates along one axis, shape ``(n,)``."""
         return self.h * np.arange(-self.M, self.M + 1, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PixelGrid(CentredLattice):
+    """Square lattice of ``(2M+1)^2`` pixels of side ``h`` centred at the origin."""
 
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
         """Pixel-centre coordinates ``(X, Y)``, each shape ``(n, n)``."""

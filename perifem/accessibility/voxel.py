@@ -59,6 +59,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
+from perifem.accessibility.raster import CentredLattice
+
 SQRT3 = math.sqrt(3.0)
 _SHIFT = np.array([0.0113, -0.0237, 0.0171])  # generic fine-grid offset (fraction of h_f)
 _CHUNK = 1 << 21
@@ -269,21 +271,8 @@ def as_surface(obj: Any, params: Mapping[str, Any] | None = None,
 
 
 @dataclass(frozen=True)
-class VoxelGrid:
+class VoxelGrid(CentredLattice):
     """Cubic lattice of ``(2M+1)^3`` voxels of side ``h`` centred at the origin."""
-
-    h: float
-    M: int
-
-    @property
-    def n(self) -> int:
-        """Voxels per side."""
-        return 2 * self.M + 1
-
-    @property
-    def coords(self) -> np.ndarray:
-        """Centre coordinates along one axis, shape ``(n,)``."""
-        return self.h * np.arange(-self.M, self.M + 1, dtype=np.float64)
 
     @property
     def voxel_volume(self) -> float:
