@@ -28,7 +28,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="Granular entanglement: accessibility metrics of non-convex grains and "
         "PeriDEM bulk simulation.",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
