@@ -1,13 +1,40 @@
-"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model``.
+r"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model`` (issue 8).
 
-Placeholder contract for the rigid-grain work (issue 8): ``choose_models(scene)`` returns a
-:class:`ModelChoice`; until ``auto`` is decided from the expected strains, every type keeps its
-explicit kind and ``auto`` means peridynamic.
+``peridynamic`` and ``rigid`` are taken as given. ``auto`` picks ``rigid`` when the grains of a
+type cannot deform or break noticeably, judged from two strain estimates:
+
+* impact: :math:`\varepsilon_{imp} = v/c`, the largest expected approach speed over the bar wave
+  speed :math:`c = \sqrt{E/\rho}` (the strain behind the front of a bar hitting a rigid wall at
+  *v*). :math:`v = \sqrt{v_{rel}^2 + 2|g|H}`: :math:`v_{rel}` is the largest initial speed of a
+  grain relative to a wall (its speed) or to a grain of another type (the velocity difference),
+  :math:`H` the container height along gravity (free fall over the whole container);
+* static load: :math:`\varepsilon_{st} = \rho |g| H / E`, the weight of a full column at the
+  bottom.
+
+The larger of the two is compared with the critical stretch :math:`s_0` of the type's PMB
+material (from Gc and the horizon, design.md section 3): rigid when it is below
+``RIGID_FRACTION`` times :math:`s_0`. A material without Gc (bonds never break) is compared with
+the small-strain bound ``SMALL_STRAIN`` instead, and the reason says so. The reasons are log lines
+naming the numbers; ``summary.json`` carries them as ``model_reason``.
+
+Mixed scenes (rigid and peridynamic types in one run, issue 8 item 3) are not implemented: an
+explicit mix raises ``ValueError`` naming the types; an ``auto`` type in a scene that also has
+peridynamic types stays peridynamic (with a reason line).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
+
+__all__ = ["ModelChoice", "choose_models", "expected_impact_speed", "RIGID_FRACTION", "SMALL_STRAIN"]
+
+#: ``auto`` takes rigid when the expected strain is below this fraction of the critical stretch.
+RIGID_FRACTION = 0.1
+#: Strain bound for materials that never break (no Gc).
+SMALL_STRAIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -23,7 +50,83 @@ class ModelChoice:
         return all(k == "rigid" for k in self.kinds)
 
 
+def _fall_height(scene: Any) -> tuple[float, float]:
+    """|g| (m/s^2) and the container height along gravity (m)."""
+    g = np.asarray(scene.loads.gravity, float)
+    dim = scene.packing.dim
+    box = np.asarray(scene.packing.container, float)
+    g_abs = float(np.linalg.norm(g))
+    if g_abs == 0.0:
+        return 0.0, 0.0
+    extent = box[dim:] - box[:dim]
+    return g_abs, float(np.abs(extent @ (g / g_abs)))
+
+
+def expected_impact_speed(scene: Any, t: int) -> float:
+    """Largest expected approach speed (m/s) of a grain of type ``t``: sqrt(v_rel^2 + 2|g|H).
+
+    ``v_rel`` is the type's initial speed (against a wall or a resting grain) or its velocity
+    difference to another type, whichever is larger; ``H`` the container height along gravity.
+    """
+    v = [np.asarray(g.velocity, float) for g in scene.grains]
+    v_rel = max([float(np.linalg.norm(v[t]))] + [float(np.linalg.norm(v[t] - w)) for w in v])
+    g_abs, height = _fall_height(scene)
+    return math.sqrt(v_rel**2 + 2.0 * g_abs * height)
+
+
+def _auto(scene: Any, t: int) -> tuple[str, str]:
+    from perifem.pd.material import PMB
+    from perifem.solver.run import young_modulus
+
+    g = scene.grains[t]
+    m = scene.materials[g.material]
+    dim = scene.packing.dim
+    E = young_modulus(m, dim)
+    gc = None if (m.Gc is None or math.isinf(m.Gc)) else float(m.Gc)
+    pmb = PMB(E=E, rho=m.rho, delta=g.horizon, dim=dim, Gc=gc, influence=m.influence)
+    v = expected_impact_speed(scene, t)
+    g_abs, height = _fall_height(scene)
+    impact = v / pmb.wave_speed
+    static = m.rho * g_abs * height / E
+    strain = max(impact, static)
+    if gc is None:
+        bound, what = SMALL_STRAIN, f"the small-strain bound {SMALL_STRAIN:g} (no Gc: bonds never break)"
+    else:
+        bound = RIGID_FRACTION * pmb.s0
+        what = f"{RIGID_FRACTION:g} s0 = {bound:.3g} (critical stretch s0 = {pmb.s0:.3g} from Gc = {gc:g} J/m^2)"
+    kind = "rigid" if strain < bound else "peridynamic"
+    reason = (f"grains[{t}] {g.name!r}: model auto -> {kind}: impact strain v/c = {v:.3g} m/s / "
+              f"{pmb.wave_speed:.4g} m/s = {impact:.3g}, static strain rho g H / E = {static:.3g} "
+              f"(g = {g_abs:g} m/s^2, H = {height:g} m); the larger, {strain:.3g}, is "
+              f"{'below' if strain < bound else 'not below'} {what}")
+    return kind, reason
+
+
 def choose_models(scene: Any) -> ModelChoice:
-    """The model of each grain type of ``scene``."""
-    kinds = tuple("peridynamic" if g.model == "auto" else g.model for g in scene.grains)
-    return ModelChoice(kinds, ())
+    """The model of each grain type of ``scene`` (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a scene with explicitly rigid types beside peridynamic ones (given or chosen).
+    """
+    kinds, reasons = [], []
+    for t, g in enumerate(scene.grains):
+        if g.model == "auto":
+            kind, reason = _auto(scene, t)
+        else:
+            kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
+        kinds.append(kind)
+        reasons.append(reason)
+    if "rigid" in kinds and "peridynamic" in kinds:
+        for t, g in enumerate(scene.grains):
+            if kinds[t] == "rigid" and g.model == "auto":
+                kinds[t] = "peridynamic"
+                reasons.append(f"grains[{t}] {g.name!r}: auto -> peridynamic after all: the scene has "
+                               "peridynamic types and mixed scenes are not implemented yet")
+        if "rigid" in kinds:
+            rigid = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "rigid"]
+            pd = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "peridynamic"]
+            raise ValueError(f"grains: rigid types {rigid} and peridynamic types {pd} in one scene: mixed "
+                             "rigid/peridynamic scenes are not implemented yet (issue 8 item 3)")
+    return ModelChoice(tuple(kinds), tuple(reasons))

@@ -1,0 +1,385 @@
+r"""``perifem run`` for rigid grains (issue 8): same scene, same contact nodes and law, no bonds.
+
+Each grain is a :class:`perifem.rigid.RigidSystem` body: exact mass, centroid and inertia of its
+type's reference mesh with the type's density, placed by the grain's transform, with the type's
+initial velocity (and held at rest when the type is ``fixed``). Its contact nodes are the
+boundary nodes of the :class:`~perifem.solver.build.GrainSystem` cloud (global ids = the cloud's
+global indices, volumes and masses as in the peridynamic run), so :class:`ContactModel` (with its
+MPI halo: grains are whole per rank, each rank integrates its own) and the analytic
+:class:`WallSet` see exactly what they see in a peridynamic run.
+
+Restitution -> damping ratio: a node-pair dashpot on rigid grains acts on the grain's mass
+through the rigid constraint, so Tsuji's zeta gives far too little damping (e = 0.5 needs zeta
+~3.7 on 1 mm disks, Tsuji says 0.22). With ``restitution_map = "calibrated"`` (default) every
+grain-type pair gets :func:`perifem.contact.calibrate.calibrate_zeta` on the two-grain head-on
+collision of the lighter type's template with the pair's law, at the scene's expected impact
+speed (:func:`perifem.solver.model_choice.expected_impact_speed`, 1 m/s when nothing moves);
+results are cached per (mesh, density, law, target, speed) in the process and computed on rank 0.
+A wall gets the calibrated zeta of its grain type against itself: with the wall as the mirror
+node (infinite mass) the pair damping is sqrt(2) larger and the effective mass twice, so the
+grain-level damping ratio is the same. 3D (no 3D calibration yet) and ``"tsuji"`` use Tsuji's
+value.
+
+Time step: :func:`perifem.contact.timestep.rigid_contact_time_step` for every pair of reference
+meshes and every (wall, type): pair stiffness Kn V_a V_b of the largest nodal volumes, the most
+simultaneous springs :func:`max_partners`, the effective mass 1/m + (r x n)^2/I at the farthest
+boundary node of each free body (fixed grains and walls: infinite mass), with the node dashpot;
+times ``time.safety_factor``. A user ``time.dt`` above the limit is refused unless
+``time.force_dt``. Force-controlled lids move after each step's force evaluation.
+
+Outputs are those of :func:`perifem.solver.run.run_scene` (same summary keys, energy.csv,
+PNGs, XDMF of all mesh nodes moved rigidly, x = c + Q(t) Q(0)^T (X - c(0))), plus ``"model":
+"rigid"``, ``"model_reason"``, ``"contact_zeta"`` and, for up to 100 grains,
+``"grain_velocity_final"`` (centre velocities by global grain id). The "elastic" energy is that
+of the contact springs (rigid grains store none).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.contact import ContactModel, ContactNodes, LawTable
+from perifem.contact.law import laws_from_scene
+from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, rigid_contact_time_step
+from perifem.contact.walls import AnalyticWall, WallSet
+from perifem.pd.history import EnergyHistory
+from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quaternion
+from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
+from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.model_choice import ModelChoice, expected_impact_speed
+from perifem.solver.report import heights, provenance, snapshot
+
+__all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
+
+_ZETA_CACHE: dict[tuple, float] = {}
+
+
+def _mesh_key(points: np.ndarray, cells: np.ndarray) -> str:
+    return hashlib.sha1(np.ascontiguousarray(points).tobytes() + np.ascontiguousarray(cells).tobytes()).hexdigest()
+
+
+def _calibrated_zeta(ref: Any, rho: float, law: Any, target: float, speed: float) -> float:
+    """calibrate_zeta on the head-on collision of two copies of ``ref``, cached in the process."""
+    from perifem.contact.calibrate import calibrate_zeta
+
+    if target >= 1.0:
+        return 0.0
+    key = (_mesh_key(ref.points, ref.cells), rho, law.Kn, law.Rc, law.kt_ratio, target, round(speed, 12))
+    if key not in _ZETA_CACHE:
+        template = GrainTemplate.from_mesh(ref.points, ref.cells, rho)
+        _ZETA_CACHE[key] = calibrate_zeta(target, template, replace(law, zeta=0.0, mu=0.0), speed)[0]
+    return _ZETA_CACHE[key]
+
+
+def calibrated_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, restitution_map: str = "calibrated"
+                    ) -> tuple[LawTable, dict, dict[str, float]]:
+    """Contact laws of the scene with zeta from the restitution (see the module docstring).
+
+    Returns the grain-pair table, the (wall, type) laws and the zeta of each pair by name
+    (``"a-b"``), identical on every rank (computed on rank 0).
+    """
+    if restitution_map not in ("calibrated", "tsuji"):
+        raise ValueError(f"restitution_map = {restitution_map!r}: use 'calibrated' or 'tsuji'")
+    laws, wall_laws = laws_from_scene(scene)
+    grains, dim = scene.grains, scene.packing.dim
+    zetas: dict = {}
+    if restitution_map == "calibrated" and dim == 2 and comm.rank == 0:
+        first_ref: dict[int, Any] = {}
+        for ref, t in zip(system.references, system.reference_type):
+            first_ref.setdefault(int(t), ref)
+        rho = [scene.materials[g.material].rho for g in grains]
+        mass = {t: rho[t] * first_ref[t].measure() for t in first_ref}
+        speed = {t: expected_impact_speed(scene, t) or 1.0 for t in range(len(grains))}
+        zetas = {}
+        for (a, b), law in laws.laws.items():
+            if a not in first_ref or b not in first_ref:
+                continue
+            t = a if mass[a] <= mass[b] else b
+            target = scene.contact.law(grains[a].name, grains[b].name).restitution
+            zetas[(a, b)] = _calibrated_zeta(first_ref[t], rho[t], law, target, max(speed[a], speed[b]))
+        for (w, t), law in wall_laws.items():
+            if t in first_ref:
+                target = scene.contact.law(grains[t].name, scene.walls[w].name).restitution
+                zetas[("wall", w, t)] = _calibrated_zeta(first_ref[t], rho[t], law, target, speed[t])
+    zetas = comm.bcast(zetas if comm.rank == 0 else None, root=0)
+    pairs = {k: replace(law, zeta=zetas.get(k, law.zeta)) for k, law in laws.laws.items()}
+    walls = {(w, t): replace(law, zeta=zetas.get(("wall", w, t), law.zeta)) for (w, t), law in wall_laws.items()}
+    named = {f"{grains[a].name}-{grains[b].name}": law.zeta for (a, b), law in pairs.items()}
+    named.update({f"{grains[t].name}-{scene.walls[w].name}": law.zeta for (w, t), law in walls.items()})
+    return LawTable(len(grains), pairs), walls, named
+
+
+def rigid_time_step(scene: Any, system: GrainSystem, laws: LawTable, wall_laws: dict) -> tuple[float, float]:
+    """Contact stable step (s) of rigid grains over every pair of reference meshes and walls, and
+    the smallest admissible approach speed (m/s, :func:`admissible_speed` with the translational
+    reduced mass of the two grains, or the grain's against a wall or fixed grain)."""
+    grains = scene.grains
+    info = []
+    for k, ref in enumerate(system.references):
+        t = int(system.reference_type[k])
+        rho = scene.materials[grains[t].material].rho
+        body = body_from_mesh(ref.points, ref.cells, rho)
+        mask = boundary_mask(ref.cells, len(ref.points))
+        pts = ref.points[mask]
+        vmax = float(lumped_volumes(ref.points, ref.cells)[mask].max())
+        lever = float(np.linalg.norm(pts - body.centroid, axis=1).max())
+        info.append((t, body, pts, vmax, rho * vmax, lever, bool(grains[t].fixed)))
+    limit, speed = math.inf, math.inf
+    for ta, ba, pa, va, ma, la, fa in info:
+        for tb, bb, pb, vb, mb, lb, fb in info:
+            if fa and fb:
+                continue
+            law = laws.laws.get((min(ta, tb), max(ta, tb)))
+            bodies = [b for b, fixed in ((ba, fa), (bb, fb)) if not fixed]
+            partners = max(max_partners(pa, law.Rc), max_partners(pb, law.Rc))
+            limit = min(limit, rigid_contact_time_step(law.Kn * va * vb, partners, bodies, max(la, lb), law.zeta,
+                                                       ma * mb / (ma + mb)))
+            m_red = 1.0 / sum(1.0 / b.mass for b in bodies)
+            speed = min(speed, admissible_speed(partners * law.Kn * va * vb, m_red, law.Rc))
+        for (w, t), law in wall_laws.items():
+            if t == ta and not fa:
+                partners = max_partners(pa, law.Rc)
+                limit = min(limit, rigid_contact_time_step(law.Kn * va * va, partners, [ba], la, law.zeta, ma))
+                speed = min(speed, admissible_speed(partners * law.Kn * va * va, ba.mass, law.Rc))
+    return limit, speed
+
+
+class RigidGrains:
+    """The grains of this rank as rigid bodies carrying the cloud's boundary nodes.
+
+    Attributes
+    ----------
+    rigid : RigidSystem
+        Bodies in the order of ``grain`` (global grain ids owned here, sorted).
+    nodes : ContactNodes
+        The boundary nodes (the rigid system's nodes).
+    """
+
+    def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm) -> None:
+        cloud = system.cloud
+        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
+        dim = self.dim
+        self.grain = np.unique(cloud.grain)
+        if len(self.grain) == 0:
+            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
+        grains = scene.grains
+        rho_t = np.array([scene.materials[g.material].rho for g in grains])
+        ref_bodies = [body_from_mesh(ref.points, ref.cells, rho_t[t])
+                      for ref, t in zip(system.references, system.reference_type)]
+        types = system.grain_type[self.grain]
+        bodies: list[RigidBody] = [ref_bodies[system.grain_ref[g]] for g in self.grain]
+        R = np.array([system.transforms[g].rotation for g in self.grain])
+        shift = np.array([system.transforms[g].translation for g in self.grain])
+        centroid = np.array([b.centroid for b in bodies])
+        position = np.einsum("nij,nj->ni", R, centroid) + shift
+        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
+            np.array([matrix_to_quaternion(r) for r in R])
+        velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
+        fixed = np.array([grains[t].fixed for t in types], bool)
+        self.node_index = np.flatnonzero(cloud.boundary)
+        self.node_body = np.searchsorted(self.grain, cloud.grain[self.node_index])
+        nb = self.node_body
+        node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
+        self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
+                                 gravity=scene.loads.gravity, dt=dt, fixed=fixed)
+        vol = cloud.volume[self.node_index]
+        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, cloud.grain[self.node_index], types[nb],
+                                  cloud.global_index[self.node_index], np.ones(len(nb), bool))
+        # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
+        self.all_body = np.searchsorted(self.grain, cloud.grain)
+        self.arm0 = cloud.x - position[self.all_body]
+        self.q0 = self.rigid.rotation()
+
+    def node_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of every owned mesh node (n, dim)."""
+        s, b = self.rigid, self.all_body
+        turn = np.einsum("bij,bkj->bik", s.rotation(), self.q0)
+        arm = np.einsum("nij,nj->ni", turn[b], self.arm0)
+        w = s.angular_velocity()[b]
+        spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
+        return s.x[b] + arm, s.v[b] + spin
+
+    def grain_energy(self) -> np.ndarray:
+        """Rigid-body kinetic energy (J) of each local grain."""
+        s = self.rigid
+        e = 0.5 * s.mass * (s.v**2).sum(axis=1)
+        if self.dim == 2:
+            return e + 0.5 * s.inertia * s.omega**2
+        return e + 0.5 * (s.pi**2 / s.inertia).sum(axis=1)
+
+    def max_grain_energy(self) -> float:
+        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
+        return self.comm.allreduce(float(self.grain_energy().max()), op=MPI.MAX)
+
+    def kinetic_energy(self) -> float:
+        """Total kinetic energy over all ranks (J)."""
+        return self.comm.allreduce(self.rigid.kinetic_energy(), op=MPI.SUM)
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum over all ranks (kg m/s)."""
+        return self.comm.allreduce(self.rigid.momentum(), op=MPI.SUM)
+
+    def finite(self) -> bool:
+        """Whether every body state is finite on every rank."""
+        s = self.rigid
+        state = [s.x, s.v] + ([s.theta, s.omega] if self.dim == 2 else [s.q, s.pi])
+        return bool(self.comm.allreduce(all(np.isfinite(a).all() for a in state), op=MPI.LAND))
+
+    def velocities(self, n_grains: int) -> np.ndarray:
+        """Centre velocities (n_grains, dim) by global grain id, on every rank."""
+        v = np.zeros((n_grains, self.dim))
+        v[self.grain] = self.rigid.v
+        return self.comm.allreduce(v, op=MPI.SUM)
+
+
+def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
+              comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated") -> dict:
+    """Run a validated scene whose grain types are all rigid; returns the summary (also
+    written to ``out/summary.json``). ``restitution_map``: ``"calibrated"`` or ``"tsuji"``."""
+    from perifem.io.xdmf import FieldSeries
+
+    start = time.perf_counter()
+    log = (lambda msg: print(f"perifem run: {msg}", file=sys.stderr, flush=True)) if (comm.rank == 0 and not quiet) \
+        else (lambda msg: None)
+    if any(w.kind == "mesh" for w in scene.walls):
+        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
+                         "use analytic planes or boxes")
+    system = build_grains(scene, comm)
+    cloud = system.cloud
+    dim = cloud.dim
+    log(f"rigid model: {system.n_grains} grains, {cloud.n_global} nodes "
+        f"({comm.allreduce(int(cloud.boundary.sum()), op=MPI.SUM)} contact nodes) on {comm.size} rank(s)")
+    laws, wall_laws, zetas = calibrated_laws(scene, system, comm, restitution_map)
+    log("contact damping ratio per pair (" + ("calibrated restitution" if restitution_map == "calibrated"
+                                               and dim == 2 else "Tsuji") + "): "
+        + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
+    limit, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
+    v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
+    if v_expected > v_admissible:
+        log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
+            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
+    ts = scene.time
+    if ts.dt is None:
+        dt, source = ts.safety_factor * limit, "rigid contact"
+    else:
+        if ts.dt > limit and not ts.force_dt:
+            raise ValueError(f"time.dt = {ts.dt:.6g} s exceeds the stable limit {limit:.6g} s (rigid contact); "
+                             "lower time.dt or set time.force_dt = true")
+        dt, source = float(ts.dt), "user"
+    log(f"dt = {dt:.4g} s (rigid contact limit {limit:.4g} s; {'given' if source == 'user' else 'safety factor'})")
+    grains = RigidGrains(scene, system, dt, comm)
+    contact = ContactModel(grains.nodes, laws)
+    walls = WallSet(grains.nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
+        if scene.walls else None
+    monitor = PenetrationMonitor()
+    rec = {"contacts": 0, "energy": 0.0, "react": np.zeros((len(scene.walls), dim))}  # global (reduced) values
+
+    def force(x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        f = np.zeros_like(x)
+        st = contact.forces(x, v, f)
+        monitor.update(st, grains.rigid.steps)
+        rec["contacts"], rec["energy"] = st.n_active, st.energy
+        if walls is not None:
+            rec["react"] = walls.forces(x, v, t, f)
+            rec["energy"] += walls.energy
+        return f
+
+    grains.rigid.set_force_fn(force)
+
+    n_steps = ts.steps or math.ceil(ts.t_end / dt - 1e-9)
+    if max_steps is not None:
+        n_steps = min(n_steps, max_steps)
+    every = max(1, scene.output.every)
+    out = Path(out)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    floor = scene.packing.container[dim - 1]
+    x_all, _ = grains.node_positions()
+    h0 = heights(x_all, cloud.volume, floor, comm)
+    if scene.output.png:
+        snapshot(out / "initial.png", x_all, cloud.grain, "initial", comm)
+    series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
+    history = EnergyHistory()
+    zeros = np.zeros(cloud.n)
+
+    def output() -> float:
+        ke = grains.kinetic_energy()
+        history.record(grains.rigid.steps, grains.rigid.t, ke, rec["energy"], 0)
+        if series is not None:
+            x, v = grains.node_positions()
+            series.write(grains.rigid.t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
+                                          "grain": cloud.grain.astype(float)})
+        return ke
+
+    output()
+    p0 = grains.momentum()
+    tol, window = scene.stop.settle_tolerance, scene.stop.settle_window
+    settled, calm_since, t0 = False, None, time.perf_counter()
+    for k in range(1, n_steps + 1):
+        grains.rigid.step()
+        if walls is not None:
+            walls.advance(dt)
+        if k % every == 0 or k == n_steps:
+            if not grains.finite():
+                raise FloatingPointError(
+                    f"non-finite rigid-body state at step {k} (t = {grains.rigid.t:.6g} s); the last good "
+                    f"fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; lower time.dt "
+                    "or check the contact stiffness")
+            ke = output()
+            if tol is not None:
+                calm = grains.max_grain_energy() < tol
+                calm_since = (calm_since if calm_since is not None else grains.rigid.t) if calm else None
+                settled = calm_since is not None and grains.rigid.t - calm_since >= window
+            elapsed = time.perf_counter() - t0
+            log(f"step {k}/{n_steps} t = {grains.rigid.t:.6g} s KE = {ke:.4g} J contacts = {rec['contacts']:g} "
+                f"ETA {elapsed / k * (n_steps - k):.0f} s")
+            if settled:
+                log(f"settled at t = {grains.rigid.t:.6g} s (every grain's rigid-body KE < {tol:g} J for {window:g} s)")
+                break
+    if series is not None:
+        series.close()
+    log(monitor.report())
+    x_all, _ = grains.node_positions()
+    h1 = heights(x_all, cloud.volume, floor, comm)
+    if scene.output.png:
+        snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
+    history.write_csv(out / "energy.csv", comm)
+    width = scene.packing.container[dim] - scene.packing.container[0]
+    if dim == 3:
+        width *= scene.packing.container[4] - scene.packing.container[1]
+    volume = comm.allreduce(float(cloud.volume.sum()), op=MPI.SUM)
+    summary = {
+        "grains": system.n_grains, "nodes": cloud.n_global, "bonds": 0, "steps": grains.rigid.steps,
+        "dt": dt, "dt_limit": limit, "dt_limit_source": "rigid contact",
+        "seconds": time.perf_counter() - start, "simulated_time": grains.rigid.t,
+        "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": grains.kinetic_energy(),
+        "elastic_energy_final": history.rows[-1][3], "momentum_initial": p0.tolist(),
+        "momentum_final": grains.momentum().tolist(),
+        "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
+        "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
+        "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
+        "settled": bool(settled), "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
+        "max_grain_rigid_energy_final": grains.max_grain_energy(),
+        "wall_reactions": np.asarray(rec["react"]).tolist(),
+        "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
+        "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
+        "provenance": provenance(scene, comm),
+        "contact_zeta": zetas, "restitution_map": restitution_map if dim == 2 else "tsuji",
+        "deepest_penetration_ratio": monitor.worst_ratio, "penetration_ok": monitor.ok,
+    }
+    if system.n_grains <= 100:
+        summary["grain_velocity_final"] = grains.velocities(system.n_grains).tolist()
+    if comm.rank == 0:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        log(f"wrote {out / 'summary.json'}, energy.csv" + (", fields.xdmf" if series else "")
+            + (", initial.png, final.png" if scene.output.png else ""))
+    return summary

@@ -1,0 +1,194 @@
+"""perifem run with rigid grains (issue 8): validation scenes, model choice, time step, MPI.
+
+The three rigid validation scenes run through the CLI and are checked against their analytic
+answers; a peridynamic and a rigid run of the same two-disk collision are compared.
+"""
+import csv
+import dataclasses
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.cli import main
+from perifem.scene.load import load_scene
+from perifem.solver.model_choice import SMALL_STRAIN, choose_models
+from perifem.solver.run import run_scene
+
+VALIDATION = Path(__file__).parents[1] / "experiments" / "validation"
+
+
+def _run_cli(name: str, out: Path, *extra: str) -> dict:
+    assert main(["run", str(VALIDATION / f"{name}.toml"), "--out", str(out), "--quiet", *extra]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def _grain_mass(scene) -> float:
+    from perifem.rigid.body import body_from_mesh
+    from perifem.solver.build import reference_mesh
+
+    g = scene.grains[0]
+    ref = reference_mesh(g)
+    return body_from_mesh(ref.points, ref.cells, scene.materials[g.material].rho).mass
+
+
+def _with(scene, **grain_changes):
+    return dataclasses.replace(scene, grains=tuple(dataclasses.replace(g, **grain_changes) for g in scene.grains))
+
+
+def _restitution(summary: dict) -> float:
+    """Of a symmetric head-on collision of two identical grains: from their final rigid-body KE."""
+    return math.sqrt(2.0 * summary["max_grain_rigid_energy_final"] / summary["kinetic_energy_initial"])
+
+
+# --- validation scenes --------------------------------------------------------------------------
+def test_two_grain_collision_has_the_calibrated_restitution(tmp_path):
+    s = _run_cli("two_grain_collision", tmp_path)
+    assert s["model"] == "rigid" and "model rigid (given)" in s["model_reason"]
+    v = np.array(s["grain_velocity_final"])
+    e = (v[1, 0] - v[0, 0]) / 1.0  # relative speed 1 m/s before
+    assert e == pytest.approx(0.5, rel=0.05)
+    assert np.abs(np.array(s["momentum_final"])).max() < 1e-12 * s["kinetic_energy_initial"] / 0.5
+    assert s["contact_zeta"]["left-right"] > 1.0  # rigid grains need far more node damping than Tsuji's 0.22
+    assert s["penetration_ok"] and s["steps"] == 2000 and s["bonds"] == 0
+    for key in ("grains", "nodes", "steps", "seconds", "simulated_time", "kinetic_energy_final", "height_max",
+                "height_p95", "packing_fraction", "settled", "height_change"):
+        assert key in s
+    rows = list(csv.DictReader(open(tmp_path / "energy.csv")))
+    assert len(rows) == 21 and float(rows[-1]["time"]) == pytest.approx(s["simulated_time"])
+    assert (tmp_path / "fields.xdmf").exists() and (tmp_path / "final.png").stat().st_size > 0
+
+
+def test_resting_grain_wall_reaction_equals_weight(tmp_path):
+    s = _run_cli("resting_grain", tmp_path, "--max-steps", "8000")
+    scene = load_scene(VALIDATION / "resting_grain.toml")
+    weight = _grain_mass(scene) * 5000.0
+    fx, fy = s["wall_reactions"][0]
+    assert -fy == pytest.approx(weight, rel=0.01)
+    assert abs(fx) < 1e-3 * weight
+    assert s["kinetic_energy_final"] < 1e-12 * weight * 1e-3  # at rest (KE << weight x 1 mm)
+
+
+def test_incline_slides_with_coulomb_acceleration(tmp_path):
+    s = _run_cli("incline", tmp_path)
+    v = np.array(s["grain_velocity_final"][0])
+    mass = np.linalg.norm(s["momentum_final"]) / np.linalg.norm(v)
+    rows = list(csv.DictReader(open(tmp_path / "energy.csv")))
+    t = np.array([float(r["time"]) for r in rows])
+    speed = np.sqrt(2.0 * np.array([float(r["kinetic"]) for r in rows]) / mass)
+    late = t >= 1e-4  # after the normal contact has settled
+    accel = np.polyfit(t[late], speed[late], 1)[0]
+    a = math.radians(40.0)
+    assert accel == pytest.approx(5000.0 * (math.sin(a) - 0.5 * math.cos(a)), rel=0.05)
+    assert v[1] / v[0] == pytest.approx(math.tan(a), rel=1e-3)  # along the slope
+
+
+def test_fixed_grain_stays_put_and_reflects_the_other(tmp_path):
+    scene = load_scene(VALIDATION / "two_grain_collision.toml")
+    right = dataclasses.replace(scene.grains[1], fixed=True)
+    s = run_scene(dataclasses.replace(scene, grains=(scene.grains[0], right)), tmp_path, quiet=True,
+                  comm=MPI.COMM_SELF)
+    v = np.array(s["grain_velocity_final"])
+    assert np.all(v[1] == 0.0)
+    assert -1.0 < v[0, 0] / 0.5 < -0.5  # bounced back, less damped than against a free grain
+
+
+# --- rigid vs peridynamic -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def pd_two_disks():
+    return load_scene(VALIDATION / "pd_two_disks.toml")
+
+
+def test_rigid_and_pd_collisions_agree_without_damping(tmp_path, pd_two_disks):
+    pd = run_scene(pd_two_disks, tmp_path / "pd", quiet=True, comm=MPI.COMM_SELF)
+    rigid = run_scene(_with(pd_two_disks, model="rigid"), tmp_path / "rigid", quiet=True, comm=MPI.COMM_SELF)
+    assert pd["model"] == "peridynamic" and rigid["model"] == "rigid"
+    assert rigid["nodes"] == pd["nodes"] and rigid["grains"] == pd["grains"]
+    e_pd, e_rigid = _restitution(pd), _restitution(rigid)
+    assert e_rigid == pytest.approx(1.0, abs=5e-3)  # Verlet at omega dt ~ 1: 0.2% energy error
+    assert e_pd == pytest.approx(e_rigid, rel=0.01)  # stiff PD grains keep ~0.5% in vibration
+    assert rigid["dt"] > 5 * pd["dt"]  # the rigid step is limited by contact on the grain mass alone
+
+
+@pytest.mark.xfail(strict=True, reason="node-pair damping barely dissipates on PD grains (e ~ 0.99 for any "
+                   "zeta): the PD path needs centre damping or its own calibration to honour the restitution")
+def test_rigid_and_pd_collisions_agree_with_damping(tmp_path, pd_two_disks):
+    scene = dataclasses.replace(pd_two_disks, contact=dataclasses.replace(pd_two_disks.contact, restitution=0.5))
+    pd = run_scene(scene, tmp_path / "pd", quiet=True, comm=MPI.COMM_SELF)
+    rigid = run_scene(_with(scene, model="rigid"), tmp_path / "rigid", quiet=True, comm=MPI.COMM_SELF)
+    assert _restitution(rigid) == pytest.approx(0.5, rel=0.05)
+    assert _restitution(pd) == pytest.approx(_restitution(rigid), rel=0.05)
+
+
+# --- model choice -------------------------------------------------------------------------------
+def _settling(tmp_path, gravity=-9.81, K=2.0e9, Gc=None):
+    """The resting-grain scene as an ``auto`` settling case (gravity, stiffness and Gc varied)."""
+    shutil.copy(VALIDATION / "resting.csv", tmp_path)
+    text = (VALIDATION / "resting_grain.toml").read_text().replace('kind = "rigid"', 'kind = "auto"')
+    text = text.replace("gravity = [0.0, -5000.0]", f"gravity = [0.0, {gravity}]").replace("K = 2.0e9", f"K = {K}")
+    if Gc is not None:
+        text = text.replace("rho = 1200.0", f"rho = 1200.0\nGc = {Gc}")
+    path = tmp_path / "auto.toml"
+    path.write_text(text)
+    return load_scene(path)
+
+
+def test_auto_chooses_from_the_expected_strain(tmp_path):
+    stiff = choose_models(_settling(tmp_path))
+    assert stiff.kinds == ("rigid",) and stiff.all_rigid
+    assert "no Gc" in stiff.reasons[0] and f"{SMALL_STRAIN:g}" in stiff.reasons[0]
+    # impact strain: free fall over H = 4 mm at g = 9.81: v = 0.28 m/s over c = sqrt(E/rho) = 1491 m/s
+    assert "0.28 m/s / 1491 m/s" in stiff.reasons[0]
+    assert choose_models(_settling(tmp_path, Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 7.5e-4
+    assert choose_models(_settling(tmp_path, gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)  # 6.3 m/s
+    soft = choose_models(_settling(tmp_path, K=2.0e6))  # c = 47 m/s: strain 6e-3
+    assert soft.kinds == ("peridynamic",) and "not below" in soft.reasons[0]
+
+
+def test_auto_reason_lands_in_the_summary(tmp_path):
+    scene = _settling(tmp_path)
+    s = run_scene(scene, tmp_path / "rigid", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
+    assert s["model"] == "rigid" and "auto -> rigid" in s["model_reason"]
+    soft = _settling(tmp_path, K=2.0e6)
+    s = run_scene(soft, tmp_path / "pd", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
+    assert s["model"] == "peridynamic" and "auto -> peridynamic" in s["model_reason"]
+
+
+def test_mixed_scene_is_refused(pd_two_disks):
+    grains = (dataclasses.replace(pd_two_disks.grains[0], model="rigid"), pd_two_disks.grains[1])
+    with pytest.raises(ValueError, match=r"rigid types \['left'\] and peridynamic types \['right'\]"):
+        choose_models(dataclasses.replace(pd_two_disks, grains=grains))
+
+
+# --- time step ----------------------------------------------------------------------------------
+def test_dt_above_the_rigid_limit_is_refused_before_any_step(tmp_path):
+    scene = load_scene(VALIDATION / "resting_grain.toml")
+    bad = dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=1e-6))
+    with pytest.raises(ValueError, match=r"time.dt = 1e-06 s exceeds the stable limit 1\.\d+e-07 s"):
+        run_scene(bad, tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    assert not (tmp_path / "out").exists()
+
+
+# --- MPI ----------------------------------------------------------------------------------------
+@pytest.mark.mpi
+def test_rigid_run_serial_equals_two_ranks(tmp_path_factory):
+    """Velocities after a 300-step collision agree to 1e-12 m/s (relative speed 1 m/s)."""
+    comm = MPI.COMM_WORLD
+    out = Path(comm.bcast(str(tmp_path_factory.mktemp("rigid_mpi")) if comm.rank == 0 else None))
+    scene = load_scene(VALIDATION / "two_grain_collision.toml")
+    par = run_scene(scene, out / "par", quiet=True, max_steps=300, comm=comm)
+    ser = run_scene(scene, out / f"serial{comm.rank}", quiet=True, max_steps=300, comm=MPI.COMM_SELF)
+    assert par["provenance"]["ranks"] == comm.size
+    assert ser["grain_velocity_final"][0][0] < 0  # the collision (across ranks: one grain each) is over
+    np.testing.assert_allclose(par["grain_velocity_final"], ser["grain_velocity_final"], rtol=0, atol=1e-12)
+    assert par["kinetic_energy_final"] == pytest.approx(ser["kinetic_energy_final"], rel=1e-12)
+    assert par["height_max"] == pytest.approx(ser["height_max"], rel=1e-12)
+    if comm.rank == 0:  # contact spring energy during the collision (step 100), counted once over ranks
+        e_par, e_ser = ([float(r["elastic"]) for r in csv.DictReader(open(Path(d["energy_history"])))]
+                        for d in (par, ser))
+        assert e_ser[1] > 0
+        np.testing.assert_allclose(e_par, e_ser, rtol=1e-10, atol=0)
