@@ -70,3 +70,13 @@ def test_run_command_reports_errors(tmp_path, capsys):
     broken.write_text((VALIDATION / "pd_two_disks.toml").read_text().replace("steps = 3000", "stepz = 3000"))
     assert main(["run", str(broken), "--out", str(tmp_path / "o")]) == 2
     assert "unknown key 'time.stepz'" in capsys.readouterr().err
+
+
+def test_settle_watch_needs_a_sustained_calm_window():
+    from perifem.solver.report import SettleWatch
+
+    watch = SettleWatch(1e-9, 0.5)
+    energies = {0.0: 1.0, 0.2: 1e-10, 0.4: 1e-10, 0.6: 1e-8, 0.8: 1e-10, 1.0: 1e-10, 1.2: 1e-10, 1.4: 1e-10}
+    settled_at = [t for t, e in energies.items() if watch.update(t, lambda e=e: e)]
+    assert settled_at[0] == pytest.approx(1.4)  # calm from 0.8, the 0.6 spike reset the window
+    assert not SettleWatch(None, 0.5).update(3.0, lambda: 0.0)

@@ -61,3 +61,38 @@ def provenance(scene: Any, comm: MPI.Comm) -> dict:
 
     return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
             "numpy": np.__version__, "scene": str(scene.source), "seed": scene.packing.seed, "ranks": comm.size}
+
+
+class SettleWatch:
+    """Settling: every grain's rigid-body kinetic energy below ``tolerance`` (J) for ``window`` (s).
+
+    ``tolerance = None`` never settles (the run goes to its end time).
+    """
+
+    def __init__(self, tolerance: float | None, window: float) -> None:
+        self.tolerance, self.window = tolerance, window
+        self.calm_since: float | None = None
+        self.settled = False
+
+    def update(self, t: float, max_grain_energy) -> bool:
+        """Record the state at time ``t`` (s); ``max_grain_energy()`` is called (collective) only
+        when a tolerance is set. Returns whether the packing has settled."""
+        if self.tolerance is None:
+            return False
+        if max_grain_energy() < self.tolerance:
+            self.calm_since = t if self.calm_since is None else self.calm_since
+        else:
+            self.calm_since = None
+        self.settled = self.calm_since is not None and t - self.calm_since >= self.window
+        return self.settled
+
+    def message(self, t: float) -> str:
+        """The log line of a settled run."""
+        return (f"settled at t = {t:.6g} s (every grain's rigid-body KE < {self.tolerance:g} J "
+                f"for {self.window:g} s)")
+
+
+def progress(step: int, n_steps: int, t: float, kinetic: float, contacts: float, elapsed: float) -> str:
+    """One progress line: step, simulated time, kinetic energy, contacts, ETA."""
+    return (f"step {step}/{n_steps} t = {t:.6g} s KE = {kinetic:.4g} J contacts = {contacts:g} "
+            f"ETA {elapsed / step * (n_steps - step):.0f} s")

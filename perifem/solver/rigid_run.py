@@ -56,7 +56,7 @@ from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quate
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
-from perifem.solver.report import heights, provenance, snapshot
+from perifem.solver.report import SettleWatch, heights, progress, provenance, snapshot
 
 __all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
@@ -322,8 +322,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
 
     output()
     p0 = grains.momentum()
-    tol, window = scene.stop.settle_tolerance, scene.stop.settle_window
-    settled, calm_since, t0 = False, None, time.perf_counter()
+    watch, t0 = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window), time.perf_counter()
     for k in range(1, n_steps + 1):
         grains.rigid.step()
         if walls is not None:
@@ -335,15 +334,10 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
                     f"fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; lower time.dt "
                     "or check the contact stiffness")
             ke = output()
-            if tol is not None:
-                calm = grains.max_grain_energy() < tol
-                calm_since = (calm_since if calm_since is not None else grains.rigid.t) if calm else None
-                settled = calm_since is not None and grains.rigid.t - calm_since >= window
-            elapsed = time.perf_counter() - t0
-            log(f"step {k}/{n_steps} t = {grains.rigid.t:.6g} s KE = {ke:.4g} J contacts = {rec['contacts']:g} "
-                f"ETA {elapsed / k * (n_steps - k):.0f} s")
+            settled = watch.update(grains.rigid.t, grains.max_grain_energy)
+            log(progress(k, n_steps, grains.rigid.t, ke, rec["contacts"], time.perf_counter() - t0))
             if settled:
-                log(f"settled at t = {grains.rigid.t:.6g} s (every grain's rigid-body KE < {tol:g} J for {window:g} s)")
+                log(watch.message(grains.rigid.t))
                 break
     if series is not None:
         series.close()
@@ -367,7 +361,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
         "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
         "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
-        "settled": bool(settled), "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
+        "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
         "max_grain_rigid_energy_final": grains.max_grain_energy(),
         "wall_reactions": np.asarray(rec["react"]).tolist(),
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,

@@ -44,7 +44,7 @@ from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.report import heights, provenance, snapshot
+from perifem.solver.report import SettleWatch, heights, progress, provenance, snapshot
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -213,8 +213,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     output()
     p0 = stepper.momentum()
     penetration = PenetrationMonitor()
-    tol, window = scene.stop.settle_tolerance, scene.stop.settle_window
-    settled, calm_since, t0 = False, None, time.perf_counter()
+    watch, t0 = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window), time.perf_counter()
     for k in range(1, n_steps + 1):
         stepper.step()
         penetration.update(stepper.stats.contact, k)
@@ -225,15 +224,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                     f"good fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; "
                     "lower time.dt or check the contact stiffness")
             ke = output()
-            if tol is not None:
-                calm = stepper.max_grain_rigid_energy() < tol
-                calm_since = (calm_since if calm_since is not None else stepper.time) if calm else None
-                settled = calm_since is not None and stepper.time - calm_since >= window
-            elapsed = time.perf_counter() - t0
-            log(f"step {k}/{n_steps} t = {stepper.time:.6g} s KE = {ke:.4g} J contacts = "
-                f"{stepper.stats.contacts} ETA {elapsed / k * (n_steps - k):.0f} s")
+            settled = watch.update(stepper.time, stepper.max_grain_rigid_energy)
+            log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))
             if settled:
-                log(f"settled at t = {stepper.time:.6g} s (every grain's rigid-body KE < {tol:g} J for {window:g} s)")
+                log(watch.message(stepper.time))
                 break
     log(penetration.report())
     if series is not None:
@@ -255,7 +249,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
         "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
         "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
-        "settled": bool(settled), "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
+        "settled": watch.settled, "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
         "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_reactions": stepper.stats.wall_reactions.tolist(),
