@@ -138,9 +138,13 @@ def test_laws_from_scene():
     assert law.Rc == pytest.approx(0.95 * 2e-4) and law.mu == 0.5
     assert law.zeta == pytest.approx(tsuji_zeta(0.3))
     assert table.max_rc == pytest.approx(law.Rc)
+    from perifem.contact.law import damping_mode
+
     example = load_scene("experiments/scenes/example.toml")
-    with pytest.raises(ValueError, match="damping"):
-        laws_from_scene(replace(example, contact=replace(example.contact, damping="centre", pairs=())))
+    assert damping_mode(replace(example, contact=replace(example.contact, damping="centre", pairs=()))) == "centre"
+    mixed = replace(example, contact=replace(example.contact, damping="centre"))  # its pairs say "node"
+    with pytest.raises(ValueError, match="contact.damping: grain pairs mix the modes"):
+        damping_mode(mixed)
 
 
 def test_tsuji_values():
@@ -480,3 +484,33 @@ def test_node_cloud_contact_is_rank_count_independent():
     assert st_par.n_active == st_ser.n_active and st_par.n_sliding == st_ser.n_sliding
     total = comm.allreduce(f_par.sum(axis=0))
     assert np.abs(total).max() < 1e-12 * scale  # Newton's third law over the ranks
+
+
+@pytest.mark.parametrize("mode", ["node", "centre"])
+def test_damping_modes_sum_to_their_dashpots(mode):
+    """Two grains facing each other with 5 node pairs along x: with the same relative velocity
+    the damping force on a grain is 5 x 2 zeta sqrt(k m_node) v ("node") or
+    2 zeta sqrt(5 k M_red) v ("centre": zeta is the ratio of the grain-to-grain spring)."""
+    Rc, s, zeta, Kn = 1e-4, 2e-4, 0.4, 1e20
+    y = s * np.arange(5)
+    x = np.vstack([np.column_stack([np.zeros(5), y]), np.column_stack([np.full(5, 0.9 * Rc), y])])
+    vol = np.full(10, 1e-8)
+    node_mass = np.full(10, 1e-5)
+    grain_mass = np.array([7e-4] * 5 + [3e-4] * 5)  # grains of unequal mass
+    nodes = ContactNodes(MPI.COMM_SELF, vol, grain_mass if mode == "centre" else node_mass,
+                         np.repeat([0, 1], 5), np.zeros(10, int), np.arange(10), np.ones(10, bool))
+    law = PairLaw(Kn, Rc, zeta)
+    v = np.zeros((10, 2))
+    v[:5, 0] = 0.3  # grain 0 approaches grain 1 at 0.3 m/s
+    f_rest, f_move = np.zeros((10, 2)), np.zeros((10, 2))
+    ContactModel(nodes, LawTable.uniform(law), damping=mode).forces(x, np.zeros((10, 2)), f_rest)
+    ContactModel(nodes, LawTable.uniform(law), damping=mode).forces(x, v, f_move)
+    damping = (f_move - f_rest)[:5].sum(axis=0)
+    k = Kn * 1e-8 * 1e-8
+    if mode == "node":
+        expected = 5 * 2 * zeta * math.sqrt(k * 0.5e-5) * 0.3
+    else:
+        expected = 2 * zeta * math.sqrt(5 * k * 7e-4 * 3e-4 / 1e-3) * 0.3
+    assert damping[0] == pytest.approx(-expected, rel=1e-12)
+    assert damping[1] == pytest.approx(0.0, abs=1e-12 * expected)
+    np.testing.assert_allclose((f_move - f_rest).sum(axis=0), 0.0, atol=1e-12 * expected)  # Newton III

@@ -85,10 +85,21 @@ class ContactModel:
         Verlet skin (m); default half the largest contact radius.
     reduce_stats : bool
         Return global :class:`ContactStats` (two small allreduces per call).
+    damping : {"node", "centre"}
+        ``"node"``: each pair's dashpot acts on the relative velocity of its two nodes with their
+        reduced node mass. ``"centre"`` (PeriDEM's choice for particles): the caller passes the
+        velocity of each node's grain centre as ``v`` and the grain masses as ``nodes.mass``;
+        the dashpots of the active pairs between two grains then share
+        ``2 zeta sqrt(K M_red)`` in proportion to their stiffness (K: the summed stiffness of
+        those pairs, M_red: the grains' reduced mass), so that zeta is the damping ratio of the
+        grain-to-grain spring and peridynamic vibration is not what gets damped.
     """
 
     def __init__(self, nodes: ContactNodes, laws: LawTable, skin: float | None = None,
-                 reduce_stats: bool = True) -> None:
+                 reduce_stats: bool = True, damping: str = "node") -> None:
+        if damping not in ("node", "centre"):
+            raise ValueError(f"ContactModel: damping = {damping!r} is not 'node' or 'centre'")
+        self.damping = damping
         self.nodes, self.laws = nodes, laws
         self.comm = nodes.comm
         self.bidx = np.flatnonzero(nodes.boundary)
@@ -168,7 +179,12 @@ class ContactModel:
             keys = self.pkey[act]
             xi_old, rel_prev = self.history.fetch(keys, rel)
             law = {f: arr[act] for f, arr in self.plaw.items()}
-            res = evaluate_pairs(e, ra, V[aa] - V[bb], rel, rel_prev, xi_old, self.pk[act], self.pm[act], law)
+            k_act, m_act = self.pk[act], self.pm[act]
+            if self.damping == "centre":
+                _, grain_pair = np.unique(self.c_grain[aa] * self.key_base + self.c_grain[bb], return_inverse=True)
+                k_grains = np.bincount(grain_pair, weights=k_act)
+                m_act = m_act * k_act / k_grains[grain_pair]
+            res = evaluate_pairs(e, ra, V[aa] - V[bb], rel, rel_prev, xi_old, k_act, m_act, law)
             self.history.store(keys, res.xi, rel)
             n_all = len(X)
             idx = np.concatenate([aa, bb])

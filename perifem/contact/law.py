@@ -359,18 +359,13 @@ def laws_from_scene(scene: Any, zeta_of=tsuji_zeta) -> tuple[LawTable, dict[tupl
     (a wall: the grain's). ``zeta_of`` maps the restitution to the damping ratio (Tsuji by
     default; pass a calibrated map, see :mod:`perifem.contact.calibrate`).
 
-    Raises
-    ------
-    ValueError
-        For ``damping = "centre"`` (not implemented: node damping only).
+    The damping mode (``"node"`` or ``"centre"``) is not part of a :class:`PairLaw`: it is a
+    property of the :class:`~perifem.contact.ContactModel` (see :func:`damping_mode`).
     """
     grains = list(scene.grains)
     mats = scene.materials
 
     def make(law: Any, K_a: float, K_b: float, horizon: float, h: float, kn: float | None = None) -> PairLaw:
-        if law.damping != "node":
-            raise ValueError(f"contact between {list(law.between)}: damping = {law.damping!r} is not "
-                             "implemented (only 'node')")
         Kn = kn if kn is not None else (law.Kn if law.Kn is not None else kn_from_materials(K_a, K_b, horizon))
         Rc = law.contact_radius if law.contact_radius is not None else law.contact_radius_factor * h
         return PairLaw(Kn, Rc, zeta_of(law.restitution), law.friction)
@@ -389,3 +384,18 @@ def laws_from_scene(scene: Any, zeta_of=tsuji_zeta) -> tuple[LawTable, dict[tupl
             walls[(w_i, t)] = make(scene.contact.law(g.name, w.name), K[t], K_w, g.horizon, g.mesh_size,
                                    kn=w.stiffness)
     return LawTable(len(grains), pairs), walls
+
+
+def damping_mode(scene: Any) -> str:
+    """The one contact damping mode of a scene's grain pairs (``"node"`` or ``"centre"``).
+
+    Raises
+    ------
+    ValueError
+        Grain pairs with different modes (a ContactModel has one).
+    """
+    names = [g.name for g in scene.grains]
+    modes = {scene.contact.law(a, b).damping for i, a in enumerate(names) for b in names[i:]}
+    if len(modes) > 1:
+        raise ValueError(f"contact.damping: grain pairs mix the modes {sorted(modes)}; use one for all pairs")
+    return modes.pop()

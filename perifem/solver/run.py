@@ -23,6 +23,7 @@ E = 4K/3; nu = 1/4 in 3D, E = 3K/2).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -35,7 +36,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes
-from perifem.contact.law import laws_from_scene
+from perifem.contact.law import damping_mode, laws_from_scene
 from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, node_contact_time_step
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.bonds import Bonds, find_bonds
@@ -170,7 +171,13 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
     laws, wall_laws = laws_from_scene(scene)
-    contact = ContactModel(nodes, laws)
+    mode = damping_mode(scene)
+    if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
+        _, local = np.unique(cloud.grain, return_inverse=True)
+        grain_mass = np.bincount(local, weights=nodes.mass)[local]
+        contact = ContactModel(dataclasses.replace(nodes, mass=grain_mass), laws, damping="centre")
+    else:
+        contact = ContactModel(nodes, laws)
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
     ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))

@@ -52,6 +52,10 @@ class CoupledStepper:
         Time step (s).
     fixed : ndarray (n,), bool, optional
         Nodes held at rest.
+
+    The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
+    velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
+    a rank).
     """
 
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
@@ -69,6 +73,8 @@ class CoupledStepper:
         self.time, self.step_count = 0.0, 0
         self.stats = StepStats()
         self._force = np.zeros_like(self.x)
+        _, self._local_grain = np.unique(cloud.grain, return_inverse=True)
+        self._grain_mass = np.bincount(self._local_grain, weights=self.mass)
         self._accelerations(self.v)
 
     def set_velocity(self, v: np.ndarray) -> None:
@@ -83,7 +89,10 @@ class CoupledStepper:
         y = self.x.reshape(-1)
         for op in self.operators:
             f += op.forces(y).reshape(-1, self.dim)
-        st = self.contact.forces(self.x, v, f) if self.contact is not None else ContactStats()
+        if self.contact is None:
+            st = ContactStats()
+        else:
+            st = self.contact.forces(self.x, self.centre_velocity(v) if self.contact.damping == "centre" else v, f)
         reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
         self.stats = StepStats(st.n_active, st.min_distance_ratio, reactions, st)
         np.divide(f, self.mass[:, None], out=self.a)
@@ -101,6 +110,13 @@ class CoupledStepper:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
         self.v += half * self.a
+
+    def centre_velocity(self, v: np.ndarray) -> np.ndarray:
+        """Per node: the velocity of its grain's centre of mass (m/s)."""
+        g = self._local_grain
+        centre = np.stack([np.bincount(g, weights=self.mass * v[:, d], minlength=len(self._grain_mass))
+                           for d in range(self.dim)], 1) / self._grain_mass[:, None]
+        return centre[g]
 
     # --- diagnostics (collective) ------------------------------------------------------------
     def kinetic_energy(self) -> float:
