@@ -96,3 +96,24 @@ def progress(step: int, n_steps: int, t: float, kinetic: float, contacts: float,
     """One progress line: step, simulated time, kinetic energy, contacts, ETA."""
     return (f"step {step}/{n_steps} t = {t:.6g} s KE = {kinetic:.4g} J contacts = {contacts:g} "
             f"ETA {elapsed / step * (n_steps - step):.0f} s")
+
+
+class WallHistory:
+    """Reaction force (N; N per unit thickness in 2D) on each wall at every output step."""
+
+    def __init__(self, names: list[str], dim: int) -> None:
+        self.names, self.dim = list(names), dim
+        self.rows: list[list[float]] = []
+
+    def record(self, step: int, t: float, reactions: np.ndarray) -> None:
+        """One row: step, time (s) and the reactions (n_walls, dim), already reduced over ranks."""
+        self.rows.append([step, t, *np.asarray(reactions, float).reshape(-1).tolist()])
+
+    def write_csv(self, path: Path, comm: MPI.Comm) -> None:
+        """``walls.csv`` with columns step, time, NAME_fx, NAME_fy[, NAME_fz] (rank 0)."""
+        if comm.rank != 0 or not self.names:
+            return
+        axes = "xyz"[: self.dim]
+        header = ["step", "time"] + [f"{n}_f{a}" for n in self.names for a in axes]
+        lines = [",".join(header)] + [",".join(f"{v:.10g}" for v in row) for row in self.rows]
+        Path(path).write_text("\n".join(lines) + "\n")

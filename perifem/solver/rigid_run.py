@@ -56,7 +56,7 @@ from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quate
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
-from perifem.solver.report import SettleWatch, heights, progress, provenance, snapshot
+from perifem.solver.report import SettleWatch, WallHistory, heights, progress, provenance, snapshot
 
 __all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
@@ -311,6 +311,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     history = EnergyHistory()
     zeros = np.zeros(cloud.n)
 
+    wall_history = WallHistory([w.name for w in scene.walls], dim)
+
     def output() -> float:
         ke = grains.kinetic_energy()
         history.record(grains.rigid.steps, grains.rigid.t, ke, rec["energy"], 0)
@@ -318,6 +320,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
             x, v = grains.node_positions()
             series.write(grains.rigid.t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
                                           "grain": cloud.grain.astype(float)})
+        if walls is not None:
+            wall_history.record(grains.rigid.steps, grains.rigid.t, walls.reactions)
         return ke
 
     output()
@@ -347,6 +351,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     if scene.output.png:
         snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
+    wall_history.write_csv(out / "walls.csv", comm)
     width = scene.packing.container[dim] - scene.packing.container[0]
     if dim == 3:
         width *= scene.packing.container[4] - scene.packing.container[1]

@@ -45,7 +45,7 @@ from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.report import SettleWatch, heights, progress, provenance, snapshot
+from perifem.solver.report import SettleWatch, WallHistory, heights, progress, provenance, snapshot
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -209,12 +209,16 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
 
+    wall_history = WallHistory([w.name for w in scene.walls], dim)
+
     def output() -> float:
         ke, ee = stepper.kinetic_energy(), stepper.elastic_energy()
         history.record(stepper.step_count, stepper.time, ke, ee, sum(op.n_broken for op in ops))
         if series is not None:
             series.write(stepper.time, {"displacement": stepper.x - cloud.x, "velocity": stepper.v,
                                         "damage": stepper.damage(), "grain": cloud.grain.astype(float)})
+        if walls is not None:
+            wall_history.record(stepper.step_count, stepper.time, walls.reactions)
         return ke
 
     output()
@@ -242,6 +246,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     h1 = heights(stepper.x, cloud.volume, floor, comm)
     snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
+    wall_history.write_csv(out / "walls.csv", comm)
     width = scene.packing.container[dim] - scene.packing.container[0]
     if dim == 3:
         width *= scene.packing.container[4] - scene.packing.container[1]
