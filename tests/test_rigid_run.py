@@ -72,7 +72,7 @@ def test_resting_grain_wall_reaction_equals_weight(tmp_path):
     assert abs(fx) < 1e-3 * weight
     assert s["kinetic_energy_final"] < 1e-12 * weight * 1e-3  # at rest (KE << weight x 1 mm)
     rows = list(csv.DictReader(open(tmp_path / "walls.csv")))  # the reaction at every output step
-    assert float(rows[-1]["floor_fy"]) == pytest.approx(fy, rel=1e-12)
+    assert float(rows[-1]["floor_fy"]) == pytest.approx(fy, rel=1e-9)  # written with 10 digits
     late = [-float(r["floor_fy"]) for r in rows[len(rows) // 2:]]
     assert np.allclose(late, weight, rtol=0.01)  # no drift once at rest
 
