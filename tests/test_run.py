@@ -36,6 +36,12 @@ def test_elastic_collision_conserves_momentum_and_energy(tmp_path_factory):
         contact_seen = [float(r["elastic"]) for r in rows]
         assert max(contact_seen) > 0  # the grains deformed on impact
         assert json.loads((out / "summary.json").read_text())["steps"] == 3000
+    # the same short trajectory on one rank: energies agree to a tight stated tolerance (1e-9
+    # relative; summation order differs between rank counts, so not bit for bit)
+    serial = run_scene(load_scene(VALIDATION / "pd_two_disks.toml"), out / f"serial{comm.rank}", quiet=True,
+                       comm=MPI.COMM_SELF)
+    for key in ("kinetic_energy_final", "elastic_energy_final", "deepest_penetration_ratio"):
+        assert s[key] == pytest.approx(serial[key], rel=1e-9), key
 
 
 def test_grains_move_apart_after_bounce(tmp_path):
