@@ -89,10 +89,11 @@ class ContactModel:
         ``"node"``: each pair's dashpot acts on the relative velocity of its two nodes with their
         reduced node mass. ``"centre"`` (PeriDEM's choice for particles): the caller passes the
         velocity of each node's grain centre as ``v`` and the grain masses as ``nodes.mass``;
-        the dashpots of the active pairs between two grains then share
-        ``2 zeta sqrt(K M_red)`` in proportion to their stiffness (K: the summed stiffness of
-        those pairs, M_red: the grains' reduced mass), so that zeta is the damping ratio of the
-        grain-to-grain spring and peridynamic vibration is not what gets damped.
+        the dashpots of the active pairs between two grains then share ``2 zeta sqrt(K M_red)``
+        in proportion to their spring forces (K: the summed stiffness of those pairs, M_red: the
+        grains' reduced mass), so that zeta is the damping ratio of the grain-to-grain spring,
+        peridynamic vibration is not what gets damped, and clipping each pair's normal force at
+        zero is clipping the grain-to-grain force.
     """
 
     def __init__(self, nodes: ContactNodes, laws: LawTable, skin: float | None = None,
@@ -182,8 +183,11 @@ class ContactModel:
             k_act, m_act = self.pk[act], self.pm[act]
             if self.damping == "centre":
                 _, grain_pair = np.unique(self.c_grain[aa] * self.key_base + self.c_grain[bb], return_inverse=True)
-                k_grains = np.bincount(grain_pair, weights=k_act)
-                m_act = m_act * k_act / k_grains[grain_pair]
+                spring = k_act * (law["Rc"] - ra)
+                k_grains = np.bincount(grain_pair, weights=k_act)[grain_pair]
+                f_grains = np.bincount(grain_pair, weights=spring)[grain_pair]
+                share = spring / f_grains  # the grain dashpot is shared like the spring force
+                m_act = m_act * k_grains * share**2 / k_act
             res = evaluate_pairs(e, ra, V[aa] - V[bb], rel, rel_prev, xi_old, k_act, m_act, law)
             self.history.store(keys, res.xi, rel)
             n_all = len(X)

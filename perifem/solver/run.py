@@ -143,8 +143,12 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
 
 
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
-    """Run a validated scene; returns the summary (also written to ``out/summary.json``)."""
+              comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None) -> dict:
+    """Run a validated scene; returns the summary (also written to ``out/summary.json``).
+
+    ``zeta_of`` maps a contact restitution to the damping ratio (default: Tsuji's formula) for
+    peridynamic grains; calibration studies pass their own.
+    """
     from perifem.io.xdmf import FieldSeries
 
     start = time.perf_counter()
@@ -170,7 +174,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     n_bonds = sum(op.bonds.n_global for op in ops)
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
-    laws, wall_laws = laws_from_scene(scene)
+    laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
     mode = damping_mode(scene)
     if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
         _, local = np.unique(cloud.grain, return_inverse=True)

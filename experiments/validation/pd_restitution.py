@@ -1,0 +1,56 @@
+# # Restitution of colliding peridynamic disks against the contact damping ratio
+#
+# The contact input is a restitution e; the dashpots need a damping ratio zeta. For rigid grains
+# `perifem.contact.calibrate` inverts e(zeta) numerically (tests/test_rigid_run.py: e = 0.5005 for
+# a 0.5 target). For peridynamic grains the measured e(zeta) of the two-disk collision of
+# `pd_two_disks.toml` (1 m/s, no friction) is scanned here for both damping modes: dashpots on
+# node velocities ("node") and on grain-centre velocities ("centre", PeriDEM's choice), with the
+# normal pair force clipped at zero. e is sqrt(rigid-body kinetic energy of one disk after /
+# before), so that the vibration left in the disks does not count as rebound.
+#
+#     .venv/bin/python experiments/validation/pd_restitution.py
+#
+# writes `experiments/results/pd_restitution/{scan.json,scan.md}`.
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+from mpi4py import MPI
+
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+
+HERE = Path(__file__).parent
+OUT = HERE.parent / "results" / "pd_restitution"
+ZETAS = (0.1, 0.2, 0.36, 0.6, 1.0, 2.0, 4.0)
+
+
+def tsuji(zeta: float) -> float:
+    """Restitution of a linear spring-dashpot (0 when overdamped)."""
+    return math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta)) if zeta < 1 else 0.0
+
+
+def restitution(mode: str, zeta: float, work: Path) -> float:
+    base = load_scene(HERE / "pd_two_disks.toml")
+    scene = dataclasses.replace(base, contact=dataclasses.replace(base.contact, damping=mode, restitution=0.5))
+    s = run_scene(scene, work / f"{mode}_{zeta:g}", quiet=True, comm=MPI.COMM_SELF, zeta_of=lambda e: zeta)
+    return math.sqrt(s["max_grain_rigid_energy_final"] / (0.5 * s["kinetic_energy_initial"]))
+
+
+def main() -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    work = OUT / "runs"
+    rows = [{"zeta": z, "tsuji": tsuji(z), **{m: restitution(m, z, work) for m in ("node", "centre")}}
+            for z in ZETAS]
+    (OUT / "scan.json").write_text(json.dumps(rows, indent=2))
+    lines = ["| zeta | e Tsuji | e node dashpots | e centre dashpots |", "|---|---|---|---|"]
+    lines += [f"| {r['zeta']:g} | {r['tsuji']:.3f} | {r['node']:.3f} | {r['centre']:.3f} |" for r in rows]
+    (OUT / "scan.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
