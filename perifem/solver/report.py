@@ -1,6 +1,7 @@
 """What every run reports: bulk heights, PNG snapshots, provenance."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -117,3 +118,28 @@ class WallHistory:
         header = ["step", "time"] + [f"{n}_f{a}" for n in self.names for a in axes]
         lines = [",".join(header)] + [",".join(f"{v:.10g}" for v in row) for row in self.rows]
         Path(path).write_text("\n".join(lines) + "\n")
+
+
+def run_length(time_settings: Any, dt: float, max_steps: int | None) -> int:
+    """Steps of a run: ``time.steps`` or ``t_end / dt`` (rounded up), capped by ``max_steps``."""
+    n = time_settings.steps or math.ceil(time_settings.t_end / dt - 1e-9)
+    return n if max_steps is None else min(n, max_steps)
+
+
+def bulk_summary(scene: Any, x: np.ndarray, volume: np.ndarray, initial: tuple[float, float],
+                 comm: MPI.Comm) -> dict:
+    """Heights, height changes (initial - final) and packing fractions for summary.json.
+
+    The packing fraction is the grain volume over the container's horizontal extent times the
+    maximum node height above the floor.
+    """
+    dim = x.shape[1]
+    box = scene.packing.container
+    floor = box[dim - 1]
+    final = heights(x, volume, floor, comm)
+    width = float(np.prod([box[dim + d] - box[d] for d in range(dim - 1)]))
+    total = comm.allreduce(float(volume.sum()), op=MPI.SUM)
+    return {"height_max": final[0], "height_p95": final[1], "height_max_initial": initial[0],
+            "height_p95_initial": initial[1], "height_change": initial[0] - final[0],
+            "height_change_p95": initial[1] - final[1], "packing_fraction": total / (width * final[0]),
+            "packing_fraction_initial": total / (width * initial[0])}

@@ -56,7 +56,8 @@ from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quate
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
-from perifem.solver.report import SettleWatch, WallHistory, heights, progress, provenance, snapshot
+from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
+                                   run_length, snapshot)
 
 __all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
@@ -295,9 +296,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
 
     grains.rigid.set_force_fn(force)
 
-    n_steps = ts.steps or math.ceil(ts.t_end / dt - 1e-9)
-    if max_steps is not None:
-        n_steps = min(n_steps, max_steps)
+    n_steps = run_length(scene.time, dt, max_steps)
     every = max(1, scene.output.every)
     out = Path(out)
     if comm.rank == 0:
@@ -347,15 +346,10 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         series.close()
     log(monitor.report())
     x_all, _ = grains.node_positions()
-    h1 = heights(x_all, cloud.volume, floor, comm)
     if scene.output.png:
         snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
-    width = scene.packing.container[dim] - scene.packing.container[0]
-    if dim == 3:
-        width *= scene.packing.container[4] - scene.packing.container[1]
-    volume = comm.allreduce(float(cloud.volume.sum()), op=MPI.SUM)
     summary = {
         "grains": system.n_grains, "nodes": cloud.n_global, "bonds": 0, "steps": grains.rigid.steps,
         "dt": dt, "dt_limit": limit, "dt_limit_source": "rigid contact",
@@ -363,9 +357,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": grains.kinetic_energy(),
         "elastic_energy_final": history.rows[-1][3], "momentum_initial": p0.tolist(),
         "momentum_final": grains.momentum().tolist(),
-        "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
-        "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
-        "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
+        **bulk_summary(scene, x_all, cloud.volume, h0, comm),
         "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
         "max_grain_rigid_energy_final": grains.max_grain_energy(),
         "wall_reactions": np.asarray(rec["react"]).tolist(),

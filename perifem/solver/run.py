@@ -45,7 +45,8 @@ from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.report import SettleWatch, WallHistory, heights, progress, provenance, snapshot
+from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
+                                   run_length, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -200,16 +201,15 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         log(f"warning: initial speed {vmax:.3g} m/s exceeds what contact stops within Rc/2 "
             f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
 
-    n_steps = scene.time.steps or math.ceil(scene.time.t_end / ts.dt - 1e-9)
-    if max_steps is not None:
-        n_steps = min(n_steps, max_steps)
+    n_steps = run_length(scene.time, ts.dt, max_steps)
     every = max(1, scene.output.every)
     out = Path(out)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
     h0 = heights(stepper.x, cloud.volume, floor, comm)
-    snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
+    if scene.output.png:
+        snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
     series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
 
@@ -247,14 +247,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     log(penetration.report())
     if series is not None:
         series.close()
-    h1 = heights(stepper.x, cloud.volume, floor, comm)
-    snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
+    if scene.output.png:
+        snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
-    width = scene.packing.container[dim] - scene.packing.container[0]
-    if dim == 3:
-        width *= scene.packing.container[4] - scene.packing.container[1]
-    volume = comm.allreduce(float(cloud.volume.sum()), op=MPI.SUM)
     summary = {
         "grains": system.n_grains, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
@@ -262,16 +258,15 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
         "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
         "momentum_final": stepper.momentum().tolist(),
-        "height_max": h1[0], "height_p95": h1[1], "height_max_initial": h0[0], "height_p95_initial": h0[1],
-        "height_change": h0[0] - h1[0], "height_change_p95": h0[1] - h1[1],
-        "packing_fraction": volume / (width * h1[0]), "packing_fraction_initial": volume / (width * h0[0]),
+        **bulk_summary(scene, stepper.x, cloud.volume, h0, comm),
         "settled": watch.settled, "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
         "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_reactions": stepper.stats.wall_reactions.tolist(),
         "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
-        "png": [str(out / "initial.png"), str(out / "final.png")], "provenance": provenance(scene, comm),
+        "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
+        "provenance": provenance(scene, comm),
     }
     if comm.rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
