@@ -143,3 +143,12 @@ def bulk_summary(scene: Any, x: np.ndarray, volume: np.ndarray, initial: tuple[f
             "height_p95_initial": initial[1], "height_change": initial[0] - final[0],
             "height_change_p95": initial[1] - final[1], "packing_fraction": total / (width * final[0]),
             "packing_fraction_initial": total / (width * initial[0])}
+
+
+def run_logger(comm: MPI.Comm, quiet: bool):
+    """``log(message)``: a ``perifem run:`` line on stderr from rank 0, nothing when quiet."""
+    import sys
+
+    if comm.rank != 0 or quiet:
+        return lambda message: None
+    return lambda message: print(f"perifem run: {message}", file=sys.stderr, flush=True)

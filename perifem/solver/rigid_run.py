@@ -38,7 +38,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -57,7 +56,7 @@ from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
-                                   run_length, snapshot)
+                                   run_length, run_logger, snapshot)
 
 __all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
@@ -249,11 +248,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     from perifem.io.xdmf import FieldSeries
 
     start = time.perf_counter()
-    log = (lambda msg: print(f"perifem run: {msg}", file=sys.stderr, flush=True)) if (comm.rank == 0 and not quiet) \
-        else (lambda msg: None)
-    if any(w.kind == "mesh" for w in scene.walls):
-        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
-                         "use analytic planes or boxes")
+    log = run_logger(comm, quiet)
     system = build_grains(scene, comm)
     cloud = system.cloud
     dim = cloud.dim

@@ -26,7 +26,6 @@ import argparse
 import dataclasses
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +45,7 @@ from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
-                                   run_length, snapshot)
+                                   run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -153,20 +152,19 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     from perifem.io.xdmf import FieldSeries
 
     start = time.perf_counter()
-    log = (lambda msg: print(f"perifem run: {msg}", file=sys.stderr, flush=True)) if (comm.rank == 0 and not quiet) \
-        else (lambda msg: None)
+    log = run_logger(comm, quiet)
     from perifem.solver.model_choice import choose_models
 
     choice = choose_models(scene)
     for line in choice.reasons:
         log(line)
+    if any(w.kind == "mesh" for w in scene.walls):
+        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
+                         "use analytic planes or boxes")
     if choice.all_rigid:
         from perifem.solver.rigid_run import run_rigid
 
         return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
-    if any(w.kind == "mesh" for w in scene.walls):
-        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
-                         "use analytic planes or boxes")
     system = build_grains(scene, comm)
     cloud = system.cloud
     dim = cloud.dim
