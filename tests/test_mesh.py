@@ -1,5 +1,4 @@
 """Gmsh grain meshes read into DOLFINx: nodal volumes, convergence, many-grain assembly, ranks."""
-import math
 
 import numpy as np
 import pytest
