@@ -86,3 +86,14 @@ def test_settle_watch_needs_a_sustained_calm_window():
     settled_at = [t for t, e in energies.items() if watch.update(t, lambda e=e: e)]
     assert settled_at[0] == pytest.approx(1.4)  # calm from 0.8, the 0.6 spike reset the window
     assert not SettleWatch(None, 0.5).update(3.0, lambda: 0.0)
+
+
+def test_overlapping_initial_grains_are_refused(tmp_path):
+    import shutil
+
+    shutil.copy(VALIDATION / "pd_two_disks.toml", tmp_path / "s.toml")
+    (tmp_path / "collision_left.csv").write_text("x,y,theta\n0.0,0.0,0.0\n")
+    (tmp_path / "collision_right.csv").write_text("x,y,theta\n0.0015,0.0,0.0\n")  # 0.5 mm overlap
+    with pytest.raises(ValueError, match=r"grains\[0\].placement row 1 and grains\[1\].placement row 1 overlap"):
+        run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    assert not (tmp_path / "out" / "fields.xdmf").exists()

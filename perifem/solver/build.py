@@ -148,6 +148,8 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]) -> tuple[list[int], list
         for p, r, s in zip(pos, rot, sizes):
             grain_ref.append(ref_index(t, g.size if math.isnan(s) else s))
             transforms.append(RigidTransform(r, p))
+    if dim == 2:
+        check_no_overlap(references, reference_type, grain_ref, transforms)
     random_types = [t for t, g in enumerate(scene.grains) if g.placement is None]
     if random_types:
         if dim != 2:
@@ -167,6 +169,47 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]) -> tuple[list[int], list
                 transforms.append(RigidTransform.planar(float(a), z))
             obstacles += list(packing.polygons(_outline(refs[t])))
     return grain_ref, transforms, references, reference_type
+
+
+def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int], grain_ref: list[int],
+                     transforms: list[RigidTransform]) -> None:
+    """Refuse placed 2D grains that overlap (an intersection of positive area), naming the CSVs.
+
+    Raises
+    ------
+    ValueError
+        ``grains[i].placement``: the first overlapping pair, by row, with the overlap area.
+    """
+    if not grain_ref:
+        return
+    outlines = [_outline(r) for r in references]
+    placed = np.array([shapely.affinity.affine_transform(outlines[k], [*tr.rotation.ravel(), *tr.translation])
+                       for k, tr in zip(grain_ref, transforms)])
+    a, b = shapely.STRtree(placed).query(placed, predicate="intersects")
+    keep = a < b
+    a, b = a[keep], b[keep]
+    if not len(a):
+        return
+    area = shapely.area(shapely.intersection(placed[a], placed[b]))
+    tol = 1e-9 * min(shapely.area(placed))
+    bad = np.flatnonzero(area > tol)
+    if not len(bad):
+        return
+    types = [int(reference_type[k]) for k in grain_ref]
+    rows = _rows_by_type(types)
+    i, j = int(a[bad[0]]), int(b[bad[0]])
+    raise ValueError(f"grains[{types[i]}].placement row {rows[i] + 1} and grains[{types[j]}].placement row "
+                     f"{rows[j] + 1} overlap (area {area[bad[0]]:.3g} m^2 > 0; {len(bad)} overlapping pair(s) "
+                     "in all): initial grains must not overlap")
+
+
+def _rows_by_type(types: list[int]) -> list[int]:
+    seen: dict[int, int] = {}
+    rows = []
+    for t in types:
+        rows.append(seen.get(t, 0))
+        seen[t] = rows[-1] + 1
+    return rows
 
 
 def _contact_radius(scene: Any, grain: Any) -> float:
