@@ -150,6 +150,10 @@ class VerletList:
             return np.inf
         return float(np.sqrt(((x - self.x_built) ** 2).sum(axis=1).max())) if len(x) else 0.0
 
+    def invalidate(self) -> None:
+        """Force a rebuild at the next :meth:`max_displacement` check (e.g. after a restart)."""
+        self.x_built = None
+
     def build(self, x: np.ndarray, grain: np.ndarray, gid: np.ndarray, need: np.ndarray | None = None,
               x_ref: np.ndarray | None = None) -> np.ndarray:
         """Rebuild from positions ``x``; ``x_ref`` (default ``x``) are the positions whose

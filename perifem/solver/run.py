@@ -26,6 +26,7 @@ import argparse
 import dataclasses
 import json
 import math
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,7 @@ from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
                                    run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
@@ -143,11 +145,13 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
 
 
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None) -> dict:
+              comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None, resume: bool = False) -> dict:
     """Run a validated scene; returns the summary (also written to ``out/summary.json``).
 
     ``zeta_of`` maps a contact restitution to the damping ratio (default: Tsuji's formula) for
-    peridynamic grains; calibration studies pass their own.
+    peridynamic grains; calibration studies pass their own. ``out/checkpoint.h5`` is written every
+    ``output.checkpoint_every`` steps, at the end and on SIGTERM/SIGINT (which end the run
+    cleanly); ``resume`` continues from it (same rank count; :mod:`perifem.solver.checkpoint`).
     """
     from perifem.io.xdmf import FieldSeries
 
@@ -164,6 +168,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     if choice.all_rigid:
         from perifem.solver.rigid_run import run_rigid
 
+        if resume:
+            raise ValueError("--resume: checkpoints cover peridynamic runs only, not the rigid model")
         return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
     system = build_grains(scene, comm)
     cloud = system.cloud
@@ -205,13 +211,21 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
-    h0 = heights(stepper.x, cloud.volume, floor, comm)
-    if scene.output.png:
-        snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
-    series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
-
     wall_history = WallHistory([w.name for w in scene.walls], dim)
+    penetration = PenetrationMonitor()
+    watch = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window)
+    record = RunRecord(history, wall_history, watch, penetration)
+    k0 = read_checkpoint(out / CHECKPOINT, stepper, record, comm) if resume else 0
+    if resume:
+        log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {stepper.time:.6g} s)")
+    else:
+        record.h0 = heights(stepper.x, cloud.volume, floor, comm)
+    h0 = record.h0
+    if scene.output.png and not resume:
+        snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
+    xdmf = out / ("fields.xdmf" if not resume else f"fields_from_step{k0}.xdmf")
+    series = FieldSeries(xdmf, system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
 
     def output() -> float:
         ke, ee = stepper.kinetic_energy(), stepper.elastic_energy()
@@ -223,25 +237,41 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             wall_history.record(stepper.step_count, stepper.time, walls.reactions)
         return ke
 
-    output()
-    p0 = stepper.momentum()
-    penetration = PenetrationMonitor()
-    watch, t0 = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window), time.perf_counter()
-    for k in range(1, n_steps + 1):
-        stepper.step()
-        penetration.update(stepper.stats.contact, k)
-        if k % every == 0 or k == n_steps:
-            if not stepper.finite():
-                raise FloatingPointError(
-                    f"non-finite positions or velocities at step {k} (t = {stepper.time:.6g} s); the last "
-                    f"good fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; "
-                    "lower time.dt or check the contact stiffness")
-            ke = output()
-            settled = watch.update(stepper.time, stepper.max_grain_rigid_energy)
-            log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))
-            if settled:
-                log(watch.message(stepper.time))
+    if not resume:
+        output()
+        record.p0 = stepper.momentum()
+    p0, t0, seconds0 = record.p0, time.perf_counter(), record.seconds
+    checkpoint_every, signum = scene.output.checkpoint_every, 0
+
+    def checkpoint() -> None:
+        record.seconds = seconds0 + time.perf_counter() - start
+        write_checkpoint(out / CHECKPOINT, stepper, record, comm)
+
+    with StopSignal() as stop:
+        for k in range(k0 + 1, n_steps + 1):
+            stepper.step()
+            penetration.update(stepper.stats.contact, k)
+            if k % every == 0 or k == n_steps:
+                if not stepper.finite():
+                    raise FloatingPointError(
+                        f"non-finite positions or velocities at step {k} (t = {stepper.time:.6g} s); the last "
+                        f"good fields are in {xdmf} at t = {history.rows[-1][1]:.6g} s; "
+                        "lower time.dt or check the contact stiffness")
+                ke = output()
+                settled = watch.update(stepper.time, stepper.max_grain_rigid_energy)
+                log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))
+                if settled:
+                    log(watch.message(stepper.time))
+                    break
+            signum = stop.requested(comm)
+            if signum:
                 break
+            if checkpoint_every and k % checkpoint_every == 0 and k < n_steps:
+                checkpoint()
+        checkpoint()
+    if signum:
+        log(f"stopped by {signal.Signals(signum).name} at step {stepper.step_count} (t = {stepper.time:.6g} s); "
+            f"checkpoint {out / CHECKPOINT}: continue with --resume")
     log(penetration.report())
     if series is not None:
         series.close()
@@ -252,7 +282,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     summary = {
         "grains": system.n_grains, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
-        "seconds": time.perf_counter() - start, "simulated_time": stepper.time,
+        "seconds": seconds0 + time.perf_counter() - start, "simulated_time": stepper.time,
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
         "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
         "momentum_final": stepper.momentum().tolist(),
@@ -262,7 +292,9 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_reactions": stepper.stats.wall_reactions.tolist(),
         "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
-        "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
+        "energy_history": str(out / "energy.csv"), "xdmf": str(xdmf) if series else None,
+        "checkpoint": str(out / CHECKPOINT), "resumed_from_step": k0 if resume else None,
+        "interrupted": signal.Signals(signum).name if signum else None,
         "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
         "provenance": provenance(scene, comm),
     }
@@ -277,7 +309,7 @@ def _main(args: argparse.Namespace) -> int:
 
     scene = load_scene(args.scene)
     out = Path(args.out) if args.out else Path(scene.output.dir)
-    run_scene(scene, out, quiet=args.quiet, max_steps=args.max_steps)
+    run_scene(scene, out, quiet=args.quiet, max_steps=args.max_steps, resume=args.resume)
     return 0
 
 
@@ -291,4 +323,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="output folder")
     p.add_argument("--max-steps", type=int, help="stop after this many steps at the latest")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.h5 (written every output.checkpoint_every steps, at "
+                   "the end and on SIGTERM/SIGINT; same rank count)")
     p.set_defaults(func=_main)

@@ -1,0 +1,161 @@
+"""Checkpoint and restart of ``perifem run`` (issue 6 item 3).
+
+The scene is the two-disk validation collision made oblique (tangential velocity 0.3 m/s each)
+with friction 0.5, so that the contact pair's tangential spring (the friction history) is
+loaded at the checkpoint step. Resumed runs must equal the uninterrupted run bit for bit:
+every operation of a step is deterministic and the checkpoint holds every float the step reads
+(positions, velocities, accelerations, time, bond masks, friction histories), so there is no
+reason for even a last-bit difference; the Verlet list is rebuilt on resume, which leaves the
+set and order of active pairs, hence the forces, unchanged.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.scene.load import validate
+from perifem.solver.checkpoint import CHECKPOINT, StopSignal
+from perifem.solver.run import run_scene
+from perifem.solver.stepper import CoupledStepper
+
+VALIDATION = Path(__file__).resolve().parents[1] / "experiments" / "validation"
+N = 2000  # the disks touch from about step 680 to 1320; the checkpoint at N/2 is in contact
+
+
+def _scene(**output):
+    data = tomllib.loads((VALIDATION / "pd_two_disks.toml").read_text())
+    data["contact"]["friction"] = 0.5
+    data["grains"][0]["velocity"] = [0.5, 0.3]
+    data["grains"][1]["velocity"] = [-0.5, -0.3]
+    data["output"].update(xdmf=False, png=False, **output)
+    return validate(data, source="oblique_two_disks.toml", base_dir=VALIDATION)
+
+
+def _out(factory, comm, name):
+    return Path(comm.bcast(str(factory.mktemp(name)) if comm.rank == 0 else None))
+
+
+def _state(out: Path) -> dict:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        return {n: f[n][...] for n in ("nodes/x", "nodes/v", "nodes/a", "contact/key", "contact/xi",
+                                       "bonds0/mu", "run/energy_rows")} | {"step": int(f.attrs["step"])}
+
+
+def _same(a: dict, b: dict) -> None:
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name  # bit for bit
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("whole")
+    s = run_scene(_scene(checkpoint_every=500), out, quiet=True, max_steps=N, comm=MPI.COMM_SELF)
+    return out, s
+
+
+def test_resume_equals_uninterrupted_run_bit_for_bit(reference, tmp_path):
+    whole, s_whole = reference
+    first = run_scene(_scene(), tmp_path, quiet=True, max_steps=N // 2, comm=MPI.COMM_SELF)
+    half = _state(tmp_path)
+    assert half["step"] == first["steps"] == N // 2
+    assert len(half["contact/key"]) > 0 and np.abs(half["contact/xi"]).max() > 0  # friction is loaded
+    s = run_scene(_scene(), tmp_path, quiet=True, max_steps=N, comm=MPI.COMM_SELF, resume=True)
+    assert s["resumed_from_step"] == N // 2 and s["steps"] == N
+    _same(_state(whole), _state(tmp_path))
+    assert (whole / "energy.csv").read_text() == (tmp_path / "energy.csv").read_text()
+    assert s["momentum_final"] == s_whole["momentum_final"]
+    assert s["height_change"] == s_whole["height_change"]
+    assert s["kinetic_energy_initial"] == s_whole["kinetic_energy_initial"]
+
+
+def test_the_friction_history_matters(reference, tmp_path):
+    """Control: the same resume with the friction history dropped leaves the trajectory."""
+    run_scene(_scene(), tmp_path, quiet=True, max_steps=N // 2, comm=MPI.COMM_SELF)
+    with h5py.File(tmp_path / CHECKPOINT, "a") as f:
+        f["contact/xi"][...] = 0.0
+    run_scene(_scene(), tmp_path, quiet=True, max_steps=N, comm=MPI.COMM_SELF, resume=True)
+    a, b = _state(reference[0]), _state(tmp_path)
+    assert not np.array_equal(a["nodes/v"], b["nodes/v"])
+
+
+def test_sigterm_writes_a_checkpoint_and_stops_then_resume_finishes(reference, tmp_path, monkeypatch):
+    step = CoupledStepper.step
+
+    def step_then_signal(self):
+        step(self)
+        if self.step_count == 1234:  # mid-interval, in contact
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(CoupledStepper, "step", step_then_signal)
+    before = signal.getsignal(signal.SIGTERM)
+    s = run_scene(_scene(checkpoint_every=500), tmp_path, quiet=True, max_steps=N, comm=MPI.COMM_SELF)
+    assert s["interrupted"] == "SIGTERM" and s["steps"] == 1234
+    assert _state(tmp_path)["step"] == 1234
+    assert signal.getsignal(signal.SIGTERM) is before  # handler restored
+    monkeypatch.setattr(CoupledStepper, "step", step)
+    s = run_scene(_scene(checkpoint_every=500), tmp_path, quiet=True, max_steps=N, comm=MPI.COMM_SELF,
+                  resume=True)
+    assert s["interrupted"] is None and s["steps"] == N
+    _same(_state(reference[0]), _state(tmp_path))
+
+
+def test_stop_signal_handler_sets_the_flag():
+    with StopSignal() as stop:
+        assert stop.requested(MPI.COMM_SELF) == 0
+        stop.handler(signal.SIGINT)
+        assert stop.requested(MPI.COMM_SELF) == signal.SIGINT
+
+
+def test_other_rank_count_and_missing_checkpoint_are_refused(reference, tmp_path):
+    with pytest.raises(ValueError, match="no checkpoint"):
+        run_scene(_scene(), tmp_path, quiet=True, comm=MPI.COMM_SELF, resume=True)
+    (tmp_path / CHECKPOINT).write_bytes((reference[0] / CHECKPOINT).read_bytes())
+    with h5py.File(tmp_path / CHECKPOINT, "a") as f:
+        f.attrs["ranks"] = 3
+    with pytest.raises(ValueError, match=r"3 rank\(s\), this run has 1.*mpirun -n 3"):
+        run_scene(_scene(), tmp_path, quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+@pytest.mark.mpi
+def test_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory, monkeypatch):
+    """Also: a SIGTERM seen by the last rank only stops every rank at the same step."""
+    comm = MPI.COMM_WORLD
+    whole, part, killed = (_out(tmp_path_factory, comm, name) for name in ("whole", "part", "killed"))
+    run_scene(_scene(), whole, quiet=True, max_steps=N, comm=comm)
+    run_scene(_scene(), part, quiet=True, max_steps=N // 2, comm=comm)
+    if comm.rank == 0 and comm.size == 2:  # one disk per rank: the loaded pair is held on both
+        assert set(_state_rank(part)) == {0, 1}
+    run_scene(_scene(), part, quiet=True, max_steps=N, comm=comm, resume=True)
+    step = CoupledStepper.step
+
+    def step_then_signal(self):
+        step(self)
+        if self.step_count == 1234 and comm.rank == comm.size - 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(CoupledStepper, "step", step_then_signal)
+    s = run_scene(_scene(), killed, quiet=True, max_steps=N, comm=comm)
+    assert s["interrupted"] == "SIGTERM" and s["steps"] == 1234
+    monkeypatch.setattr(CoupledStepper, "step", step)
+    run_scene(_scene(), killed, quiet=True, max_steps=N, comm=comm, resume=True)
+    if comm.rank == 0:
+        a = _state(whole)
+        for other in (part, killed):
+            _same(a, _state(other))
+            assert (whole / "energy.csv").read_text() == (other / "energy.csv").read_text()
+    comm.barrier()
+    if comm.size > 1:  # a checkpoint of this rank count is refused by a serial run
+        with pytest.raises(ValueError, match=f"{comm.size} rank"):
+            run_scene(_scene(), part, quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+def _state_rank(out: Path) -> np.ndarray:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        return f["contact/rank"][...]
