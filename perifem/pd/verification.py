@@ -1,4 +1,8 @@
-"""Numerical verification of the PMB model: measured E, nu and wave speed on lattices.
+"""Numerical verification of the PD models: measured E, nu and wave speed on lattices.
+
+The lattice helpers take an optional operator ``factory(cloud, bonds)`` (e.g. a
+:class:`~perifem.pd.lps.StateOperator` of an LPS material); by default they build the PMB
+:class:`BondOperator` of the given E.
 
 Shared by the tests (which assert bounds) and ``experiments/pd_verification.py`` (which reports
 the numbers and their convergence): one measurement, two uses.
@@ -6,26 +10,34 @@ the numbers and their convergence): one measurement, two uses.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 from mpi4py import MPI
 
 from perifem.mesh.nodes import NodeCloud, lattice
-from perifem.pd.bonds import find_bonds
+from perifem.pd.bonds import Bonds, find_bonds
 from perifem.pd.integrator import VelocityVerlet
 from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 
 SELF = MPI.COMM_SELF
 
+OperatorFactory = Callable[[NodeCloud, Bonds], BondOperator]
+"""``op = factory(cloud, bonds)``: an operator with the BondOperator interface (its material's
+``delta`` equal to ``bonds.delta``)."""
+
 
 def box_body(dim: int, n: int, m: float, E: float, rho: float, h: float = 1e-3, Gc: float | None = None,
-             influence: str = "constant", correction: bool = True, segment_filter=None
-             ) -> tuple[NodeCloud, BondOperator]:
-    """Box lattice of n^dim nodes of spacing h (m), horizon m h, and its PMB operator."""
+             influence: str = "constant", correction: bool = True, segment_filter=None,
+             factory: OperatorFactory | None = None) -> tuple[NodeCloud, BondOperator]:
+    """Box lattice of n^dim nodes of spacing h (m), horizon m h, and its operator: PMB of
+    modulus E (and Gc, influence, correction), or ``factory(cloud, bonds)`` when given."""
     cloud = lattice(SELF, (0.0,) * dim, (n * h,) * dim, h)
+    bonds = find_bonds(cloud, m * h, segment_filter=segment_filter)
+    if factory is not None:
+        return cloud, factory(cloud, bonds)
     mat = PMB(E=E, rho=rho, delta=m * h, dim=dim, Gc=Gc, influence=influence)
-    bonds = find_bonds(cloud, mat.delta, segment_filter=segment_filter)
     return cloud, BondOperator(cloud, bonds, mat, correction=correction)
 
 
@@ -36,7 +48,8 @@ def uniaxial(x: np.ndarray, eps: float, nu: float) -> np.ndarray:
 
 
 def interior_modulus(dim: int, m: float, E: float = 1e9, rho: float = 1e3,
-                     influence: str = "constant") -> tuple[float, float]:
+                     influence: str = "constant", factory: OperatorFactory | None = None
+                     ) -> tuple[float, float]:
     """(E, nu) of the bulk, measured.
 
     E = 2 W / eps^2 from the energy density W of the centre node of a box whose centre sees only
@@ -44,7 +57,7 @@ def interior_modulus(dim: int, m: float, E: float = 1e9, rho: float = 1e3,
     minimises W at fixed axial strain (zero lateral stress).
     """
     n = 2 * (2 * math.ceil(m + 0.5) + 1) + 1
-    cloud, op = box_body(dim, n, m, E, rho, influence=influence)
+    cloud, op = box_body(dim, n, m, E, rho, influence=influence, factory=factory)
     eps = 1e-6
     centre = np.argmin(np.linalg.norm(cloud.x - cloud.x.mean(axis=0), axis=1))
     nus = op.material.nu + np.array([-0.1, 0.0, 0.1])
@@ -53,9 +66,10 @@ def interior_modulus(dim: int, m: float, E: float = 1e9, rho: float = 1e3,
     return 2 * W[1] / eps**2, -b / (2 * a)
 
 
-def plate_modulus(dim: int, n: int, m: float, E: float = 1e9, rho: float = 1e3) -> float:
+def plate_modulus(dim: int, n: int, m: float, E: float = 1e9, rho: float = 1e3,
+                  factory: OperatorFactory | None = None) -> float:
     """E from the total elastic energy of a whole unit plate / box of n^dim nodes (free surfaces)."""
-    cloud, op = box_body(dim, n, m, E, rho, h=1.0 / n)
+    cloud, op = box_body(dim, n, m, E, rho, h=1.0 / n, factory=factory)
     eps = 1e-6
     return 2 * op.elastic_energy(uniaxial(cloud.x, eps, op.material.nu)) / eps**2
 
