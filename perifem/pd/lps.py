@@ -328,9 +328,8 @@ class StateOperator(BondOperator):
 
         self.omega = material.J(self.r0) * bonds.beta
         self.m = self.incident_sum(self.omega * self.r0**2)
-        if np.any(self.m <= 0):
-            raise ValueError("StateOperator: a node has no bond (weighted volume 0)")
-        self.inv_m = 1.0 / self.m
+        # nodes without bonds here (grains of another operator's material) carry no state: 1/m = 0
+        self.inv_m = np.divide(1.0, self.m, out=np.zeros_like(self.m), where=self.m > 0)
         self._q_ends = self.end_sum(self.inv_m)  # 1/m_i + 1/m_j
         self._vv = bonds.vol_i * bonds.vol_j
         self._dim_inv_m2 = self.dim * self.inv_m**2  # theta/m per unit incident sum

@@ -33,6 +33,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                     "here are listed in one warning.")
     p.add_argument("input", metavar="INPUT.yaml", help="PeriDEM input deck")
     p.add_argument("--out", required=True, metavar="SCENE.toml", help="scene file to write")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
     p.add_argument("--regenerate-meshes", action="store_true",
                    help="mesh each zone's .geo again with Gmsh instead of reading its .msh")
     p.set_defaults(func=_import)

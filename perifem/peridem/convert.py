@@ -308,7 +308,10 @@ def _group_name(zone: ZoneSpec, fixed: bool, velocity: tuple, velocities: list) 
 
 def _material_table(zone: ZoneSpec) -> dict:
     m = zone.material
-    return {"rho": m.rho, "K": m.K, "G": m.G, "Gc": m.Gc, "model": m.model, "influence": m.influence}
+    table = {"rho": m.rho, "K": m.K, "G": m.G, "Gc": m.Gc, "model": m.model, "influence": m.influence}
+    if m.model == "lps":
+        table["convention"] = "peridem"  # PeriDEM's PDState applies its 3D formulas in 2D
+    return table
 
 
 def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) -> tuple[dict, float]:

@@ -280,6 +280,9 @@ MATERIALS = Section(
             doc="peridynamic constitutive model: bond-based PMB or state-based linear peridynamic solid"),
         Key("influence", "str", "constant", choices=("constant", "conical"),
             doc="influence function J(r): 1, or 1 - r/horizon (PeriDEM's type 1)"),
+        Key("convention", "str", "continuum", choices=("continuum", "peridem"),
+            doc="lps in 2D: plane stress from the 3D K and G (continuum), or PeriDEM's PDState, which "
+                "applies the 3D formulas in 2D (imported scenes)"),
     ),
     groups=(Group(("K", "E"), "exactly one"), Group(("nu", "G"), "at most one")),
 )

@@ -3,7 +3,7 @@
 The run, in order, with every check before the first step:
 
 1. validate the scene, mesh and place the grains, distribute them whole per rank;
-2. build one PMB bond operator per (material, horizon) group, bonds filtered by the grain
+2. build one bond operator (PMB, or the state-based LPS) per (material, horizon) group, bonds filtered by the grain
    meshes (no bond across a mouth), the contact model of the boundary nodes and the walls;
 3. time step: the smaller of the peridynamic (Silling-Askari) and contact limits times the
    scene's safety factor; a user ``dt`` above it is refused (naming ``time.dt`` and the limit)
@@ -36,11 +36,12 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes
-from perifem.contact.law import damping_mode, laws_from_scene
+from perifem.contact.law import bulk_modulus, damping_mode, laws_from_scene
 from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, node_contact_time_step
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.bonds import Bonds, find_bonds
 from perifem.pd.history import EnergyHistory
+from perifem.pd.lps import LPS, StateOperator
 from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
@@ -58,13 +59,23 @@ def young_modulus(material: Any, dim: int) -> float:
     return float(material.K) * (4.0 / 3.0 if dim == 2 else 1.5)
 
 
+def shear_modulus(material: Any) -> float:
+    """G (Pa) of a scene material for the state-based model: G, or from nu (K or E given)."""
+    if material.G is not None:
+        return float(material.G)
+    if material.nu is None:
+        raise ValueError(f"materials.{material.name}: model = 'lps' needs G or nu besides K or E")
+    K = bulk_modulus(material)
+    return 3.0 * K * (1.0 - 2.0 * material.nu) / (2.0 * (1.0 + material.nu))
+
+
 def _subset(bonds: Bonds, keep: np.ndarray, comm: MPI.Comm) -> Bonds:
     return Bonds(bonds.i[keep], bonds.j[keep], bonds.xi[keep], bonds.vol_i[keep], bonds.vol_j[keep],
                  bonds.beta[keep], bonds.delta, comm.allreduce(int(keep.sum()), op=MPI.SUM))
 
 
 def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
-    """One PMB operator per (material, horizon) group of grain types (collective)."""
+    """One PMB or LPS operator per (material, horizon) group of grain types (collective)."""
     cloud, comm = system.cloud, system.cloud.comm
     dim = cloud.dim
     seg = mesh_segment_filter(system.references, system.grain_ref, system.transforms)
@@ -78,14 +89,19 @@ def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
     ops = []
     for (mat_name, horizon), types in groups.items():
         m = scene.materials[mat_name]
-        if m.model != "pmb":
-            raise ValueError(f"materials.{mat_name}.model = {m.model!r}: only 'pmb' is implemented so far")
         gc = None if (m.Gc is None or math.isinf(m.Gc)) else m.Gc
-        material = PMB(E=young_modulus(m, dim), rho=m.rho, delta=horizon, dim=dim, Gc=gc, influence=m.influence)
         bonds = find_bonds(cloud, horizon, seg)
         index = bonds.i - cloud.offset
-        keep = np.isin(node_type[index], types)
-        ops.append(BondOperator(cloud, _subset(bonds, keep, comm), material))
+        subset = _subset(bonds, np.isin(node_type[index], types), comm)
+        if m.model == "lps":
+            material = LPS(K=bulk_modulus(m), G=shear_modulus(m), rho=m.rho, delta=horizon, dim=dim, Gc=gc,
+                           influence="linear" if m.influence == "conical" else "constant",
+                           convention=m.convention)
+            ops.append(StateOperator(cloud, subset, material))
+        else:
+            material = PMB(E=young_modulus(m, dim), rho=m.rho, delta=horizon, dim=dim, Gc=gc,
+                           influence=m.influence)
+            ops.append(BondOperator(cloud, subset, material))
     return ops
 
 
@@ -130,7 +146,8 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
     source = "peridynamics (Silling-Askari)" if parts["pd_silling_askari"] <= contact_limit else "contact"
     ts = scene.time
     if ts.dt is None:
-        return TimeStep(ts.safety_factor * limit, limit, parts["pd_silling_askari"], contact_limit, source)
+        return TimeStep(ts.safety_factor * limit, limit, parts["pd_silling_askari"], contact_limit,
+                        f"{ts.safety_factor:g} x the {source} limit")
     if ts.dt > limit and not ts.force_dt:
         sharp = limit
         if parts["pd_silling_askari"] < contact_limit:  # the sufficient PD bound may be pessimistic
@@ -141,7 +158,8 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
             raise ValueError(f"time.dt = {ts.dt:.6g} s exceeds the stable limit {sharp:.6g} s "
                              f"(peridynamics {parts['pd_silling_askari']:.4g} s, contact {contact_limit:.4g} s); "
                              "lower time.dt or set time.force_dt = true")
-    return TimeStep(float(ts.dt), limit, parts["pd_silling_askari"], contact_limit, "user")
+    return TimeStep(float(ts.dt), limit, parts["pd_silling_askari"], contact_limit,
+                    "user, forced" if ts.force_dt else "user")
 
 
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
@@ -190,8 +208,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
     ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
-    log(f"dt = {ts.dt:.4g} s (limit {ts.limit:.4g} s from {ts.source}; PD {ts.pd:.4g} s, contact "
-        f"{ts.contact:.4g} s); {n_bonds} bonds")
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; stability margin limit/dt = {ts.limit / ts.dt:.3g}; PD limit "
+        f"{ts.pd:.4g} s, contact limit {ts.contact:.4g} s); {n_bonds} bonds")
+    if ts.dt > ts.limit:
+        log(f"warning: time.dt is {ts.dt / ts.limit:.3g} x the estimated stable limit (time.force_dt = true)")
     mass = grain_rho[cloud.grain] * cloud.volume
     fixed = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed)
