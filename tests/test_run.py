@@ -97,3 +97,16 @@ def test_overlapping_initial_grains_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"grains\[0\].placement row 1 and grains\[1\].placement row 1 overlap"):
         run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
     assert not (tmp_path / "out" / "fields.xdmf").exists()
+
+
+def test_state_based_grains_collide_elastically(tmp_path):
+    from perifem.scene.load import FrozenMap
+
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    lps = dataclasses.replace(scene.materials["stiff"], model="lps", G=1.2e9, influence="conical")
+    scene = dataclasses.replace(scene, materials=FrozenMap({"stiff": lps}))
+    s = run_scene(scene, tmp_path, quiet=True, comm=MPI.COMM_SELF)
+    grain_momentum = s["kinetic_energy_initial"] / 0.5
+    assert np.abs(np.subtract(s["momentum_final"], s["momentum_initial"])).max() < 1e-12 * grain_momentum
+    assert s["kinetic_energy_final"] + s["elastic_energy_final"] == pytest.approx(s["kinetic_energy_initial"], rel=1e-2)
+    assert s["deepest_penetration_ratio"] < 1.0  # they did collide
