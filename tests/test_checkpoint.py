@@ -159,3 +159,22 @@ def test_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory, monkeypatch)
 def _state_rank(out: Path) -> np.ndarray:
     with h5py.File(out / CHECKPOINT, "r") as f:
         return f["contact/rank"][...]
+
+
+def test_grain_history_survives_resume(tmp_path):
+    """grains.csv of a resumed run holds every output row of the uninterrupted one."""
+    import numpy as np
+
+    from perifem.scene.load import load_scene
+    from perifem.solver.run import run_scene
+
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    run_scene(scene, tmp_path / "a", quiet=True, comm=MPI.COMM_SELF, max_steps=1000)
+    run_scene(scene, tmp_path / "b", quiet=True, comm=MPI.COMM_SELF, max_steps=500)
+    run_scene(scene, tmp_path / "b", quiet=True, comm=MPI.COMM_SELF, max_steps=1000, resume=True)
+    a = np.loadtxt(tmp_path / "a" / "grains.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(tmp_path / "b" / "grains.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(a, b)
+    # grain 1 (right disk) starts at x = 2.1995 mm moving at -0.5 m/s
+    first = a[a[:, 2] == 1][0]
+    assert first[3] == pytest.approx(0.0021995, rel=1e-9) and first[5] == pytest.approx(-0.5, rel=1e-12)

@@ -42,7 +42,7 @@ from mpi4py import MPI
 from perifem.contact.law import PairHistory
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.pd.history import EnergyHistory
-from perifem.solver.report import SettleWatch, WallHistory
+from perifem.solver.report import GrainHistory, SettleWatch, WallHistory
 from perifem.solver.stepper import CoupledStepper, StepStats
 
 __all__ = ["CHECKPOINT", "RunRecord", "StopSignal", "write_checkpoint", "read_checkpoint"]
@@ -61,6 +61,8 @@ class RunRecord:
     walls : WallHistory
     watch : SettleWatch
     penetration : PenetrationMonitor
+    grains : GrainHistory, optional
+        Grain centre rows (small scenes).
     h0 : tuple of float
         Initial maximum and 95th-percentile heights (m).
     p0 : ndarray (dim,)
@@ -73,6 +75,7 @@ class RunRecord:
     walls: WallHistory
     watch: SettleWatch
     penetration: PenetrationMonitor
+    grains: GrainHistory | None = None
     h0: tuple = (float("nan"), float("nan"))
     p0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     seconds: float = 0.0
@@ -168,6 +171,8 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
             run["energy_rows"] = np.array(record.history.rows, float).reshape(-1, 6)
             width = 2 + len(record.walls.names) * record.walls.dim
             run["wall_rows"] = np.array(record.walls.rows, float).reshape(-1, width)
+            if record.grains is not None and record.grains.rows:
+                run["grain_rows"] = np.vstack(record.grains.rows)
             run["h0"], run["p0"] = np.asarray(record.h0, float), np.asarray(record.p0, float)
             pm = record.penetration
             run.attrs.update({"calm_since": np.nan if record.watch.calm_since is None else record.watch.calm_since,
@@ -248,6 +253,8 @@ def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord
         run = f["run"]
         record.history.rows = [(int(r[0]), *map(float, r[1:5]), int(r[5])) for r in run["energy_rows"][...]]
         record.walls.rows = [[int(r[0]), *map(float, r[1:])] for r in run["wall_rows"][...]]
+        if record.grains is not None and "grain_rows" in run:
+            record.grains.rows = [run["grain_rows"][...]]
         record.h0, record.p0 = tuple(map(float, run["h0"][...])), run["p0"][...]
         a = run.attrs
         record.watch.calm_since = None if np.isnan(a["calm_since"]) else float(a["calm_since"])

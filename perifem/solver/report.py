@@ -152,3 +152,30 @@ def run_logger(comm: MPI.Comm, quiet: bool):
     if comm.rank != 0 or quiet:
         return lambda message: None
     return lambda message: print(f"perifem run: {message}", file=sys.stderr, flush=True)
+
+
+class GrainHistory:
+    """Centre position and velocity of every grain at each output step (small scenes).
+
+    Written as ``grains.csv`` with columns step, time, grain, x, y[, z], vx, vy[, vz]; kept only
+    for scenes of at most ``limit`` grains.
+    """
+
+    def __init__(self, n_grains: int, dim: int, limit: int = 100) -> None:
+        self.active, self.dim = n_grains <= limit, dim
+        self.rows: list[np.ndarray] = []
+
+    def record(self, step: int, t: float, centres: np.ndarray, velocities: np.ndarray) -> None:
+        """One block of rows (one per grain)."""
+        if self.active:
+            n = len(centres)
+            self.rows.append(np.column_stack([np.full(n, step), np.full(n, t), np.arange(n), centres, velocities]))
+
+    def write_csv(self, path: Path, comm: MPI.Comm) -> None:
+        """``grains.csv`` (rank 0)."""
+        if comm.rank != 0 or not self.active or not self.rows:
+            return
+        axes = "xyz"[: self.dim]
+        header = ",".join(["step", "time", "grain", *axes, *(f"v{a}" for a in axes)])
+        np.savetxt(path, np.vstack(self.rows), delimiter=",", header=header, comments="",
+                   fmt=["%d", "%.12g", "%d"] + ["%.12g"] * (2 * self.dim))

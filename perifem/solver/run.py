@@ -47,8 +47,8 @@ from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
-from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
-                                   run_length, run_logger, snapshot)
+from perifem.solver.report import (GrainHistory, SettleWatch, WallHistory, bulk_summary, heights, progress,
+                                   provenance, run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -233,9 +233,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     floor = scene.packing.container[dim - 1]
     history = EnergyHistory()
     wall_history = WallHistory([w.name for w in scene.walls], dim)
+    grain_history = GrainHistory(system.n_grains, dim)
     penetration = PenetrationMonitor()
     watch = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window)
-    record = RunRecord(history, wall_history, watch, penetration)
+    record = RunRecord(history, wall_history, watch, penetration, grain_history)
     k0 = read_checkpoint(out / CHECKPOINT, stepper, record, comm) if resume else 0
     if resume:
         log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {stepper.time:.6g} s)")
@@ -255,6 +256,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                                         "damage": stepper.damage(), "grain": cloud.grain.astype(float)})
         if walls is not None:
             wall_history.record(stepper.step_count, stepper.time, walls.reactions)
+        if grain_history.active:
+            grain_history.record(stepper.step_count, stepper.time, *stepper.grain_centres())
         return ke
 
     if not resume:
@@ -299,6 +302,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
+    grain_history.write_csv(out / "grains.csv", comm)
     summary = {
         "grains": system.n_grains, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,

@@ -139,6 +139,23 @@ class CoupledStepper:
             np.maximum(out, op.damage(), out=out)
         return out
 
+    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre of mass (m) and centre velocity (m/s) of every grain, over all ranks.
+
+        Returns arrays (n_grains, dim) indexed by global grain id (collective: a sum reduction;
+        grains are whole per rank).
+        """
+        g = self.cloud.grain
+        n_grains = int(self.comm.allreduce(int(g.max()) + 1 if len(g) else 0, op=MPI.MAX))
+        sums = np.zeros((n_grains, 2 * self.dim + 1))
+        sums[:, 0] = np.bincount(g, weights=self.mass, minlength=n_grains)
+        for d in range(self.dim):
+            sums[:, 1 + d] = np.bincount(g, weights=self.mass * self.x[:, d], minlength=n_grains)
+            sums[:, 1 + self.dim + d] = np.bincount(g, weights=self.mass * self.v[:, d], minlength=n_grains)
+        sums = self.comm.allreduce(sums, op=MPI.SUM)
+        mass = sums[:, :1]
+        return sums[:, 1:1 + self.dim] / mass, sums[:, 1 + self.dim:] / mass
+
     def grain_rigid_energy(self) -> np.ndarray:
         """Rigid-body kinetic energy (J) of each grain on this rank: centre motion plus spin.
 
