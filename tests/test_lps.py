@@ -7,11 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from mpi4py import MPI
 
-from perifem.mesh.nodes import NodeCloud, lattice
-from perifem.pd import EnergyHistory, LPS, StateOperator, VelocityVerlet, find_bonds, sharp_time_step
-from perifem.pd.verification import box_body, interior_modulus, plate_modulus, uniaxial
+from perifem.mesh.nodes import NodeCloud
+from perifem.pd import EnergyHistory, LPS, StateOperator, VelocityVerlet, sharp_time_step
+from perifem.pd.verification import box_body, interior_modulus, plate_modulus, rotation_matrix, uniaxial
 
 K, G, RHO = 1e9, 0.5e9, 1e3  # nu = 2/7 (not the bond-based 1/4 or 1/3)
 H = 1e-3
@@ -30,13 +29,6 @@ def body(dim: int, n: int, m: float, **kw) -> tuple[NodeCloud, StateOperator]:
     return box_body(dim, n, m, 0.0, RHO, H, factory=factory(**kw))
 
 
-def rotation(dim: int, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    if dim == 2:
-        return np.array([[c, -s], [s, c]])
-    axis = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + s * k + (1 - c) * k @ k
 
 
 def test_constants():
@@ -71,7 +63,7 @@ def test_objectivity_and_momentum(dim):
     """A large rigid rotation plus translation gives zero force (round-off) and breaks no bond;
     a general deformation gives forces that sum to zero and (2D) no net torque."""
     cloud, op = body(dim, 9 if dim == 2 else 6, 3.0, Gc=1e-3)
-    Q = rotation(dim, 2.1)
+    Q = rotation_matrix(dim, 2.1)
     f = op.forces(cloud.x @ Q.T + 0.7).reshape(-1, dim).copy()
     assert op.n_broken == 0
     scale = np.abs(op.forces(uniaxial(cloud.x, 1e-4, 0.0), break_bonds=False)).max()
@@ -91,7 +83,7 @@ def test_forces_are_minus_energy_gradient(dim, convention):
     random deformed state, matches F . v (free surfaces included)."""
     cloud, op = body(dim, 8 if dim == 2 else 5, 3.0, convention=convention)
     rng = np.random.default_rng(2)
-    y = (cloud.x @ rotation(dim, 0.3).T + 1e-5 * rng.standard_normal(cloud.x.shape)).ravel()
+    y = (cloud.x @ rotation_matrix(dim, 0.3).T + 1e-5 * rng.standard_normal(cloud.x.shape)).ravel()
     v = rng.standard_normal(y.shape)
     step = 1e-8
     slope = (op.elastic_energy(y + step * v) - op.elastic_energy(y - step * v)) / (2 * step)
@@ -152,50 +144,3 @@ def test_velocity_verlet_is_stable_at_default_dt():
     assert hist.column("elastic").max() > 0.2 * total[0]  # energy really is exchanged
 
 
-def build(comm: MPI.Comm, dim: int) -> tuple[NodeCloud, StateOperator]:
-    """Two grains split across y (so that ranks split grains), breakable LPS."""
-    upper = (12 * H, 8 * H) if dim == 2 else (8 * H, 6 * H, 5 * H)
-    base = lattice(comm, (0.0,) * dim, upper, H)
-    grain = (base.x[:, 1] > 0.5 * upper[1]).astype(int)
-    cloud = NodeCloud(comm, base.x, base.volume, grain, base.offset, base.n_global)
-    mat = LPS(K, G, RHO, 3 * H, dim, Gc=0.5)
-    return cloud, StateOperator(cloud, find_bonds(cloud, mat.delta), mat)
-
-
-def deformation(x: np.ndarray) -> np.ndarray:
-    """A smooth large deformation (rotation + non-uniform stretch that breaks some bonds)."""
-    dim = x.shape[1]
-    X = x / H
-    u = 2e-3 * H * np.column_stack([np.sin(0.9 * X[:, 0]) * X[:, 1]]
-                                   + [np.cos(0.7 * X[:, k]) * X[:, 0] for k in range(1, dim)])
-    c, s = np.cos(0.4), np.sin(0.4)
-    y = x + u
-    y[:, :2] = y[:, :2] @ np.array([[c, -s], [s, c]]).T
-    return y
-
-
-@pytest.mark.mpi
-@pytest.mark.parametrize("dim", [2, 3])
-def test_force_evaluation_is_rank_count_independent(dim):
-    comm = MPI.COMM_WORLD
-    cloud, op = build(comm, dim)
-    y = deformation(cloud.x)
-    f = op.forces(y).copy()
-    damage = op.damage()
-    energy = op.elastic_energy(y)
-    gathered = comm.gather((cloud.offset, f.reshape(-1, dim), damage), root=0)
-    n_broken = op.n_broken
-    off_rank = comm.allreduce(int(np.count_nonzero(op.bonds.j >= cloud.offset + cloud.n)))
-    assert off_rank > (0 if comm.size > 1 else -1)
-    if comm.rank != 0:
-        return
-    order = np.argsort([g[0] for g in gathered])
-    f_par = np.vstack([gathered[k][1] for k in order])
-    d_par = np.concatenate([gathered[k][2] for k in order])
-    s_cloud, s_op = build(MPI.COMM_SELF, dim)
-    y_ser = deformation(s_cloud.x)
-    f_ser = s_op.forces(y_ser).reshape(-1, dim)
-    assert n_broken == s_op.n_broken > 0
-    assert np.abs(f_par - f_ser).max() <= 1e-12 * np.abs(f_ser).max()
-    assert np.abs(d_par - s_op.damage()).max() <= 1e-12
-    assert energy == pytest.approx(s_op.elastic_energy(y_ser), rel=1e-12)

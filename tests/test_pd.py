@@ -12,7 +12,8 @@ from mpi4py import MPI
 from perifem.mesh.nodes import NodeCloud, lattice
 from perifem.pd import (BlowUpError, BondOperator, EnergyHistory, PMB, VelocityVerlet, find_bonds,
                         polygon_segment_filter, sharp_time_step)
-from perifem.pd.verification import box_body, interior_modulus, plate_modulus, strip_wave_speed, uniaxial
+from perifem.pd.verification import (box_body, interior_modulus, plate_modulus, rotation_matrix, strip_wave_speed,
+                                     uniaxial)
 from perifem.shapes import get_family
 
 SELF = MPI.COMM_SELF
@@ -25,13 +26,6 @@ def body(dim: int, n: int, m: float, h: float = 1e-3, Gc: float | None = None,
     return box_body(dim, n, m, E, RHO, h, Gc, influence, correction, segment_filter)
 
 
-def rotation(dim: int, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    if dim == 2:
-        return np.array([[c, -s], [s, c]])
-    axis = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + s * k + (1 - c) * k @ k
 
 
 # --- material constants ------------------------------------------------------------------------
@@ -80,7 +74,7 @@ def test_objectivity_and_momentum(dim):
     """A large rigid rotation plus translation gives zero bond force (round-off) and breaks no
     bond; a general deformation gives forces that sum to zero (momentum) and no net torque."""
     cloud, op = body(dim, 9 if dim == 2 else 6, 3.0, Gc=1e-3)
-    Q = rotation(dim, 2.1)
+    Q = rotation_matrix(dim, 2.1)
     t = np.full(dim, 0.7)  # 700 h
     f = op.forces(cloud.x @ Q.T + t).reshape(-1, dim).copy()
     assert op.n_broken == 0

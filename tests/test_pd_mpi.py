@@ -1,5 +1,5 @@
-"""Rank-count independence of the PMB operator: one force evaluation on COMM_WORLD (run under
-``mpirun -n 2``) against a serial evaluation on COMM_SELF in the same test."""
+"""Rank-count independence of the bond operators (PMB and LPS): one force evaluation on
+COMM_WORLD (run under ``mpirun -n 2``) against a serial evaluation on COMM_SELF in the same test."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,13 +8,14 @@ import shapely
 from mpi4py import MPI
 
 from perifem.mesh.nodes import NodeCloud, lattice
-from perifem.pd import PMB, BondOperator, find_bonds, polygon_segment_filter, sharp_time_step
+from perifem.pd import LPS, PMB, BondOperator, StateOperator, find_bonds, polygon_segment_filter, sharp_time_step
 
 H = 1e-3
 
 
-def build(comm: MPI.Comm, dim: int) -> tuple[NodeCloud, BondOperator]:
-    """Two grains (split across y, so that ranks split grains) with a slit in grain 0 (2D)."""
+def build(comm: MPI.Comm, dim: int, model: str = "pmb") -> tuple[NodeCloud, BondOperator]:
+    """Two grains (split across y, so that ranks split grains) with a slit in grain 0 (2D);
+    breakable PMB or LPS."""
     upper = (12 * H, 8 * H) if dim == 2 else (8 * H, 6 * H, 5 * H)
     base = lattice(comm, (0.0,) * dim, upper, H)
     grain = (base.x[:, 1] > 0.5 * upper[1]).astype(int)
@@ -24,6 +25,9 @@ def build(comm: MPI.Comm, dim: int) -> tuple[NodeCloud, BondOperator]:
         slit = shapely.box(-1.0, 2 * H - 1e-6, 5 * H, 2 * H + 1e-6)
         lower = shapely.box(0, 0, 12 * H, 4 * H).difference(slit)
         segment_filter = polygon_segment_filter({0: lower, 1: shapely.box(0, 4 * H, 12 * H, 8 * H)})
+    if model == "lps":
+        mat = LPS(K=1e9, G=6e8, rho=1e3, delta=3 * H, dim=dim, Gc=0.5)
+        return cloud, StateOperator(cloud, find_bonds(cloud, mat.delta, segment_filter=segment_filter), mat)
     mat = PMB(E=1e9, rho=1e3, delta=3 * H, dim=dim, Gc=0.5)
     return cloud, BondOperator(cloud, find_bonds(cloud, mat.delta, segment_filter=segment_filter), mat)
 
@@ -41,10 +45,11 @@ def deformation(x: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.mpi
+@pytest.mark.parametrize("model", ["pmb", "lps"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_force_evaluation_is_rank_count_independent(dim):
+def test_force_evaluation_is_rank_count_independent(dim, model):
     comm = MPI.COMM_WORLD
-    cloud, op = build(comm, dim)
+    cloud, op = build(comm, dim, model)
     y = deformation(cloud.x)
     f = op.forces(y).copy()
     damage = op.damage()
@@ -59,7 +64,7 @@ def test_force_evaluation_is_rank_count_independent(dim):
     order = np.argsort([g[0] for g in gathered])
     f_par = np.vstack([gathered[k][1] for k in order])
     d_par = np.concatenate([gathered[k][2] for k in order])
-    s_cloud, s_op = build(MPI.COMM_SELF, dim)
+    s_cloud, s_op = build(MPI.COMM_SELF, dim, model)
     f_ser = s_op.forces(deformation(s_cloud.x)).reshape(-1, dim)
     assert n_bonds == s_op.bonds.n_global
     assert n_broken == s_op.n_broken > 0

@@ -116,3 +116,13 @@ def strip_wave_speed(E: float = 1e9, rho: float = 1e3, h: float = 1e-3, m: float
         times.append(integ.time)
         positions.append(pulse_position())
     return float(np.polyfit(times, positions, 1)[0]), c
+
+
+def rotation_matrix(dim: int, angle: float) -> np.ndarray:
+    """A proper rotation by ``angle`` (rad): in the plane (2D) or about the axis (1, 2, 3)/sqrt(14) (3D)."""
+    c, s = math.cos(angle), math.sin(angle)
+    if dim == 2:
+        return np.array([[c, -s], [s, c]])
+    axis = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + s * k + (1 - c) * k @ k
