@@ -5,8 +5,14 @@
 # a 0.5 target). For peridynamic grains the measured e(zeta) of the two-disk collision of
 # `pd_two_disks.toml` (1 m/s, no friction) is scanned here for both damping modes: dashpots on
 # node velocities ("node") and on grain-centre velocities ("centre", PeriDEM's choice), with the
-# normal pair force clipped at zero. e is sqrt(rigid-body kinetic energy of one disk after /
-# before), so that the vibration left in the disks does not count as rebound.
+# normal pair force clipped at zero, at the materials-derived contact stiffness
+# (Kn = 18 K/(pi delta^5) = 3.5e25) and at a softer Kn = 1e22. e is sqrt(rigid-body kinetic energy
+# of one disk after / before), so that the vibration left in the disks does not count as rebound.
+#
+# Finding: at the stiff Kn the node contact chatters (the one touching node pair bounces on and off
+# some 30 times during the impact), so no dashpot acting on contacting nodes dissipates much; at
+# Kn = 1e22 the contact is sustained and the centre dashpots give a monotone e(zeta) close to a
+# linear oscillator's, which a calibration can invert.
 #
 #     .venv/bin/python experiments/validation/pd_restitution.py
 #
@@ -25,7 +31,8 @@ from perifem.solver.run import run_scene
 
 HERE = Path(__file__).parent
 OUT = HERE.parent / "results" / "pd_restitution"
-ZETAS = (0.1, 0.2, 0.36, 0.6, 1.0, 2.0, 4.0)
+ZETAS = (0.1, 0.2, 0.36, 0.6, 1.0, 2.0)
+SOFT_KN = 1e22
 
 
 def tsuji(zeta: float) -> float:
@@ -33,21 +40,26 @@ def tsuji(zeta: float) -> float:
     return math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta)) if zeta < 1 else 0.0
 
 
-def restitution(mode: str, zeta: float, work: Path) -> float:
+def restitution(mode: str, zeta: float, work: Path, kn: float | None = None) -> float:
     base = load_scene(HERE / "pd_two_disks.toml")
-    scene = dataclasses.replace(base, contact=dataclasses.replace(base.contact, damping=mode, restitution=0.5))
-    s = run_scene(scene, work / f"{mode}_{zeta:g}", quiet=True, comm=MPI.COMM_SELF, zeta_of=lambda e: zeta)
+    contact = dataclasses.replace(base.contact, damping=mode, restitution=0.5)
+    if kn is not None:
+        contact = dataclasses.replace(contact, Kn=kn, kn_from=None)
+    scene = dataclasses.replace(base, contact=contact, time=dataclasses.replace(base.time, steps=6000))
+    s = run_scene(scene, work / f"{mode}_{zeta:g}_{kn}", quiet=True, comm=MPI.COMM_SELF, zeta_of=lambda e: zeta)
     return math.sqrt(s["max_grain_rigid_energy_final"] / (0.5 * s["kinetic_energy_initial"]))
 
 
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     work = OUT / "runs"
-    rows = [{"zeta": z, "tsuji": tsuji(z), **{m: restitution(m, z, work) for m in ("node", "centre")}}
-            for z in ZETAS]
+    rows = [{"zeta": z, "tsuji": tsuji(z), **{m: restitution(m, z, work) for m in ("node", "centre")},
+             **{f"{m}_soft": restitution(m, z, work, SOFT_KN) for m in ("node", "centre")}} for z in ZETAS]
     (OUT / "scan.json").write_text(json.dumps(rows, indent=2))
-    lines = ["| zeta | e Tsuji | e node dashpots | e centre dashpots |", "|---|---|---|---|"]
-    lines += [f"| {r['zeta']:g} | {r['tsuji']:.3f} | {r['node']:.3f} | {r['centre']:.3f} |" for r in rows]
+    lines = ["| zeta | e Tsuji | node, Kn stiff | centre, Kn stiff | node, Kn 1e22 | centre, Kn 1e22 |",
+             "|---|---|---|---|---|---|"]
+    lines += [f"| {r['zeta']:g} | {r['tsuji']:.3f} | {r['node']:.3f} | {r['centre']:.3f} | {r['node_soft']:.3f} | "
+              f"{r['centre_soft']:.3f} |" for r in rows]
     (OUT / "scan.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
