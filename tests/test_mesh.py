@@ -170,3 +170,18 @@ def test_curved_solid_mesh_volume_converges():
         errs.append(abs(lumped - ref.exact_measure) / ref.exact_measure)
     orders = np.log2(np.array(errs[:-1]) / errs[1:])
     assert np.all(orders > 1.6), orders
+
+
+def test_node_cloud_outlives_its_mesh():
+    """PETSc objects built on a cloud's communicator stay valid after the mesh object is dropped
+    (a DOLFINx mesh frees its duplicated communicator with itself)."""
+    import gc
+
+    from petsc4py import PETSc
+
+    ref = mesh_grain("hexagon", h=0.3)
+    cloud = node_cloud(scalar_space(reference_to_dolfinx(ref, MPI.COMM_SELF)))
+    gc.collect()
+    vec = PETSc.Vec().createWithArray(cloud.volume.copy(), comm=PETSc.Comm(cloud.comm))
+    assert vec.sum() == pytest.approx(ref.measure(), rel=1e-12)
+    vec.destroy()

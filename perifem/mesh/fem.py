@@ -75,7 +75,7 @@ def node_cloud(space, cell_grain=None) -> NodeCloud:
     x = space.tabulate_dof_coordinates()[:n, :gdim]
     grain = dof_grain(space, cell_grain)[:n] if cell_grain is not None else np.zeros(n, dtype=np.int64)
     return NodeCloud(space.mesh.comm, x, nodal_volumes(space), grain, imap.local_range[0],
-                     imap.size_global, boundary_dofs(space)[:n])
+                     imap.size_global, boundary_dofs(space)[:n], owner=space.mesh)
 
 
 def reference_to_dolfinx(ref: ReferenceMesh, comm: MPI.Comm, root: int = 0):

@@ -33,6 +33,9 @@ class NodeCloud:
         Total number of nodes over all ranks.
     boundary : ndarray, shape (n,), bool
         Whether a node lies on its grain's boundary (contact candidates).
+    owner : object, optional
+        What owns ``comm`` (a DOLFINx mesh frees its communicator with itself): kept alive as
+        long as the cloud, so that PETSc objects built on ``comm`` stay valid.
     """
 
     comm: MPI.Comm
@@ -42,6 +45,7 @@ class NodeCloud:
     offset: int
     n_global: int
     boundary: np.ndarray = field(default=None)  # type: ignore[assignment]
+    owner: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.x = np.ascontiguousarray(self.x, dtype=np.float64)
