@@ -162,6 +162,72 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
                     "user, forced" if ts.force_dt else "user")
 
 
+@dataclass
+class Model:
+    """What a peridynamic run steps: grains, operators, contact, walls, time step, stepper."""
+
+    system: GrainSystem
+    ops: list
+    n_bonds: int
+    laws: Any
+    wall_laws: dict
+    walls: WallSet | None
+    ts: TimeStep
+    stepper: CoupledStepper
+
+
+def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: None) -> Model:
+    """Grains, bond operators, contact, walls, time step and stepper of a scene (collective).
+
+    ``zeta_of`` maps a contact restitution to the damping ratio; default: calibrated numerically
+    for grain-centre damping in 2D (:mod:`perifem.solver.pd_calibration`), Tsuji's formula
+    otherwise.
+    """
+    system = build_grains(scene, comm)
+    cloud = system.cloud
+    dim = cloud.dim
+    log(f"{system.n_grains} grains, {cloud.n_global} nodes on {comm.size} rank(s)")
+    ops = bond_operators(scene, system)
+    n_bonds = sum(op.bonds.n_global for op in ops)
+    grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
+    nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
+    mode = damping_mode(scene)
+    if zeta_of is None and mode == "centre" and dim == 2:
+        from perifem.solver.pd_calibration import calibrated_zeta_of
+
+        zeta_of = calibrated_zeta_of(scene, comm)
+        log("contact: restitution -> damping ratio calibrated by a two-grain collision of "
+            f"'{scene.grains[0].name}' (perifem.solver.pd_calibration)")
+    laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
+    if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
+        _, local = np.unique(cloud.grain, return_inverse=True)
+        grain_mass = np.bincount(local, weights=nodes.mass)[local]
+        contact = ContactModel(dataclasses.replace(nodes, mass=grain_mass), laws, damping="centre")
+    else:
+        contact = ContactModel(nodes, laws)
+    walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
+        if scene.walls else None
+    ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; stability margin limit/dt = {ts.limit / ts.dt:.3g}; PD limit "
+        f"{ts.pd:.4g} s, contact limit {ts.contact:.4g} s); {n_bonds} bonds")
+    if ts.dt > ts.limit:
+        log(f"warning: time.dt is {ts.dt / ts.limit:.3g} x the estimated stable limit (time.force_dt = true)")
+    mass = grain_rho[cloud.grain] * cloud.volume
+    fixed = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)[cloud.grain]
+    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed)
+    velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
+    stepper.set_velocity(velocity[cloud.grain])
+    vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
+    stiff = min(law.Kn for law in laws.laws.values())
+    v_admissible = admissible_speed(stiff * float(cloud.volume.max()) ** 2, float(mass.max()),
+                                    min(law.Rc for law in laws.laws.values()))
+    if vmax > v_admissible:
+        log(f"warning: initial speed {vmax:.3g} m/s exceeds what contact stops within Rc/2 "
+            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
+
+    return Model(system, ops, n_bonds, laws, wall_laws, walls, ts, stepper)
+
+
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
               comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None, resume: bool = False) -> dict:
     """Run a validated scene; returns the summary (also written to ``out/summary.json``).
@@ -189,42 +255,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         if resume:
             raise ValueError("--resume: checkpoints cover peridynamic runs only, not the rigid model")
         return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
-    system = build_grains(scene, comm)
-    cloud = system.cloud
-    dim = cloud.dim
-    log(f"{system.n_grains} grains, {cloud.n_global} nodes on {comm.size} rank(s)")
-    ops = bond_operators(scene, system)
-    n_bonds = sum(op.bonds.n_global for op in ops)
-    grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
-    nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
-    laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
-    mode = damping_mode(scene)
-    if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
-        _, local = np.unique(cloud.grain, return_inverse=True)
-        grain_mass = np.bincount(local, weights=nodes.mass)[local]
-        contact = ContactModel(dataclasses.replace(nodes, mass=grain_mass), laws, damping="centre")
-    else:
-        contact = ContactModel(nodes, laws)
-    walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
-        if scene.walls else None
-    ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
-    log(f"dt = {ts.dt:.4g} s ({ts.source}; stability margin limit/dt = {ts.limit / ts.dt:.3g}; PD limit "
-        f"{ts.pd:.4g} s, contact limit {ts.contact:.4g} s); {n_bonds} bonds")
-    if ts.dt > ts.limit:
-        log(f"warning: time.dt is {ts.dt / ts.limit:.3g} x the estimated stable limit (time.force_dt = true)")
-    mass = grain_rho[cloud.grain] * cloud.volume
-    fixed = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)[cloud.grain]
-    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed)
-    velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
-    stepper.set_velocity(velocity[cloud.grain])
-    vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
-    stiff = min(law.Kn for law in laws.laws.values())
-    v_admissible = admissible_speed(stiff * float(cloud.volume.max()) ** 2, float(mass.max()),
-                                    min(law.Rc for law in laws.laws.values()))
-    if vmax > v_admissible:
-        log(f"warning: initial speed {vmax:.3g} m/s exceeds what contact stops within Rc/2 "
-            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
-
+    model = build_model(scene, comm, zeta_of, log)
+    system, ops, n_bonds, walls, ts, stepper = (model.system, model.ops, model.n_bonds, model.walls, model.ts,
+                                                model.stepper)
+    cloud, dim = system.cloud, system.cloud.dim
     n_steps = run_length(scene.time, ts.dt, max_steps)
     every = max(1, scene.output.every)
     out = Path(out)
