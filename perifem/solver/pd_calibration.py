@@ -22,7 +22,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from mpi4py import MPI
 
 _CACHE: dict[tuple, float] = {}
