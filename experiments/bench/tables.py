@@ -46,7 +46,18 @@ def contact_table(data: dict) -> str:
     return "\n".join(lines)
 
 
-TABLES = {"pd": pd_table, "contact": contact_table}
+def force_overlap_table(data: dict) -> str:
+    """The measured force-overlap curve of two meshed disks beside Hertz's exponents."""
+    fo = data["force_overlap"]
+    lines = [_row(["overlap (m)", "force (N per m of thickness)"]), _row(["---", "---"])]
+    lines += [_row([f"{d:.3g}", f"{f:.4g}"]) for d, f in zip(fo["overlap_m"], fo["force_N"])]
+    lines.append(f"\nFitted power law F ~ overlap^{fo['power_law_exponent']:.2f}; Hertz: 3/2 for spheres, "
+                 "about 1 (with a logarithmic factor) for 2D cylinders. Node-to-node springs give a linear "
+                 "law while one node pair touches and stiffen as more pairs enter Rc.")
+    return "\n".join(lines)
+
+
+TABLES = {"pd": pd_table, "contact": contact_table, "force_overlap": force_overlap_table}
 
 
 def update_readme(readme: Path = ROOT / "README.md") -> list[str]:
@@ -54,7 +65,7 @@ def update_readme(readme: Path = ROOT / "README.md") -> list[str]:
     text = readme.read_text()
     done = []
     for name, make in TABLES.items():
-        path = RESULTS / f"{name}.json"
+        path = RESULTS / f"{'contact' if name == 'force_overlap' else name}.json"
         pattern = re.compile(rf"(<!-- bench:{name} -->\n)(?:.*?\n)?(<!-- /bench:{name} -->)", re.S)
         if path.exists() and pattern.search(text):
             table = make(json.loads(path.read_text()))
