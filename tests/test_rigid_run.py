@@ -118,12 +118,14 @@ def test_rigid_and_pd_collisions_agree_without_damping(tmp_path, pd_two_disks):
     assert rigid["dt"] > 5 * pd["dt"]  # the rigid step is limited by contact on the grain mass alone
 
 
-@pytest.mark.xfail(strict=True, reason="node-pair damping barely dissipates on PD grains (e ~ 0.99 for any "
-                   "zeta): the PD path needs centre damping or its own calibration to honour the restitution")
-def test_rigid_and_pd_collisions_agree_with_damping(tmp_path, pd_two_disks):
-    scene = dataclasses.replace(pd_two_disks, contact=dataclasses.replace(pd_two_disks.contact, restitution=0.5))
+def test_rigid_and_pd_collisions_agree_with_damping(tmp_path):
+    """Stiff grains: the damped collision gives the same restitution in both models, each with its
+    own calibration (rigid: node dashpots; peridynamic: grain-centre dashpots)."""
+    scene = load_scene(VALIDATION / "pd_two_disks_damped.toml")  # restitution 0.5, damping "centre"
     pd = run_scene(scene, tmp_path / "pd", quiet=True, comm=MPI.COMM_SELF)
-    rigid = run_scene(_with(scene, model="rigid"), tmp_path / "rigid", quiet=True, comm=MPI.COMM_SELF)
+    node = dataclasses.replace(scene.contact, damping="node")
+    rigid = run_scene(dataclasses.replace(_with(scene, model="rigid"), contact=node), tmp_path / "rigid",
+                      quiet=True, comm=MPI.COMM_SELF)
     assert _restitution(rigid) == pytest.approx(0.5, rel=0.05)
     assert _restitution(pd) == pytest.approx(_restitution(rigid), rel=0.05)
 
