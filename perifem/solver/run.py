@@ -81,10 +81,7 @@ def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
     seg = mesh_segment_filter(system.references, system.grain_ref, system.transforms)
     node_type = system.node_type
     groups: dict[tuple[str, float], list[int]] = {}
-    for t, g in enumerate(scene.grains):
-        if g.model == "rigid":
-            raise ValueError(f"grains[{t}].model = 'rigid': perifem run steps peridynamic grains only "
-                             "so far (the rigid model is tested on its own, perifem.rigid)")
+    for t, g in enumerate(scene.grains):  # mixed rigid/peridynamic scenes are refused by choose_models
         groups.setdefault((g.material, g.horizon), []).append(t)
     ops = []
     for (mat_name, horizon), types in groups.items():
