@@ -27,20 +27,26 @@ Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, np.ndar
 marks them."""
 
 
+def squared_lengths(e: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """``out <- |e|^2`` row-wise for a chunk of bond vectors (``tmp``: scratch of the same length)."""
+    np.multiply(e[:, 0], e[:, 0], out=out)
+    for d in range(1, e.shape[1]):  # strided components: twice as fast as einsum
+        np.multiply(e[:, d], e[:, d], out=tmp)
+        np.add(out, tmp, out=out)
+    return out
+
+
 def numpy_kernel(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.ndarray,
                  breaking: bool, flags: np.ndarray) -> int:
     """Chunked in-place numpy implementation of :data:`Kernel`."""
-    nb, dim = eta.shape
+    nb = len(eta)
     m = min(CHUNK, max(nb, 1))
     r2_buf, t_buf = np.empty(m), np.empty(m)
     count = 0
     for a in range(0, nb, CHUNK):
         b = min(a + CHUNK, nb)
         e, r2, t = eta[a:b], r2_buf[: b - a], t_buf[: b - a]
-        np.multiply(e[:, 0], e[:, 0], out=r2)
-        for d in range(1, dim):  # strided components: twice as fast as einsum
-            np.multiply(e[:, d], e[:, d], out=t)
-            np.add(r2, t, out=r2)
+        squared_lengths(e, r2, t)
         np.sqrt(r2, out=t)
         np.divide(kmu[a:b], t, out=t)
         np.subtract(t, kmu_r0[a:b], out=t)

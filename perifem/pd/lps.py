@@ -81,7 +81,7 @@ from petsc4py import PETSc
 
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.bonds import Bonds
-from perifem.pd.kernels import CHUNK
+from perifem.pd.kernels import CHUNK, squared_lengths
 from perifem.pd.material import PMB
 from perifem.pd.matrices import pair_matrix
 from perifem.pd.operator import BondOperator
@@ -98,17 +98,14 @@ dilatation integrand); when ``breaking``, ``flags`` marks the n bonds with |eta|
 def numpy_extension_kernel(eta: np.ndarray, r0: np.ndarray, wr0: np.ndarray, rc2: np.ndarray,
                            breaking: bool, q: np.ndarray, flags: np.ndarray) -> int:
     """Chunked in-place numpy implementation of :data:`ExtensionKernel`."""
-    nb, dim = eta.shape
+    nb = len(eta)
     m = min(CHUNK, max(nb, 1))
     r2_buf, t_buf = np.empty(m), np.empty(m)
     count = 0
     for a in range(0, nb, CHUNK):
         b = min(a + CHUNK, nb)
         e, r2, t = eta[a:b], r2_buf[: b - a], t_buf[: b - a]
-        np.multiply(e[:, 0], e[:, 0], out=r2)
-        for d in range(1, dim):
-            np.multiply(e[:, d], e[:, d], out=t)
-            np.add(r2, t, out=r2)
+        squared_lengths(e, r2, t)
         if breaking:
             np.greater(r2, rc2[a:b], out=flags[a:b])
             count += int(np.count_nonzero(flags[a:b]))
