@@ -110,3 +110,11 @@ def test_state_based_grains_collide_elastically(tmp_path):
     assert np.abs(np.subtract(s["momentum_final"], s["momentum_initial"])).max() < 1e-12 * grain_momentum
     assert s["kinetic_energy_final"] + s["elastic_energy_final"] == pytest.approx(s["kinetic_energy_initial"], rel=1e-2)
     assert s["deepest_penetration_ratio"] < 1.0  # they did collide
+
+
+def test_forced_unstable_dt_stops_with_a_clear_error(tmp_path):
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    bad = dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=3e-6, force_dt=True, steps=2000),
+                              output=dataclasses.replace(scene.output, every=50))
+    with pytest.raises(FloatingPointError, match=r"non-finite or runaway positions at step \d+ .* last good fields"):
+        run_scene(bad, tmp_path, quiet=True, comm=MPI.COMM_SELF)

@@ -179,3 +179,9 @@ class GrainHistory:
         header = ",".join(["step", "time", "grain", *axes, *(f"v{a}" for a in axes)])
         np.savetxt(path, np.vstack(self.rows), delimiter=",", header=header, comments="",
                    fmt=["%d", "%.12g", "%d"] + ["%.12g"] * (2 * self.dim))
+
+
+def non_finite_error(what: str, step: int, t: float, fields: Path, t_good: float) -> FloatingPointError:
+    """The error of a run whose state became NaN/Inf, pointing at the last good output."""
+    return FloatingPointError(f"non-finite {what} at step {step} (t = {t:.6g} s); the last good fields are in "
+                              f"{fields} at t = {t_good:.6g} s; lower time.dt or check the contact stiffness")

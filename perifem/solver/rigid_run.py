@@ -55,8 +55,8 @@ from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quate
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
-from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, progress, provenance,
-                                   run_length, run_logger, snapshot)
+from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, non_finite_error, progress,
+                                   provenance, run_length, run_logger, snapshot)
 
 __all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
@@ -327,10 +327,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
             walls.advance(dt)
         if k % every == 0 or k == n_steps:
             if not grains.finite():
-                raise FloatingPointError(
-                    f"non-finite rigid-body state at step {k} (t = {grains.rigid.t:.6g} s); the last good "
-                    f"fields are in {out / 'fields.xdmf'} at t = {history.rows[-1][1]:.6g} s; lower time.dt "
-                    "or check the contact stiffness")
+                raise non_finite_error("rigid-body state", k, grains.rigid.t, out / "fields.xdmf", history.rows[-1][1])
             ke = output()
             settled = watch.update(grains.rigid.t, grains.max_grain_energy)
             log(progress(k, n_steps, grains.rigid.t, ke, rec["contacts"], time.perf_counter() - t0))

@@ -47,8 +47,8 @@ from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
-from perifem.solver.report import (GrainHistory, SettleWatch, WallHistory, bulk_summary, heights, progress,
-                                   provenance, run_length, run_logger, snapshot)
+from perifem.solver.report import (GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
+                                   non_finite_error, progress, provenance, run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
 
@@ -303,14 +303,12 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
 
     with StopSignal() as stop:
         for k in range(k0 + 1, n_steps + 1):
-            stepper.step()
+            try:
+                stepper.step()
+            except FloatingPointError:
+                raise non_finite_error("or runaway positions", k, stepper.time, xdmf, history.rows[-1][1]) from None
             penetration.update(stepper.stats.contact, k)
             if k % every == 0 or k == n_steps:
-                if not stepper.finite():
-                    raise FloatingPointError(
-                        f"non-finite positions or velocities at step {k} (t = {stepper.time:.6g} s); the last "
-                        f"good fields are in {xdmf} at t = {history.rows[-1][1]:.6g} s; "
-                        "lower time.dt or check the contact stiffness")
                 ke = output()
                 settled = watch.update(stepper.time, stepper.max_grain_rigid_energy)
                 log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))

@@ -73,6 +73,10 @@ class CoupledStepper:
         self.time, self.step_count = 0.0, 0
         self.stats = StepStats()
         self._force = np.zeros_like(self.x)
+        lo = self.comm.allreduce(float(cloud.x.min()) if cloud.n else np.inf, op=MPI.MIN)
+        hi = self.comm.allreduce(float(cloud.x.max()) if cloud.n else -np.inf, op=MPI.MAX)
+        # largest displacement (m) taken as physical: a million times the extent of the grains
+        self.runaway_span = 1e6 * max(hi - lo, np.finfo(float).tiny)
         _, self._local_grain = np.unique(cloud.grain, return_inverse=True)
         self._grain_mass = np.bincount(self._local_grain, weights=self.mass)
         self._accelerations(self.v)
@@ -100,12 +104,19 @@ class CoupledStepper:
         self.a[self.fixed] = 0.0
 
     def step(self) -> None:
-        """One step: half kick, drift, forces at v(t + dt/2), half kick."""
+        """One step: half kick, drift, forces at v(t + dt/2), half kick.
+
+        Raises ``FloatingPointError`` on every rank when a position became NaN/Inf or ran away
+        (:meth:`finite`; checked after the drift, before the forces, so that the neighbour search
+        never sees it).
+        """
         half = 0.5 * self.dt
         self.v += half * self.a
         self.x += self.dt * self.v
         self.time += self.dt
         self.step_count += 1
+        if not self.finite():
+            raise FloatingPointError(f"non-finite or runaway positions at step {self.step_count}")
         if self.walls is not None:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
@@ -197,8 +208,9 @@ class CoupledStepper:
         return self.comm.allreduce(float(e.max()) if e.size else 0.0, op=MPI.MAX)
 
     def finite(self) -> bool:
-        """Whether positions and velocities are finite on every rank."""
-        ok = bool(np.isfinite(self.x).all() and np.isfinite(self.v).all())
+        """Whether every node stayed within ``runaway_span`` of its reference position on every
+        rank (False for NaN/Inf too, and before squares overflow in the neighbour search)."""
+        ok = bool(np.all(np.abs(self.x - self.cloud.x) < self.runaway_span))
         return bool(self.comm.allreduce(ok, op=MPI.LAND))
 
 
