@@ -122,7 +122,8 @@ def _outline(ref: ReferenceMesh) -> shapely.Geometry:
     return shapely.union_all(shapely.polygons(ref.points[ref.cells]))
 
 
-def place_grains(scene: Any, refs: list[ReferenceMesh]) -> tuple[list[int], list[RigidTransform], list[ReferenceMesh], list[int]]:
+def place_grains(scene: Any, refs: list[ReferenceMesh]
+                 ) -> tuple[list[int], list[RigidTransform], list[ReferenceMesh], list[int]]:
     """Placements of every grain (serial).
 
     Returns (grain_ref, transforms, references, reference_type): types with a placement CSV are
