@@ -315,7 +315,9 @@ GRAINS = Section(
                 "optional column size (m)"),
         Key("velocity", "vector", _zeros, unit="m/s", length="dim", default_text="zero",
             doc="initial velocity of every grain of this type"),
-        Key("fixed", "bool", False, doc="all nodes of these grains held fixed (PeriDEM's fixed particles)"),
+        Key("fixed", "bool", False,
+            doc="kinematic grains: every node keeps the type's `velocity` (zero: held at rest) whatever the "
+                "forces; no bonds, left out of the bulk measures, reaction in walls.csv (PeriDEM's fixed particles)"),
     ),
     groups=(Group(("mesh_size", "horizon"), "exactly one"), Group(("count", "placement"), "exactly one")),
 )
@@ -332,7 +334,8 @@ WALLS = Section(
             doc="normal pointing into the grains' side (normalized on load; non-zero)"),
         Key("bounds", "vector", None, unit="m", length="2dim", kinds=("box",), default_text="packing.container",
             doc="box holding the grains inside, like packing.container"),
-        Key("mesh_file", "path", REQUIRED, kinds=("mesh",), doc="Gmsh mesh of the body in metres"),
+        Key("mesh_file", "path", REQUIRED, kinds=("mesh",),
+            doc="Gmsh mesh (MSH 2.2, 2D) of the body in metres, where it lies (no placement)"),
         Key("fixed", "bool", True, kinds=("mesh",),
             doc="all dofs prescribed (at rest, or moving with `velocity`); false = a free body that needs `material`"),
         Key("material", "str", None, kinds=("mesh",), doc="material of a free meshed body"),

@@ -25,6 +25,7 @@ from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain
 from perifem.mesh.nodes import NodeCloud
 from perifem.packing.random_2d import random_packing
+from perifem.solver.bodies import is_body
 
 
 @dataclass
@@ -126,8 +127,9 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
                  ) -> tuple[list[int], list[RigidTransform], list[ReferenceMesh], list[int]]:
     """Placements of every grain (serial).
 
-    Returns (grain_ref, transforms, references, reference_type): types with a placement CSV are
-    placed first; random types are packed after them, avoiding the grains already placed.
+    Returns (grain_ref, transforms, references, reference_type): types with a placement CSV and
+    meshed bodies (:mod:`perifem.solver.bodies`, at the identity) are placed first; random types
+    are packed after them, avoiding the grains already placed.
     """
     dim = scene.packing.dim
     references, reference_type, key_of = [], [], {}
@@ -143,6 +145,9 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         return key_of[key]
 
     for t, g in enumerate(scene.grains):
+        if is_body(g):  # a meshed wall, where its mesh lies
+            grain_ref.append(ref_index(t, g.size))
+            transforms.append(RigidTransform(np.eye(dim), np.zeros(dim)))
         if g.placement is None:
             continue
         pos, rot, sizes = read_placement(g.placement, dim)
@@ -151,7 +156,7 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
             transforms.append(RigidTransform(r, p))
     if dim == 2:
         check_no_overlap(references, reference_type, grain_ref, transforms)
-    random_types = [t for t, g in enumerate(scene.grains) if g.placement is None]
+    random_types = [t for t, g in enumerate(scene.grains) if g.placement is None and not is_body(g)]
     if random_types:
         if dim != 2:
             raise ValueError("random packing is implemented in 2D only; give a placement CSV in 3D")

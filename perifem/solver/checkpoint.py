@@ -12,7 +12,8 @@ carries from one step to the next):
 * the friction history (:class:`~perifem.contact.law.PairHistory`) of the grain-grain contact per
   rank (a pair across two ranks is evaluated, and stored, on both), and of the walls keyed by
   (node, plane);
-* the walls' plane offsets, velocities and last reactions (force-driven lids);
+* the walls' plane offsets, velocities and last reactions (force-driven lids), and the per-rank sums
+  behind the time-averaged reactions of walls and kinematic bodies;
 * the energy and wall-reaction history rows, the settling watch, the penetration monitor, the
   initial heights and momentum, and the wall-clock seconds of the earlier legs.
 
@@ -151,6 +152,7 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
     import h5py
 
     parts = comm.gather(_local_state(stepper), root=0)
+    reaction_sums = comm.gather(stepper.reaction_sum, root=0)  # per rank (bodies: this rank's part)
     if comm.rank == 0:
         path = Path(path)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}")
@@ -174,6 +176,8 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
             if record.grains is not None and record.grains.rows:
                 run["grain_rows"] = np.vstack(record.grains.rows)
             run["h0"], run["p0"] = np.asarray(record.h0, float), np.asarray(record.p0, float)
+            run["reaction_sums"] = np.stack(reaction_sums)
+            run.attrs["reaction_steps"] = stepper.reaction_steps
             pm = record.penetration
             run.attrs.update({"calm_since": np.nan if record.watch.calm_since is None else record.watch.calm_since,
                               "settled": record.watch.settled, "seconds": record.seconds,
@@ -256,6 +260,8 @@ def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord
         if record.grains is not None and "grain_rows" in run:
             record.grains.rows = [run["grain_rows"][...]]
         record.h0, record.p0 = tuple(map(float, run["h0"][...])), run["p0"][...]
+        stepper.reaction_sum[:] = run["reaction_sums"][comm.rank]
+        stepper.reaction_steps = int(run.attrs["reaction_steps"])
         a = run.attrs
         record.watch.calm_since = None if np.isnan(a["calm_since"]) else float(a["calm_since"])
         record.watch.settled, record.seconds = bool(a["settled"]), float(a["seconds"])

@@ -112,7 +112,9 @@ def choose_models(scene: Any) -> ModelChoice:
     """
     kinds, reasons = [], []
     for t, g in enumerate(scene.grains):
-        if g.model == "auto":
+        if g.fixed:  # kinematic: takes the model of the free types below
+            kind, reason = None, f"grains[{t}] {g.name!r}: fixed (moves as prescribed; no mechanics of its own)"
+        elif g.model == "auto":
             kind, reason = _auto(scene, t)
         else:
             kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
@@ -129,4 +131,5 @@ def choose_models(scene: Any) -> ModelChoice:
             pd = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "peridynamic"]
             raise ValueError(f"grains: rigid types {rigid} and peridynamic types {pd} in one scene: mixed "
                              "rigid/peridynamic scenes are not implemented yet (issue 8 item 3)")
-    return ModelChoice(tuple(kinds), tuple(reasons))
+    free = "rigid" if "rigid" in kinds else "peridynamic"
+    return ModelChoice(tuple(free if k is None else k for k in kinds), tuple(reasons))

@@ -100,17 +100,23 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
 
 
 def calibrated_zeta_of(scene: Any, comm: MPI.Comm) -> Any:
-    """``zeta_of(e)`` for :func:`perifem.contact.law.laws_from_scene`, calibrated on the first grain
-    type's self-collision at its expected impact speed (rank 0 computes, every rank receives)."""
+    """``zeta_of(e)`` for :func:`perifem.contact.law.laws_from_scene`, calibrated on the first free
+    grain type's self-collision at its expected impact speed (rank 0 computes, every rank receives)."""
     from perifem.solver.model_choice import expected_impact_speed
 
-    speed = max(expected_impact_speed(scene, 0), 1e-3)
+    t = calibration_type(scene)
+    speed = max(expected_impact_speed(scene, t), 1e-3)
     table: dict[float, float] = {}
 
     def zeta_of(e: float) -> float:
         if e not in table:
-            z = calibrated_zeta(scene, 0, e, speed) if comm.rank == 0 else None
+            z = calibrated_zeta(scene, t, e, speed) if comm.rank == 0 else None
             table[e] = comm.bcast(z, root=0)
         return table[e]
 
     return zeta_of
+
+
+def calibration_type(scene: Any) -> int:
+    """Index of the grain type the damping calibration collides: the first that is not fixed."""
+    return next((t for t, g in enumerate(scene.grains) if not g.fixed), 0)

@@ -2,7 +2,8 @@
 
 The run, in order, with every check before the first step:
 
-1. validate the scene, mesh and place the grains, distribute them whole per rank;
+1. validate the scene, mesh and place the grains, distribute them whole per rank; meshed walls
+   become kinematic bodies (:mod:`perifem.solver.bodies`);
 2. build one bond operator (PMB, or the state-based LPS) per (material, horizon) group, bonds filtered by the grain
    meshes (no bond across a mouth), the contact model of the boundary nodes and the walls;
 3. time step: the smaller of the peridynamic (Silling-Askari) and contact limits times the
@@ -45,6 +46,7 @@ from perifem.pd.lps import LPS, StateOperator
 from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
+from perifem.solver.bodies import body_contact_grain, fixed_types, with_mesh_bodies
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
 from perifem.solver.report import (GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
@@ -82,7 +84,8 @@ def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
     node_type = system.node_type
     groups: dict[tuple[str, float], list[int]] = {}
     for t, g in enumerate(scene.grains):  # mixed rigid/peridynamic scenes are refused by choose_models
-        groups.setdefault((g.material, g.horizon), []).append(t)
+        if not g.fixed:  # kinematic grains and bodies carry no bonds
+            groups.setdefault((g.material, g.horizon), []).append(t)
     ops = []
     for (mat_name, horizon), types in groups.items():
         m = scene.materials[mat_name]
@@ -190,18 +193,18 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
     mode = damping_mode(scene)
     if zeta_of is None and mode == "centre" and dim == 2:
-        from perifem.solver.pd_calibration import calibrated_zeta_of
+        from perifem.solver.pd_calibration import calibrated_zeta_of, calibration_type
 
         zeta_of = calibrated_zeta_of(scene, comm)
         log("contact: restitution -> damping ratio calibrated by a two-grain collision of "
-            f"'{scene.grains[0].name}' (perifem.solver.pd_calibration)")
+            f"'{scene.grains[calibration_type(scene)].name}' (perifem.solver.pd_calibration)")
     laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
+    fixed_grain = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)
     if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
         _, local = np.unique(cloud.grain, return_inverse=True)
-        grain_mass = np.bincount(local, weights=nodes.mass)[local]
-        contact = ContactModel(dataclasses.replace(nodes, mass=grain_mass), laws, damping="centre")
-    else:
-        contact = ContactModel(nodes, laws)
+        nodes = dataclasses.replace(nodes, mass=np.bincount(local, weights=nodes.mass)[local])
+    contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain)), laws,
+                           damping=mode)
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
     ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
@@ -210,8 +213,10 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     if ts.dt > ts.limit:
         log(f"warning: time.dt is {ts.dt / ts.limit:.3g} x the estimated stable limit (time.force_dt = true)")
     mass = grain_rho[cloud.grain] * cloud.volume
-    fixed = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)[cloud.grain]
-    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed)
+    body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
+    body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
+    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
+                             body)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
@@ -240,12 +245,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     log = run_logger(comm, quiet)
     from perifem.solver.model_choice import choose_models
 
+    scene = with_mesh_bodies(scene)
     choice = choose_models(scene)
     for line in choice.reasons:
         log(line)
-    if any(w.kind == "mesh" for w in scene.walls):
-        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are not supported by perifem run yet; "
-                         "use analytic planes or boxes")
     if choice.all_rigid:
         from perifem.solver.rigid_run import run_rigid
 
@@ -253,8 +256,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             raise ValueError("--resume: checkpoints cover peridynamic runs only, not the rigid model")
         return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
     model = build_model(scene, comm, zeta_of, log)
-    system, ops, n_bonds, walls, ts, stepper = (model.system, model.ops, model.n_bonds, model.walls, model.ts,
-                                                model.stepper)
+    system, ops, n_bonds, ts, stepper = model.system, model.ops, model.n_bonds, model.ts, model.stepper
     cloud, dim = system.cloud, system.cloud.dim
     n_steps = run_length(scene.time, ts.dt, max_steps)
     every = max(1, scene.output.every)
@@ -263,7 +265,9 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
     history = EnergyHistory()
-    wall_history = WallHistory([w.name for w in scene.walls], dim)
+    bodies = fixed_types(scene)
+    wall_history = WallHistory([w.name for w in scene.walls] + [scene.grains[t].name for t in bodies], dim)
+    free = ~stepper.fixed
     grain_history = GrainHistory(system.n_grains, dim)
     penetration = PenetrationMonitor()
     watch = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window)
@@ -272,7 +276,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     if resume:
         log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {stepper.time:.6g} s)")
     else:
-        record.h0 = heights(stepper.x, cloud.volume, floor, comm)
+        record.h0 = heights(stepper.x[free], cloud.volume[free], floor, comm)
     h0 = record.h0
     if scene.output.png and not resume:
         snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
@@ -285,8 +289,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         if series is not None:
             series.write(stepper.time, {"displacement": stepper.x - cloud.x, "velocity": stepper.v,
                                         "damage": stepper.damage(), "grain": cloud.grain.astype(float)})
-        if walls is not None:
-            wall_history.record(stepper.step_count, stepper.time, walls.reactions)
+        if wall_history.names:
+            wall_history.record(stepper.step_count, stepper.time, stepper.mean_reactions())
         if grain_history.active:
             grain_history.record(stepper.step_count, stepper.time, *stepper.grain_centres())
         return ke
@@ -332,18 +336,20 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
     grain_history.write_csv(out / "grains.csv", comm)
+    n_free = int(np.count_nonzero(~np.array([scene.grains[t].fixed for t in system.grain_type], bool)))
     summary = {
-        "grains": system.n_grains, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
+        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
         "seconds": seconds0 + time.perf_counter() - start, "simulated_time": stepper.time,
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
         "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
         "momentum_final": stepper.momentum().tolist(),
-        **bulk_summary(scene, stepper.x, cloud.volume, h0, comm),
+        **bulk_summary(scene, stepper.x[free], cloud.volume[free], h0, comm),
         "settled": watch.settled, "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
         "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
-        "wall_reactions": stepper.stats.wall_reactions.tolist(),
+        "wall_names": wall_history.names,
+        "wall_reactions": np.reshape(wall_history.rows[-1][2:], (-1, dim)).tolist() if wall_history.rows else [],
         "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
         "energy_history": str(out / "energy.csv"), "xdmf": str(xdmf) if series else None,
         "checkpoint": str(out / CHECKPOINT), "resumed_from_step": k0 if resume else None,

@@ -4,7 +4,9 @@ All owned nodes of a rank advance together: accelerations are the sum of the per
 forces (one :class:`~perifem.pd.operator.BondOperator` per material), the node-to-node contact
 forces (boundary nodes), the wall forces and gravity, over the nodal masses. Velocity-dependent
 forces (contact damping, friction) see the half-step velocity v(t + dt/2), the usual DEM choice
-that keeps the scheme explicit. Fixed grains keep zero velocity.
+that keeps the scheme explicit. Fixed nodes (fixed grains, meshed wall bodies) are kinematic:
+they keep the velocity they were given (zero: at rest) whatever the forces, and the force on
+them is their reaction; they are left out of the kinetic energy, momentum and settling measures.
 
 Per-grain rigid-body kinetic energy (centre velocity and spin, from nodal momenta) measures
 settling: undamped peridynamic vibration never dies out, the motion of grain centres does.
@@ -51,7 +53,11 @@ class CoupledStepper:
     dt : float
         Time step (s).
     fixed : ndarray (n,), bool, optional
-        Nodes held at rest.
+        Kinematic nodes: they move with the velocity given by :meth:`set_velocity` (default
+        at rest).
+    body : ndarray (n,), int, optional
+        Per node, the index of the kinematic body it belongs to (0..n_bodies-1; -1 for free
+        nodes): :meth:`body_reactions` sums the forces on each.
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -60,13 +66,20 @@ class CoupledStepper:
 
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
-                 dt: float, fixed: np.ndarray | None = None) -> None:
+                 dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None) -> None:
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
         self.gravity = np.asarray(gravity, dtype=float)
         self.dt = float(dt)
         self.fixed = np.zeros(cloud.n, bool) if fixed is None else np.asarray(fixed, bool)
+        self._free_mass = np.where(self.fixed, 0.0, self.mass)
+        self.body = np.full(cloud.n, -1, np.int64) if body is None else np.asarray(body, np.int64)
+        self.n_bodies = int(self.comm.allreduce(int(self.body.max()) + 1 if cloud.n else 0, op=MPI.MAX))
+        self._body_nodes = np.flatnonzero(self.body >= 0)
+        n_walls = len(walls.walls) if walls is not None else 0
+        self.reaction_sum = np.zeros((n_walls + self.n_bodies, self.dim))  # walls: global; bodies: this rank
+        self.reaction_steps = 0
         self.x = cloud.x.copy()
         self.v = np.zeros_like(self.x)
         self.a = np.zeros_like(self.x)
@@ -82,9 +95,8 @@ class CoupledStepper:
         self._accelerations(self.v)
 
     def set_velocity(self, v: np.ndarray) -> None:
-        """Set nodal velocities (n, dim) in m/s (zero on fixed nodes)."""
+        """Set nodal velocities (n, dim) in m/s (fixed nodes keep theirs from then on)."""
         self.v[:] = v
-        self.v[self.fixed] = 0.0
         self._accelerations(self.v)
 
     def _accelerations(self, v: np.ndarray) -> None:
@@ -121,6 +133,7 @@ class CoupledStepper:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
         self.v += half * self.a
+        self._accumulate_reactions()
 
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:
         """Per node: the velocity of its grain's centre of mass (m/s)."""
@@ -131,12 +144,48 @@ class CoupledStepper:
 
     # --- diagnostics (collective) ------------------------------------------------------------
     def kinetic_energy(self) -> float:
-        """Total kinetic energy (J) of all nodes over all ranks."""
-        return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self.mass, self.v, self.v)), op=MPI.SUM)
+        """Total kinetic energy (J) of the free nodes over all ranks."""
+        return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self._free_mass, self.v, self.v)),
+                                   op=MPI.SUM)
 
     def momentum(self) -> np.ndarray:
-        """Total linear momentum (kg m/s per unit thickness in 2D) over all ranks."""
-        return self.comm.allreduce(np.einsum("n,nd->d", self.mass, self.v), op=MPI.SUM)
+        """Total linear momentum of the free nodes (kg m/s; per unit thickness in 2D) over all ranks."""
+        return self.comm.allreduce(np.einsum("n,nd->d", self._free_mass, self.v), op=MPI.SUM)
+
+    def _local_body_forces(self) -> np.ndarray:
+        """Sum of the forces (N) on the nodes of each kinematic body on this rank, (n_bodies, dim)."""
+        k, f = self.body[self._body_nodes], self._force[self._body_nodes]
+        return np.stack([np.bincount(k, weights=f[:, d], minlength=self.n_bodies) for d in range(self.dim)],
+                        1).reshape(self.n_bodies, self.dim)
+
+    def _accumulate_reactions(self) -> None:
+        n_walls = len(self.reaction_sum) - self.n_bodies
+        if n_walls:
+            self.reaction_sum[:n_walls] += self.stats.wall_reactions
+        if self.n_bodies:
+            self.reaction_sum[n_walls:] += self._local_body_forces()
+        self.reaction_steps += 1
+
+    def body_reactions(self) -> np.ndarray:
+        """Force (N) the grains exert on each kinematic body at the last evaluation, (n_bodies, dim)."""
+        return self.comm.allreduce(self._local_body_forces(), op=MPI.SUM)
+
+    def mean_reactions(self) -> np.ndarray:
+        """Reactions (N) of the analytic walls, then of the kinematic bodies, averaged over the steps
+        since the last call (the current ones if none), (n_walls + n_bodies, dim); resets the sums.
+
+        The time average is what balances the weight of a resting packing: the instantaneous
+        reaction carries the undamped peridynamic vibration.
+        """
+        n_walls = len(self.reaction_sum) - self.n_bodies
+        if self.reaction_steps == 0:
+            current = self.stats.wall_reactions if n_walls else np.zeros((0, self.dim))
+            return np.vstack([current, self.body_reactions()])
+        total = self.reaction_sum.copy()
+        total[n_walls:] = self.comm.allreduce(total[n_walls:], op=MPI.SUM)
+        self.reaction_sum[:] = 0.0
+        steps, self.reaction_steps = self.reaction_steps, 0
+        return total / steps
 
     def elastic_energy(self) -> float:
         """Total bond energy (J) over all ranks."""
@@ -170,31 +219,33 @@ class CoupledStepper:
     def grain_rigid_energy(self) -> np.ndarray:
         """Rigid-body kinetic energy (J) of each grain on this rank: centre motion plus spin.
 
-        Indexed by global grain id (zeros for grains of other ranks; whole grains per rank).
+        Indexed by global grain id (zeros for grains of other ranks and for kinematic grains;
+        whole grains per rank).
         """
         g = self.cloud.grain
         n_grains = int(self.comm.allreduce(int(g.max()) + 1 if len(g) else 0, op=MPI.MAX))
-        m = np.bincount(g, weights=self.mass, minlength=n_grains)
+        mass = self._free_mass
+        m = np.bincount(g, weights=mass, minlength=n_grains)
         safe = np.where(m > 0, m, 1.0)
-        p = np.stack([np.bincount(g, weights=self.mass * self.v[:, d], minlength=n_grains)
+        p = np.stack([np.bincount(g, weights=mass * self.v[:, d], minlength=n_grains)
                       for d in range(self.dim)], 1)
-        c = np.stack([np.bincount(g, weights=self.mass * self.x[:, d], minlength=n_grains)
+        c = np.stack([np.bincount(g, weights=mass * self.x[:, d], minlength=n_grains)
                       for d in range(self.dim)], 1) / safe[:, None]
         energy = 0.5 * np.einsum("gd,gd->g", p, p) / safe
         r = self.x - c[g]
         u = self.v - (p / safe[:, None])[g]
         if self.dim == 2:
-            ang = np.bincount(g, weights=self.mass * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]), minlength=n_grains)
-            inertia = np.bincount(g, weights=self.mass * np.einsum("nd,nd->n", r, r), minlength=n_grains)
+            ang = np.bincount(g, weights=mass * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]), minlength=n_grains)
+            inertia = np.bincount(g, weights=mass * np.einsum("nd,nd->n", r, r), minlength=n_grains)
             energy += 0.5 * ang**2 / np.where(inertia > 0, inertia, 1.0)
         else:
-            ang = np.stack([np.bincount(g, weights=self.mass * w, minlength=n_grains)
+            ang = np.stack([np.bincount(g, weights=mass * w, minlength=n_grains)
                             for w in np.cross(r, u).T], 1)
             rr = np.einsum("nd,nd->n", r, r)
             tensor = np.zeros((n_grains, 3, 3))
             for i in range(3):
                 for j in range(3):
-                    w = self.mass * ((rr if i == j else 0.0) - r[:, i] * r[:, j])
+                    w = mass * ((rr if i == j else 0.0) - r[:, i] * r[:, j])
                     tensor[:, i, j] = np.bincount(g, weights=w, minlength=n_grains)
             ok = m > 0
             omega = np.zeros_like(ang)

@@ -1,0 +1,91 @@
+"""Meshed walls as bodies of the run: ``[[walls]] kind = "mesh"`` becomes one more grain type.
+
+A meshed wall (PeriDEM's container and top plate) is a body given by its Gmsh mesh, in place (no
+placement, no shape family). :func:`with_mesh_bodies` returns the scene with each such wall
+appended to ``grains`` as a type of its own, of family :data:`MESH_BODY`, one copy at the
+identity placement, under the wall's name (so the scene's contact pairs naming the wall apply
+to it unchanged):
+
+* ``fixed = true`` (the default): a kinematic body, every node moving with the wall's
+  prescribed ``velocity`` (zero: at rest) whatever the forces; it carries no bonds, it is not a
+  grain for the bulk measures (heights, packing fraction, settling) and the force the grains
+  exert on it is recorded as its reaction (``walls.csv``);
+* ``fixed = false``: a free peridynamic body of the wall's ``material``.
+
+Two kinematic bodies never touch each other (their contact is skipped: both motions are
+prescribed). The body's mesh size, used by ``contact_radius_factor``, is its mean edge length.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+__all__ = ["MESH_BODY", "body_contact_grain", "fixed_types", "is_body", "with_mesh_bodies"]
+
+#: Family name of a grain type made from a meshed wall (placed as meshed, not a shape family).
+MESH_BODY = "mesh"
+
+
+def is_body(grain: Any) -> bool:
+    """Whether a grain type of a run came from a meshed wall."""
+    return grain.family == MESH_BODY
+
+
+def _mesh_scale(path: Any) -> tuple[float, float]:
+    """(half bounding-box diagonal, mean edge length) of a 2D Gmsh mesh (m)."""
+    from perifem.peridem.gmsh22 import read_msh22
+
+    tri = read_msh22(path)
+    p = tri.points
+    edges = np.concatenate([tri.triangles[:, [0, 1]], tri.triangles[:, [1, 2]], tri.triangles[:, [2, 0]]])
+    length = np.linalg.norm(p[edges[:, 0]] - p[edges[:, 1]], axis=1)
+    return 0.5 * float(np.linalg.norm(p.max(0) - p.min(0))), float(length.mean())
+
+
+def with_mesh_bodies(scene: Any) -> Any:
+    """The scene with its meshed walls moved to ``grains`` (module docstring); others unchanged.
+
+    Raises
+    ------
+    ValueError
+        ``walls[i].material``: a meshed wall without a material while no grain type has one to
+        lend (its node masses enter the contact damping and time step).
+    """
+    bodies = [(i, w) for i, w in enumerate(scene.walls) if w.kind == "mesh"]
+    if not bodies:
+        return scene
+    if scene.packing.dim != 2:
+        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are read from 2D Gmsh meshes only")
+    template = scene.grains[0]
+    types = list(scene.grains)
+    for i, w in bodies:
+        size, h = _mesh_scale(w.mesh_file)
+        material = w.material if w.material is not None else template.material
+        types.append(dataclasses.replace(
+            template, name=w.name, family=MESH_BODY, params={}, size=size, mesh_size=h,
+            horizon=h * template.horizon_factor, horizon_factor=template.horizon_factor,
+            mesh_file=w.mesh_file, material=material, model="peridynamic", count=1, placement=None,
+            velocity=tuple(w.velocity) if w.velocity is not None else (0.0,) * scene.packing.dim,
+            fixed=bool(w.fixed)))
+    walls = tuple(w for w in scene.walls if w.kind != "mesh")
+    return dataclasses.replace(scene, grains=tuple(types), walls=walls)
+
+
+def body_contact_grain(grain: np.ndarray, fixed_grain: np.ndarray) -> np.ndarray:
+    """Grain ids for the contact search: all kinematic bodies share one id (they never touch).
+
+    Parameters
+    ----------
+    grain : ndarray (n,), int
+        Global grain id of each node.
+    fixed_grain : ndarray (n_grains,), bool
+        Whether each global grain is kinematic.
+    """
+    return np.where(np.asarray(fixed_grain, bool)[grain], len(fixed_grain), grain)
+
+
+def fixed_types(scene: Any) -> list[int]:
+    """Indices of the kinematic grain types (fixed grains and fixed meshed bodies), in order."""
+    return [t for t, g in enumerate(scene.grains) if g.fixed]
