@@ -136,7 +136,7 @@ class ContactModel:
         self.pa, self.pb = a, b
         self.plaw = self.laws.lookup(self.c_type[a], self.c_type[b])
         self.pk = self.plaw["Kn"] * vol[a] * vol[b]
-        self.pm = mass[a] * mass[b] / (mass[a] + mass[b])
+        self.pm = 1.0 / (1.0 / mass[a] + 1.0 / mass[b])  # reduced mass; an infinite (kinematic) one is exact
         self.pkey = self.c_gid[a] * self.key_base + self.c_gid[b]
         self.pweight = np.where((a < self.nb) & (b < self.nb), 1.0, 0.5)
         return X, V

@@ -357,7 +357,8 @@ def laws_from_scene(scene: Any, zeta_of=tsuji_zeta) -> tuple[LawTable, dict[tupl
     ``stiffness``, else the same formula with the wall's material, or the grain's when it has
     none); Rc is ``contact_radius``, else ``contact_radius_factor`` times the smaller mesh size
     (a wall: the grain's). ``zeta_of`` maps the restitution to the damping ratio (Tsuji by
-    default; pass a calibrated map, see :mod:`perifem.contact.calibrate`).
+    default; pass a calibrated map, see :mod:`perifem.contact.calibrate`), times the pair's
+    ``damping_factor``.
 
     The damping mode (``"node"`` or ``"centre"``) is not part of a :class:`PairLaw`: it is a
     property of the :class:`~perifem.contact.ContactModel` (see :func:`damping_mode`).
@@ -368,7 +369,7 @@ def laws_from_scene(scene: Any, zeta_of=tsuji_zeta) -> tuple[LawTable, dict[tupl
     def make(law: Any, K_a: float, K_b: float, horizon: float, h: float, kn: float | None = None) -> PairLaw:
         Kn = kn if kn is not None else (law.Kn if law.Kn is not None else kn_from_materials(K_a, K_b, horizon))
         Rc = law.contact_radius if law.contact_radius is not None else law.contact_radius_factor * h
-        return PairLaw(Kn, Rc, zeta_of(law.restitution), law.friction)
+        return PairLaw(Kn, Rc, zeta_of(law.restitution) * law.damping_factor, law.friction)
 
     K = [bulk_modulus(mats[g.material]) for g in grains]
     pairs = {}

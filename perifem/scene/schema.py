@@ -381,6 +381,8 @@ _LAW_KEYS = (
     Key("friction", "float", 0.5, NONNEGATIVE, doc="Coulomb friction coefficient mu (0 = frictionless)"),
     Key("damping", "str", "node", choices=("node", "centre"),
         doc="normal damping on node pairs, or on grain centre velocities (PeriDEM's choice)"),
+    Key("damping_factor", "float", 1.0, NONNEGATIVE,
+        doc="multiplies the damping ratio obtained from the restitution (PeriDEM's Beta_n_Factor)"),
 )
 _LAW_GROUPS = (Group(("Kn", "kn_from"), "at most one"),
                Group(("contact_radius", "contact_radius_factor"), "at most one"))
@@ -397,7 +399,11 @@ CONTACT_PAIRS = Section(
 
 CONTACT = Section(
     "contact", "Default contact law between grains and with walls (design.md section 4).",
-    record="Contact", keys=_LAW_KEYS, groups=_LAW_GROUPS, children=(CONTACT_PAIRS,),
+    record="Contact", groups=_LAW_GROUPS, children=(CONTACT_PAIRS,),
+    keys=_LAW_KEYS + (
+        Key("zeta_from", "str", "calibrated", choices=("calibrated", "formula"),
+            doc="restitution -> damping ratio: numerical two-grain collision at the run's dt (2D centre "
+                "damping), or the linear spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),),
 )
 
 STOP = Section(

@@ -43,7 +43,7 @@ from mpi4py import MPI
 from perifem.contact.law import PairHistory
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.pd.history import EnergyHistory
-from perifem.solver.report import GrainHistory, SettleWatch, WallHistory
+from perifem.solver.report import BulkHistory, GrainHistory, SettleWatch, WallHistory
 from perifem.solver.stepper import CoupledStepper, StepStats
 
 __all__ = ["CHECKPOINT", "RunRecord", "StopSignal", "write_checkpoint", "read_checkpoint"]
@@ -64,6 +64,8 @@ class RunRecord:
     penetration : PenetrationMonitor
     grains : GrainHistory, optional
         Grain centre rows (small scenes).
+    bulk : BulkHistory, optional
+        Heights, rigid-body energy and contacts at each output.
     h0 : tuple of float
         Initial maximum and 95th-percentile heights (m).
     p0 : ndarray (dim,)
@@ -77,6 +79,7 @@ class RunRecord:
     watch: SettleWatch
     penetration: PenetrationMonitor
     grains: GrainHistory | None = None
+    bulk: BulkHistory | None = None
     h0: tuple = (float("nan"), float("nan"))
     p0: np.ndarray = field(default_factory=lambda: np.zeros(0))
     seconds: float = 0.0
@@ -175,6 +178,8 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
             run["wall_rows"] = np.array(record.walls.rows, float).reshape(-1, width)
             if record.grains is not None and record.grains.rows:
                 run["grain_rows"] = np.vstack(record.grains.rows)
+            if record.bulk is not None and record.bulk.rows:
+                run["bulk_rows"] = np.array(record.bulk.rows, float)
             run["h0"], run["p0"] = np.asarray(record.h0, float), np.asarray(record.p0, float)
             run["reaction_sums"] = np.stack(reaction_sums)
             run.attrs["reaction_steps"] = stepper.reaction_steps
@@ -259,6 +264,8 @@ def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord
         record.walls.rows = [[int(r[0]), *map(float, r[1:])] for r in run["wall_rows"][...]]
         if record.grains is not None and "grain_rows" in run:
             record.grains.rows = [run["grain_rows"][...]]
+        if record.bulk is not None and "bulk_rows" in run:
+            record.bulk.rows = run["bulk_rows"][...].tolist()
         record.h0, record.p0 = tuple(map(float, run["h0"][...])), run["p0"][...]
         stepper.reaction_sum[:] = run["reaction_sums"][comm.rank]
         stepper.reaction_steps = int(run.attrs["reaction_steps"])

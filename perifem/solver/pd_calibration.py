@@ -3,10 +3,12 @@
 A linear spring-dashpot formula (Tsuji) does not describe deforming grains touching through
 node-to-node springs, so the damping ratio zeta that gives a requested restitution e is found by
 simulation: two copies of a grain type collide head on (the second turned by pi, no gravity, no
-friction) at the expected impact speed, with the scene's contact law and ``damping = "centre"``;
+friction) at the expected impact speed, with the scene's contact law, ``damping = "centre"`` and
+the scene's time step (a given ``time.dt``, else the same safety factor: the discrete dashpot
+dissipates differently at another dt);
 e = (separation speed of the centres after) / (approach speed before); zeta is bisected in
 log space until e matches the target within ``rtol``. Results are cached per (grain, material,
-contact law, target, speed). The calibration runs on one rank (every rank computes the same
+contact law, target, speed, time step). The calibration runs on one rank (every rank computes the same
 deterministic result).
 
 Limits: e(zeta) must be monotone over the bracket; at very stiff contact (PeriDEM's
@@ -49,7 +51,7 @@ def _pair_scene(scene: Any, t: int, speed: float, folder: Path) -> Any:
         scene, grains=(a, b), walls=(), contact=contact,
         loads=dataclasses.replace(scene.loads, gravity=(0.0, 0.0)),
         packing=dataclasses.replace(scene.packing, container=(-size, -size, 2 * size, size), packing_fraction=None),
-        time=dataclasses.replace(scene.time, dt=None, steps=1, t_end=None, force_dt=False))
+        time=dataclasses.replace(scene.time, steps=1, t_end=None))  # the run's dt: damping depends on it
 
 
 def collision_restitution(scene: Any, t: int, zeta: float, speed: float, max_steps: int = 400_000) -> float:
@@ -79,7 +81,7 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
     g, law = scene.grains[t], scene.contact.law(scene.grains[t].name, scene.grains[t].name)
     key = (g.family, tuple(sorted(g.params.items())), g.size, g.mesh_size, g.horizon,
            dataclasses.astuple(scene.materials[g.material]), law.Kn, law.kn_from, law.contact_radius,
-           law.contact_radius_factor, round(target, 6), round(speed, 9))
+           law.contact_radius_factor, round(target, 6), round(speed, 9), scene.time.dt, scene.time.safety_factor)
     if key in _CACHE:
         return _CACHE[key]
     lo, hi = math.log(1e-3), math.log(5.0)

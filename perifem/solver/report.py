@@ -181,6 +181,31 @@ class GrainHistory:
                    fmt=["%d", "%.12g", "%d"] + ["%.12g"] * (2 * self.dim))
 
 
+class BulkHistory:
+    """Bulk measures at each output step: ``bulk.csv`` with columns :attr:`COLUMNS`.
+
+    Heights (m) above the container floor of the free grains' nodes (maximum and volume-weighted
+    95th percentile), the largest per-grain rigid-body kinetic energy (J) and the number of
+    active contact pairs: the settling curve of a run.
+    """
+
+    COLUMNS = ("step", "time", "height_max", "height_p95", "max_grain_rigid_energy", "contacts")
+
+    def __init__(self) -> None:
+        self.rows: list[list[float]] = []
+
+    def record(self, step: int, t: float, height: tuple[float, float], rigid_energy: float, contacts: float) -> None:
+        """One row (values already global)."""
+        self.rows.append([step, t, *height, rigid_energy, contacts])
+
+    def write_csv(self, path: Path, comm: MPI.Comm) -> None:
+        """``bulk.csv`` (rank 0)."""
+        if comm.rank != 0 or not self.rows:
+            return
+        np.savetxt(path, np.array(self.rows, float), delimiter=",", header=",".join(self.COLUMNS), comments="",
+                   fmt=["%d"] + ["%.12g"] * (len(self.COLUMNS) - 1))
+
+
 def non_finite_error(what: str, step: int, t: float, fields: Path, t_good: float) -> FloatingPointError:
     """The error of a run whose state became NaN/Inf, pointing at the last good output."""
     return FloatingPointError(f"non-finite {what} at step {step} (t = {t:.6g} s); the last good fields are in "

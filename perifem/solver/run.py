@@ -49,7 +49,8 @@ from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.bodies import body_contact_grain, fixed_types, with_mesh_bodies
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
-from perifem.solver.report import (GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
+from perifem.solver.packing_measures import packing_measures
+from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 
@@ -180,8 +181,8 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     """Grains, bond operators, contact, walls, time step and stepper of a scene (collective).
 
     ``zeta_of`` maps a contact restitution to the damping ratio; default: calibrated numerically
-    for grain-centre damping in 2D (:mod:`perifem.solver.pd_calibration`), Tsuji's formula
-    otherwise.
+    for grain-centre damping in 2D (:mod:`perifem.solver.pd_calibration`) unless
+    ``contact.zeta_from = "formula"``, Tsuji's formula otherwise.
     """
     system = build_grains(scene, comm)
     cloud = system.cloud
@@ -192,7 +193,7 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
     mode = damping_mode(scene)
-    if zeta_of is None and mode == "centre" and dim == 2:
+    if zeta_of is None and mode == "centre" and dim == 2 and scene.contact.zeta_from == "calibrated":
         from perifem.solver.pd_calibration import calibrated_zeta_of, calibration_type
 
         zeta_of = calibrated_zeta_of(scene, comm)
@@ -203,8 +204,9 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
         _, local = np.unique(cloud.grain, return_inverse=True)
         nodes = dataclasses.replace(nodes, mass=np.bincount(local, weights=nodes.mass)[local])
-    contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain)), laws,
-                           damping=mode)
+    kinematic = fixed_grain[cloud.grain]  # infinite mass in the pair dashpots, one grain id for the search
+    contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain),
+                                               mass=np.where(kinematic, np.inf, nodes.mass)), laws, damping=mode)
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
     ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
@@ -271,7 +273,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     grain_history = GrainHistory(system.n_grains, dim)
     penetration = PenetrationMonitor()
     watch = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window)
-    record = RunRecord(history, wall_history, watch, penetration, grain_history)
+    bulk = BulkHistory()
+    record = RunRecord(history, wall_history, watch, penetration, grain_history, bulk)
     k0 = read_checkpoint(out / CHECKPOINT, stepper, record, comm) if resume else 0
     if resume:
         log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {stepper.time:.6g} s)")
@@ -293,6 +296,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             wall_history.record(stepper.step_count, stepper.time, stepper.mean_reactions())
         if grain_history.active:
             grain_history.record(stepper.step_count, stepper.time, *stepper.grain_centres())
+        bulk.record(stepper.step_count, stepper.time, heights(stepper.x[free], cloud.volume[free], floor, comm),
+                    stepper.max_grain_rigid_energy(), stepper.stats.contacts)
         return ke
 
     if not resume:
@@ -314,7 +319,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             penetration.update(stepper.stats.contact, k)
             if k % every == 0 or k == n_steps:
                 ke = output()
-                settled = watch.update(stepper.time, stepper.max_grain_rigid_energy)
+                settled = watch.update(stepper.time, lambda: bulk.rows[-1][4])
                 log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))
                 if settled:
                     log(watch.message(stepper.time))
@@ -336,7 +341,10 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
     grain_history.write_csv(out / "grains.csv", comm)
+    bulk.write_csv(out / "bulk.csv", comm)
     n_free = int(np.count_nonzero(~np.array([scene.grains[t].fixed for t in system.grain_type], bool)))
+    measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
+                for when, x in (("initial", cloud.x), ("final", stepper.x))}
     summary = {
         "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
@@ -345,6 +353,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
         "momentum_final": stepper.momentum().tolist(),
         **bulk_summary(scene, stepper.x[free], cloud.volume[free], h0, comm),
+        **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
+           if measures["final"] is not None else {}),
         "settled": watch.settled, "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
         "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),

@@ -1,0 +1,80 @@
+"""Contact graph and entanglement of a run's grains (2D): coordination number, entangled pairs.
+
+The rigid pose of every free grain is fitted to its nodes (:func:`perifem.measures.rigid_fit`,
+volume-weighted Kabsch from the initial placement, so a deformed peridynamic grain gets its best
+rigid pose), its reference outline is placed there, and :mod:`perifem.measures` counts
+
+* contacts: grain pairs whose outlines are within the largest contact radius of the scene;
+  ``coordination_number`` Z = 2 contacts / grains, ``coordination_number_no_rattlers`` the same
+  after removing grains with fewer than 2 contacts (walls included) recursively;
+* entangled pairs (the paper's Definition 3): convex hulls overlap, grains do not (overlap area
+  below 1% of the smaller grain: penalty contact lets grains interpenetrate slightly).
+
+Fixed grains and meshed bodies are left out. 3D scenes get ``None`` (the measures are planar).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.measures import coordination, entangled_pairs, grain_polygons, rigid_fit
+
+__all__ = ["packing_measures"]
+
+#: Grains interpenetrating by more than this fraction of the smaller area are not "entangled".
+OVERLAP_TOLERANCE = 1e-2
+
+
+def _poses(system: Any, x: np.ndarray, comm: MPI.Comm) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Global grain ids, rotations (n, 2, 2) and translations (n, 2) of the current poses (rank 0)."""
+    cloud = system.cloud
+    ids, local = np.unique(cloud.grain, return_inverse=True)
+    rot, shift, _ = rigid_fit(cloud.x, x, grain=local, weights=cloud.volume, n_grains=len(ids))
+    parts = comm.gather((ids, rot, shift), root=0)
+    if comm.rank != 0:
+        return None
+    ids = np.concatenate([p[0] for p in parts])
+    rot, shift = np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
+    r0 = np.array([system.transforms[g].rotation for g in ids])
+    t0 = np.array([system.transforms[g].translation for g in ids])
+    return ids, rot @ r0, np.einsum("gij,gj->gi", rot, t0) + shift
+
+
+def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: MPI.Comm) -> dict | None:
+    """Coordination and entanglement of the free grains at node positions ``x`` (collective).
+
+    Parameters
+    ----------
+    scene, system
+        The run's scene and :class:`~perifem.solver.build.GrainSystem`.
+    x : ndarray (n_owned, 2)
+        Current node positions (m).
+    gap : float
+        Contact distance between outlines (m): the largest contact radius.
+
+    Returns
+    -------
+    dict or None
+        The same on every rank; None in 3D.
+    """
+    if system.cloud.dim != 2:
+        return None
+    from perifem.solver.build import _outline
+
+    poses = _poses(system, x, comm)
+    out = None
+    if comm.rank == 0:
+        ids, rot, shift = poses
+        free = ~np.array([scene.grains[t].fixed for t in system.grain_type[ids]], bool)
+        outlines = np.array([_outline(r) for r in system.references], dtype=object)
+        polygons = grain_polygons(outlines, rot[free], shift[free], kind=system.grain_ref[ids[free]])
+        graph = coordination(polygons, gap, container=tuple(scene.packing.container))
+        tangle = entangled_pairs(polygons, tolerance=OVERLAP_TOLERANCE)
+        out = {"contacts": graph.n_contacts, "coordination_number": graph.z,
+               "coordination_number_no_rattlers": graph.z_no_rattlers, "rattler_fraction": graph.rattler_fraction,
+               "entangled_pairs": tangle.n_pairs, "entangled_fraction": tangle.fraction,
+               "overlapping_pairs": int(len(tangle.overlapping))}
+        out = {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # JSON null
+    return comm.bcast(out, root=0)

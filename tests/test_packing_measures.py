@@ -1,0 +1,62 @@
+"""Coordination and entanglement in a run's summary, from the fitted rigid poses of the grains."""
+import math
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+
+SCENE = """
+[packing]
+dim = 2
+container = [-0.004, -0.004, 0.008, 0.004]
+
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+
+[[grains]]
+name = "cross"
+family = "cross"
+params = {{ hook = 0.5 }}
+size = 1.0e-3
+mesh_size = 1.25e-4
+material = "stiff"
+placement = "crosses.csv"
+velocity = [{vx}, 0.0]
+
+[loads]
+gravity = [0.0, 0.0]
+
+[time]
+steps = 40
+
+[contact]
+Kn = 1.0e22
+friction = 0.0
+
+[output]
+every = 40
+xdmf = false
+png = false
+"""
+
+
+@pytest.mark.parametrize("vx", [0.0, 2.0])
+def test_interlocked_pair_is_entangled_a_distant_cross_is_not(tmp_path, vx):
+    """Cross 1 sits turned 45 deg with its arm in cross 0's notch (1 entangled pair, hulls
+    overlapping, grains not); cross 2 is far away. Translating everything (vx) changes nothing:
+    the poses come from a rigid fit of the moved nodes."""
+    d = 1.8e-3 / math.sqrt(2)
+    (tmp_path / "crosses.csv").write_text(f"x,y,theta\n0.0,0.0,0.0\n{d},{d},{math.pi / 4}\n0.0045,-0.002,0.3\n")
+    (tmp_path / "s.toml").write_text(SCENE.format(vx=vx))
+    s = run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    for suffix in ("_initial", ""):
+        assert s["entangled_pairs" + suffix] == 1, suffix
+        assert s["entangled_fraction" + suffix] == pytest.approx(2 / 3)
+        assert s["overlapping_pairs" + suffix] == 0
+    assert s["contacts_initial"] == 1 and s["coordination_number_initial"] == pytest.approx(2 / 3)  # the pair touches
+    assert s["simulated_time"] * vx < 0.002  # the grains moved, but stayed inside
+    assert np.isfinite(s["kinetic_energy_final"])
