@@ -60,3 +60,46 @@ def test_interlocked_pair_is_entangled_a_distant_cross_is_not(tmp_path, vx):
     assert s["contacts_initial"] == 1 and s["coordination_number_initial"] == pytest.approx(2 / 3)  # the pair touches
     assert s["simulated_time"] * vx < 0.002  # the grains moved, but stayed inside
     assert np.isfinite(s["kinetic_energy_final"])
+
+
+LATTICE = """
+[packing]
+container = [0.0, 0.0, 0.012, 0.03]
+method = "{method}"
+seed = 2
+{extra}
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+[[grains]]
+name = "cross"
+family = "cross"
+size = 1.0e-3
+mesh_size = 2.5e-4
+material = "stiff"
+count = 20
+[time]
+steps = 2
+[contact]
+Kn = 1.0e22
+"""
+
+
+@pytest.mark.parametrize("method", ["lattice", "compact"])
+def test_lattice_packing_methods_place_every_grain_apart(tmp_path, method):
+    from perifem.scene import SceneError
+    from perifem.solver.build import _outline, place_grains, reference_mesh
+
+    (tmp_path / "s.toml").write_text(LATTICE.format(method=method, extra=""))
+    scene = load_scene(tmp_path / "s.toml")
+    refs = [reference_mesh(g) for g in scene.grains]
+    grain_ref, transforms, references, _ = place_grains(scene, refs)
+    assert len(grain_ref) == 20
+    import shapely
+
+    polys = [shapely.affinity.affine_transform(_outline(references[k]), [*t.rotation.ravel(), *t.translation])
+             for k, t in zip(grain_ref, transforms)]
+    assert min(shapely.distance(a, b) for i, a in enumerate(polys) for b in polys[i + 1:]) > 0.0
+    (tmp_path / "bad.toml").write_text(LATTICE.format(method=method, extra="packing_fraction = 0.3"))
+    with pytest.raises(SceneError, match="packing.packing_fraction is not used by packing.method"):
+        load_scene(tmp_path / "bad.toml")

@@ -445,6 +445,12 @@ def _check_fill(pk: dict[str, Any], packed: list[Any]) -> None:
                          "packing.height")
     if not packed:
         return
+    if pk["method"] != "random":  # the lattice fills from the floor; whether the grains fit is checked there
+        for key in ("packing_fraction", "height"):
+            if pk[key] is not None:
+                raise SceneError(f"packing.{key} is not used by packing.method = {pk['method']!r} (the lattice "
+                                 "fills the container from the floor up); remove it", f"packing.{key}")
+        return
     if pk["packing_fraction"] is None and pk["height"] is None:
         raise SceneError("packing: give packing.packing_fraction or packing.height for the grains placed "
                          "by count", "packing.packing_fraction")

@@ -24,6 +24,7 @@ from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain
 from perifem.mesh.nodes import NodeCloud
+from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
 from perifem.solver.bodies import is_body
 
@@ -167,9 +168,14 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         gap = max(_contact_radius(scene, scene.grains[t]) for t in random_types)
         for n, t in enumerate(random_types):
             g = scene.grains[t]
-            packing = random_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
-                                     packing_fraction=pk.packing_fraction if len(random_types) == 1 else None,
-                                     height=pk.height, gap=gap, obstacles=obstacles)
+            if pk.method == "random":
+                packing = random_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
+                                         packing_fraction=pk.packing_fraction if len(random_types) == 1 else None,
+                                         height=pk.height, gap=gap, obstacles=obstacles)
+            else:
+                packing = lattice_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
+                                          gap=gap, layout="hexagonal", compact=pk.method == "compact",
+                                          obstacles=obstacles)
             for a, z in zip(packing.angles, packing.positions):
                 grain_ref.append(ref_index(t, g.size))
                 transforms.append(RigidTransform.planar(float(a), z))
