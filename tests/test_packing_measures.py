@@ -59,6 +59,11 @@ def test_interlocked_pair_is_entangled_a_distant_cross_is_not(tmp_path, vx):
         assert s["overlapping_pairs" + suffix] == 0
     assert s["contacts_initial"] == 1 and s["coordination_number_initial"] == pytest.approx(2 / 3)  # the pair touches
     assert s["simulated_time"] * vx < 0.002  # the grains moved, but stayed inside
+    final = np.loadtxt(tmp_path / "out" / "final_cross.csv", delimiter=",", skiprows=1)
+    start = np.loadtxt(tmp_path / "crosses.csv", delimiter=",", skiprows=1)
+    # the distant cross 2 moved rigidly with vx: its fitted pose is the initial one shifted by vx t
+    np.testing.assert_allclose(final[2, :3], start[2] + [vx * s["simulated_time"], 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(final[:, 3], 1e-3)
     assert np.isfinite(s["kinetic_energy_final"])
 
 

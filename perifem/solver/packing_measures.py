@@ -21,7 +21,7 @@ from mpi4py import MPI
 
 from perifem.measures import coordination, entangled_pairs, grain_polygons, rigid_fit
 
-__all__ = ["packing_measures"]
+__all__ = ["packing_measures", "write_final_placements"]
 
 #: Grains interpenetrating by more than this fraction of the smaller area are not "entangled".
 OVERLAP_TOLERANCE = 1e-2
@@ -78,3 +78,33 @@ def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: M
                "overlapping_pairs": int(len(tangle.overlapping))}
         out = {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # JSON null
     return comm.bcast(out, root=0)
+
+
+def write_final_placements(scene: Any, system: Any, x: np.ndarray, folder: Any, comm: MPI.Comm) -> list:
+    """``final_<type>.csv`` per free 2D grain type: x, y, theta of each grain's fitted pose.
+
+    The files are placement CSVs (``grains.placement``): a scene that starts from the settled
+    packing (e.g. the free-standing column test, side walls removed). Returns the paths (rank 0;
+    empty elsewhere and in 3D).
+    """
+    from pathlib import Path
+
+    if system.cloud.dim != 2:
+        return []
+    poses = _poses(system, x, comm)
+    if comm.rank != 0:
+        return []
+    ids, rot, shift = poses
+    theta = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+    paths = []
+    for t, g in enumerate(scene.grains):
+        mine = np.flatnonzero(system.grain_type[ids] == t)
+        if g.fixed or not len(mine):
+            continue
+        mine = mine[np.argsort(ids[mine])]
+        size = np.array([system.references[k].size for k in system.grain_ref[ids[mine]]])
+        rows = np.column_stack([shift[mine], theta[mine], size])
+        path = Path(folder) / f"final_{g.name}.csv"
+        np.savetxt(path, rows, delimiter=",", header="x,y,theta,size", comments="", fmt="%.17g")
+        paths.append(path)
+    return paths

@@ -49,7 +49,7 @@ from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.bodies import body_contact_grain, fixed_types, with_mesh_bodies
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
-from perifem.solver.packing_measures import packing_measures
+from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
 from perifem.solver.stepper import CoupledStepper, stable_time_step
@@ -345,6 +345,7 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     n_free = int(np.count_nonzero(~np.array([scene.grains[t].fixed for t in system.grain_type], bool)))
     measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
                 for when, x in (("initial", cloud.x), ("final", stepper.x))}
+    placements = write_final_placements(scene, system, stepper.x, out, comm)
     summary = {
         "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
@@ -362,7 +363,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "wall_reactions": np.reshape(wall_history.rows[-1][2:], (-1, dim)).tolist() if wall_history.rows else [],
         "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
         "energy_history": str(out / "energy.csv"), "xdmf": str(xdmf) if series else None,
-        "checkpoint": str(out / CHECKPOINT), "resumed_from_step": k0 if resume else None,
+        "final_placements": [str(p) for p in placements], "checkpoint": str(out / CHECKPOINT),
+        "resumed_from_step": k0 if resume else None,
         "interrupted": signal.Signals(signum).name if signum else None,
         "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
         "provenance": provenance(scene, comm),
