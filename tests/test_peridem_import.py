@@ -82,7 +82,7 @@ def test_twop_contact_law_follows_peridem(twop):
     law = scene.contact.law(a, b)
     assert law.Kn == 1.591549e24 == pytest.approx(_kn(2.16e7, 2.16e7, 6e-4), rel=1e-6)
     # no Damping_On key: PeriDEM's default (on) with Epsilon; Friction_On false: frictionless
-    assert (law.restitution, law.friction, law.damping) == (0.9, 0.0, "centre")
+    assert (law.restitution, law.friction, law.damping, law.damping_factor) == (0.9, 0.0, "peridem", 100.0)
     h = twop.meshes[1].min_edge()
     assert law.contact_radius == pytest.approx(0.95 * h, rel=1e-14)
     assert scene.grains[0].mesh_size == pytest.approx(h, rel=1e-12)
@@ -265,13 +265,12 @@ def test_zone_pair_names():
 
 
 def test_extensions_table_when_enabled(tmp_path, monkeypatch):
-    """With EMIT_EXTENSIONS the [peridem] table carries Beta_n_Factor and the integrator; today's schema
-    rejects it by name, which is what the lead's schema keys will fix."""
+    """With EMIT_EXTENSIONS the [peridem] table carries the integrator; today's schema rejects it by
+    name (perifem steps velocity Verlet)."""
     monkeypatch.setattr(convert, "EMIT_EXTENSIONS", True)
     out = tmp_path / "s.toml"
     with pytest.raises(SceneError, match="peridem"):
         _import(TWOP / "input_0.yaml", out)
     ext = tomllib.loads(out.read_text())["peridem"]
     assert ext["integrator"] == "symplectic_euler"
-    assert len(ext["pairs"]) == 3 and all(p["beta_n_factor"] == 100.0 for p in ext["pairs"])
 

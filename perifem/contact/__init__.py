@@ -172,6 +172,7 @@ class ContactModel:
         d = X[b] - X[a]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         act = np.flatnonzero(r < self.plaw["Rc"])
+        self.last_active = (a[act], b[act], X, V)  # for grain-level providers (PeriDEM's dashpots)
         stats = ContactStats(n_candidates=self._count(np.arange(len(a))), rebuilt=bool(rebuilt))
         if len(act):
             aa, bb, ra = a[act], b[act], r[act]

@@ -15,14 +15,15 @@ How PeriDEM's scene maps:
   velocity of their linear ``Displacement_BC`` (a moving lid);
 - each contact law is written per pair with an absolute contact radius,
   ``Contact_Radius_Factor`` times the smaller of the two zones' smallest mesh edges;
-  ``Damping_On = false`` is restitution 1 and ``Friction_On = false`` is friction 0; damping acts
-  on particle centres as in PeriDEM. Contact between two walls is dropped (walls do not move
-  against each other's contact in perifem);
+  ``Damping_On = false`` is restitution 1 and ``Friction_On = false`` is friction 0; damping is
+  PeriDEM's particle-level law (``damping = "peridem"``, :mod:`perifem.contact.peridem_damping`)
+  with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
+  not move against each other's contact in perifem);
 - PeriDEM's ``dt = Final_Time / Time_Steps`` is kept (``force_dt = true``: the run reports its
   stability margin instead of refusing it).
 
-Settings the scene schema cannot hold yet (``Beta_n_Factor``, PeriDEM's symplectic-Euler
-integrator) go into a ``[peridem]`` table when :data:`EMIT_EXTENSIONS` is true; while false the
+Settings the scene schema cannot hold yet (PeriDEM's symplectic-Euler integrator) go into a
+``[peridem]`` table when :data:`EMIT_EXTENSIONS` is true; while false the
 output validates against today's schema and those settings are only named in the header comment.
 """
 from __future__ import annotations
@@ -314,7 +315,7 @@ def _material_table(zone: ZoneSpec) -> dict:
     return table
 
 
-def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) -> tuple[dict, float]:
+def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) -> dict:
     pair = (min(za, zb), max(za, zb))
     law = deck.contact.get(pair)
     key = f"Contact.Zone_{pair[0]}{pair[1]}"
@@ -325,7 +326,8 @@ def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) 
                                 "contact of a grain", f"{key}.Kn")
     return {"Kn": law.Kn, "contact_radius": law.radius_factor * min(h[za], h[zb]),
             "restitution": law.restitution if law.damping_on else 1.0,
-            "friction": law.friction if law.friction_on else 0.0, "damping": "centre"}, law.beta_n_factor
+            "friction": law.friction if law.friction_on else 0.0, "damping": "peridem",
+            "damping_factor": law.beta_n_factor}
 
 
 def _header(deck: PeriDEMInput, conv_counts: str) -> str:
@@ -337,7 +339,7 @@ def _header(deck: PeriDEMInput, conv_counts: str) -> str:
         "Grain meshes are the zones' reference grains at radius `size`; the placement `size` column",
         "is each grain's radius (PeriDEM's radius scale). Contact radii are absolute:",
         "Contact_Radius_Factor x the smaller smallest mesh edge of the two zones.",
-        f"PeriDEM time scheme {deck.time_scheme!r} and Beta_n_Factor: {ext}.",
+        f"PeriDEM time scheme {deck.time_scheme!r}: {ext} (perifem steps velocity Verlet).",
     ])
 
 
@@ -420,14 +422,11 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
                      | ({"velocity": vel} if vel is not None else {}))
         ids[name], zone_of[name] = np.array([len(rows) + w]), z.index  # walls follow the placed particles
 
-    pairs, ext_pairs = [], []
+    pairs = []
     names = [g["name"] for g in grains]
     for i, a in enumerate(names):
         for b in names[i:] + [w["name"] for w in walls]:
-            law, beta = _law(deck, zone_of[a], zone_of[b], h, f"{a} and {b}")
-            pairs.append({"between": [a, b], **law})
-            if law["restitution"] < 1.0:
-                ext_pairs.append({"between": [a, b], "beta_n_factor": beta})
+            pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h, f"{a} and {b}")})
     contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
     contact["pairs"] = pairs
 
@@ -449,7 +448,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
         scene["output"] = {"every": deck.output_interval}
     if EMIT_EXTENSIONS:
         scene["peridem"] = {"integrator": "symplectic_euler" if deck.time_scheme == "central_difference"
-                            else "velocity_verlet", "pairs": ext_pairs}
+                            else "velocity_verlet"}
 
     for name, p in placements.items():
         lines = ["x,y,theta,size"] + [",".join(repr(float(v)) for v in row) for row in p]

@@ -383,8 +383,9 @@ _LAW_KEYS = (
         doc="Rc as a multiple of the smaller mesh size of the two grain types"),
     Key("restitution", "float", 0.9, UNIT_HALF_OPEN, doc="normal restitution coefficient (1 = no damping)"),
     Key("friction", "float", 0.5, NONNEGATIVE, doc="Coulomb friction coefficient mu (0 = frictionless)"),
-    Key("damping", "str", "node", choices=("node", "centre"),
-        doc="normal damping on node pairs, or on grain centre velocities (PeriDEM's choice)"),
+    Key("damping", "str", "node", choices=("node", "centre", "peridem"),
+        doc="normal damping on node pairs, on grain-centre velocities shared by the touching node pairs, or "
+            "PeriDEM's particle-level law (perifem.contact.peridem_damping; imported scenes)"),
     Key("damping_factor", "float", 1.0, NONNEGATIVE,
         doc="multiplies the damping ratio obtained from the restitution (PeriDEM's Beta_n_Factor)"),
 )

@@ -37,7 +37,8 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes
-from perifem.contact.law import bulk_modulus, damping_mode, laws_from_scene
+from perifem.contact.law import LawTable, bulk_modulus, damping_mode, laws_from_scene
+from perifem.contact.peridem_damping import PeriDEMDashpots
 from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, node_contact_time_step
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.bonds import Bonds, find_bonds
@@ -46,7 +47,7 @@ from perifem.pd.lps import LPS, StateOperator
 from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
-from perifem.solver.bodies import body_contact_grain, fixed_types, with_mesh_bodies
+from perifem.solver.bodies import body_contact_grain, fixed_types, is_body, with_mesh_bodies
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
 from perifem.solver.packing_measures import packing_measures, write_final_placements
@@ -163,6 +164,19 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
                     "user, forced" if ts.force_dt else "user")
 
 
+def peridem_dashpots(scene: Any, system: GrainSystem, cloud: Any, grain_rho: np.ndarray, fixed_grain: np.ndarray,
+                     beta: np.ndarray, laws: Any, contact: ContactModel) -> PeriDEMDashpots:
+    """PeriDEM's particle-level dashpots of a scene (``contact.damping = "peridem"``)."""
+    K = np.array([bulk_modulus(scene.materials[g.material]) for g in scene.grains])
+    K_eff = 2.0 * np.outer(K, K) / np.add.outer(K, K)
+    radius = np.array([system.references[k].size for k in system.grain_ref])
+    wall = np.array([is_body(scene.grains[t]) for t in system.grain_type], bool)
+    wall_nodes = np.concatenate(cloud.comm.allgather(cloud.global_index[wall[cloud.grain]]))
+    return PeriDEMDashpots(cloud.comm, cloud.grain, cloud.volume, grain_rho[cloud.grain] * cloud.volume,
+                           system.grain_type, radius, grain_rho, fixed_grain, wall, wall_nodes, beta, K_eff,
+                           laws.table["Rc"], contact)
+
+
 @dataclass
 class Model:
     """What a peridynamic run steps: grains, operators, contact, walls, time step, stepper."""
@@ -201,12 +215,19 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
             f"'{scene.grains[calibration_type(scene)].name}' (perifem.solver.pd_calibration)")
     laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
     fixed_grain = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)
+    providers = []
+    if mode == "peridem":  # particle-level dashpots instead of node-pair ones
+        beta = laws.table["zeta"].copy()
+        laws = LawTable(laws.n_types, {k: dataclasses.replace(law, zeta=0.0) for k, law in laws.laws.items()})
     if mode == "centre":  # the grain-pair dashpots act on grain masses (see ContactModel)
         _, local = np.unique(cloud.grain, return_inverse=True)
         nodes = dataclasses.replace(nodes, mass=np.bincount(local, weights=nodes.mass)[local])
     kinematic = fixed_grain[cloud.grain]  # infinite mass in the pair dashpots, one grain id for the search
     contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain),
-                                               mass=np.where(kinematic, np.inf, nodes.mass)), laws, damping=mode)
+                                               mass=np.where(kinematic, np.inf, nodes.mass)), laws,
+                           damping="node" if mode == "peridem" else mode)
+    if mode == "peridem":
+        providers.append(peridem_dashpots(scene, system, cloud, grain_rho, fixed_grain, beta, laws, contact))
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
     ts = choose_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws))
@@ -218,7 +239,7 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
-                             body)
+                             body, providers)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)

@@ -58,6 +58,8 @@ class CoupledStepper:
     body : ndarray (n,), int, optional
         Per node, the index of the kinematic body it belongs to (0..n_bodies-1; -1 for free
         nodes): :meth:`body_reactions` sums the forces on each.
+    providers : sequence, optional
+        More forces after contact, each with ``forces(x, v, out)`` (e.g. PeriDEM's dashpots).
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -66,10 +68,12 @@ class CoupledStepper:
 
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
-                 dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None) -> None:
+                 dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
+                 providers: Sequence = ()) -> None:
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
+        self.providers = list(providers)
         self.gravity = np.asarray(gravity, dtype=float)
         self.dt = float(dt)
         self.fixed = np.zeros(cloud.n, bool) if fixed is None else np.asarray(fixed, bool)
@@ -109,6 +113,8 @@ class CoupledStepper:
             st = ContactStats()
         else:
             st = self.contact.forces(self.x, self.centre_velocity(v) if self.contact.damping == "centre" else v, f)
+        for provider in self.providers:
+            provider.forces(self.x, v, f)
         reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
         self.stats = StepStats(st.n_active, st.min_distance_ratio, reactions, st)
         np.divide(f, self.mass[:, None], out=self.a)

@@ -1,0 +1,136 @@
+"""Benchmark on PeriDEM's own scene `compression_large_set`: steps/s and node-steps/s, serial and 2 ranks.
+
+The scene (350 state-based PD grains, 29,420 grain nodes, two meshed wall bodies of 3,231 nodes,
+dt = 2.5e-6 s) is imported from ``../shared/peer-scenes/peridem/`` unchanged (``perifem
+import-peridem``) and stepped from its start for the first 1,000 and then 4,000 steps at the
+scene's own dt, as PeriDEM's run would be: bond forces (LPS, the dilatation as one more sparse
+product), contact search and forces of all boundary nodes (grains and walls), kinematic walls,
+gravity. Node-steps count every node of the scene (walls included, as PeriDEM counts them); per
+core = per rank. The split (seconds per step in the bond operators and in contact, the slowest
+rank) comes from timing those calls again on the final state. PeriDEM itself reaches about 0.4
+million node-steps per second on one core of this kind of machine (issue 9); the target is 4x.
+
+Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2]`` (``make bench-peridem``)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENE = ROOT.parent / "shared" / "peer-scenes" / "peridem" / "compression_large_set" / "input_0.yaml"
+OUT = ROOT / "experiments" / "bench" / "results" / "peridem.json"
+LEGS = (1000, 4000)  # steps timed: the first 1,000, then the next 3,000 up to 4,000
+PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine (issue 9)
+
+
+def imported_scene(folder: Path):
+    """PeriDEM's deck converted into ``folder`` (rank 0) and loaded on every rank."""
+    from perifem.peridem.convert import import_peridem
+    from perifem.scene.load import load_scene
+
+    comm = MPI.COMM_WORLD
+    if comm.rank == 0:
+        import_peridem(SCENE, folder / "scene.toml")
+    comm.barrier()
+    return load_scene(folder / "scene.toml")
+
+
+def _slowest(seconds: float) -> float:
+    return MPI.COMM_WORLD.allreduce(seconds, op=MPI.MAX)
+
+
+def run(folder: Path) -> dict:
+    """Build the model, step LEGS, time the split; one dict (rank 0's view)."""
+    from perifem.solver.bodies import with_mesh_bodies
+    from perifem.solver.run import build_model
+
+    comm = MPI.COMM_WORLD
+    t0 = time.perf_counter()
+    scene = with_mesh_bodies(imported_scene(folder))
+    model = build_model(scene, comm)
+    setup = _slowest(time.perf_counter() - t0)
+    st = model.stepper
+    nodes = st.cloud.n_global
+    legs, done, total = [], 0, 0.0
+    for end in LEGS:
+        comm.barrier()
+        t = time.perf_counter()
+        for _ in range(end - done):
+            st.step()
+        sec = _slowest(time.perf_counter() - t)
+        legs.append({"steps": end - done, "from_step": done, "seconds": sec, "steps_per_second": (end - done) / sec,
+                     "node_steps_per_second_per_core": nodes * (end - done) / sec / comm.size})
+        done, total = end, total + sec
+    y = st.x.reshape(-1)
+    reps = 50
+    t = time.perf_counter()
+    for _ in range(reps):
+        for op in st.operators:
+            op.forces(y)
+    bond = _slowest(time.perf_counter() - t) / reps
+    f = st.x * 0.0
+    t = time.perf_counter()
+    for _ in range(reps):
+        st.contact.forces(st.x, st.centre_velocity(st.v), f)
+    contact = _slowest(time.perf_counter() - t) / reps
+    return {"ranks": comm.size, "nodes": nodes, "grains": int(sum(not scene.grains[t].fixed for t in model.system.grain_type)),
+            "bonds": model.n_bonds, "dt": st.dt, "setup_seconds": setup, "legs": legs,
+            "steps": done, "seconds": total, "steps_per_second": done / total,
+            "node_steps_per_second_per_core": nodes * done / total / comm.size,
+            "split_seconds_per_step": {"bond_operators": bond, "contact": contact,
+                                       "rest": total / done - bond - contact},
+            "contacts_final": st.stats.contacts, "kinetic_energy_final": st.kinetic_energy(),
+            "simulated_time": st.time}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--ranks", type=int, default=2, help="ranks of the parallel re-run (0: skip)")
+    parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(comm.bcast(tmp if comm.rank == 0 else None))
+        res = run(folder)
+    if comm.rank == 0:
+        print(f"bench-peridem: {res['ranks']} rank(s): {res['steps_per_second']:.1f} steps/s, "
+              f"{res['node_steps_per_second_per_core']:.3e} node-steps/s/core "
+              f"({res['node_steps_per_second_per_core'] / PERIDEM_NODE_STEPS:.1f}x PeriDEM's 1-core rate)", flush=True)
+    if args.child is not None:
+        if comm.rank == 0:
+            args.child.write_text(json.dumps(res))
+        return 0
+    results = [res]
+    if args.ranks > 1:
+        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        with tempfile.TemporaryDirectory() as tmp:
+            child = Path(tmp) / "child.json"
+            subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks),
+                            sys.executable, __file__, "--child", str(child)], env=env, check=True)
+            results.append(json.loads(child.read_text()))
+    report = {"benchmark": "peridem", "scene": str(SCENE.relative_to(ROOT.parent)),
+              "peridem_node_steps_per_second_one_core": PERIDEM_NODE_STEPS,
+              "machine": {"node": platform.node(), "cpus": os.cpu_count(), "load_average": os.getloadavg()},
+              "notes": "steps from the scene's start at its own dt; node-steps count all nodes (walls "
+                       "included); per core = per rank; seconds of the slowest rank",
+              "cases": results}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"bench-peridem: wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

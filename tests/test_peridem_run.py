@@ -1,0 +1,73 @@
+"""PeriDEM's scenes run by perifem: twop_circ falls and comes to rest; compression_large_set steps."""
+import csv
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.peridem.convert import import_peridem
+from perifem.peridem.yaml_input import IgnoredKeysWarning
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+
+PEER = Path("/work/shared/peer-scenes/peridem")
+pytestmark = pytest.mark.skipif(not PEER.is_dir(), reason="PeriDEM peer scenes not available")
+R, G = 1.0e-3, 10.0  # twop_circ: radius (m), gravity (m/s^2)
+
+
+def _import(name: str, folder: Path) -> Path:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgnoredKeysWarning)
+        return import_peridem(PEER / name / "input_0.yaml", folder / f"{name}.toml").out
+
+
+def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
+    """The upper centre follows y0 + v0 t - g t^2 / 2 until contact, then comes to rest on the
+    fixed lower particle, at PeriDEM's dt with PeriDEM's particle-level damping. The shipped
+    Beta_n_Factor 100 damps little (e ~ 0.96 per bounce, still bouncing at the scene's end,
+    experiments/peridem_scenes.py); here it is raised to 8000 (e ~ 0.3, the only physics edit) so
+    that the particle rests within 0.02 s. Resting on top of a disk without friction is an
+    unstable equilibrium: the upper disk slides off later (its lateral drift grows from 1e-7 m
+    at 0.019 s), so the run ends at 0.0195 s."""
+    path = _import("twop_circ", tmp_path)
+    text = path.read_text().replace("damping_factor = 100.0", "damping_factor = 8000.0")
+    path.write_text(text.replace("steps = 200000", "steps = 65000").replace("every = 5000", "every = 500"))
+    s = run_scene(load_scene(path), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    rows = np.array([[float(r[k]) for k in ("time", "grain", "y", "vy")]
+                     for r in csv.DictReader(open(tmp_path / "out" / "grains.csv"))])
+    lower, upper = rows[rows[:, 1] == 0], rows[rows[:, 1] == 1]
+    assert np.all(lower[:, 2] == lower[0, 2])  # the fixed particle never moves
+    y0, v0 = upper[0, 2], upper[0, 3]
+    assert v0 == pytest.approx(-0.08944272)
+    t, y = upper[:, 0], upper[:, 2]
+    rc = load_scene(path).contact.contact_radius
+    flight = y > lower[0, 2] + 2 * R + rc + 1e-5  # surfaces farther apart than Rc: no contact yet
+    assert flight.sum() >= 5 and not flight[-1]
+    first = np.argmin(flight)  # the first sample in contact
+    free = np.arange(len(t)) < first
+    np.testing.assert_allclose(y[free], y0 + v0 * t[free] - 0.5 * G * t[free] ** 2, rtol=0, atol=1e-9)
+    assert s["grains"] == 1 and s["fixed_bodies"] == 1
+    gap = y[-1] - lower[0, 2] - 2 * R  # at rest the surfaces sit about Rc apart (node springs)
+    assert 0.5 * rc < gap < 1.05 * rc and abs(upper[-1, 3]) < 1e-3 and np.ptp(y[-6:]) < 1e-6
+    # it rests on the particle, not beside it: the centres stay on one vertical line
+    x = np.array([float(r["x"]) for r in csv.DictReader(open(tmp_path / "out" / "grains.csv"))])
+    assert np.ptp(x) < 1e-6
+
+
+def test_compression_scene_runs_with_its_walls(tmp_path):
+    """350 grains and two meshed walls: the walls move as PeriDEM prescribes (the top plate at
+    -0.06 m/s), grains fall under gravity, nothing touches the plate yet."""
+    path = _import("compression_large_set", tmp_path)
+    s = run_scene(load_scene(path), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF, max_steps=60)
+    assert s["grains"] == 350 and s["fixed_bodies"] == 2 and s["nodes"] == 32651
+    assert s["wall_names"] == ["zone9_wall", "zone10_wall"] and s["dt"] == 2.5e-6
+    # grains fell freely for 60 steps: total momentum -M g t (per unit thickness), none touching
+    assert s["wall_reactions"][1] == [0.0, 0.0]
+    t = s["simulated_time"]
+    p = np.array(s["momentum_final"])
+    ke = s["kinetic_energy_final"]
+    # KE of a free fall from rest: p^2 / (2 M), with M = |p| / (g t)
+    mass = abs(p[1]) / (10.0 * t)
+    assert ke == pytest.approx(p[1] ** 2 / (2 * mass), rel=1e-6) and abs(p[0]) < 1e-12 * abs(p[1])
