@@ -12,13 +12,13 @@ export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
 
-.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility
+.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem peridem-scenes
 
 setup:
 	@bash tools/setup.sh
 
 demo: setup
-	$(VENV)/bin/perifem demo --out results/demo
+	$(MPIRUN) $(VENV)/bin/perifem demo --out results/demo
 
 test: setup
 	$(PY) $(PYTEST) -q --with-mpi
@@ -38,6 +38,12 @@ bench-pd: setup
 
 bench-contact: setup
 	$(PY) experiments/bench/bench_contact.py
+
+bench-peridem: setup
+	$(PY) experiments/bench/bench_peridem.py
+
+peridem-scenes: setup
+	$(PY) experiments/peridem_scenes.py
 
 bench-tables: setup
 	$(PY) experiments/bench/tables.py

@@ -225,7 +225,7 @@ def test_check_command(cli, tmp_path, capsys):
     assert cli(["check", str(EXAMPLE)]) == 0
     out = capsys.readouterr().out
     assert "valid 2D scene" in out and "grains 'cross': 120 packed at random" in out
-    assert "container [0.0, 0.0, 0.02, 0.08] m; packing fraction 0.3" in out and "t_end 0.5 s" in out
+    assert "container [0.0, 0.0, 0.02, 0.08] m; random packing, fraction 0.3" in out and "t_end 0.5 s" in out
     broken = tmp_path / "broken.toml"
     broken.write_text(EXAMPLE.read_text().replace("seed = 1 ", "sede = 1 "))
     assert cli(["check", str(broken)]) == 2

@@ -57,7 +57,25 @@ def force_overlap_table(data: dict) -> str:
     return "\n".join(lines)
 
 
-TABLES = {"pd": pd_table, "contact": contact_table, "force_overlap": force_overlap_table}
+def peridem_table(data: dict) -> str:
+    """Steps/s and node-steps/s on PeriDEM's compression_large_set, against PeriDEM's own rate."""
+    ref = data["peridem_node_steps_per_second_one_core"]
+    head = ["ranks", "nodes", "bonds", "steps 0-1000: node-steps/s/core", "steps 1000-4000: node-steps/s/core",
+            "all 4000: steps/s", "node-steps/s/core", "x PeriDEM (1 core)", "s/step: bonds | contact | rest"]
+    lines = [_row(head), _row(["---"] * len(head))]
+    for c in data["cases"]:
+        sp = c["split_seconds_per_step"]
+        lines.append(_row([c["ranks"], c["nodes"], c["bonds"], f"{c['legs'][0]['node_steps_per_second_per_core']:.3g}",
+                           f"{c['legs'][1]['node_steps_per_second_per_core']:.3g}", f"{c['steps_per_second']:.1f}",
+                           f"{c['node_steps_per_second_per_core']:.3g}", f"{c['node_steps_per_second_per_core'] / ref:.1f}",
+                           f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}"]))
+    load = data["machine"]["load_average"][0]
+    lines.append(f"\nPeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine (issue 9); target 4x. "
+                 f"1-min load average during the run {load:.1f} on {data['machine']['cpus']} cores.")
+    return "\n".join(lines)
+
+
+TABLES = {"pd": pd_table, "contact": contact_table, "force_overlap": force_overlap_table, "peridem": peridem_table}
 
 
 def update_readme(readme: Path = ROOT / "README.md") -> list[str]:

@@ -21,8 +21,9 @@ def summary(scene: Any) -> str:
         fam = f"{g.family}({_params(g.params)})"
         lines.append(f"  grains {g.name!r}: {how}; {fam}, size {g.size:g} m, h {g.mesh_size:g} m, "
                      f"horizon {g.horizon:g} m, material {g.material!r}, model {g.model}")
-    fill = (f"packing fraction {pk.packing_fraction:g}" if pk.packing_fraction is not None
-            else f"height {pk.height:g} m" if pk.height is not None else "no random packing")
+    fill = (f"{pk.method} packing" if pk.method != "random"
+            else f"random packing, fraction {pk.packing_fraction:g}" if pk.packing_fraction is not None
+            else f"random packing, height {pk.height:g} m" if pk.height is not None else "no random packing")
     lines.append(f"  container {list(pk.container)} m; {fill}; seed {pk.seed}")
     if scene.walls:
         lines.append("  walls: " + ", ".join(f"{w.name} ({w.kind})" for w in scene.walls))
