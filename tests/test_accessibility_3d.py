@@ -222,3 +222,84 @@ def test_serial_equals_mpi(pacman60):
     assert ref.inaccessibility_bracket == par.inaccessibility_bracket
     assert np.array_equal(ref.extra["coverage"], par.extra["coverage"], equal_nan=True)
     assert np.array_equal(ref.extra["accessible_lower"], par.extra["accessible_lower"])
+
+
+# --- 3D sweeps (perifem accessibility sweep --dim 3) ------------------------------------------
+SWEEP3 = dict(voxel_size=0.15, rotations="fibonacci:4", mesh_size=MESH)
+MOUTHS = [math.radians(60), math.radians(90)]
+
+
+def _single(mouth):
+    return accessibility_3d("sphere_pacman", params={"mouth": mouth}, **SWEEP3)
+
+
+def _same_row(row, r):
+    lo, hi = r.inaccessibility_bracket
+    assert (row["inaccessibility"], row["accessibility"], row["i_lower"], row["i_upper"]) == \
+        (r.inaccessibility, r.accessibility, lo, hi)
+    assert row["angular_coverage"] == r.angular_coverage and row["rotations"] == r.rotations
+    assert row["voxel_size"] == r.voxel_size == SWEEP3["voxel_size"]
+
+
+def test_sweep_3d_equals_single_runs(tmp_path, capsys):
+    import csv
+    import json
+
+    from perifem.accessibility.cli import _sweep
+    from perifem.cli import build_parser, main
+
+    argv = ["accessibility", "sweep", "sphere_pacman", "--dim", "3", "--param", "mouth", "--values", "60deg,90deg",
+            "--voxel-size", "0.15", "--so3", "fibonacci:4", "--mesh-size", str(MESH), "--out", str(tmp_path), "--json"]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    singles = [_single(m) for m in MOUTHS]
+    assert [r["value"] for r in rows] == MOUTHS
+    for row, r in zip(rows, singles):
+        _same_row(row, r)
+    assert singles[1].inaccessibility < singles[0].inaccessibility  # a wider mouth admits more
+    with open(tmp_path / "sphere_pacman_mouth.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert float(table[1]["inaccessibility"]) == rows[1]["inaccessibility"] and float(table[0]["voxel_size"]) == 0.15
+    doc = json.loads((tmp_path / "sphere_pacman_mouth.json").read_text())
+    assert doc["voxel_size"] == 0.15 and doc["method"] == "fft3d" and "voxel_size" in doc["columns"]
+    assert doc["diagnostics"][0]["sampled_bracket"][1] == rows[0]["i_upper"]
+    with pytest.raises(ValueError, match="--values or --from"):
+        _sweep(build_parser().parse_args(argv + ["--from", "0deg"]))
+
+
+@pytest.mark.mpi
+def test_sweep_3d_mpi_equals_serial():
+    """2 values over 2 ranks (one value each), then 1 value over 2 ranks (its rotations split)."""
+    from mpi4py import MPI
+
+    from perifem.accessibility.sweep import run_sweep
+
+    comm = MPI.COMM_WORLD
+    for values in (MOUTHS, MOUTHS[:1]):
+        par = run_sweep("sphere_pacman", "mouth", values, comm=comm, method="fft3d", **SWEEP3)
+        if comm.Get_rank() != 0:
+            assert par is None
+            continue
+        ser = run_sweep("sphere_pacman", "mouth", values, method="fft3d", **SWEEP3)
+        assert par["groups"] == min(comm.Get_size(), len(values))
+        assert par["rows"] == ser["rows"] and par["diagnostics"] == ser["diagnostics"]
+
+
+# --- the paper's Gmsh/OCC boolean scan (baseline) ---------------------------------------------
+def test_gmsh_scan_baseline():
+    from scipy.spatial import ConvexHull
+
+    from perifem.accessibility.baseline3d import scan_family, translation_grid
+
+    R = rot.super_fibonacci(1)
+    ball = scan_family("sphere_pacman", {"mouth": 0.0}, R, step=1.0)
+    assert ball.inaccessibility == 0.0 and math.isclose(ball.hull_area, 4 * math.pi / 3, rel_tol=1e-9)
+    # copies of a unit ball overlap it exactly when |z| < 2 (OCC booleans, at any rotation)
+    z = translation_grid(1.0, ball.extra["extent"])
+    assert ball.extra["placements"] == len(z) and ball.extra["failed"] == 0
+    assert ball.extra["free"] == int((np.linalg.norm(z, axis=1) >= 2).sum())
+    pac = scan_family("sphere_pacman", {"mouth": "90deg"}, R, step=1.0)
+    surf = family_surface("sphere_pacman", {"mouth": "90deg"}, 0.05)
+    assert math.isclose(pac.hull_area, ConvexHull(surf.points).volume, rel_tol=2e-3)  # closed-form OCC hull
+    assert math.isclose(pac.grain_area, (2 * math.pi - math.pi / 2) * 2 / 3, rel_tol=1e-9)
+    assert 0.0 < pac.inaccessibility <= 1 - pac.grain_area / pac.hull_area + 1e-9

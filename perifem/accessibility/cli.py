@@ -4,6 +4,9 @@ Examples
 --------
 ``perifem accessibility pacman --set mouth=60deg --step 2deg --json``
 ``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg --out results/sweep``
+``mpirun -n 2 perifem accessibility sweep sphere_pacman --dim 3 --param mouth --values 45deg 60deg --voxel-size 0.07 --so3 nested:0``
+(3D: values, or with more ranks than values the rotations, are split over the MPI ranks; the
+family goes right after ``sweep``, or as ``--family``: argparse takes no positional after options)
 """
 from __future__ import annotations
 
@@ -65,12 +68,28 @@ def _one(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep(args: argparse.Namespace) -> int:
-    from perifem.accessibility.sweep import run_sweep, sweep_values, write_sweep
+def _sweep_values(args: argparse.Namespace):
+    from perifem.accessibility.sweep import sweep_values
 
-    if not (args.family and args.param and args.start is not None and args.stop is not None and args.step_rot):
-        raise ValueError("sweep needs --family, --param, --from, --to and --step")
-    values = sweep_values(parse_value(args.start), parse_value(args.stop), parse_value(args.step_rot))
+    ranged = (args.start, args.stop, args.step_rot)
+    if args.values:
+        if any(v is not None for v in ranged):
+            raise ValueError("give --values or --from/--to/--step, not both")
+        return [parse_value(v) for item in args.values for v in item.split(",") if v.strip()]
+    if any(v is None for v in ranged):
+        raise ValueError("sweep needs --values, or --from, --to and --step")
+    return sweep_values(*(parse_value(v) for v in ranged))
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from perifem.accessibility.sweep import run_sweep, write_sweep
+
+    if args.family and args.family_pos and args.family != args.family_pos:
+        raise ValueError(f"sweep family given twice: {args.family_pos!r} and --family {args.family!r}")
+    family = args.family or args.family_pos
+    if not (family and args.param):
+        raise ValueError("sweep needs a family (FAMILY or --family) and --param")
+    values = _sweep_values(args)
     comm = None
     try:
         from mpi4py import MPI
@@ -79,31 +98,45 @@ def _sweep(args: argparse.Namespace) -> int:
             comm = MPI.COMM_WORLD
     except ImportError:
         pass
-    if args.method == "baseline":
-        opts = {"resolution": args.resolution}
-    else:
+    if args.dim == 3:
+        from perifem.accessibility.cli3d import options_3d
+
+        if args.method not in (None, "fft"):
+            raise ValueError(f"--method {args.method}: 3D sweeps use the voxel FFT method (--method fft)")
+        method, opts = "fft3d", options_3d(args)
+    elif args.method == "baseline":
+        method, opts = "baseline", {"resolution": args.resolution}
+    elif args.method in (None, "exact"):
+        method = "exact"
         opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
                 "offset": args.offset, "arc_check": not args.no_arc_check,
                 "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
-    result = run_sweep(args.family, args.param, values, parse_assignments(args.set), comm=comm,
-                       method=args.method, **opts)
+    else:
+        raise ValueError(f"--method {args.method}: 2D sweeps use exact or baseline")
+    result = run_sweep(family, args.param, values, parse_assignments(args.set), comm=comm,
+                       method=method, **opts)
     if result is None:
         return 0
     paths = write_sweep(result, args.out)
     if args.json:
         print(json.dumps({"rows": result["rows"], "seconds": result["seconds"]}, default=float))
-    elif not args.quiet:
+    elif not getattr(args, "quiet", False):
         print(f"sweep of {len(values)} values on {result['ranks']} rank(s) in {result['seconds']:.1f} s; "
               f"wrote {', '.join(str(p) for p in paths.values())}", file=sys.stderr)
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.target == "sweep":
+        return _sweep(args)
+    if args.family_pos is not None:
+        raise ValueError(f"unexpected argument {args.family_pos!r} (a second name is only for `sweep FAMILY`)")
     if args.dim == 3:
         from perifem.accessibility.cli3d import run_3d
 
         return run_3d(args)
-    return _sweep(args) if args.target == "sweep" else _one(args)
+    args.method = args.method or "exact"
+    return _one(args)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -113,6 +146,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         description="Exact per-rotation accessibility (design.md section 2). "
         "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks).")
     p.add_argument("target", metavar="FAMILY|sweep")
+    p.add_argument("family_pos", nargs="?", metavar="FAMILY", help="sweep: family (same as --family)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
     p.add_argument("--rotations", type=int, default=None,
                    help="uniform rotations per full turn (default 72); exclusive with --step for one grain")
@@ -120,7 +154,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
     p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
     p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
-    p.add_argument("--method", choices=("exact", "baseline", "fft"), default="exact")
+    p.add_argument("--method", choices=("exact", "baseline", "fft"), default=None,
+                   help="2D: exact (default), baseline or fft; 3D is always the voxel FFT")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
     p.add_argument("--tol", type=float, default=None, help="refine rotations until the I change is below TOL")
     p.add_argument("--no-coverage", action="store_true", help="skip the angular-coverage field (faster)")
@@ -130,6 +165,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--param", help="sweep: swept parameter")
     p.add_argument("--from", dest="start", help="sweep: first value (rad or deg suffix)")
     p.add_argument("--to", dest="stop", help="sweep: last value")
+    p.add_argument("--values", nargs="+", metavar="V", help="sweep: explicit values (instead of --from/--to/--step)")
     p.add_argument("--out", default="results/accessibility_sweep", help="sweep: output folder")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2,
                    help="3: voxel-FFT accessibility of a 3D family (options below)")

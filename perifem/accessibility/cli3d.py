@@ -1,7 +1,8 @@
 """Command-line pieces and voxel-field writers for 3D accessibility.
 
-The lead wires :func:`add_3d_options` / :func:`run_3d` into
-``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]``.
+:func:`add_3d_options` / :func:`run_3d` implement
+``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]``;
+:func:`options_3d` is shared with ``perifem accessibility sweep --dim 3`` (:mod:`.sweep`).
 
 XDMF output (:func:`write_xdmf`)
 --------------------------------
@@ -40,10 +41,20 @@ def add_3d_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--png", default=None, help="write orthogonal mid-plane slices to this PNG")
 
 
+def options_3d(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments of :func:`.fft3d.accessibility_3d` from the 3D options (single runs and sweeps)."""
+    from perifem.accessibility.voxel import DEFAULT_MESH_SIZE
+
+    if not args.voxel_size > 0:
+        raise ValueError(f"--voxel-size = {args.voxel_size!r} must be > 0")
+    return {"voxel_size": args.voxel_size, "rotations": args.so3, "bracket": not args.no_bracket,
+            "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
+            "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine}
+
+
 def run_3d(args: argparse.Namespace) -> int:
     """Run :func:`.fft3d.accessibility_3d` for ``args.target`` and print text or JSON (rank 0)."""
     from perifem.accessibility.fft3d import accessibility_3d
-    from perifem.accessibility.voxel import DEFAULT_MESH_SIZE
     from perifem.shapes.registry import parse_assignments
 
     comm = None
@@ -55,10 +66,7 @@ def run_3d(args: argparse.Namespace) -> int:
     except ImportError:  # serial without mpi4py
         pass
     params = parse_assignments(getattr(args, "set", None))
-    sym = {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d]
-    res = accessibility_3d(args.target, voxel_size=args.voxel_size, rotations=args.so3,
-                           bracket=not args.no_bracket, comm=comm, params=params, symmetry=sym,
-                           mesh_size=args.mesh_size or DEFAULT_MESH_SIZE, fine=args.fine)
+    res = accessibility_3d(args.target, comm=comm, params=params, **options_3d(args))
     if comm is not None and comm.Get_rank() != 0:
         return 0
     if args.xdmf:

@@ -1,14 +1,24 @@
-"""Parameter sweeps of the accessibility, split over MPI ranks.
+"""Parameter sweeps of the accessibility, split over MPI ranks, in 2D and 3D.
 
-Values are dealt round-robin (value ``i`` to rank ``i % size``), every rank computes its
-values with :func:`.exact.accessibility_family` (or the baseline), and rank 0 gathers the rows
-in the original order. Each row is a deterministic function of its value, so serial and
-parallel runs give identical tables; wall times are kept out of the table (CSV) and go to the
-JSON file only.
+Values are dealt round-robin over groups of ranks (value ``i`` to group ``i % groups``), every
+group computes its values and rank 0 gathers the rows in the original order. The 2D methods
+(:func:`.exact.accessibility_family`, the baseline) run on one rank each (``groups = size``).
+The 3D voxel FFT method (``method="fft3d"``, :func:`.fft3d.accessibility_3d`) also splits the
+rotations: with more ranks than values the ranks form ``groups = len(values)`` sub-communicators
+(``comm.Split``) and each group deals its value's rotations over its ranks. Each row is a
+deterministic function of its value (the 3D rotation split OR-reduces the covered sets), so
+serial and parallel runs give identical tables; wall times are kept out of the table (CSV) and
+go to the JSON file only.
 
-Example
--------
+The dimension hook is :data:`METHODS`: per method, the dimension, whether it takes a
+communicator, and the function computing an :class:`.result.AccessibilityResult`; 3D tables
+have the extra column ``voxel_size`` (:func:`table_columns`) and their JSON the top-level key
+``voxel_size`` and per-row ``diagnostics`` (sampled bracket, covering radius, rotation set).
+
+Examples
+--------
 ``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg``
+``mpirun -n 2 perifem accessibility sweep sphere_pacman --dim 3 --param mouth --values 45deg 60deg 90deg --voxel-size 0.07``
 """
 from __future__ import annotations
 
@@ -17,7 +27,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -36,34 +46,79 @@ def sweep_values(start: float, stop: float, step: float) -> np.ndarray:
     return start + step * np.arange(n)
 
 
-def compute_row(family: str, param: str, value: float, fixed: Mapping[str, Any] | None = None,
-                method: str = "exact", **kwargs) -> dict[str, Any]:
-    """One table row: the accessibility of ``family`` with ``param = value``."""
-    from perifem.accessibility.baseline import accessibility_baseline
+def table_columns(method: str = "exact") -> tuple[str, ...]:
+    """Columns of the sweep table of ``method``: :data:`TABLE_COLUMNS`, plus ``voxel_size`` in 3D."""
+    return TABLE_COLUMNS + (("voxel_size",) if _method(method).dim == 3 else ())
+
+
+class _Method(NamedTuple):
+    dim: int
+    takes_comm: bool
+    compute: Callable[..., Any]
+
+
+def _exact(family, params, comm, **kwargs):
     from perifem.accessibility.exact import accessibility_family
+
+    return accessibility_family(family, params, **kwargs)
+
+
+def _baseline(family, params, comm, **kwargs):
+    from perifem.accessibility.baseline import accessibility_baseline
     from perifem.shapes import get_family
 
+    fam = get_family(family)
+    res = kwargs.get("resolution", 128) if fam.curved else None
+    return accessibility_baseline(fam.make(params, resolution=res), arc_segments=res)
+
+
+def _fft3d(family, params, comm, **kwargs):
+    from perifem.accessibility.fft3d import accessibility_3d
+
+    return accessibility_3d(family, params=params, comm=comm, **kwargs)
+
+
+METHODS = {"exact": _Method(2, False, _exact), "baseline": _Method(2, False, _baseline),
+           "fft3d": _Method(3, True, _fft3d)}
+"""Sweep methods: dimension, whether the method splits its own work over a communicator, and
+``compute(family, params, comm, **kwargs) -> AccessibilityResult``."""
+
+DIAGNOSTICS_3D = ("sampled_bracket", "rotations_certified", "covering_radius", "rotation_set", "grid_size")
+"""Per-row diagnostics of 3D sweeps (from ``AccessibilityResult.extra``), JSON only."""
+
+
+def _method(method: str) -> _Method:
+    if method not in METHODS:
+        raise ValueError(f"sweep method {method!r} is not one of {', '.join(METHODS)}")
+    return METHODS[method]
+
+
+def compute_row(family: str, param: str, value: float, fixed: Mapping[str, Any] | None = None,
+                method: str = "exact", comm: Any = None, **kwargs) -> dict[str, Any]:
+    """One table row: the accessibility of ``family`` with ``param = value``.
+
+    Returns ``{"row", "seconds", "diagnostics"}`` (diagnostics: None in 2D). ``comm`` is passed
+    to the methods that split their own work (3D: the rotations).
+    """
+    m = _method(method)
     params = dict(fixed or {})
     params[param] = float(value)
-    if method == "exact":
-        r = accessibility_family(family, params, **kwargs)
-    elif method == "baseline":
-        fam = get_family(family)
-        res = kwargs.get("resolution", 128) if fam.curved else None
-        r = accessibility_baseline(fam.make(params, resolution=res), arc_segments=res)
-    else:
-        raise ValueError(f"sweep method {method!r} is not one of exact, baseline")
+    r = m.compute(family, params, comm, **kwargs)
     lo, hi = r.inaccessibility_bracket
     row = {"value": float(value), "accessibility": r.accessibility, "inaccessibility": r.inaccessibility,
            "i_lower": lo, "i_upper": hi, "angular_coverage": r.angular_coverage,
            "grain_area": r.grain_area, "hull_area": r.hull_area, "rotations": r.rotations,
            "arc_segments": r.arc_segments if r.arc_segments is not None else ""}
-    return {"row": row, "seconds": r.seconds}
+    diag = None
+    if m.dim == 3:
+        row["voxel_size"] = float(r.voxel_size)
+        diag = {k: (list(r.extra[k]) if isinstance(r.extra.get(k), tuple) else r.extra.get(k)) for k in DIAGNOSTICS_3D}
+    return {"row": row, "seconds": r.seconds, "diagnostics": diag}
 
 
 def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[str, Any] | None = None,
               comm: Any = None, method: str = "exact", **kwargs) -> dict[str, Any] | None:
-    """Compute a sweep, splitting ``values`` round-robin over the ranks of ``comm``.
+    """Compute a sweep, splitting ``values`` (and in 3D the rotations) over the ranks of ``comm``.
 
     Parameters
     ----------
@@ -75,20 +130,33 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
         Other parameters.
     comm : mpi4py communicator, optional
         None: serial.
-    method : {"exact", "baseline"}
+    method : {"exact", "baseline", "fft3d"}
     **kwargs
-        Passed to :func:`.exact.accessibility_family`.
+        Passed to the method (:func:`.exact.accessibility_family`, or
+        :func:`.fft3d.accessibility_3d`: ``voxel_size``, ``rotations``, ...).
 
     Returns
     -------
     dict or None
-        On rank 0: ``{"family", "param", "fixed", "rows", "seconds", "row_seconds", "ranks"}``;
-        None on the other ranks.
+        On rank 0: ``{"family", "param", "fixed", "method", "options", "columns", "rows",
+        "row_seconds", "seconds", "ranks", "groups"}``, in 3D also ``"voxel_size"`` and
+        ``"diagnostics"``; None on the other ranks.
     """
+    m = _method(method)
+    if len(values) == 0:
+        raise ValueError("values: the sweep needs at least one value")
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
+    groups = min(size, len(values)) if m.takes_comm else size
+    sub = None
+    if comm is not None and groups < size:
+        sub = comm.Split(rank % groups, rank)
     t0 = time.perf_counter()
-    mine = [(i, compute_row(family, param, v, fixed, method, **kwargs))
-            for i, v in enumerate(values) if i % size == rank]
+    mine = [(i, compute_row(family, param, v, fixed, method, comm=sub, **kwargs))
+            for i, v in enumerate(values) if i % groups == rank % groups]
+    if sub is not None:
+        if sub.Get_rank() != 0:
+            mine = []
+        sub.Free()
     gathered = [mine] if comm is None else comm.gather(mine, root=0)
     elapsed = time.perf_counter() - t0
     if comm is not None:
@@ -96,10 +164,14 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     if rank != 0:
         return None
     merged = sorted((item for part in gathered for item in part), key=lambda t: t[0])
-    return {"family": family, "param": param, "fixed": dict(fixed or {}), "method": method,
-            "options": {k: v for k, v in kwargs.items()},
-            "rows": [m[1]["row"] for m in merged], "row_seconds": [m[1]["seconds"] for m in merged],
-            "seconds": elapsed, "ranks": size}
+    out = {"family": family, "param": param, "fixed": dict(fixed or {}), "method": method,
+           "options": {k: v for k, v in kwargs.items()}, "columns": list(table_columns(method)),
+           "rows": [r["row"] for _, r in merged], "row_seconds": [r["seconds"] for _, r in merged],
+           "seconds": elapsed, "ranks": size, "groups": groups}
+    if m.dim == 3:
+        out["voxel_size"] = merged[0][1]["row"]["voxel_size"]
+        out["diagnostics"] = [r["diagnostics"] for _, r in merged]
+    return out
 
 
 def _mpi_max():
@@ -115,7 +187,7 @@ def write_sweep(result: Mapping[str, Any], out_dir: str | Path, plot: bool = Tru
     stem = f"{result['family']}_{result['param']}"
     paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json"}
     with open(paths["csv"], "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=TABLE_COLUMNS)
+        w = csv.DictWriter(fh, fieldnames=result["columns"])
         w.writeheader()
         for row in result["rows"]:
             w.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
