@@ -67,11 +67,15 @@ def rows(path: Path) -> dict[str, np.ndarray]:
 #
 # The upper disk (radius 1 mm) starts 3.6 mm high at -0.0894 m/s and falls under g = 10 m/s^2 onto
 # the fixed lower disk. Before contact its centre follows the free fall exactly; the bounces give
-# the restitution that PeriDEM's damping (Epsilon 0.9, Beta_n_Factor 100) really produces.
+# the restitution that PeriDEM's damping (Epsilon 0.9, Beta_n_Factor 100) really produces. Without
+# friction, resting on top of the lower disk is an unstable equilibrium: after its bounces die
+# out the upper disk slides off sideways (the end of the curve).
 
 def bounces(t: np.ndarray, v: np.ndarray) -> list[dict]:
-    """Sign changes of the vertical velocity from down to up: time, speed in, speed out, e."""
+    """Rebounds: the vertical velocity turning from down to up at an approach speed above a
+    tenth of the first one (the later wobbles while the disk slides off are not bounces)."""
     k = np.flatnonzero((v[:-1] < 0) & (v[1:] > 0)) + 1
+    k = k[-v[k - 1] > 0.1 * -v[k[0] - 1]] if len(k) else k
     return [{"time": float(t[i]), "speed_in": float(-v[i - 1]), "speed_out": float(v[i]),
              "restitution": float(v[i] / -v[i - 1])} for i in k]
 
@@ -161,7 +165,7 @@ def markdown(summary: dict) -> str:
               "contact; bounces (speed in -> out, e): " + "; ".join(
                   f"{b['speed_in']:.4f} -> {b['speed_out']:.4f} m/s, e = {b['restitution']:.3f}" for b in tp["bounces"]),
               "", f"compression_large_set: packing height {cp['height_max_initial'] * 1e3:.2f} -> "
-              f"{cp['height_max'] * 1e3:.2f} mm, top-plate reaction at the end {cp['top_plate_reaction_final_N_per_m']:.4g} "
+              f"{cp['height_max'] * 1e3:.2f} mm, top-plate reaction at the end {cp['top_plate_reaction_final_N_per_m'] + 0.0:.4g} "
               f"N/m, {cp['node_steps_per_second']:.3g} node-steps/s (whole run incl. output)."]
     return "\n".join(lines) + "\n"
 

@@ -61,7 +61,7 @@ def peridem_table(data: dict) -> str:
     """Steps/s and node-steps/s on PeriDEM's compression_large_set, against PeriDEM's own rate."""
     ref = data["peridem_node_steps_per_second_one_core"]
     head = ["ranks", "nodes", "bonds", "steps 0-1000: node-steps/s/core", "steps 1000-4000: node-steps/s/core",
-            "all 4000: steps/s", "node-steps/s/core", "x PeriDEM (1 core)", "s/step: bonds | contact | rest"]
+            "all 4000: steps/s", "node-steps/s/core", "x PeriDEM (1 core)", "s/step (bonds / contact / rest)"]
     lines = [_row(head), _row(["---"] * len(head))]
     for c in data["cases"]:
         sp = c["split_seconds_per_step"]
