@@ -133,3 +133,33 @@ def test_symmetric_top_free_flight_3d():
     # node positions follow the body: distances to the centroid are kept
     x, _ = sys_.node_state()
     np.testing.assert_allclose(np.linalg.norm(x - sys_.x[0], axis=1), 1.0, rtol=1e-12)
+
+
+def test_2d_node_state_and_loads_match_the_matrix_form():
+    """The packed complex-arithmetic 2D path: node kinematics x = c + R r, v = v_c + omega x (R r),
+    body force sum f + m g and torque sum (x - c) x f, against the matrix formulas."""
+    rng = np.random.default_rng(4)
+    bodies = [RigidBody(1.0 + k, rng.normal(size=2), 0.5 + k) for k in range(3)]
+    node_body = rng.integers(0, 3, 40)
+    node_ref = rng.normal(size=(40, 2))
+    forces = rng.normal(size=(40, 2))
+    g = np.array([0.3, -9.81])
+    sys_ = RigidSystem(bodies, node_body, node_ref, rng.normal(size=(3, 2)), rng.normal(size=3),
+                       velocity=rng.normal(size=(3, 2)), omega=rng.normal(size=3), gravity=g,
+                       force_fn=lambda x, v, t: forces, fixed=np.array([False, False, True]))
+    x, v = sys_.node_state()
+    R = sys_.rotation()
+    arm = np.einsum("nij,nj->ni", R[node_body], node_ref - np.array([b.centroid for b in bodies])[node_body])
+    np.testing.assert_allclose(x, sys_.x[node_body] + arm, rtol=1e-14, atol=1e-14)
+    w = sys_.omega[node_body]
+    np.testing.assert_allclose(v, sys_.v[node_body] + w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]]),
+                               rtol=1e-14, atol=1e-14)
+    assert np.all(sys_.v[2] == 0.0) and sys_.omega[2] == 0.0  # the fixed body
+    for k in range(3):
+        mine = node_body == k
+        np.testing.assert_allclose(sys_.force[k], forces[mine].sum(axis=0) + bodies[k].mass * g, rtol=1e-12)
+        torque = (arm[mine, 0] * forces[mine, 1] - arm[mine, 1] * forces[mine, 0]).sum()
+        assert sys_.torque[k] == pytest.approx(torque, rel=1e-12, abs=1e-12)
+    x_before = sys_.x.copy()
+    sys_.step(3)
+    assert np.all(sys_.x[2] == x_before[2])  # held at rest under the loads

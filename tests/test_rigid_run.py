@@ -179,6 +179,35 @@ def test_dt_above_the_rigid_limit_is_refused_before_any_step(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+# --- shared contact code on the rigid runner's hot path -------------------------------------------
+def test_wall_candidates_miss_no_contact():
+    """WallSet keeps (node, plane) candidates within Rc + skin between rebuilds: over a random walk
+    with a moving tilted plane and a force-driven lid its forces, reactions and energy equal, bit
+    for bit, those of a WallSet rebuilding at every evaluation (a skin far below any motion)."""
+    from perifem.contact import AnalyticWall, ContactNodes, PairLaw, WallSet
+
+    rng = np.random.default_rng(1)
+    n = 300
+    nodes = ContactNodes(MPI.COMM_SELF, rng.uniform(1, 2, n) * 1e-2, rng.uniform(1, 2, n), rng.integers(0, 5, n),
+                         rng.integers(0, 2, n), np.arange(n) * 3 + 7, rng.random(n) < 0.8)
+    walls = [AnalyticWall("box", "box", bounds=(0.0, 0.0, 1.0, 1.0)),
+             AnalyticWall("tilt", "plane", point=(0.5, 0.1), normal=(0.3, 1.0), velocity=(0.0, 0.05)),
+             AnalyticWall("lid", "plane", point=(0.0, 0.95), normal=(0.1, -1.0), force=(0.0, -3.0), mass=2.0)]
+    laws = {(w, t): PairLaw(1e3 * (1 + w + t), 0.03 + 0.01 * t, 0.3, 0.4 * t) for w in range(3) for t in range(2)}
+    listed, every = WallSet(nodes, walls, laws, 2), WallSet(nodes, walls, laws, 2, skin=1e-300)
+    x, v = rng.uniform(0, 1, (n, 2)), 0.1 * rng.normal(size=(n, 2))
+    dt, touched = 2e-3, 0
+    for k in range(600):
+        f1, f2 = np.zeros((n, 2)), np.zeros((n, 2))
+        r1, r2 = listed.forces(x, v, k * dt, f1), every.forces(x, v, k * dt, f2)
+        assert np.array_equal(f1, f2) and np.array_equal(r1, r2) and listed.energy == every.energy
+        touched += int(np.any(f1 != 0))
+        listed.advance(dt), every.advance(dt)
+        v += 3.0 * dt * rng.normal(size=(n, 2)) + dt * f1
+        x += dt * v
+    assert touched > 500 and every.builds == 600 and listed.builds < 200  # contacts, and fewer searches
+
+
 # --- MPI ----------------------------------------------------------------------------------------
 @pytest.mark.mpi
 def test_rigid_run_serial_equals_two_ranks(tmp_path_factory):

@@ -139,6 +139,7 @@ class ContactModel:
         self.pm = 1.0 / (1.0 / mass[a] + 1.0 / mass[b])  # reduced mass; an infinite (kinematic) one is exact
         self.pkey = self.c_gid[a] * self.key_base + self.c_gid[b]
         self.pweight = np.where((a < self.nb) & (b < self.nb), 1.0, 0.5)
+        self.n_candidates = self._count(slice(None))
         return X, V
 
     def _count(self, which: np.ndarray) -> float:
@@ -156,7 +157,8 @@ class ContactModel:
         out : ndarray (n, dim)
             Nodal forces, added to in place.
         """
-        xb, vb = x[self.bidx], v[self.bidx]
+        every = self.nb == len(x)  # every node is a boundary node: no copies
+        xb, vb = (x, v) if every else (x[self.bidx], v[self.bidx])
         dim = x.shape[1]
         if self.history is None:
             self.history = PairHistory(dim)
@@ -167,20 +169,20 @@ class ContactModel:
             X, V = self._rebuild(xb, vb)
         else:
             hx, hv = self.halo.update(xb, vb)
-            X, V = np.vstack([xb, hx]), np.vstack([vb, hv])
+            X, V = (np.vstack([xb, hx]), np.vstack([vb, hv])) if len(hx) else (xb, vb)
         a, b = self.pa, self.pb
         d = X[b] - X[a]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         act = np.flatnonzero(r < self.plaw["Rc"])
         self.last_active = (a[act], b[act], X, V)  # for grain-level providers (PeriDEM's dashpots)
-        stats = ContactStats(n_candidates=self._count(np.arange(len(a))), rebuilt=bool(rebuilt))
+        stats = ContactStats(n_candidates=self.n_candidates, rebuilt=bool(rebuilt))
         if len(act):
             aa, bb, ra = a[act], b[act], r[act]
             e = d[act] / np.maximum(ra, 1e-300)[:, None]
             rel = -d[act]
             keys = self.pkey[act]
             xi_old, rel_prev = self.history.fetch(keys, rel)
-            law = {f: arr[act] for f, arr in self.plaw.items()}
+            law = {f: self.plaw[f][act] for f in ("Rc", "zeta", "mu", "kt_ratio")}  # what the law reads
             k_act, m_act = self.pk[act], self.pm[act]
             if self.damping == "centre":
                 _, grain_pair = np.unique(self.c_grain[aa] * self.key_base + self.c_grain[bb], return_inverse=True)
@@ -197,7 +199,10 @@ class ContactModel:
             for k in range(dim):  # loop over the spatial dimension only
                 w = np.concatenate([res.force[:, k], -res.force[:, k]])
                 acc[:, k] = np.bincount(idx, weights=w, minlength=n_all)[:self.nb]
-            out[self.bidx] += acc
+            if every:
+                out += acc
+            else:
+                out[self.bidx] += acc
             partners = np.bincount(idx, minlength=n_all)[:self.nb]
             stats.n_active = self._count(act)
             stats.n_sliding = self._count(act[res.sliding])

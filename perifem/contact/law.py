@@ -224,6 +224,11 @@ def _rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, b)
 
 
+def _norm(a: np.ndarray) -> np.ndarray:
+    """Row norms, the same operations as ``np.linalg.norm(a, axis=1)`` without its overhead."""
+    return np.sqrt(np.add.reduce(a * a, axis=1))
+
+
 def evaluate_pairs(e: np.ndarray, r: np.ndarray, v_rel: np.ndarray, rel: np.ndarray, rel_prev: np.ndarray,
                    xi_old: np.ndarray, k: np.ndarray, m_red: np.ndarray, law: Mapping[str, np.ndarray]
                    ) -> PairResult:
@@ -256,31 +261,33 @@ def evaluate_pairs(e: np.ndarray, r: np.ndarray, v_rel: np.ndarray, rel: np.ndar
     force = -fn[:, None] * e
     energy = 0.5 * k * delta**2
     mu = law["mu"]
+    fr = mu > 0
+    if len(r) == 0 or not fr.any():
+        return PairResult(force, np.zeros_like(xi_old), energy, np.zeros(len(r), dtype=bool), fn)
+    sel = slice(None) if fr.all() else np.flatnonzero(fr)  # all pairs frictional: views, no gathers
+    ef, kt = e[sel], law["kt_ratio"][sel] * k[sel]
+    old = xi_old[sel]
+    turned = old - _rowdot(old, ef)[:, None] * ef
+    n_old, n_new = _norm(old), _norm(turned)
+    scale = np.divide(n_old, n_new, out=np.ones_like(n_old), where=n_new > 1e-300)
+    turned *= scale[:, None]
+    step = rel[sel] - rel_prev[sel]
+    step -= _rowdot(step, ef)[:, None] * ef
+    xf = turned + step
+    vt = v_rel[sel] - vn[sel][:, None] * ef
+    ft = -kt[:, None] * xf - (2.0 * zeta[sel] * np.sqrt(kt * m_red[sel]))[:, None] * vt
+    ft_norm = _norm(ft)
+    limit = mu[sel] * fn[sel]
+    slide = ft_norm > limit
+    ft *= np.divide(limit, ft_norm, out=np.ones_like(limit), where=slide)[:, None]  # x 1 where sticking
+    xf = np.where(slide[:, None], -ft / kt[:, None], xf)
+    force[sel] += ft
+    energy[sel] += 0.5 * kt * _rowdot(xf, xf)
+    if isinstance(sel, slice):
+        return PairResult(force, xf, energy, slide, fn)
     xi = np.zeros_like(xi_old)
     sliding = np.zeros(len(r), dtype=bool)
-    fr = mu > 0
-    if np.any(fr):
-        ef, kt = e[fr], law["kt_ratio"][fr] * k[fr]
-        old = xi_old[fr]
-        turned = old - _rowdot(old, ef)[:, None] * ef
-        n_old, n_new = np.linalg.norm(old, axis=1), np.linalg.norm(turned, axis=1)
-        scale = np.divide(n_old, n_new, out=np.ones_like(n_old), where=n_new > 1e-300)
-        turned *= scale[:, None]
-        step = rel[fr] - rel_prev[fr]
-        step -= _rowdot(step, ef)[:, None] * ef
-        xf = turned + step
-        vt = v_rel[fr] - vn[fr][:, None] * ef
-        ft = -kt[:, None] * xf - (2.0 * zeta[fr] * np.sqrt(kt * m_red[fr]))[:, None] * vt
-        ft_norm = np.linalg.norm(ft, axis=1)
-        limit = mu[fr] * fn[fr]
-        slide = ft_norm > limit
-        ratio = np.divide(limit, ft_norm, out=np.zeros_like(limit), where=slide)
-        ft[slide] *= ratio[slide][:, None]
-        xf[slide] = -ft[slide] / kt[slide][:, None]
-        force[fr] += ft
-        xi[fr] = xf
-        sliding[fr] = slide
-        energy[fr] += 0.5 * kt * _rowdot(xf, xf)
+    xi[sel], sliding[sel] = xf, slide
     return PairResult(force, xi, energy, sliding, fn)
 
 

@@ -12,6 +12,12 @@ sqrt(k_contact / mass) times dt stays well below 1, i.e. for a lid much heavier 
 
 The reaction of a wall is the total force the grains exert on it (N; minus the sum of the wall
 forces on the nodes), summed over ranks.
+
+Search: the (node, plane) candidates closer than Rc + skin are kept between evaluations and
+rebuilt once the nodes and the planes together have moved more than the skin (the largest node
+displacement plus the largest plane displacement since the build: a signed distance changes by
+at most that much), so an evaluation looks at the candidates only; the forces are those of the
+full search, bit for bit.
 """
 from __future__ import annotations
 
@@ -89,10 +95,13 @@ class WallSet:
         The wall's Kn is per unit grain-node volume squared (mirror node, see module docstring).
     n_types : int
         Number of grain types.
+    skin : float, optional
+        Search skin (m), > 0; default half the largest contact radius.
     """
 
     def __init__(self, nodes: ContactNodes, walls: Sequence[AnalyticWall],
-                 laws: Mapping[tuple[int, int], PairLaw] | PairLaw, n_types: int = 1) -> None:
+                 laws: Mapping[tuple[int, int], PairLaw] | PairLaw, n_types: int = 1,
+                 skin: float | None = None) -> None:
         self.nodes, self.walls = nodes, list(walls)
         self.comm = nodes.comm
         self.bidx = np.flatnonzero(nodes.boundary)
@@ -118,11 +127,39 @@ class WallSet:
         self.reactions = np.zeros((nw, dim or 0))
         self.history = PairHistory(dim or 1)
         self.max_overlap, self.energy = 0.0, 0.0
+        self.skin = 0.5 * float(self.table["Rc"].max(initial=0.0)) if skin is None else float(skin)
+        if nw and not self.skin > 0:
+            raise ValueError(f"WallSet: skin = {self.skin} must be > 0")
+        self.builds = 0
+        self._moving = np.array([w.force is None for w in self.walls], dtype=bool)[self.plane_wall]
+        self._built: tuple[np.ndarray, np.ndarray] | None = None  # node and plane positions at the build
+
+    def _candidates(self, xb: np.ndarray, P: np.ndarray) -> None:
+        """(Re)build the (node, plane) candidates within Rc + skin when the old ones may miss a pair."""
+        if self._built is not None and self._built[0].shape == xb.shape:
+            x_old, p_old = self._built
+            node_move = float(np.sqrt(((xb - x_old) ** 2).sum(axis=1).max())) if len(xb) else 0.0
+            plane_move = float(np.sqrt(((P - p_old) ** 2).sum(axis=1).max()))
+            if node_move + plane_move <= self.skin:
+                return
+        gt = self.nodes.gtype[self.bidx]
+        s = np.einsum("npd,pd->np", xb[:, None, :] - P[None, :, :], self.normal)
+        rc = self.table["Rc"][self.plane_wall[None, :], gt[:, None]]
+        node, plane = np.nonzero(s < rc + self.skin)
+        keys = self.nodes.gid[self.bidx][node] * len(P) + plane
+        order = np.argsort(keys, kind="stable")
+        node, plane, keys = node[order], plane[order], keys[order]
+        wall = self.plane_wall[plane]
+        vol = self.nodes.volume[self.bidx][node]
+        law = {f: self.table[f][wall, gt[node]] for f in _FIELDS}
+        self._cand = {"node": node, "plane": plane, "wall": wall, "keys": keys, "law": law,
+                      "k": law["Kn"] * vol**2, "mass": self.nodes.mass[self.bidx][node], "normal": self.normal[plane]}
+        self._built = (xb.copy(), P.copy())
+        self.builds += 1
 
     def plane_points(self, t: float) -> np.ndarray:
         """Current points of the planes (m) at time ``t`` (s)."""
-        moving = np.array([w.force is None for w in self.walls])[self.plane_wall]
-        drift = np.where(moving[:, None], self.wall_velocity[self.plane_wall] * t, 0.0)
+        drift = np.where(self._moving[:, None], self.wall_velocity[self.plane_wall] * t, 0.0)
         return self.p0 + drift + self.offset
 
     def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
@@ -135,32 +172,28 @@ class WallSet:
         nw = len(self.walls)
         if nw == 0:
             return np.zeros((0, dim))
-        xb, vb = x[self.bidx], v[self.bidx]
-        gt = self.nodes.gtype[self.bidx]
+        xb = x if len(self.bidx) == len(x) else x[self.bidx]  # every node is a boundary node: no copy
         P = self.plane_points(t)
-        s = np.einsum("npd,pd->np", xb[:, None, :] - P[None, :, :], self.normal)
-        rc = self.table["Rc"][self.plane_wall[None, :], gt[:, None]]
-        node, plane = np.nonzero(s < rc)
-        wall = self.plane_wall[plane]
-        keys = self.nodes.gid[self.bidx][node] * len(P) + plane
-        order = np.argsort(keys, kind="stable")
-        node, plane, wall, keys = node[order], plane[order], wall[order], keys[order]
-        law = {f: self.table[f][wall, gt[node]] for f in _FIELDS}
-        vol = self.nodes.volume[self.bidx][node]
-        e = -self.normal[plane]
-        rel = xb[node] - P[plane]
-        wv = self.wall_velocity[wall]
+        self._candidates(xb, P)
+        c = self._cand
+        rel = xb[c["node"]] - P[c["plane"]]
+        s = np.einsum("nd,nd->n", rel, c["normal"])
+        hit = np.flatnonzero(s < c["law"]["Rc"])
+        node, wall, keys = c["node"][hit], c["wall"][hit], c["keys"][hit]
+        law = {f: arr[hit] for f, arr in c["law"].items()}
+        rel, s = rel[hit], s[hit]
         xi_old, rel_prev = self.history.fetch(keys, rel)
-        res = evaluate_pairs(e, s[node, plane], vb[node] - wv, rel, rel_prev, xi_old,
-                             law["Kn"] * vol**2, self.nodes.mass[self.bidx][node], law)
+        res = evaluate_pairs(-c["normal"][hit], s, v[self.bidx[node]] - self.wall_velocity[wall], rel, rel_prev,
+                             xi_old, c["k"][hit], c["mass"][hit], law)
         self.history.store(keys, res.xi, rel)
-        acc = np.zeros((len(self.bidx), dim))
+        touched, pair_node = np.unique(node, return_inverse=True)  # pairs of one node are summed in key order
+        acc = np.empty((len(touched), dim))
         react = np.zeros((nw, dim))
         for k in range(dim):  # spatial dimension only
-            acc[:, k] = np.bincount(node, weights=res.force[:, k], minlength=len(self.bidx))
+            acc[:, k] = np.bincount(pair_node, weights=res.force[:, k], minlength=len(touched))
             react[:, k] = -np.bincount(wall, weights=res.force[:, k], minlength=nw)
-        out[self.bidx] += acc
-        overlap = float((law["Rc"] - s[node, plane]).max()) if len(node) else 0.0
+        out[self.bidx[touched]] += acc
+        overlap = float((law["Rc"] - s).max()) if len(node) else 0.0
         energy = float(res.energy.sum())
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, react, op=MPI.SUM)

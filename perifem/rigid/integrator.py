@@ -16,6 +16,11 @@ Translation: velocity Verlet. Rotation:
 
 Forces come from a callback ``force_fn(x, v, t) -> f`` on the contact nodes (positions, velocities,
 nodal forces (n, dim)); node forces are reduced to body forces and torques with ``bincount``.
+
+Cost per step (2D): the body state lives in packed (N, 3) arrays (x, y, angle), so a kick or a
+drift is one array operation; the contact nodes are moved with complex arithmetic, a rotation
+being one complex product per node (the same floating-point operations as the 2x2 matrix
+product), into buffers allocated once. ``force_fn`` gets those buffers and must not keep them.
 """
 from __future__ import annotations
 
@@ -88,7 +93,8 @@ class RigidSystem:
     omega : ndarray (N,) or (N, 3), optional
         Angular velocities (rad/s; 3D in the space frame).
     force_fn : callable, optional
-        ``force_fn(x, v, t)`` -> nodal forces (n, dim) in N.
+        ``force_fn(x, v, t)`` -> nodal forces (n, dim) in N. ``x`` and ``v`` are work buffers
+        overwritten at the next step: copy what must be kept.
     gravity : array-like (dim,), optional
         m/s^2.
     dt : float
@@ -108,17 +114,35 @@ class RigidSystem:
         self.node_body = np.asarray(node_body, dtype=np.int64)
         centroid = np.array([b.centroid for b in bodies], float)
         r0 = np.asarray(node_ref, float) - centroid[self.node_body]
-        self.x = np.array(position, float).reshape(nb, dim)
-        self.v = np.zeros((nb, dim)) if velocity is None else np.array(velocity, float).reshape(nb, dim)
         self.force_fn, self.dt, self.t, self.steps = force_fn, float(dt), 0.0, 0
         self.gravity = np.zeros(dim) if gravity is None else np.asarray(gravity, float)
         self.fixed = np.zeros(nb, bool) if fixed is None else np.asarray(fixed, bool)
+        n = len(self.node_body)
         if dim == 2:
             self.inertia = np.array([float(b.inertia) for b in bodies])
             self.r_body = r0
-            self.theta = np.array(orientation, float).reshape(nb)
-            self.omega = np.zeros(nb) if omega is None else np.array(omega, float).reshape(nb)
+            # packed state: (x, y, angle), (vx, vy, omega), (fx, fy, torque); views keep the names
+            self._pos, self._vel, self._load = np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros((nb, 3))
+            self.x, self.theta = self._pos[:, :2], self._pos[:, 2]
+            self.v, self.omega = self._vel[:, :2], self._vel[:, 2]
+            self.force, self.torque = self._load[:, :2], self._load[:, 2]
+            self.x[:] = np.asarray(position, float).reshape(nb, dim)
+            self.theta[:] = np.asarray(orientation, float).reshape(nb)
+            if omega is not None:
+                self.omega[:] = np.asarray(omega, float).reshape(nb)
+            # kick divisors (mass, mass, inertia); inf holds a fixed body: h F / inf = 0
+            self._divisor = np.column_stack([self.mass, self.mass, self.inertia])
+            self._divisor[self.fixed] = np.inf
+            self._r_complex = r0[:, 0] + 1j * r0[:, 1]
+            # rotation, centre, i omega, centre velocity per body, gathered to the nodes (rows stay
+            # contiguous and products go to a separate buffer: numpy's strided or in-place complex
+            # product takes another loop that rounds differently)
+            self._body_rows = np.zeros((4, nb), complex)
+            self._node_rows = np.zeros((4, n), complex)
+            self._arm, self._xn, self._vn, self._moment = (np.zeros(n, complex) for _ in range(4))
+            self._force_index = (2 * self.node_body[:, None] + np.arange(2)).ravel()
         else:
+            self.x = np.array(position, float).reshape(nb, dim)
             self.inertia = np.empty((nb, 3))
             axes = np.empty((nb, 3, 3))
             for k, b in enumerate(bodies):  # once per body at set-up
@@ -133,9 +157,15 @@ class RigidSystem:
             self.q = quaternion_multiply(q_user / np.linalg.norm(q_user, axis=1, keepdims=True), q_axes)
             w_space = np.zeros((nb, 3)) if omega is None else np.array(omega, float).reshape(nb, 3)
             self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q), w_space)
+            self.v = np.zeros((nb, dim))
+            self.force, self.torque = np.zeros((nb, dim)), np.zeros((nb, 3))
+            self._mass_divisor = np.where(self.fixed, np.inf, self.mass)[:, None]
+            self._free = (~self.fixed).astype(float)[:, None]
+        if velocity is not None:
+            self.v[:] = np.asarray(velocity, float).reshape(nb, dim)
         self.v[self.fixed] = 0.0
         self._zero_spin_of_fixed()
-        self.force, self.torque = self._body_loads()
+        self._update_loads()
 
     def _zero_spin_of_fixed(self) -> None:
         if self.dim == 2:
@@ -165,7 +195,7 @@ class RigidSystem:
     def set_force_fn(self, force_fn: ForceFn | None) -> None:
         """Set the nodal force callback and re-evaluate the loads of the current state."""
         self.force_fn = force_fn
-        self.force, self.torque = self._body_loads()
+        self._update_loads()
 
     # --- kinematics --------------------------------------------------------------------------
     def rotation(self) -> np.ndarray:
@@ -181,45 +211,66 @@ class RigidSystem:
             return self.omega
         return np.einsum("nij,nj->ni", self.rotation(), self.pi / self.inertia)
 
+    def _move_nodes_2d(self) -> None:
+        """Node positions, velocities and lever arms into the complex buffers (2D)."""
+        rows = self._body_rows
+        rows[0].real, rows[0].imag = np.cos(self.theta), np.sin(self.theta)
+        rows[1].real, rows[1].imag = self.x[:, 0], self.x[:, 1]
+        rows[2].imag = self.omega
+        rows[3].real, rows[3].imag = self.v[:, 0], self.v[:, 1]
+        g = np.take(rows, self.node_body, axis=1, out=self._node_rows)
+        np.multiply(g[0], self._r_complex, out=self._arm)
+        np.add(g[1], self._arm, out=self._xn)
+        np.multiply(g[2], self._arm, out=self._vn)  # omega x arm = i omega arm
+        np.add(g[3], self._vn, out=self._vn)
+
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m) and velocities (m/s) of the contact nodes, (n, dim) each."""
+        """Positions (m) and velocities (m/s) of the contact nodes, (n, dim) each (new arrays)."""
+        if self.dim == 2:
+            self._move_nodes_2d()
+            return self._xn.view(float).reshape(-1, 2).copy(), self._vn.view(float).reshape(-1, 2).copy()
         b = self.node_body
         arm = np.einsum("nij,nj->ni", self.rotation()[b], self.r_body)
-        w = self.angular_velocity()[b]
-        if self.dim == 2:
-            spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]])
-        else:
-            spin = np.cross(w, arm)
-        return self.x[b] + arm, self.v[b] + spin
+        return self.x[b] + arm, self.v[b] + np.cross(self.angular_velocity()[b], arm)
 
-    def _body_loads(self) -> tuple[np.ndarray, np.ndarray]:
+    def _update_loads(self) -> None:
+        """Body forces (gravity plus the node forces) and torques of the current state."""
         nb, dim = len(self.mass), self.dim
-        force = self.mass[:, None] * self.gravity[None, :]
-        torque = np.zeros(nb if dim == 2 else (nb, 3))
-        if self.force_fn is not None:
+        weight = self.mass[:, None] * self.gravity[None, :]
+        if self.force_fn is None:
+            self.force[:] = weight
+            self.torque[:] = 0.0
+        elif dim == 2:
+            self._move_nodes_2d()
+            n = len(self.node_body)
+            f = np.ascontiguousarray(self.force_fn(self._xn.view(float).reshape(n, 2),
+                                                   self._vn.view(float).reshape(n, 2), self.t), dtype=float)
+            # lever arm x - c recomputed from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
+            lever = np.subtract(self._xn, self._node_rows[1], out=self._arm)
+            np.conjugate(lever, out=lever)
+            moment = np.multiply(lever, f.view(complex).reshape(n), out=self._moment)  # not in place: rounding
+            np.add(weight, np.bincount(self._force_index, weights=f.reshape(-1), minlength=2 * nb).reshape(nb, 2),
+                   out=self.force)
+            self.torque[:] = np.bincount(self.node_body, weights=moment.imag, minlength=nb)
+        else:
             xn, vn = self.node_state()
             f = self.force_fn(xn, vn, self.t)
             arm = xn - self.x[self.node_body]
+            self.force[:] = weight
             for k in range(dim):  # spatial dimension only
-                force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
-            if dim == 2:
-                torque = np.bincount(self.node_body, weights=arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0],
-                                     minlength=nb)
-            else:
-                tn = np.cross(arm, f)
-                torque = np.column_stack([np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
-                                          for k in range(3)])
-        return force, torque
+                self.force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
+            tn = np.cross(arm, f)
+            for k in range(3):
+                self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
 
     # --- stepping ----------------------------------------------------------------------------
     def _kick(self, h: float) -> None:
-        free = ~self.fixed
-        self.v[free] += h * self.force[free] / self.mass[free, None]
         if self.dim == 2:
-            self.omega[free] += h * self.torque[free] / self.inertia[free]
-        else:
-            body_torque = np.einsum("nji,nj->ni", self.rotation(), self.torque)
-            self.pi[free] += h * body_torque[free]
+            self._vel += h * self._load / self._divisor
+            return
+        self.v += h * self.force / self._mass_divisor
+        body_torque = np.einsum("nji,nj->ni", self.rotation(), self.torque)
+        self.pi += h * body_torque * self._free
 
     def _rotate_axis(self, k: int, h: float) -> None:
         phi = h * self.pi[:, k] / self.inertia[:, k]
@@ -234,13 +285,13 @@ class RigidSystem:
         self.q = quaternion_multiply(self.q, dq)
 
     def _drift(self, h: float) -> None:
-        self.x += h * self.v
         if self.dim == 2:
-            self.theta += h * self.omega
-        else:
-            for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
-                self._rotate_axis(k, frac * h)
-            self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
+            self._pos += h * self._vel
+            return
+        self.x += h * self.v
+        for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
+            self._rotate_axis(k, frac * h)
+        self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``dt``."""
@@ -250,7 +301,7 @@ class RigidSystem:
             self._drift(h)
             self.t += h
             self.steps += 1
-            self.force, self.torque = self._body_loads()
+            self._update_loads()
             self._kick(0.5 * h)
 
     # --- invariants --------------------------------------------------------------------------

@@ -25,7 +25,18 @@ meshes and every (wall, type): pair stiffness Kn V_a V_b of the largest nodal vo
 simultaneous springs :func:`max_partners`, the effective mass 1/m + (r x n)^2/I at the farthest
 boundary node of each free body (fixed grains and walls: infinite mass), with the node dashpot;
 times ``time.safety_factor``. A user ``time.dt`` above the limit is refused unless
-``time.force_dt``. Force-controlled lids move after each step's force evaluation.
+``time.force_dt``. Force-controlled lids move after each step's force evaluation. The bound is a
+worst case (all the springs at the farthest node of both grains; the node dashpots bring it to
+0.6 of the undamped limit): in a settled pile of 12 crosses the largest linearized contact
+frequency is 3.4 times lower, and the pile settles at up to 8 times the default step (4 times
+the limit), never settles at 12 and blows up at 16 (``experiments/validation/rigid_dt_stability.py``).
+
+Cost per step: the bodies move their contact nodes only (the boundary nodes; interior mesh nodes
+are placed for outputs only), :class:`RigidForces` adds the grain contact and wall forces into
+one buffer allocated once, and the bodies take the resultants (:class:`RigidSystem`). The
+contact statistics are not reduced over ranks per step (the Verlet rebuild test and the walls'
+reactions are the only per-step collectives); energies, contact counts, the settle test and the
+finiteness check run at output intervals.
 
 Outputs are those of :func:`perifem.solver.run.run_scene` (same summary keys, energy.csv,
 PNGs, XDMF of all mesh nodes moved rigidly, x = c + Q(t) Q(0)^T (X - c(0))), plus ``"model":
@@ -39,14 +50,14 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from mpi4py import MPI
 
-from perifem.contact import ContactModel, ContactNodes, LawTable
+from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
 from perifem.contact.law import laws_from_scene
 from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, rigid_contact_time_step
 from perifem.contact.walls import AnalyticWall, WallSet
@@ -58,7 +69,7 @@ from perifem.solver.model_choice import ModelChoice, expected_impact_speed
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, non_finite_error, progress,
                                    provenance, run_length, run_logger, snapshot)
 
-__all__ = ["run_rigid", "calibrated_laws", "rigid_time_step", "RigidGrains"]
+__all__ = ["run_rigid", "build_rigid", "RigidModel", "RigidForces", "calibrated_laws", "rigid_time_step", "RigidGrains"]
 
 _ZETA_CACHE: dict[tuple, float] = {}
 
@@ -241,14 +252,91 @@ class RigidGrains:
         return self.comm.allreduce(v, op=MPI.SUM)
 
 
-def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated") -> dict:
-    """Run a validated scene whose grain types are all rigid; returns the summary (also
-    written to ``out/summary.json``). ``restitution_map``: ``"calibrated"`` or ``"tsuji"``."""
-    from perifem.io.xdmf import FieldSeries
+class RigidForces:
+    """The nodal force callback of a rigid run: grain contact and walls added into one buffer.
 
-    start = time.perf_counter()
-    log = run_logger(comm, quiet)
+    The contact statistics of each evaluation stay local to the rank (no reduction per step):
+    :meth:`global_stats` reduces the last one at output time, :meth:`global_monitor` the
+    penetration record at the end. Walls reduce their reactions every evaluation (force-driven
+    lids need them).
+    """
+
+    def __init__(self, rigid: RigidSystem, nodes: ContactNodes, laws: LawTable, scene: Any,
+                 wall_laws: dict) -> None:
+        self.rigid, self.comm = rigid, nodes.comm
+        self.contact = ContactModel(nodes, laws, reduce_stats=False)
+        self.walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws,
+                             len(scene.grains)) if scene.walls else None
+        self.monitor = PenetrationMonitor()
+        dim = rigid.dim
+        self.stats = ContactStats()
+        self.reactions = np.zeros((len(scene.walls), dim))
+        self._f = np.zeros((nodes.n, dim))
+
+    def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        f = self._f
+        f.fill(0.0)
+        self.stats = self.contact.forces(x, v, f)
+        self.monitor.update(self.stats, self.rigid.steps)
+        if self.walls is not None:
+            self.reactions = self.walls.forces(x, v, t, f)
+        return f
+
+    def global_stats(self) -> tuple[float, float]:
+        """Active pairs and the elastic energy of the contact and wall springs (J) of the last
+        evaluation, over all ranks (collective)."""
+        st = self.stats.reduce(self.comm)
+        return st.n_active, st.energy + (self.walls.energy if self.walls is not None else 0.0)
+
+    def global_monitor(self) -> PenetrationMonitor:
+        """The penetration record over all ranks (collective): deepest ratio and overlap over
+        ranks; ``violations`` is the most evaluations below the limit on one rank."""
+        m, comm = self.monitor, self.comm
+        if comm.size == 1:
+            return m
+        ratio, rank = comm.allreduce((m.worst_ratio, comm.rank), op=MPI.MIN)
+        return PenetrationMonitor(m.limit, ratio, comm.allreduce(m.worst_overlap, op=MPI.MAX),
+                                  comm.bcast(m.worst_step, root=rank), comm.allreduce(m.violations, op=MPI.MAX))
+
+
+@dataclass
+class RigidModel:
+    """A rigid run ready to step.
+
+    Attributes
+    ----------
+    system : GrainSystem
+        The built grains (meshes, cloud).
+    grains : RigidGrains
+        The bodies of this rank.
+    forces : RigidForces
+        The force callback set on ``grains.rigid``.
+    dt, limit : float
+        Time step and the rigid contact stability limit (s).
+    v_admissible : float
+        Smallest admissible approach speed (m/s).
+    zetas : dict
+        Damping ratio of each contact pair by name.
+    laws, wall_laws : LawTable, dict
+        The calibrated contact laws of grain-type pairs and of (wall, type) pairs.
+    """
+
+    system: GrainSystem
+    grains: RigidGrains
+    forces: RigidForces
+    dt: float
+    limit: float
+    v_admissible: float
+    zetas: dict
+    laws: LawTable
+    wall_laws: dict
+
+
+def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated",
+                log=None) -> RigidModel:
+    """Build the rigid model of a validated, all-rigid scene: grains, calibrated laws, time step
+    (the scene's ``time.dt`` is checked against the limit), bodies and force callback."""
+    log = log or (lambda line: None)
     system = build_grains(scene, comm)
     cloud = system.cloud
     dim = cloud.dim
@@ -273,24 +361,24 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         dt, source = float(ts.dt), "user"
     log(f"dt = {dt:.4g} s (rigid contact limit {limit:.4g} s; {'given' if source == 'user' else 'safety factor'})")
     grains = RigidGrains(scene, system, dt, comm)
-    contact = ContactModel(grains.nodes, laws)
-    walls = WallSet(grains.nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
-        if scene.walls else None
-    monitor = PenetrationMonitor()
-    rec = {"contacts": 0, "energy": 0.0, "react": np.zeros((len(scene.walls), dim))}  # global (reduced) values
+    forces = RigidForces(grains.rigid, grains.nodes, laws, scene, wall_laws)
+    grains.rigid.set_force_fn(forces)
+    return RigidModel(system, grains, forces, dt, limit, v_admissible, zetas, laws, wall_laws)
 
-    def force(x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
-        f = np.zeros_like(x)
-        st = contact.forces(x, v, f)
-        monitor.update(st, grains.rigid.steps)
-        rec["contacts"], rec["energy"] = st.n_active, st.energy
-        if walls is not None:
-            rec["react"] = walls.forces(x, v, t, f)
-            rec["energy"] += walls.energy
-        return f
 
-    grains.rigid.set_force_fn(force)
+def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
+              comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated") -> dict:
+    """Run a validated scene whose grain types are all rigid; returns the summary (also
+    written to ``out/summary.json``). ``restitution_map``: ``"calibrated"`` or ``"tsuji"``."""
+    from perifem.io.xdmf import FieldSeries
 
+    start = time.perf_counter()
+    log = run_logger(comm, quiet)
+    model = build_rigid(scene, comm, restitution_map, log)
+    system, grains, forces, dt, limit, zetas = (model.system, model.grains, model.forces, model.dt, model.limit,
+                                                model.zetas)
+    cloud, walls = system.cloud, model.forces.walls
+    dim = cloud.dim
     n_steps = run_length(scene.time, dt, max_steps)
     every = max(1, scene.output.every)
     out = Path(out)
@@ -304,12 +392,14 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
     zeros = np.zeros(cloud.n)
-
     wall_history = WallHistory([w.name for w in scene.walls], dim)
+    contacts = 0
 
     def output() -> float:
+        nonlocal contacts
         ke = grains.kinetic_energy()
-        history.record(grains.rigid.steps, grains.rigid.t, ke, rec["energy"], 0)
+        contacts, elastic = forces.global_stats()
+        history.record(grains.rigid.steps, grains.rigid.t, ke, elastic, 0)
         if series is not None:
             x, v = grains.node_positions()
             series.write(grains.rigid.t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
@@ -330,12 +420,13 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
                 raise non_finite_error("rigid-body state", k, grains.rigid.t, out / "fields.xdmf", history.rows[-1][1])
             ke = output()
             settled = watch.update(grains.rigid.t, grains.max_grain_energy)
-            log(progress(k, n_steps, grains.rigid.t, ke, rec["contacts"], time.perf_counter() - t0))
+            log(progress(k, n_steps, grains.rigid.t, ke, contacts, time.perf_counter() - t0))
             if settled:
                 log(watch.message(grains.rigid.t))
                 break
     if series is not None:
         series.close()
+    monitor = forces.global_monitor()
     log(monitor.report())
     x_all, _ = grains.node_positions()
     if scene.output.png:
@@ -352,7 +443,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         **bulk_summary(scene, x_all, cloud.volume, h0, comm),
         "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
         "max_grain_rigid_energy_final": grains.max_grain_energy(),
-        "wall_reactions": np.asarray(rec["react"]).tolist(),
+        "wall_reactions": np.asarray(forces.reactions).tolist(),
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
         "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
         "provenance": provenance(scene, comm),
