@@ -164,12 +164,6 @@ def test_auto_reason_lands_in_the_summary(tmp_path):
     assert s["model"] == "peridynamic" and "auto -> peridynamic" in s["model_reason"]
 
 
-def test_mixed_scene_is_refused(pd_two_disks):
-    grains = (dataclasses.replace(pd_two_disks.grains[0], model="rigid"), pd_two_disks.grains[1])
-    with pytest.raises(ValueError, match=r"rigid types \['left'\] and peridynamic types \['right'\]"):
-        choose_models(dataclasses.replace(pd_two_disks, grains=grains))
-
-
 # --- time step ----------------------------------------------------------------------------------
 def test_dt_above_the_rigid_limit_is_refused_before_any_step(tmp_path):
     scene = load_scene(VALIDATION / "resting_grain.toml")

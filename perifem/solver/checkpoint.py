@@ -12,6 +12,7 @@ carries from one step to the next):
 * the friction history (:class:`~perifem.contact.law.PairHistory`) of the grain-grain contact per
   rank (a pair across two ranks is evaluated, and stored, on both), and of the walls keyed by
   (node, plane);
+* the rigid grains of a mixed scene (centre, angle, velocities, last force and torque);
 * the walls' plane offsets, velocities and last reactions (force-driven lids), and the per-rank sums
   behind the time-averaged reactions of walls and kinematic bodies;
 * the energy and wall-reaction history rows, the settling watch, the penetration monitor, the
@@ -138,6 +139,8 @@ def _local_state(stepper: CoupledStepper) -> dict[str, np.ndarray]:
     if stepper.walls is not None:
         w = stepper.walls.history
         s.update({"walls/key": w.keys, "walls/xi": w.xi.reshape(-1, dim), "walls/rel": w.rel.reshape(-1, dim)})
+    if stepper.rigid is not None:
+        s["rigid/gid"], s["rigid/state"] = stepper.rigid.state()
     return s
 
 
@@ -161,7 +164,7 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
         tmp = path.with_name(path.name + f".tmp{os.getpid()}")
         merged = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
         for group, key in [("nodes", "gid")] + [(f"bonds{k}", "key") for k in range(len(stepper.operators))] + \
-                [("walls", "key")]:
+                [("walls", "key"), ("rigid", "gid")]:
             if f"{group}/{key}" in merged:
                 order = np.argsort(merged[f"{group}/{key}"], kind="stable")
                 for name in [n for n in merged if n.startswith(group + "/")]:
@@ -259,6 +262,8 @@ def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord
             w.offset[:], w.wall_velocity[:] = f["walls/offset"][...], f["walls/velocity"][...]
             w.reactions = f["walls/reactions"][...]
             stepper.stats = StepStats(wall_reactions=w.reactions.copy())
+        if stepper.rigid is not None:
+            stepper.rigid.set_state(f["rigid/state"][...][_rows(f["rigid/gid"][...], stepper.rigid.gid, "rigid grains")])
         run = f["run"]
         record.history.rows = [(int(r[0]), *map(float, r[1:5]), int(r[5])) for r in run["energy_rows"][...]]
         record.walls.rows = [[int(r[0]), *map(float, r[1:])] for r in run["wall_rows"][...]]

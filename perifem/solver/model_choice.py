@@ -17,9 +17,8 @@ material (from Gc and the horizon, design.md section 3): rigid when it is below
 the small-strain bound ``SMALL_STRAIN`` instead, and the reason says so. The reasons are log lines
 naming the numbers; ``summary.json`` carries them as ``model_reason``.
 
-Mixed scenes (rigid and peridynamic types in one run, issue 8 item 3) are not implemented: an
-explicit mix raises ``ValueError`` naming the types; an ``auto`` type in a scene that also has
-peridynamic types stays peridynamic (with a reason line).
+Mixed scenes (rigid and peridynamic types in one run) are run by the peridynamic runner, the
+rigid grains moving as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`; 2D only).
 """
 from __future__ import annotations
 
@@ -108,7 +107,7 @@ def choose_models(scene: Any) -> ModelChoice:
     Raises
     ------
     ValueError
-        For a scene with explicitly rigid types beside peridynamic ones (given or chosen).
+        For a 3D scene with rigid types beside peridynamic ones (given or chosen).
     """
     kinds, reasons = [], []
     for t, g in enumerate(scene.grains):
@@ -120,16 +119,10 @@ def choose_models(scene: Any) -> ModelChoice:
             kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
         kinds.append(kind)
         reasons.append(reason)
-    if "rigid" in kinds and "peridynamic" in kinds:
-        for t, g in enumerate(scene.grains):
-            if kinds[t] == "rigid" and g.model == "auto":
-                kinds[t] = "peridynamic"
-                reasons.append(f"grains[{t}] {g.name!r}: auto -> peridynamic after all: the scene has "
-                               "peridynamic types and mixed scenes are not implemented yet")
-        if "rigid" in kinds:
-            rigid = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "rigid"]
-            pd = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "peridynamic"]
-            raise ValueError(f"grains: rigid types {rigid} and peridynamic types {pd} in one scene: mixed "
-                             "rigid/peridynamic scenes are not implemented yet (issue 8 item 3)")
+    if "rigid" in kinds and "peridynamic" in kinds and scene.packing.dim != 2:
+        rigid = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "rigid"]
+        pd = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "peridynamic"]
+        raise ValueError(f"grains: rigid types {rigid} beside peridynamic types {pd}: mixed scenes are "
+                         "implemented in 2D only (packing.dim = 3)")
     free = "rigid" if "rigid" in kinds else "peridynamic"
     return ModelChoice(tuple(free if k is None else k for k in kinds), tuple(reasons))

@@ -78,15 +78,16 @@ def _subset(bonds: Bonds, keep: np.ndarray, comm: MPI.Comm) -> Bonds:
                  bonds.beta[keep], bonds.delta, comm.allreduce(int(keep.sum()), op=MPI.SUM))
 
 
-def bond_operators(scene: Any, system: GrainSystem) -> list[BondOperator]:
-    """One PMB or LPS operator per (material, horizon) group of grain types (collective)."""
+def bond_operators(scene: Any, system: GrainSystem, rigid_type: np.ndarray | None = None) -> list[BondOperator]:
+    """One PMB or LPS operator per (material, horizon) group of the deformable grain types
+    (not fixed, not in ``rigid_type``) (collective)."""
     cloud, comm = system.cloud, system.cloud.comm
     dim = cloud.dim
     seg = mesh_segment_filter(system.references, system.grain_ref, system.transforms)
     node_type = system.node_type
     groups: dict[tuple[str, float], list[int]] = {}
-    for t, g in enumerate(scene.grains):  # mixed rigid/peridynamic scenes are refused by choose_models
-        if not g.fixed:  # kinematic grains and bodies carry no bonds
+    for t, g in enumerate(scene.grains):
+        if not g.fixed and not (rigid_type is not None and rigid_type[t]):  # kinematic and rigid: no bonds
             groups.setdefault((g.material, g.horizon), []).append(t)
     ops = []
     for (mat_name, horizon), types in groups.items():
@@ -202,7 +203,14 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     cloud = system.cloud
     dim = cloud.dim
     log(f"{system.n_grains} grains, {cloud.n_global} nodes on {comm.size} rank(s)")
-    ops = bond_operators(scene, system)
+    from perifem.solver.model_choice import choose_models
+
+    kinds = choose_models(scene).kinds
+    rigid_type = np.array([k == "rigid" and not g.fixed for k, g in zip(kinds, scene.grains)], bool)
+    if rigid_type.any():
+        log(f"{int(rigid_type[system.grain_type].sum())} grains move as rigid bodies over their nodes "
+            "(perifem.solver.rigid_nodes)")
+    ops = bond_operators(scene, system, rigid_type)
     n_bonds = sum(op.bonds.n_global for op in ops)
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
@@ -239,7 +247,7 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
-                             body, providers)
+                             body, providers, rigid_type[system.grain_type])
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
@@ -377,7 +385,8 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         **bulk_summary(scene, stepper.x[free], cloud.volume[free], h0, comm),
         **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
            if measures["final"] is not None else {}),
-        "settled": watch.settled, "model": "peridynamic", "model_reason": "; ".join(choice.reasons),
+        "settled": watch.settled, "model": "mixed" if "rigid" in choice.kinds else "peridynamic",
+        "model_reason": "; ".join(choice.reasons),
         "broken_bonds": sum(op.n_broken for op in ops),
         "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
         "wall_names": wall_history.names,

@@ -7,6 +7,7 @@ forces (contact damping, friction) see the half-step velocity v(t + dt/2), the u
 that keeps the scheme explicit. Fixed nodes (fixed grains, meshed wall bodies) are kinematic:
 they keep the velocity they were given (zero: at rest) whatever the forces, and the force on
 them is their reaction; they are left out of the kinetic energy, momentum and settling measures.
+Rigid grains of a mixed scene move as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`).
 
 Per-grain rigid-body kinetic energy (centre velocity and spin, from nodal momenta) measures
 settling: undamped peridynamic vibration never dies out, the motion of grain centres does.
@@ -24,6 +25,7 @@ from perifem.contact import ContactModel, ContactStats
 from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.operator import BondOperator
+from perifem.solver.rigid_nodes import RigidGrains
 
 
 @dataclass
@@ -60,6 +62,8 @@ class CoupledStepper:
         nodes): :meth:`body_reactions` sums the forces on each.
     providers : sequence, optional
         More forces after contact, each with ``forces(x, v, out)`` (e.g. PeriDEM's dashpots).
+    rigid : ndarray (n_grains,), bool, optional
+        Global grains that move as rigid bodies (:mod:`perifem.solver.rigid_nodes`; 2D).
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -69,7 +73,7 @@ class CoupledStepper:
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
                  dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
-                 providers: Sequence = ()) -> None:
+                 providers: Sequence = (), rigid: np.ndarray | None = None) -> None:
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
@@ -96,11 +100,19 @@ class CoupledStepper:
         self.runaway_span = 1e6 * max(hi - lo, np.finfo(float).tiny)
         _, self._local_grain = np.unique(cloud.grain, return_inverse=True)
         self._grain_mass = np.bincount(self._local_grain, weights=self.mass)
+        self._rigid_grain = None if rigid is None or not np.any(rigid) else np.asarray(rigid, bool)
+        self.rigid = self._bodies()
         self._accelerations(self.v)
+
+    def _bodies(self) -> RigidGrains | None:
+        if self._rigid_grain is None:
+            return None
+        return RigidGrains(self.x, self.v, self.mass, self.cloud.grain, self._rigid_grain)
 
     def set_velocity(self, v: np.ndarray) -> None:
         """Set nodal velocities (n, dim) in m/s (fixed nodes keep theirs from then on)."""
         self.v[:] = v
+        self.rigid = self._bodies()
         self._accelerations(self.v)
 
     def _accelerations(self, v: np.ndarray) -> None:
@@ -120,6 +132,9 @@ class CoupledStepper:
         np.divide(f, self.mass[:, None], out=self.a)
         self.a += self.gravity
         self.a[self.fixed] = 0.0
+        if self.rigid is not None:
+            self.rigid.collect(f)
+            self.a[self.rigid.nodes] = 0.0
 
     def step(self) -> None:
         """One step: half kick, drift, forces at v(t + dt/2), half kick.
@@ -128,9 +143,13 @@ class CoupledStepper:
         (:meth:`finite`; checked after the drift, before the forces, so that the neighbour search
         never sees it).
         """
-        half = 0.5 * self.dt
+        half, body = 0.5 * self.dt, self.rigid
         self.v += half * self.a
         self.x += self.dt * self.v
+        if body is not None:
+            body.kick(half, self.gravity)
+            body.drift(self.dt)
+            body.place(self.x, self.v)
         self.time += self.dt
         self.step_count += 1
         if not self.finite():
@@ -139,6 +158,9 @@ class CoupledStepper:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
         self.v += half * self.a
+        if body is not None:
+            body.kick(half, self.gravity)
+            body.place(self.x, self.v, positions=False)
         self._accumulate_reactions()
 
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:

@@ -1,0 +1,85 @@
+"""Mixed scenes: rigid grains beside peridynamic ones in one run (rigid bodies over their nodes)."""
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.scene.load import load_scene
+from perifem.solver.model_choice import choose_models
+from perifem.solver.run import build_model, run_scene
+
+VALIDATION = Path(__file__).parents[1] / "experiments" / "validation"
+
+
+@pytest.fixture()
+def mixed():
+    """pd_two_disks with its left disk rigid: a rigid disk hits a peridynamic one head on."""
+    scene = load_scene(VALIDATION / "pd_two_disks.toml")
+    grains = (dataclasses.replace(scene.grains[0], model="rigid"), scene.grains[1])
+    return dataclasses.replace(scene, grains=grains)
+
+
+def test_mixed_scene_is_chosen_and_refused_in_3d(mixed):
+    assert choose_models(mixed).kinds == ("rigid", "peridynamic")
+    three = dataclasses.replace(mixed, packing=dataclasses.replace(mixed.packing, dim=3))
+    with pytest.raises(ValueError, match=r"rigid types \['left'\] beside peridynamic types \['right'\]"):
+        choose_models(three)
+
+
+def test_rigid_disk_stays_rigid_and_momentum_is_kept(mixed):
+    """Through the collision: total momentum is conserved to round-off, the rigid disk's nodes keep
+    every pairwise distance, the peridynamic disk deforms, energy (kinetic + elastic) is kept to 1%."""
+    model = build_model(mixed, MPI.COMM_SELF)
+    st = model.stepper
+    left = model.system.node_type == 0
+    assert not any(np.isin(op.bonds.i, np.flatnonzero(left)).any() for op in model.ops)  # rigid: no bonds
+    x0 = st.x[left].copy()
+    p0, e0 = st.momentum(), st.kinetic_energy()
+    strain = 0.0
+    for _ in range(3000):
+        st.step()
+        strain = max(strain, st.elastic_energy())
+    d0 = np.linalg.norm(x0[:, None] - x0[None], axis=2)
+    d1 = np.linalg.norm(st.x[left][:, None] - st.x[left][None], axis=2)
+    np.testing.assert_allclose(d1, d0, atol=1e-15)
+    scale = 0.5 * 1200.0 * np.pi * 1e-6  # |m v| of one disk (kg m/s per m)
+    np.testing.assert_allclose(st.momentum(), p0, atol=1e-12 * scale)
+    assert strain > 0.0  # the peridynamic disk deformed on impact
+    assert st.kinetic_energy() + st.elastic_energy() == pytest.approx(e0, rel=1e-2)
+    c, v = st.grain_centres()
+    assert v[0, 0] < 0 < v[1, 0]  # they bounced apart
+
+
+def test_spinning_rigid_grain_keeps_its_angular_momentum(mixed):
+    """A rigid disk spinning in free flight (no contact): rigid-body energy and angular momentum
+    exactly as set, nodes on their circle."""
+    model = build_model(mixed, MPI.COMM_SELF)
+    st = model.stepper
+    left = model.system.node_type == 0
+    c0 = st.rigid.c[0].copy()  # its centre of mass
+    w = 2000.0  # rad/s
+    v = st.v.copy()
+    r = st.x[left] - c0
+    v[left] = [0.1, 0.0] + w * np.column_stack([-r[:, 1], r[:, 0]])
+    v[~left] = [1.0, 0.0]  # the peridynamic disk flies away: no contact
+    st.set_velocity(v)
+    e0 = st.grain_rigid_energy()[0]
+    radius0 = np.linalg.norm(st.x[left] - c0, axis=1)
+    for _ in range(500):
+        st.step()
+    assert st.grain_rigid_energy()[0] == pytest.approx(e0, rel=1e-12)
+    assert st.rigid.w[0] == pytest.approx(w, rel=1e-12)
+    assert np.linalg.norm(st.rigid.c[0] - c0 - [0.1 * st.time, 0.0]) < 1e-15
+    np.testing.assert_allclose(np.linalg.norm(st.x[left] - st.rigid.c[0], axis=1), radius0, atol=1e-15)
+
+
+def test_mixed_run_resumes_exactly(mixed, tmp_path):
+    full = run_scene(mixed, tmp_path / "full", quiet=True, max_steps=400, comm=MPI.COMM_SELF)
+    part = dataclasses.replace(mixed, output=dataclasses.replace(mixed.output, xdmf=False, png=False))
+    run_scene(part, tmp_path / "leg", quiet=True, max_steps=200, comm=MPI.COMM_SELF)
+    resumed = run_scene(part, tmp_path / "leg", quiet=True, max_steps=400, comm=MPI.COMM_SELF, resume=True)
+    assert full["model"] == "mixed"
+    for key in ("kinetic_energy_final", "elastic_energy_final", "momentum_final", "height_max"):
+        assert resumed[key] == full[key], key
