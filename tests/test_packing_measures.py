@@ -108,3 +108,15 @@ def test_lattice_packing_methods_place_every_grain_apart(tmp_path, method):
     (tmp_path / "bad.toml").write_text(LATTICE.format(method=method, extra="packing_fraction = 0.3"))
     with pytest.raises(SceneError, match="packing.packing_fraction is not used by packing.method"):
         load_scene(tmp_path / "bad.toml")
+
+
+def test_rigid_runs_report_the_same_measures(tmp_path):
+    """The rigid runner writes the same coordination/entanglement keys and final placements."""
+    d = 1.8e-3 / math.sqrt(2)
+    (tmp_path / "crosses.csv").write_text(f"x,y,theta\n0.0,0.0,0.0\n{d},{d},{math.pi / 4}\n0.0045,-0.002,0.3\n")
+    (tmp_path / "s.toml").write_text(SCENE.format(vx=0.0).replace("[loads]", '[model]\nkind = "rigid"\n\n[loads]'))
+    s = run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    assert s["model"] == "rigid"
+    assert s["entangled_pairs_initial"] == s["entangled_pairs"] == 1 and s["contacts_initial"] == 1
+    final = np.loadtxt(tmp_path / "out" / "final_cross.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(final[2, :3], [0.0045, -0.002, 0.3], atol=1e-12)  # untouched, at rest

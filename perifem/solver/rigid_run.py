@@ -66,6 +66,7 @@ from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quate
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
+from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, non_finite_error, progress,
                                    provenance, run_length, run_logger, snapshot)
 
@@ -433,6 +434,9 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
+    measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
+                for when, x in (("initial", cloud.x), ("final", x_all))}
+    placements = write_final_placements(scene, system, x_all, out, comm)
     summary = {
         "grains": system.n_grains, "nodes": cloud.n_global, "bonds": 0, "steps": grains.rigid.steps,
         "dt": dt, "dt_limit": limit, "dt_limit_source": "rigid contact",
@@ -441,6 +445,9 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         "elastic_energy_final": history.rows[-1][3], "momentum_initial": p0.tolist(),
         "momentum_final": grains.momentum().tolist(),
         **bulk_summary(scene, x_all, cloud.volume, h0, comm),
+        **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
+           if measures["final"] is not None else {}),
+        "final_placements": [str(p) for p in placements],
         "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
         "max_grain_rigid_energy_final": grains.max_grain_energy(),
         "wall_reactions": np.asarray(forces.reactions).tolist(),
