@@ -36,7 +36,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from perifem.packing.random_2d import Packing2D, place
+from perifem.packing.random_2d import Packing2D, checked_request, place
 
 LAYOUTS = ("square", "hexagonal")
 QUAD_SEGS = 4
@@ -95,14 +95,8 @@ def lattice_packing(grain: Polygon, count: int, container: tuple[float, float, f
     ValueError
         Invalid argument, or ``count`` above the number of grains the container holds.
     """
-    xmin, ymin, xmax, ymax = map(float, container)
+    xmin, ymin, xmax, ymax = checked_request(count, container, gap)
     width, height = xmax - xmin, ymax - ymin
-    if count < 1:
-        raise ValueError(f"count = {count} must be >= 1")
-    if width <= 0 or height <= 0:
-        raise ValueError(f"container {container} must have positive extent")
-    if not gap >= 0:
-        raise ValueError(f"gap = {gap:g} must be >= 0 (m)")
     if not 0 <= jitter <= 1:
         raise ValueError(f"jitter = {jitter:g} is outside its valid range [0, 1] (units of the circumscribed radius)")
     if layout not in LAYOUTS:

@@ -63,6 +63,19 @@ def place(grain: Polygon, angles: np.ndarray, positions: np.ndarray) -> np.ndarr
     return np.array([Polygon(shells[k], [m[k] for m in moved]) for k in range(len(angles))])
 
 
+def checked_request(count: int, container: tuple[float, float, float, float], gap: float
+                    ) -> tuple[float, float, float, float]:
+    """The container as floats after checking what every packing needs (ValueError naming the field)."""
+    xmin, ymin, xmax, ymax = map(float, container)
+    if count < 1:
+        raise ValueError(f"count = {count} must be >= 1")
+    if xmax - xmin <= 0 or ymax - ymin <= 0:
+        raise ValueError(f"container {container} must have positive extent")
+    if not gap >= 0:
+        raise ValueError(f"gap = {gap:g} must be >= 0 (m)")
+    return xmin, ymin, xmax, ymax
+
+
 def random_packing(grain: Polygon, count: int, container: tuple[float, float, float, float], *,
                    seed: int, packing_fraction: float | None = None, height: float | None = None,
                    gap: float = 0.0, obstacles: list[Polygon] | None = None, batch: int = 64,
@@ -98,14 +111,8 @@ def random_packing(grain: Polygon, count: int, container: tuple[float, float, fl
     ValueError
         Invalid request, or a packing that random sequential addition cannot reach.
     """
-    xmin, ymin, xmax, ymax = map(float, container)
+    xmin, ymin, xmax, ymax = checked_request(count, container, gap)
     width, box_height = xmax - xmin, ymax - ymin
-    if count < 1:
-        raise ValueError(f"count = {count} must be >= 1")
-    if width <= 0 or box_height <= 0:
-        raise ValueError(f"container {container} must have positive extent")
-    if gap < 0:
-        raise ValueError(f"gap = {gap:g} must be >= 0 (m)")
     if packing_fraction is not None and height is not None:
         raise ValueError("give packing_fraction or height, not both")
     if packing_fraction is not None:
