@@ -13,16 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
+from mpi_child import machine, rerun
 
 from perifem.mesh.nodes import lattice
 from perifem.pd import PMB, BondOperator, VelocityVerlet, find_bonds
@@ -87,7 +84,7 @@ def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float) -> dict:
             "split_seconds_per_step": split, "broken_bonds": op.n_broken,
             "damage_product_seconds": damage_product,
             "kernel": op.kernel_name, "matrix": op.matrix_storage,
-            "setup_seconds": setup, "load_average_1min": os.getloadavg()[0]}
+            "setup_seconds": setup, "load_average_1min": machine()["load_average"][0]}
 
 
 def run_all(seconds: float) -> list[dict]:
@@ -116,17 +113,9 @@ def main(argv: list[str] | None = None) -> int:
             args.child.write_text(json.dumps(results))
         return 0
     if args.ranks > 1:
-        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        with tempfile.TemporaryDirectory() as tmp:
-            child = Path(tmp) / "child.json"
-            subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks),
-                            sys.executable, __file__, "--seconds", str(args.seconds),
-                            "--child", str(child)], env=env, check=True)
-            results += json.loads(child.read_text())
+        results += rerun(__file__, args.ranks, ["--seconds", str(args.seconds)])
     report = {"benchmark": "pd", "bandwidth_bound_bonds_per_second": BANDWIDTH_BOUND,
-              "machine": {"node": platform.node(), "cpus": os.cpu_count(),
-                          "load_average": os.getloadavg()},
+              "machine": machine(),
               "notes": "velocity-Verlet steps, PMB with breakage check and damage kept current "
                        "(one allreduce per step; the W^T product only when bonds broke, its cost is "
                        "damage_product_seconds); bonds = unordered pairs; per core = per rank; "

@@ -16,15 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from mpi4py import MPI
+from mpi_child import machine, rerun
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENE = ROOT.parent / "shared" / "peer-scenes" / "peridem" / "compression_large_set" / "input_0.yaml"
@@ -113,16 +111,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     results = [res]
     if args.ranks > 1:
-        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-                   OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        with tempfile.TemporaryDirectory() as tmp:
-            child = Path(tmp) / "child.json"
-            subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks),
-                            sys.executable, __file__, "--child", str(child)], env=env, check=True)
-            results.append(json.loads(child.read_text()))
+        results.append(rerun(__file__, args.ranks))
     report = {"benchmark": "peridem", "scene": str(SCENE.relative_to(ROOT.parent)),
               "peridem_node_steps_per_second_one_core": PERIDEM_NODE_STEPS,
-              "machine": {"node": platform.node(), "cpus": os.cpu_count(), "load_average": os.getloadavg()},
+              "machine": machine(),
               "notes": "steps from the scene's start at its own dt; node-steps count all nodes (walls "
                        "included); per core = per rank; seconds of the slowest rank",
               "cases": results}
