@@ -70,6 +70,7 @@ class PeriDEMDashpots:
         self.particles = np.flatnonzero(~np.asarray(wall, bool))
         self.wall_nodes = np.asarray(wall_nodes, np.int64)
         self.shared_id = self.n_grains  # the contact search's id of every kinematic body
+        self._share: np.ndarray | None = None  # per node: volume over the disc area (0: kinematic)
 
     def _disc_mass(self, g: np.ndarray, dim: int) -> np.ndarray:
         r = self.radius[g]
@@ -147,7 +148,8 @@ class PeriDEMDashpots:
         force = np.zeros((self.n_grains, dim))
         self._grain_pairs(xc, vc, force)
         self._body_nodes(xc, vc, force)
-        r = self.radius[self.grain]
-        area = math.pi * r**2 if dim == 2 else 4.0 / 3.0 * math.pi * r**3
-        share = np.where(self.kinematic[self.grain], 0.0, self.volume / area)
-        out += force[self.grain] * share[:, None]
+        if self._share is None:
+            r = self.radius[self.grain]
+            area = math.pi * r**2 if dim == 2 else 4.0 / 3.0 * math.pi * r**3
+            self._share = np.where(self.kinematic[self.grain], 0.0, self.volume / area)[:, None]
+        out += force[self.grain] * self._share
