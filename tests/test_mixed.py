@@ -83,3 +83,18 @@ def test_mixed_run_resumes_exactly(mixed, tmp_path):
     assert full["model"] == "mixed"
     for key in ("kinetic_energy_final", "elastic_energy_final", "momentum_final", "height_max"):
         assert resumed[key] == full[key], key
+
+
+@pytest.mark.mpi
+def test_mixed_collision_on_two_ranks_equals_serial(mixed):
+    """The two disks on one rank each (grains are whole per rank): the same collision as serial."""
+    comm = MPI.COMM_WORLD
+    results = []
+    for c in (comm, MPI.COMM_SELF):
+        st = build_model(mixed, c).stepper
+        for _ in range(1500):
+            st.step()
+        results.append((st.kinetic_energy(), st.elastic_energy(), st.grain_centres()[1]))
+    (k1, e1, v1), (k0, e0, v0) = results
+    assert k1 == pytest.approx(k0, rel=1e-9) and e1 == pytest.approx(e0, rel=1e-9, abs=1e-12 * k0)
+    np.testing.assert_allclose(v1, v0, rtol=1e-9, atol=1e-12)
