@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MESH_BODY", "body_contact_grain", "fixed_types", "is_body", "with_mesh_bodies"]
+__all__ = ["MESH_BODY", "body_contact_grain", "fixed_grains", "fixed_types", "is_body", "with_mesh_bodies"]
 
 #: Family name of a grain type made from a meshed wall (placed as meshed, not a shape family).
 MESH_BODY = "mesh"
@@ -89,3 +89,8 @@ def body_contact_grain(grain: np.ndarray, fixed_grain: np.ndarray) -> np.ndarray
 def fixed_types(scene: Any) -> list[int]:
     """Indices of the kinematic grain types (fixed grains and fixed meshed bodies), in order."""
     return [t for t, g in enumerate(scene.grains) if g.fixed]
+
+
+def fixed_grains(scene: Any, grain_type: np.ndarray) -> np.ndarray:
+    """Per grain of the given types (e.g. ``GrainSystem.grain_type``): whether it is kinematic."""
+    return np.array([scene.grains[t].fixed for t in grain_type], dtype=bool)

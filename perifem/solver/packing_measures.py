@@ -20,6 +20,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.measures import coordination, entangled_pairs, grain_polygons, rigid_fit
+from perifem.solver.bodies import fixed_grains
 
 __all__ = ["packing_measures", "write_final_placements"]
 
@@ -67,7 +68,7 @@ def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: M
     out = None
     if comm.rank == 0:
         ids, rot, shift = poses
-        free = ~np.array([scene.grains[t].fixed for t in system.grain_type[ids]], bool)
+        free = ~fixed_grains(scene, system.grain_type[ids])
         outlines = np.array([_outline(r) for r in system.references], dtype=object)
         polygons = grain_polygons(outlines, rot[free], shift[free], kind=system.grain_ref[ids[free]])
         graph = coordination(polygons, gap, container=tuple(scene.packing.container))

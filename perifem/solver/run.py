@@ -47,7 +47,7 @@ from perifem.pd.lps import LPS, StateOperator
 from perifem.pd.material import PMB
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
-from perifem.solver.bodies import body_contact_grain, fixed_types, is_body, with_mesh_bodies
+from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types, is_body, with_mesh_bodies
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
 from perifem.solver.packing_measures import packing_measures, write_final_placements
@@ -222,7 +222,7 @@ def build_model(scene: Any, comm: MPI.Comm, zeta_of=None, log=lambda message: No
         log("contact: restitution -> damping ratio calibrated by a two-grain collision of "
             f"'{scene.grains[calibration_type(scene)].name}' (perifem.solver.pd_calibration)")
     laws, wall_laws = laws_from_scene(scene) if zeta_of is None else laws_from_scene(scene, zeta_of=zeta_of)
-    fixed_grain = np.array([scene.grains[t].fixed for t in system.grain_type], dtype=bool)
+    fixed_grain = fixed_grains(scene, system.grain_type)
     providers = []
     if mode == "peridem":  # particle-level dashpots instead of node-pair ones
         beta = laws.table["zeta"].copy()
@@ -371,12 +371,13 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     wall_history.write_csv(out / "walls.csv", comm)
     grain_history.write_csv(out / "grains.csv", comm)
     bulk.write_csv(out / "bulk.csv", comm)
-    n_free = int(np.count_nonzero(~np.array([scene.grains[t].fixed for t in system.grain_type], bool)))
+    n_free = int(np.count_nonzero(~fixed_grains(scene, system.grain_type)))
     measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
                 for when, x in (("initial", cloud.x), ("final", stepper.x))}
     placements = write_final_placements(scene, system, stepper.x, out, comm)
     summary = {
-        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds, "steps": stepper.step_count,
+        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds,
+        "steps": stepper.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
         "seconds": seconds0 + time.perf_counter() - start, "simulated_time": stepper.time,
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
