@@ -80,13 +80,19 @@ def bounces(t: np.ndarray, v: np.ndarray) -> list[dict]:
              "restitution": float(v[i] / -v[i - 1])} for i in k]
 
 
-def twop(folder: Path, max_steps: int | None) -> dict:
-    path = imported("twop_circ", folder)
+def run_imported(name: str, folder: Path, old: str, new: str, max_steps: int | None) -> tuple[Path, Path, dict]:
+    """Import PeriDEM's scene ``name``, replace ``old`` by ``new`` in it (output settings only), run
+    it into ``RUNS / name``; returns the scene file, the output folder and the summary."""
+    path = imported(name, folder)
     if MPI.COMM_WORLD.rank == 0:
-        path.write_text(path.read_text().replace("every = 5000", "every = 250"))
+        path.write_text(path.read_text().replace(old, new))
     MPI.COMM_WORLD.barrier()
-    out = RUNS / "twop_circ"
-    s = run_scene(load_scene(path), out, quiet=True, max_steps=max_steps)
+    out = RUNS / name
+    return path, out, run_scene(load_scene(path), out, quiet=True, max_steps=max_steps)
+
+
+def twop(folder: Path, max_steps: int | None) -> dict:
+    path, out, s = run_imported("twop_circ", folder, "every = 5000", "every = 250", max_steps)
     if MPI.COMM_WORLD.rank:
         return s
     g = rows(out / "grains.csv")
@@ -124,12 +130,8 @@ def twop(folder: Path, max_steps: int | None) -> dict:
 # plate comes down at 0.06 m/s: the plate's reaction rises once it reaches the packing.
 
 def compression(folder: Path, max_steps: int | None) -> dict:
-    path = imported("compression_large_set", folder)
-    if MPI.COMM_WORLD.rank == 0:
-        path.write_text(path.read_text().replace("[output]\n", "[output]\ncheckpoint_every = 2000\n"))
-    MPI.COMM_WORLD.barrier()
-    out = RUNS / "compression_large_set"
-    s = run_scene(load_scene(path), out, quiet=True, max_steps=max_steps)
+    _, out, s = run_imported("compression_large_set", folder, "[output]\n", "[output]\ncheckpoint_every = 2000\n",
+                             max_steps)
     if MPI.COMM_WORLD.rank:
         return s
     w, e, b = rows(out / "walls.csv"), rows(out / "energy.csv"), rows(out / "bulk.csv")
