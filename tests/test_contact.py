@@ -514,3 +514,105 @@ def test_damping_modes_sum_to_their_dashpots(mode):
     assert damping[0] == pytest.approx(-expected, rel=1e-12)
     assert damping[1] == pytest.approx(0.0, abs=1e-12 * expected)
     np.testing.assert_allclose((f_move - f_rest).sum(axis=0), 0.0, atol=1e-12 * expected)  # Newton III
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_pair_kernel_equals_numpy(dim, monkeypatch):
+    """The numba pass gives the numpy law's forces, springs, energies and sliding flags on a mix
+    of frictionless, sticking, sliding, separating (clipped) and new (xi = 0) pairs: bit for bit
+    in 2D, to rounding in 3D (numpy's three-term row dots sum in another order)."""
+    import perifem.contact.law as law_mod
+    from perifem.contact.kernels import pair_kernel
+    from perifem.contact.law import evaluate_pairs
+
+    if pair_kernel() is None:
+        pytest.skip("numba not importable (the numpy law is then the only one)")
+    rng = np.random.default_rng(7)
+    m = 400
+    e = rng.normal(size=(m, dim))
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    Rc = np.full(m, 1e-4)
+    r = Rc * rng.uniform(0.5, 1.0, m)
+    v_rel = rng.normal(scale=0.5, size=(m, dim))
+    rel = -r[:, None] * e
+    rel_prev = rel + rng.normal(scale=1e-6, size=(m, dim))
+    xi_old = rng.normal(scale=1e-6, size=(m, dim)) * (rng.uniform(size=m) > 0.2)[:, None]
+    k = rng.uniform(1e3, 1e5, m)
+    m_red = rng.uniform(1e-9, 1e-7, m)
+    law = {"Rc": Rc, "zeta": rng.uniform(0.0, 2.0, m), "mu": np.where(rng.uniform(size=m) > 0.3, 0.5, 0.0),
+           "kt_ratio": np.full(m, 0.8)}
+    compiled = evaluate_pairs(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, law)
+    monkeypatch.setattr(law_mod, "pair_kernel", lambda: None)
+    reference = evaluate_pairs(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, law)
+    assert reference.sliding.any() and (~reference.sliding & (law["mu"] > 0)).any()
+    assert (reference.normal == 0).any() and (reference.normal > 0).any()
+    np.testing.assert_array_equal(compiled.sliding, reference.sliding)
+    for field in ("force", "xi", "energy", "normal"):
+        got, want = getattr(compiled, field), getattr(reference, field)
+        if dim == 2:
+            np.testing.assert_array_equal(got, want, err_msg=field)
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max(), err_msg=field)
+
+
+def test_compiled_wall_pass_equals_numpy(disk, monkeypatch):
+    """A spinning disk thrown into a box corner with friction (several planes, sticking and sliding
+    node pairs, history carried over steps): the compiled wall pass gives the numpy path's
+    trajectory and reactions bit for bit."""
+    import perifem.contact.walls as walls_mod
+    from perifem.contact.kernels import wall_kernel
+
+    if wall_kernel() is None:
+        pytest.skip("numba not importable (the numpy path is then the only one)")
+    law = PairLaw(KN, RC, zeta=0.4, mu=0.5)
+    box = AnalyticWall("box", "box", bounds=(0.0, 0.0, 4e-3, 4e-3))
+
+    def run() -> tuple[np.ndarray, np.ndarray]:
+        system, rec = rigid_scene([disk], [0], [[1.03e-3, 1.03e-3]], [0.0], law, walls=[box], gravity=(0.0, -2000.0),
+                                  velocity=[[-0.4, -0.3]])
+        system.omega[:] = 400.0
+        reactions = []
+        for _ in range(6000):
+            system.step()
+            reactions.append(rec["react"].copy())
+        return np.concatenate([system.x.ravel(), system.v.ravel(), system.omega]), np.array(reactions)
+
+    state, react = run()
+    monkeypatch.setattr(walls_mod, "wall_kernel", lambda: None)
+    state_ref, react_ref = run()
+    assert np.abs(react_ref).max() > 0 and (np.abs(react_ref[:, :, 0]) > 0).any()  # both faces were hit
+    np.testing.assert_array_equal(state, state_ref)
+    np.testing.assert_array_equal(react, react_ref)
+
+
+def test_compiled_grain_pass_equals_numpy(disk, monkeypatch):
+    """Three spinning disks thrown together with friction (contacts made, sliding, sticking and
+    broken; the Verlet list rebuilt on the way): the compiled grain-pair pass gives the numpy
+    path's trajectory, contact counts and deepest penetration bit for bit, the spring energy to
+    rounding (summed in another order)."""
+    import perifem.contact as contact_mod
+    from perifem.contact.kernels import grain_kernel
+
+    if grain_kernel() is None:
+        pytest.skip("numba not importable (the numpy path is then the only one)")
+    law = PairLaw(KN, RC, zeta=0.4, mu=0.5)
+
+    def run() -> tuple[np.ndarray, list]:
+        system, rec = rigid_scene([disk] * 3, [0, 0, 0], [[0.0, 0.0], [2.05e-3, 0.3e-3], [0.9e-3, 2.0e-3]],
+                                  [0.0, 0.5, 1.0], law, velocity=[[0.3, 0.0], [-0.3, 0.0], [0.0, -0.4]])
+        system.omega[:] = [500.0, -300.0, 200.0]
+        stats = []
+        for _ in range(5000):
+            system.step()
+            st = rec["stats"]
+            stats.append((st.n_active, st.n_sliding, st.max_partners, st.min_distance_ratio, st.energy))
+        return np.concatenate([system.x.ravel(), system.v.ravel(), system.omega]), stats
+
+    state, stats = run()
+    monkeypatch.setattr(contact_mod, "grain_kernel", lambda: None)
+    state_ref, stats_ref = run()
+    counts, counts_ref = np.array(stats)[:, :4], np.array(stats_ref)[:, :4]
+    assert counts_ref[:, 0].max() > 0 and counts_ref[:, 1].max() > 0 and counts_ref[-1, 0] < counts_ref[:, 0].max()
+    np.testing.assert_array_equal(state, state_ref)
+    np.testing.assert_array_equal(counts, counts_ref)
+    np.testing.assert_allclose(np.array(stats)[:, 4], np.array(stats_ref)[:, 4], rtol=1e-12, atol=0)

@@ -15,6 +15,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact.halo import Halo
+from perifem.contact.kernels import grain_kernel
 from perifem.contact.law import (ContactNodes, LawTable, PairHistory, PairLaw, bulk_modulus, evaluate_pairs,
                                  kn_from_materials, laws_from_scene, tsuji_zeta)
 from perifem.contact.search import VerletList, brute_force_pairs, candidate_pairs
@@ -171,6 +172,10 @@ class ContactModel:
             hx, hv = self.halo.update(xb, vb)
             X, V = (np.vstack([xb, hx]), np.vstack([vb, hv])) if len(hx) else (xb, vb)
         a, b = self.pa, self.pb
+        kernel = grain_kernel() if self.damping == "node" else None
+        if kernel is not None:
+            return self._compiled_forces(kernel, X, V, out, every, ContactStats(n_candidates=self.n_candidates,
+                                                                                rebuilt=bool(rebuilt)))
         d = X[b] - X[a]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         act = np.flatnonzero(r < self.plaw["Rc"])
@@ -212,5 +217,26 @@ class ContactModel:
             stats.energy = float((res.energy * self.pweight[act]).sum())
         else:
             self.history.store(np.zeros(0, np.int64), np.zeros((0, dim)), np.zeros((0, dim)))
+        return stats.reduce(self.comm) if self.reduce_stats else stats
+
+    def _compiled_forces(self, kernel, X: np.ndarray, V: np.ndarray, out: np.ndarray, every: bool,
+                         stats: ContactStats) -> ContactStats:
+        """:meth:`forces` by the compiled pass (node damping; the same forces as the numpy path)."""
+        h, law = self.history, self.plaw
+        acc, keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, energy = kernel(
+            np.ascontiguousarray(X), np.ascontiguousarray(V), self.pa, self.pb, law["Rc"], law["zeta"], law["mu"],
+            law["kt_ratio"], self.pk, self.pm, self.pkey, self.pweight, self.nb, h.keys, h.xi, h.rel)
+        self.history.store(keys, xi, rel)
+        self.last_active = (self.pa[act], self.pb[act], X, V)
+        if len(act):
+            if every:
+                out += acc
+            else:
+                out[self.bidx] += acc
+            serial = self.comm.size == 1
+            stats.n_active = int(round(w_act)) if serial else w_act
+            stats.n_sliding = int(round(w_slide)) if serial else w_slide
+            stats.min_distance_ratio, stats.max_overlap = float(ratio), float(overlap)
+            stats.max_partners, stats.energy = int(most), float(energy)
         return stats.reduce(self.comm) if self.reduce_stats else stats
 

@@ -39,6 +39,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from perifem.contact.kernels import pair_kernel, run_pair_kernel
+
 __all__ = ["ContactNodes", "PairLaw", "LawTable", "laws_from_scene", "PairHistory", "PairResult", "evaluate_pairs",
            "kn_from_materials",
            "bulk_modulus", "tsuji_zeta"]
@@ -253,7 +255,13 @@ def evaluate_pairs(e: np.ndarray, r: np.ndarray, v_rel: np.ndarray, rel: np.ndar
         Reduced mass of the pair (kg).
     law : mapping
         Per-pair arrays ``Rc``, ``zeta``, ``mu``, ``kt_ratio``.
+
+    Uses the compiled kernel of :mod:`perifem.contact.kernels` when numba is importable (same
+    floating-point operations), else numpy.
     """
+    kernel = pair_kernel()
+    if kernel is not None:
+        return PairResult(*run_pair_kernel(kernel, e, r, v_rel, rel, rel_prev, xi_old, k, m_red, law))
     delta = law["Rc"] - r
     zeta = law["zeta"]
     vn = _rowdot(v_rel, e)

@@ -27,6 +27,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from mpi4py import MPI
 
+from perifem.contact.kernels import wall_kernel
 from perifem.contact.law import _FIELDS, ContactNodes, PairHistory, PairLaw, evaluate_pairs
 
 __all__ = ["AnalyticWall", "WallSet"]
@@ -176,6 +177,17 @@ class WallSet:
         P = self.plane_points(t)
         self._candidates(xb, P)
         c = self._cand
+        kernel = wall_kernel()
+        if kernel is not None:
+            react = np.zeros((nw, dim))
+            h = self.history
+            law = c["law"]
+            keys, xi, rel, overlap, energy = kernel(
+                np.ascontiguousarray(xb), v, self.bidx, c["node"], c["plane"], c["wall"], c["keys"], c["normal"], P,
+                law["Rc"], law["zeta"], law["mu"], law["kt_ratio"], c["k"], c["mass"], self.wall_velocity,
+                h.keys, h.xi, h.rel, out, react)
+            self.history.store(keys, xi, rel)
+            return self._reduced(react, overlap, energy)
         rel = xb[c["node"]] - P[c["plane"]]
         s = np.einsum("nd,nd->n", rel, c["normal"])
         hit = np.flatnonzero(s < c["law"]["Rc"])
@@ -194,7 +206,10 @@ class WallSet:
             react[:, k] = -np.bincount(wall, weights=res.force[:, k], minlength=nw)
         out[self.bidx[touched]] += acc
         overlap = float((law["Rc"] - s).max()) if len(node) else 0.0
-        energy = float(res.energy.sum())
+        return self._reduced(react, overlap, float(res.energy.sum()))
+
+    def _reduced(self, react: np.ndarray, overlap: float, energy: float) -> np.ndarray:
+        """Sum the reactions and energy and take the largest overlap over ranks; keep and return."""
         if self.comm.size > 1:
             self.comm.Allreduce(MPI.IN_PLACE, react, op=MPI.SUM)
             overlap = self.comm.allreduce(overlap, op=MPI.MAX)

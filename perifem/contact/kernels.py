@@ -1,0 +1,89 @@
+r"""Compiled kernels of the contact law: the pair law (:func:`perifem.contact.law.evaluate_pairs`),
+the per-step wall pass (:meth:`perifem.contact.walls.WallSet.forces`) and grain-pair pass
+(:meth:`perifem.contact.ContactModel.forces`, node damping).
+
+One fused loop per pair with the floating-point operations of the numpy implementation in the
+same order (no fastmath; sums over pairs of one node in the order of numpy's ``bincount``), so
+both give the same forces and trajectories (tested bit for bit in 2D; the diagnostic spring
+energy is summed in another order); the numpy code is the reference and the fallback. They
+matter on small scenes and on rigid grains, whose step is the contact evaluation alone: the
+numpy path makes ~100 array calls per step, whose fixed cost dominates below a few thousand
+pairs (the rigid bench step: 0.24 -> 0.12 ms). The numba functions live in
+:mod:`perifem.contact._compiled` (module level, so numba's disk cache serves later processes).
+
+Used when numba is importable (Debian ``python3-numba``); ``PERIFEM_CONTACT_KERNEL=numpy``
+forces the numpy path (as ``PERIFEM_PD_KERNEL`` does for the bonds).
+"""
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel"]
+
+PairKernel = Callable[..., None]
+"""``kernel(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, Rc, zeta, mu, kt_ratio,
+force, xi, energy, sliding, fn)``: inputs as :func:`evaluate_pairs`, the last five arrays are
+filled."""
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled() -> tuple[PairKernel, Callable, Callable] | None:
+    try:
+        with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
+            warnings.simplefilter("ignore", DeprecationWarning)
+            from perifem.contact import _compiled as jitted
+    except ImportError:
+        return None
+    return jitted.pairs, jitted.walls, jitted.grains
+
+
+@functools.lru_cache(maxsize=None)
+def _selected() -> tuple | None:
+    name = os.environ.get("PERIFEM_CONTACT_KERNEL", "auto")
+    if name not in ("auto", "numpy", "numba"):
+        raise ValueError(f"PERIFEM_CONTACT_KERNEL = {name!r} is not 'auto', 'numpy' or 'numba'")
+    kernels = None if name == "numpy" else _compiled()
+    if kernels is None and name == "numba":
+        raise ValueError("PERIFEM_CONTACT_KERNEL = 'numba' but numba is not importable")
+    return kernels
+
+
+def pair_kernel() -> PairKernel | None:
+    """The compiled pair kernel, or None (numba missing, or ``PERIFEM_CONTACT_KERNEL=numpy``)."""
+    kernels = _selected()
+    return None if kernels is None else kernels[0]
+
+
+def wall_kernel() -> Callable | None:
+    """The compiled per-step pass of :meth:`perifem.contact.walls.WallSet.forces` over its
+    candidates (signed distances, history merge, the pair kernel, sums per node and per wall), or
+    None as :func:`pair_kernel`."""
+    kernels = _selected()
+    return None if kernels is None else kernels[1]
+
+
+def grain_kernel() -> Callable | None:
+    """The compiled per-step pass of :meth:`perifem.contact.ContactModel.forces` over its Verlet
+    pairs with node damping (distances, active pairs, history lookup, the pair kernel, nodal sums
+    and statistics), or None as :func:`pair_kernel`."""
+    kernels = _selected()
+    return None if kernels is None else kernels[2]
+
+
+def run_pair_kernel(kernel: PairKernel, e: np.ndarray, r: np.ndarray, v_rel: np.ndarray, rel: np.ndarray,
+                    rel_prev: np.ndarray, xi_old: np.ndarray, k: np.ndarray, m_red: np.ndarray,
+                    law: dict) -> tuple[np.ndarray, ...]:
+    """Call ``kernel`` on contiguous float arrays; returns (force, xi, energy, sliding, fn)."""
+    m, dim = e.shape
+    force, xi = np.empty((m, dim)), np.empty((m, dim))
+    energy, fn, sliding = np.empty(m), np.empty(m), np.empty(m, dtype=np.bool_)
+    c = np.ascontiguousarray
+    kernel(c(e, float), c(r, float), c(v_rel, float), c(rel, float), c(rel_prev, float), c(xi_old, float),
+           c(k, float), c(m_red, float), c(law["Rc"], float), c(law["zeta"], float), c(law["mu"], float),
+           c(law["kt_ratio"], float), force, xi, energy, sliding, fn)
+    return force, xi, energy, sliding, fn
