@@ -7,18 +7,18 @@ energy stays below a tolerance for a window (``perifem run``'s settle test), onc
 the restitution (rigid: node dashpots, :func:`perifem.solver.rigid_run.calibrated_laws`;
 peridynamic: grain-centre dashpots, ``contact.damping = "centre"``, as in
 ``tests/test_rigid_run.py``). Reported per model: wall time
-(set-up included), steps, dt, simulated time, whether it settled, height change (max node height
+(set-up included) and the process's CPU time (one thread: robust to other jobs on the machine), steps, dt, simulated time, whether it settled, height change (max node height
 and its 95th percentile) and the seconds per step.
 
 Two kinds of case, by mesh size:
 
-* ``--settle`` sizes (default 2e-4 m): both models run until they settle (PD capped at
-  ``--pd-cap`` steps). The speedup is PD wall time / rigid wall time, at equal accuracy when the
+* ``--settle`` sizes (default 2e-4 and 1e-4 m, the paper's mesh size): both models run until they settle (PD capped at
+  ``--pd-cap`` steps). The speedup is PD wall time / rigid wall time (and the same in CPU time), at equal accuracy when the
   height changes agree (``height_change_difference_over_h``; the seed-to-seed spread of that
   difference is measured by ``experiments/validation/stiff_crosses_rigid_vs_pd.py``). A second,
   capped PD run of ``--pd-steps`` steps gives the extrapolated estimate below for the same scene,
   so its bias is measured (``extrapolation_bias`` = true PD wall time to settle / estimate).
-* ``--extrapolate`` sizes (default 1e-4 m): the rigid run settles, PD runs ``--pd-steps`` steps;
+* ``--extrapolate`` sizes (default none): the rigid run settles, PD runs ``--pd-steps`` steps;
   the PD time to settle is *estimated* as (PD wall seconds per simulated second) x (rigid settle
   time), labelled ``"settle_speedup_is_estimate"``. The capped run covers the early, contact-poor
   fall, whose steps are cheaper than the contact-rich settling ones, and PD grains may need
@@ -40,6 +40,7 @@ import json
 import os
 import platform
 import tempfile
+import time
 from pathlib import Path
 
 from mpi4py import MPI
@@ -106,8 +107,10 @@ def run(kind: str, h: float, args: argparse.Namespace, work: Path, max_steps: in
     path = work / f"{kind}_{h:g}{tag}.toml"
     path.write_text(scene_text(kind, h, args.grains, args.seed, args.width, args.height, args.t_end,
                                args.tol, args.every if kind == "rigid" else 10 * args.every))
+    cpu = time.process_time()
     s = run_scene(load_scene(path), work / path.stem, quiet=not args.verbose, max_steps=max_steps, comm=MPI.COMM_SELF)
     out = {k: s[k] for k in KEYS}
+    out["cpu_seconds"] = time.process_time() - cpu  # robust to other jobs on the machine (one thread)
     out["seconds_per_step"] = s["seconds"] / max(s["steps"], 1)
     print(f"  {kind}{tag} h = {h:g}: {s['steps']} steps of {s['dt']:.3g} s in {s['seconds']:.1f} s, "
           f"t = {s['simulated_time']:.4g} s, settled {s['settled']}, height change {s['height_change']:.4g} m",
@@ -134,11 +137,11 @@ def main() -> None:
     p.add_argument("--t-end", type=float, default=0.02)
     p.add_argument("--tol", type=float, default=1e-7, help="settle tolerance per grain (J per m thickness)")
     p.add_argument("--every", type=int, default=200)
-    p.add_argument("--settle", type=float, nargs="*", default=[2e-4], help="mesh sizes: both models settle")
-    p.add_argument("--extrapolate", type=float, nargs="*", default=[1e-4],
+    p.add_argument("--settle", type=float, nargs="*", default=[2e-4, 1e-4], help="mesh sizes: both models settle")
+    p.add_argument("--extrapolate", type=float, nargs="*", default=[],
                    help="mesh sizes: rigid settles, PD runs --pd-steps and is extrapolated")
     p.add_argument("--pd-steps", type=int, default=100000, help="steps of the capped PD runs")
-    p.add_argument("--pd-cap", type=int, default=2000000, help="cap on the PD steps of a settle case")
+    p.add_argument("--pd-cap", type=int, default=4000000, help="cap on the PD steps of a settle case")
     p.add_argument("--verbose", action="store_true")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
@@ -154,6 +157,7 @@ def main() -> None:
                           "peridynamic_capped": capped, **factors(rigid, pd),
                           "speedup_per_simulated_second": rate(pd) / rate(rigid),
                           "settle_speedup": pd["seconds"] / rigid["seconds"] if pd["settled"] else None,
+                          "settle_speedup_cpu": pd["cpu_seconds"] / rigid["cpu_seconds"] if pd["settled"] else None,
                           "settle_speedup_is_estimate": not pd["settled"],
                           "settle_speedup_estimate": estimate / rigid["seconds"],
                           "extrapolation_bias": pd["seconds"] / estimate if pd["settled"] else None,
