@@ -86,7 +86,7 @@ def _set(data: dict, path: str, value) -> dict:
 
 # (path set, value, pieces the message must contain)
 BAD = [
-    ("pakcing_x", 1, ["unknown key 'pakcing_x'", "valid: contact, description, grains"]),
+    ("pakcing_x", 1, ["unknown key 'pakcing_x'", "valid: column, contact, description, grains"]),
     ("packing.sede", 3, ["unknown key 'packing.sede'", "did you mean 'seed'?", "valid: container, dim"]),
     ("contact.pairs.0.frction", 0.1, ["unknown key 'contact.pairs[0].frction'", "did you mean 'friction'?"]),
     ("materials.stiff.rho", "dense", ["materials.stiff.rho = 'dense' has the wrong type",

@@ -158,6 +158,7 @@ TimeSettings = _RECORDS["TimeSettings"]
 Contact = _RECORDS["Contact"]
 ContactLaw = _RECORDS["ContactLaw"]
 Stop = _RECORDS["Stop"]
+Column = _RECORDS["Column"]
 Output = _RECORDS["Output"]
 
 
@@ -518,7 +519,8 @@ def _build(data: Mapping[str, Any], source: str, base_dir: Path) -> Any:
         "grains": tuple(grains), "walls": tuple(walls),
         "loads": _record(SCENE.child("loads"), v["loads"]), "time": _record(SCENE.child("time"), time),
         "contact": _contact(v["contact"], [g.name for g in grains], [w.name for w in walls]),
-        "stop": _record(SCENE.child("stop"), v["stop"]), "output": _record(SCENE.child("output"), output),
+        "stop": _record(SCENE.child("stop"), v["stop"]), "column": _record(SCENE.child("column"), v["column"]),
+        "output": _record(SCENE.child("output"), output),
     }, source=source, base_dir=base_dir)
 
 

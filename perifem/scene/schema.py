@@ -423,6 +423,15 @@ STOP = Section(
     groups=(Group(("settle_tolerance", "settle_window"), "all or none"),),
 )
 
+COLUMN = Section(
+    "column", "Free-standing-column test after the run: the final packing, at rest, keeps only the "
+              "walls that hold it up (planes facing against gravity, a box's floor face, meshed "
+              "bodies: side walls and lids go) for `duration`, in `<out>/column/`; the collapse "
+              "goes into summary.json (`column_*`). 2D, free grain types only.",
+    record="Column",
+    keys=(Key("duration", "float", None, POSITIVE, "s", "simulated time of the column run (none: no test)"),),
+)
+
 OUTPUT = Section(
     "output", "What is written, and where.", record="Output",
     keys=(
@@ -439,7 +448,7 @@ OUTPUT = Section(
 SCENE = Section(
     "", "A perifem scene file (TOML).", record="Scene",
     keys=(Key("description", "str", "", doc="free text about the scene"),),
-    children=(PACKING, MODEL, MATERIALS, GRAINS, WALLS, LOADS, TIME, CONTACT, STOP, OUTPUT),
+    children=(PACKING, MODEL, MATERIALS, GRAINS, WALLS, LOADS, TIME, CONTACT, STOP, COLUMN, OUTPUT),
 )
 
 

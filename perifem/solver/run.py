@@ -265,6 +265,20 @@ def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
               comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None, resume: bool = False) -> dict:
     """Run a validated scene; returns the summary (also written to ``out/summary.json``).
 
+    Then, with ``[column] duration``, the free-standing-column test from the final packing
+    (:mod:`perifem.solver.column`, in ``out/column``; run again in full after a ``resume``).
+    See :func:`run_model` for the arguments.
+    """
+    from perifem.solver.column import run_with_column
+
+    return run_with_column(run_model, scene, Path(out), comm, quiet=quiet, max_steps=max_steps, zeta_of=zeta_of,
+                           resume=resume)
+
+
+def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
+              comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None, resume: bool = False) -> dict:
+    """Run a validated scene with its model(s); returns the summary (also in ``out/summary.json``).
+
     ``zeta_of`` maps a contact restitution to the damping ratio (default: Tsuji's formula) for
     peridynamic grains; calibration studies pass their own. ``out/checkpoint.h5`` is written every
     ``output.checkpoint_every`` steps, at the end and on SIGTERM/SIGINT (which end the run
