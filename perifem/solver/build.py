@@ -27,6 +27,7 @@ from perifem.mesh.nodes import NodeCloud
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
 from perifem.solver.bodies import is_body
+from perifem.solver.collective import on_root
 
 
 @dataclass
@@ -236,11 +237,8 @@ def build_grains(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD) -> GrainSystem:
     Gmsh and the packing run on rank 0; the result is broadcast, then the DOLFINx mesh is
     distributed whole grains per rank.
     """
-    payload = None
-    if comm.rank == 0:
-        refs = [reference_mesh(g) for g in scene.grains]
-        payload = place_grains(scene, refs)
-    grain_ref, transforms, references, reference_type = comm.bcast(payload, root=0)
+    grain_ref, transforms, references, reference_type = on_root(
+        comm, lambda: place_grains(scene, [reference_mesh(g) for g in scene.grains]))
     asm = stack_grains(references, grain_ref, transforms) if comm.rank == 0 else None
     msh, tags = distribute(asm, comm)
     cloud = node_cloud(scalar_space(msh), tags)

@@ -26,6 +26,8 @@ from typing import Any
 
 from mpi4py import MPI
 
+from perifem.solver.collective import on_root
+
 _CACHE: dict[tuple, float] = {}
 
 
@@ -112,8 +114,7 @@ def calibrated_zeta_of(scene: Any, comm: MPI.Comm) -> Any:
 
     def zeta_of(e: float) -> float:
         if e not in table:
-            z = calibrated_zeta(scene, t, e, speed) if comm.rank == 0 else None
-            table[e] = comm.bcast(z, root=0)
+            table[e] = on_root(comm, calibrated_zeta, scene, t, e, speed)
         return table[e]
 
     return zeta_of

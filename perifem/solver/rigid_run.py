@@ -65,6 +65,7 @@ from perifem.pd.history import EnergyHistory
 from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quaternion
 from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
 from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.collective import on_root
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
 from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, non_finite_error, progress,
@@ -103,8 +104,8 @@ def calibrated_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, restitution
         raise ValueError(f"restitution_map = {restitution_map!r}: use 'calibrated' or 'tsuji'")
     laws, wall_laws = laws_from_scene(scene)
     grains, dim = scene.grains, scene.packing.dim
-    zetas: dict = {}
-    if restitution_map == "calibrated" and dim == 2 and comm.rank == 0:
+
+    def calibrate() -> dict:
         first_ref: dict[int, Any] = {}
         for ref, t in zip(system.references, system.reference_type):
             first_ref.setdefault(int(t), ref)
@@ -122,7 +123,9 @@ def calibrated_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, restitution
             if t in first_ref:
                 target = scene.contact.law(grains[t].name, scene.walls[w].name).restitution
                 zetas[("wall", w, t)] = _calibrated_zeta(first_ref[t], rho[t], law, target, speed[t])
-    zetas = comm.bcast(zetas if comm.rank == 0 else None, root=0)
+        return zetas
+
+    zetas = on_root(comm, calibrate) if restitution_map == "calibrated" and dim == 2 else {}
     pairs = {k: replace(law, zeta=zetas.get(k, law.zeta)) for k, law in laws.laws.items()}
     walls = {(w, t): replace(law, zeta=zetas.get(("wall", w, t), law.zeta)) for (w, t), law in wall_laws.items()}
     named = {f"{grains[a].name}-{grains[b].name}": law.zeta for (a, b), law in pairs.items()}

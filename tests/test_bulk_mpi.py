@@ -1,0 +1,94 @@
+"""``mpirun -n 2`` agrees with serial on the settled bulk measures, within the seed-to-seed spread
+(issue 6). Rigid crosses (the model the paper's settling scene runs with here, PD being ~100x
+dearer to settle): rounding differs between rank counts (contact forces are summed in another
+order), and a settling pile amplifies it, so the two runs of one seed are as close as the
+physics allows, not bit-equal. Under plain pytest (one rank) the "parallel" run is serial and
+must repeat seed 1 exactly.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+
+SCENE = """
+[packing]
+dim = 2
+container = [0.0, 0.0, 9.5e-3, 12.0e-3]
+method = "lattice"
+seed = {seed}
+[model]
+kind = "rigid"
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+[[grains]]
+name = "cross"
+family = "cross"
+params = {{ hook = 0.75, arm = 1.0, width = 0.25 }}
+size = 1.0e-3
+mesh_size = 2.5e-4
+material = "stiff"
+count = 6
+[[walls]]
+kind = "box"
+name = "box"
+[loads]
+gravity = [0.0, -5000.0]
+[time]
+t_end = 0.02
+[contact]
+restitution = 0.5
+friction = 0.5
+[stop]
+settle_tolerance = 1.0e-8
+settle_window = 2.0e-4
+[output]
+every = 500
+xdmf = false
+png = false
+"""
+
+MEASURES = ("height_max", "height_p95", "height_change", "packing_fraction", "coordination_number")
+
+
+def _run(folder: Path, seed: int, comm: MPI.Comm) -> dict:
+    if comm.rank == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "scene.toml").write_text(SCENE.format(seed=seed))
+    comm.Barrier()
+    return run_scene(load_scene(folder / "scene.toml"), folder / "out", quiet=True, comm=comm)
+
+
+@pytest.mark.mpi
+def test_two_ranks_agree_with_serial_within_the_seed_spread(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    base = Path(comm.bcast(str(tmp_path_factory.mktemp("bulk_mpi")) if comm.rank == 0 else None))
+    par = _run(base / "parallel", 1, comm)
+    serial = [_run(base / f"serial_{seed}_rank{comm.rank}", seed, MPI.COMM_SELF) for seed in (1, 2, 3)]
+    assert par["provenance"]["ranks"] == comm.size
+    assert par["settled"] and all(s["settled"] for s in serial)
+    for key in MEASURES:
+        values = np.array([s[key] for s in serial])
+        spread = values.max() - values.min()
+        assert spread > 0, key  # the seeds do differ
+        if comm.size == 1:
+            assert par[key] == serial[0][key], key
+        else:
+            assert abs(par[key] - serial[0][key]) <= spread, (key, par[key], values)
+
+
+@pytest.mark.mpi
+def test_a_packing_that_does_not_fit_fails_on_every_rank(tmp_path_factory):
+    """Rank 0 packs the grains; its error reaches every rank (no rank left waiting), before any step."""
+    comm = MPI.COMM_WORLD
+    base = Path(comm.bcast(str(tmp_path_factory.mktemp("bulk_mpi_bad")) if comm.rank == 0 else None))
+    if comm.rank == 0:
+        (base / "scene.toml").write_text(SCENE.format(seed=1).replace("count = 6", "count = 60"))
+    comm.Barrier()
+    with pytest.raises(ValueError, match="count = 60 exceeds"):
+        run_scene(load_scene(base / "scene.toml"), base / "out", quiet=True, comm=comm)
+    assert not (base / "out" / "energy.csv").exists()
