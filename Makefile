@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
 
-.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem peridem-scenes
+.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem bench-paper-scene peridem-scenes
 
 setup:
 	@bash tools/setup.sh
@@ -41,6 +41,10 @@ bench-contact: setup
 
 bench-peridem: setup
 	$(PY) experiments/bench/bench_peridem.py
+
+bench-paper-scene: setup
+	$(PY) experiments/bench/bench_peridem.py --scene experiments/scenes/paper_crosses_400.toml --legs 200 600 \
+		--settle-time 5.04e-3 --out experiments/bench/results/paper_scene.json
 
 peridem-scenes: setup
 	$(PY) experiments/peridem_scenes.py

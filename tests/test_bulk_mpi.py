@@ -1,5 +1,5 @@
 """``mpirun -n 2`` agrees with serial on the settled bulk measures, within the seed-to-seed spread
-(issue 6). Rigid crosses (the model the paper's settling scene runs with here, PD being ~100x
+(issue 6); every settled pile is static and the box carries its weight within 2%. Rigid crosses (the model the paper's settling scene runs with here, PD being ~100x
 dearer to settle): rounding differs between rank counts (contact forces are summed in another
 order), and a settling pile amplifies it, so the two runs of one seed are as close as the
 physics allows, not bit-equal. Under plain pytest (one rank) the "parallel" run is serial and
@@ -52,6 +52,14 @@ xdmf = false
 png = false
 """
 
+def _grain_mass(scene) -> float:
+    from perifem.rigid.body import body_from_mesh
+    from perifem.solver.build import reference_mesh
+
+    ref = reference_mesh(scene.grains[0])
+    return body_from_mesh(ref.points, ref.cells, scene.materials[scene.grains[0].material].rho).mass
+
+
 MEASURES = ("height_max", "height_p95", "height_change", "packing_fraction", "coordination_number")
 
 
@@ -71,6 +79,11 @@ def test_two_ranks_agree_with_serial_within_the_seed_spread(tmp_path_factory):
     serial = [_run(base / f"serial_{seed}_rank{comm.rank}", seed, MPI.COMM_SELF) for seed in (1, 2, 3)]
     assert par["provenance"]["ranks"] == comm.size
     assert par["settled"] and all(s["settled"] for s in serial)
+    weight = 6 * _grain_mass(load_scene(base / "parallel" / "scene.toml")) * 5000.0
+    for s in [par, *serial]:  # a settled pile is static and the box carries its weight
+        assert s["max_grain_rigid_energy_final"] < 1.0e-8
+        fx, fy = np.sum(s["wall_reactions"], axis=0)
+        assert -fy == pytest.approx(weight, rel=0.02) and abs(fx) < 0.02 * weight
     for key in MEASURES:
         values = np.array([s[key] for s in serial])
         spread = values.max() - values.min()

@@ -10,12 +10,19 @@ core = per rank. The split (seconds per step in the bond operators and in contac
 rank) comes from timing those calls again on the final state. PeriDEM itself reaches about 0.4
 million node-steps per second on one core of this kind of machine (issue 9); the target is 4x.
 
-Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2]`` (``make bench-peridem``)
+``--scene SCENE.toml --legs A B`` times a perifem scene the same way instead, e.g. the paper's
+400 crosses (``make bench-paper-scene``: ``experiments/scenes/paper_crosses_400.toml``, legs 200
+and 600, ``results/paper_scene.json``), with ``--settle-time`` (simulated s) projected to a wall
+time at the measured rate (set-up included).
+
+Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2] [--scene TOML --legs A B
+--settle-time T]`` (``make bench-peridem``)
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 import time
@@ -31,12 +38,15 @@ LEGS = (1000, 4000)  # steps timed: the first 1,000, then the next 3,000 up to 4
 PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine (issue 9)
 
 
-def imported_scene(folder: Path):
-    """PeriDEM's deck converted into ``folder`` (rank 0) and loaded on every rank."""
+def bench_scene(folder: Path, scene: Path | None):
+    """The perifem scene ``scene``, or PeriDEM's deck converted into ``folder`` (rank 0), loaded on
+    every rank."""
     from perifem.peridem.convert import import_peridem
     from perifem.scene.load import load_scene
 
     comm = MPI.COMM_WORLD
+    if scene is not None:
+        return load_scene(scene)
     if comm.rank == 0:
         import_peridem(SCENE, folder / "scene.toml")
     comm.barrier()
@@ -47,20 +57,20 @@ def _slowest(seconds: float) -> float:
     return MPI.COMM_WORLD.allreduce(seconds, op=MPI.MAX)
 
 
-def run(folder: Path) -> dict:
-    """Build the model, step LEGS, time the split; one dict (rank 0's view)."""
+def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) -> dict:
+    """Build the model, step to each of ``leg_ends``, time the split; one dict (rank 0's view)."""
     from perifem.solver.bodies import with_mesh_bodies
     from perifem.solver.run import build_model
 
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
-    scene = with_mesh_bodies(imported_scene(folder))
+    scene = with_mesh_bodies(bench_scene(folder, scene_path))
     model = build_model(scene, comm)
     setup = _slowest(time.perf_counter() - t0)
     st = model.stepper
     nodes = st.cloud.n_global
     legs, done, total = [], 0, 0.0
-    for end in LEGS:
+    for end in leg_ends:
         comm.barrier()
         t = time.perf_counter()
         for _ in range(end - done):
@@ -95,12 +105,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--ranks", type=int, default=2, help="ranks of the parallel re-run (0: skip)")
+    parser.add_argument("--scene", type=Path, help="a perifem scene instead of PeriDEM's deck")
+    parser.add_argument("--legs", type=int, nargs="+", default=list(LEGS), help="step counts timed (increasing)")
+    parser.add_argument("--settle-time", type=float, help="simulated time (s) projected to a wall time at the rate")
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None))
-        res = run(folder)
+        res = run(folder, args.scene, tuple(args.legs))
+    if args.settle_time:
+        res["settle_time"] = args.settle_time
+        res["steps_to_settle"] = math.ceil(args.settle_time / res["dt"])
+        res["projected_seconds_to_settle"] = res["setup_seconds"] + res["steps_to_settle"] / res["steps_per_second"]
     if comm.rank == 0:
         print(f"bench-peridem: {res['ranks']} rank(s): {res['steps_per_second']:.1f} steps/s, "
               f"{res['node_steps_per_second_per_core']:.3e} node-steps/s/core "
@@ -111,8 +128,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     results = [res]
     if args.ranks > 1:
-        results.append(rerun(__file__, args.ranks))
-    report = {"benchmark": "peridem", "scene": str(SCENE.relative_to(ROOT.parent)),
+        child_args = [] if args.scene is None else ["--scene", str(args.scene), "--legs", *map(str, args.legs)]
+        if args.settle_time:
+            child_args += ["--settle-time", repr(args.settle_time)]
+        results.append(rerun(__file__, args.ranks, child_args))
+    scene = SCENE.relative_to(ROOT.parent) if args.scene is None else args.scene.resolve().relative_to(ROOT)
+    report = {"benchmark": "peridem" if args.scene is None else args.scene.stem, "scene": str(scene),
               "peridem_node_steps_per_second_one_core": PERIDEM_NODE_STEPS,
               "machine": machine(),
               "notes": "steps from the scene's start at its own dt; node-steps count all nodes (walls "

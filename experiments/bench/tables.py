@@ -75,7 +75,56 @@ def peridem_table(data: dict) -> str:
     return "\n".join(lines)
 
 
-TABLES = {"pd": pd_table, "contact": contact_table, "force_overlap": force_overlap_table, "peridem": peridem_table}
+def paper_scene_table(data: dict) -> str:
+    """The paper's 400 crosses with PD: rates serial and on 2 ranks, time to settle projected."""
+    head = ["ranks", "nodes", "bonds", "dt (s)", "set-up (s)", "steps/s", "node-steps/s/core",
+            "s/step (bonds / contact / rest)", "steps for 5.04 ms", "projected wall time"]
+    lines = [_row(head), _row(["---"] * len(head))]
+    for c in data["cases"]:
+        sp = c["split_seconds_per_step"]
+        lines.append(_row([c["ranks"], c["nodes"], c["bonds"], f"{c['dt']:.3g}", f"{c['setup_seconds']:.0f}",
+                           f"{c['steps_per_second']:.1f}", f"{c['node_steps_per_second_per_core']:.3g}",
+                           f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}",
+                           f"{c['steps_to_settle']:,}", f"{c['projected_seconds_to_settle'] / 60:.0f} min"]))
+    load = data["machine"]["load_average"][0]
+    lines.append(f"\nSteps {data['cases'][0]['legs'][0]['steps']} to {data['cases'][0]['steps']} from the scene's "
+                 f"start; 5.04 ms = the paper's 63,000 steps of 8e-8 s, a lower bound on the time to settle. "
+                 f"1-min load average during the run {load:.1f} on {data['machine']['cpus']} cores.")
+    return "\n".join(lines)
+
+
+def rigid_vs_pd_table(data: dict) -> str:
+    """The same settling scene with rigid and with PD grains: time to settle, height change, speed-up."""
+    head = ["h (m)", "rigid: steps, dt, s (CPU s), settled at", "PD: steps, dt, s (CPU s), settled at",
+            "height change rigid / PD", "speed-up to settle: wall (CPU)", "dt ratio x step-cost ratio"]
+    lines = [_row(head), _row(["---"] * len(head))]
+
+    def model(r: dict) -> str:
+        cpu = f" ({r['cpu_seconds']:.0f})" if "cpu_seconds" in r else ""
+        end = f"{r['simulated_time'] * 1e3:.2f} ms" if r["settled"] else "not settled"
+        return f"{r['steps']:,}, {r['dt']:.3g} s, {r['seconds']:.0f} s{cpu}, {end}"
+
+    for c in data["cases"]:
+        rigid, pd = c["rigid"], c["peridynamic"]
+        if c.get("settle_speedup") is not None and not c.get("settle_speedup_is_estimate"):
+            cpu = f" ({c['settle_speedup_cpu']:.0f}x)" if c.get("settle_speedup_cpu") else ""
+            speed = f"**{c['settle_speedup']:.0f}x**{cpu}"
+        else:
+            speed = f"~{c['speedup_per_simulated_second']:.0f}x (estimate)"
+        pd_dh = f"{pd['height_change'] * 1e3:.2f}" if pd["settled"] else "-"
+        lines.append(_row([f"{c['mesh_size']:g}", model(rigid), model(pd),
+                           f"{rigid['height_change'] * 1e3:.2f} / {pd_dh} mm", speed,
+                           f"{c['dt_ratio']:.1f} x {c['step_cost_ratio']:.1f}"]))
+    sc = data["scene"]
+    lines.append(f"\n{sc['grains']} crosses, g = {-sc['gravity']:g} m/s^2, restitution {sc['restitution']}, friction "
+                 f"{sc['friction']}, settled = every grain's rigid-body KE below {sc['settle_tolerance']:g} J/m for "
+                 f"{sc['settle_window'] * 1e3:g} ms; target {data['target_speedup']:.0f}x. CPU seconds are the "
+                 f"process's own (one thread), robust to other jobs on the machine.")
+    return "\n".join(lines)
+
+
+TABLES = {"rigid_vs_pd": rigid_vs_pd_table, "pd": pd_table, "contact": contact_table, "force_overlap": force_overlap_table, "peridem": peridem_table,
+          "paper_scene": paper_scene_table}
 
 
 def update_readme(readme: Path = ROOT / "README.md") -> list[str]:
