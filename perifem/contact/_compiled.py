@@ -67,48 +67,77 @@ def pairs(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, Rc, zeta, mu, kt_ratio,
 
 
 @_JIT
+def _below(dist, Rc):
+    """Indices of the pairs with dist < Rc, in order."""
+    n = 0
+    for c in range(dist.shape[0]):
+        n += dist[c] < Rc[c]
+    idx = np.empty(n, np.int64)
+    j = 0
+    for c in range(dist.shape[0]):
+        if dist[c] < Rc[c]:
+            idx[j] = c
+            j += 1
+    return idx
+
+
+@_JIT
+def _gather(idx, dist, keys, k, m_red, Rc, zeta, mu, kt_ratio, h_keys, dim):
+    """The active pairs' keys, scalars (rows r, k, m_red, Rc, zeta, mu, kt_ratio), per-pair vector
+    buffers (e, rel, rel_prev, xi_old, v_rel) and the row of each in the sorted history (-1: new)."""
+    n = idx.shape[0]
+    active_keys = np.empty(n, np.int64)
+    scalars = np.empty((7, n))
+    row = np.empty(n, np.int64)
+    for i in range(n):
+        c = idx[i]
+        active_keys[i] = keys[c]
+        scalars[0, i], scalars[1, i], scalars[2, i], scalars[3, i] = dist[c], k[c], m_red[c], Rc[c]
+        scalars[4, i], scalars[5, i], scalars[6, i] = zeta[c], mu[c], kt_ratio[c]
+        q = np.searchsorted(h_keys, keys[c]) if h_keys.shape[0] else 0
+        row[i] = q if q < h_keys.shape[0] and h_keys[q] == keys[c] else -1
+    return active_keys, scalars, np.empty((5, n, dim)), row
+
+
+@_JIT
+def _evaluate(scalars, vectors, row, h_xi, h_rel):
+    """History into the vector buffers (new pairs: xi = 0, no increment), then the pair law."""
+    e, rel, prev, xi_old, v_rel = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4]
+    n, dim = e.shape
+    for i in range(n):
+        for d in range(dim):
+            prev[i, d] = h_rel[row[i], d] if row[i] >= 0 else rel[i, d]
+            xi_old[i, d] = h_xi[row[i], d] if row[i] >= 0 else 0.0
+    force, xi = np.empty((n, dim)), np.empty((n, dim))
+    energy, fn, sliding = np.empty(n), np.empty(n), np.empty(n, np.bool_)
+    pairs(e, scalars[0], v_rel, rel, prev, xi_old, scalars[1], scalars[2], scalars[3], scalars[4], scalars[5],
+          scalars[6], force, xi, energy, sliding, fn)
+    return force, xi, energy, sliding
+
+
+@_JIT
 def walls(xb, v, bidx, node, plane, wall, keys, normal, P, Rc, zeta, mu, kt_ratio, k, mass, wall_velocity,
           h_keys, h_xi, h_rel, out, react):
     m, dim = normal.shape
     s = np.empty(m)
-    n_hit = 0
     for c in range(m):
         acc = 0.0
         for d in range(dim):
             acc += (xb[node[c], d] - P[plane[c], d]) * normal[c, d]
         s[c] = acc
-        n_hit += acc < Rc[c]
-    hit = np.empty(n_hit, np.int64)
-    j = 0
-    for c in range(m):
-        if s[c] < Rc[c]:
-            hit[j] = c
-            j += 1
-    e, rel, prev = np.empty((n_hit, dim)), np.empty((n_hit, dim)), np.empty((n_hit, dim))
-    xi_old, v_rel = np.empty((n_hit, dim)), np.empty((n_hit, dim))
-    r, kh, mh, rch = np.empty(n_hit), np.empty(n_hit), np.empty(n_hit), np.empty(n_hit)
-    zh, muh, kth = np.empty(n_hit), np.empty(n_hit), np.empty(n_hit)
-    hk = np.empty(n_hit, np.int64)
-    q = 0  # merge with the sorted history keys
-    for i in range(n_hit):
+    hit = _below(s, Rc)
+    hk, scalars, vectors, row = _gather(hit, s, keys, k, mass, Rc, zeta, mu, kt_ratio, h_keys, dim)
+    for i in range(hit.shape[0]):
         c = hit[i]
-        hk[i], r[i], kh[i], mh[i] = keys[c], s[c], k[c], mass[c]
-        rch[i], zh[i], muh[i], kth[i] = Rc[c], zeta[c], mu[c], kt_ratio[c]
-        while q < h_keys.shape[0] and h_keys[q] < keys[c]:
-            q += 1
-        found = q < h_keys.shape[0] and h_keys[q] == keys[c]
         for d in range(dim):
-            e[i, d] = -normal[c, d]
-            rel[i, d] = xb[node[c], d] - P[plane[c], d]
-            v_rel[i, d] = v[bidx[node[c]], d] - wall_velocity[wall[c], d]
-            prev[i, d] = h_rel[q, d] if found else rel[i, d]
-            xi_old[i, d] = h_xi[q, d] if found else 0.0
-    force, xi = np.empty((n_hit, dim)), np.empty((n_hit, dim))
-    energy, fn, sliding = np.empty(n_hit), np.empty(n_hit), np.empty(n_hit, np.bool_)
-    pairs(e, r, v_rel, rel, prev, xi_old, kh, mh, rch, zh, muh, kth, force, xi, energy, sliding, fn)
+            vectors[0, i, d] = -normal[c, d]
+            vectors[1, i, d] = xb[node[c], d] - P[plane[c], d]
+            vectors[4, i, d] = v[bidx[node[c]], d] - wall_velocity[wall[c], d]
+    force, xi, energy, sliding = _evaluate(scalars, vectors, row, h_xi, h_rel)
     racc = np.zeros(react.shape)
     acc = np.zeros(dim)
     overlap, total = 0.0, 0.0
+    n_hit = hit.shape[0]
     for i in range(n_hit):  # one node's pairs are consecutive (keys sorted): summed, then added
         c = hit[i]
         for d in range(dim):
@@ -123,54 +152,34 @@ def walls(xb, v, bidx, node, plane, wall, keys, normal, P, Rc, zeta, mu, kt_rati
     for w in range(react.shape[0]):
         for d in range(dim):
             react[w, d] = -racc[w, d]
-    return hk, xi, rel, overlap, total
+    return hk, xi, vectors[1].copy(), overlap, total
 
 
 @_JIT
-def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel
-           ):
+def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel):
     dim = X.shape[1]
     m = pa.shape[0]
     d = np.empty((m, dim))
     r = np.empty(m)
-    n_act = 0
     for p in range(m):
         acc = 0.0
         for c in range(dim):
             d[p, c] = X[pb[p], c] - X[pa[p], c]
             acc += d[p, c] * d[p, c]
         r[p] = np.sqrt(acc)
-        n_act += r[p] < Rc[p]
-    act = np.empty(n_act, np.int64)
-    j = 0
-    for p in range(m):
-        if r[p] < Rc[p]:
-            act[j] = p
-            j += 1
-    e, rel, prev = np.empty((n_act, dim)), np.empty((n_act, dim)), np.empty((n_act, dim))
-    xi_old, v_rel = np.empty((n_act, dim)), np.empty((n_act, dim))
-    ra, ka, ma, rca = np.empty(n_act), np.empty(n_act), np.empty(n_act), np.empty(n_act)
-    za, mua, kta = np.empty(n_act), np.empty(n_act), np.empty(n_act)
-    keys = np.empty(n_act, np.int64)
-    n_hist = h_keys.shape[0]
-    for i in range(n_act):
+    act = _below(r, Rc)
+    keys, scalars, vectors, row = _gather(act, r, pkey, pk, pm, Rc, zeta, mu, kt_ratio, h_keys, dim)
+    for i in range(act.shape[0]):
         p = act[i]
-        keys[i], ra[i], ka[i], ma[i] = pkey[p], r[p], pk[p], pm[p]
-        rca[i], za[i], mua[i], kta[i] = Rc[p], zeta[p], mu[p], kt_ratio[p]
-        q = np.searchsorted(h_keys, pkey[p]) if n_hist else 0
-        found = q < n_hist and h_keys[q] == pkey[p]
         inv = max(r[p], 1e-300)
         for c in range(dim):
-            e[i, c] = d[p, c] / inv
-            rel[i, c] = -d[p, c]
-            v_rel[i, c] = V[pa[p], c] - V[pb[p], c]
-            prev[i, c] = h_rel[q, c] if found else rel[i, c]
-            xi_old[i, c] = h_xi[q, c] if found else 0.0
-    force, xi = np.empty((n_act, dim)), np.empty((n_act, dim))
-    energy, fn, sliding = np.empty(n_act), np.empty(n_act), np.empty(n_act, np.bool_)
-    pairs(e, ra, v_rel, rel, prev, xi_old, ka, ma, rca, za, mua, kta, force, xi, energy, sliding, fn)
+            vectors[0, i, c] = d[p, c] / inv
+            vectors[1, i, c] = -d[p, c]
+            vectors[4, i, c] = V[pa[p], c] - V[pb[p], c]
+    force, xi, energy, sliding = _evaluate(scalars, vectors, row, h_xi, h_rel)
     acc = np.zeros((nb, dim))
     partners = np.zeros(nb, np.int64)
+    n_act = act.shape[0]
     for i in range(n_act):  # the a-sides, then the b-sides (the order of a bincount over [a, b])
         a = pa[act[i]]
         if a < nb:
@@ -190,7 +199,7 @@ def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_ke
         w_act += w
         w_slide += w if sliding[i] else 0.0
         total += energy[i] * w
-        ratio = min(ratio, ra[i] / rca[i])
-        overlap = max(overlap, rca[i] - ra[i])
+        ratio = min(ratio, scalars[0, i] / scalars[3, i])
+        overlap = max(overlap, scalars[3, i] - scalars[0, i])
     most = partners.max() if nb else 0
-    return acc, keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, total
+    return acc, keys, xi, vectors[1].copy(), act, w_act, w_slide, ratio, overlap, most, total
