@@ -616,3 +616,35 @@ def test_compiled_grain_pass_equals_numpy(disk, monkeypatch):
     np.testing.assert_array_equal(state, state_ref)
     np.testing.assert_array_equal(counts, counts_ref)
     np.testing.assert_allclose(np.array(stats)[:, 4], np.array(stats_ref)[:, 4], rtol=1e-12, atol=0)
+
+
+def test_compiled_rigid_moves_and_loads_equal_numpy(disk, monkeypatch):
+    """The compiled 2D rigid node moves and load sums equal the complex-number numpy path to
+    rounding (numpy's complex product may fuse multiply-adds), on a random state with contact and
+    wall forces; the compiled displacement check equals numpy's exactly."""
+    import perifem.contact.kernels as kernels_mod
+    import perifem.rigid.integrator as integrator_mod
+
+    if integrator_mod._kernels() is None or kernels_mod._selected() is None:
+        pytest.skip("numba not importable (the numpy path is then the only one)")
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(500, 2)), rng.normal(size=(500, 2))
+    assert kernels_mod.max_distance(a, b) == float(np.sqrt(((a - b) ** 2).sum(axis=1).max()))
+    law = PairLaw(KN, RC, zeta=0.4, mu=0.5)
+    box = AnalyticWall("box", "box", bounds=(-1.05e-3, -1.05e-3, 4.2e-3, 4.0e-3))
+
+    def evaluate() -> np.ndarray:
+        system, rec = rigid_scene([disk] * 3, [0, 0, 0], [[0.0, 0.0], [1.95e-3, 0.3e-3], [0.9e-3, 1.9e-3]],
+                                  [0.0, 0.5, 1.0], law, walls=[box], gravity=(0.0, -3000.0),
+                                  velocity=[[0.3, 0.0], [-0.3, 0.0], [0.0, -0.4]])
+        system.omega[:] = [500.0, -300.0, 200.0]
+        system.set_force_fn(system.force_fn)  # loads of this state
+        assert rec["stats"].n_active > 0 and np.abs(rec["react"]).max() > 0
+        xn, vn = system.node_state()
+        return np.concatenate([xn.ravel(), vn.ravel(), system.force.ravel(), system.torque])
+
+    compiled = evaluate()
+    monkeypatch.setattr(integrator_mod, "_kernels", lambda: None)
+    reference = evaluate()
+    scale = np.abs(reference).max()
+    np.testing.assert_allclose(compiled, reference, rtol=1e-14, atol=1e-15 * scale)

@@ -203,3 +203,15 @@ def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_ke
         overlap = max(overlap, scalars[3, i] - scalars[0, i])
     most = partners.max() if nb else 0
     return acc, keys, xi, vectors[1].copy(), act, w_act, w_slide, ratio, overlap, most, total
+
+
+@_JIT
+def max_distance(a, b):
+    """Largest row distance |a_i - b_i| (0 for no rows)."""
+    best = 0.0
+    for i in range(a.shape[0]):
+        acc = 0.0
+        for d in range(a.shape[1]):
+            acc += (a[i, d] - b[i, d]) ** 2
+        best = max(best, acc)
+    return np.sqrt(best)

@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel"]
+__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance"]
 
 PairKernel = Callable[..., None]
 """``kernel(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, Rc, zeta, mu, kt_ratio,
@@ -32,14 +32,14 @@ filled."""
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled() -> tuple[PairKernel, Callable, Callable] | None:
+def _compiled() -> tuple[PairKernel, Callable, Callable, Callable] | None:
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
             warnings.simplefilter("ignore", DeprecationWarning)
             from perifem.contact import _compiled as jitted
     except ImportError:
         return None
-    return jitted.pairs, jitted.walls, jitted.grains
+    return jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance
 
 
 @functools.lru_cache(maxsize=None)
@@ -73,6 +73,15 @@ def grain_kernel() -> Callable | None:
     and statistics), or None as :func:`pair_kernel`."""
     kernels = _selected()
     return None if kernels is None else kernels[2]
+
+
+def max_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest row distance |a_i - b_i| (m) of two (n, dim) arrays, 0 for no rows (compiled when
+    the kernels are; the same value as numpy's)."""
+    kernels = _selected()
+    if kernels is not None:
+        return float(kernels[3](np.ascontiguousarray(a, float), np.ascontiguousarray(b, float)))
+    return float(np.sqrt(((a - b) ** 2).sum(axis=1).max())) if len(a) else 0.0
 
 
 def run_pair_kernel(kernel: PairKernel, e: np.ndarray, r: np.ndarray, v_rel: np.ndarray, rel: np.ndarray,

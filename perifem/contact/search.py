@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from perifem.contact.kernels import max_distance
+
 __all__ = ["grain_boxes", "overlapping_grains", "candidate_pairs", "brute_force_pairs", "VerletList"]
 
 
@@ -148,7 +150,7 @@ class VerletList:
         """Largest displacement of a node since the last build (inf before the first)."""
         if self.x_built is None or self.x_built.shape != x.shape:
             return np.inf
-        return float(np.sqrt(((x - self.x_built) ** 2).sum(axis=1).max())) if len(x) else 0.0
+        return max_distance(x, self.x_built)
 
     def invalidate(self) -> None:
         """Force a rebuild at the next :meth:`max_displacement` check (e.g. after a restart)."""

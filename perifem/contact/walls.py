@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from mpi4py import MPI
 
-from perifem.contact.kernels import wall_kernel
+from perifem.contact.kernels import max_distance, wall_kernel
 from perifem.contact.law import _FIELDS, ContactNodes, PairHistory, PairLaw, evaluate_pairs
 
 __all__ = ["AnalyticWall", "WallSet"]
@@ -139,8 +139,7 @@ class WallSet:
         """(Re)build the (node, plane) candidates within Rc + skin when the old ones may miss a pair."""
         if self._built is not None and self._built[0].shape == xb.shape:
             x_old, p_old = self._built
-            node_move = float(np.sqrt(((xb - x_old) ** 2).sum(axis=1).max())) if len(xb) else 0.0
-            plane_move = float(np.sqrt(((P - p_old) ** 2).sum(axis=1).max()))
+            node_move, plane_move = max_distance(xb, x_old), max_distance(P, p_old)
             if node_move + plane_move <= self.skin:
                 return
         gt = self.nodes.gtype[self.bidx]

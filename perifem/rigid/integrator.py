@@ -24,7 +24,10 @@ product), into buffers allocated once. ``force_fn`` gets those buffers and must 
 """
 from __future__ import annotations
 
-from typing import Callable, Sequence
+import functools
+import os
+import warnings
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -33,6 +36,21 @@ from perifem.rigid.body import GrainTemplate, RigidBody
 __all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quaternion_multiply"]
 
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
+
+
+@functools.lru_cache(maxsize=None)
+def _kernels() -> Any:
+    """The numba loops of the 2D step (:mod:`perifem.rigid._compiled`), or None when numba is not
+    importable or ``PERIFEM_RIGID_KERNEL=numpy``."""
+    if os.environ.get("PERIFEM_RIGID_KERNEL", "auto") == "numpy":
+        return None
+    try:
+        with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
+            warnings.simplefilter("ignore", DeprecationWarning)
+            from perifem.rigid import _compiled
+    except ImportError:
+        return None
+    return _compiled
 
 
 def quaternion_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -213,6 +231,11 @@ class RigidSystem:
 
     def _move_nodes_2d(self) -> None:
         """Node positions, velocities and lever arms into the complex buffers (2D)."""
+        kernels = _kernels()
+        if kernels is not None:
+            kernels.move_nodes_2d(self._pos, self._vel, self.node_body, self.r_body,
+                                  self._xn.view(float).reshape(-1, 2), self._vn.view(float).reshape(-1, 2))
+            return
         rows = self._body_rows
         rows[0].real, rows[0].imag = np.cos(self.theta), np.sin(self.theta)
         rows[1].real, rows[1].imag = self.x[:, 0], self.x[:, 1]
@@ -243,8 +266,12 @@ class RigidSystem:
         elif dim == 2:
             self._move_nodes_2d()
             n = len(self.node_body)
-            f = np.ascontiguousarray(self.force_fn(self._xn.view(float).reshape(n, 2),
-                                                   self._vn.view(float).reshape(n, 2), self.t), dtype=float)
+            xn = self._xn.view(float).reshape(n, 2)
+            f = np.ascontiguousarray(self.force_fn(xn, self._vn.view(float).reshape(n, 2), self.t), dtype=float)
+            kernels = _kernels()
+            if kernels is not None:
+                kernels.loads_2d(xn, f, self._pos, self.node_body, weight, self._load)
+                return
             # lever arm x - c recomputed from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
             lever = np.subtract(self._xn, self._node_rows[1], out=self._arm)
             np.conjugate(lever, out=lever)
