@@ -87,8 +87,7 @@ def paper_scene_table(data: dict) -> str:
                            f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}",
                            f"{c['steps_to_settle']:,}", f"{c['projected_seconds_to_settle'] / 60:.0f} min"]))
     load = data["machine"]["load_average"][0]
-    lines.append(f"\nSteps {data['cases'][0]['legs'][0]['steps']} to {data['cases'][0]['steps']} from the scene's "
-                 f"start; 5.04 ms = the paper's 63,000 steps of 8e-8 s, a lower bound on the time to settle. "
+    lines.append(f"\nThe first {data['cases'][0]['steps']} steps from the scene's start; 5.04 ms = the paper's 63,000 steps of 8e-8 s, a lower bound on the time to settle. "
                  f"1-min load average during the run {load:.1f} on {data['machine']['cpus']} cores.")
     return "\n".join(lines)
 
@@ -112,9 +111,12 @@ def rigid_vs_pd_table(data: dict) -> str:
         else:
             speed = f"~{c['speedup_per_simulated_second']:.0f}x (estimate)"
         pd_dh = f"{pd['height_change'] * 1e3:.2f}" if pd["settled"] else "-"
+        cost = f"{c['dt_ratio']:.1f} x {c['step_cost_ratio']:.1f}"
+        if "cpu_seconds" in rigid:
+            cpu_cost = (pd["cpu_seconds"] / pd["steps"]) / (rigid["cpu_seconds"] / rigid["steps"])
+            cost += f" (CPU {cpu_cost:.1f})"
         lines.append(_row([f"{c['mesh_size']:g}", model(rigid), model(pd),
-                           f"{rigid['height_change'] * 1e3:.2f} / {pd_dh} mm", speed,
-                           f"{c['dt_ratio']:.1f} x {c['step_cost_ratio']:.1f}"]))
+                           f"{rigid['height_change'] * 1e3:.2f} / {pd_dh} mm", speed, cost]))
     sc = data["scene"]
     lines.append(f"\n{sc['grains']} crosses, g = {-sc['gravity']:g} m/s^2, restitution {sc['restitution']}, friction "
                  f"{sc['friction']}, settled = every grain's rigid-body KE below {sc['settle_tolerance']:g} J/m for "
