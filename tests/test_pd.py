@@ -297,6 +297,33 @@ def test_kernels_agree_bitwise():
         assert np.array_equal(out[0], out[1])
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fused_pass_equals_matrix_products_bitwise(dim):
+    """The one-pass force evaluation over local bonds performs the products' operations: the same
+    forces, broken bonds and damage, bit for bit, over two calls (no bond counted twice)."""
+    from perifem.pd.kernels import local_force_kernel
+    if local_force_kernel() is None:
+        pytest.skip("numba not importable")
+    upper = (9e-3, 7e-3) if dim == 2 else (6e-3, 5e-3, 4e-3)
+    results = []
+    for fused in (True, False):
+        cloud = lattice(SELF, (0.0,) * dim, upper, 1e-3)
+        mat = PMB(E=E, rho=RHO, delta=3e-3, dim=dim, Gc=0.5)
+        op = BondOperator(cloud, find_bonds(cloud, mat.delta), mat, fused=fused)
+        assert op.fused is fused
+        X = cloud.x / 1e-3
+        calls = []
+        for amplitude in (3e-5, 6e-5):  # each breaks more bonds
+            y = cloud.x + amplitude * np.sin(1.3 * X + X[:, ::-1])
+            calls.append((op.forces(y).copy(), op.mu.copy(), op.n_broken, op.damage()))
+        results.append(calls)
+    for (f1, mu1, n1, d1), (f0, mu0, n0, d0) in zip(*results):
+        assert np.abs(f0).max() > 0
+        assert np.array_equal(f1, f0) and np.array_equal(mu1, mu0) and np.array_equal(d1, d0)
+        assert n1 == n0 == np.count_nonzero(~mu0)
+    assert 0 < results[0][0][2] < results[0][1][2]
+
+
 def test_matrix_storages_agree_bitwise():
     """B stored as MAIJ over the scalar pair matrix or as explicit block AIJ: same forces."""
     forces = []

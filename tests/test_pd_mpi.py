@@ -73,3 +73,20 @@ def test_force_evaluation_is_rank_count_independent(dim, model):
     assert np.abs(d_par - s_op.damage()).max() <= 1e-12
     assert energy == pytest.approx(s_op.elastic_energy(deformation(s_cloud.x)), rel=1e-12)
     assert dt_sharp == pytest.approx(sharp_time_step(s_op, iterations=60)[0], rel=1e-10)
+
+
+@pytest.mark.mpi
+def test_fused_pass_only_where_every_bond_is_local():
+    """Split grains: the fused force pass is declined by default (the matrix products serve the
+    off-rank partners) and refused when asked for, on every rank alike; whole on one rank: taken."""
+    from perifem.pd.kernels import local_force_kernel
+    if local_force_kernel() is None:
+        pytest.skip("numba not importable")
+    comm = MPI.COMM_WORLD
+    cloud, op = build(comm, 2)
+    assert op.fused is (comm.size == 1)
+    if comm.size == 1:
+        assert BondOperator(cloud, op.bonds, op.material, fused=True).fused
+    else:
+        with pytest.raises(ValueError, match="bonds reach off-rank nodes"):
+            BondOperator(cloud, op.bonds, op.material, fused=True)

@@ -6,6 +6,9 @@ itself under ``mpirun -n 2`` and writes everything to ``experiments/bench/result
 per case "dim", "bonds", "ranks", "bond_updates_per_second_per_core", "seconds_per_step" and
 "split" (seconds per step in MatMult, elementwise, MatMultTranspose, damage, Verlet update; the
 slowest rank), from the best of 5 timed batches (the machine is shared; the median is kept too), plus the fraction of the ~5e8 bonds/s bandwidth bound (design.md section 3).
+Serial cases run twice, side by side: the one-pass fused force evaluation ("path": "fused", every
+bond local) and the three matrix products ("matrix"); on 2 ranks the lattice is split across
+ranks, bonds reach off-rank nodes and only the matrix products apply.
 
 Usage: ``python experiments/bench/bench_pd.py [--out PATH] [--seconds S]``
 """
@@ -37,13 +40,13 @@ def side_for(dim: int, bonds: float) -> int:
     return int(round((bonds / BONDS_PER_NODE[dim]) ** (1.0 / dim) + SURFACE_LAYERS[dim]))
 
 
-def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float) -> dict:
+def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float, fused: bool | None = None) -> dict:
     h = 1e-3
     side = side_for(dim, bonds)
     cloud = lattice(comm, (0.0,) * dim, (side * h,) * dim, h)
     mat = PMB(E=1e9, rho=1e3, delta=3 * h, dim=dim, Gc=100.0)  # s0 ~ 7e-3: checked, rarely met
     t0 = time.perf_counter()
-    op = BondOperator(cloud, find_bonds(cloud, mat.delta), mat)
+    op = BondOperator(cloud, find_bonds(cloud, mat.delta), mat, fused=fused)
     setup = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     integ = VelocityVerlet(op, quiet=True)
     phase = cloud.x / (side * h) * 2 * np.pi
@@ -83,20 +86,22 @@ def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float) -> dict:
             "fraction_of_bandwidth_bound": rate / BANDWIDTH_BOUND,
             "split_seconds_per_step": split, "broken_bonds": op.n_broken,
             "damage_product_seconds": damage_product,
-            "kernel": op.kernel_name, "matrix": op.matrix_storage,
+            "kernel": op.kernel_name, "matrix": op.matrix_storage, "path": "fused" if op.fused else "matrix",
             "setup_seconds": setup, "load_average_1min": machine()["load_average"][0]}
 
 
 def run_all(seconds: float) -> list[dict]:
     comm = MPI.COMM_WORLD
     results = []
+    paths = (True, False) if comm.size == 1 else (None,)
     for dim, bonds in CASES:
-        res = run_case(comm, dim, bonds, seconds)
-        if comm.rank == 0:
-            print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds {res['ranks']} rank(s): "
-                  f"{res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
-                  f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
-        results.append(res)
+        for fused in paths:
+            res = run_case(comm, dim, bonds, seconds, fused)
+            if comm.rank == 0:
+                print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds {res['ranks']} rank(s) {res['path']}: "
+                      f"{res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
+                      f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
+            results.append(res)
     return results
 
 

@@ -7,7 +7,7 @@ processes; see :mod:`perifem.contact.kernels` for what each computes.
 import numba
 import numpy as np
 
-_JIT = numba.njit(cache=True, nogil=True, boundscheck=False)
+_JIT = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 @_JIT

@@ -8,6 +8,11 @@ bit for bit):
   is importable (Debian ``python3-numba``).
 
 ``PERIFEM_PD_KERNEL=numpy`` forces the numpy kernel.
+
+When every bond of every rank joins two owned nodes (grains whole on a rank, the bulk scenes),
+:func:`local_force_kernel` does the whole force evaluation in one compiled pass over the bonds:
+gather both ends, the elementwise force, scatter-add to both nodes, in the order PETSc's
+``B y`` / ``B^T`` products use, so that its forces equal theirs bit for bit.
 """
 from __future__ import annotations
 
@@ -62,15 +67,24 @@ def numpy_kernel(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.n
 
 
 @functools.lru_cache(maxsize=None)
-def _numba_kernel() -> Kernel | None:
-    """The fused kernel: one branch-free (vectorizable) pass, specialised for dim 2 and 3."""
+def _numba():
+    """The numba module, or None when it is not importable."""
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
             warnings.simplefilter("ignore", DeprecationWarning)
             import numba
     except ImportError:
         return None
-    jit = numba.njit(cache=True, nogil=True, boundscheck=False)
+    return numba
+
+
+@functools.lru_cache(maxsize=None)
+def _numba_kernel() -> Kernel | None:
+    """The fused kernel: one branch-free (vectorizable) pass, specialised for dim 2 and 3."""
+    numba = _numba()
+    if numba is None:
+        return None
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
     @jit
     def pass2(e, kmu, kmu_r0, rc2, breaking, flags):  # pragma: no cover - compiled
@@ -103,6 +117,93 @@ def _numba_kernel() -> Kernel | None:
     def fused(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.ndarray,
               breaking: bool, flags: np.ndarray) -> int:
         return (pass2 if eta.shape[1] == 2 else pass3)(eta.reshape(-1), kmu, kmu_r0, rc2, breaking, flags)
+
+    return fused
+
+
+LocalForceKernel = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray, bool, np.ndarray, np.ndarray], int]
+"""``n = kernel(dim, y, i, j, kmu, kmu_r0, rc2, breaking, flags, f)``: y, f flat (n dim,) nodal
+positions (m) and forces (N, overwritten); i, j local node indices (nb,); when ``breaking``, n
+bonds have r^2 > rc2: their force is zero and ``flags`` (bool, nb) is set True for them (and
+left alone elsewhere: the caller clears it)."""
+
+
+@functools.lru_cache(maxsize=None)
+def local_force_kernel() -> LocalForceKernel | None:
+    """The fused gather-force-scatter pass over local bonds (None without numba)."""
+    numba = _numba()
+    if numba is None:
+        return None
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
+
+    # Bonds come sorted by i: the forces on node i stay in registers over its run of bonds
+    # (loaded when the run starts, stored when it ends; no other bond touches them meanwhile, as
+    # j > i), the same additions in the same order as B^T's scatter.
+    @jit
+    def pass2(y, i, j, kmu, kmu_r0, rc2, breaking, flags, f):  # pragma: no cover - compiled
+        f[:] = 0.0
+        count = 0
+        p = -1
+        ax = az = yx = yz = 0.0
+        for b in range(kmu.shape[0]):
+            if 2 * i[b] != p:
+                if p >= 0:
+                    f[p], f[p + 1] = ax, az
+                p = 2 * i[b]
+                ax, az, yx, yz = f[p], f[p + 1], y[p], y[p + 1]
+            q = 2 * j[b]
+            x, z = -yx + y[q], -yz + y[q + 1]
+            r2 = x * x + z * z
+            t = kmu[b] / np.sqrt(r2) - kmu_r0[b]
+            if breaking and r2 > rc2[b]:
+                flags[b] = True
+                count += 1
+                t = 0.0
+            x, z = x * t, z * t
+            ax += -x
+            az += -z
+            f[q] += x
+            f[q + 1] += z
+        if p >= 0:
+            f[p], f[p + 1] = ax, az
+        return count
+
+    @jit
+    def pass3(y, i, j, kmu, kmu_r0, rc2, breaking, flags, f):  # pragma: no cover - compiled
+        f[:] = 0.0
+        count = 0
+        p = -1
+        ax = az = aw = yx = yz = yw = 0.0
+        for b in range(kmu.shape[0]):
+            if 3 * i[b] != p:
+                if p >= 0:
+                    f[p], f[p + 1], f[p + 2] = ax, az, aw
+                p = 3 * i[b]
+                ax, az, aw, yx, yz, yw = f[p], f[p + 1], f[p + 2], y[p], y[p + 1], y[p + 2]
+            q = 3 * j[b]
+            x, z, w = -yx + y[q], -yz + y[q + 1], -yw + y[q + 2]
+            r2 = x * x + z * z + w * w
+            t = kmu[b] / np.sqrt(r2) - kmu_r0[b]
+            if breaking and r2 > rc2[b]:
+                flags[b] = True
+                count += 1
+                t = 0.0
+            x, z, w = x * t, z * t, w * t
+            ax += -x
+            az += -z
+            aw += -w
+            f[q] += x
+            f[q + 1] += z
+            f[q + 2] += w
+        if p >= 0:
+            f[p], f[p + 1], f[p + 2] = ax, az, aw
+        return count
+
+    def fused(dim: int, y: np.ndarray, i: np.ndarray, j: np.ndarray, kmu: np.ndarray,
+              kmu_r0: np.ndarray, rc2: np.ndarray, breaking: bool, flags: np.ndarray,
+              f: np.ndarray) -> int:
+        return (pass2 if dim == 2 else pass3)(y, i, j, kmu, kmu_r0, rc2, breaking, flags, f)
 
     return fused
 

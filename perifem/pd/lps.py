@@ -125,7 +125,7 @@ def _numba_extension_kernel() -> ExtensionKernel | None:
     except ImportError:
         return None
 
-    jit = numba.njit(cache=True, nogil=True, boundscheck=False)
+    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
     @jit
     def pass2(e, r0, wr0, rc2, breaking, q, flags):  # pragma: no cover - compiled
@@ -313,7 +313,8 @@ class StateOperator(BondOperator):
 
     def __init__(self, cloud: NodeCloud, bonds: Bonds, material: LPS, kernel: str | None = None,
                  matrix: str | None = None) -> None:
-        super().__init__(cloud, bonds, material, correction=False, kernel=kernel, matrix=matrix)
+        super().__init__(cloud, bonds, material, correction=False, kernel=kernel, matrix=matrix,
+                         fused=False)  # the state-based forces need the bond buffer
         n, nb = self.n, self.nb
         pcomm = PETSc.Comm(self.comm)
         self.A = pair_matrix(pcomm, bonds.i, bonds.j, 1.0, 1.0, n)

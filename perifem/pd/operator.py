@@ -18,10 +18,15 @@ the *other* end, V_j in column i and V_i in column j, gives node sums over incid
 PETSc's scatter inside MatMult / MatMultTranspose supplies the off-rank partners.
 
 The elementwise part is one fused pass per bond (numba) or in-place numpy ufuncs on cache-sized
-chunks (:mod:`perifem.pd.kernels`).
+chunks (:mod:`perifem.pd.kernels`). When no bond of any rank reaches an off-rank node (grains
+whole on a rank, as in the bulk scenes), :meth:`BondOperator.forces` skips the three passes and
+their bond buffer: one compiled pass gathers both ends, computes the force and scatter-adds it,
+with the products' floating-point operations in their order (equal forces, bit for bit), about
+4x faster. ``PERIFEM_PD_FUSED=0`` keeps the matrix products.
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -30,7 +35,7 @@ from petsc4py import PETSc
 
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.bonds import Bonds
-from perifem.pd.kernels import get_kernel
+from perifem.pd.kernels import get_kernel, local_force_kernel
 from perifem.pd.matrices import difference_matrix, pair_matrix
 from perifem.pd.material import PMB
 
@@ -55,18 +60,24 @@ class BondOperator:
         Elementwise kernel (:mod:`perifem.pd.kernels`); default numba when importable.
     matrix : {"maij", "aij"}, optional
         Storage of B (:mod:`perifem.pd.matrices`); default MAIJ over the scalar pair matrix.
+    fused : bool, optional
+        Evaluate forces in one compiled pass over the bonds (needs numba and every bond local on
+        every rank). Default: when possible, unless ``PERIFEM_PD_FUSED=0``; True where it is not
+        possible is an error.
 
     Attributes
     ----------
     mu : ndarray of bool, shape (nb,)
         Unbroken-bond mask (irreversible).
+    fused : bool
+        Whether :meth:`forces` takes the fused pass.
     timings : dict
-        Accumulated seconds of ``matmult``, ``elementwise``, ``transpose`` in :meth:`forces`
-        and ``damage`` in :meth:`damage`.
+        Accumulated seconds of ``matmult``, ``elementwise``, ``transpose`` (or ``fused``) in
+        :meth:`forces` and ``damage`` in :meth:`damage`.
     """
 
     def __init__(self, cloud: NodeCloud, bonds: Bonds, material: PMB, correction: bool = True,
-                 kernel: str | None = None, matrix: str | None = None) -> None:
+                 kernel: str | None = None, matrix: str | None = None, fused: bool | None = None) -> None:
         if material.dim != cloud.dim:
             raise ValueError(f"BondOperator: material dim {material.dim} != cloud dim {cloud.dim}")
         if not np.isclose(material.delta, bonds.delta, rtol=1e-12):
@@ -94,6 +105,10 @@ class BondOperator:
         self.kernel_name, self._kernel = get_kernel(kernel)
         self._flags = np.zeros(nb, dtype=bool)
         self.timings = {"matmult": 0.0, "elementwise": 0.0, "transpose": 0.0, "damage": 0.0}
+        self._fused = self._fused_pass(fused)
+        self.fused = self._fused is not None
+        if self.fused:
+            self.timings["fused"] = 0.0
 
         self.r0 = bonds.length
         self.inv_r0 = 1.0 / self.r0
@@ -108,6 +123,24 @@ class BondOperator:
         self._volume_sum = self.incident_sum(np.ones(nb))
         self._damage = np.zeros(n)
         self._damage_stale = False
+
+    def _fused_pass(self, wanted: bool | None) -> tuple | None:
+        """(kernel, local i, local j) of the fused force pass, or None (collective)."""
+        if wanted is None:
+            wanted = os.environ.get("PERIFEM_PD_FUSED", "1") != "0"
+            required = False
+        else:
+            required = wanted
+        kernel = local_force_kernel() if wanted and self.kernel_name == "numba" else None
+        lo, hi = self.cloud.offset, self.cloud.offset + self.n
+        local = bool(np.all((self.bonds.j >= lo) & (self.bonds.j < hi)))
+        local = self.comm.allreduce(local, op=MPI.LAND)
+        if required and (kernel is None or not local):
+            why = "numba kernel unavailable" if kernel is None else "bonds reach off-rank nodes"
+            raise ValueError(f"BondOperator: fused=True impossible ({why})")
+        if kernel is None or not local:
+            return None
+        return kernel, (self.bonds.i - lo).astype(np.int32), (self.bonds.j - lo).astype(np.int32)
 
     def _correction_factors(self) -> np.ndarray:
         """Per-bond factors (g_i + g_j)/2 of the energy correction (collective)."""
@@ -143,6 +176,8 @@ class BondOperator:
 
         The result is a view of an internal buffer, overwritten by the next call.
         """
+        if self._fused is not None:
+            return self._fused_forces(y, break_bonds)
         t0 = time.perf_counter()
         eta = self.bond_vectors(y)
         t1 = time.perf_counter()
@@ -155,6 +190,18 @@ class BondOperator:
         tm["elementwise"] += t2 - t1
         tm["transpose"] += t3 - t2
         return f
+
+    def _fused_forces(self, y: np.ndarray, break_bonds: bool) -> np.ndarray:
+        """:meth:`forces` in one compiled pass over the (local) bonds."""
+        t0 = time.perf_counter()
+        kernel, i, j = self._fused
+        if kernel(self.dim, y.reshape(-1), i, j, self._kmu, self._kmu_r0, self._rc2, break_bonds,
+                  self._flags, self._f):
+            idx = np.flatnonzero(self._flags)
+            self._flags[idx] = False
+            self._break(idx)
+        self.timings["fused"] += time.perf_counter() - t0
+        return self._f
 
     def _elementwise(self, eta: np.ndarray, break_bonds: bool) -> None:
         """eta <- t * eta in place (t = k mu (1/r - 1/r0)); over-stretched bonds break."""

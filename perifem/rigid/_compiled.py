@@ -6,7 +6,7 @@ give the same node states and body loads; module-level for numba's disk cache.
 import numba
 import numpy as np
 
-_JIT = numba.njit(cache=True, nogil=True, boundscheck=False)
+_JIT = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 @_JIT

@@ -25,12 +25,11 @@ product), into buffers allocated once. ``force_fn`` gets those buffers and must 
 from __future__ import annotations
 
 import functools
-import os
-import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from perifem.compiled import optional_kernels
 from perifem.rigid.body import GrainTemplate, RigidBody
 
 __all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quaternion_multiply"]
@@ -42,15 +41,7 @@ ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 def _kernels() -> Any:
     """The numba loops of the 2D step (:mod:`perifem.rigid._compiled`), or None when numba is not
     importable or ``PERIFEM_RIGID_KERNEL=numpy``."""
-    if os.environ.get("PERIFEM_RIGID_KERNEL", "auto") == "numpy":
-        return None
-    try:
-        with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
-            warnings.simplefilter("ignore", DeprecationWarning)
-            from perifem.rigid import _compiled
-    except ImportError:
-        return None
-    return _compiled
+    return optional_kernels("perifem.rigid._compiled", "PERIFEM_RIGID_KERNEL")
 
 
 def quaternion_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -11,9 +11,14 @@ Rigid grains of a mixed scene move as bodies over their nodes (:mod:`perifem.sol
 
 Per-grain rigid-body kinetic energy (centre velocity and spin, from nodal momenta) measures
 settling: undamped peridynamic vibration never dies out, the motion of grain centres does.
+
+The node updates (kicks, drift, accelerations, grain centre velocities, the runaway check) run as
+numba loops (:mod:`perifem.solver._compiled`) with numpy's operations in numpy's order: the same
+trajectory bit for bit, in one pass each; ``PERIFEM_STEP_KERNEL=numpy`` keeps the numpy path.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -21,11 +26,18 @@ from typing import Sequence
 import numpy as np
 from mpi4py import MPI
 
+from perifem.compiled import optional_kernels
 from perifem.contact import ContactModel, ContactStats
 from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.operator import BondOperator
 from perifem.solver.rigid_nodes import RigidGrains
+
+
+@functools.lru_cache(maxsize=None)
+def _kernels():
+    """:mod:`perifem.solver._compiled`, or None (no numba, or ``PERIFEM_STEP_KERNEL=numpy``)."""
+    return optional_kernels("perifem.solver._compiled", "PERIFEM_STEP_KERNEL")
 
 
 @dataclass
@@ -117,10 +129,14 @@ class CoupledStepper:
 
     def _accelerations(self, v: np.ndarray) -> None:
         f = self._force
-        f[:] = 0.0
         y = self.x.reshape(-1)
-        for op in self.operators:
-            f += op.forces(y).reshape(-1, self.dim)
+        if not self.operators:
+            f[:] = 0.0
+        for k, op in enumerate(self.operators):
+            if k:
+                f += op.forces(y).reshape(-1, self.dim)
+            else:
+                f[:] = op.forces(y).reshape(-1, self.dim)
         if self.contact is None:
             st = ContactStats()
         else:
@@ -129,9 +145,13 @@ class CoupledStepper:
             provider.forces(self.x, v, f)
         reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
         self.stats = StepStats(st.n_active, st.min_distance_ratio, reactions, st)
-        np.divide(f, self.mass[:, None], out=self.a)
-        self.a += self.gravity
-        self.a[self.fixed] = 0.0
+        kernels = _kernels()
+        if kernels is not None:
+            kernels.accelerate(f, self.mass, self.gravity, self.fixed, self.a)
+        else:
+            np.divide(f, self.mass[:, None], out=self.a)
+            self.a += self.gravity
+            self.a[self.fixed] = 0.0
         if self.rigid is not None:
             self.rigid.collect(f)
             self.a[self.rigid.nodes] = 0.0
@@ -143,9 +163,12 @@ class CoupledStepper:
         (:meth:`finite`; checked after the drift, before the forces, so that the neighbour search
         never sees it).
         """
-        half, body = 0.5 * self.dt, self.rigid
-        self.v += half * self.a
-        self.x += self.dt * self.v
+        half, body, kernels = 0.5 * self.dt, self.rigid, _kernels()
+        if kernels is not None:
+            kernels.kick_drift(self.v.reshape(-1), self.a.reshape(-1), self.x.reshape(-1), half, self.dt)
+        else:
+            self.v += half * self.a
+            self.x += self.dt * self.v
         if body is not None:
             body.kick(half, self.gravity)
             body.drift(self.dt)
@@ -157,7 +180,10 @@ class CoupledStepper:
         if self.walls is not None:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
-        self.v += half * self.a
+        if kernels is not None:
+            kernels.kick(self.v.reshape(-1), self.a.reshape(-1), half)
+        else:
+            self.v += half * self.a
         if body is not None:
             body.kick(half, self.gravity)
             body.place(self.x, self.v, positions=False)
@@ -166,6 +192,11 @@ class CoupledStepper:
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:
         """Per node: the velocity of its grain's centre of mass (m/s)."""
         g = self._local_grain
+        kernels = _kernels()
+        if kernels is not None:
+            out = np.empty_like(v)
+            kernels.grain_mean_velocity(g, self.mass, v, self._grain_mass, out)
+            return out
         centre = np.stack([np.bincount(g, weights=self.mass * v[:, d], minlength=len(self._grain_mass))
                            for d in range(self.dim)], 1) / self._grain_mass[:, None]
         return centre[g]
@@ -289,7 +320,11 @@ class CoupledStepper:
     def finite(self) -> bool:
         """Whether every node stayed within ``runaway_span`` of its reference position on every
         rank (False for NaN/Inf too, and before squares overflow in the neighbour search)."""
-        ok = bool(np.all(np.abs(self.x - self.cloud.x) < self.runaway_span))
+        kernels = _kernels()
+        if kernels is not None:
+            ok = bool(kernels.within(self.x.reshape(-1), self.cloud.x.reshape(-1), self.runaway_span))
+        else:
+            ok = bool(np.all(np.abs(self.x - self.cloud.x) < self.runaway_span))
         return bool(self.comm.allreduce(ok, op=MPI.LAND))
 
 

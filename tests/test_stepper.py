@@ -1,0 +1,83 @@
+"""The coupled step's compiled node updates (perifem.solver._compiled) against the numpy path."""
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import perifem.solver.stepper as stepper_mod
+from perifem.scene.load import load_scene
+from perifem.solver.run import build_model
+
+SCENE = """
+description = "two peridynamic disks fall on a floor, hitting each other: gravity, wall, friction"
+[packing]
+dim = 2
+container = [-0.004, -0.003, 0.006, 0.003]
+[model]
+kind = "peridynamic"
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+[[grains]]
+name = "left"
+family = "circle"
+size = 1.0e-3
+mesh_size = 2.5e-4
+material = "stiff"
+placement = "left.csv"
+velocity = [8.0, -8.0]
+[[grains]]
+name = "right"
+family = "cross"
+size = 1.0e-3
+mesh_size = 2.5e-4
+material = "stiff"
+placement = "right.csv"
+velocity = [-8.0, 0.0]
+[[walls]]
+kind = "plane"
+name = "floor"
+point = [0.0, -1.2e-3]
+normal = [0.0, 1.0]
+[loads]
+gravity = [0.0, -2.0e5]
+[time]
+steps = 10
+[contact]
+restitution = 0.6
+friction = 0.3
+damping = "centre"
+zeta_from = "formula"
+"""
+
+
+@pytest.fixture()
+def scene(tmp_path):
+    (tmp_path / "left.csv").write_text("x,y,theta\n0.0,0.0,0.0\n")
+    (tmp_path / "right.csv").write_text("x,y,theta\n2.6e-3,0.5e-3,0.3\n")
+    (tmp_path / "scene.toml").write_text(SCENE)
+    return load_scene(tmp_path / "scene.toml")
+
+
+def test_compiled_step_equals_numpy_bitwise(scene, monkeypatch):
+    """Through a grain-grain impact and the floor contact (centre damping, friction, gravity),
+    the compiled kicks, drift, accelerations, centre velocities and runaway check give the numpy
+    trajectory bit for bit."""
+    if stepper_mod._kernels() is None:
+        pytest.skip("numba not importable (the numpy path is then the only one)")
+
+    def trajectory() -> tuple[np.ndarray, int, float]:
+        st = build_model(scene, MPI.COMM_SELF).stepper
+        contacts, floor = 0, 0.0
+        for _ in range(2400):
+            st.step()
+            contacts = max(contacts, st.stats.contacts)
+            floor = max(floor, float(np.abs(st.stats.wall_reactions).max()))
+        centre = st.centre_velocity(st.v)
+        return np.concatenate([st.x.ravel(), st.v.ravel(), st.a.ravel(), centre.ravel()]), contacts, floor
+
+    compiled, contacts, floor = trajectory()
+    monkeypatch.setattr(stepper_mod, "_kernels", lambda: None)
+    reference, contacts_ref, floor_ref = trajectory()
+    assert contacts_ref > 0 and floor_ref > 0  # both contacts happened
+    assert (contacts, floor) == (contacts_ref, floor_ref)
+    np.testing.assert_array_equal(compiled, reference)
