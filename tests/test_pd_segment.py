@@ -56,6 +56,27 @@ def test_bonds_removed_exactly_where_they_cross_the_mouth(family, h):
     assert np.count_nonzero(~kept & ~crossing) <= 0.001 * plain.n
 
 
+@pytest.mark.parametrize("family,params", [("pacman", {"mouth": math.radians(40)}), ("cross", {})])
+def test_verdict_on_a_bond_does_not_depend_on_its_chunk(family, params):
+    """Each bond is sampled by its own length: the filter keeps the same bonds whether a bond is
+    judged alone or among others (ranks hold different bonds, and 1 and 2 ranks must agree; sampling
+    at the chunk's longest bond changed the verdict on 2 pacman and 6 cross bonds grazing a corner)."""
+    h = 1e-4
+    ref = mesh_grain(family, params, size=1e-3, h=h)
+    transforms = [RigidTransform(np.eye(2), np.zeros(2))]
+    msh, tags = distribute(stack_grains([ref], [0], transforms), MPI.COMM_SELF)
+    cloud = node_cloud(scalar_space(msh), tags)
+    bonds = find_bonds(cloud, 3.5 * h)
+    index = {g: k for k, g in enumerate(cloud.global_index)}
+    xi = cloud.x[[index[i] for i in bonds.i]]
+    xj = cloud.x[[index[j] for j in bonds.j]]
+    grain = np.zeros(len(xi), dtype=np.int64)
+    together = mesh_segment_filter([ref], [0], transforms)(xi, xj, grain)
+    alone = mesh_segment_filter([ref], [0], transforms, chunk=1)(xi, xj, grain)
+    assert np.count_nonzero(~together) > 0
+    assert np.array_equal(together, alone)
+
+
 def test_polygon_filter_is_exact_in_2d():
     from perifem.pd.bonds import polygon_segment_filter
     from perifem.shapes import get_family

@@ -73,9 +73,12 @@ def mesh_segment_filter(references: Sequence[ReferenceMesh], grain_type: Sequenc
     def keep_chunk(xi: np.ndarray, xj: np.ndarray, grain: np.ndarray) -> np.ndarray:
         out = np.ones(len(xi), dtype=bool)
         length = np.linalg.norm(xj - xi, axis=1)
-        n_samples = max(int(np.ceil(np.max(length / spacing[types[grain]]))), 1)
-        s = (np.arange(1, n_samples) / n_samples)[None, :, None]
-        points = xi[:, None, :] + s * (xj - xi)[:, None, :]          # interior samples
+        # each bond's own samples k / n (k = 1..n-1, n = ceil(length / spacing)), padded with its
+        # last one: the verdict on a bond never depends on the other bonds of its chunk (rank)
+        n = np.maximum(np.ceil(length / spacing[types[grain]]), 1.0)
+        k = np.arange(1, max(int(n.max()), 2))[None, :]
+        s = (np.minimum(k, n[:, None] - 1.0) / n[:, None])[:, :, None]
+        points = xi[:, None, :] + s * (xj - xi)[:, None, :]          # interior samples (s = 0: n = 1)
         local = np.einsum("nji,nsj->nsi", rot[grain], points - shift[grain][:, None, :])
         for t, loc in enumerate(locators):
             sel = np.flatnonzero(types[grain] == t)
