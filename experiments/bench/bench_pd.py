@@ -8,7 +8,9 @@ per case "dim", "bonds", "ranks", "bond_updates_per_second_per_core", "seconds_p
 slowest rank), from the best of 5 timed batches (the machine is shared; the median is kept too), plus the fraction of the ~5e8 bonds/s bandwidth bound (design.md section 3).
 Serial cases run twice, side by side: the one-pass fused force evaluation ("path": "fused", every
 bond local) and the three matrix products ("matrix"); on 2 ranks the lattice is split across
-ranks, bonds reach off-rank nodes and only the matrix products apply.
+ranks, bonds reach off-rank nodes and only the matrix products apply. The "grains" cases are what
+bulk scenes hold: many small grains (lattice blocks of 16^2 or 7^3 nodes), whole on a rank, so
+both paths run on 1 and 2 ranks.
 
 Usage: ``python experiments/bench/bench_pd.py [--out PATH] [--seconds S]``
 """
@@ -24,11 +26,12 @@ import numpy as np
 from mpi4py import MPI
 from mpi_child import machine, rerun
 
-from perifem.mesh.nodes import lattice
+from perifem.mesh.nodes import NodeCloud, distribute_rows, lattice
 from perifem.pd import PMB, BondOperator, VelocityVerlet, find_bonds
 
 BANDWIDTH_BOUND = 5e8  # bonds/s: ~50 bytes per bond at ~28 GB/s (design.md section 3)
 CASES = ((2, 1e5), (2, 1e6), (3, 1e5), (3, 1e6))
+GRAIN_CASES = ((2, 16, 400), (3, 7, 200))  # dim, nodes per side of a grain, grains
 BONDS_PER_NODE = {2: 19.0, 3: 88.0}  # interior, delta = 3h with partial volumes
 SURFACE_LAYERS = {2: 3.5, 3: 1.2}  # extra nodes per side making up for the surface deficit
 BATCHES = 5  # timed batches per case; the best is reported (the machine is shared)
@@ -40,10 +43,26 @@ def side_for(dim: int, bonds: float) -> int:
     return int(round((bonds / BONDS_PER_NODE[dim]) ** (1.0 / dim) + SURFACE_LAYERS[dim]))
 
 
-def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float, fused: bool | None = None) -> dict:
+def grain_cloud(comm: MPI.Comm, dim: int, side: int, n_grains: int, h: float) -> NodeCloud:
+    """``n_grains`` separate cubic lattice blocks of ``side^dim`` nodes, whole grains per rank."""
+    block = lattice(MPI.COMM_SELF, (0.0,) * dim, (side * h,) * dim, h)
+    first, stop = distribute_rows(comm, n_grains)
+    gap = np.zeros(dim)
+    gap[0] = (side + 4) * h  # farther apart than the horizon
+    x = np.vstack([block.x + g * gap for g in range(first, stop)])
+    return NodeCloud(comm, x, np.tile(block.volume, stop - first), np.repeat(np.arange(first, stop), block.n),
+                     first * block.n, n_grains * block.n)
+
+
+def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float, fused: bool | None = None,
+             grains: tuple[int, int] | None = None) -> dict:
     h = 1e-3
-    side = side_for(dim, bonds)
-    cloud = lattice(comm, (0.0,) * dim, (side * h,) * dim, h)
+    if grains is None:
+        side = side_for(dim, bonds)
+        cloud = lattice(comm, (0.0,) * dim, (side * h,) * dim, h)
+    else:
+        cloud = grain_cloud(comm, dim, *grains, h)
+        side = (grains[0] + 4) * grains[1]  # extent along x: the phase of the initial velocity
     mat = PMB(E=1e9, rho=1e3, delta=3 * h, dim=dim, Gc=100.0)  # s0 ~ 7e-3: checked, rarely met
     t0 = time.perf_counter()
     op = BondOperator(cloud, find_bonds(cloud, mat.delta), mat, fused=fused)
@@ -87,6 +106,7 @@ def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float, fused: bool
             "split_seconds_per_step": split, "broken_bonds": op.n_broken,
             "damage_product_seconds": damage_product,
             "kernel": op.kernel_name, "matrix": op.matrix_storage, "path": "fused" if op.fused else "matrix",
+            "body": "lattice" if grains is None else f"{grains[1]} grains of {grains[0]}^{dim} nodes",
             "setup_seconds": setup, "load_average_1min": machine()["load_average"][0]}
 
 
@@ -101,6 +121,13 @@ def run_all(seconds: float) -> list[dict]:
                 print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds {res['ranks']} rank(s) {res['path']}: "
                       f"{res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
                       f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
+            results.append(res)
+    for dim, side, n_grains in GRAIN_CASES:
+        for fused in (True, False):
+            res = run_case(comm, dim, 0.0, seconds, fused, (side, n_grains))
+            if comm.rank == 0:
+                print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds ({res['body']}) {res['ranks']} rank(s) "
+                      f"{res['path']}: {res['bond_updates_per_second_per_core']:.3e} bond updates/s/core", flush=True)
             results.append(res)
     return results
 

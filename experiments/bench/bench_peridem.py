@@ -6,8 +6,9 @@ import-peridem``) and stepped from its start for the first 1,000 and then 4,000 
 scene's own dt, as PeriDEM's run would be: bond forces (LPS, the dilatation as one more sparse
 product), contact search and forces of all boundary nodes (grains and walls), kinematic walls,
 gravity. Node-steps count every node of the scene (walls included, as PeriDEM counts them); per
-core = per rank. The split (seconds per step in the bond operators and in contact, the slowest
-rank) comes from timing those calls again on the final state. PeriDEM itself reaches about 0.4
+core = per rank. The split (seconds per step, the slowest rank): the bond operators' own clocks over
+the timed steps; contact (search, forces, centre velocities) from timing those calls again on the
+final state; the rest (kicks, drift, walls, checks) is the remainder. PeriDEM itself reaches about 0.4
 million node-steps per second on one core of this kind of machine (issue 9); the target is 4x.
 
 ``--scene SCENE.toml --legs A B`` times a perifem scene the same way instead, e.g. the paper's
@@ -70,6 +71,8 @@ def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) ->
     st = model.stepper
     nodes = st.cloud.n_global
     legs, done, total = [], 0, 0.0
+    for op in st.operators:  # their own clocks, read over the timed legs: the in-step bond time
+        op.timings.update(dict.fromkeys(op.timings, 0.0))
     for end in leg_ends:
         comm.barrier()
         t = time.perf_counter()
@@ -79,13 +82,8 @@ def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) ->
         legs.append({"steps": end - done, "from_step": done, "seconds": sec, "steps_per_second": (end - done) / sec,
                      "node_steps_per_second_per_core": nodes * (end - done) / sec / comm.size})
         done, total = end, total + sec
-    y = st.x.reshape(-1)
+    bond = _slowest(sum(sum(op.timings.values()) for op in st.operators)) / done
     reps = 50
-    t = time.perf_counter()
-    for _ in range(reps):
-        for op in st.operators:
-            op.forces(y)
-    bond = _slowest(time.perf_counter() - t) / reps
     f = st.x * 0.0
     t = time.perf_counter()
     for _ in range(reps):

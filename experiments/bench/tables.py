@@ -21,14 +21,14 @@ def _row(cells) -> str:
 
 def pd_table(data: dict) -> str:
     """Bond updates per second per core of the PMB step, with its time split."""
-    head = ["dim", "bonds", "ranks", "path", "bond updates/s/core", "of bandwidth bound", "s/step",
+    head = ["dim", "body", "bonds", "ranks", "path", "bond updates/s/core", "of bandwidth bound", "s/step",
             "forces: fused pass or MatMult + elementwise + transpose"]
     lines = [_row(head), _row(["---"] * len(head))]
     for c in data["cases"]:
         split = c["split_seconds_per_step"]
         parts = (f"{split['fused']:.2g}" if "fused" in split else
                  f"{split['matmult']:.2g} + {split['elementwise']:.2g} + {split['transpose']:.2g}")
-        lines.append(_row([c["dim"], c["bonds"], c["ranks"], c.get("path", "matrix"),
+        lines.append(_row([c["dim"], c.get("body", "lattice"), c["bonds"], c["ranks"], c.get("path", "matrix"),
                            f"{c['bond_updates_per_second_per_core']:.3g}",
                            f"{c['fraction_of_bandwidth_bound']:.0%}", f"{c['seconds_per_step']:.3g}", parts]))
     load = data.get("machine", {}).get("load_average", ["?"])[0]
