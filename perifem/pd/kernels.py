@@ -67,24 +67,23 @@ def numpy_kernel(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.n
 
 
 @functools.lru_cache(maxsize=None)
-def _numba():
-    """The numba module, or None when it is not importable."""
+def _jit():
+    """numba's ``njit`` with these kernels' options, or None when numba is not importable."""
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
             warnings.simplefilter("ignore", DeprecationWarning)
             import numba
     except ImportError:
         return None
-    return numba
+    return numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 @functools.lru_cache(maxsize=None)
 def _numba_kernel() -> Kernel | None:
     """The fused kernel: one branch-free (vectorizable) pass, specialised for dim 2 and 3."""
-    numba = _numba()
-    if numba is None:
+    jit = _jit()
+    if jit is None:
         return None
-    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
     @jit
     def pass2(e, kmu, kmu_r0, rc2, breaking, flags):  # pragma: no cover - compiled
@@ -132,10 +131,9 @@ left alone elsewhere: the caller clears it)."""
 @functools.lru_cache(maxsize=None)
 def local_force_kernel() -> LocalForceKernel | None:
     """The fused gather-force-scatter pass over local bonds (None without numba)."""
-    numba = _numba()
-    if numba is None:
+    jit = _jit()
+    if jit is None:
         return None
-    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
     # Bonds come sorted by i: the forces on node i stay in registers over its run of bonds
     # (loaded when the run starts, stored when it ends; no other bond touches them meanwhile, as
