@@ -67,7 +67,7 @@ def numpy_kernel(eta: np.ndarray, kmu: np.ndarray, kmu_r0: np.ndarray, rc2: np.n
 
 
 @functools.lru_cache(maxsize=None)
-def _jit():
+def numba_jit():
     """numba's ``njit`` with these kernels' options, or None when numba is not importable."""
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
@@ -81,7 +81,7 @@ def _jit():
 @functools.lru_cache(maxsize=None)
 def _numba_kernel() -> Kernel | None:
     """The fused kernel: one branch-free (vectorizable) pass, specialised for dim 2 and 3."""
-    jit = _jit()
+    jit = numba_jit()
     if jit is None:
         return None
 
@@ -131,7 +131,7 @@ left alone elsewhere: the caller clears it)."""
 @functools.lru_cache(maxsize=None)
 def local_force_kernel() -> LocalForceKernel | None:
     """The fused gather-force-scatter pass over local bonds (None without numba)."""
-    jit = _jit()
+    jit = numba_jit()
     if jit is None:
         return None
 

@@ -71,7 +71,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-import warnings
 from dataclasses import dataclass
 from typing import Callable
 
@@ -81,7 +80,7 @@ from petsc4py import PETSc
 
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.bonds import Bonds
-from perifem.pd.kernels import CHUNK, squared_lengths
+from perifem.pd.kernels import CHUNK, numba_jit, squared_lengths
 from perifem.pd.material import PMB
 from perifem.pd.matrices import pair_matrix
 from perifem.pd.operator import BondOperator
@@ -118,14 +117,9 @@ def numpy_extension_kernel(eta: np.ndarray, r0: np.ndarray, wr0: np.ndarray, rc2
 @functools.lru_cache(maxsize=None)
 def _numba_extension_kernel() -> ExtensionKernel | None:
     """One fused pass per bond (numba), or None when numba is not importable."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            import numba
-    except ImportError:
+    jit = numba_jit()
+    if jit is None:
         return None
-
-    jit = numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
     @jit
     def pass2(e, r0, wr0, rc2, breaking, q, flags):  # pragma: no cover - compiled

@@ -21,8 +21,8 @@ The elementwise part is one fused pass per bond (numba) or in-place numpy ufuncs
 chunks (:mod:`perifem.pd.kernels`). When no bond of any rank reaches an off-rank node (grains
 whole on a rank, as in the bulk scenes), :meth:`BondOperator.forces` skips the three passes and
 their bond buffer: one compiled pass gathers both ends, computes the force and scatter-adds it,
-with the products' floating-point operations in their order (equal forces, bit for bit), about
-4x faster. ``PERIFEM_PD_FUSED=0`` keeps the matrix products.
+with the products' floating-point operations in their order (equal forces, bit for bit),
+1.3-2x faster (``make bench-pd``). ``PERIFEM_PD_FUSED=0`` keeps the matrix products.
 """
 from __future__ import annotations
 
@@ -126,12 +126,12 @@ class BondOperator:
 
     def _fused_pass(self, wanted: bool | None) -> tuple | None:
         """(kernel, local i, local j) of the fused force pass, or None (collective)."""
+        required = bool(wanted)
         if wanted is None:
             wanted = os.environ.get("PERIFEM_PD_FUSED", "1") != "0"
-            required = False
-        else:
-            required = wanted
-        kernel = local_force_kernel() if wanted and self.kernel_name == "numba" else None
+        if not wanted:
+            return None
+        kernel = local_force_kernel() if self.kernel_name == "numba" else None
         lo, hi = self.cloud.offset, self.cloud.offset + self.n
         local = bool(np.all((self.bonds.j >= lo) & (self.bonds.j < hi)))
         local = self.comm.allreduce(local, op=MPI.LAND)

@@ -130,13 +130,13 @@ class CoupledStepper:
     def _accelerations(self, v: np.ndarray) -> None:
         f = self._force
         y = self.x.reshape(-1)
-        if not self.operators:
+        ops = self.operators
+        if ops:
+            f[:] = ops[0].forces(y).reshape(-1, self.dim)
+        else:
             f[:] = 0.0
-        for k, op in enumerate(self.operators):
-            if k:
-                f += op.forces(y).reshape(-1, self.dim)
-            else:
-                f[:] = op.forces(y).reshape(-1, self.dim)
+        for op in ops[1:]:
+            f += op.forces(y).reshape(-1, self.dim)
         if self.contact is None:
             st = ContactStats()
         else:
