@@ -113,21 +113,16 @@ def run_case(comm: MPI.Comm, dim: int, bonds: float, seconds: float, fused: bool
 def run_all(seconds: float) -> list[dict]:
     comm = MPI.COMM_WORLD
     results = []
-    paths = (True, False) if comm.size == 1 else (None,)
-    for dim, bonds in CASES:
+    lattice_paths = (True, False) if comm.size == 1 else (None,)  # split lattice: products only
+    cases = [(dim, bonds, None, lattice_paths) for dim, bonds in CASES]
+    cases += [(dim, 0.0, (side, n_grains), (True, False)) for dim, side, n_grains in GRAIN_CASES]
+    for dim, bonds, grains, paths in cases:
         for fused in paths:
-            res = run_case(comm, dim, bonds, seconds, fused)
-            if comm.rank == 0:
-                print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds {res['ranks']} rank(s) {res['path']}: "
-                      f"{res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
-                      f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
-            results.append(res)
-    for dim, side, n_grains in GRAIN_CASES:
-        for fused in (True, False):
-            res = run_case(comm, dim, 0.0, seconds, fused, (side, n_grains))
+            res = run_case(comm, dim, bonds, seconds, fused, grains)
             if comm.rank == 0:
                 print(f"bench-pd: {dim}D {res['bonds']:>8d} bonds ({res['body']}) {res['ranks']} rank(s) "
-                      f"{res['path']}: {res['bond_updates_per_second_per_core']:.3e} bond updates/s/core", flush=True)
+                      f"{res['path']}: {res['bond_updates_per_second_per_core']:.3e} bond updates/s/core, "
+                      f"{res['seconds_per_step'] * 1e3:.2f} ms/step", flush=True)
             results.append(res)
     return results
 
