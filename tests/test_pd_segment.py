@@ -13,12 +13,16 @@ from perifem.pd.bonds import find_bonds
 from perifem.pd.segment import mesh_segment_filter
 
 
+def _end_rows(bonds, cloud) -> tuple[np.ndarray, np.ndarray]:
+    """Cloud rows of both ends of every bond (a serial cloud holds every node)."""
+    index = {g: k for k, g in enumerate(cloud.global_index)}
+    return np.array([index[i] for i in bonds.i]), np.array([index[j] for j in bonds.j])
+
+
 def _mouth_depth(bonds, cloud, transforms, mouth, samples=64):
     """Per bond: how deep (m) its segment enters the open mouth, the wedge |angle| < mouth/2 in
     the grain's frame (<= 0: it does not). Dense analytic test, independent of the meshes."""
-    index = {g: k for k, g in enumerate(cloud.global_index)}
-    a = np.array([index[i] for i in bonds.i])
-    b = np.array([index[j] for j in bonds.j])
+    a, b = _end_rows(bonds, cloud)
     g = cloud.grain[a]
     rot = np.stack([transforms[k].rotation for k in g])
     t = np.stack([transforms[k].translation for k in g])
@@ -67,9 +71,8 @@ def test_verdict_on_a_bond_does_not_depend_on_its_chunk(family, params):
     msh, tags = distribute(stack_grains([ref], [0], transforms), MPI.COMM_SELF)
     cloud = node_cloud(scalar_space(msh), tags)
     bonds = find_bonds(cloud, 3.5 * h)
-    index = {g: k for k, g in enumerate(cloud.global_index)}
-    xi = cloud.x[[index[i] for i in bonds.i]]
-    xj = cloud.x[[index[j] for j in bonds.j]]
+    a, b = _end_rows(bonds, cloud)
+    xi, xj = cloud.x[a], cloud.x[b]
     grain = np.zeros(len(xi), dtype=np.int64)
     together = mesh_segment_filter([ref], [0], transforms)(xi, xj, grain)
     alone = mesh_segment_filter([ref], [0], transforms, chunk=1)(xi, xj, grain)
