@@ -2,7 +2,7 @@
 #
 # The paper's 3D study (Section 4) scanned translated and rotated copies of a sphere pacman
 # with Gmsh booleans and reported only qualitative pictures. Here the same metric is computed
-# with `perifem.accessibility.fft3d` (voxel FFT correlations, design.md section 2): per rotation
+# with `perifem.accessibility.fft3d` (voxel FFT correlations): per rotation
 # sampled uniformly on SO(3) (Hopf grid, Yershova et al. 2010), the colliding translations of
 # the copy are one float64 FFT cross-correlation, the covered voxels one FFT convolution, and
 # the union over rotations is the accessible region. Each value comes with a bracket: the upper

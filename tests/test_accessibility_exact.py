@@ -1,4 +1,4 @@
-"""Exact accessibility: analytic cases, invariances, Minkowski sums, sweeps, CLI (design.md section 2)."""
+"""Exact accessibility: analytic cases, invariances, Minkowski sums, sweeps, CLI."""
 from __future__ import annotations
 
 import argparse

@@ -1,5 +1,5 @@
-"""``mpirun -n 2`` agrees with serial on the settled bulk measures, within the seed-to-seed spread
-(issue 6); every settled pile is static and the box carries its weight within 2%. Rigid crosses (the model the paper's settling scene runs with here, PD being ~100x
+"""``mpirun -n 2`` agrees with serial on the settled bulk measures, within the seed-to-seed spread;
+every settled pile is static and the box carries its weight within 2%. Rigid crosses (the model the paper's settling scene runs with here, PD being ~100x
 dearer to settle): rounding differs between rank counts (contact forces are summed in another
 order), and a settling pile amplifies it, so the two runs of one seed are as close as the
 physics allows, not bit-equal. Under plain pytest (one rank) the "parallel" run is serial and

@@ -1,4 +1,4 @@
-"""Checkpoint and restart of ``perifem run`` (issue 6 item 3).
+"""Checkpoint and restart of ``perifem run``.
 
 The scene is the two-disk validation collision made oblique (tangential velocity 0.3 m/s each)
 with friction 0.5, so that the contact pair's tangential spring (the friction history) is

@@ -1,4 +1,4 @@
-"""Free-standing-column test of ``perifem run`` ([column] duration; issue 6, item 4).
+"""Free-standing-column test of ``perifem run`` ([column] duration).
 
 A stack of three disks leaning in a narrow box falls once the side walls go (the column keeps
 well under its height); a single disk resting on the floor has nothing to lose (ratio 1). The

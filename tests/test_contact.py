@@ -1,4 +1,4 @@
-"""Contact law, search, walls, time-step checks and physics tests on rigid grains (issue 5).
+"""Contact law, search, walls, time-step checks and physics tests on rigid grains.
 
 Grains are coarse Gmsh disks (radius 1 mm, h = 0.2 mm, 32 boundary nodes) or structured square
 blocks, stepped with the rigid-grain integrator; material of the peer codes (rho = 1200 kg/m^3,

@@ -1,4 +1,4 @@
-"""Rigid-grain model (issue 8): exact mass properties, symplectic free flight in 2D and 3D."""
+"""Rigid-grain model: exact mass properties, symplectic free flight in 2D and 3D."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""perifem run with rigid grains (issue 8): validation scenes, model choice, time step, MPI.
+"""perifem run with rigid grains: validation scenes, model choice, time step, MPI.
 
 The three rigid validation scenes run through the CLI and are checked against their analytic
 answers; a peridynamic and a rigid run of the same two-disk collision are compared.

@@ -1,4 +1,4 @@
-"""Benchmark: exact per-rotation accessibility vs the paper's Algorithm 1 (issue 3, Performance).
+"""Benchmark: exact per-rotation accessibility vs the paper's Algorithm 1.
 
 Run from the repository root::
 

@@ -5,7 +5,7 @@ velocity-Verlet steps with breakage checks and damage kept current every step, t
 itself under ``mpirun -n 2`` and writes everything to ``experiments/bench/results/pd.json``:
 per case "dim", "bonds", "ranks", "bond_updates_per_second_per_core", "seconds_per_step" and
 "split" (seconds per step in MatMult, elementwise, MatMultTranspose, damage, Verlet update; the
-slowest rank), from the best of 5 timed batches (the machine is shared; the median is kept too), plus the fraction of the ~5e8 bonds/s bandwidth bound (design.md section 3).
+slowest rank), from the best of 5 timed batches (the machine is shared; the median is kept too), plus the fraction of the ~5e8 bonds/s bandwidth bound.
 Serial cases run twice, side by side: the one-pass fused force evaluation ("path": "fused", every
 bond local) and the three matrix products ("matrix"); on 2 ranks the lattice is split across
 ranks, bonds reach off-rank nodes and only the matrix products apply. The "grains" cases are what
@@ -29,7 +29,7 @@ from mpi_child import machine, rerun
 from perifem.mesh.nodes import NodeCloud, distribute_rows, lattice
 from perifem.pd import PMB, BondOperator, VelocityVerlet, find_bonds
 
-BANDWIDTH_BOUND = 5e8  # bonds/s: ~50 bytes per bond at ~28 GB/s (design.md section 3)
+BANDWIDTH_BOUND = 5e8  # bonds/s: ~50 bytes per bond at ~28 GB/s
 CASES = ((2, 1e5), (2, 1e6), (3, 1e5), (3, 1e6))
 GRAIN_CASES = ((2, 16, 400), (3, 7, 200))  # dim, nodes per side of a grain, grains
 BONDS_PER_NODE = {2: 19.0, 3: 88.0}  # interior, delta = 3h with partial volumes

@@ -1,7 +1,7 @@
 """Benchmark on PeriDEM's own scene `compression_large_set`: steps/s and node-steps/s, serial and 2 ranks.
 
 The scene (350 state-based PD grains, 29,420 grain nodes, two meshed wall bodies of 3,231 nodes,
-dt = 2.5e-6 s) is imported from ``../shared/peer-scenes/peridem/`` unchanged (``perifem
+dt = 2.5e-6 s) is imported from the shared PeriDEM decks (located relative to the repository) unchanged (``perifem
 import-peridem``) and stepped from its start for the first 1,000 and then 4,000 steps at the
 scene's own dt, as PeriDEM's run would be: bond forces (LPS, the dilatation as one more sparse
 product), contact search and forces of all boundary nodes (grains and walls), kinematic walls,
@@ -9,7 +9,7 @@ gravity. Node-steps count every node of the scene (walls included, as PeriDEM co
 core = per rank. The split (seconds per step, the slowest rank): the bond operators' own clocks over
 the timed steps; contact (search, forces, centre velocities) from timing those calls again on the
 final state; the rest (kicks, drift, walls, checks) is the remainder. PeriDEM itself reaches about 0.4
-million node-steps per second on one core of this kind of machine (issue 9); the target is 4x.
+million node-steps per second on one core of this kind of machine; the target is 4x.
 
 ``--scene SCENE.toml --legs A B`` times a perifem scene the same way instead, e.g. the paper's
 400 crosses (``make bench-paper-scene``: ``experiments/scenes/paper_crosses_400.toml``, legs 200
@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENE = ROOT.parent / "shared" / "peer-scenes" / "peridem" / "compression_large_set" / "input_0.yaml"
 OUT = ROOT / "experiments" / "bench" / "results" / "peridem.json"
 LEGS = (1000, 4000)  # steps timed: the first 1,000, then the next 3,000 up to 4,000
-PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine (issue 9)
+PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine
 
 
 def bench_scene(folder: Path, scene: Path | None):

@@ -1,4 +1,4 @@
-"""Benchmark: the same settling scene with rigid and with peridynamic grains (issue 8, Performance).
+"""Benchmark: the same settling scene with rigid and with peridynamic grains.
 
 A few stiff hooked crosses (1 mm, K = 2 GPa, no Gc) dropped in a box under perigrain's
 g = 5000 m/s^2 with restitution 0.5 and friction 0.5, run until every grain's rigid-body kinetic

@@ -72,7 +72,7 @@ def peridem_table(data: dict) -> str:
                            f"{c['node_steps_per_second_per_core']:.3g}", f"{c['node_steps_per_second_per_core'] / ref:.1f}",
                            f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}"]))
     load = data["machine"]["load_average"][0]
-    lines.append(f"\nPeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine (issue 9); target 4x. "
+    lines.append(f"\nPeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine; target 4x. "
                  f"1-min load average during the run {load:.1f} on {data['machine']['cpus']} cores.")
     return "\n".join(lines)
 

@@ -1,4 +1,4 @@
-# # Is the rigid-grain time step stable, and how much margin does it keep? (issue 8)
+# # Is the rigid-grain time step stable, and how much margin does it keep?
 #
 # The rigid step (`perifem.contact.timestep.rigid_contact_time_step`) is an a priori bound: the
 # most node springs one contact can have at once (`max_partners`: own boundary nodes within Rc,

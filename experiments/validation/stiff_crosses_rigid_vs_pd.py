@@ -1,4 +1,4 @@
-# # Settled packings of stiff crosses: rigid grains against peridynamic grains (issue 8)
+# # Settled packings of stiff crosses: rigid grains against peridynamic grains
 #
 # The rigid model is meant to replace the peridynamic one for grains that hardly deform. Its bulk
 # answer must then be the peridynamic one: here the height change of a settled packing (initial

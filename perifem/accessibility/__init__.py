@@ -1,4 +1,4 @@
-"""Accessibility of non-convex grains (design.md section 2).
+"""Accessibility of non-convex grains.
 
 - :mod:`.exact`: exact per-rotation polygon geometry (Minkowski sums, :mod:`.minkowski`),
   symmetry reduction, critical angles, rotation/arc error bracket, angular coverage.

@@ -2,12 +2,12 @@
 
 Copies of the grain are placed on a translation grid (step 0.2 over [-2.5, 2.5]^2, 26 x 26
 points) at rotations 0, 5, ..., 355 degrees; a copy is kept when :func:`shapely.intersects`
-is false (note: ``intersects`` also counts *touching* as overlap, unlike design.md's positive-
+is false (note: ``intersects`` also counts *touching* as overlap, unlike the positive-
 area rule), and the accessible area is the union of the kept copies within the hull. The loops
 are vectorized with shapely 2 (one ``intersects`` call per rotation on an array of copies, one
 ``union_all``). Copies that miss the hull are dropped before the union, which does not change
 the result. A 0.2 grid cannot resolve 0.25-wide walls and mouths: it over-estimates I by
-2.5-10x (design.md).
+2.5-10x.
 """
 from __future__ import annotations
 

@@ -3,8 +3,8 @@ r"""The paper's 3D method (Section 4.2), a Gmsh/OCC boolean scan: a speed and er
 Copies ``z + R D`` of the exact OCC solid are placed on a cubic translation grid of step
 ``step`` (``|z_i| <= extent``, shifted by a generic fraction of a step: :func:`translation_grid`)
 at a few rotations ``R`` (rigid OCC moves, which keep the analytic surfaces); a copy is *free*
-when its OCC intersection with ``D`` has volume ``<= overlap_tol |D|`` (touching is allowed, as
-in design.md section 2). The remainder ``H \ D`` of the convex hull is then cut by every free
+when its OCC intersection with ``D`` has volume ``<= overlap_tol |D|`` (touching is allowed).
+The remainder ``H \ D`` of the convex hull is then cut by every free
 copy that meets it (OCC boolean cuts, one copy at a time), and
 
     I = |H \ (D ∪ free copies)| / |H|

@@ -143,7 +143,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``perifem accessibility``."""
     p = subparsers.add_parser(
         "accessibility", help="accessibility A, inaccessibility I and angular coverage of a 2D grain",
-        description="Exact per-rotation accessibility (design.md section 2). "
+        description="Exact per-rotation accessibility. "
         "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks).")
     p.add_argument("target", metavar="FAMILY|sweep")
     p.add_argument("family_pos", nargs="?", metavar="FAMILY", help="sweep: family (same as --family)")

@@ -1,4 +1,4 @@
-"""Exact per-rotation accessibility of a polygonal grain (design.md section 2).
+"""Exact per-rotation accessibility of a polygonal grain.
 
 For a rotation R (angle theta) and the grain D with convex hull H:
 
@@ -43,7 +43,7 @@ Error bracket
     nested refinement and the computed I (at step h) is an upper bound of the polygon's true I
     (up to floating point). The grid at step 2h (every other uniform rotation, plus the critical
     angles) is evaluated first at no extra cost; assuming first-order convergence in the step
-    (design.md: corner-shaped covers leave O(h)-deep notches), the lower end is the Richardson
+    (corner-shaped covers leave O(h)-deep notches), the lower end is the Richardson
     extrapolation ``max(0, 2 I_h − I_2h)``. So ``inaccessibility_bracket = (2 I_h − I_2h, I_h)``
     brackets the polygon's I for the rotation error only; :func:`accessibility_family` widens it
     by the arc-resolution effect. With ``tol`` the step is halved until ``I_2h − I_h <= tol``.
@@ -249,7 +249,7 @@ def accessibility(polygon: Polygon, rotations: int = DEFAULT_ROTATIONS, symmetry
         Add the critical angles (module doc). Turning this off is for studies of their effect.
     offset : float
         Contact-effective shape: compute for ``D ⊕ disk(offset)`` (nominal units) instead of D,
-        normalized by its own hull (design.md: node-to-node contact of radius Rc keeps surfaces
+        normalized by its own hull (node-to-node contact of radius Rc keeps surfaces
         about Rc apart; use ``offset = Rc/2``).
     tol : float, optional
         Refine the rotation step (halving, nested) until ``I_2h − I_h <= tol``, at most

@@ -1,7 +1,7 @@
 r"""Accessibility on a pixel grid with FFT correlations, with a certified bracket.
 
 Independent of the exact polygon method (:mod:`perifem.accessibility.exact`); used to cross-check
-it and as the template for 3D voxels. Definitions as in ``design.md`` section 2: for rotation
+it and as the template for 3D voxels. For rotation
 ``R`` and translation ``z`` the copy ``z + R D`` is free when it meets the grain ``D`` in zero
 area; ``Acc`` is the union of free copies; with ``H`` the convex hull,
 ``A = |Acc ∩ H| / |H|`` and ``I = |H \ (D ∪ Acc)| / |H|``.
@@ -14,7 +14,7 @@ the origin. Translations are lattice vectors ``z = h k``. For indicator arrays `
 and ``K`` (copy) the overlap is the cross-correlation ``ov[k] = sum_a D[a] K[a - k]``, computed
 in float64 with ``scipy.fft.rfft2`` zero-padded to ``N >= 2n`` (no wrap-around for
 ``|k| <= n - 1``; other ``k`` cannot reach the grid). ``ov`` is integer-valued up to round-off,
-so "no common pixel" is ``ov < 0.5`` (float32 is not enough in 3D, ``design.md``). The covered
+so "no common pixel" is ``ov < 0.5`` (float32 is not enough in 3D). The covered
 set is the convolution ``cov[a] = sum_k F[k] K'[a - k] > 0.5`` of the free indicator ``F`` with
 a covering copy raster ``K'``, on the same padded size.
 
@@ -23,7 +23,7 @@ Three variants per rotation
 * **centre** (``D_c``, ``K_c``: pixel-centre sampling, the usual FFT docking estimate). Fast but
   not conservative: two centre rasters with no common pixel can overlap by up to about a pixel
   width along their boundaries, so too many placements are admitted and A is biased high, I low,
-  by O(h), strongly amplified in tapered mouths (``design.md``: C-shape mouth 30 deg, h = 0.01,
+  by O(h), strongly amplified in tapered mouths (C-shape mouth 30 deg, h = 0.01,
   I 9% low). Reported as the point estimate, never as the error bar.
 * **lower bound** (certified for the true A, any rotation sample). For a lattice ``z`` and a
   sampled ``R``: let ``K_out`` = pixels meeting ``R D``, ``K_in`` = pixels inside ``R D``,

@@ -1,6 +1,6 @@
 r"""3D accessibility on voxel grids with FFT correlations, with a certified bracket.
 
-The 3D counterpart of :mod:`perifem.accessibility.fft` (definitions in ``design.md`` section 2).
+The 3D counterpart of :mod:`perifem.accessibility.fft` (same definitions).
 For a rotation ``R`` and a lattice translation ``z = h k`` the copy ``z + R D`` is free when it
 meets the grain ``D`` in zero volume; ``Acc`` is the union of free copies, ``H`` the convex hull,
 ``A = |Acc ∩ H| / |H|``, ``I = |H \ (D ∪ Acc)| / |H|``.

@@ -1,6 +1,6 @@
 r"""Reachable accessibility: free placements connected to infinity in configuration space.
 
-The paper's Definition 5 (``design.md`` section 2) counts every non-overlapping placement of the
+The paper's Definition 5 counts every non-overlapping placement of the
 copy, including pockets of free configuration space that no continuous motion from far away can
 enter. Here the configuration space is ``(theta, z)`` with ``theta`` periodic over
 ``2 pi / s`` (``s`` = cyclic symmetry order) and only the component(s) of the free set connected

@@ -13,7 +13,7 @@ JSON_KEYS = ("accessibility", "inaccessibility", "angular_coverage", "grain_area
 
 @dataclass
 class AccessibilityResult:
-    """Accessibility metrics of one grain (design.md section 2).
+    """Accessibility metrics of one grain.
 
     Attributes
     ----------

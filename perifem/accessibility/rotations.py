@@ -17,7 +17,7 @@ Samplers
   are not a subset of the level-``r+1`` points.
 * :func:`hopf_nested` — the union of Hopf levels ``0..r`` (``72 (8^(r+1) - 1) / 7`` rotations,
   14% more than level ``r``): nested by construction, so I computed with it decreases
-  monotonically as ``r`` grows (design.md: fewer rotations can only miss covered points).
+  monotonically as ``r`` grows (fewer rotations can only miss covered points).
 * :func:`super_fibonacci` — Alexa, "Super-Fibonacci spirals: fast, low-discrepancy sampling of
   SO(3)", CVPR 2022 (Algorithm 1, constants ``sqrt(2)`` and the root ``1.5337...`` of
   ``psi^4 = psi + 4``): any count ``n``, uniform and low-discrepancy, not nested.

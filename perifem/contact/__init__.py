@@ -1,4 +1,4 @@
-"""Contact between grains and with walls (issue 5, design.md section 4), as a pure force provider.
+"""Contact between grains and with walls, as a pure force provider.
 
 :class:`ContactModel` adds the node-to-node contact forces between grains to a nodal force array:
 ``stats = model.forces(x, v, out)`` with the positions and velocities of the owned nodes of the

@@ -1,4 +1,4 @@
-r"""Contact law between node pairs (design.md section 4): normal penalty, symmetric damping, friction.
+r"""Contact law between node pairs: normal penalty, symmetric damping, friction.
 
 For two nodes *a*, *b* of different grains at distance :math:`r < R_c` (unit vector *e* from *a*
 to *b*, overlap :math:`\delta = R_c - r`):

@@ -1,4 +1,4 @@
-r"""Contact time-step limits, impact admissibility and the penetration monitor (design.md section 3).
+r"""Contact time-step limits, impact admissibility and the penetration monitor.
 
 Node pairs (peridynamic grains): a pair spring :math:`k = K_n V_i V_j` between masses
 :math:`m = \rho V` has :math:`\omega^2 = k(1/m_i + 1/m_j) = K_n (V_j/\rho_i + V_i/\rho_j)`; a node

@@ -1,4 +1,4 @@
-"""Rigid-grain model (issue 8): mass properties from the mesh, symplectic stepping, contact nodes."""
+"""Rigid-grain model: mass properties from the mesh, symplectic stepping, contact nodes."""
 from perifem.rigid.body import (GrainTemplate, RigidBody, body_from_mesh, body_from_nodes, boundary_mask,
                                 lumped_volumes, simplex_moments)
 from perifem.rigid.integrator import RigidSystem, matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix

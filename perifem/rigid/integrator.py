@@ -1,4 +1,4 @@
-r"""Symplectic time stepping of rigid grains carrying contact nodes (issue 8).
+r"""Symplectic time stepping of rigid grains carrying contact nodes.
 
 Translation: velocity Verlet. Rotation:
 

@@ -240,7 +240,7 @@ PLACEMENT_OPTIONAL = ("size",)
 MODEL_KINDS = ("peridynamic", "rigid", "auto")
 
 MODEL = Section(
-    "model", "Which mechanics the grains get (issue 8).", record="ModelSettings",
+    "model", "Which mechanics the grains get.", record="ModelSettings",
     keys=(Key("kind", "str", "peridynamic", choices=MODEL_KINDS,
               doc="default grain model: peridynamic interior, rigid body, or `auto` (rigid when the "
                   "expected strain is far below the critical stretch; the log says why)"),),
@@ -403,7 +403,7 @@ CONTACT_PAIRS = Section(
 )
 
 CONTACT = Section(
-    "contact", "Default contact law between grains and with walls (design.md section 4).",
+    "contact", "Default contact law between grains and with walls.",
     record="Contact", groups=_LAW_GROUPS, children=(CONTACT_PAIRS,),
     keys=_LAW_KEYS + (
         Key("zeta_from", "str", "calibrated", choices=("calibrated", "formula"),

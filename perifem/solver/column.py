@@ -1,4 +1,4 @@
-r"""Free-standing-column test (design.md section 5, issue 6): after a run, the final packing stands
+r"""Free-standing-column test: after a run, the final packing stands
 on its floor alone.
 
 The column scene is the run's scene with

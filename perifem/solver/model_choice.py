@@ -1,4 +1,4 @@
-r"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model`` (issue 8).
+r"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model``.
 
 ``peridynamic`` and ``rigid`` are taken as given. ``auto`` picks ``rigid`` when the grains of a
 type cannot deform or break noticeably, judged from two strain estimates:
@@ -12,7 +12,7 @@ type cannot deform or break noticeably, judged from two strain estimates:
   bottom.
 
 The larger of the two is compared with the critical stretch :math:`s_0` of the type's PMB
-material (from Gc and the horizon, design.md section 3): rigid when it is below
+material (from Gc and the horizon): rigid when it is below
 ``RIGID_FRACTION`` times :math:`s_0`. A material without Gc (bonds never break) is compared with
 the small-strain bound ``SMALL_STRAIN`` instead, and the reason says so. The reasons are log lines
 naming the numbers; ``summary.json`` carries them as ``model_reason``.

@@ -1,4 +1,4 @@
-r"""``perifem run`` for rigid grains (issue 8): same scene, same contact nodes and law, no bonds.
+r"""``perifem run`` for rigid grains: same scene, same contact nodes and law, no bonds.
 
 Each grain is a :class:`perifem.rigid.RigidSystem` body: exact mass, centroid and inertia of its
 type's reference mesh with the type's density, placed by the grain's transform, with the type's
