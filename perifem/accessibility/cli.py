@@ -3,6 +3,8 @@
 Examples
 --------
 ``perifem accessibility pacman --set mouth=60deg --step 2deg --json``
+``perifem accessibility --polygon grain.wkt --json`` (the user's outline: WKT, GeoJSON or x,y CSV)
+``perifem accessibility --dim 3 --mesh grain.stl --voxel-size 0.05`` (a closed surface: STL, OBJ, MSH)
 ``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg --out results/sweep``
 ``mpirun -n 2 perifem accessibility sweep sphere_pacman --dim 3 --param mouth --values 45deg 60deg --voxel-size 0.07 --so3 nested:0``
 (3D: values, or with more ranks than values the rotations, are split over the MPI ranks; the
@@ -56,16 +58,49 @@ def _one(args: argparse.Namespace) -> int:
 
             r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
                                   symmetry=fam.symmetry(fam.resolve(params)) or 1).to_result()
+    _report(args, r, f"{args.target} {fam.resolve(params)}")
+    return 0
+
+
+def _one_polygon(args: argparse.Namespace) -> int:
+    """``--polygon FILE``: the user's outline, normalized (:mod:`perifem.shapes.user`), by the chosen method."""
+    from perifem.shapes.user import read_polygon
+
+    shape = read_polygon(args.polygon)
+    poly = shape.polygon
+    if args.method == "exact":
+        from perifem.accessibility.exact import accessibility
+
+        r = accessibility(poly, rotations=_rotations(args), symmetry=shape.symmetry, offset=args.offset,
+                          tol=args.tol, coverage=not args.no_coverage)
+    else:
+        if args.offset > 0:
+            poly = poly.buffer(args.offset, quad_segs=16)
+        if args.method == "baseline":
+            from perifem.accessibility.baseline import accessibility_baseline
+
+            r = accessibility_baseline(poly)
+        else:
+            from perifem.accessibility.fft import accessibility_fft
+
+            r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
+                                  symmetry=shape.symmetry).to_result()
+    r.extra.update(shape_file=str(shape.source), centroid=shape.centroid, scale=shape.scale)
+    _report(args, r, f"{shape.source} (outer radius {shape.scale:.6g}, symmetry {shape.symmetry})")
+    return 0
+
+
+def _report(args: argparse.Namespace, r, title: str) -> None:
+    """Print one result as JSON (``--json``) or as text headed by ``title``."""
     if args.json:
         print(r.to_json())
     else:
         lo, hi = r.inaccessibility_bracket
-        print(f"{args.target} {fam.resolve(params)} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
+        print(f"{title} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
         print(f"  accessibility A     = {r.accessibility:.6f}")
         print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
         print(f"  angular coverage    = {r.angular_coverage:.6f}")
         print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
-    return 0
 
 
 def _sweep_values(args: argparse.Namespace):
@@ -131,12 +166,19 @@ def _run(args: argparse.Namespace) -> int:
         return _sweep(args)
     if args.family_pos is not None:
         raise ValueError(f"unexpected argument {args.family_pos!r} (a second name is only for `sweep FAMILY`)")
+    given = [name for name, v in (("FAMILY", args.target), ("--polygon", args.polygon), ("--mesh", args.mesh)) if v]
+    if len(given) != 1:
+        raise ValueError(f"give one grain: a FAMILY, --polygon FILE (2D) or --mesh FILE (3D); got {given or 'none'}")
+    if (args.polygon and args.dim == 3) or (args.mesh and args.dim == 2):
+        raise ValueError("--polygon is a 2D outline (--dim 2), --mesh a 3D surface (--dim 3)")
+    if (args.polygon or args.mesh) and args.set:
+        raise ValueError("--set sets family parameters; a shape file has none")
     if args.dim == 3:
         from perifem.accessibility.cli3d import run_3d
 
         return run_3d(args)
     args.method = args.method or "exact"
-    return _one(args)
+    return _one_polygon(args) if args.polygon else _one(args)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -144,8 +186,15 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "accessibility", help="accessibility A, inaccessibility I and angular coverage of a 2D grain",
         description="Exact per-rotation accessibility. "
-        "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks).")
-    p.add_argument("target", metavar="FAMILY|sweep")
+        "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks); "
+        "--polygon FILE / --mesh FILE take the grain from a file instead.")
+    p.add_argument("target", nargs="?", metavar="FAMILY|sweep", help="a family, or `sweep`; omit with --polygon/--mesh")
+    p.add_argument("--polygon", metavar="FILE",
+                   help="2D: the grain's outline from a .wkt, .geojson or .csv (x, y) file instead of a family; "
+                        "recentred at its centroid and scaled to outer radius 1")
+    p.add_argument("--mesh", metavar="FILE",
+                   help="3D (--dim 3): the grain's closed surface from a .stl, .obj or .msh file instead of a "
+                        "family; recentred at its volume centroid and scaled to outer radius 1")
     p.add_argument("family_pos", nargs="?", metavar="FAMILY", help="sweep: family (same as --family)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
     p.add_argument("--rotations", type=int, default=None,

@@ -1,7 +1,8 @@
 """Command-line pieces and voxel-field writers for 3D accessibility.
 
 :func:`add_3d_options` / :func:`run_3d` implement
-``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]``;
+``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]`` (or ``--mesh FILE``
+instead of FAMILY: the user's closed surface, :func:`perifem.shapes.user.read_surface`);
 :func:`options_3d` is shared with ``perifem accessibility sweep --dim 3`` (:mod:`.sweep`).
 
 XDMF output (:func:`write_xdmf`)
@@ -66,7 +67,14 @@ def run_3d(args: argparse.Namespace) -> int:
     except ImportError:  # serial without mpi4py
         pass
     params = parse_assignments(getattr(args, "set", None))
-    res = accessibility_3d(args.target, comm=comm, params=params, **options_3d(args))
+    label, grain = args.target, args.target
+    if getattr(args, "mesh", None):
+        from perifem.accessibility.voxel import SurfaceMesh
+        from perifem.shapes.user import read_surface
+
+        shape = read_surface(args.mesh)
+        label, grain = str(shape.source), SurfaceMesh(shape.points, shape.triangles)
+    res = accessibility_3d(grain, comm=comm, params=params, **options_3d(args))
     if comm is not None and comm.Get_rank() != 0:
         return 0
     if args.xdmf:
@@ -77,7 +85,7 @@ def run_3d(args: argparse.Namespace) -> int:
         print(res.to_json())
     else:
         lo, hi = res.inaccessibility_bracket
-        print(f"{args.target}: I = {res.inaccessibility:.4f} (centre), bracket [{lo:.4f}, {hi:.4f}], "
+        print(f"{label}: I = {res.inaccessibility:.4f} (centre), bracket [{lo:.4f}, {hi:.4f}], "
               f"A = {res.accessibility:.4f}, c = {res.angular_coverage:.3f}, {res.rotations} rotations, "
               f"h = {res.voxel_size:g}, {res.seconds:.1f} s")
     return 0

@@ -123,12 +123,7 @@ def build_grain_model(family: str, params: Mapping[str, Any] | None, size: float
 
     fam = get_family(family)
     checked = fam.resolve(params)
-    if not size > 0:
-        raise ValueError(f"size = {size:g} must be > 0 (m)")
-    if not h > 0:
-        raise ValueError(f"mesh size h = {h:g} must be > 0 (m)")
-    if h > size:
-        raise ValueError(f"mesh size h = {h:g} m must be <= the grain size {size:g} m")
+    _check_sizes(size, h)
     gmsh.model.add(name)
     if fam.dim == 2:
         from perifem.shapes.planar import occ_surface
@@ -138,7 +133,23 @@ def build_grain_model(family: str, params: Mapping[str, Any] | None, size: float
         entities = fam.build(**checked)
     gmsh.model.occ.dilate(entities, 0, 0, 0, size, size, size)
     gmsh.model.occ.synchronize()
-    dim = fam.dim
+    _tag_and_mesh(fam.dim, h)
+    return checked
+
+
+def _check_sizes(size: float, h: float) -> None:
+    if not size > 0:
+        raise ValueError(f"size = {size:g} must be > 0 (m)")
+    if not h > 0:
+        raise ValueError(f"mesh size h = {h:g} must be > 0 (m)")
+    if h > size:
+        raise ValueError(f"mesh size h = {h:g} m must be <= the grain size {size:g} m")
+
+
+def _tag_and_mesh(dim: int, h: float) -> None:
+    """Tag the current model's grain (:data:`GRAIN_TAG`) and boundary (:data:`BOUNDARY_TAG`); mesh it at ``h``."""
+    import gmsh
+
     tags = [t for d, t in gmsh.model.getEntities(dim)]
     gmsh.model.addPhysicalGroup(dim, tags, GRAIN_TAG)
     bnd = gmsh.model.getBoundary([(dim, t) for t in tags], oriented=False)
@@ -148,7 +159,6 @@ def build_grain_model(family: str, params: Mapping[str, Any] | None, size: float
     gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
     gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
     gmsh.model.mesh.generate(dim)
-    return checked
 
 
 def _extract(dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -215,3 +225,107 @@ def mesh_grain(family: str, params: Mapping[str, Any] | None = None, *, size: fl
         gmsh.model.remove()
     exact = fam.measure(**checked) * size**fam.dim
     return ReferenceMesh(family, checked, float(size), float(h), points, cells, exact)
+
+
+FEATURE_ANGLE = math.radians(40.0)
+"""A 3D surface from a file is split into patches at edges whose dihedral angle exceeds this (Gmsh
+``classifySurfaces``); each patch is remeshed at the grain's mesh size."""
+
+
+def _surface_volume(points: np.ndarray, triangles: np.ndarray, components: np.ndarray) -> None:
+    """A Gmsh volume bounded by a closed triangle surface (outer boundary component 0, cavities 1..).
+
+    The triangles become one discrete surface per component; ``classifySurfaces`` splits them at
+    sharp edges (:data:`FEATURE_ANGLE`) into patches that ``createGeometry`` reparametrizes, so
+    that meshing at ``h`` remeshes the surface (its new nodes lie on the given triangles).
+    """
+    import gmsh
+
+    base = 1
+    for k in range(int(components.max()) + 1):
+        tri = triangles[components == k]
+        used = np.unique(tri)
+        tag = gmsh.model.addDiscreteEntity(2)
+        gmsh.model.mesh.addNodes(2, tag, base + used, points[used].ravel())
+        gmsh.model.mesh.addElementsByType(tag, 2, [], (base + tri).ravel())
+    gmsh.model.mesh.classifySurfaces(FEATURE_ANGLE, True, True, math.pi)
+    gmsh.model.mesh.createGeometry()
+    gmsh.model.geo.synchronize()
+    shells = _shells([t for _, t in gmsh.model.getEntities(2)])
+    shells.sort(key=lambda faces: -_bbox_volume(faces))  # the outer boundary first
+    loops = [gmsh.model.geo.addSurfaceLoop(faces) for faces in shells]
+    gmsh.model.geo.addVolume(loops)
+    gmsh.model.geo.synchronize()
+
+
+def _shells(faces: list[int]) -> list[list[int]]:
+    """Group surface patches into closed shells (patches sharing a curve are in one shell)."""
+    import gmsh
+
+    owner = {f: f for f in faces}
+
+    def root(f: int) -> int:
+        while owner[f] != f:
+            f = owner[f]
+        return f
+
+    by_curve: dict[int, int] = {}
+    for f in faces:
+        for c in gmsh.model.getBoundary([(2, f)], oriented=False):
+            other = by_curve.setdefault(abs(c[1]), f)
+            owner[root(f)] = root(other)
+    groups: dict[int, list[int]] = {}
+    for f in faces:
+        groups.setdefault(root(f), []).append(f)
+    return list(groups.values())
+
+
+def _bbox_volume(faces: list[int]) -> float:
+    import gmsh
+
+    box = np.array([gmsh.model.getBoundingBox(2, f) for f in faces])
+    return float(np.prod(box[:, 3:].max(axis=0) - box[:, :3].min(axis=0)))
+
+
+def mesh_shape(shape: Any, *, size: float, h: float, msh_path: str | Path | None = None) -> ReferenceMesh:
+    """Mesh one grain of the user's own shape (:mod:`perifem.shapes.user`) with Gmsh.
+
+    Parameters
+    ----------
+    shape : UserPolygon or UserSurface
+        The nominal shape (centroid at the origin, outer radius 1).
+    size : float
+        Physical outer radius (m): the nominal shape is multiplied by it.
+    h : float
+        Target mesh size (m).
+    msh_path : path, optional
+        Also write the Gmsh mesh (format 4.1) there.
+
+    Returns
+    -------
+    ReferenceMesh
+        ``family`` is ``"file:<name>"``; ``exact_measure`` is the area/volume of the polygon or
+        polyhedron at this size (a 2D mesh matches it to round-off; a 3D one up to the chords
+        of the remeshed curved patches).
+    """
+    import gmsh
+
+    _check_sizes(size, h)
+    with gmsh_session():
+        gmsh.model.add("grain")
+        if shape.dim == 2:
+            from perifem.shapes.planar import occ_polygon
+
+            entities = occ_polygon(shape.polygon)
+            gmsh.model.occ.dilate(entities, 0, 0, 0, size, size, size)
+            gmsh.model.occ.synchronize()
+        else:
+            _surface_volume(shape.points * size, shape.triangles, shape.components)
+        _tag_and_mesh(shape.dim, h)
+        points, cells = _extract(shape.dim)
+        if msh_path is not None:
+            Path(msh_path).parent.mkdir(parents=True, exist_ok=True)
+            gmsh.write(str(msh_path))
+        gmsh.model.remove()
+    return ReferenceMesh(f"file:{shape.source.name}", {}, float(size), float(h), points, cells,
+                         shape.measure * size**shape.dim, {"shape_file": str(shape.source)})

@@ -18,7 +18,7 @@ def summary(scene: Any) -> str:
     lines = [f"{scene.source}: valid {pk.dim}D scene"]
     for g in scene.grains:
         how = f"{g.count} from {g.placement.name}" if g.placement else f"{g.count} packed at random"
-        fam = f"{g.family}({_params(g.params)})"
+        fam = f"shape file {g.shape_file.name}" if g.shape_file else f"{g.family}({_params(g.params)})"
         lines.append(f"  grains {g.name!r}: {how}; {fam}, size {g.size:g} m, h {g.mesh_size:g} m, "
                      f"horizon {g.horizon:g} m, material {g.material!r}, model {g.model}")
     fill = (f"{pk.method} packing" if pk.method != "random"

@@ -37,7 +37,7 @@ from typing import Any, Iterator
 from perifem.scene.schema import (PLACEMENT_COLUMNS, PLACEMENT_OPTIONAL, REQUIRED, SCENE, TYPES, Key,
                                   Section, _walk)
 
-__all__ = ["SceneError", "FrozenMap", "Scene", "load_scene", "validate"]
+__all__ = ["SceneError", "FrozenMap", "Scene", "grain_measure", "load_scene", "validate"]
 
 
 class SceneError(ValueError):
@@ -363,19 +363,50 @@ def _placement_rows(file: Path, dim: int, path: str) -> int:
     return len(rows) - 1
 
 
-def _grain(i: int, g: dict[str, Any], ctx: _Context, materials: list[str], model_kind: str) -> Any:
+def _shape_params(g: dict[str, Any], ctx: _Context, where: str) -> FrozenMap:
+    """Checked family parameters; for a shape file, the file read and checked (no parameters)."""
     from perifem.shapes import families, get_family
 
-    where = f"grains[{i}]."
+    if g["shape_file"] is not None:
+        from perifem.shapes.user import ShapeFileError, read_shape, shape_dim
+
+        path = where + "shape_file"
+        if g["params"]:
+            raise SceneError(f"{where}params applies to a family, not to {path} (a shape file has no parameters)",
+                             where + "params")
+        try:
+            if shape_dim(g["shape_file"]) != ctx.dim:
+                raise SceneError(f"{path} = {g['shape_file'].name!r} holds a {shape_dim(g['shape_file'])}D shape "
+                                 f"but packing.dim = {ctx.dim}", path)
+            read_shape(g["shape_file"])
+        except ShapeFileError as err:
+            raise SceneError(f"{path} = {g['shape_file'].name!r}: {err.defect}", path) from None
+        return FrozenMap()
     known = sorted(f.name for f in families())
     _refer(g["family"], known, where + "family", "a registered shape family")
     fam = get_family(g["family"])
     if fam.dim != ctx.dim:
         raise SceneError(f"{where}family = {fam.name!r} is {fam.dim}D but packing.dim = {ctx.dim}", where + "family")
     try:
-        params = FrozenMap(fam.resolve(dict(g["params"]), where=f"{where}params."))
+        return FrozenMap(fam.resolve(dict(g["params"]), where=f"{where}params."))
     except ValueError as err:
         raise SceneError(str(err), where + "params") from None
+
+
+def grain_measure(grain: Any) -> float:
+    """Nominal area (2D) or volume (3D) of a validated grain type's shape (unit outer radius)."""
+    if grain.shape_file is not None:
+        from perifem.shapes.user import read_shape
+
+        return read_shape(grain.shape_file).measure
+    from perifem.shapes import get_family
+
+    return get_family(grain.family).exact_measure(grain.params)
+
+
+def _grain(i: int, g: dict[str, Any], ctx: _Context, materials: list[str], model_kind: str) -> Any:
+    where = f"grains[{i}]."
+    params = _shape_params(g, ctx, where)
     _refer(g["material"], materials, where + "material", "a [materials.NAME] table")
     m = g["horizon_factor"]
     mesh_size = g["mesh_size"] if g["mesh_size"] is not None else g["horizon"] / m
@@ -455,18 +486,16 @@ def _check_fill(pk: dict[str, Any], packed: list[Any]) -> None:
     if pk["packing_fraction"] is None and pk["height"] is None:
         raise SceneError("packing: give packing.packing_fraction or packing.height for the grains placed "
                          "by count", "packing.packing_fraction")
-    from perifem.shapes import get_family
-
-    grain_measure = sum(g.count * get_family(g.family).exact_measure(g.params) * g.size**dim for g in packed)
+    measure = sum(g.count * grain_measure(g) * g.size**dim for g in packed)
     cross_section = math.prod(extent[:-1])
     if pk["packing_fraction"] is not None:
-        need = grain_measure / (pk["packing_fraction"] * cross_section)
+        need = measure / (pk["packing_fraction"] * cross_section)
         if need > extent[-1]:
             raise SceneError(f"packing.packing_fraction = {pk['packing_fraction']:g} needs a filled height of "
                              f"{need:.3g} m for the grains placed by count, above the container height "
                              f"{extent[-1]:g} m", "packing.packing_fraction")
     else:
-        fraction = grain_measure / (pk["height"] * cross_section)
+        fraction = measure / (pk["height"] * cross_section)
         if fraction >= 1.0:
             raise SceneError(f"packing.height = {pk['height']:g} m is too low: the grains placed by count "
                              f"would fill {fraction:.3g} times it (must be below 1)", "packing.height")

@@ -293,13 +293,18 @@ MATERIALS = Section(
 
 GRAINS = Section(
     "grains", "One entry per grain type. The horizon is `horizon_factor` times the mesh size; give "
-              "either `mesh_size` or `horizon`. Give either `count` (random packing) or `placement`.",
+              "either `mesh_size` or `horizon`. Give either `count` (random packing) or `placement`, "
+              "and either `family` (with `params`) or `shape_file`.",
     record="GrainType", form="array", required=True,
     keys=(
         Key("name", "str", REQUIRED, doc="unique name of the grain type (used by contact pairs)"),
-        Key("family", "str", REQUIRED, doc="shape family (`perifem shapes` lists them)"),
+        Key("family", "str", None, doc="shape family (`perifem shapes` lists them)"),
+        Key("shape_file", "path", None,
+            doc="the grain's own shape instead of a family: a 2D outline (.wkt, .geojson, .csv of x, y) or a "
+                "3D closed surface (.stl, .obj, .msh), recentred at its centroid and scaled to unit outer "
+                "radius (any units in the file), then meshed with Gmsh"),
         Key("params", "table", {}, default_text="family defaults",
-            doc="family parameters (range-checked by the family; angles in rad or \"60deg\")"),
+            doc="family parameters (range-checked by the family; angles in rad or \"60deg\"); not with shape_file"),
         Key("size", "float", REQUIRED, POSITIVE, "m",
             "scale of the nominal shape (its unit outer radius), i.e. the grain radius"),
         Key("mesh_size", "float", None, POSITIVE, "m", "mesh size h of the grain (below `size`)"),
@@ -323,7 +328,8 @@ GRAINS = Section(
             doc="kinematic grains: every node keeps the type's `velocity` (zero: held at rest) whatever the "
                 "forces; no bonds, left out of the bulk measures, reaction in walls.csv (PeriDEM's fixed particles)"),
     ),
-    groups=(Group(("mesh_size", "horizon"), "exactly one"), Group(("count", "placement"), "exactly one")),
+    groups=(Group(("family", "shape_file"), "exactly one"), Group(("shape_file", "mesh_file"), "at most one"),
+            Group(("mesh_size", "horizon"), "exactly one"), Group(("count", "placement"), "exactly one")),
 )
 
 WALLS = Section(

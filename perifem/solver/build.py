@@ -1,6 +1,6 @@
 """From a validated scene to the grains of a run: reference meshes, placements, one distributed mesh.
 
-Each grain type is meshed once (Gmsh, or read from its ``mesh_file``); a grain is a rigid copy of
+Each grain type is meshed once (Gmsh, from its family or its ``shape_file``, or read from its ``mesh_file``); a grain is a rigid copy of
 its type's reference mesh, placed from the type's placement CSV or by the seeded random packing
 of :mod:`perifem.packing`. A CSV ``size`` column scales a copy: copies of one type at different
 sizes get one reference mesh per distinct size. All copies go into one DOLFINx mesh distributed
@@ -22,10 +22,11 @@ from mpi4py import MPI
 
 from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
-from perifem.mesh.grain import ReferenceMesh, mesh_grain
+from perifem.mesh.grain import ReferenceMesh, mesh_grain, mesh_shape
 from perifem.mesh.nodes import NodeCloud
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
+from perifem.shapes.user import read_shape
 from perifem.solver.bodies import is_body
 from perifem.solver.collective import on_root
 
@@ -110,6 +111,8 @@ def reference_mesh(grain: Any) -> ReferenceMesh:
                             tri.points, tri.triangles, float("nan"), {"mesh_file": str(grain.mesh_file)})
         ref.exact_measure = ref.measure()
         return ref
+    if grain.shape_file is not None:
+        return mesh_shape(read_shape(grain.shape_file), size=grain.size, h=grain.mesh_size)
     return mesh_grain(grain.family, dict(grain.params), size=grain.size, h=grain.mesh_size)
 
 

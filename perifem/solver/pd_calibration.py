@@ -81,7 +81,7 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
     if target >= 1.0:
         return 0.0
     g, law = scene.grains[t], scene.contact.law(scene.grains[t].name, scene.grains[t].name)
-    key = (g.family, tuple(sorted(g.params.items())), g.size, g.mesh_size, g.horizon,
+    key = (g.family, g.shape_file, tuple(sorted(g.params.items())), g.size, g.mesh_size, g.horizon,
            dataclasses.astuple(scene.materials[g.material]), law.Kn, law.kn_from, law.contact_radius,
            law.contact_radius_factor, round(target, 6), round(speed, 9), scene.time.dt, scene.time.safety_factor)
     if key in _CACHE:
