@@ -275,35 +275,41 @@ def test_meshes_keep_the_polygon_area_and_the_polyhedron_volume(tmp_path):
 
 
 # --- scenes -------------------------------------------------------------------------------------
-def _scene(shape_file: str, model: str, **grain) -> dict:
+def _scene(shape_file: str, model: str, dim: int = 2, **grain) -> dict:
     return {
-        "packing": {"dim": 2, "container": [-0.005, -0.005, 0.005, 0.005]},
+        "packing": {"dim": dim, "container": [-0.005] * dim + [0.005] * dim},
         "model": {"kind": model},
         "materials": {"stiff": {"rho": 1200.0, "K": 2.0e9}},
-        "grains": [{"name": "ell", "shape_file": shape_file, "size": 1e-3, "mesh_size": 2.5e-4,
+        "grains": [{"name": "grain", "shape_file": shape_file, "size": 1e-3, "mesh_size": 2.5e-4 * (dim - 1),
                     "material": "stiff", "placement": "one.csv", **grain}],
-        "loads": {"gravity": [0.0, -9.81]},
-        "time": {"steps": 20},
+        "loads": {"gravity": [0.0] * (dim - 1) + [-9.81]},
+        "time": {"steps": 10},
         "contact": {"zeta_from": "formula"},
         "output": {"xdmf": False, "png": False},
     }
 
 
+@pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("model", ["peridynamic", "rigid"])
-def test_shape_file_grain_falls_freely(tmp_path, model):
-    """One L-shaped grain from a CSV, no contact: its momentum after t is its mass (rho times the
-    polygon's area at size) times g t, so the mesh carries exactly the polygon's area."""
+def test_shape_file_grain_falls_freely(tmp_path, model, dim):
+    """One grain from a file (2D: an L-shape CSV; 3D: a cube STL), no contact: its momentum after t
+    is its mass (rho times the polygon's area or the cube's volume at size) times g t, so the
+    mesh carries exactly that area or volume."""
     from perifem.scene.load import validate
     from perifem.solver.run import run_scene
 
-    _write(tmp_path, "ell", L_SHAPE, "csv_header")
-    (tmp_path / "one.csv").write_text("x,y,theta\n0.0,0.0,0.3\n")
-    scene = validate(_scene("ell.csv", model), base_dir=tmp_path)
+    if dim == 2:
+        name, measure = _write(tmp_path, "ell", L_SHAPE, "csv_header").name, 3.0
+        (tmp_path / "one.csv").write_text("x,y,theta\n0.0,0.0,0.3\n")
+    else:
+        name, measure = _mesh(tmp_path / "cube.stl", CUBE_POINTS, [("triangle", CUBE_TRIS)]).name, 8.0
+        (tmp_path / "one.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0,0.9,0.3,0.2,0.1\n")
+    scene = validate(_scene(name, model, dim), base_dir=tmp_path)
     s = run_scene(scene, tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
-    ell = read_polygon(tmp_path / "ell.csv")
-    mass = 1200.0 * 3.0 * (1e-3 / ell.scale) ** 2
-    assert s["steps"] == 20 and s["model"] == model
-    assert s["momentum_final"] == pytest.approx([0.0, -9.81 * mass * s["simulated_time"]], rel=1e-9, abs=1e-18)
+    mass = 1200.0 * measure * (1e-3 / read_shape(tmp_path / name).scale) ** dim
+    assert s["steps"] == 10 and s["model"] == model
+    expected = [0.0] * (dim - 1) + [-9.81 * mass * s["simulated_time"]]
+    assert s["momentum_final"] == pytest.approx(expected, rel=1e-9, abs=1e-12 * abs(expected[-1]))
 
 
 def test_scene_validation_of_shape_files(tmp_path):
@@ -320,6 +326,7 @@ def test_scene_validation_of_shape_files(tmp_path):
         (_scene("ell.csv", "rigid", params={"mouth": 1.0}), "grains[0].params applies to a family"),
         (_scene("bow.csv", "rigid"), "grains[0].shape_file = 'bow.csv': self-intersecting boundary at (1, 1)"),
         (_scene("cube.stl", "rigid"), "grains[0].shape_file = 'cube.stl' holds a 3D shape but packing.dim = 2"),
+        (_scene("ell.csv", "rigid", 3), "grains[0].shape_file = 'ell.csv' holds a 2D shape but packing.dim = 3"),
         (_scene("missing.wkt", "rigid"), "grains[0].shape_file = 'missing.wkt': no such file"),
     ]
     for data, message in cases:

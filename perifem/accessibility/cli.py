@@ -46,20 +46,22 @@ def _one(args: argparse.Namespace) -> int:
                                  offset=args.offset, tol=args.tol, coverage=not args.no_coverage,
                                  arc_check=not args.no_arc_check)
     else:
-        poly = fam.make(params, resolution=res)
-        if args.offset > 0:
-            poly = poly.buffer(args.offset, quad_segs=max(4, (res or 64) // 4))
-        if args.method == "baseline":
-            from perifem.accessibility.baseline import accessibility_baseline
-
-            r = accessibility_baseline(poly, arc_segments=res)
-        else:
-            from perifem.accessibility.fft import accessibility_fft
-
-            r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
-                                  symmetry=fam.symmetry(fam.resolve(params)) or 1).to_result()
+        r = _on_grid(args, fam.make(params, resolution=res), res, fam.symmetry(fam.resolve(params)) or 1)
     _report(args, r, f"{args.target} {fam.resolve(params)}")
     return 0
+
+
+def _on_grid(args: argparse.Namespace, poly, res: int | None, symmetry: int):
+    """``--method baseline`` or ``fft`` on a polygon (arc segments ``res``, cyclic symmetry order)."""
+    if args.offset > 0:
+        poly = poly.buffer(args.offset, quad_segs=max(4, (res or 64) // 4))
+    if args.method == "baseline":
+        from perifem.accessibility.baseline import accessibility_baseline
+
+        return accessibility_baseline(poly, arc_segments=res)
+    from perifem.accessibility.fft import accessibility_fft
+
+    return accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args), symmetry=symmetry).to_result()
 
 
 def _one_polygon(args: argparse.Namespace) -> int:
@@ -67,24 +69,13 @@ def _one_polygon(args: argparse.Namespace) -> int:
     from perifem.shapes.user import read_polygon
 
     shape = read_polygon(args.polygon)
-    poly = shape.polygon
     if args.method == "exact":
         from perifem.accessibility.exact import accessibility
 
-        r = accessibility(poly, rotations=_rotations(args), symmetry=shape.symmetry, offset=args.offset,
+        r = accessibility(shape.polygon, rotations=_rotations(args), symmetry=shape.symmetry, offset=args.offset,
                           tol=args.tol, coverage=not args.no_coverage)
     else:
-        if args.offset > 0:
-            poly = poly.buffer(args.offset, quad_segs=16)
-        if args.method == "baseline":
-            from perifem.accessibility.baseline import accessibility_baseline
-
-            r = accessibility_baseline(poly)
-        else:
-            from perifem.accessibility.fft import accessibility_fft
-
-            r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
-                                  symmetry=shape.symmetry).to_result()
+        r = _on_grid(args, shape.polygon, None, shape.symmetry)
     r.extra.update(shape_file=str(shape.source), centroid=shape.centroid, scale=shape.scale)
     _report(args, r, f"{shape.source} (outer radius {shape.scale:.6g}, symmetry {shape.symmetry})")
     return 0

@@ -64,7 +64,7 @@ def with_mesh_bodies(scene: Any) -> Any:
         size, h = _mesh_scale(w.mesh_file)
         material = w.material if w.material is not None else template.material
         types.append(dataclasses.replace(
-            template, name=w.name, family=MESH_BODY, params={}, size=size, mesh_size=h,
+            template, name=w.name, family=MESH_BODY, shape_file=None, params={}, size=size, mesh_size=h,
             horizon=h * template.horizon_factor, horizon_factor=template.horizon_factor,
             mesh_file=w.mesh_file, material=material, model="peridynamic", count=1, placement=None,
             velocity=tuple(w.velocity) if w.velocity is not None else (0.0,) * scene.packing.dim,
