@@ -274,6 +274,20 @@ def test_meshes_keep_the_polygon_area_and_the_polyhedron_volume(tmp_path):
         assert ref.exact_measure == pytest.approx(ref.measure(), rel=1e-12)
 
 
+def test_curved_surface_remeshing_converges_to_the_polyhedron(tmp_path):
+    """A sphere pacman surface written to STL is remeshed at h (patches split at sharp edges):
+    the tetrahedral volume converges to the polyhedron's at second order in h (chords of the
+    curved patches)."""
+    from perifem.accessibility.voxel import family_surface
+    from perifem.mesh.grain import mesh_shape
+
+    surf = family_surface("sphere_pacman", {"mouth": "60deg"}, mesh_size=0.15)
+    shape = read_surface(_mesh(tmp_path / "sphere_pacman.stl", surf.points, [("triangle", surf.triangles)]))
+    assert shape.measure * shape.scale**3 == pytest.approx(surf.volume, rel=1e-6)  # STL stores float32
+    errors = [abs(mesh_shape(shape, size=1.0, h=h).measure_error()) for h in (0.2, 0.1)]
+    assert errors[1] < 0.01 and errors[0] / errors[1] > 3.0
+
+
 # --- scenes -------------------------------------------------------------------------------------
 def _scene(shape_file: str, model: str, dim: int = 2, **grain) -> dict:
     return {
@@ -310,6 +324,26 @@ def test_shape_file_grain_falls_freely(tmp_path, model, dim):
     assert s["steps"] == 10 and s["model"] == model
     expected = [0.0] * (dim - 1) + [-9.81 * mass * s["simulated_time"]]
     assert s["momentum_final"] == pytest.approx(expected, rel=1e-9, abs=1e-12 * abs(expected[-1]))
+
+
+@pytest.mark.mpi
+def test_shape_file_grains_on_two_ranks(tmp_path_factory):
+    """Two L-shaped grains from a file, far apart, falling: the same analytic momentum on any
+    number of ranks (the file is read on every rank, meshed on one)."""
+    from perifem.scene.load import validate
+    from perifem.solver.run import run_scene
+
+    comm = MPI.COMM_WORLD
+    base = Path(comm.bcast(str(tmp_path_factory.mktemp("user_mpi")) if comm.rank == 0 else None))
+    if comm.rank == 0:
+        _write(base, "ell", L_SHAPE, "wkt")
+        (base / "one.csv").write_text("x,y,theta\n-0.003,0.0,0.3\n0.003,0.0,2.0\n")
+    comm.barrier()
+    s = run_scene(validate(_scene("ell.wkt", "peridynamic"), base_dir=base), base / "out", quiet=True, comm=comm)
+    mass = 2 * 1200.0 * 3.0 * (1e-3 / read_polygon(base / "ell.wkt").scale) ** 2
+    assert s["grains"] == 2
+    assert s["momentum_final"] == pytest.approx([0.0, -9.81 * mass * s["simulated_time"]], rel=1e-9,
+                                                abs=1e-12 * 9.81 * mass * s["simulated_time"])
 
 
 def test_scene_validation_of_shape_files(tmp_path):
