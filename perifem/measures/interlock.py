@@ -1,0 +1,365 @@
+r"""Kinematic interlocking: can a grain escape to infinity from where it is, others held fixed?
+
+A grain B placed among fixed obstacles O (one other grain, or the union of its neighbours and
+walls) has the configuration space (x, y, theta) of rigid motions of B about its centroid; the
+free set is where B meets O in zero area. B is **interlocked** when its current placement lies
+outside the component of the free set that reaches infinity: no continuous free motion takes it
+away, whatever the path (translations and rotations together).
+
+Pairs: grains i, j are interlocked when j cannot escape from i with i fixed (relative motion, so
+the choice of the moving grain does not matter). Pairs whose convex hulls do not overlap are never
+interlocked (a line separates them; translating along its normal frees them), so only hull-overlap
+pairs are tested.
+
+Grains in a pile: a grain is **locked into the pile** when it cannot escape with every neighbour
+held fixed: the obstacle is the union of the grains within ``reach`` of its outline and the walls
+(half-planes) within the same neighbourhood. "Escape" is reaching a translation where the grain
+clears the whole neighbourhood (the outer layer of the translation grid, which lies beyond every
+obstacle); a grain that can only leave by pushing a neighbour is locked.
+
+Method
+------
+**Free** (exact): a straight translation takes the grain away. For each of ``directions`` unit
+vectors u the region swept by the grain translated along u until it clears the obstacles' bounds
+(the grain, its final copy and every edge swept into a parallelogram) is intersected with the
+obstacles; an intersection of zero area (touching and sliding allowed) is an escape.
+
+**Interlocked** (certified): the reachable-accessibility cells of
+:mod:`perifem.accessibility.reachable`. Pixels of side ``h`` about the grain's centroid, rotation
+slabs of width ``dt`` centred on ``j dt`` (slab 0 holds the current angle), slab slack
+``e = 2 rho sin(dt / 4)`` (rho: the grain's largest distance from its centroid). A translation
+cell of a slab is possibly free when no obstacle pixel centre (interior) lies under the grain
+eroded by ``e`` and by the half-pixel quantization (``K_pt``): every placement of a cell failing
+this overlaps O. Cells that touch (26-connectivity, theta periodic) are joined. Translations are
+looked at within a window of half-side ``window`` (m) about the current placement, and the cells
+outside it count as an escape; the obstacles are exact there (cut to the disk the grain can reach
+from the window). The grain is interlocked when the current placement's cell (taken as free: the
+grain is there) is not joined to the outside of the window through possibly-free cells: any free
+path away would cross such a chain, so the grain cannot even move ``window`` away.
+
+**Undetermined**: neither, at the finest pixel tried (:func:`escape` starts coarse and halves
+the pixel up to ``refine`` times). A grain that can only leave along a curved path or by turning
+stays undetermined unless the pixels resolve its cage.
+
+**Overlapping**: the grain overlaps the obstacles in positive area where it is (no verdict).
+
+``clearance`` (m) erodes the moving grain before the test: contact penetration, or gaps narrower
+than the contact radius that no simulated grain would pass, can be absorbed or kept by it.
+Cost per test: the sweeps (a union of the grain's edges per direction), then per slab one
+rasterization of the grain (on its own small grid) and one FFT correlation on a grid of side
+about 2 (window sqrt(2) + 2 rho) / h.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy import signal
+from shapely.geometry.base import BaseGeometry
+
+from perifem.accessibility.fft import default_slabs
+from perifem.accessibility.raster import PixelGrid, offset_pair, rasterize, rotate, rotation_radius
+from perifem.accessibility.reachable import connected_to_boundary
+from perifem.measures.pairs import query_pairs
+
+VERDICTS = ("free", "interlocked", "undetermined", "overlapping")
+
+
+@dataclass(frozen=True)
+class Escape:
+    """Outcome of one escape test.
+
+    Attributes
+    ----------
+    verdict : {"free", "interlocked", "undetermined", "overlapping"}
+    pixel : float
+        Pixel side (m) of the deciding (finest) grid.
+    slabs : int
+        Rotation slabs over a full turn.
+    """
+
+    verdict: str
+    pixel: float
+    slabs: int
+
+    @property
+    def interlocked(self) -> bool:
+        """Certainly interlocked."""
+        return self.verdict == "interlocked"
+
+
+def escape(body: BaseGeometry, obstacles: BaseGeometry, *, pixel: float | None = None, refine: int = 2,
+           slabs: int | None = None, clearance: float = 0.0, window: float | None = None,
+           directions: int = 72) -> Escape:
+    """Whether ``body`` can move away from ``obstacles`` without overlapping them (module docstring).
+
+    Parameters
+    ----------
+    body : shapely Polygon
+        The moving grain where it is (m); it rotates about its centroid.
+    obstacles : shapely geometry
+        Fixed obstacles (m), e.g. another grain or a union of neighbours; bounded.
+    pixel : float, optional
+        Starting pixel side (m); default the body's rotation radius / 12.
+    refine : int
+        Halvings of the pixel tried while the verdict is undetermined (>= 0).
+    slabs : int, optional
+        Rotation slabs over a full turn (default: slab slack at most one pixel).
+    clearance : float
+        Erosion of the moving grain (m, >= 0), e.g. to absorb contact penetration.
+    window : float, optional
+        Half-side (m) of the translation window of the interlocking test (default: the rotation
+        radius; a cage larger than the window is not found).
+    directions : int
+        Straight escape directions tried (>= 1), evenly spaced over a turn.
+
+    Returns
+    -------
+    Escape
+    """
+    if not clearance >= 0:
+        raise ValueError(f"clearance = {clearance!r} must be >= 0 (m)")
+    if refine < 0:
+        raise ValueError(f"refine = {refine} must be >= 0")
+    if directions < 1:
+        raise ValueError(f"directions = {directions} must be >= 1")
+    if body.is_empty or not body.area > 0:
+        raise ValueError("body: the moving grain must have positive area")
+    c = body.centroid
+    moving = shapely.affinity.translate(body, -c.x, -c.y)
+    if clearance > 0:
+        moving = offset_pair(moving, clearance)[0]
+        if moving.is_empty:
+            raise ValueError(f"clearance = {clearance:g} m erodes the whole grain")
+    fixed = shapely.affinity.translate(obstacles, -c.x, -c.y)
+    rho = rotation_radius(moving)
+    h = rho / 12 if pixel is None else float(pixel)
+    if not h > 0:
+        raise ValueError(f"pixel = {pixel!r} must be > 0 (m)")
+    w = rho if window is None else float(window)
+    if not w > 0:
+        raise ValueError(f"window = {window!r} must be > 0 (m)")
+    if fixed.is_empty:
+        return Escape("free", h, 0)
+    if shapely.area(shapely.intersection(moving, fixed)) > 1e-9 * moving.area:
+        return Escape("overlapping", h, 0)
+    if translation_escapes(moving, fixed, directions):
+        return Escape("free", h, 0)
+    for k in range(refine + 1):
+        out = _caged(moving, fixed, h / 2**k, slabs, w)
+        if out.verdict != "undetermined":
+            return out
+    return out
+
+
+def translation_escapes(body: BaseGeometry, obstacles: BaseGeometry, directions: int = 72) -> bool:
+    """Whether one of ``directions`` straight translations takes ``body`` clear of ``obstacles``.
+
+    The swept region of each direction (module docstring) meets the obstacles in zero area: no
+    swept parallelogram's interior meets theirs (DE-9IM), so touching and sliding are allowed.
+    """
+    body = shapely.orient_polygons(body)  # exterior counter-clockwise, holes clockwise: solid on the left
+    rings = [np.asarray(r.coords) for p in shapely.get_parts(body) for r in (p.exterior, *p.interiors)]
+    start = np.concatenate([r[:-1] for r in rings])
+    stop = np.concatenate([r[1:] for r in rings])
+    ob = shapely.bounds(obstacles)
+    span = float(np.hypot(ob[2] - ob[0], ob[3] - ob[1]) + 2 * rotation_radius(body)
+                 + np.hypot(*(0.5 * (ob[:2] + ob[2:]))))
+    shapely.prepare(obstacles)
+    edge = stop - start
+    for a in np.arange(directions) * (2 * np.pi / directions):
+        u = span * np.array([np.cos(a), np.sin(a)])
+        # a translated point leaves the grain through an edge facing u, so the grain and the
+        # parallelograms of those edges hold the whole swept region
+        front = edge[:, 0] * u[1] - edge[:, 1] * u[0] < 0
+        s0, s1 = start[front], stop[front]
+        quads = shapely.polygons(np.stack([s0, s1, s1 + u, s0 + u, s0], axis=1))
+        near = quads[shapely.intersects(obstacles, quads)]
+        if not shapely.relate_pattern(near, obstacles, "T********").any():  # interiors never meet
+            return True
+    return False
+
+
+def _caged(moving: BaseGeometry, fixed: BaseGeometry, h: float, slabs: int | None, window: float) -> Escape:
+    """The certified interlocking test on one pixel grid (grain about the origin)."""
+    rho = rotation_radius(moving)
+    S = int(slabs) if slabs else default_slabs(rho, h)
+    dt = 2 * math.pi / S
+    slack = 2.0 * rho * math.sin(dt / 4.0)
+    kw = int(math.ceil(window / h))
+    reach = kw * h * math.sqrt(2) + rho + slack + 2 * h  # what the grain can touch from the window
+    disk = shapely.Point(0, 0).buffer(reach / math.cos(math.pi / 64), quad_segs=16)  # holds the disk of `reach`
+    local = shapely.intersection(fixed, disk)
+    copy_grid = PixelGrid(h, int(math.ceil((rho + slack) / h)) + 2)
+    grid = PixelGrid(h, max(int(math.ceil(reach / math.cos(math.pi / 64) / h)) + 2, copy_grid.M + kw))
+    obstacle = rasterize(local, grid, kinds=("centre",))["centre"].astype(float)
+    cut = slice(grid.M - copy_grid.M - kw, grid.M + copy_grid.M + kw + 1)
+    obstacle = obstacle[cut, cut]
+    eroded = offset_pair(moving, slack)[0]
+    free = np.ones((S, 2 * kw + 5, 2 * kw + 5), dtype=bool)  # a free frame around the window
+    for j in range(S):
+        copy = rasterize(rotate(eroded, j * dt), copy_grid, kinds=("inner",))["inner"].astype(float)
+        # overlap[k] = sum_a obstacle[a] copy[a - k] for the window's translations k
+        free[j, 2:-2, 2:-2] = signal.fftconvolve(obstacle, copy[::-1, ::-1], mode="valid") < 0.5
+    here = kw + 2
+    free[0, here, here] = True
+    if connected_to_boundary(free)[0, here, here]:
+        return Escape("undetermined", h, S)
+    return Escape("interlocked", h, S)
+
+
+@dataclass(frozen=True)
+class Interlocking:
+    """Kinematically interlocked pairs among n grains.
+
+    Attributes
+    ----------
+    pairs : ndarray of int, shape (m, 2)
+        Tested pairs (i < j): those whose convex hulls overlap in positive area.
+    verdict : ndarray of str, shape (m,)
+        Per tested pair, one of :data:`VERDICTS`.
+    n_grains : int
+    """
+
+    pairs: np.ndarray
+    verdict: np.ndarray
+    n_grains: int
+
+    @property
+    def interlocked(self) -> np.ndarray:
+        """The interlocked pairs, shape (k, 2)."""
+        return self.pairs[self.verdict == "interlocked"]
+
+    @property
+    def n_interlocked(self) -> int:
+        return int(np.count_nonzero(self.verdict == "interlocked"))
+
+    @property
+    def n_undetermined(self) -> int:
+        return int(np.count_nonzero(self.verdict == "undetermined"))
+
+    @property
+    def pairs_per_grain(self) -> float:
+        """Interlocked pairs per grain (nan without grains)."""
+        return self.n_interlocked / self.n_grains if self.n_grains else float("nan")
+
+
+def interlocked_pairs(polygons: np.ndarray, *, pixel: float | None = None, refine: int = 2,
+                      clearance: float = 0.0) -> Interlocking:
+    """Escape test (:func:`escape`) of every pair of grains whose convex hulls overlap.
+
+    Parameters
+    ----------
+    polygons : ndarray of shapely geometries, shape (n,)
+        Placed grain outlines (m).
+    pixel, refine, clearance
+        As in :func:`escape` (the second grain of each pair moves).
+
+    Returns
+    -------
+    Interlocking
+    """
+    polygons = np.asarray(polygons, dtype=object)
+    hulls = shapely.convex_hull(polygons)
+    cand = query_pairs(hulls, "intersects")
+    if len(cand):
+        keep = shapely.area(shapely.intersection(hulls[cand[:, 0]], hulls[cand[:, 1]])) > 0
+        cand = cand[keep]
+    verdict = np.array([escape(polygons[j], polygons[i], pixel=pixel, refine=refine, clearance=clearance).verdict
+                        for i, j in cand], dtype="<U12")
+    return Interlocking(cand, verdict.reshape(len(cand)), len(polygons))
+
+
+@dataclass(frozen=True)
+class PileLocking:
+    """Grains locked into their pile (no escape with the neighbours held fixed).
+
+    Attributes
+    ----------
+    verdict : ndarray of str, shape (n,)
+        Per grain, one of :data:`VERDICTS` ("interlocked" = locked).
+    neighbours : ndarray of int, shape (n,)
+        Grains in each grain's obstacle set.
+    """
+
+    verdict: np.ndarray
+    neighbours: np.ndarray
+
+    @property
+    def locked(self) -> np.ndarray:
+        """Boolean mask of the locked grains."""
+        return self.verdict == "interlocked"
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of the grains that are locked (nan without grains)."""
+        return float(np.mean(self.locked)) if len(self.verdict) else float("nan")
+
+    @property
+    def n_undetermined(self) -> int:
+        return int(np.count_nonzero(self.verdict == "undetermined"))
+
+
+def half_plane(point, normal, extent: BaseGeometry) -> BaseGeometry:
+    """The solid side of a wall (the side its normal points away from), clipped to ``extent``'s box.
+
+    Parameters
+    ----------
+    point, normal : (2,) array-like
+        A point on the wall (m) and its normal towards the grains.
+    extent : shapely geometry
+        Region of interest (m); the wall is cut to a square holding its bounds, grown by its size.
+    """
+    p, n = np.asarray(point, float), np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    x0, y0, x1, y1 = shapely.bounds(extent)
+    big = 2 * max(x1 - x0, y1 - y0) + np.abs(np.array([x0, y0, x1, y1]) - np.tile(p, 2)).max()
+    t = np.array([-n[1], n[0]])
+    corners = [p + big * t, p + big * t - big * n, p - big * t - big * n, p - big * t]
+    return shapely.clip_by_rect(shapely.Polygon(corners), x0, y0, x1, y1)
+
+
+def locked_grains(polygons: np.ndarray, reach: float, *, walls=(), pixel: float | None = None,
+                  refine: int = 2, clearance: float = 0.0) -> PileLocking:
+    """Escape test of every grain against the union of its neighbours and the walls near it.
+
+    Parameters
+    ----------
+    polygons : ndarray of shapely geometries, shape (n,)
+        Placed grain outlines (m).
+    reach : float
+        Neighbours are the grains whose outlines come within ``reach`` of the grain's (m, >= 0;
+        e.g. the contact radius: the grains touching it).
+    walls : sequence of (point, normal)
+        Planar walls (m), normals towards the grains; each is an obstacle where it lies within
+        ``2 * reach`` plus the grain's diameter of the grain (see :func:`half_plane`).
+    pixel, refine, clearance
+        As in :func:`escape`.
+
+    Returns
+    -------
+    PileLocking
+    """
+    if not reach >= 0:
+        raise ValueError(f"reach = {reach!r} must be >= 0 (m)")
+    polygons = np.asarray(polygons, dtype=object)
+    n = len(polygons)
+    pairs = query_pairs(polygons, "dwithin", distance=float(reach))
+    verdict = np.empty(n, dtype="<U12")
+    count = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        mine = np.concatenate([pairs[pairs[:, 0] == k, 1], pairs[pairs[:, 1] == k, 0]])
+        count[k] = len(mine)
+        parts = list(polygons[mine])
+        if len(walls):
+            zone = polygons[k].buffer(2 * reach + 2 * rotation_radius(
+                shapely.affinity.translate(polygons[k], -polygons[k].centroid.x, -polygons[k].centroid.y)))
+            for point, normal in walls:
+                wall = half_plane(point, normal, zone)
+                if wall.area > 0:
+                    parts.append(wall)
+        obstacle = shapely.union_all(parts) if parts else shapely.Polygon()
+        verdict[k] = escape(polygons[k], obstacle, pixel=pixel, refine=refine, clearance=clearance).verdict
+    return PileLocking(verdict, count)
