@@ -318,8 +318,8 @@ def rigid_measures(scene, folder: Path) -> dict:
 
 
 MEASURES = ("height_change", "height_max", "height_max_initial", "height_p95", "packing_fraction",
-            "packing_fraction_initial", "coordination_number", "coordination_number_no_rattlers", "entangled_pairs",
-            "entangled_fraction", "contacts", "settled", "steps", "seconds", "simulated_time",
+            "packing_fraction_initial", "coordination_number", "coordination_number_no_rattlers", "hull_overlap_pairs",
+            "hull_overlap_fraction", "contacts", "settled", "steps", "seconds", "simulated_time",
             "deepest_penetration_ratio", "dt")
 
 
@@ -338,7 +338,7 @@ def settle(shape: Shape, s: Settings, seed: int, rerun: bool) -> dict:
     row["final_placements"] = [str(folder / Path(f).name)  # the folder may have moved since the run
                                for f in summary.get("final_placements") or extra["final_placements"]]
     row.update(pose_fit_rms_max=extra.get("pose_fit_rms_max"), height_max_check=extra.get("height_max_check"))
-    row["entangled_pairs_per_grain"] = row["entangled_pairs"] / s.grains
+    row["entangled_pairs_per_grain"] = row["hull_overlap_pairs"] / s.grains
     row["relative_height_change"] = row["height_change"] / row["height_max_initial"]
     row["wall_seconds"] = time.perf_counter() - t0
     return row
@@ -396,7 +396,7 @@ def accessibility_table(shape_list: list[Shape], s: Settings) -> dict[str, dict]
 
 STATS = ("height_change", "relative_height_change", "packing_fraction_initial", "packing_fraction",
          "coordination_number", "coordination_number_no_rattlers", "entangled_pairs_per_grain",
-         "entangled_fraction", "column_height_ratio", "column_height_ratio_p95", "column_spread",
+         "hull_overlap_fraction", "column_height_ratio", "column_height_ratio_p95", "column_spread",
          "column_outside_fraction", "seconds", "column_seconds", "steps", "deepest_penetration_ratio")
 
 

@@ -1,11 +1,16 @@
 """Measures: rigid pose fit, contact graph and coordination, entangled pairs (Definition 3)."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
 from perifem.measures import area_fraction, coordination, entangled_pairs, grain_polygons, rigid_fit, rotation_angle
+from perifem.measures.contacts import force_pairs, scene_planes
+from perifem.measures.fraction import windowed_fraction
 from perifem.shapes import get_family
 
 
@@ -115,6 +120,14 @@ def test_entanglement_tolerates_slight_interpenetration_but_convex_grains_never_
     assert 1e-3 < rel < 1e-2
     assert entangled_pairs(pushed, tolerance=1e-2).n_pairs == 1
     assert entangled_pairs(pushed, tolerance=1e-3).n_pairs == 0
+    exact = entangled_pairs(pushed)  # Definition 3 as written: any overlap of the grains excludes the pair
+    assert exact.n_pairs == 0 and exact.overlapping.tolist() == [[0, 1]]
+    # ... and any positive hull overlap counts: two squares side by side under a hooked neighbour
+    grazing = np.array([shapely.box(0, 0, 1, 1), shapely.Polygon([(1.2, 0), (2, 0), (2, 2), (0.99, 2), (0.99, 1.001),
+                                                                   (1.2, 1.001)])])
+    hull = shapely.area(shapely.intersection(*shapely.convex_hull(grazing))) / grazing[0].area
+    assert 0 < hull < 1e-2 and not shapely.intersects(*grazing)
+    assert entangled_pairs(grazing).n_pairs == 1 and entangled_pairs(grazing, tolerance=1e-2).n_pairs == 0
     squares = np.array([shapely.box(0, 0, 1, 1), shapely.box(0.99, 0.2, 1.99, 1.2)])  # 1% overlap
     assert entangled_pairs(squares, tolerance=2e-2).n_pairs == 0
 
@@ -149,14 +162,67 @@ def test_rattlers_are_removed_recursively_and_walls_count_apart():
     free = coordination(row, 1e-9)
     np.testing.assert_array_equal(free.contacts, [1, 2, 1])
     assert free.rattler.all() and np.isnan(free.z_no_rattlers)  # the ends go, then the middle
-    boxed = coordination(row, 1e-9, container=(0.0, 0.0, 3.0, 5.0))
+    box = SimpleNamespace(kind="box", bounds=None)
+    boxed = coordination(row, 1e-9, walls=scene_planes([box], (0.0, 0.0, 3.0, 5.0)))
     np.testing.assert_array_equal(boxed.wall_contacts, [2, 1, 2])  # floor, plus a side at the ends
     assert not boxed.rattler.any() and boxed.z_no_rattlers == pytest.approx(4 / 3)
-    lid = coordination(row, 1e-9, container=(0.0, 0.0, 3.0, 1.0), walls=("top",))
+    lid = coordination(row, 1e-9, walls=[((0.0, 1.0), (0.0, -2.0))])
     np.testing.assert_array_equal(lid.wall_contacts, [1, 1, 1])
+
+
+def test_a_floor_only_scene_has_no_side_wall_contacts():
+    row = np.array([shapely.box(k, 0.0, k + 1.0, 1.0) for k in range(3)])  # ends at the container's sides
+    floor = SimpleNamespace(kind="plane", point=(0.0, 0.0), normal=(0.0, 1.0))
+    mesh = SimpleNamespace(kind="mesh")  # not a plane: left out
+    planes = scene_planes([floor, mesh], (0.0, 0.0, 3.0, 5.0))
+    assert planes == [((0.0, 0.0), (0.0, 1.0))]
+    np.testing.assert_array_equal(coordination(row, 1e-9, walls=planes).wall_contacts, [1, 1, 1])
+    lifted = np.array([shapely.affinity.translate(p, 0.0, 2e-9) for p in row])  # beyond the gap
+    np.testing.assert_array_equal(coordination(lifted, 1e-9, walls=planes).wall_contacts, [0, 0, 0])
+
+
+def test_force_pairs_are_the_grains_with_node_pairs_inside_the_contact_radius():
+    # two grains of two nodes each: one node pair at 0.6 Rc, the other pair beyond Rc
+    rc, kn = 1e-4, 2e21
+    pts = np.array([[0.0, 0.0], [0.0, 1e-3], [0.6 * rc, 0.0], [1.5 * rc, 1e-3], [5e-3, 0.0]])
+    vol = np.array([1e-8, 2e-8, 3e-8, 1e-8, 1e-8])
+    fp = force_pairs(pts, np.array([0, 0, 1, 1, 2]), vol, rc, kn)
+    assert fp.pairs.tolist() == [[0, 1]]
+    assert fp.force[0] == pytest.approx(kn * 0.4 * rc * 1e-8 * 3e-8)
+    assert force_pairs(pts, np.array([0, 0, 0, 0, 2]), vol, rc).n_pairs == 0  # one grain: no contact
 
 
 def test_area_fraction_counts_the_grains_inside_the_window():
     sq = np.array([shapely.box(0, 0, 1, 1), shapely.box(2, 0, 3, 1)])
     assert area_fraction(sq, (0, 0, 4, 2)) == pytest.approx(2 / 8)
     assert area_fraction(sq, (0.5, 0, 2.5, 0.5)) == pytest.approx(0.5)
+
+
+def _covered(lo, hi, a, s):
+    """Length of [lo, hi] covered by the intervals [k a, k a + s], k = 0, 1, ... (analytic)."""
+    k = np.arange(int(hi // a) + 2)
+    return float(np.clip(np.minimum(hi, k * a + s) - np.maximum(lo, k * a), 0, None).sum())
+
+
+def test_windowed_fraction_of_a_lattice_is_exact_and_ignores_a_grain_on_top():
+    a, s, cols, rows = 1.25, 1.0, 12, 10
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    squares = shapely.box(a * j.ravel(), a * i.ravel(), a * j.ravel() + s, a * i.ravel() + s)
+    width = cols * a
+    w = windowed_fraction(squares, 0.0, width, 0.0)
+    assert w.grain_size == pytest.approx(np.sqrt(2))  # the square's diagonal
+    assert w.surface == pytest.approx((rows - 1) * a + s)
+    d = 2 * np.sqrt(2)
+    assert w.window == pytest.approx((d, d, width - d, w.surface - d))
+    x0, y0, x1, y1 = w.window
+    exact = _covered(x0, x1, a, s) / (x1 - x0) * _covered(y0, y1, a, s) / (y1 - y0)
+    assert w.phi == pytest.approx(exact, rel=1e-12)
+    assert abs(w.phi - s**2 / a**2) < 0.03 and 0 < w.error < 0.02  # near the lattice's 0.64
+    assert w.height == pytest.approx(rows * cols * s**2 / (width * w.phi))
+    # a stray grain on top moves the maximum height, not the bulk window
+    on_top = np.append(squares, shapely.box(3.0, w.surface + 0.5, 4.0, w.surface + 1.5))
+    top = windowed_fraction(on_top, 0.0, width, 0.0)
+    assert top.window == w.window and top.phi == w.phi
+    # a pile too shallow for a bulk window says so
+    shallow = windowed_fraction(squares[:2 * cols], 0.0, width, 0.0)
+    assert np.isnan(shallow.phi) and shallow.window == ()

@@ -54,8 +54,8 @@ def test_interlocked_pair_is_entangled_a_distant_cross_is_not(tmp_path, vx):
     (tmp_path / "s.toml").write_text(SCENE.format(vx=vx))
     s = run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
     for suffix in ("_initial", ""):
-        assert s["entangled_pairs" + suffix] == 1, suffix
-        assert s["entangled_fraction" + suffix] == pytest.approx(2 / 3)
+        assert s["hull_overlap_pairs" + suffix] == 1, suffix
+        assert s["hull_overlap_fraction" + suffix] == pytest.approx(2 / 3)
         assert s["overlapping_pairs" + suffix] == 0
     assert s["contacts_initial"] == 1 and s["coordination_number_initial"] == pytest.approx(2 / 3)  # the pair touches
     assert s["simulated_time"] * vx < 0.002  # the grains moved, but stayed inside
@@ -117,6 +117,6 @@ def test_rigid_runs_report_the_same_measures(tmp_path):
     (tmp_path / "s.toml").write_text(SCENE.format(vx=0.0).replace("[loads]", '[model]\nkind = "rigid"\n\n[loads]'))
     s = run_scene(load_scene(tmp_path / "s.toml"), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
     assert s["model"] == "rigid"
-    assert s["entangled_pairs_initial"] == s["entangled_pairs"] == 1 and s["contacts_initial"] == 1
+    assert s["hull_overlap_pairs_initial"] == s["hull_overlap_pairs"] == 1 and s["contacts_initial"] == 1
     final = np.loadtxt(tmp_path / "out" / "final_cross.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(final[2, :3], [0.0045, -0.002, 0.3], atol=1e-12)  # untouched, at rest

@@ -1,9 +1,11 @@
-"""Entangled pairs of placed 2D grains (the paper's Definition 3).
+"""Hull-overlap pairs of placed 2D grains (the paper's Definition 3 of "entangled").
 
-Two grains D1, D2 are entangled when their convex hulls overlap while the grains do not:
-conv(D1) ∩ conv(D2) has positive area and D1 ∩ D2 has none. Simulated grains touch and, under
-penalty contact, interpenetrate slightly, so both conditions are read with an area tolerance
-relative to the smaller grain area A = min(|D1|, |D2|):
+Two grains D1, D2 form a hull-overlap pair when their convex hulls overlap while the grains do
+not: conv(D1) ∩ conv(D2) has positive area and D1 ∩ D2 has none (the default, exact reading:
+both tolerances 0). A hull-overlap pair is not an interlock: most such pairs can slide apart
+(:mod:`perifem.measures.interlock` tests that). Under penalty contact simulated grains may
+interpenetrate slightly; both conditions can then be read with an area tolerance relative to the
+smaller grain area A = min(|D1|, |D2|):
 
 - hulls overlap: |conv(D1) ∩ conv(D2)| > hull_tolerance * A;
 - grains do not overlap: |D1 ∩ D2| <= tolerance * A.
@@ -60,7 +62,7 @@ class Entanglement:
         return self.n_pairs / len(self.degree) if len(self.degree) else float("nan")
 
 
-def entangled_pairs(polygons: np.ndarray, tolerance: float = 1e-2,
+def entangled_pairs(polygons: np.ndarray, tolerance: float = 0.0,
                     hull_tolerance: float | None = None) -> Entanglement:
     """Pairs of grains whose convex hulls overlap while the grains do not (Definition 3).
 
@@ -70,7 +72,7 @@ def entangled_pairs(polygons: np.ndarray, tolerance: float = 1e-2,
         Placed grain outlines (m).
     tolerance : float
         Largest grain-grain intersection area, over the smaller grain area, still read as "no
-        overlap" (contact penetration), in [0, 1); default 0.01.
+        overlap" (contact penetration), in [0, 1); default 0 (Definition 3 exactly).
     hull_tolerance : float, optional
         Smallest hull-intersection area, over the smaller grain area, read as "hulls overlap",
         in [0, 1) (default: ``tolerance``).

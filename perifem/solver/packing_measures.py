@@ -1,14 +1,13 @@
-"""Contact graph and entanglement of a run's grains (2D): coordination number, entangled pairs.
+"""Contact graph, interlocking and bulk packing fraction of a run's grains (2D).
 
 The rigid pose of every free grain is fitted to its nodes (:func:`perifem.measures.rigid_fit`,
 volume-weighted Kabsch from the initial placement, so a deformed peridynamic grain gets its best
-rigid pose), its reference outline is placed there, and :mod:`perifem.measures` counts
-
-* contacts: grain pairs whose outlines are within the largest contact radius of the scene;
-  ``coordination_number`` Z = 2 contacts / grains, ``coordination_number_no_rattlers`` the same
-  after removing grains with fewer than 2 contacts (walls included) recursively;
-* entangled pairs (the paper's Definition 3): convex hulls overlap, grains do not (overlap area
-  below 1% of the smaller grain: penalty contact lets grains interpenetrate slightly).
+rigid pose), its reference outline is placed there, and
+:func:`perifem.measures.summary.pile_measures` gives the keys listed there: contacts and
+coordination at 1, 1.1 and 1.25 times the largest contact radius of the scene, contacts carrying
+force (node pairs of the free grains' boundary nodes within it), hull-overlap pairs (Definition 3,
+exact), interlocked pairs and grains locked into the pile, the bulk packing fraction in a window.
+Walls are the scene's planes and boxes (:func:`perifem.measures.contacts.scene_planes`).
 
 Fixed grains and meshed bodies are left out. 3D scenes get ``None`` (the measures are planar).
 """
@@ -19,13 +18,12 @@ from typing import Any
 import numpy as np
 from mpi4py import MPI
 
-from perifem.measures import coordination, entangled_pairs, grain_polygons, rigid_fit
+from perifem.measures import grain_polygons, rigid_fit
+from perifem.measures.contacts import scene_planes
+from perifem.measures.summary import pile_measures
 from perifem.solver.bodies import fixed_grains
 
 __all__ = ["packing_measures", "write_final_placements"]
-
-#: Grains interpenetrating by more than this fraction of the smaller area are not "entangled".
-OVERLAP_TOLERANCE = 1e-2
 
 
 def _poses(system: Any, x: np.ndarray, comm: MPI.Comm) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -65,19 +63,20 @@ def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: M
     from perifem.solver.build import _outline
 
     poses = _poses(system, x, comm)
+    cloud = system.cloud
+    contact = cloud.boundary & ~fixed_grains(scene, system.grain_type[cloud.grain])
+    parts = comm.gather((x[contact], cloud.grain[contact], cloud.volume[contact]), root=0)
     out = None
     if comm.rank == 0:
         ids, rot, shift = poses
         free = ~fixed_grains(scene, system.grain_type[ids])
         outlines = np.array([_outline(r) for r in system.references], dtype=object)
         polygons = grain_polygons(outlines, rot[free], shift[free], kind=system.grain_ref[ids[free]])
-        graph = coordination(polygons, gap, container=tuple(scene.packing.container))
-        tangle = entangled_pairs(polygons, tolerance=OVERLAP_TOLERANCE)
-        out = {"contacts": graph.n_contacts, "coordination_number": graph.z,
-               "coordination_number_no_rattlers": graph.z_no_rattlers, "rattler_fraction": graph.rattler_fraction,
-               "entangled_pairs": tangle.n_pairs, "entangled_fraction": tangle.fraction,
-               "overlapping_pairs": int(len(tangle.overlapping))}
-        out = {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # JSON null
+        points, grain, volume = (np.concatenate(c) for c in zip(*parts))
+        index = np.zeros(int(ids.max()) + 1, np.int64)
+        index[ids[free]] = np.arange(np.count_nonzero(free))  # global grain id -> polygon index
+        out = pile_measures(polygons, gap, scene_planes(scene.walls, scene.packing.container),
+                            nodes=(points, index[grain], volume))
     return comm.bcast(out, root=0)
 
 
