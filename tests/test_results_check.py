@@ -1,0 +1,64 @@
+"""The results check names result files older than the code they depend on."""
+import json
+
+import pytest
+
+from perifem.io.provenance import _git, code_version
+from perifem.studies.provenance import stale_results
+
+HEAD = _git("rev-parse", "HEAD")
+pytestmark = pytest.mark.skipif(HEAD is None, reason="not a git checkout: no commits to compare with")
+
+
+def _summary(folder, code):
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({"height_max": 1.0, "provenance": {"code": code}}))
+    (folder / "bulk.csv").write_text("step,time\n0,0\n")  # takes the folder's record
+
+
+def test_results_check_names_stale_dirty_unknown_and_unrecorded_files(tmp_path):
+    # a commit older than the last change to the measures: the parent of that change
+    changed = _git("log", "-1", "--format=%H", "--", "perifem/measures")
+    before = _git("rev-parse", f"{changed}^")
+    _summary(tmp_path / "fresh", {"commit": HEAD, "dirty": False})
+    _summary(tmp_path / "old", {"commit": before, "dirty": False})
+    _summary(tmp_path / "dirty", {"commit": HEAD, "dirty": True, "describe": "x-dirty"})
+    _summary(tmp_path / "lost", {"commit": "0" * 40, "dirty": False})
+    (tmp_path / "loose.json").write_text("{}")
+    named = {p.relative_to(tmp_path).as_posix(): why for p, why in stale_results(tmp_path)}
+    assert not any(k.startswith("fresh/") for k in named)
+    assert named["old/summary.json"].startswith(f"code changed since {before[:12]}")
+    assert named["old/bulk.csv"] == named["old/summary.json"]
+    assert named["dirty/summary.json"].startswith("uncommitted code")
+    assert named["lost/summary.json"].startswith("unknown commit")
+    assert named["loose.json"] == "no provenance"
+    # the code paths decide: nothing under them changed since HEAD
+    assert stale_results(tmp_path / "old", code_paths=("no/such/path",)) == []
+
+
+def test_runs_record_the_commit_and_the_scene(tmp_path):
+    from perifem.solver.report import provenance
+    from perifem.scene.load import load_scene
+    from mpi4py import MPI
+
+    text = """
+[packing]
+container = [0.0, 0.0, 0.01, 0.01]
+packing_fraction = 0.1
+[materials.m]
+rho = 1000.0
+K = 1.0e9
+[[grains]]
+name = "g"
+family = "circle"
+size = 1.0e-3
+mesh_size = 5.0e-4
+material = "m"
+count = 2
+[time]
+steps = 1
+"""
+    (tmp_path / "s.toml").write_text(text)
+    p = provenance(load_scene(tmp_path / "s.toml"), MPI.COMM_SELF)
+    assert p["code"] == code_version() and p["code"]["commit"] == HEAD
+    assert p["scene_text"] == text and len(p["scene_sha256"]) == 64
