@@ -138,3 +138,25 @@ def test_lattice_packing_avoids_obstacles():
         p = lattice_packing(grain, 12, (0, 0, 0.012, 0.04), seed=3, gap=gap, obstacles=[block], compact=compact)
         polys = p.polygons(grain)
         assert shapely.distance(polys, block).min() >= gap * (1 - 1e-6) and _no_grain_within(polys, gap)
+
+
+def test_deposition_start_has_the_requested_bulk_fraction_for_every_shape():
+    """The bulk fraction of a dilute deposition start (measured as runs measure it: two grain
+    sizes below the surface and from the walls) is the request for crosses and pacmen alike; a
+    random start whose fill height follows the request overshoots by a shape-dependent amount."""
+    from perifem.measures.fraction import windowed_fraction
+    from perifem.packing import deposition_packing
+
+    box, phi0, n = (0.0, 0.0, 0.02, 0.2), 0.15, 70
+
+    def bulk(packing, grain):
+        return windowed_fraction(packing.polygons(grain), box[0], box[2], box[1]).phi
+
+    for family, params in (("cross", {"hook": 0.25}), ("cross", {"hook": 1.25}), ("pacman", {"mouth": np.pi / 2})):
+        grain = shapely.affinity.scale(get_family(family).make(params), 1e-3, 1e-3, origin=(0, 0))
+        phi = np.mean([bulk(deposition_packing(grain, n, box, packing_fraction=phi0, seed=s), grain) for s in (0, 1)])
+        assert phi == pytest.approx(phi0, rel=0.08), (family, params)
+    fill = random_packing(grain, n, box, packing_fraction=phi0, seed=0)  # the last grain: a pacman
+    assert bulk(fill, grain) > 1.05 * phi0
+    with pytest.raises(ValueError, match="holds no bulk"):
+        deposition_packing(shapely.box(-1e-3, -1e-3, 1e-3, 1e-3), 5, (0, 0, 0.005, 0.1), packing_fraction=0.1, seed=1)

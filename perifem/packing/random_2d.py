@@ -1,4 +1,5 @@
-"""Seeded random packings of identical 2D grains in a rectangle (random sequential addition).
+"""Seeded random packings of identical 2D grains in a rectangle (random sequential addition), and
+dilute deposition starts of one bulk packing fraction for every shape (:func:`deposition_packing`).
 
 Grains are placed one after another at uniformly random orientations and positions in the
 bottom part of the container (its full width, up to a fill height), each accepted only when its
@@ -158,3 +159,62 @@ def random_packing(grain: Polygon, count: int, container: tuple[float, float, fl
                 f"requested {count * grain.area / (width * height):.3f}) after {max_attempts_per_grain} "
                 "attempts for the next one; lower packing_fraction, raise height or enlarge the container")
     return Packing2D(angles, positions, height, count * grain.area / (width * height), attempts)
+
+
+def bulk_fraction(polygons: np.ndarray, window: tuple[float, float, float, float]) -> float:
+    """Area fraction of the (non-overlapping) polygons inside a rectangular window."""
+    x0, y0, x1, y1 = window
+    return float(shapely.area(shapely.clip_by_rect(polygons, x0, y0, x1, y1)).sum() / ((x1 - x0) * (y1 - y0)))
+
+
+def deposition_packing(grain: Polygon, count: int, container: tuple[float, float, float, float], *,
+                       packing_fraction: float, seed: int, gap: float = 0.0,
+                       obstacles: list[Polygon] | None = None, batch: int = 64,
+                       max_attempts_per_grain: int = 4000) -> Packing2D:
+    """A dilute random start whose bulk packing fraction is ``packing_fraction`` for any shape.
+
+    Random sequential addition (:func:`random_packing`) with the grain centres drawn uniformly in
+    the box ``[xmin + r, xmax - r] x [ymin + r, ymin + r + H]`` (r: the grain's outer radius plus
+    the gap). With H = N |D| / (phi (W - 2 r)) the grains' area per unit area of the region their
+    centres fill is phi, so a window inside it (at least r from its edges: the bulk window
+    ``[xmin + 2 r, xmax - 2 r] x [ymin + 2 r, ymin + H]``) would hold the fraction phi, whatever
+    the ratio of the grain's area to its outer radius. Rejecting overlapping candidates raises
+    the density near the region's edges, where a candidate has fewer neighbours, and lowers it in
+    the bulk, by more for grains of larger excluded area (crosses at phi = 0.15: 8 %); so a first
+    draw measures the bulk fraction phi_1 and the start is drawn again with H phi_1 / phi. (The
+    fraction over the whole fill height, :attr:`Packing2D.packing_fraction`, counts the empty rims
+    near the walls and is lower by a shape-dependent amount; a lattice start's spacing follows the
+    outer radius, so its fraction does too.)
+
+    Parameters
+    ----------
+    grain, count, container, seed, gap, obstacles, batch, max_attempts_per_grain
+        As in :func:`random_packing`.
+    packing_fraction : float
+        Bulk area fraction phi0, in (0, 1); dilute (~0.1-0.3) for a deposition start.
+
+    Raises
+    ------
+    ValueError
+        As :func:`random_packing`, and when the fill region does not fit the container.
+    """
+    xmin, ymin, xmax, ymax = checked_request(count, container, gap)
+    if not 0 < packing_fraction < 1:
+        raise ValueError(f"packing_fraction = {packing_fraction:g} is outside its valid range (0, 1)")
+    radius = float(np.max(np.hypot(*np.asarray(grain.exterior.coords).T))) + gap
+    inner = xmax - xmin - 2 * radius
+    if inner <= 4 * radius:
+        raise ValueError(f"the container width {xmax - xmin:.4g} m holds no bulk for grains of outer radius "
+                         f"{radius:.4g} m (with gap): it needs more than {6 * radius:.4g} m")
+    centres = count * grain.area / (packing_fraction * inner)
+
+    def draw(h: float) -> Packing2D:
+        return random_packing(grain, count, container, seed=seed, height=h + 2 * radius, gap=gap,
+                              obstacles=obstacles, batch=batch, max_attempts_per_grain=max_attempts_per_grain)
+
+    first = draw(centres)
+    if centres <= 2 * radius:  # too few grains for a bulk window: no correction
+        return first
+    phi = bulk_fraction(first.polygons(grain), (xmin + 2 * radius, ymin + 2 * radius, xmax - 2 * radius,
+                                                ymin + centres))
+    return draw(centres * phi / packing_fraction) if phi > 0 else first
