@@ -1,0 +1,55 @@
+"""Shape-level statistics on synthetic data with known answers."""
+import numpy as np
+import pytest
+
+from perifem.studies.statistics import benjamini_hochberg, bootstrap_ci, correlation_test, holm, permutation_test
+
+
+def test_bootstrap_interval_covers_the_true_mean_at_its_level():
+    rng = np.random.default_rng(7)
+    covered = []
+    for k in range(300):
+        ci = bootstrap_ci(rng.normal(2.0, 1.0, 40), n_boot=2000, seed=k)
+        covered.append(ci.low <= 2.0 <= ci.high)
+        assert ci.low < ci.estimate < ci.high
+    assert 0.90 < np.mean(covered) < 0.98  # nominal 0.95 (percentile bootstrap, n = 40)
+    # its width shrinks like 1/sqrt(n): four times the runs, half the width
+    w = [np.mean([(lambda c: c.high - c.low)(bootstrap_ci(rng.normal(0, 1, n), n_boot=2000, seed=k))
+                  for k in range(40)]) for n in (25, 100)]
+    assert w[0] / w[1] == pytest.approx(2.0, rel=0.1)
+
+
+def test_permutation_test_exact_and_sampled():
+    # three runs against three: the observed split is the most extreme of C(6, 3) = 20
+    assert permutation_test([4, 5, 6], [1, 2, 3], alternative="greater") == pytest.approx(1 / 20)
+    assert permutation_test([4, 5, 6], [1, 2, 3]) == pytest.approx(2 / 20)
+    assert permutation_test([1, 2, 3], [4, 5, 6], alternative="less") == pytest.approx(1 / 20)
+    # same distribution: p is uniform, so about 5% of the tests fall below 0.05
+    rng = np.random.default_rng(3)
+    p = np.array([permutation_test(rng.normal(size=10), rng.normal(size=10), n_perm=500, seed=k)
+                  for k in range(300)])
+    assert 0.02 < np.mean(p < 0.05) < 0.09
+    # a shift of 1.5 standard deviations with 10 runs each is found
+    assert permutation_test(rng.normal(1.5, 1, 10), rng.normal(0, 1, 10), n_perm=2000) < 0.05
+
+
+def test_rank_correlation_test():
+    rho, p = correlation_test([1, 2, 3, 4, 5, 6], [2, 3, 5, 7, 11, 13], alternative="greater")
+    assert rho == pytest.approx(1.0) and p == pytest.approx(1 / 720)  # exact: one of 6! orderings
+    rho, p = correlation_test([1, 2, 3, 4, 5, 6], [6, 5, 4, 3, 2, 1])
+    assert rho == pytest.approx(-1.0) and p == pytest.approx(2 / 720)
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=30)
+    rho, p = correlation_test(x, x + 0.3 * rng.normal(size=30), n_perm=2000)
+    assert rho > 0.8 and p < 0.01
+    with pytest.raises(ValueError, match="constant"):
+        correlation_test([1, 2, 3], [4, 4, 4])
+
+
+def test_multiple_test_corrections_on_a_textbook_example():
+    p = [0.01, 0.04, 0.03, 0.005]
+    np.testing.assert_allclose(holm(p), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(benjamini_hochberg(p), [0.02, 0.04, 0.04, 0.02])
+    assert holm([0.9, 0.8]).max() == 1.0  # capped at 1
+    with pytest.raises(ValueError, match="finite"):
+        holm([0.1, np.nan])
