@@ -100,3 +100,16 @@ def test_pullout_resistance_of_a_known_record():
         pullout_resistance(t, f, (0.0, 0.0))
     with pytest.raises(ValueError, match="shape"):
         pullout_resistance(t, f[:, :1], (0.0, 1.0))
+
+
+def test_grains_to_pull_come_from_the_middle_of_the_pile_at_spread_heights(tmp_path):
+    from perifem.studies.pullout import choose_grains
+
+    x, y = np.meshgrid(np.arange(6.0), np.arange(5.0))  # 6 columns, 5 rows; row-major rows of the CSV
+    path = tmp_path / "final_g.csv"
+    np.savetxt(path, np.column_stack([x.ravel(), y.ravel(), np.zeros(30)]), delimiter=",", header="x,y,theta",
+               comments="")
+    rows = choose_grains(path, 3)
+    picked = np.column_stack([x.ravel(), y.ravel()])[rows]
+    assert np.all((picked[:, 0] >= 5 / 3) & (picked[:, 0] <= 10 / 3))  # the middle columns 2 and 3
+    assert picked[0, 1] == 0 and picked[-1, 1] == 4 and len(set(picked[:, 1])) == 3  # bottom to top

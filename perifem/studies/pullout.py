@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from perifem.measures.pullout import pullout_resistance
 
-__all__ = ["pull_direction", "pullout_scene", "pull_out"]
+__all__ = ["choose_grains", "pull_direction", "pullout_scene", "pull_out"]
 
 
 def pull_direction(scene: Any) -> np.ndarray:
@@ -134,6 +134,59 @@ def pull_out(scene: Any, placements: Sequence, grains: Sequence[tuple[str, int]]
     return results
 
 
+def choose_grains(placement: Path, count: int) -> list[int]:
+    """Rows of ``count`` grains of a final placement to pull: from the middle third of the pile's
+    width, at heights spread evenly from the bottom to the top of those (lowest first)."""
+    xy = np.loadtxt(placement, delimiter=",", skiprows=1, ndmin=2)[:, :2]
+    if count < 1:
+        raise ValueError(f"count = {count} must be >= 1")
+    lo, hi = np.quantile(xy[:, 0], [1 / 3, 2 / 3])
+    middle = np.flatnonzero((xy[:, 0] >= lo) & (xy[:, 0] <= hi))
+    middle = middle[np.argsort(xy[middle, 1])]
+    pick = np.unique(np.round(np.linspace(0, len(middle) - 1, min(count, len(middle)))).astype(int))
+    return [int(r) for r in middle[pick]]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m perifem.studies.pullout RUN_DIR``: pull grains out of a settled run's pile.
+
+    Reads the run's ``summary.json`` (its scene and final placements), pulls ``--grains`` grains of
+    the first free type (:func:`choose_grains`) and writes ``RUN_DIR/pullout/pullout.json``.
+    """
+    import argparse
+    import json
+
+    from perifem.io.provenance import code_version
+    from perifem.scene.load import load_scene
+
+    parser = argparse.ArgumentParser(prog="pullout", description="Pull grains out of a settled pile.")
+    parser.add_argument("run", type=Path, help="folder of a finished 2D run (with summary.json)")
+    parser.add_argument("--scene", type=Path, help="its scene file (default: the one summary.json names)")
+    parser.add_argument("--grains", type=int, default=3, help="grains to pull (default 3)")
+    parser.add_argument("--speed", type=float, default=0.01, help="pull speed, m/s (default 0.01)")
+    parser.add_argument("--distance", type=float, default=None,
+                        help="pull distance, m (default: two grain sizes)")
+    args = parser.parse_args(argv)
+    summary = json.loads((args.run / "summary.json").read_text())
+    scene = load_scene(args.scene or summary["provenance"]["scene"])
+    placements = [args.run / Path(p).name for p in summary["final_placements"]]
+    if not placements:
+        raise ValueError(f"{args.run}/summary.json lists no final placements (a 2D run of free grains?)")
+    name = Path(placements[0]).stem[len("final_"):]
+    size = next(g.size for g in scene.grains if g.name == name)
+    rows = choose_grains(placements[0], args.grains)
+    out = args.run / "pullout"
+    results = pull_out(scene, placements, [(name, r) for r in rows], out, speed=args.speed,
+                       distance=args.distance or 4 * size, quiet=False)
+    if MPI.COMM_WORLD.rank == 0:
+        (out / "pullout.json").write_text(json.dumps({"code": code_version(), "run": str(args.run),
+                                                      "results": results}, indent=2))
+        for r in results:
+            print(f"{r['type']} row {r['row']}: peak {r['peak']:.4g} N at {r['peak_distance']:.3g} m, "
+                  f"work {r['work']:.4g} J over {r['distance']:.3g} m")
+    return 0
+
+
 def pulled_force(walls_csv: Path, body: str) -> tuple[np.ndarray, np.ndarray]:
     """Times (s) and the force (N, (m, 2)) on kinematic body ``body`` from a run's ``walls.csv``."""
     data = np.genfromtxt(walls_csv, delimiter=",", names=True)
@@ -142,3 +195,9 @@ def pulled_force(walls_csv: Path, body: str) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"{walls_csv}: no column {missing[0]!r} (columns: {', '.join(data.dtype.names)})")
     data = np.atleast_1d(data)
     return data["time"], np.column_stack([data[f"{body}_fx"], data[f"{body}_fy"]])
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
