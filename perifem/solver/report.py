@@ -139,7 +139,9 @@ def bulk_summary(scene: Any, x: np.ndarray, volume: np.ndarray, initial: tuple[f
     """Heights, height changes (initial - final) and packing fractions for summary.json.
 
     The packing fraction is the grain volume over the container's horizontal extent times the
-    maximum node height above the floor.
+    maximum node height above the floor (one grain on top changes it; the bulk-window fraction and
+    the height it gives are ``packing_fraction_window`` and ``height_window`` of
+    :func:`perifem.measures.summary.pile_measures`).
     """
     dim = x.shape[1]
     box = scene.packing.container
