@@ -53,3 +53,14 @@ def test_multiple_test_corrections_on_a_textbook_example():
     assert holm([0.9, 0.8]).max() == 1.0  # capped at 1
     with pytest.raises(ValueError, match="finite"):
         holm([0.1, np.nan])
+
+
+def test_design_helpers():
+    from perifem.studies.design import box_width, grains_for_aspect, replicate_seed
+
+    seeds = {(s, k): replicate_seed(s, k) for s in ("cross hook=0.5", "cross hook=1", "pacman") for k in range(10)}
+    assert len(set(seeds.values())) == 30 and all(0 <= v < 2**31 for v in seeds.values())  # all different
+    assert replicate_seed("pacman", 3) == seeds["pacman", 3]  # reproducible
+    assert box_width(2e-3, 18) == pytest.approx(0.036)
+    n = grains_for_aspect(1.2e-6, 0.036, 1.0, 0.3)
+    assert n == round(0.3 * 0.036**2 / 1.2e-6) and abs(n * 1.2e-6 / (0.3 * 0.036) / 0.036 - 1) < 0.01

@@ -42,7 +42,7 @@ SENSITIVITY = (1.1, 1.25)
 def pile_measures(polygons: np.ndarray, gap: float, walls: Sequence = (), *,
                   lateral: tuple[float, float] | None = None, floor: float | None = None,
                   nodes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                  interlock_limit: int = 100, pixel: float | None = None, refine: int = 1) -> dict:
+                  interlock_limit: int = 100, pixel: float | None = None, refine: int = 0) -> dict:
     """The measures of the module docstring.
 
     Parameters

@@ -1,2 +1,3 @@
 """Study tools on top of runs: pull-out tests of settled piles (:mod:`.pullout`), shape-level
-statistics (:mod:`.statistics`) and the provenance of result files (:mod:`.provenance`)."""
+statistics (:mod:`.statistics`), design helpers (:mod:`.design`) and the provenance of result
+files (:mod:`.provenance`)."""
