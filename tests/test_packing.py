@@ -140,7 +140,7 @@ def test_lattice_packing_avoids_obstacles():
         assert shapely.distance(polys, block).min() >= gap * (1 - 1e-6) and _no_grain_within(polys, gap)
 
 
-def test_deposition_start_has_the_requested_bulk_fraction_for_every_shape():
+def test_deposition_start_has_the_requested_bulk_fraction_for_every_shape(tmp_path):
     """The bulk fraction of a dilute deposition start (measured as runs measure it: two grain
     sizes below the surface and from the walls) is the request for crosses and pacmen alike; a
     random start whose fill height follows the request overshoots by a shape-dependent amount."""
@@ -156,6 +156,10 @@ def test_deposition_start_has_the_requested_bulk_fraction_for_every_shape():
         grain = shapely.affinity.scale(get_family(family).make(params), 1e-3, 1e-3, origin=(0, 0))
         phi = np.mean([bulk(deposition_packing(grain, n, box, packing_fraction=phi0, seed=s), grain) for s in (0, 1)])
         assert phi == pytest.approx(phi0, rel=0.08), (family, params)
+    start = deposition_packing(grain, n, box, packing_fraction=phi0, seed=0)
+    start.write_csv(tmp_path / "start.csv", 1e-3)  # a scene's placement file
+    rows = np.loadtxt(tmp_path / "start.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(rows[:, :3], np.column_stack([start.positions, start.angles]))
     fill = random_packing(grain, n, box, packing_fraction=phi0, seed=0)  # the last grain: a pacman
     assert bulk(fill, grain) > 1.05 * phi0
     with pytest.raises(ValueError, match="holds no bulk"):

@@ -46,6 +46,14 @@ class Packing2D:
         """The placed grains as an array of polygons."""
         return place(grain, self.angles, self.positions)
 
+    def write_csv(self, path, size: float) -> None:
+        """A placement CSV (header x, y, theta, size; m, rad) for a scene's ``grains.placement``.
+
+        ``size`` is the grains' size in the scene (m): the scale the packed polygon was made at.
+        """
+        rows = np.column_stack([self.positions, self.angles, np.full(len(self.angles), float(size))])
+        np.savetxt(path, rows, delimiter=",", header="x,y,theta,size", comments="", fmt="%.17g")
+
 
 def place(grain: Polygon, angles: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """Rigid copies z + R(angle) D of a polygon, vectorised (array of polygons)."""
