@@ -13,16 +13,16 @@ pairs are tested.
 
 Grains in a pile: a grain is **locked into the pile** when it cannot escape with every neighbour
 held fixed: the obstacle is the union of the grains within ``reach`` of its outline and the walls
-(half-planes) within the same neighbourhood. "Escape" is reaching a translation where the grain
-clears the whole neighbourhood (the outer layer of the translation grid, which lies beyond every
-obstacle); a grain that can only leave by pushing a neighbour is locked.
+(half-planes) within the same neighbourhood; a grain that can only leave by pushing a neighbour
+is locked. The verdicts below apply to pairs and to grains in a pile alike.
 
 Method
 ------
 **Free** (exact): a straight translation takes the grain away. For each of ``directions`` unit
-vectors u the region swept by the grain translated along u until it clears the obstacles' bounds
-(the grain, its final copy and every edge swept into a parallelogram) is intersected with the
-obstacles; an intersection of zero area (touching and sliding allowed) is an escape.
+vectors u the region swept by the grain translated along u past the obstacles' bounds is the
+grain and the parallelograms swept by its edges facing u (a translated point leaves the grain
+through such an edge); when no parallelogram's interior meets the obstacles' (DE-9IM; touching
+and sliding allowed) the translation is an escape.
 
 **Interlocked** (certified): the reachable-accessibility cells of
 :mod:`perifem.accessibility.reachable`. Pixels of side ``h`` about the grain's centroid, rotation
@@ -45,7 +45,7 @@ stays undetermined unless the pixels resolve its cage.
 
 ``clearance`` (m) erodes the moving grain before the test: contact penetration, or gaps narrower
 than the contact radius that no simulated grain would pass, can be absorbed or kept by it.
-Cost per test: the sweeps (a union of the grain's edges per direction), then per slab one
+Cost per test: the sweeps (a parallelogram per front edge and direction), then per slab one
 rasterization of the grain (on its own small grid) and one FFT correlation on a grid of side
 about 2 (window sqrt(2) + 2 rho) / h.
 """
