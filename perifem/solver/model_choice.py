@@ -111,8 +111,8 @@ def choose_models(scene: Any) -> ModelChoice:
     """
     kinds, reasons = [], []
     for t, g in enumerate(scene.grains):
-        if g.fixed and any(g.velocity):  # only the node-based runner moves kinematic grains
-            kind, reason = "peridynamic", f"grains[{t}] {g.name!r}: fixed and moving (no bonds; moved as prescribed)"
+        if g.fixed and any(g.velocity) and g.model == "peridynamic":  # the runner that moves kinematic grains
+            kind, reason = "peridynamic", f"grains[{t}] {g.name!r}: fixed, moving, model peridynamic (no bonds)"
         elif g.fixed:  # kinematic: takes the model of the free types below
             kind, reason = None, f"grains[{t}] {g.name!r}: fixed (moves as prescribed; no mechanics of its own)"
         elif g.model == "auto":

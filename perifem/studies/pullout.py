@@ -12,8 +12,9 @@ For each chosen grain the pull-out scene is the run's scene with
 The force the other grains and the walls exert on the pulled grain is recorded like a wall
 reaction (``walls.csv``, column ``<type>_pulled_f*``: the mean over each output interval) and
 reduced by :func:`perifem.measures.pullout.pullout_resistance` to the peak resistance and the work.
-A moving kinematic grain runs on the node-based runner (the one that moves kinematic grains; it
-has no bonds, and rigid free grains stay rigid there).
+The pulled type names ``model = "peridynamic"``: a moving kinematic type with that model runs on
+the node-based runner, the one that moves kinematic grains and records their reactions (the
+grain has no bonds, and rigid free grains stay rigid there).
 A slow pull (speed well below the grains' impact speeds) makes the record quasi-static.
 """
 from __future__ import annotations
@@ -97,7 +98,7 @@ def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], spee
             grains.append(dataclasses.replace(g, placement=_write(out / f"rest_{name}.csv", header, rest),
                                               count=len(rest), velocity=(0.0, 0.0)))
         grains.append(dataclasses.replace(g, name=pulled, placement=_write(out / f"{pulled}.csv", header, [rows[row]]),
-                                          count=1, velocity=velocity, fixed=True))
+                                          count=1, velocity=velocity, fixed=True, model="peridynamic"))
     pairs = tuple(scene.contact.pairs) + tuple(
         dataclasses.replace(p, between=tuple(pulled if b == name else b for b in p.between))
         for p in scene.contact.pairs if name in p.between)
