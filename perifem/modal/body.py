@@ -1,0 +1,298 @@
+r"""Modal grains: a rigid body plus elastic modal amplitudes in its floating (mean-axis) frame.
+
+Kinematics
+----------
+Node *i* of a grain of centre :math:`c`, rotation :math:`R` and modal amplitudes :math:`q` is at
+
+.. math:: x_i = c + R\,(X_i + \Phi_i q), \qquad
+          \dot x_i = \dot c + \omega\times R(X_i + \Phi_i q) + R\,\Phi_i \dot q,
+
+with :math:`X_i` its reference offset from the centre of mass and :math:`\Phi_i` its rows of the
+mass-normalized modes (:class:`perifem.modal.modes.ModeSet`), which are M-orthogonal to the rigid
+modes: the nodes' centre of mass is exactly :math:`c` and their linear momentum exactly
+:math:`M\dot c`.
+
+Dynamics
+--------
+Kinetic energy is taken block-diagonal: :math:`\tfrac12 M|\dot c|^2 + \tfrac12\omega\cdot I\omega +
+\tfrac12|\dot q|^2`, with the undeformed lumped inertia :math:`I` (the terms neglected, inertia
+change and Coriolis/centrifugal coupling, are of order :math:`|\Phi q|^2` and
+:math:`\omega/\omega_1`). With the elastic energy :math:`\tfrac12\sum_k\omega_k^2 q_k^2` and the
+contact forces :math:`f_i` (space frame) on the deformed nodes, the equations of motion are
+
+.. math:: M\ddot c = \sum_i f_i + Mg, \qquad \dot{(I\omega)} = \sum_i (x_i - c)\times f_i, \qquad
+          \ddot q_k + 2\zeta_k\omega_k\dot q_k + \omega_k^2 q_k = \sum_i \Phi_{ik}^T R^T f_i,
+
+the generalized forces of the contact potential in the coordinates (c, R, q): an undamped grain
+with conservative contacts conserves the sum of these energies and the contact energy.
+
+Stepping: the kick/drift split of :class:`perifem.rigid.integrator.RigidSystem` for (c, R) (velocity
+Verlet; 3D: the Dullweber-Leimkuhler-McLachlan rotor splitting), and for q: half kick, drift,
+forces, half kick, the damping explicit in the first and implicit in the second half kick (each
+mode is then the central-difference scheme of a damped oscillator). Stable step:
+:math:`(2/\omega_k)(\sqrt{1+\zeta_k^2}-\zeta_k)` minimised over the retained modes
+(:meth:`ModalSystem.modal_time_step`), and the contact limit with the effective mass of a contact
+node, :math:`1/m_{eff} = 1/M + |r|^2/I_{min} + \sum_k|\Phi_{ik}|^2`
+(:meth:`ModalSystem.contact_time_step`).
+
+Strain: :meth:`ModalSystem.max_strain` gives each grain's largest linearized stretch of its strain
+pairs (bonds or mesh edges) from its amplitudes, to compare with the critical stretch.
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from perifem.contact.timestep import damped_limit
+from perifem.modal.modes import ModeSet
+from perifem.rigid.body import body_from_nodes
+from perifem.rigid.integrator import RigidSystem
+
+__all__ = ["ModalSystem"]
+
+ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
+
+
+def _principal_axes(inertia: np.ndarray) -> np.ndarray:
+    """Principal axes P (columns, det +1) of a 3D inertia tensor, as the rigid integrator takes them."""
+    _, P = np.linalg.eigh(inertia)
+    if np.linalg.det(P) < 0:
+        P[:, 2] *= -1
+    return P
+
+
+class ModalSystem:
+    """Modal grains with contact nodes (see the module docstring).
+
+    Parameters
+    ----------
+    modes : sequence of ModeSet
+        One per grain type.
+    types : ndarray (N,), int
+        Type of each grain (index into ``modes``).
+    position : ndarray (N, dim)
+        Centres of mass (m).
+    orientation : ndarray (N,) or (N, 4)
+        2D angles (rad) or 3D unit quaternions (w, x, y, z) of the reference frames.
+    velocity, omega : ndarray, optional
+        Centre velocities (m/s) and angular velocities (rad/s; 3D in the space frame).
+    zeta : float or sequence of ndarray
+        Modal damping ratios: one value for all modes, or one array (k,) per type.
+    nodes : {"boundary", "all"}
+        Which nodes carry contact forces (``"all"`` for diagnostics).
+    force_fn : callable, optional
+        ``force_fn(x, v, t)`` -> nodal forces (n, dim) (N) on the contact nodes; ``x``, ``v`` are
+        work arrays (copy what must be kept).
+    gravity : array-like (dim,), optional
+        m/s^2.
+    dt : float, optional
+        Time step (s); default 0.8 times :meth:`modal_time_step`.
+
+    Attributes
+    ----------
+    q, qdot : ndarray (N, k_max)
+        Modal amplitudes (m kg^1/2) and rates, zero-padded beyond each type's k.
+    node_body : ndarray (n,)
+        Grain of each contact node.
+    node_mass, node_volume : ndarray (n,)
+        Lumped masses (kg) and volumes (m^dim) of the contact nodes.
+    """
+
+    def __init__(self, modes: Sequence[ModeSet], types: Sequence[int], position: np.ndarray,
+                 orientation: np.ndarray, velocity: np.ndarray | None = None, omega: np.ndarray | None = None,
+                 zeta: float | Sequence[np.ndarray] = 0.0, nodes: str = "boundary",
+                 force_fn: ForceFn | None = None, gravity: Sequence[float] | None = None,
+                 dt: float | None = None) -> None:
+        if nodes not in ("boundary", "all"):
+            raise ValueError(f"ModalSystem: nodes = {nodes!r} is not 'boundary' or 'all'")
+        self.modes = list(modes)
+        self.types = np.asarray(types, dtype=np.int64)
+        self.dim = dim = self.modes[0].dim
+        if any(m.dim != dim for m in self.modes):
+            raise ValueError("ModalSystem: every mode set must have the same dimension")
+        nb = len(self.types)
+        bodies = [body_from_nodes(m.points, m.volume, m.rho) for m in self.modes]
+        empty = np.zeros((0, dim))
+        self.rigid = RigidSystem([bodies[t] for t in self.types], np.zeros(0, np.int64), empty, position,
+                                 orientation, velocity=velocity, omega=omega, gravity=gravity)
+        k_max = max(m.k for m in self.modes)
+        self.k_max = k_max
+        self.q, self.qdot = np.zeros((nb, k_max)), np.zeros((nb, k_max))
+        self.omega_modes = np.zeros((nb, k_max))
+        self.zeta = np.zeros((nb, k_max))
+        # per type: node offsets X and mode rows in the rigid integrator's body frame
+        frames = []
+        for t, (m, b) in enumerate(zip(self.modes, bodies)):
+            sel = m.boundary if nodes == "boundary" else np.ones(len(m.points), bool)
+            X = m.points[sel] - b.centroid
+            ph = m.phi.reshape(len(m.points), dim, m.k)[sel]
+            if dim == 3:
+                P = _principal_axes(b.inertia)
+                X, ph = X @ P, np.einsum("de,ndk->nek", P, ph)
+            z = np.full(m.k, float(zeta)) if np.ndim(zeta) == 0 else np.asarray(zeta[t], float)
+            if z.shape != (m.k,) or np.any(z < 0):
+                raise ValueError(f"ModalSystem: zeta of type {t} must be {m.k} values >= 0")
+            frames.append((sel, X, ph, z))
+        counts = np.array([len(frames[t][1]) for t in self.types])
+        self.node_body = np.repeat(np.arange(nb), counts)
+        self.node_type = self.types[self.node_body]
+        self._X = np.vstack([frames[t][1] for t in self.types])
+        self.node_volume = np.concatenate([self.modes[t].volume[frames[t][0]] for t in self.types])
+        self.node_mass = np.concatenate([self.modes[t].mass[frames[t][0]] for t in self.types])
+        rows, cols, vals = [], [], []
+        start = 0
+        for g, t in enumerate(self.types):
+            m, ph = self.modes[t], frames[t][2]
+            self.omega_modes[g, :m.k] = m.omega
+            self.zeta[g, :m.k] = frames[t][3]
+            dofs = (start + np.arange(len(ph)))[:, None] * dim + np.arange(dim)
+            rows.append(np.broadcast_to((g * k_max + np.arange(m.k))[None, None, :], ph.shape).ravel())
+            cols.append(np.broadcast_to(dofs[:, :, None], ph.shape).ravel())
+            vals.append(ph.ravel())
+            start += len(ph)
+        n = start
+        # modal projection: P (N k_max, n dim) maps body-frame nodal forces to modal forces
+        self._P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                shape=(nb * k_max, n * dim))
+        self._PT = self._P.T.tocsr()
+        self._node_phi2 = np.asarray(self._P.multiply(self._P).sum(axis=0)).reshape(n, dim).sum(axis=1)
+        self._w2 = self.omega_modes**2
+        self.force_fn = force_fn
+        self.t, self.steps = 0.0, 0
+        self.dt = 0.8 * self.modal_time_step() if dt is None else float(dt)
+        if not self.dt > 0:
+            raise ValueError(f"ModalSystem: dt = {self.dt} must be > 0")
+        self._modal_force = np.zeros((nb, k_max))
+        self._update_loads()
+
+    # --- kinematics ------------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of contact nodes."""
+        return len(self.node_body)
+
+    def _rotation(self) -> np.ndarray:
+        return self.rigid.rotation()
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
+        b = self.node_body
+        R = self._rotation()[b]
+        u = (self._PT @ self.q.ravel()).reshape(-1, self.dim)
+        udot = (self._PT @ self.qdot.ravel()).reshape(-1, self.dim)
+        arm = np.einsum("nij,nj->ni", R, self._X + u)
+        w = self.rigid.angular_velocity()[b]
+        spin = np.column_stack([-w * arm[:, 1], w * arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
+        return self.rigid.x[b] + arm, self.rigid.v[b] + spin + np.einsum("nij,nj->ni", R, udot)
+
+    def _update_loads(self) -> None:
+        """Rigid forces and torques (gravity plus nodal forces) and modal forces of the current state."""
+        rig, nb, dim = self.rigid, len(self.types), self.dim
+        weight = rig.mass[:, None] * rig.gravity[None, :]
+        if self.force_fn is None:
+            rig.force[:] = weight
+            rig.torque[:] = 0.0
+            self._modal_force[:] = 0.0
+            return
+        x, v = self.node_state()
+        f = np.asarray(self.force_fn(x, v, self.t), dtype=float).reshape(-1, dim)
+        b = self.node_body
+        arm = x - rig.x[b]
+        rig.force[:] = weight
+        for d in range(dim):
+            rig.force[:, d] += np.bincount(b, weights=f[:, d], minlength=nb)
+        if dim == 2:
+            rig.torque[:] = np.bincount(b, weights=arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0], minlength=nb)
+        else:
+            tn = np.cross(arm, f)
+            for d in range(3):
+                rig.torque[:, d] = np.bincount(b, weights=tn[:, d], minlength=nb)
+        f_body = np.einsum("nji,nj->ni", self._rotation()[b], f)
+        self._modal_force[:] = (self._P @ f_body.ravel()).reshape(nb, self.k_max)
+
+    # --- stepping --------------------------------------------------------------------------------
+    def kick(self, h: float, implicit_damping: bool) -> None:
+        """Kick of the velocities over ``h`` (s) by the current loads."""
+        self.rigid._kick(h)
+        acc = self._modal_force - self._w2 * self.q
+        if implicit_damping:
+            self.qdot[:] = (self.qdot + h * acc) / (1.0 + 2.0 * h * self.zeta * self.omega_modes)
+        else:
+            self.qdot += h * (acc - 2.0 * self.zeta * self.omega_modes * self.qdot)
+
+    def drift(self, h: float) -> None:
+        """Drift of the positions, orientations and amplitudes over ``h`` (s)."""
+        self.rigid._drift(h)
+        self.q += h * self.qdot
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``dt``."""
+        h = self.dt
+        for _ in range(n):
+            self.kick(0.5 * h, implicit_damping=False)
+            self.drift(h)
+            self.t += h
+            self.rigid.t = self.t
+            self.steps += 1
+            self._update_loads()
+            self.kick(0.5 * h, implicit_damping=True)
+
+    def set_force_fn(self, force_fn: ForceFn | None) -> None:
+        """Set the nodal force callback and re-evaluate the loads."""
+        self.force_fn = force_fn
+        self._update_loads()
+
+    def set_amplitudes(self, q: np.ndarray | None = None, qdot: np.ndarray | None = None) -> None:
+        """Set modal amplitudes (N, k_max) and/or rates, and re-evaluate the loads."""
+        if q is not None:
+            self.q[:] = q
+        if qdot is not None:
+            self.qdot[:] = qdot
+        active = self.omega_modes > 0
+        self.q[~active], self.qdot[~active] = 0.0, 0.0
+        self._update_loads()
+
+    # --- step limits -----------------------------------------------------------------------------
+    def modal_time_step(self) -> float:
+        """Stable step of the retained modes (s), min over modes of (2/w)(sqrt(1+zeta^2) - zeta)."""
+        w, z = self.omega_modes.ravel(), self.zeta.ravel()
+        return min((damped_limit(float(a), float(b)) for a, b in zip(w[w > 0], z[w > 0])), default=np.inf)
+
+    def contact_time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
+        """Stable step (s) of ``n_springs`` node springs of stiffness ``k_pair`` (N/m) on one contact
+        node of a grain against a fixed wall: omega^2 = n k / m_eff, 1/m_eff = 1/M + |r|^2/I_min +
+        sum_k |Phi_ik|^2 (the largest over nodes); ``zeta``: the pair damping ratio on m_eff."""
+        b = self.node_body
+        rig = self.rigid
+        inertia = rig.inertia if self.dim == 2 else rig.inertia.min(axis=1)
+        lever2 = np.einsum("nd,nd->n", self._X, self._X)
+        inv_m = 1.0 / rig.mass[b] + lever2 / inertia[b] + self._node_phi2
+        return damped_limit(float(np.sqrt(n_springs * k_pair * inv_m.max())), zeta)
+
+    # --- invariants and diagnostics --------------------------------------------------------------
+    def modal_energy(self) -> tuple[float, float]:
+        """(kinetic, elastic) energy of the modes (J): sum qdot^2/2, sum w^2 q^2/2."""
+        return 0.5 * float((self.qdot**2).sum()), 0.5 * float((self._w2 * self.q**2).sum())
+
+    def energy(self) -> float:
+        """Rigid kinetic plus modal kinetic and elastic energy (J); gravity and contact excluded."""
+        return self.rigid.kinetic_energy() + sum(self.modal_energy())
+
+    def momentum(self) -> np.ndarray:
+        """Linear momentum of the rigid parts (kg m/s), equal to the nodes' total momentum."""
+        return self.rigid.momentum()
+
+    def angular_momentum(self) -> np.ndarray | float:
+        """Angular momentum of the rigid parts about the origin (kg m^2/s)."""
+        return self.rigid.angular_momentum()
+
+    def max_strain(self) -> np.ndarray:
+        """Largest linearized stretch of each grain's strain pairs (N,), dimensionless."""
+        out = np.zeros(len(self.types))
+        for t, m in enumerate(self.modes):
+            sel = self.types == t
+            if sel.any():
+                out[sel] = np.abs(self.q[sel, :m.k] @ m.stretch_matrix.T).max(axis=1)
+        return out
