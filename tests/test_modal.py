@@ -273,11 +273,17 @@ def pair_spring(k: float, rc: float, store: dict):
     return force
 
 
-def test_impact_of_two_modal_grains_conserves_energy_and_momentum():
-    modes = modal_disk(2, k=6)
+@pytest.mark.parametrize("mixed", [False, True])
+def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
+    # mixed: the second grain is of another type (another mesh, 3 modes instead of 6)
+    modes = [modal_disk(2, k=6)]
+    if mixed:
+        points, cells = disk_mesh(1e-3, 3)
+        modes.append(grain_modes(points, cells, pmb(2, 1e-3 / 3), "pd", k=3, use_cache=False))
     store = {"energy": 0.0}
     rc = 0.6e-3 / 4
-    s = ModalSystem([modes], [0, 0], np.array([[0.0, 0.0], [2e-3 + 1.5 * rc, 0.2e-3]]), np.array([0.0, 0.4]),
+    position = np.array([[0.0, 0.0], [2e-3 + 1.5 * rc, 0.2e-3]])
+    s = ModalSystem(modes, [0, len(modes) - 1], position, np.array([0.0, 0.4]),
                     velocity=np.array([[0.2, 0.0], [-0.2, 0.0]]))
     store["body"] = s.node_body
     kp = 5e6

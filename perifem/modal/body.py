@@ -43,7 +43,6 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-import scipy.sparse as sp
 
 from perifem.contact.timestep import damped_limit
 from perifem.modal.modes import ModeSet
@@ -135,29 +134,28 @@ class ModalSystem:
             if z.shape != (m.k,) or np.any(z < 0):
                 raise ValueError(f"ModalSystem: zeta of type {t} must be {m.k} values >= 0")
             frames.append((sel, X, ph, z))
-        counts = np.array([len(frames[t][1]) for t in self.types])
-        self.node_body = np.repeat(np.arange(nb), counts)
+        # nodes ordered by type, then grain: per type, one dense product maps amplitudes to nodes
+        self._blocks = []
+        node_body, X, volume, mass, phi2 = [], [], [], [], []
+        first = 0
+        for t, (sel, Xt, ph, z) in enumerate(frames):
+            grains = np.flatnonzero(self.types == t)
+            m = self.modes[t]
+            self.omega_modes[grains, :m.k] = m.omega
+            self.zeta[grains, :m.k] = z
+            size = len(grains) * len(Xt)
+            self._blocks.append((grains, m.k, slice(first, first + size), np.ascontiguousarray(ph.reshape(-1, m.k))))
+            first += size
+            node_body.append(np.repeat(grains, len(Xt)))
+            X.append(np.tile(Xt, (len(grains), 1)))
+            volume.append(np.tile(m.volume[sel], len(grains)))
+            mass.append(np.tile(m.mass[sel], len(grains)))
+            phi2.append(np.tile((ph**2).sum(axis=(1, 2)), len(grains)))
+        self.node_body = np.concatenate(node_body)
         self.node_type = self.types[self.node_body]
-        self._X = np.vstack([frames[t][1] for t in self.types])
-        self.node_volume = np.concatenate([self.modes[t].volume[frames[t][0]] for t in self.types])
-        self.node_mass = np.concatenate([self.modes[t].mass[frames[t][0]] for t in self.types])
-        rows, cols, vals = [], [], []
-        start = 0
-        for g, t in enumerate(self.types):
-            m, ph = self.modes[t], frames[t][2]
-            self.omega_modes[g, :m.k] = m.omega
-            self.zeta[g, :m.k] = frames[t][3]
-            dofs = (start + np.arange(len(ph)))[:, None] * dim + np.arange(dim)
-            rows.append(np.broadcast_to((g * k_max + np.arange(m.k))[None, None, :], ph.shape).ravel())
-            cols.append(np.broadcast_to(dofs[:, :, None], ph.shape).ravel())
-            vals.append(ph.ravel())
-            start += len(ph)
-        n = start
-        # modal projection: P (N k_max, n dim) maps body-frame nodal forces to modal forces
-        self._P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                shape=(nb * k_max, n * dim))
-        self._PT = self._P.T.tocsr()
-        self._node_phi2 = np.asarray(self._P.multiply(self._P).sum(axis=0)).reshape(n, dim).sum(axis=1)
+        self._X = np.vstack(X)
+        self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
+        self._node_phi2 = np.concatenate(phi2)
         self._w2 = self.omega_modes**2
         self.force_fn = force_fn
         self.t, self.steps = 0.0, 0
@@ -173,19 +171,35 @@ class ModalSystem:
         """Number of contact nodes."""
         return len(self.node_body)
 
-    def _rotation(self) -> np.ndarray:
-        return self.rigid.rotation()
+    def _node_rotation(self) -> np.ndarray:
+        """(cos, sin) of each node's grain (2D, (2, n)), or its rotation matrix (3D, (n, 3, 3))."""
+        if self.dim == 2:
+            theta = self.rigid.theta
+            return np.stack([np.cos(theta), np.sin(theta)])[:, self.node_body]
+        return self.rigid.rotation()[self.node_body]
+
+    def _rotate(self, R: np.ndarray, a: np.ndarray, inverse: bool = False) -> np.ndarray:
+        """R a (or R^T a) per node, a (n, dim)."""
+        if self.dim == 2:
+            c, s = R[0], (-R[1] if inverse else R[1])
+            return np.column_stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]])
+        return np.einsum("nji,nj->ni" if inverse else "nij,nj->ni", R, a)
+
+    def _modal_to_nodes(self, amplitudes: np.ndarray) -> np.ndarray:
+        """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max)."""
+        out = np.empty((self.n, self.dim))
+        for grains, k, nodes, ph in self._blocks:
+            out[nodes] = (amplitudes[grains, :k] @ ph.T).reshape(-1, self.dim)
+        return out
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
         b = self.node_body
-        R = self._rotation()[b]
-        u = (self._PT @ self.q.ravel()).reshape(-1, self.dim)
-        udot = (self._PT @ self.qdot.ravel()).reshape(-1, self.dim)
-        arm = np.einsum("nij,nj->ni", R, self._X + u)
+        R = self._node_rotation()
+        arm = self._rotate(R, self._X + self._modal_to_nodes(self.q))
         w = self.rigid.angular_velocity()[b]
         spin = np.column_stack([-w * arm[:, 1], w * arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
-        return self.rigid.x[b] + arm, self.rigid.v[b] + spin + np.einsum("nij,nj->ni", R, udot)
+        return self.rigid.x[b] + arm, self.rigid.v[b] + spin + self._rotate(R, self._modal_to_nodes(self.qdot))
 
     def _update_loads(self) -> None:
         """Rigid forces and torques (gravity plus nodal forces) and modal forces of the current state."""
@@ -209,8 +223,9 @@ class ModalSystem:
             tn = np.cross(arm, f)
             for d in range(3):
                 rig.torque[:, d] = np.bincount(b, weights=tn[:, d], minlength=nb)
-        f_body = np.einsum("nji,nj->ni", self._rotation()[b], f)
-        self._modal_force[:] = (self._P @ f_body.ravel()).reshape(nb, self.k_max)
+        f_body = self._rotate(self._node_rotation(), f, inverse=True)
+        for grains, k, nodes, ph in self._blocks:
+            self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), -1) @ ph
 
     # --- stepping --------------------------------------------------------------------------------
     def kick(self, h: float, implicit_damping: bool) -> None:
