@@ -303,3 +303,37 @@ def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
     kin, ela = s.modal_energy()
     assert kin + ela > 1e-7 * e0  # the impact excited the modes (a soft, slow contact: a little)
     assert np.all(s.max_strain() > 0)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_checkpoint_restore_continues_bit_for_bit(dim):
+    modes = modal_disk(dim, k=4)
+    rc = 0.3e-3
+    store = {"energy": 0.0}
+    reach = 2e-3 if dim == 2 else 1e-3  # disk radius 1 mm / cube side 1 mm
+    position = np.array([[0.0] * dim, [reach + 0.8 * rc] + [0.3e-3] * (dim - 1)])
+    ori = np.array([0.0, 0.5]) if dim == 2 else np.array([[1.0, 0, 0, 0], [0.9, 0.1, 0.3, 0.2]])
+    velocity = np.zeros((2, dim))
+    velocity[:, 0] = [0.2, -0.2]
+
+    def make() -> ModalSystem:
+        s = ModalSystem([modes], [0, 0], position, ori, velocity=velocity, zeta=0.02, gravity=[0.0, -9.81, 0.0][:dim])
+        store["body"] = s.node_body
+        s.set_force_fn(pair_spring(5e6, rc, store))
+        s.dt = 0.5 * s.modal_time_step()
+        return s
+
+    a = make()
+    a.step(200)
+    saved = a.state()
+    a.step(200)
+    b = make()
+    b.restore(saved)
+    b.step(200)
+    assert a.grain_energy()[1].min() > 0  # the contact made both grains ring
+    for name, value in a.state().items():
+        np.testing.assert_array_equal(value, b.state()[name], err_msg=name)
+    rigid, modal = a.grain_energy()
+    assert rigid.sum() + modal.sum() == pytest.approx(a.energy(), rel=1e-14)
+    with pytest.raises(ValueError, match="q has shape"):
+        b.restore({**saved, "q": np.zeros((3, 4))})

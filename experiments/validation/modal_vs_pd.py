@@ -18,12 +18,13 @@
 # (before); the contact duration (first to last step with an active node pair); the fraction of
 # the initial kinetic energy left in vibration after separation (total minus rigid-body kinetic
 # energy); steps and wall time (ratios to `pd` measured in this one run; the machine is shared).
-# Two contact stiffnesses: a soft Kn = 1e22 (long, quasi-static contact) and Kn = 1e24 (short
-# contact, more vibration).
+# Three contact stiffnesses, fractions 1e-4, 1e-2 and 1 of the materials-derived
+# Kn = 18 K/(pi delta^5) (`perifem.contact.law.kn_from_materials`, the same scaling with the mesh
+# whatever h): from a long, quasi-static contact to a short one that rings the grains.
 #
 #     OMP_NUM_THREADS=1 .venv/bin/python experiments/validation/modal_vs_pd.py [--h 1e-4]
 #
-# writes `experiments/results/modal_vs_pd/{table.json,table.md}`.
+# writes `experiments/results/modal_vs_pd/h<h>.{json,md}`.
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact import ContactModel
-from perifem.contact.law import ContactNodes, LawTable, PairLaw
+from perifem.contact.law import ContactNodes, LawTable, PairLaw, kn_from_materials
 from perifem.contact.timestep import max_partners, node_contact_time_step, rigid_contact_time_step
 from perifem.mesh.grain import mesh_grain
 from perifem.mesh.nodes import NodeCloud
@@ -51,7 +52,7 @@ from perifem.rigid.body import boundary_mask, lumped_volumes
 OUT = Path(__file__).parent.parent / "results" / "modal_vs_pd"
 RADIUS, SPEED, OFFSET = 1e-3, 1.0, 0.2e-3
 KS = (4, 8, 16, 32, 64)
-KNS = (1e22, 1e24)
+KN_FRACTIONS = (1e-4, 1e-2, 1.0)
 SAFETY = 0.8
 STEPS_PER_CONTACT = 60
 
@@ -222,27 +223,30 @@ def main() -> None:
     s = setup(args.h)
     t_max = 2e-3
     rows = []
-    for kn in KNS:
+    mat = s["mat"]
+    for fraction in KN_FRACTIONS:
+        kn = fraction * kn_from_materials(mat.K, mat.K, mat.delta)
         law = PairLaw(Kn=kn, Rc=s["rc"])
         ref = run_pd(s, law, t_max)
         runs = [ref, run_reduced(s, law, t_max, None, 0)]
         runs += [run_reduced(s, law, t_max, method, k) for method in ("pd", "p1") for k in KS]
         for r in runs:
-            r.update(Kn=kn, e_error=r["restitution"] - ref["restitution"],
+            r.update(Kn=kn, Kn_fraction=fraction, e_error=r["restitution"] - ref["restitution"],
                      duration_error=r["contact_duration"] / ref["contact_duration"] - 1.0,
                      wall_ratio=r["wall"] / ref["wall"])
             print(json.dumps(r))
         rows += runs
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "table.json").write_text(json.dumps(dict(h=args.h, nodes=len(s["X"]), rows=rows), indent=2))
+    stem = f"h{args.h:g}"
+    (OUT / f"{stem}.json").write_text(json.dumps(dict(h=args.h, nodes=len(s["X"]), rows=rows), indent=2))
     lines = [f"Two disks, {len(s['X'])} nodes each (h = {args.h:g} m), 1 m/s, no damping.", "",
-             "| Kn | model | k | e | e - e_pd | contact (us) | rel. error | vibration / E0 | dt (ns) | steps "
+             "| Kn / Kn_mat | model | k | e | e - e_pd | contact (us) | rel. error | vibration / E0 | dt (ns) | steps "
              "| wall / pd |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['Kn']:.0e} | {r['model']} | {r['k'] if r['k'] >= 0 else ''} | {r['restitution']:.4f} | "
+    lines += [f"| {r['Kn_fraction']:g} | {r['model']} | {r['k'] if r['k'] >= 0 else ''} | {r['restitution']:.4f} | "
               f"{r['e_error']:+.4f} | {1e6 * r['contact_duration']:.2f} | {r['duration_error']:+.3f} | "
               f"{r['vibration_fraction']:.4f} | {1e9 * r['dt']:.2f} | {r['steps']} | {r['wall_ratio']:.3f} |"
               for r in rows]
-    (OUT / "table.md").write_text("\n".join(lines) + "\n")
+    (OUT / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

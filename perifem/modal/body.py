@@ -202,19 +202,31 @@ class ModalSystem:
         return self.rigid.x[b] + arm, self.rigid.v[b] + spin + self._rotate(R, self._modal_to_nodes(self.qdot))
 
     def _update_loads(self) -> None:
-        """Rigid forces and torques (gravity plus nodal forces) and modal forces of the current state."""
-        rig, nb, dim = self.rigid, len(self.types), self.dim
-        weight = rig.mass[:, None] * rig.gravity[None, :]
+        """Loads of the current state: gravity, plus the nodal forces of ``force_fn`` when set."""
         if self.force_fn is None:
-            rig.force[:] = weight
+            self.collect_forces(None, None)
+            return
+        x, v = self.node_state()
+        self.collect_forces(np.asarray(self.force_fn(x, v, self.t), dtype=float).reshape(-1, self.dim), x)
+
+    def collect_forces(self, f: np.ndarray | None, x: np.ndarray | None) -> None:
+        """Rigid forces, torques (gravity included) and modal forces from nodal forces.
+
+        Parameters
+        ----------
+        f : ndarray (n, dim) or None
+            Space-frame forces on the contact nodes (N); None: gravity only.
+        x : ndarray (n, dim) or None
+            The contact node positions these forces act at (:meth:`node_state` of the current state).
+        """
+        rig, nb, dim = self.rigid, len(self.types), self.dim
+        rig.force[:] = rig.mass[:, None] * rig.gravity[None, :]
+        if f is None:
             rig.torque[:] = 0.0
             self._modal_force[:] = 0.0
             return
-        x, v = self.node_state()
-        f = np.asarray(self.force_fn(x, v, self.t), dtype=float).reshape(-1, dim)
         b = self.node_body
         arm = x - rig.x[b]
-        rig.force[:] = weight
         for d in range(dim):
             rig.force[:, d] += np.bincount(b, weights=f[:, d], minlength=nb)
         if dim == 2:
@@ -269,6 +281,36 @@ class ModalSystem:
         self.q[~active], self.qdot[~active] = 0.0, 0.0
         self._update_loads()
 
+    # --- checkpoint ------------------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray | float | int]:
+        """Copies of everything the stepping reads: time, step count, amplitudes and rates, and the
+        rigid state (2D: packed (x, y, angle) and velocities; 3D: centres, velocities, principal-frame
+        quaternions and body angular momenta)."""
+        rig = self.rigid
+        rigid = dict(pos=rig._pos, vel=rig._vel) if self.dim == 2 else dict(x=rig.x, v=rig.v, q=rig.q, pi=rig.pi)
+        return dict(t=self.t, steps=self.steps, q=self.q.copy(), qdot=self.qdot.copy(),
+                    **{f"rigid_{k}": np.array(a, copy=True) for k, a in rigid.items()})
+
+    def restore(self, state: dict) -> None:
+        """Set the state saved by :meth:`state` (same grains) and re-evaluate the loads: the run then
+        continues bit for bit."""
+        rig = self.rigid
+        names = ("pos", "vel") if self.dim == 2 else ("x", "v", "q", "pi")
+        for name in names:
+            target = getattr(rig, "_" + name if self.dim == 2 else name)
+            value = np.asarray(state[f"rigid_{name}"], float)
+            if value.shape != target.shape:
+                raise ValueError(f"ModalSystem.restore: rigid_{name} has shape {value.shape}, expected {target.shape}")
+            target[...] = value
+        for name in ("q", "qdot"):
+            value = np.asarray(state[name], float)
+            if value.shape != self.q.shape:
+                raise ValueError(f"ModalSystem.restore: {name} has shape {value.shape}, expected {self.q.shape}")
+            getattr(self, name)[...] = value
+        self.t, self.steps = float(state["t"]), int(state["steps"])
+        rig.t = self.t
+        self._update_loads()
+
     # --- step limits -----------------------------------------------------------------------------
     def modal_time_step(self) -> float:
         """Stable step of the retained modes (s), min over modes of (2/w)(sqrt(1+zeta^2) - zeta)."""
@@ -290,6 +332,13 @@ class ModalSystem:
     def modal_energy(self) -> tuple[float, float]:
         """(kinetic, elastic) energy of the modes (J): sum qdot^2/2, sum w^2 q^2/2."""
         return 0.5 * float((self.qdot**2).sum()), 0.5 * float((self._w2 * self.q**2).sum())
+
+    def grain_energy(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per grain (N,): rigid-body kinetic energy, and modal (kinetic + elastic) energy (J)."""
+        rig = self.rigid
+        rigid = 0.5 * rig.mass * (rig.v**2).sum(axis=1)
+        rigid += 0.5 * rig.inertia * rig.omega**2 if self.dim == 2 else 0.5 * (rig.pi**2 / rig.inertia).sum(axis=1)
+        return rigid, 0.5 * (self.qdot**2 + self._w2 * self.q**2).sum(axis=1)
 
     def energy(self) -> float:
         """Rigid kinetic plus modal kinetic and elastic energy (J); gravity and contact excluded."""
