@@ -337,3 +337,25 @@ def test_checkpoint_restore_continues_bit_for_bit(dim):
     assert rigid.sum() + modal.sum() == pytest.approx(a.energy(), rel=1e-14)
     with pytest.raises(ValueError, match="q has shape"):
         b.restore({**saved, "q": np.zeros((3, 4))})
+
+
+def test_time_step_bounds_the_grain_on_contact_springs():
+    # a grain held by an isotropic spring k at one boundary node: the coupled stiffness in the
+    # mass-normalized coordinates (centre, angle, amplitudes) is diag(0, 0, 0, w^2) + k J^T J
+    modes = modal_disk(2, k=6)
+    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1))
+    body = s.rigid
+    X = modes.points - (modes.mass[:, None] * modes.points).sum(axis=0) / modes.mass.sum()
+    ph = modes.phi.reshape(len(modes.points), 2, modes.k)
+    scale = np.concatenate([np.full(2, body.mass[0] ** -0.5), [body.inertia[0] ** -0.5], np.ones(modes.k)])
+    for k_pair in (1e5, 1e7, 1e9):
+        lam_max = 0.0
+        for i in np.flatnonzero(modes.boundary):
+            J = np.hstack([np.eye(2), [[-X[i, 1]], [X[i, 0]]], ph[i]]) * scale
+            Kg = np.diag(np.concatenate([np.zeros(3), modes.omega**2])) + k_pair * J.T @ J
+            lam_max = max(lam_max, np.linalg.eigvalsh(Kg).max())
+        sharp = 2.0 / np.sqrt(lam_max)
+        bound = s.time_step(k_pair, 1)
+        assert bound <= sharp * (1 + 1e-12)
+        assert bound > 0.5 * sharp  # and not far below it
+        assert bound <= min(s.modal_time_step(), s.contact_time_step(k_pair, 1))

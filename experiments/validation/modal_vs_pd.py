@@ -170,11 +170,11 @@ def run_pd(s: dict, law: PairLaw, t_max: float) -> dict:
 # ## Modal and rigid grains
 #
 # The same contact model on the boundary nodes of the deformed (modal) or rigid grains; the step
-# is the smallest of the highest retained mode's, the contact's (`ModalSystem.contact_time_step`,
-# the node springs on the effective mass of the truncated grain; for rigid grains
-# `rigid_contact_time_step`) and the estimated contact duration of the rigid parts over 60 (the
-# resolution `perifem.contact.calibrate` uses): a stable step alone can be longer than the
-# whole contact.
+# is the smaller of the stable step of the modes and contact springs together
+# (`ModalSystem.time_step`: the highest retained mode plus the node springs on the effective mass
+# of the truncated grain; for rigid grains `rigid_contact_time_step`) and the estimated contact
+# duration of the rigid parts over 60 (the resolution `perifem.contact.calibrate` uses): a stable
+# step alone can be longer than the whole contact.
 
 
 def run_reduced(s: dict, law: PairLaw, t_max: float, method: str | None, k: int) -> dict:
@@ -190,7 +190,7 @@ def run_reduced(s: dict, law: PairLaw, t_max: float, method: str | None, k: int)
     else:
         modes = grain_modes(ref.points, ref.cells, mat, method, k=k)
         system = ModalSystem([modes], [0, 0], s["pos"], s["angle"], velocity=s["vel"])
-        dt = SAFETY * min(system.modal_time_step(), system.contact_time_step(k_pair, n_springs))
+        dt = SAFETY * system.time_step(k_pair, n_springs)
     # resolve the contact of the rigid parts: pi sqrt(m_red / (P k)) in STEPS_PER_CONTACT steps
     mass = float(system.mass[0] if method is None else system.rigid.mass[0])
     dt = min(dt, math.pi * math.sqrt(0.5 * mass / (n_springs * k_pair)) / STEPS_PER_CONTACT)

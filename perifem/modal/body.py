@@ -31,15 +31,17 @@ Verlet; 3D: the Dullweber-Leimkuhler-McLachlan rotor splitting), and for q: half
 forces, half kick, the damping explicit in the first and implicit in the second half kick (each
 mode is then the central-difference scheme of a damped oscillator). Stable step:
 :math:`(2/\omega_k)(\sqrt{1+\zeta_k^2}-\zeta_k)` minimised over the retained modes
-(:meth:`ModalSystem.modal_time_step`), and the contact limit with the effective mass of a contact
+(:meth:`ModalSystem.modal_time_step`); the contact limit with the effective mass of a contact
 node, :math:`1/m_{eff} = 1/M + |r|^2/I_{min} + \sum_k|\Phi_{ik}|^2`
-(:meth:`ModalSystem.contact_time_step`).
+(:meth:`ModalSystem.contact_time_step`); and both together, :math:`2/\sqrt{\omega_{max}^2 +
+n k/m_{eff}}` (:meth:`ModalSystem.time_step`), a bound on the coupled grain-and-springs system.
 
 Strain: :meth:`ModalSystem.max_strain` gives each grain's largest linearized stretch of its strain
 pairs (bonds or mesh edges) from its amplitudes, to compare with the critical stretch.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import numpy as np
@@ -111,6 +113,8 @@ class ModalSystem:
         self.dim = dim = self.modes[0].dim
         if any(m.dim != dim for m in self.modes):
             raise ValueError("ModalSystem: every mode set must have the same dimension")
+        if len(self.types) == 0 or self.types.min() < 0 or self.types.max() >= len(self.modes):
+            raise ValueError(f"ModalSystem: types must be indices into the {len(self.modes)} mode sets")
         nb = len(self.types)
         bodies = [body_from_nodes(m.points, m.volume, m.rho) for m in self.modes]
         empty = np.zeros((0, dim))
@@ -317,16 +321,31 @@ class ModalSystem:
         w, z = self.omega_modes.ravel(), self.zeta.ravel()
         return min((damped_limit(float(a), float(b)) for a, b in zip(w[w > 0], z[w > 0])), default=np.inf)
 
-    def contact_time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
-        """Stable step (s) of ``n_springs`` node springs of stiffness ``k_pair`` (N/m) on one contact
-        node of a grain against a fixed wall: omega^2 = n k / m_eff, 1/m_eff = 1/M + |r|^2/I_min +
-        sum_k |Phi_ik|^2 (the largest over nodes); ``zeta``: the pair damping ratio on m_eff."""
+    def _contact_omega2(self, k_pair: float, n_springs: int) -> float:
+        """Largest n k / m_eff over the contact nodes (1/s^2), 1/m_eff = 1/M + |r|^2/I_min + sum_k |Phi_ik|^2."""
         b = self.node_body
         rig = self.rigid
         inertia = rig.inertia if self.dim == 2 else rig.inertia.min(axis=1)
         lever2 = np.einsum("nd,nd->n", self._X, self._X)
         inv_m = 1.0 / rig.mass[b] + lever2 / inertia[b] + self._node_phi2
-        return damped_limit(float(np.sqrt(n_springs * k_pair * inv_m.max())), zeta)
+        return float(n_springs * k_pair * inv_m.max())
+
+    def contact_time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
+        """Stable step (s) of ``n_springs`` node springs of stiffness ``k_pair`` (N/m) on one contact
+        node of a grain against a fixed wall, alone: omega^2 = n k / m_eff (the largest over nodes);
+        ``zeta``: the pair damping ratio on m_eff."""
+        return damped_limit(math.sqrt(self._contact_omega2(k_pair, n_springs)), zeta)
+
+    def time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
+        """Stable step (s) of the retained modes and the contact springs together (undamped bound).
+
+        The stiffness of the grain in its mass-normalized coordinates is the modal diagonal plus the
+        contact springs, so (Weyl) its largest eigenvalue is at most
+        omega_max^2 + n k / m_eff; the step is the damped central-difference limit of that
+        frequency with the larger of ``zeta`` and the modal damping ratios.
+        """
+        w2 = float(self._w2.max()) + self._contact_omega2(k_pair, n_springs)
+        return damped_limit(math.sqrt(w2), max(float(zeta), float(self.zeta.max())))
 
     # --- invariants and diagnostics --------------------------------------------------------------
     def modal_energy(self) -> tuple[float, float]:
