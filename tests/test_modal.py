@@ -135,7 +135,7 @@ def test_pd_mode_frequencies_match_a_full_pd_simulation():
         crossings = t[up] - coord[up] * integ.dt / (coord[up + 1] - coord[up])
         measured = np.mean(np.diff(crossings))
         assert len(crossings) >= 3
-        assert measured == pytest.approx(period, rel=2e-3), (mode, measured, period)
+        assert measured == pytest.approx(period, rel=3e-4), (mode, measured, period)
 
 
 def test_pd_and_p1_modes_agree_on_a_disk():
