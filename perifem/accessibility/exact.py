@@ -181,30 +181,43 @@ class Grain:
 
     def covered(self, theta: float, target: BaseGeometry) -> BaseGeometry:
         """``Acc_R ∩ target`` for the rotation ``theta`` (rad), exact (module doc, steps 1-3)."""
-        if target.is_empty:
-            return Polygon()
         c, s = math.cos(theta), math.sin(theta)
-        rot = np.array([[c, -s], [s, c]])
-        moved = self.dec.rotated(theta)
-        reflected = self.dec.rotated(theta + math.pi)
-        t_hull = shapely.orient_polygons(target.convex_hull)
-        t_xy = np.asarray(t_hull.exterior.coords)[:-1]
-        g_xy = convex_sum(t_xy, -(self.hull_xy @ rot.T))
-        g_xy = g_xy[np.any(np.abs(g_xy - np.roll(g_xy, 1, axis=0)) > 1e-12 * self.scale, axis=1)]
-        clip = Polygon(g_xy)
-        collide = minkowski_sum(self.dec, reflected, region=clip)
-        free = open_free_set(robust(shapely.difference, clip, collide, scale=self.scale), CHANNEL * self.scale)
-        if free.is_empty:
-            return Polygon()
-        d = np.roll(g_xy, -1, axis=0) - g_xy
-        nrm = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
-        off = np.einsum("ij,ij->i", nrm, g_xy)
-        eps = 1e-9 * self.scale
+        hull = self.hull_xy @ np.array([[c, -s], [s, c]]).T
+        return covered_set(self.dec, self.dec.rotated(theta + math.pi), self.dec.rotated(theta), hull,
+                           target, self.scale, CHANNEL * self.scale)
 
-        def on_clip_boundary(p: np.ndarray) -> np.ndarray:
-            return (p @ nrm.T - off).max(axis=1) > -eps
 
-        return minkowski_sum_free(free, moved, region=target, skip_edge=on_clip_boundary)
+def covered_set(obstacle: Decomposed, reflected: Decomposed, mover: Decomposed, mover_hull: np.ndarray,
+                target: BaseGeometry, scale: float, channel: float) -> BaseGeometry:
+    """``(F ⊕ mover) ∩ target``: the part of ``target`` covered by free copies (module doc, steps 1-3).
+
+    ``F`` holds the translations z with ``z + collider`` not overlapping ``obstacle``, where
+    ``reflected = −collider`` (usually collider = mover = the rotated grain; certified bounds
+    use different ones). ``mover_hull``: CCW vertices of hull(mover) (nominal units). ``channel``:
+    radius of the opening of F (:func:`open_free_set`); 0 keeps every free placement.
+    """
+    if target.is_empty:
+        return Polygon()
+    t_hull = shapely.orient_polygons(target.convex_hull)
+    t_xy = np.asarray(t_hull.exterior.coords)[:-1]
+    g_xy = convex_sum(t_xy, -mover_hull)
+    g_xy = g_xy[np.any(np.abs(g_xy - np.roll(g_xy, 1, axis=0)) > 1e-12 * scale, axis=1)]
+    clip = Polygon(g_xy)
+    collide = minkowski_sum(obstacle, reflected, region=clip)
+    free = as_areal(robust(shapely.difference, clip, collide, scale=scale))
+    if channel > 0:
+        free = open_free_set(free, channel)
+    if free.is_empty:
+        return Polygon()
+    d = np.roll(g_xy, -1, axis=0) - g_xy
+    nrm = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
+    off = np.einsum("ij,ij->i", nrm, g_xy)
+    eps = 1e-9 * scale
+
+    def on_clip_boundary(p: np.ndarray) -> np.ndarray:
+        return (p @ nrm.T - off).max(axis=1) > -eps
+
+    return minkowski_sum_free(free, mover, region=target, skip_edge=on_clip_boundary)
 
 
 def uniform_levels(period: float, per_period: int, levels: int) -> list[np.ndarray]:

@@ -364,7 +364,9 @@ def shifted_parts(geom: BaseGeometry, shift: np.ndarray) -> np.ndarray:
 
 
 def translated_copies(geom: BaseGeometry, offsets: np.ndarray) -> np.ndarray:
-    """``geom + offset`` for each row of ``offsets`` (polygon with holes), vectorized."""
+    """``geom + offset`` for each row of ``offsets`` (polygon with holes, or multipolygon), vectorized."""
+    if isinstance(geom, MultiPolygon):
+        return shapely.multipolygons(np.stack([translated_copies(p, offsets) for p in geom.geoms], axis=1))
     poly = shapely.orient_polygons(geom)
     ext = np.asarray(poly.exterior.coords)
     shells = shapely.linearrings(ext[None] + offsets[:, None])
