@@ -241,7 +241,8 @@ def test_cli_json(capsys):
     parser = argparse.ArgumentParser(prog="perifem")
     parser.add_argument("--quiet", action="store_true")
     add_commands(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["accessibility", "cross", "--set", "hook=0.75", "--step", "45deg", "--json"])
+    args = parser.parse_args(["accessibility", "cross", "--set", "hook=0.75", "--method", "sampled", "--step", "45deg",
+                              "--json"])
     assert args.func(args) == 0
     data = json.loads(capsys.readouterr().out)
     assert set(data) == set(JSON_KEYS) and data["inaccessibility"] < 1e-9

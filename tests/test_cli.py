@@ -49,7 +49,7 @@ def test_shapes_json_lists_ranges(capsys):
 
 
 def test_accessibility_json_keys_and_fft_bracket(capsys):
-    assert main(["accessibility", "cross", "--set", "hook=1.0", "--json"]) == 0
+    assert main(["accessibility", "cross", "--set", "hook=1.0", "--method", "sampled", "--json"]) == 0
     exact = json.loads(capsys.readouterr().out)
     assert set(exact) >= {"accessibility", "inaccessibility", "angular_coverage", "grain_area", "hull_area",
                           "rotations", "arc_segments", "method", "inaccessibility_bracket", "seconds"}

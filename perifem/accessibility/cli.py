@@ -2,7 +2,8 @@
 
 Examples
 --------
-``perifem accessibility pacman --set mouth=60deg --step 2deg --json``
+``perifem accessibility pacman --set mouth=60deg --json`` (certified bracket to ``--width``)
+``perifem accessibility pacman --set mouth=60deg --method sampled --step 2deg --json``
 ``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg --out results/sweep``
 ``mpirun -n 2 perifem accessibility sweep sphere_pacman --dim 3 --param mouth --values 45deg 60deg --voxel-size 0.07 --so3 nested:0``
 (3D: values, or with more ranks than values the rotations, are split over the MPI ranks; the
@@ -39,7 +40,14 @@ def _one(args: argparse.Namespace) -> int:
         raise ValueError(f"family {args.target!r} is {fam.dim}D; `perifem accessibility` is 2D")
     params = parse_assignments(args.set)
     res = args.resolution if fam.curved else None
-    if args.method == "exact":
+    if args.method == "certified":
+        from perifem.accessibility.certified import START_ROTATIONS, accessibility_certified_family, certified_json
+
+        given = args.step_rot is not None or args.rotations is not None
+        r = accessibility_certified_family(args.target, params, resolution=args.resolution, offset=args.offset,
+                                           rotations=_rotations(args) if given else START_ROTATIONS,
+                                           **_limits(args))
+    elif args.method == "sampled":
         r = accessibility_family(args.target, params, resolution=args.resolution, rotations=_rotations(args),
                                  offset=args.offset, tol=args.tol, coverage=not args.no_coverage,
                                  arc_check=not args.no_arc_check)
@@ -57,7 +65,7 @@ def _one(args: argparse.Namespace) -> int:
             r = accessibility_fft(poly, pixel=args.pixel, rotations=_rotations(args),
                                   symmetry=fam.symmetry(fam.resolve(params)) or 1).to_result()
     if args.json:
-        print(r.to_json())
+        print(json.dumps(certified_json(r)) if r.method == "certified" else r.to_json())
     else:
         lo, hi = r.inaccessibility_bracket
         print(f"{args.target} {fam.resolve(params)} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
@@ -65,7 +73,16 @@ def _one(args: argparse.Namespace) -> int:
         print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
         print(f"  angular coverage    = {r.angular_coverage:.6f}")
         print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
+        if r.method == "certified":
+            w = r.extra["work"]
+            print(f"  certified width     = {hi - lo:.2e} ({w['intervals']} intervals, {w['exact_rotations']} "
+                  f"exact rotations, stopped by {w['stopped']})")
     return 0
+
+
+def _limits(args: argparse.Namespace) -> dict:
+    """Width and cost limits of the certified method."""
+    return {"width": args.width, "max_seconds": args.max_seconds, "max_intervals": args.max_intervals}
 
 
 def _sweep_values(args: argparse.Namespace):
@@ -106,13 +123,18 @@ def _sweep(args: argparse.Namespace) -> int:
         method, opts = "fft3d", options_3d(args)
     elif args.method == "baseline":
         method, opts = "baseline", {"resolution": args.resolution}
-    elif args.method in (None, "exact"):
+    elif args.method in (None, "certified"):
+        method = "certified"
+        opts = {"resolution": args.resolution, "offset": args.offset, **_limits(args)}
+        if args.rotations is not None:
+            opts["rotations"] = int(args.rotations)
+    elif args.method == "sampled":
         method = "exact"
         opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
                 "offset": args.offset, "arc_check": not args.no_arc_check,
                 "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
     else:
-        raise ValueError(f"--method {args.method}: 2D sweeps use exact or baseline")
+        raise ValueError(f"--method {args.method}: 2D sweeps use certified, sampled or baseline")
     result = run_sweep(family, args.param, values, parse_assignments(args.set), comm=comm,
                        method=method, **opts)
     if result is None:
@@ -135,7 +157,7 @@ def _run(args: argparse.Namespace) -> int:
         from perifem.accessibility.cli3d import run_3d
 
         return run_3d(args)
-    args.method = args.method or "exact"
+    args.method = args.method or "certified"
     return _one(args)
 
 
@@ -143,21 +165,30 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``perifem accessibility``."""
     p = subparsers.add_parser(
         "accessibility", help="accessibility A, inaccessibility I and angular coverage of a 2D grain",
-        description="Exact per-rotation accessibility. "
+        description="Certified accessibility bracket (default), or exact per-sampled-rotation values. "
         "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks).")
     p.add_argument("target", metavar="FAMILY|sweep")
     p.add_argument("family_pos", nargs="?", metavar="FAMILY", help="sweep: family (same as --family)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
     p.add_argument("--rotations", type=int, default=None,
-                   help="uniform rotations per full turn (default 72); exclusive with --step for one grain")
+                   help="uniform rotations per full turn (sampled: default 72; certified: starting intervals, "
+                   "default 36); exclusive with --step for one grain")
     p.add_argument("--step", dest="step_rot", default=None,
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
     p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
     p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
-    p.add_argument("--method", choices=("exact", "baseline", "fft"), default=None,
-                   help="2D: exact (default), baseline or fft; 3D is always the voxel FFT")
+    p.add_argument("--method", choices=("certified", "sampled", "baseline", "fft"), default=None,
+                   help="2D: certified (default: guaranteed bracket on I), sampled (exact at sampled "
+                   "rotations, an upper estimate of I; with the angular coverage), baseline or fft; "
+                   "3D is always the voxel FFT")
+    p.add_argument("--width", type=float, default=1e-3,
+                   help="certified: requested bracket width on I (absolute, default 1e-3)")
+    p.add_argument("--max-seconds", type=float, default=120.0,
+                   help="certified: cost limit, wall time per grain (s, default 120)")
+    p.add_argument("--max-intervals", type=int, default=100_000,
+                   help="certified: cost limit, rotation intervals per grain (default 100000)")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
-    p.add_argument("--tol", type=float, default=None, help="refine rotations until the I change is below TOL")
+    p.add_argument("--tol", type=float, default=None, help="sampled: refine rotations until the I change is below TOL")
     p.add_argument("--no-coverage", action="store_true", help="skip the angular-coverage field (faster)")
     p.add_argument("--no-arc-check", action="store_true", help="skip the half-resolution arc error estimate")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

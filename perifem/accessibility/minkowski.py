@@ -408,11 +408,17 @@ class Decomposed:
     piece_area: np.ndarray
 
     @classmethod
-    def build(cls, polygon: Polygon, pieces: Sequence[np.ndarray] | None = None) -> "Decomposed":
-        """Decompose ``polygon`` (or use the given convex ``pieces``) and map edges to pieces."""
+    def build(cls, polygon: Polygon, pieces: Sequence[np.ndarray] | None = None,
+              clean: bool = True) -> "Decomposed":
+        """Decompose ``polygon`` (or use the given convex ``pieces``) and map edges to pieces.
+
+        ``clean = False``: the given pieces are already strictly convex, CCW and of positive
+        area (:func:`strictly_convex` is skipped).
+        """
         raw = pieces if pieces is not None else convex_decomposition(polygon)
-        pieces = [strictly_convex(np.asarray(p, float)) for p in raw]
-        pieces = [p for p in pieces if len(p) >= 3 and shapely.Polygon(p).area > 0]
+        if clean or pieces is None:
+            pieces = [strictly_convex(np.asarray(p, float)) for p in raw]
+            pieces = [p for p in pieces if len(p) >= 3 and shapely.Polygon(p).area > 0]
         bd = boundary(polygon)
         tol = 1e-9 * max(1.0, float(np.ptp(bd.start, axis=0).max()))
         ep = pieces_containing(pieces, np.stack([bd.start, bd.end], axis=1), tol)

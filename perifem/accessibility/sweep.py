@@ -2,7 +2,8 @@
 
 Values are dealt round-robin over groups of ranks (value ``i`` to group ``i % groups``), every
 group computes its values and rank 0 gathers the rows in the original order. The 2D methods
-(:func:`.exact.accessibility_family`, the baseline) run on one rank each (``groups = size``).
+(:func:`.exact.accessibility_family`, :func:`.certified.accessibility_certified_family`, the
+baseline) run on one rank each (``groups = size``).
 The 3D voxel FFT method (``method="fft3d"``, :func:`.fft3d.accessibility_3d`) also splits the
 rotations: with more ranks than values the ranks form ``groups = len(values)`` sub-communicators
 (``comm.Split``) and each group deals its value's rotations over its ranks. Each row is a
@@ -63,6 +64,12 @@ def _exact(family, params, comm, **kwargs):
     return accessibility_family(family, params, **kwargs)
 
 
+def _certified(family, params, comm, **kwargs):
+    from perifem.accessibility.certified import accessibility_certified_family
+
+    return accessibility_certified_family(family, params, **kwargs)
+
+
 def _baseline(family, params, comm, **kwargs):
     from perifem.accessibility.baseline import accessibility_baseline
     from perifem.shapes import get_family
@@ -78,7 +85,7 @@ def _fft3d(family, params, comm, **kwargs):
     return accessibility_3d(family, params=params, comm=comm, **kwargs)
 
 
-METHODS = {"exact": _Method(2, False, _exact), "baseline": _Method(2, False, _baseline),
+METHODS = {"exact": _Method(2, False, _exact), "certified": _Method(2, False, _certified), "baseline": _Method(2, False, _baseline),
            "fft3d": _Method(3, True, _fft3d)}
 """Sweep methods: dimension, whether the method splits its own work over a communicator, and
 ``compute(family, params, comm, **kwargs) -> AccessibilityResult``."""
@@ -97,7 +104,8 @@ def compute_row(family: str, param: str, value: float, fixed: Mapping[str, Any] 
                 method: str = "exact", comm: Any = None, **kwargs) -> dict[str, Any]:
     """One table row: the accessibility of ``family`` with ``param = value``.
 
-    Returns ``{"row", "seconds", "diagnostics"}`` (diagnostics: None in 2D). ``comm`` is passed
+    Returns ``{"row", "seconds", "diagnostics", "work"}`` (diagnostics: None in 2D; work: the
+    certified method's cost record, else None). ``comm`` is passed
     to the methods that split their own work (3D: the rotations).
     """
     m = _method(method)
@@ -113,7 +121,7 @@ def compute_row(family: str, param: str, value: float, fixed: Mapping[str, Any] 
     if m.dim == 3:
         row["voxel_size"] = float(r.voxel_size)
         diag = {k: (list(r.extra[k]) if isinstance(r.extra.get(k), tuple) else r.extra.get(k)) for k in DIAGNOSTICS_3D}
-    return {"row": row, "seconds": r.seconds, "diagnostics": diag}
+    return {"row": row, "seconds": r.seconds, "diagnostics": diag, "work": r.extra.get("work")}
 
 
 def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[str, Any] | None = None,
@@ -130,7 +138,9 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
         Other parameters.
     comm : mpi4py communicator, optional
         None: serial.
-    method : {"exact", "baseline", "fft3d"}
+    method : {"exact", "certified", "baseline", "fft3d"}
+        ``"exact"``: exact at sampled rotations; ``"certified"``: guaranteed bracket (columns
+        ``i_lower``, ``i_upper``; the width and work of each row go to ``row_work``).
     **kwargs
         Passed to the method (:func:`.exact.accessibility_family`, or
         :func:`.fft3d.accessibility_3d`: ``voxel_size``, ``rotations``, ...).
@@ -139,7 +149,7 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     -------
     dict or None
         On rank 0: ``{"family", "param", "fixed", "method", "options", "columns", "rows",
-        "row_seconds", "seconds", "ranks", "groups"}``, in 3D also ``"voxel_size"`` and
+        "row_seconds", "seconds", "ranks", "groups"}``, for the certified method ``"row_work"``, in 3D also ``"voxel_size"`` and
         ``"diagnostics"``; None on the other ranks.
     """
     m = _method(method)
@@ -168,6 +178,8 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
            "options": {k: v for k, v in kwargs.items()}, "columns": list(table_columns(method)),
            "rows": [r["row"] for _, r in merged], "row_seconds": [r["seconds"] for _, r in merged],
            "seconds": elapsed, "ranks": size, "groups": groups}
+    if method == "certified":
+        out["row_work"] = [r["work"] for _, r in merged]
     if m.dim == 3:
         out["voxel_size"] = merged[0][1]["row"]["voxel_size"]
         out["diagnostics"] = [r["diagnostics"] for _, r in merged]

@@ -1,0 +1,496 @@
+"""Certified accessibility of a 2D grain: branch and bound over rotation intervals.
+
+The sampled method (:mod:`.exact`) is exact at each sampled rotation but misses what a copy
+covers between samples, so its I is only an upper estimate. Here every rotation of the copy is
+accounted for, and the result is a guaranteed bracket ``I_lower <= I <= I_upper``.
+
+Bounds per rotation interval
+    For the interval ``J = [theta_c − a, theta_c + a]`` and a convex piece P of the grain at
+    distance at most r from the rotation centre, every point of ``R_theta P`` (theta in J) lies
+    within ``d = 2 r sin(a/2)`` of ``R_c P`` (``R_c``: rotation by theta_c). Hence, for every
+    theta in J, ``E_J = ∪ (R_c P ⊖ disk(d_P)) ⊆ R_theta D ⊆ ∪ (R_c P ⊕ disk(d_P)) = B_J``
+    (per-piece radii: pieces near the centre move less). A translation free for ``R_theta D``
+    is free for the eroded copy E_J, and the copy there covers at most ``B_J``, so
+    ``Sup_J = F(E_J) ⊕ B_J`` contains ``Acc_theta`` for every theta in J (a *superset*). The
+    exact covered sets at the sampled rotations (the interval ends) are *subsets* of Acc.
+    Erosion of a convex piece is exact (inner parallel polygon); its dilation is the mitre
+    offset, which contains the rounded one. The rotation centre is free (a rotation about
+    another point differs by a translation, which the free set absorbs): the centre of the
+    grain's minimum bounding circle is used, so that r is small.
+
+Branch and bound
+    ``U = T ∖ ∪ Acc_theta`` (sampled rotations) is the upper-bound inaccessible region and
+    ``L = U ∖ ∪_J Sup_J`` the lower-bound one, on the target ``T = H ∖ D``; the undecided area
+    is ``U ∩ ∪_J Sup_J``. Intervals whose superset reaches no undecided area are dropped; the
+    others, largest undecided area first, are split at their midpoint (one exact rotation and
+    two supersets, each computed only inside its parent's undecided part, so brackets are
+    nested by construction). It stops when ``I_upper − I_lower <= width`` or a cost limit
+    (seconds, intervals) is hit. Intervals start as a uniform grid over the symmetry
+    period (cyclic symmetry of order k: ``[0, 2 pi/k)``) and are bisected, so all intervals
+    of one level share their eroded and dilated copies (rotated per interval); the critical
+    angles of :mod:`.exact`, where extreme sliding configurations sit, are sampled exactly
+    from the start (they tighten the subset; the supersets need no special angles).
+
+Curved grains
+    Families with circular arcs about the origin (vertices on the circle) are bracketed by an
+    inner polygon ``D_in ⊆ D`` and an outer one ``D ⊇ D_out``... precisely ``D_in ⊆ D ⊆ D_out``:
+    the vertices of the arcs that bulge out of the polygon (resp. into it) are pushed radially
+    by ``1/cos(delta/2)`` (delta: the angle of the segment), which makes the chords tangent to
+    the circle (:func:`arc_bounds`). Roles are mixed so that the bounds hold for the true
+    grain: subsets use ``D_out`` as obstacle and collider and cover with ``D_in``; supersets use
+    ``D_in`` as obstacle and collider and cover with ``D_out``; both on the target
+    ``T = hull(D_in) ∖ D_out``. With ``|D|`` and ``|H|`` bounded by the same construction at
+    :data:`FINE_SEGMENTS` segments per turn, ``I = 1 − (|D| + |Acc ∩ H|)/|H|`` gives
+    ``I_upper = 1 − (|D|_lo + |T| − |U|)/|H|_hi`` and ``I_lower = |L| / |H|_hi``. The arcs'
+    share of the width (area of ``(H ∖ D) ∖ T``) falls as the square of the arc resolution.
+
+Convention (as the sampled method): overlap means an intersection of positive area; exact
+sliding fits (free sets of zero width) count as inaccessible. Subsets drop free channels
+narrower than :data:`.exact.CHANNEL` times the size; supersets keep every free placement.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from perifem.accessibility.exact import (CHANNEL, SLIVER, TWO_PI, covered_set, critical_angles, symmetry_period,
+                                         validate_polygon)
+from perifem.accessibility.minkowski import (Decomposed, _padded, as_areal, convex_decomposition, polygon_parts,
+                                             robust, strictly_convex)
+from perifem.accessibility.result import AccessibilityResult
+
+DEFAULT_WIDTH = 1e-3
+"""Default requested bracket width (absolute, in I)."""
+DEFAULT_SECONDS = 120.0
+"""Default wall-time limit of the refinement (s)."""
+DEFAULT_INTERVALS = 100_000
+"""Default limit on the number of rotation intervals evaluated."""
+START_ROTATIONS = 36
+"""Uniform interval ends per full turn before refinement (critical angles are added)."""
+FINE_SEGMENTS = 1 << 14
+"""Arc segments per turn of the polygons that bound |D| and |H| of curved grains."""
+MITRE_LIMIT = 10.0
+"""Mitre limit of the piece dilations (a bevel beyond the limit still contains the disk offset)."""
+
+
+def _rings(poly: Polygon) -> list[np.ndarray]:
+    poly = shapely.orient_polygons(poly)
+    return [np.asarray(r.coords)[:-1] for r in [poly.exterior, *poly.interiors]]
+
+
+def _push_arcs(xy: np.ndarray, segments: int, bulge: int) -> np.ndarray:
+    """``xy`` (ring, material on the left) with the vertices of its arc chords that bulge to
+    side ``bulge`` (+1: out of the material, −1: into it) pushed radially onto tangent chords."""
+    p, q = xy, np.roll(xy, -1, axis=0)
+    rp, rq = np.hypot(*p.T), np.hypot(*q.T)
+    cross = p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]
+    span = np.arctan2(np.abs(cross), np.einsum("ij,ij->i", p, q))
+    size = max(1.0, float(rp.max()))
+    arc = (np.abs(rp - rq) <= 1e-9 * size) & (rp > 1e-9 * size) & (span > 0) \
+        & (span <= TWO_PI / segments * (1 + 1e-6))
+    # origin on the left of the edge (with the material): the arc bulges out of the polygon
+    side = np.where(cross > 0, 1, -1)
+    mine = arc & (side == bulge)
+    radial = np.abs(cross) <= 1e-9 * np.maximum(rp * rq, 1e-300)
+    factor = np.where(mine, 1.0 / np.cos(span / 2), 1.0)
+    prev = np.roll(np.arange(len(xy)), 1)
+    f = np.maximum(factor, factor[prev])
+    moved = mine | mine[prev]
+    ok = ~moved | ((mine | radial) & (mine[prev] | radial[prev]))
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        raise ValueError(f"curved grain: the arc ending at vertex {xy[i].tolist()} meets an edge that is "
+                         "neither an arc about the origin nor radial; its bounds are not supported")
+    return xy * f[:, None]
+
+
+def arc_bounds(poly: Polygon, segments: int) -> tuple[Polygon, Polygon]:
+    """Inner and outer polygons ``D_in ⊆ D ⊆ D_out`` of a grain with circular arcs about the origin.
+
+    Parameters
+    ----------
+    poly : Polygon
+        The grain's polygon: arcs of ``segments`` segments per turn about the origin with their
+        vertices on the circle (:func:`perifem.shapes.planar.arc`), other edges straight.
+    segments : int
+        Arc segments per full turn. An edge is an arc chord when its end points have equal
+        radius and it spans at most ``2 pi / segments``.
+
+    Returns
+    -------
+    (Polygon, Polygon)
+        ``D_in`` (chords of the arcs bulging into the polygon made tangent to them) and
+        ``D_out`` (likewise for the arcs bulging out of it).
+    """
+    out = []
+    for bulge in (-1, 1):
+        rings = [_push_arcs(xy, segments, bulge) for xy in _rings(poly)]
+        out.append(validate_polygon(Polygon(rings[0], rings[1:])))
+    return out[0], out[1]
+
+
+@dataclass
+class _Shape:
+    """One polygonal grain bound (inner or outer) with its pieces and their radii."""
+
+    dec: Decomposed
+    hull_xy: np.ndarray
+    radius: np.ndarray  # (k,) distance of each piece's farthest vertex from the rotation centre
+
+    @classmethod
+    def build(cls, poly: Polygon, pieces: Sequence[np.ndarray] | None) -> "_Shape":
+        dec = Decomposed.build(shapely.orient_polygons(shapely.simplify(poly, 0.0)), pieces)
+        hull = shapely.orient_polygons(dec.polygon.convex_hull)
+        radius = np.array([np.hypot(*p.T).max() for p in dec.pieces])
+        return cls(dec, np.asarray(hull.exterior.coords)[:-1], radius)
+
+
+def _rotation(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def offset_convex(xy: np.ndarray, dist: float) -> np.ndarray:
+    """Mitre offset of a strictly convex CCW polygon by ``dist`` (> 0 outward, < 0 inward).
+
+    Outward, the result contains ``P ⊕ disk(dist)``; inward it is exactly ``P ⊖ disk(−dist)``
+    (an empty (0, 2) array when that is empty or degenerate).
+    """
+    e = np.roll(xy, -1, axis=0) - xy
+    n = np.column_stack([e[:, 1], -e[:, 0]]) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    n_prev = np.roll(n, 1, axis=0)
+    mitre = (n_prev + n) / np.maximum(1.0 + np.einsum("ij,ij->i", n_prev, n), 1e-12)[:, None]
+    out = xy + dist * mitre
+    if dist >= 0:
+        return out
+    e_new = np.roll(out, -1, axis=0) - out
+    if (np.einsum("ij,ij->i", e_new, e) > 0).all():
+        return out
+    # an edge vanished: the inner parallel body of a convex polygon, from GEOS
+    g = shapely.buffer(Polygon(xy), dist, join_style="mitre", mitre_limit=MITRE_LIMIT)
+    if not isinstance(g, Polygon) or g.is_empty or g.area <= 0:
+        return np.zeros((0, 2))
+    return strictly_convex(np.asarray(g.exterior.coords)[:-1])
+
+
+def _dilated(shape: _Shape, half: float) -> tuple[Decomposed, np.ndarray]:
+    """Union of the pieces of ``shape`` dilated by their displacement bound ``2 r sin(half/2)``
+    over a rotation interval of half-width ``half`` (decomposed), and the CCW hull of it."""
+    d = 2.0 * shape.radius * math.sin(half / 2.0)
+    parts = [offset_convex(p, di) for p, di in zip(shape.dec.pieces, d)]
+    union = as_areal(robust(shapely.union_all, shapely.polygons(_padded(parts))))
+    hull = shapely.orient_polygons(union.convex_hull)
+    return Decomposed.build(union, parts, clean=False), np.asarray(hull.exterior.coords)[:-1]
+
+
+def _eroded(shape: _Shape, half: float, quad: int = 4) -> Decomposed | None:
+    """``D ⊖ disk(2 r_max sin(half/2))`` or a subset of it (None when empty), decomposed.
+
+    GEOS rounds the erosion's arcs around reflex corners by chords with vertices on the
+    circle; the radius is enlarged by ``1/cos(pi/(4 quad))`` so that the chords keep the
+    full distance."""
+    d = 2.0 * float(shape.radius.max()) * math.sin(half / 2.0)
+    e = shape.dec.polygon.buffer(-d / math.cos(math.pi / (4 * quad)), quad_segs=quad)
+    parts = [shapely.orient_polygons(p) for p in polygon_parts(e) if p.area > SLIVER * shape.radius.max() ** 2]
+    if not parts:
+        return None
+    pieces = [piece for p in parts for piece in convex_decomposition(p)]
+    return Decomposed.build(as_areal(parts), pieces)
+
+
+@dataclass
+class CertifiedState:
+    """Branch-and-bound bookkeeping (geometry in the rotation-centre frame)."""
+
+    upper: BaseGeometry                    # U: not covered at any sampled rotation
+    intervals: list = field(default_factory=list)   # [lo, hi, superset ∩ U at evaluation]
+    exact_rotations: int = 0
+    supersets: int = 0
+
+
+class CertifiedGrain:
+    """Everything the bounds need that does not depend on the rotation.
+
+    Parameters
+    ----------
+    inner, outer : Polygon
+        ``D_in ⊆ D ⊆ D_out`` (the same polygon for polygonal grains).
+    areas : (d_lo, d_hi, h_lo, h_hi)
+        Bounds on |D| and |H| (nominal units squared).
+    period : float
+        Symmetry period of the rotations (rad).
+    pieces : sequence of arrays, optional
+        Convex pieces of a polygonal grain (replacing the automatic decomposition).
+    """
+
+    def __init__(self, inner: Polygon, outer: Polygon, areas: tuple[float, float, float, float],
+                 period: float, pieces: Sequence[np.ndarray] | None = None) -> None:
+        centre = shapely.get_coordinates(shapely.minimum_bounding_circle(outer).centroid)[0]
+        self.centre = centre
+        shift = lambda g: shapely.transform(g, lambda xy: xy - centre)  # noqa: E731
+        pieces_c = None if pieces is None else [np.asarray(p, float) - centre for p in pieces]
+        self.inner = _Shape.build(shift(inner), pieces_c)
+        self.outer = self.inner if outer is inner else _Shape.build(shift(outer), pieces_c)
+        self.scale = float(np.ptp(self.outer.hull_xy, axis=0).max())
+        hull_in = Polygon(self.inner.hull_xy)
+        self.target = as_areal(robust(shapely.difference, hull_in, self.outer.dec.polygon, scale=self.scale))
+        self.d_lo, self.d_hi, self.h_lo, self.h_hi = areas
+        self.period = period
+        self.critical = critical_angles(shift(inner), period) if period > 0 else np.zeros(0)
+        self._offsets: dict[float, tuple] = {}
+
+    def covered(self, theta: float, target: BaseGeometry) -> BaseGeometry:
+        """Exact subset of Acc ∩ target at the rotation ``theta``: obstacle and collider
+        ``D_out``, covering copy ``D_in``."""
+        rot = _rotation(theta)
+        return covered_set(self.outer.dec, self.outer.dec.rotated(theta + math.pi), self.inner.dec.rotated(theta),
+                           self.inner.hull_xy @ rot.T, target, self.scale, CHANNEL * self.scale)
+
+    def superset(self, lo: float, hi: float, target: BaseGeometry) -> BaseGeometry:
+        """Superset of ``Acc_theta ∩ target`` valid for every theta in ``[lo, hi]``: obstacle
+        ``D_in``, collider the eroded ``D_in``, covering copy the dilated ``D_out``."""
+        if target.is_empty:
+            return Polygon()
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        if half not in self._offsets:  # children of one parent (and equal intervals) share them
+            self._offsets[half] = (_eroded(self.inner, half), _dilated(self.outer, half))
+        eroded, (dilated, dil_hull) = self._offsets[half]
+        if eroded is None:
+            return target
+        rot = _rotation(mid)
+        return covered_set(self.inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
+                           target, self.scale, 0.0)
+
+    def drop_slivers(self, geom: BaseGeometry) -> BaseGeometry:
+        return as_areal([p for p in polygon_parts(geom) if p.area > SLIVER * self.scale**2])
+
+    def bracket(self, upper_area: float, lower_area: float) -> tuple[float, float]:
+        """(I_lower, I_upper) from |L| and |U| (module doc)."""
+        i_up = 1.0 - (self.d_lo + self.target.area - upper_area) / self.h_hi
+        return lower_area / self.h_hi, max(i_up, lower_area / self.h_hi)
+
+
+def _initial_angles(grain: CertifiedGrain, rotations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Interval ends (uniform, so that every refinement level shares one eroded and one dilated
+    copy) and the extra exact rotations (the critical angles)."""
+    if grain.period == 0.0:
+        return np.zeros(1), np.zeros(0)
+    n = max(2, math.ceil(rotations * grain.period / TWO_PI))
+    ends = grain.period * np.arange(n) / n
+    gap = np.abs(np.mod(grain.critical[:, None] - ends[None] + grain.period / 2, grain.period) - grain.period / 2)
+    return ends, grain.critical[gap.min(axis=1) > 1e-9] if len(grain.critical) else grain.critical
+
+
+def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: float = DEFAULT_SECONDS,
+           max_intervals: int = DEFAULT_INTERVALS, rotations: int = START_ROTATIONS,
+           split_share: float = 0.75) -> dict:
+    """Branch and bound over rotation intervals (module doc).
+
+    Parameters
+    ----------
+    grain : CertifiedGrain
+    width : float
+        Requested bracket width, absolute in I.
+    max_seconds, max_intervals : float, int
+        Cost limits: wall time (s) and intervals evaluated.
+    rotations : int
+        Uniform interval ends per full turn to start from.
+    split_share : float
+        Each round splits the intervals with the largest undecided areas until they hold this
+        share of the sum of undecided areas.
+
+    Returns
+    -------
+    dict
+        ``bracket``, ``upper`` (U), ``lower`` (L), ``history`` ([seconds, intervals, lower,
+        upper] after each round), ``work``.
+    """
+    t0 = time.perf_counter()
+    state = CertifiedState(upper=grain.target)
+
+    def sample(theta: float) -> None:
+        state.exact_rotations += 1
+        if state.upper.is_empty:
+            return
+        acc = grain.covered(theta, state.upper)
+        if not acc.is_empty:
+            state.upper = grain.drop_slivers(robust(shapely.difference, state.upper, acc, scale=grain.scale))
+
+    def superset(lo: float, hi: float, target: BaseGeometry) -> list:
+        state.supersets += 1
+        return [lo, hi, grain.superset(lo, hi, target)]
+
+    ends, critical = _initial_angles(grain, rotations)
+    for theta in np.concatenate([ends, critical]):
+        sample(float(theta))
+    if grain.period == 0.0:  # continuous symmetry: one rotation is all of them
+        state.intervals = []
+    else:
+        loop = np.append(ends, ends[0] + grain.period)
+        state.intervals = [superset(float(a), float(b), state.upper) for a, b in zip(loop[:-1], loop[1:])]
+    history, stopped = [], "width"
+    while True:
+        und = shapely.intersection(np.array([iv[2] for iv in state.intervals] or [Polygon()], dtype=object),
+                                   state.upper) if not state.upper.is_empty else np.array([Polygon()], dtype=object)
+        areas = shapely.area(und)
+        live = areas > SLIVER * grain.scale**2
+        state.intervals = [[iv[0], iv[1], u] for iv, u, keep in zip(state.intervals, und, live) if keep]
+        areas = areas[live]
+        undecided = robust(shapely.union_all, np.array([iv[2] for iv in state.intervals], dtype=object),
+                           scale=grain.scale) if state.intervals else Polygon()
+        lower_area = state.upper.area - undecided.area
+        lo, hi = grain.bracket(state.upper.area, lower_area)
+        elapsed = time.perf_counter() - t0
+        history.append([elapsed, state.supersets, lo, hi])
+        if hi - lo <= width or not state.intervals:
+            break
+        if elapsed > max_seconds:
+            stopped = "seconds"
+            break
+        if state.supersets >= max_intervals:
+            stopped = "intervals"
+            break
+        order = np.argsort(-areas)
+        share = np.cumsum(areas[order]) / areas.sum()
+        chosen = set(order[:int(np.searchsorted(share, split_share)) + 1].tolist())
+        parents = [iv for i, iv in enumerate(state.intervals) if i in chosen]
+        kept = [iv for i, iv in enumerate(state.intervals) if i not in chosen]
+        for a, b, _ in parents:
+            sample(0.5 * (a + b))
+        children = []
+        for a, b, region in parents:
+            m = 0.5 * (a + b)
+            target = robust(shapely.intersection, region, state.upper, scale=grain.scale)
+            children += [superset(a, m, target), superset(m, b, target)]
+        state.intervals = kept + children
+    lo, hi = history[-1][2], history[-1][3]
+    lower = as_areal(robust(shapely.difference, state.upper, undecided, scale=grain.scale))
+    return {"bracket": (lo, hi), "upper": state.upper, "lower": lower, "history": history,
+            "work": {"intervals": state.supersets, "exact_rotations": state.exact_rotations,
+                     "live_intervals": len(state.intervals), "seconds": time.perf_counter() - t0,
+                     "stopped": stopped, "rounds": len(history)}}
+
+
+def _bounds(make: Callable[[int], Polygon] | None, poly: Polygon, segments: int | None,
+            offset: float) -> tuple[Polygon, Polygon, tuple[float, float, float, float]]:
+    """Inner/outer polygons at ``segments`` and the |D|, |H| bounds (finer arcs when curved)."""
+    def pair(p: Polygon, n: int | None) -> tuple[Polygon, Polygon]:
+        inner, outer = arc_bounds(p, n) if n else (p, p)
+        if offset > 0:
+            quad = max(4, (n or 64) // 4)
+            grow = offset / math.cos(math.pi / (4 * quad))  # chords of the rounded joins stay outside
+            inner = validate_polygon(inner.buffer(offset, quad_segs=quad))
+            outer = validate_polygon(outer.buffer(grow, quad_segs=quad))
+        return inner, outer
+
+    inner, outer = pair(poly, segments)
+    if make is not None and segments:
+        f_in, f_out = pair(validate_polygon(make(FINE_SEGMENTS)), FINE_SEGMENTS)
+    else:
+        f_in, f_out = inner, outer
+    areas = (f_in.area, f_out.area, f_in.convex_hull.area, f_out.convex_hull.area)
+    return inner, outer, areas
+
+
+def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry: int = 1, *,
+                            arc_segments: int = 128, width: float = DEFAULT_WIDTH,
+                            max_seconds: float = DEFAULT_SECONDS, max_intervals: int = DEFAULT_INTERVALS,
+                            rotations: int = START_ROTATIONS, offset: float = 0.0,
+                            pieces: Sequence[np.ndarray] | None = None) -> AccessibilityResult:
+    """Certified bracket of the inaccessibility I (and accessibility A) of a 2D grain.
+
+    Parameters
+    ----------
+    grain : Polygon or callable
+        A polygonal grain (exact), or ``make(segments) -> Polygon`` building a curved grain
+        whose arcs are circles about the origin with vertices on them (the bracket then holds
+        for the true curved grain).
+    symmetry : int
+        Cyclic symmetry order about the origin (checked); 0 = continuous, 1 = none.
+    arc_segments : int
+        Arc segments per full turn of the polygons the geometry is computed on (curved grains).
+    width : float
+        Requested width ``I_upper − I_lower`` (absolute).
+    max_seconds, max_intervals : float, int
+        Cost limits of the refinement (wall time in s, rotation intervals evaluated).
+    rotations : int
+        Uniform interval ends per full turn to start from.
+    offset : float
+        Compute for ``D ⊕ disk(offset)`` (nominal units).
+    pieces : sequence of (k, 2) arrays, optional
+        Convex pieces of a polygonal grain.
+
+    Returns
+    -------
+    AccessibilityResult
+        ``method = "certified"``; ``inaccessibility_bracket`` = (I_lower, I_upper), certified;
+        ``inaccessibility`` = its midpoint (the estimate, within width/2 of I); ``accessibility``
+        likewise; ``extra``: ``bracket``, ``estimate``, ``work``, ``history``, geometry.
+    """
+    t0 = time.perf_counter()
+    if not (width > 0 and math.isfinite(width)):
+        raise ValueError(f"width = {width!r} must be finite and > 0")
+    if not max_seconds > 0:
+        raise ValueError(f"max_seconds = {max_seconds!r} must be > 0")
+    if int(max_intervals) < 1 or int(rotations) < 1:
+        raise ValueError(f"max_intervals = {max_intervals!r} and rotations = {rotations!r} must be >= 1")
+    if offset < 0 or not math.isfinite(offset):
+        raise ValueError(f"offset = {offset!r} must be finite and >= 0")
+    make = grain if callable(grain) else None
+    if make is not None and arc_segments < 3:
+        raise ValueError(f"arc_segments = {arc_segments!r} must be >= 3")
+    poly = validate_polygon(make(arc_segments) if make is not None else grain)
+    period = symmetry_period(poly, symmetry)
+    inner, outer, areas = _bounds(make, poly, arc_segments if make is not None else None, offset)
+    same = inner is outer
+    cg = CertifiedGrain(inner, inner if same else outer, areas, period, pieces if offset == 0 else None)
+    out = refine(cg, width, max_seconds, int(max_intervals), int(rotations))
+    lo, hi = out["bracket"]
+    est = 0.5 * (lo + hi)
+    d_lo, d_hi, h_lo, h_hi = areas
+    a_lo, a_hi = max(0.0, 1.0 - d_hi / h_lo - hi), 1.0 - d_lo / h_hi - lo
+    work = dict(out["work"], seconds=time.perf_counter() - t0)
+    shift = lambda g: shapely.transform(g, lambda xy: xy + cg.centre)  # noqa: E731
+    return AccessibilityResult(
+        accessibility=0.5 * (a_lo + a_hi), inaccessibility=est, angular_coverage=float("nan"),
+        grain_area=0.5 * (d_lo + d_hi), hull_area=0.5 * (h_lo + h_hi), rotations=work["exact_rotations"],
+        arc_segments=arc_segments if make is not None else None, method="certified",
+        inaccessibility_bracket=(lo, hi), seconds=work["seconds"],
+        inaccessible=shift(out["upper"]),
+        extra={"bracket": {"inaccessibility": [lo, hi], "accessibility": [a_lo, a_hi], "width": hi - lo},
+               "estimate": {"inaccessibility": est, "accessibility": 0.5 * (a_lo + a_hi)},
+               "work": work, "history": out["history"], "period": period, "areas": areas,
+               "inaccessible_lower": shift(out["lower"]), "polygon": poly, "inner": inner, "outer": outer},
+    )
+
+
+def accessibility_certified_family(family: str, params: dict | None = None, resolution: int = 128,
+                                   **kwargs) -> AccessibilityResult:
+    """:func:`accessibility_certified` of a registered 2D family member (its symmetry, and its
+    true arcs for curved families; ``resolution``: arc segments per turn of the computation)."""
+    from perifem.shapes import get_family
+
+    fam = get_family(family)
+    if fam.dim != 2:
+        raise ValueError(f"family {family!r} is {fam.dim}D; certified accessibility here is 2D")
+    values = fam.resolve(params)
+    grain = (lambda n: fam.make(values, resolution=n)) if fam.curved else fam.make(values)
+    result = accessibility_certified(grain, symmetry=fam.symmetry(values), arc_segments=resolution, **kwargs)
+    result.extra["params"] = values
+    result.extra["family"] = family
+    return result
+
+
+def certified_json(result: AccessibilityResult) -> dict:
+    """The JSON fields of a certified result: those of every method plus ``bracket``
+    (certified ranges of I and A, and the width), ``estimate`` and ``work``."""
+    out = result.to_dict()
+    out.update({k: result.extra[k] for k in ("bracket", "estimate", "work")})
+    return out

@@ -1,0 +1,145 @@
+"""Certified 2D accessibility: brackets that must hold the analytic I of simple grains.
+
+Analytic values used
+- Convex grain: nothing of H ∖ D exists, I = 0.
+- Closed ring (C-shape with mouth 0, radii 1 and r): no copy enters the hole, I = r^2.
+- Square [-1, 1]^2 with a slot of width w and depth h (h >= w/2, w <= 2/3) cut into the middle
+  of each side: only 90-degree corners of a copy enter a slot. A right angle whose sides pass
+  over the two mouth corners of a slot has its apex on the Thales half-circle over the mouth
+  (diameter w), so the union of the admissible corner triangles is that half-disk (every
+  point of it lies on a chord from a mouth corner to the half-circle, and the outer corners of
+  the copy, whose sides are 1 - w/2 >= w long and which hold the whole copy in their wedge,
+  reach every such apex). Per slot the inaccessible area is w h - pi w^2 / 8, so
+  I = 4 (w h - pi w^2/8) / |H| = w h - pi w^2 / 8. The copy reaches the half-circle only at
+  rotations spread over 90 degrees, between any rotation samples.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon, box
+
+from perifem.accessibility.certified import (accessibility_certified, accessibility_certified_family, arc_bounds,
+                                             certified_json)
+from perifem.accessibility.exact import accessibility
+from perifem.accessibility.result import JSON_KEYS
+from perifem.shapes import get_family
+
+W, H_SLOT = 0.5, 0.5
+SLOTTED_I = W * H_SLOT - math.pi * W**2 / 8
+
+
+def slotted_square() -> Polygon:
+    """Square [-1, 1]^2 with a w x h slot in the middle of each side (4-fold symmetric)."""
+    slots = [box(-W / 2, 1 - H_SLOT, W / 2, 1.0)]
+    slots = [shapely.affinity.rotate(slots[0], 90 * k, origin=(0, 0)) for k in range(4)]
+    return box(-1, -1, 1, 1).difference(shapely.union_all(slots))
+
+
+def contains(result, value: float) -> bool:
+    lo, hi = result.inaccessibility_bracket
+    return lo - 1e-12 <= value <= hi + 1e-12
+
+
+def test_convex_grains_give_zero():
+    square = shapely.affinity.rotate(box(-1, -0.4, 1, 0.4), 17.0, origin=(0.3, 0.1))
+    r = accessibility_certified(square)
+    assert r.inaccessibility_bracket == (0.0, 0.0)
+    disk = accessibility_certified_family("circle")  # curved: the true disk, bounded by polygons
+    assert contains(disk, 0.0) and disk.extra["bracket"]["width"] <= 1e-3
+    fine = accessibility_certified_family("circle", resolution=512, width=1e-6)
+    assert contains(fine, 0.0) and fine.extra["bracket"]["width"] <= 1e-6
+
+
+def test_closed_ring_is_r_squared():
+    r_in = 0.75
+    make = lambda n: get_family("cshape").make({"mouth": 0.0, "inner": r_in}, resolution=n)  # noqa: E731
+    default = accessibility_certified(make, symmetry=0)  # a ring: every rotation is the same
+    assert contains(default, r_in**2) and default.extra["bracket"]["width"] <= 1e-3
+    refined = accessibility_certified(make, symmetry=0, arc_segments=512, width=1e-5)
+    assert contains(refined, r_in**2) and refined.extra["bracket"]["width"] < 1e-4
+    # with rotation intervals (8-fold symmetry declared): the supersets must keep copies out of the hole
+    turning = accessibility_certified(make, symmetry=8, arc_segments=64, rotations=72)
+    assert contains(turning, r_in**2) and turning.extra["work"]["intervals"] >= 9
+
+
+def test_arc_bounds_enclose_the_true_arcs():
+    fam = get_family("cshape")
+    for n in (32, 128):
+        inner, outer = arc_bounds(fam.make({"mouth": 0.5}, resolution=n), n)
+        fine_in, fine_out = arc_bounds(fam.make({"mouth": 0.5}, resolution=4096), 4096)
+        assert inner.difference(fine_out).area < 1e-12  # D_in ⊆ D
+        assert fine_in.difference(outer).area < 1e-12   # D ⊆ D_out
+        assert outer.area - inner.area > 0
+
+
+def test_corner_entering_a_slot_and_nesting():
+    sq = slotted_square()
+    sampled = accessibility(sq, symmetry=4, coverage=False)
+    assert sampled.inaccessibility > SLOTTED_I + 1e-3  # the sampled method misses the turning corner
+    coarse = accessibility_certified(sq, symmetry=4, max_intervals=12)
+    refined = accessibility_certified(sq, symmetry=4, max_intervals=30)
+    assert contains(coarse, SLOTTED_I) and contains(refined, SLOTTED_I)
+    (lo1, hi1), (lo2, hi2) = coarse.inaccessibility_bracket, refined.inaccessibility_bracket
+    assert lo1 <= lo2 + 1e-12 and hi2 <= hi1 + 1e-12 and hi2 - lo2 < hi1 - lo1  # nested, narrower
+    assert refined.extra["work"]["stopped"] == "intervals"
+    history = np.array(refined.extra["history"])
+    assert (np.diff(history[:, 2]) >= -1e-12).all() and (np.diff(history[:, 3]) <= 1e-12).all()
+
+
+def test_symmetric_and_plain_descriptions_agree():
+    sq = slotted_square()
+    k4 = accessibility_certified(sq, symmetry=4, max_intervals=12)
+    k1 = accessibility_certified(sq, symmetry=1, max_intervals=40)
+    (a, b), (c, d) = k4.inaccessibility_bracket, k1.inaccessibility_bracket
+    assert max(a, c) <= min(b, d)  # they overlap
+    assert contains(k4, SLOTTED_I) and contains(k1, SLOTTED_I)
+    assert k4.extra["period"] == pytest.approx(math.pi / 2) and k1.extra["period"] == pytest.approx(2 * math.pi)
+
+
+def test_cli_default_is_certified(capsys):
+    from perifem.cli import main
+
+    assert main(["accessibility", "pacman", "--set", "mouth=90deg", "--resolution", "32", "--max-intervals", "8",
+                 "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert set(data) == set(JSON_KEYS) | {"bracket", "estimate", "work"}
+    lo, hi = data["inaccessibility_bracket"]
+    assert data["method"] == "certified" and lo <= data["estimate"]["inaccessibility"] <= hi
+    assert data["bracket"]["inaccessibility"] == [lo, hi] and data["work"]["intervals"] >= 8
+    with pytest.raises(ValueError, match="width"):
+        accessibility_certified(box(0, 0, 1, 1), width=0.0)
+
+
+def _sweep(comm=None):
+    from perifem.accessibility.sweep import run_sweep
+
+    return run_sweep("pacman", "mouth", [1.0, 1.6], comm=comm, method="certified", resolution=32,
+                     max_intervals=10)
+
+
+def test_sweep_rows_are_certified():
+    result = _sweep()
+    for row, work in zip(result["rows"], result["row_work"]):
+        assert row["i_lower"] <= row["inaccessibility"] <= row["i_upper"] and work["intervals"] >= 10
+
+
+@pytest.mark.mpi
+def test_sweep_parallel_equals_serial():
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    parallel = _sweep(comm)
+    if comm.Get_rank() == 0:
+        assert json.dumps(parallel["rows"]) == json.dumps(_sweep()["rows"])
+    else:
+        assert parallel is None
+
+
+def test_certified_json_round_trips():
+    r = accessibility_certified(box(0, 0, 1, 1))
+    assert json.loads(json.dumps(certified_json(r)))["bracket"]["width"] == 0.0
