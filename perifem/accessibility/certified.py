@@ -23,7 +23,8 @@ Branch and bound
     ``L = U ∖ ∪_J Sup_J`` the lower-bound one, on the target ``T = H ∖ D``; the undecided area
     is ``U ∩ ∪_J Sup_J``. Intervals whose superset reaches no undecided area are dropped; the
     others, largest undecided area first, are split at their midpoint (one exact rotation and
-    two supersets, each computed only inside its parent's undecided part, so brackets are
+    two supersets, each computed only inside its parent's undecided part (outside it no rotation of
+    the interval covers anything new, so the exact rotation is restricted to it too), so brackets are
     nested by construction). It stops when ``I_upper − I_lower <= width`` or a cost limit
     (seconds, intervals) is hit. Intervals start as a uniform grid over the symmetry
     period (cyclic symmetry of order k: ``[0, 2 pi/k)``) and are bisected, so all intervals
@@ -77,6 +78,11 @@ START_ROTATIONS = 36
 FINE_SEGMENTS = 1 << 14
 """Arc segments per turn of the polygons that bound |D| and |H| of curved grains."""
 MITRE_LIMIT = 10.0
+COARSE_SHARE = 0.25
+"""A superset uses the coarsest bounds whose gap (Hausdorff distance of D_in', D_out') is at
+most this share of the interval's largest displacement bound."""
+COARSE_LEVELS = 3
+"""Coarser arc resolutions offered to the supersets of curved grains (halving each time, >= 16)."""
 """Mitre limit of the piece dilations (a bevel beyond the limit still contains the disk offset)."""
 
 
@@ -228,10 +234,15 @@ class CertifiedGrain:
         Symmetry period of the rotations (rad).
     pieces : sequence of arrays, optional
         Convex pieces of a polygonal grain (replacing the automatic decomposition).
+    coarse : sequence of (Polygon, Polygon), optional
+        Coarser bounds ``D_in' ⊆ D ⊆ D_out'`` (curved grains at fewer arc segments), coarsest
+        first; a superset may use them where their gap is small against the interval's
+        displacement bound (:data:`COARSE_SHARE`), which is cheaper and still certified.
     """
 
     def __init__(self, inner: Polygon, outer: Polygon, areas: tuple[float, float, float, float],
-                 period: float, pieces: Sequence[np.ndarray] | None = None) -> None:
+                 period: float, pieces: Sequence[np.ndarray] | None = None,
+                 coarse: Sequence[tuple[Polygon, Polygon]] = ()) -> None:
         centre = shapely.get_coordinates(shapely.minimum_bounding_circle(outer).centroid)[0]
         self.centre = centre
         shift = lambda g: shapely.transform(g, lambda xy: xy - centre)  # noqa: E731
@@ -244,7 +255,11 @@ class CertifiedGrain:
         self.d_lo, self.d_hi, self.h_lo, self.h_hi = areas
         self.period = period
         self.critical = critical_angles(shift(inner), period) if period > 0 else np.zeros(0)
-        self._offsets: dict[float, tuple] = {}
+        self._offsets: dict[tuple[int, float], tuple] = {}
+        # superset levels: (inner, outer, gap) coarsest first, then the computing polygons
+        self.levels = [(_Shape.build(shift(a), None), _Shape.build(shift(b), None),
+                        shapely.hausdorff_distance(a, b)) for a, b in coarse]
+        self.levels.append((self.inner, self.outer, 0.0))
 
     def covered(self, theta: float, target: BaseGeometry) -> BaseGeometry:
         """Exact subset of Acc ∩ target at the rotation ``theta``: obstacle and collider
@@ -258,14 +273,18 @@ class CertifiedGrain:
         ``D_in``, collider the eroded ``D_in``, covering copy the dilated ``D_out``."""
         if target.is_empty:
             return Polygon()
-        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-        if half not in self._offsets:  # children of one parent (and equal intervals) share them
-            self._offsets[half] = (_eroded(self.inner, half), _dilated(self.outer, half))
-        eroded, (dilated, dil_hull) = self._offsets[half]
+        # rounded up, so that intervals of one level share their offsets (and bounds stay valid)
+        mid, half = 0.5 * (lo + hi), math.ceil(0.5 * (hi - lo) * 1e12) / 1e12
+        d_max = 2.0 * float(self.outer.radius.max()) * math.sin(half / 2.0)
+        level = next(i for i, (_, _, gap) in enumerate(self.levels) if gap <= COARSE_SHARE * d_max or gap == 0.0)
+        inner, outer, _ = self.levels[level]
+        if (level, half) not in self._offsets:
+            self._offsets[level, half] = (_eroded(inner, half), _dilated(outer, half))
+        eroded, (dilated, dil_hull) = self._offsets[level, half]
         if eroded is None:
             return target
         rot = _rotation(mid)
-        return covered_set(self.inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
+        return covered_set(inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
                            target, self.scale, 0.0)
 
     def drop_slivers(self, geom: BaseGeometry) -> BaseGeometry:
@@ -315,11 +334,14 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
     t0 = time.perf_counter()
     state = CertifiedState(upper=grain.target)
 
-    def sample(theta: float) -> None:
+    def sample(theta: float, region: BaseGeometry | None = None) -> None:
+        """Exact rotation; only ``region`` (the superset of an interval holding theta) can gain."""
         state.exact_rotations += 1
-        if state.upper.is_empty:
+        target = state.upper if region is None else robust(shapely.intersection, region, state.upper,
+                                                           scale=grain.scale)
+        if grain.drop_slivers(target).is_empty:
             return
-        acc = grain.covered(theta, state.upper)
+        acc = grain.covered(theta, target)
         if not acc.is_empty:
             state.upper = grain.drop_slivers(robust(shapely.difference, state.upper, acc, scale=grain.scale))
 
@@ -362,8 +384,8 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
         chosen = set(order[:int(np.searchsorted(share, split_share)) + 1].tolist())
         parents = [iv for i, iv in enumerate(state.intervals) if i in chosen]
         kept = [iv for i, iv in enumerate(state.intervals) if i not in chosen]
-        for a, b, _ in parents:
-            sample(0.5 * (a + b))
+        for a, b, region in parents:
+            sample(0.5 * (a + b), region)
         children = []
         for a, b, region in parents:
             m = 0.5 * (a + b)
@@ -450,7 +472,11 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
     period = symmetry_period(poly, symmetry)
     inner, outer, areas = _bounds(make, poly, arc_segments if make is not None else None, offset)
     same = inner is outer
-    cg = CertifiedGrain(inner, inner if same else outer, areas, period, pieces if offset == 0 else None)
+    coarse = []
+    if make is not None:
+        ladder = [arc_segments >> j for j in range(COARSE_LEVELS, 0, -1) if arc_segments >> j >= 16]
+        coarse = [_bounds(None, validate_polygon(make(n)), n, offset)[:2] for n in ladder]
+    cg = CertifiedGrain(inner, inner if same else outer, areas, period, pieces if offset == 0 else None, coarse)
     out = refine(cg, width, max_seconds, int(max_intervals), int(rotations))
     lo, hi = out["bracket"]
     est = 0.5 * (lo + hi)
