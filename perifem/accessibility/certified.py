@@ -5,16 +5,17 @@ covers between samples, so its I is only an upper estimate. Here every rotation 
 accounted for, and the result is a guaranteed bracket ``I_lower <= I <= I_upper``.
 
 Bounds per rotation interval
-    For the interval ``J = [theta_c − a, theta_c + a]`` and a convex piece P of the grain at
-    distance at most r from the rotation centre, every point of ``R_theta P`` (theta in J) lies
-    within ``d = 2 r sin(a/2)`` of ``R_c P`` (``R_c``: rotation by theta_c). Hence, for every
-    theta in J, ``E_J = ∪ (R_c P ⊖ disk(d_P)) ⊆ R_theta D ⊆ ∪ (R_c P ⊕ disk(d_P)) = B_J``
-    (per-piece radii: pieces near the centre move less). A translation free for ``R_theta D``
-    is free for the eroded copy E_J, and the copy there covers at most ``B_J``, so
-    ``Sup_J = F(E_J) ⊕ B_J`` contains ``Acc_theta`` for every theta in J (a *superset*). The
-    exact covered sets at the sampled rotations (the interval ends) are *subsets* of Acc.
-    Erosion of a convex piece is exact (inner parallel polygon); its dilation is the mitre
-    offset, which contains the rounded one. The rotation centre is free (a rotation about
+    For the interval ``J = [theta_c − a, theta_c + a]``, a point of the grain at distance r
+    from the rotation centre moves at most ``d(r) = 2 r sin(a/2)`` away from its place in
+    ``R_c D`` (``R_c``: rotation by theta_c). Hence, for every theta in J,
+    ``E_J = R_c D ⊖ disk(d(r_max)) ⊆ R_theta D ⊆ ∪_P (R_c P ⊕ disk(d(r_P))) = B_J``, with
+    per-piece radii r_P for the dilation (convex pieces P near the centre move less). A
+    translation free for ``R_theta D`` is free for the eroded copy E_J, and the copy there
+    covers at most ``B_J``, so ``Sup_J = F(E_J) ⊕ B_J`` contains ``Acc_theta`` for every
+    theta in J (a *superset*); the exact covered sets at sampled rotations are *subsets*.
+    The dilation of a convex piece is its mitre offset (it contains the rounded one); the
+    erosion is GEOS's negative buffer with its radius enlarged so that the chords of its
+    rounded corners keep the full distance. The rotation centre is free (a rotation about
     another point differs by a translation, which the free set absorbs): the centre of the
     grain's minimum bounding circle is used, so that r is small.
 
@@ -23,10 +24,10 @@ Branch and bound
     ``L = U ∖ ∪_J Sup_J`` the lower-bound one, on the target ``T = H ∖ D``; the undecided area
     is ``U ∩ ∪_J Sup_J``. Intervals whose superset reaches no undecided area are dropped; the
     others, largest undecided area first, are split at their midpoint (one exact rotation and
-    two supersets, each computed only inside its parent's undecided part (outside it no rotation of
-    the interval covers anything new, so the exact rotation is restricted to it too), so brackets are
-    nested by construction). It stops when ``I_upper − I_lower <= width`` or a cost limit
-    (seconds, intervals) is hit. Intervals start as a uniform grid over the symmetry
+    two supersets, each computed only inside its parent's undecided part, so brackets are
+    nested by construction; outside that part no rotation of the interval covers anything
+    new, so the exact rotation is restricted to it too). It stops when
+    ``I_upper − I_lower <= width`` or a cost limit (seconds, intervals) is hit. Intervals start as a uniform grid over the symmetry
     period (cyclic symmetry of order k: ``[0, 2 pi/k)``) and are bisected, so all intervals
     of one level share their eroded and dilated copies (rotated per interval); the critical
     angles of :mod:`.exact`, where extreme sliding configurations sit, are sampled exactly
@@ -34,16 +35,17 @@ Branch and bound
 
 Curved grains
     Families with circular arcs about the origin (vertices on the circle) are bracketed by an
-    inner polygon ``D_in ⊆ D`` and an outer one ``D ⊇ D_out``... precisely ``D_in ⊆ D ⊆ D_out``:
-    the vertices of the arcs that bulge out of the polygon (resp. into it) are pushed radially
-    by ``1/cos(delta/2)`` (delta: the angle of the segment), which makes the chords tangent to
-    the circle (:func:`arc_bounds`). Roles are mixed so that the bounds hold for the true
+    inner and an outer polygon, ``D_in ⊆ D ⊆ D_out``: the vertices of the arcs that bulge
+    out of the polygon (resp. into it) are pushed radially by ``1/cos(delta/2)`` (delta: the
+    angle of the segment), which makes the chords tangent to the circle (:func:`arc_bounds`). Roles are mixed so that the bounds hold for the true
     grain: subsets use ``D_out`` as obstacle and collider and cover with ``D_in``; supersets use
     ``D_in`` as obstacle and collider and cover with ``D_out``; both on the target
     ``T = hull(D_in) ∖ D_out``. With ``|D|`` and ``|H|`` bounded by the same construction at
     :data:`FINE_SEGMENTS` segments per turn, ``I = 1 − (|D| + |Acc ∩ H|)/|H|`` gives
     ``I_upper = 1 − (|D|_lo + |T| − |U|)/|H|_hi`` and ``I_lower = |L| / |H|_hi``. The arcs'
     share of the width (area of ``(H ∖ D) ∖ T``) falls as the square of the arc resolution.
+    Supersets of wide intervals use the same bounds at coarser arcs (cheaper, still valid for
+    the true grain) while their gap is small against the interval's displacement bound.
 
 Convention (as the sampled method): overlap means an intersection of positive area; exact
 sliding fits (free sets of zero width) count as inaccessible. Subsets drop free channels
@@ -58,7 +60,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import shapely
-from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
 from perifem.accessibility.exact import (CHANNEL, SLIVER, TWO_PI, covered_set, critical_angles, symmetry_period,
