@@ -27,8 +27,9 @@ Branch and bound
     two supersets, each computed only inside its parent's undecided part, so brackets are
     nested by construction; outside that part no rotation of the interval covers anything
     new, so the exact rotation is restricted to it too). It stops when
-    ``I_upper − I_lower <= width`` or a cost limit (seconds, intervals) is hit. Intervals start as a uniform grid over the symmetry
-    period (cyclic symmetry of order k: ``[0, 2 pi/k)``) and are bisected, so all intervals
+    ``I_upper − I_lower <= width`` or a cost limit (seconds, intervals) is hit. Intervals
+    start as a uniform grid over the symmetry period (cyclic symmetry of order k:
+    ``[0, 2 pi/k)``) and are bisected, so all intervals
     of one level share their eroded and dilated copies (rotated per interval); the critical
     angles of :mod:`.exact`, where extreme sliding configurations sit, are sampled exactly
     from the start (they tighten the subset; the supersets need no special angles).
@@ -37,8 +38,8 @@ Curved grains
     Families with circular arcs about the origin (vertices on the circle) are bracketed by an
     inner and an outer polygon, ``D_in ⊆ D ⊆ D_out``: the vertices of the arcs that bulge
     out of the polygon (resp. into it) are pushed radially by ``1/cos(delta/2)`` (delta: the
-    angle of the segment), which makes the chords tangent to the circle (:func:`arc_bounds`). Roles are mixed so that the bounds hold for the true
-    grain: subsets use ``D_out`` as obstacle and collider and cover with ``D_in``; supersets use
+    angle of the segment), which makes the chords tangent to the circle (:func:`arc_bounds`).
+    Roles are mixed so that the bounds hold for the true grain: subsets use ``D_out`` as obstacle and collider and cover with ``D_in``; supersets use
     ``D_in`` as obstacle and collider and cover with ``D_out``; both on the target
     ``T = hull(D_in) ∖ D_out``. With ``|D|`` and ``|H|`` bounded by the same construction at
     :data:`FINE_SEGMENTS` segments per turn, ``I = 1 − (|D| + |Acc ∩ H|)/|H|`` gives

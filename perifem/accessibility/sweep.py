@@ -85,8 +85,8 @@ def _fft3d(family, params, comm, **kwargs):
     return accessibility_3d(family, params=params, comm=comm, **kwargs)
 
 
-METHODS = {"exact": _Method(2, False, _exact), "certified": _Method(2, False, _certified), "baseline": _Method(2, False, _baseline),
-           "fft3d": _Method(3, True, _fft3d)}
+METHODS = {"exact": _Method(2, False, _exact), "certified": _Method(2, False, _certified),
+           "baseline": _Method(2, False, _baseline), "fft3d": _Method(3, True, _fft3d)}
 """Sweep methods: dimension, whether the method splits its own work over a communicator, and
 ``compute(family, params, comm, **kwargs) -> AccessibilityResult``."""
 
@@ -149,8 +149,8 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     -------
     dict or None
         On rank 0: ``{"family", "param", "fixed", "method", "options", "columns", "rows",
-        "row_seconds", "seconds", "ranks", "groups"}``, for the certified method ``"row_work"``, in 3D also ``"voxel_size"`` and
-        ``"diagnostics"``; None on the other ranks.
+        "row_seconds", "seconds", "ranks", "groups"}``, for the certified method ``"row_work"``,
+        in 3D also ``"voxel_size"`` and ``"diagnostics"``; None on the other ranks.
     """
     m = _method(method)
     if len(values) == 0:
