@@ -387,14 +387,22 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
         chosen = set(order[:int(np.searchsorted(share, split_share)) + 1].tolist())
         parents = [iv for i, iv in enumerate(state.intervals) if i in chosen]
         kept = [iv for i, iv in enumerate(state.intervals) if i not in chosen]
-        for a, b, region in parents:
+        def in_time() -> bool:
+            return time.perf_counter() - t0 <= max_seconds
+
+        sampled = 0
+        while sampled < len(parents) and in_time():
+            a, b, region = parents[sampled]
             sample(0.5 * (a + b), region)
-        children = []
-        for a, b, region in parents:
+            sampled += 1
+        children, split = [], 0
+        while split < sampled and in_time():  # parents left unsplit keep their (valid) superset
+            a, b, region = parents[split]
             m = 0.5 * (a + b)
             target = robust(shapely.intersection, region, state.upper, scale=grain.scale)
             children += [superset(a, m, target), superset(m, b, target)]
-        state.intervals = kept + children
+            split += 1
+        state.intervals = kept + parents[split:] + children
     lo, hi = history[-1][2], history[-1][3]
     lower = as_areal(robust(shapely.difference, state.upper, undecided, scale=grain.scale))
     return {"bracket": (lo, hi), "upper": state.upper, "lower": lower, "history": history,
