@@ -60,7 +60,7 @@ def test_closed_ring_is_r_squared():
     make = lambda n: get_family("cshape").make({"mouth": 0.0, "inner": r_in}, resolution=n)  # noqa: E731
     default = accessibility_certified(make, symmetry=0)  # a ring: every rotation is the same
     assert contains(default, r_in**2) and default.extra["bracket"]["width"] <= 1e-3
-    refined = accessibility_certified(make, symmetry=0, arc_segments=512, width=1e-5)
+    refined = accessibility_certified(make, symmetry=0, arc_segments=256, width=1e-5)
     assert contains(refined, r_in**2) and refined.extra["bracket"]["width"] < 1e-4
     # with rotation intervals (8-fold symmetry declared): the supersets must keep copies out of the hole
     turning = accessibility_certified(make, symmetry=8, arc_segments=64, rotations=72)
@@ -93,10 +93,11 @@ def test_corner_entering_a_slot_and_nesting():
 
 def test_symmetric_and_plain_descriptions_agree():
     sq = slotted_square()
-    k4 = accessibility_certified(sq, symmetry=4, max_intervals=12)
-    k1 = accessibility_certified(sq, symmetry=1, max_intervals=40)
+    k4 = accessibility_certified(sq, symmetry=4, max_intervals=9)   # the first level: 9 intervals
+    k1 = accessibility_certified(sq, symmetry=1, max_intervals=36)  # the same 9, four times over
     (a, b), (c, d) = k4.inaccessibility_bracket, k1.inaccessibility_bracket
-    assert max(a, c) <= min(b, d)  # they overlap
+    assert max(a, c) <= min(b, d)  # they overlap; on the same intervals they are the same bracket
+    assert (a, b) == pytest.approx((c, d), abs=1e-6)
     assert contains(k4, SLOTTED_I) and contains(k1, SLOTTED_I)
     assert k4.extra["period"] == pytest.approx(math.pi / 2) and k1.extra["period"] == pytest.approx(2 * math.pi)
 
