@@ -295,6 +295,7 @@ class CertifiedGrain:
 
     def bracket(self, upper_area: float, lower_area: float) -> tuple[float, float]:
         """(I_lower, I_upper) from |L| and |U| (module doc)."""
+        lower_area = max(lower_area, 0.0)  # |U| − |undecided| of equal sets can round below 0
         i_up = 1.0 - (self.d_lo + self.target.area - upper_area) / self.h_hi
         return lower_area / self.h_hi, max(i_up, lower_area / self.h_hi)
 
@@ -355,8 +356,11 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
     ends, critical = _initial_angles(grain, rotations)
     for theta in np.concatenate([ends, critical]):
         sample(float(theta))
+    lo0, hi0 = grain.bracket(state.upper.area, 0.0)
     if grain.period == 0.0:  # continuous symmetry: one rotation is all of them
         state.intervals = []
+    elif hi0 - lo0 <= width:  # [0, I_upper] is narrow enough: U itself bounds what turning adds
+        state.intervals = [[0.0, grain.period, state.upper]]
     else:
         loop = np.append(ends, ends[0] + grain.period)
         state.intervals = [superset(float(a), float(b), state.upper) for a, b in zip(loop[:-1], loop[1:])]
