@@ -105,7 +105,7 @@ def test_symmetric_and_plain_descriptions_agree():
 def test_cli_default_is_certified(capsys):
     from perifem.cli import main
 
-    assert main(["accessibility", "pacman", "--set", "mouth=90deg", "--resolution", "32", "--max-intervals", "8",
+    assert main(["accessibility", "pacman", "--set", "mouth=40deg", "--resolution", "32", "--max-intervals", "8",
                  "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert set(data) == set(JSON_KEYS) | {"bracket", "estimate", "work"}
@@ -119,7 +119,7 @@ def test_cli_default_is_certified(capsys):
 def _sweep(comm=None):
     from perifem.accessibility.sweep import run_sweep
 
-    return run_sweep("pacman", "mouth", [1.0, 1.6], comm=comm, method="certified", resolution=32,
+    return run_sweep("pacman", "mouth", [0.5, 0.8], comm=comm, method="certified", resolution=32,
                      max_intervals=10)
 
 
