@@ -71,7 +71,8 @@ def _one(args: argparse.Namespace) -> int:
         print(f"{args.target} {fam.resolve(params)} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
         print(f"  accessibility A     = {r.accessibility:.6f}")
         print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
-        print(f"  angular coverage    = {r.angular_coverage:.6f}")
+        cov = "not computed (--method sampled)" if math.isnan(r.angular_coverage) else f"{r.angular_coverage:.6f}"
+        print(f"  angular coverage    = {cov}")
         print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
         if r.method == "certified":
             w = r.extra["work"]
