@@ -91,6 +91,16 @@ def test_square_ring_hole_is_inaccessible(tmp_path):
     assert r.inaccessibility == pytest.approx((2.0 / 4.0) ** 2, rel=1e-9)
 
 
+def test_square_ring_certified_bracket_through_the_cli(tmp_path, capsys):
+    """The CLI's default (certified) method on a file: the bracket holds I = (r/R)^2 = 1/4."""
+    path = tmp_path / "ring.wkt"
+    path.write_text("POLYGON ((0 0, 4 0, 4 4, 0 4, 0 0), (1 1, 1 3, 3 3, 3 1, 1 1))")
+    assert main(["accessibility", "--polygon", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    lo, hi = out["bracket"]["inaccessibility"]
+    assert lo - 1e-12 <= 0.25 <= hi + 1e-12 and hi - lo <= 1e-3
+
+
 def _pacman_ring(mouth: float, resolution: int) -> list[tuple[float, float]]:
     """The apex and the arc of a unit pacman, written out vertex by vertex."""
     n = math.ceil(resolution * (2 * math.pi - mouth) / (2 * math.pi) - 1e-9)
@@ -100,10 +110,12 @@ def _pacman_ring(mouth: float, resolution: int) -> list[tuple[float, float]]:
 
 def test_hand_written_pacman_matches_the_family_through_the_cli(tmp_path, capsys):
     path = _write(tmp_path, "pacman", _pacman_ring(math.pi / 3, 64), "csv_header")
-    assert main(["accessibility", "--polygon", str(path), "--json", "--no-coverage"]) == 0
+    # the same 64-gon both ways: the per-rotation method (the certified default brackets the
+    # family's true circular arcs instead, so its value differs from the polygon's)
+    assert main(["accessibility", "--polygon", str(path), "--method", "sampled", "--json", "--no-coverage"]) == 0
     user = json.loads(capsys.readouterr().out)
-    assert main(["accessibility", "pacman", "--set", "mouth=60deg", "--resolution", "64", "--json",
-                 "--no-coverage", "--no-arc-check"]) == 0
+    assert main(["accessibility", "pacman", "--set", "mouth=60deg", "--resolution", "64", "--method", "sampled",
+                 "--json", "--no-coverage", "--no-arc-check"]) == 0
     family = json.loads(capsys.readouterr().out)
     assert set(user) == set(family)
     assert user["inaccessibility"] > 1e-3

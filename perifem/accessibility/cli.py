@@ -2,7 +2,8 @@
 
 Examples
 --------
-``perifem accessibility pacman --set mouth=60deg --step 2deg --json``
+``perifem accessibility pacman --set mouth=60deg --json`` (certified bracket to ``--width``)
+``perifem accessibility pacman --set mouth=60deg --method sampled --step 2deg --json``
 ``perifem accessibility --polygon grain.wkt --json`` (the user's outline: WKT, GeoJSON or x,y CSV)
 ``perifem accessibility --dim 3 --mesh grain.stl --voxel-size 0.05`` (a closed surface: STL, OBJ, MSH)
 ``mpirun -n 2 perifem accessibility sweep --family pacman --param mouth --from 0deg --to 95deg --step 2deg --out results/sweep``
@@ -41,7 +42,12 @@ def _one(args: argparse.Namespace) -> int:
         raise ValueError(f"family {args.target!r} is {fam.dim}D; `perifem accessibility` is 2D")
     params = parse_assignments(args.set)
     res = args.resolution if fam.curved else None
-    if args.method == "exact":
+    if args.method == "certified":
+        from perifem.accessibility.certified import accessibility_certified_family
+
+        r = accessibility_certified_family(args.target, params, resolution=args.resolution, offset=args.offset,
+                                           **_certified_options(args))
+    elif args.method == "sampled":
         r = accessibility_family(args.target, params, resolution=args.resolution, rotations=_rotations(args),
                                  offset=args.offset, tol=args.tol, coverage=not args.no_coverage,
                                  arc_check=not args.no_arc_check)
@@ -69,7 +75,12 @@ def _one_polygon(args: argparse.Namespace) -> int:
     from perifem.shapes.user import read_polygon
 
     shape = read_polygon(args.polygon)
-    if args.method == "exact":
+    if args.method == "certified":
+        from perifem.accessibility.certified import accessibility_certified
+
+        r = accessibility_certified(shape.polygon, symmetry=shape.symmetry, offset=args.offset,
+                                    **_certified_options(args))
+    elif args.method == "sampled":
         from perifem.accessibility.exact import accessibility
 
         r = accessibility(shape.polygon, rotations=_rotations(args), symmetry=shape.symmetry, offset=args.offset,
@@ -84,14 +95,37 @@ def _one_polygon(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace, r, title: str) -> None:
     """Print one result as JSON (``--json``) or as text headed by ``title``."""
     if args.json:
-        print(r.to_json())
-    else:
-        lo, hi = r.inaccessibility_bracket
-        print(f"{title} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
-        print(f"  accessibility A     = {r.accessibility:.6f}")
-        print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
-        print(f"  angular coverage    = {r.angular_coverage:.6f}")
-        print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
+        if r.method == "certified":
+            from perifem.accessibility.certified import certified_json
+
+            print(json.dumps(certified_json(r), default=float))
+        else:
+            print(r.to_json())
+        return
+    lo, hi = r.inaccessibility_bracket
+    print(f"{title} ({r.method}, {r.rotations} rotations, {r.seconds:.2f} s)")
+    print(f"  accessibility A     = {r.accessibility:.6f}")
+    print(f"  inaccessibility I   = {r.inaccessibility:.6f}  bracket [{lo:.6f}, {hi:.6f}]")
+    cov = "not computed (--method sampled)" if math.isnan(r.angular_coverage) else f"{r.angular_coverage:.6f}"
+    print(f"  angular coverage    = {cov}")
+    print(f"  |D| / |H|           = {r.grain_area / r.hull_area:.6f}")
+    if r.method == "certified":
+        w = r.extra["work"]
+        print(f"  certified width     = {hi - lo:.2e} ({w['intervals']} intervals, {w['exact_rotations']} "
+              f"exact rotations, stopped by {w['stopped']})")
+
+
+def _certified_options(args: argparse.Namespace) -> dict:
+    """Starting rotations and the width and cost limits of the certified method."""
+    from perifem.accessibility.certified import START_ROTATIONS
+
+    given = args.step_rot is not None or args.rotations is not None
+    return {"rotations": _rotations(args) if given else START_ROTATIONS, **_limits(args)}
+
+
+def _limits(args: argparse.Namespace) -> dict:
+    """Width and cost limits of the certified method."""
+    return {"width": args.width, "max_seconds": args.max_seconds, "max_intervals": args.max_intervals}
 
 
 def _sweep_values(args: argparse.Namespace):
@@ -132,13 +166,18 @@ def _sweep(args: argparse.Namespace) -> int:
         method, opts = "fft3d", options_3d(args)
     elif args.method == "baseline":
         method, opts = "baseline", {"resolution": args.resolution}
-    elif args.method in (None, "exact"):
+    elif args.method in (None, "certified"):
+        method = "certified"
+        opts = {"resolution": args.resolution, "offset": args.offset, **_limits(args)}
+        if args.rotations is not None:
+            opts["rotations"] = int(args.rotations)
+    elif args.method == "sampled":
         method = "exact"
         opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
                 "offset": args.offset, "arc_check": not args.no_arc_check,
                 "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
     else:
-        raise ValueError(f"--method {args.method}: 2D sweeps use exact or baseline")
+        raise ValueError(f"--method {args.method}: 2D sweeps use certified, sampled or baseline")
     result = run_sweep(family, args.param, values, parse_assignments(args.set), comm=comm,
                        method=method, **opts)
     if result is None:
@@ -168,7 +207,7 @@ def _run(args: argparse.Namespace) -> int:
         from perifem.accessibility.cli3d import run_3d
 
         return run_3d(args)
-    args.method = args.method or "exact"
+    args.method = args.method or "certified"
     return _one_polygon(args) if args.polygon else _one(args)
 
 
@@ -176,7 +215,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Register ``perifem accessibility``."""
     p = subparsers.add_parser(
         "accessibility", help="accessibility A, inaccessibility I and angular coverage of a 2D grain",
-        description="Exact per-rotation accessibility. "
+        description="Certified accessibility bracket (default), or exact per-sampled-rotation values. "
         "TARGET is a 2D family name, or `sweep` for a parameter sweep (splits over MPI ranks); "
         "--polygon FILE / --mesh FILE take the grain from a file instead.")
     p.add_argument("target", nargs="?", metavar="FAMILY|sweep", help="a family, or `sweep`; omit with --polygon/--mesh")
@@ -189,15 +228,24 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("family_pos", nargs="?", metavar="FAMILY", help="sweep: family (same as --family)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
     p.add_argument("--rotations", type=int, default=None,
-                   help="uniform rotations per full turn (default 72); exclusive with --step for one grain")
+                   help="uniform rotations per full turn (sampled: default 72; certified: starting intervals, "
+                   "default 36); exclusive with --step for one grain")
     p.add_argument("--step", dest="step_rot", default=None,
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
     p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
     p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
-    p.add_argument("--method", choices=("exact", "baseline", "fft"), default=None,
-                   help="2D: exact (default), baseline or fft; 3D is always the voxel FFT")
+    p.add_argument("--method", choices=("certified", "sampled", "baseline", "fft"), default=None,
+                   help="2D: certified (default: guaranteed bracket on I), sampled (exact at sampled "
+                   "rotations, an upper estimate of I; with the angular coverage), baseline or fft; "
+                   "3D is always the voxel FFT")
+    p.add_argument("--width", type=float, default=1e-3,
+                   help="certified: requested bracket width on I (absolute, default 1e-3)")
+    p.add_argument("--max-seconds", type=float, default=120.0,
+                   help="certified: cost limit, wall time per grain (s, default 120)")
+    p.add_argument("--max-intervals", type=int, default=100_000,
+                   help="certified: cost limit, rotation intervals per grain (default 100000)")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
-    p.add_argument("--tol", type=float, default=None, help="refine rotations until the I change is below TOL")
+    p.add_argument("--tol", type=float, default=None, help="sampled: refine rotations until the I change is below TOL")
     p.add_argument("--no-coverage", action="store_true", help="skip the angular-coverage field (faster)")
     p.add_argument("--no-arc-check", action="store_true", help="skip the half-resolution arc error estimate")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

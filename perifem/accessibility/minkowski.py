@@ -364,7 +364,9 @@ def shifted_parts(geom: BaseGeometry, shift: np.ndarray) -> np.ndarray:
 
 
 def translated_copies(geom: BaseGeometry, offsets: np.ndarray) -> np.ndarray:
-    """``geom + offset`` for each row of ``offsets`` (polygon with holes), vectorized."""
+    """``geom + offset`` for each row of ``offsets`` (polygon with holes, or multipolygon), vectorized."""
+    if isinstance(geom, MultiPolygon):
+        return shapely.multipolygons(np.stack([translated_copies(p, offsets) for p in geom.geoms], axis=1))
     poly = shapely.orient_polygons(geom)
     ext = np.asarray(poly.exterior.coords)
     shells = shapely.linearrings(ext[None] + offsets[:, None])
@@ -406,11 +408,17 @@ class Decomposed:
     piece_area: np.ndarray
 
     @classmethod
-    def build(cls, polygon: Polygon, pieces: Sequence[np.ndarray] | None = None) -> "Decomposed":
-        """Decompose ``polygon`` (or use the given convex ``pieces``) and map edges to pieces."""
+    def build(cls, polygon: Polygon, pieces: Sequence[np.ndarray] | None = None,
+              clean: bool = True) -> "Decomposed":
+        """Decompose ``polygon`` (or use the given convex ``pieces``) and map edges to pieces.
+
+        ``clean = False``: the given pieces are already strictly convex, CCW and of positive
+        area (:func:`strictly_convex` is skipped).
+        """
         raw = pieces if pieces is not None else convex_decomposition(polygon)
-        pieces = [strictly_convex(np.asarray(p, float)) for p in raw]
-        pieces = [p for p in pieces if len(p) >= 3 and shapely.Polygon(p).area > 0]
+        if clean or pieces is None:
+            pieces = [strictly_convex(np.asarray(p, float)) for p in raw]
+            pieces = [p for p in pieces if len(p) >= 3 and shapely.Polygon(p).area > 0]
         bd = boundary(polygon)
         tol = 1e-9 * max(1.0, float(np.ptp(bd.start, axis=0).max()))
         ep = pieces_containing(pieces, np.stack([bd.start, bd.end], axis=1), tol)
