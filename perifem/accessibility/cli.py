@@ -154,8 +154,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
     p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
     p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
-    p.add_argument("--method", choices=("exact", "baseline", "fft"), default=None,
-                   help="2D: exact (default), baseline or fft; 3D is always the voxel FFT")
+    p.add_argument("--method", choices=("exact", "baseline", "fft", "certified"), default=None,
+                   help="2D: exact (default), baseline or fft; 3D: fft (voxel FFT, default) or certified")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
     p.add_argument("--tol", type=float, default=None, help="refine rotations until the I change is below TOL")
     p.add_argument("--no-coverage", action="store_true", help="skip the angular-coverage field (faster)")

@@ -1,7 +1,8 @@
 """Command-line pieces and voxel-field writers for 3D accessibility.
 
 :func:`add_3d_options` / :func:`run_3d` implement
-``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]``;
+``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]`` and, with
+``--method certified --width W [--max-cells N] [--max-seconds S]``, the certified bracket;
 :func:`options_3d` is shared with ``perifem accessibility sweep --dim 3`` (:mod:`.sweep`).
 
 XDMF output (:func:`write_xdmf`)
@@ -39,6 +40,11 @@ def add_3d_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--fine", type=int, default=2, help="fine points per voxel axis (inside tests, volumes)")
     g.add_argument("--xdmf", default=None, help="write the voxel fields to PATH.xdmf + PATH.h5")
     g.add_argument("--png", default=None, help="write orthogonal mid-plane slices to this PNG")
+    c = parser.add_argument_group("3D certified bracket (--method certified)")
+    if "--width" not in parser._option_string_actions:  # the 2D certified method may define it
+        c.add_argument("--width", type=float, default=None, help="target bracket width in I (3D default 0.01)")
+    c.add_argument("--max-cells", type=int, default=None, help="cost limit: rotation cells evaluated")
+    c.add_argument("--max-seconds", type=float, default=None, help="cost limit: wall seconds")
 
 
 def options_3d(args: argparse.Namespace) -> dict[str, Any]:
@@ -52,8 +58,24 @@ def options_3d(args: argparse.Namespace) -> dict[str, Any]:
             "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine}
 
 
+def options_certified(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword arguments of :func:`.certified3d.certified_3d` from the 3D options."""
+    from perifem.accessibility.voxel import DEFAULT_MESH_SIZE
+
+    width = 0.01 if args.width is None else args.width
+    for name, v, ok in (("--voxel-size", args.voxel_size, args.voxel_size > 0), ("--width", width, width >= 0),
+                        ("--max-cells", args.max_cells, args.max_cells is None or args.max_cells >= 1),
+                        ("--max-seconds", args.max_seconds, args.max_seconds is None or args.max_seconds > 0)):
+        if not ok:
+            raise ValueError(f"{name} = {v!r} is out of range (voxel size, seconds > 0; width >= 0; cells >= 1)")
+    return {"voxel_size": args.voxel_size, "width": width, "max_cells": args.max_cells,
+            "max_seconds": args.max_seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
+            "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine}
+
+
 def run_3d(args: argparse.Namespace) -> int:
-    """Run :func:`.fft3d.accessibility_3d` for ``args.target`` and print text or JSON (rank 0)."""
+    """Run :func:`.fft3d.accessibility_3d` (or, with ``--method certified``,
+    :func:`.certified3d.certified_3d`) for ``args.target`` and print text or JSON (rank 0)."""
     from perifem.accessibility.fft3d import accessibility_3d
     from perifem.shapes.registry import parse_assignments
 
@@ -66,8 +88,26 @@ def run_3d(args: argparse.Namespace) -> int:
     except ImportError:  # serial without mpi4py
         pass
     params = parse_assignments(getattr(args, "set", None))
-    res = accessibility_3d(args.target, comm=comm, params=params, **options_3d(args))
+    certified = getattr(args, "method", None) == "certified"
+    if certified and (args.xdmf or args.png):
+        raise ValueError("--xdmf and --png write the voxel FFT fields: use them with --method fft")
+    if certified:
+        from perifem.accessibility.certified3d import certified_3d
+
+        res = certified_3d(args.target, comm=comm, params=params, **options_certified(args))
+    elif getattr(args, "method", None) not in (None, "fft"):
+        raise ValueError(f"--method {args.method}: 3D uses fft or certified")
+    else:
+        res = accessibility_3d(args.target, comm=comm, params=params, **options_3d(args))
     if comm is not None and comm.Get_rank() != 0:
+        return 0
+    if certified:
+        ex = res.extra
+        lo, hi = res.inaccessibility_bracket
+        print(json.dumps(summary(res)) if getattr(args, "json", False) else
+              f"{args.target}: certified I in [{lo:.4f}, {hi:.4f}] (width {hi - lo:.4f}: voxel "
+              f"{ex['width_voxel']:.4f}, rotation {ex['width_rotation']:.4f}), estimate {res.inaccessibility:.4f}, "
+              f"{ex['work']['cells_evaluated']} cells, h = {res.voxel_size:g}, {res.seconds:.1f} s")
         return 0
     if args.xdmf:
         write_xdmf(args.xdmf, res)
@@ -170,9 +210,13 @@ def write_slices(path: str | Path, res: AccessibilityResult, title: str | None =
 def summary(res: AccessibilityResult) -> dict[str, Any]:
     """JSON fields plus the 3D diagnostics (rotation slack, sampled bracket, timings)."""
     d = res.to_dict()
-    for k in ("sampled_bracket", "accessibility_bracket", "covering_radius", "rotation_slack",
-              "rotations_certified", "rotation_set", "symmetry_order", "grid_size", "fft_size",
-              "seconds_rasterize", "seconds_fft", "correlation_dtype", "correlation_roundoff"):
+    keys = ("sampled_bracket", "accessibility_bracket", "covering_radius", "rotation_slack",
+            "rotations_certified", "rotation_set", "symmetry_order", "grid_size", "fft_size",
+            "seconds_rasterize", "seconds_fft", "correlation_dtype", "correlation_roundoff")
+    if res.method == "certified3d":
+        keys = ("accessibility_bracket", "width", "width_voxel", "width_rotation", "target_width", "work",
+                "symmetry_order", "correlation_roundoff")
+    for k in keys:
         v = res.extra.get(k)
         d[k] = list(v) if isinstance(v, tuple) else v
     return json.loads(json.dumps(d, default=float))

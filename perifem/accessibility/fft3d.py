@@ -68,7 +68,7 @@ from scipy import fft as sfft
 
 from perifem.accessibility import rotations as rot
 from perifem.accessibility.result import AccessibilityResult
-from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, VoxelGrid, as_surface
+from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, SurfaceMesh, VoxelGrid, as_surface
 
 DEFAULT_VOXEL = 0.05
 
@@ -104,6 +104,35 @@ def detect_group(solid: Solid, candidates: np.ndarray | None = None, points: int
     x = rng.uniform(-1, 1, size=(points, 3)) * solid.surf.rho
     keep = [g for g in cand if not solid.certain_mismatch(g, x)]
     return np.array(keep)
+
+
+def grain_symmetry(surf: SurfaceMesh, mesh_or_family: Any, params: Mapping[str, Any] | None, symmetry: Any,
+                   h: float) -> tuple[Any, np.ndarray | None]:
+    """The grain's symmetry as ``(continuous, group)`` from a ``symmetry`` spec.
+
+    ``symmetry``: "auto" (a family's continuous symmetry by :func:`family_symmetry`, else the
+    cube rotations that map the mesh onto itself, :func:`detect_group`, probed at voxel size
+    ``min(h, rho / 16)``), "full" (SO(3)-invariant), None (no reduction) or a group array
+    ``(m, 3, 3)``. ``continuous`` is ``"full"``, ``("axial", axis, antipodal)`` or None.
+    """
+    family = mesh_or_family if isinstance(mesh_or_family, str) else None
+    auto = isinstance(symmetry, str) and symmetry == "auto"
+    continuous = family_symmetry(family, params) if (family and auto) else None
+    if isinstance(symmetry, str) and symmetry == "full":
+        continuous = "full"
+    if auto and continuous is None:
+        hp = min(h, surf.rho / 16)  # probe fine enough for thin walls
+        return None, detect_group(Solid(surf, hp, reach=hp, fine=2))
+    return continuous, (symmetry if isinstance(symmetry, np.ndarray) else None)
+
+
+def volumes(solid: Solid, grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Midpoint volume fractions of the grain and its convex hull per voxel, and the exact
+    polyhedral volumes: ``(w_D, w_H, |D|, |H|)``."""
+    w_D = solid.weights(grid)
+    hull_f, V_H = solid.hull_fine()
+    w_H = solid.weights(grid, hull_f)
+    return w_D, w_H, solid.surf.volume, V_H
 
 
 def resolve_rotations(rotations: Any, group: np.ndarray | None, continuous: Any = None) -> rot.RotationSet:
@@ -143,7 +172,7 @@ def resolve_rotations(rotations: Any, group: np.ndarray | None, continuous: Any 
     raise ValueError(f"unknown rotation sampler {kind!r} (hopf, nested, fibonacci, z)")
 
 
-class _Correlator:
+class Correlator:
     """Zero-padded float64 FFT correlation / convolution on a fixed ``N^3`` size."""
 
     def __init__(self, n: int, workers: int | None):
@@ -241,22 +270,9 @@ def accessibility_3d(mesh_or_family: Any, voxel_size: float = DEFAULT_VOXEL, rot
         raise ValueError(f"voxel size = {voxel_size!r} must be > 0")
     if int(fine) < 2:
         raise ValueError(f"fine = {fine!r} must be >= 2 (inside lookups at h/2 need h/fine * sqrt(3)/2 <= h/2)")
-    family = mesh_or_family if isinstance(mesh_or_family, str) else None
     surf = as_surface(mesh_or_family, params, mesh_size)
     rho = surf.rho
-    continuous = family_symmetry(family, params) if (family and isinstance(symmetry, str)
-                                                     and symmetry == "auto") else None
-    if isinstance(symmetry, str) and symmetry == "full":
-        continuous = "full"
-    hp = min(h, rho / 16)  # probe fine enough for thin walls
-    auto = isinstance(symmetry, str) and symmetry == "auto"
-    probe = Solid(surf, hp, reach=hp, fine=2) if (auto and continuous is None) else None
-    if probe is not None:
-        group = detect_group(probe)
-    elif isinstance(symmetry, np.ndarray):
-        group = symmetry
-    else:
-        group = None
+    continuous, group = grain_symmetry(surf, mesh_or_family, params, symmetry, h)
     rs = resolve_rotations(rotations, group, continuous)
     delta = rs.covering_radius
     e = None if delta is None else 2 * rho * math.sin(delta / 2)
@@ -273,7 +289,7 @@ def accessibility_3d(mesh_or_family: Any, voxel_size: float = DEFAULT_VOXEL, rot
     if bracket:
         specs.update({"in": ("inner", r_half), "out": ("outer", r_half),
                       "pt": ("inner", r_half + slack), "up": ("outer", r_full + slack)})
-    corr = _Correlator(n, workers)
+    corr = Correlator(n, workers)
     D_hat = {k: corr.spectrum(v) for k, v in obst.items() if bracket or k == "c"}
     acc = {"c": np.zeros((n,) * 3, dtype=bool), "count_c": np.zeros((n,) * 3, dtype=np.int32)}
     if bracket:
@@ -307,12 +323,7 @@ def accessibility_3d(mesh_or_family: Any, voxel_size: float = DEFAULT_VOXEL, rot
         from mpi4py import MPI
 
         roundoff = comm.allreduce(roundoff, op=MPI.MAX)
-    # volumes
-    w_D = solid.weights(grid)
-    hull_f, V_H = solid.hull_fine()
-    w_H = solid.weights(grid, hull_f)
-    del hull_f
-    V_D = surf.volume
+    w_D, w_H, V_D, V_H = volumes(solid, grid)
     v = grid.voxel_volume
     WH = float(w_H.sum()) * v
     D_c = obst["c"]

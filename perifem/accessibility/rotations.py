@@ -268,3 +268,31 @@ def about_axis(n: int, axis=(0.0, 0.0, 1.0), period: float = 2 * math.pi) -> Rot
         raise ValueError(f"n = {n!r} must be >= 1")
     ang = np.arange(int(n)) * (period / int(n))
     return RotationSet(axis_rotation(axis, ang), period / (2 * int(n)), f"{n} rotations about {tuple(axis)}")
+
+
+def rotation_angle(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Angles (rad) of ``A^T B`` for stacks of rotation matrices (broadcast over leading axes)."""
+    tr = np.einsum("...ji,...ji->...", A, B)
+    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+
+
+def outside_domain(R: np.ndarray, radius: float, group: np.ndarray | None) -> np.ndarray:
+    """Which balls of angular radius ``radius`` about the rotations ``R`` (``(k, 3, 3)``) miss the
+    Dirichlet domain of :func:`reduce_by_symmetry` (the orbit members closest to its centre ``C``).
+
+    For ``S`` within ``radius`` of ``R_i``: ``angle(C, S g) <= angle(C, R_i g) + radius`` (the
+    angle is invariant under right multiplication) and ``angle(C, S) >= angle(C, R_i) - radius``;
+    so when ``angle(C, R_i g) + radius < angle(C, R_i) - radius`` for some ``g`` of ``group``,
+    every ``S`` of the ball has an orbit member strictly closer to ``C`` and lies outside.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if group is None or len(group) <= 1:
+        return np.zeros(len(R), dtype=bool)
+    own = rotation_angle(_CENTRE, R)
+    orbit = rotation_angle(_CENTRE, np.einsum("kij,gjl->kgil", R, np.asarray(group)))
+    return orbit.min(axis=1) + radius < own - radius
+
+
+def cyclic_group(order: int, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """The ``order`` rotations by ``2 pi k / order`` about ``axis`` (a subgroup of axial symmetry)."""
+    return axis_rotation(axis, 2 * math.pi * np.arange(int(order)) / int(order))

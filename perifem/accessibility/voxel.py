@@ -394,26 +394,58 @@ class Solid:
         marked[idx[:, 0], idx[:, 1], idx[:, 2]] = False
         self.edt = ndimage.distance_transform_edt(marked, sampling=self.hf).astype(np.float32)
         self.lookup_radius = self.hf * SQRT3 / 2
+        self._bounds: tuple[np.ndarray, np.ndarray] | None = None
         del marked
 
-    def classify(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _field(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``[lo, up]`` of the L-infinity distance to the surface at the fine points (once).
+
+        ``lo`` from the distance transform (``(edt - h_f sqrt(3)/2) / sqrt(3) - s``), replaced in the
+        band ``lo <= reach + h_f`` by the sampled distance ``d_s - s`` (KD-tree); ``up = d_s``
+        there (the samples lie on the surface), infinite elsewhere.
+        """
+        if self._bounds is None:
+            lo = ((self.edt.astype(np.float64) - self.lookup_radius) / SQRT3 - self.s).ravel()
+            up = np.full(lo.size, np.inf)
+            band = np.nonzero(lo <= self.reach + self.hf)[0]
+            bound = self.reach + self.s + 3 * self.hf
+            for b0 in range(0, band.size, _CHUNK):
+                b = band[b0:b0 + _CHUNK]
+                ijk = np.column_stack(np.unravel_index(b, self.shape))
+                d, _ = self.tree.query(self.origin + self.hf * ijk, p=np.inf, distance_upper_bound=bound)
+                lo[b] = np.maximum(lo[b], np.minimum(d, bound) - self.s)
+                up[b] = d
+            self._bounds = (lo.reshape(self.shape), up.reshape(self.shape))
+        return self._bounds
+
+    def classify(self, q: np.ndarray, thresholds: list | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Inside flag and L-infinity distance lower bound (``> reach``: farther) at points ``q``.
 
-        The Euclidean bound from the distance transform filters the band first
-        (``d_inf >= d_2 / sqrt(3)``); the inside flag is exact wherever the returned bound
-        exceeds :attr:`lookup_radius`.
+        The bounds at the nearest fine point, widened by ``h_f / 2`` (the L-infinity distance is
+        1-Lipschitz), settle most points; the KD-tree refines the rest: with ``thresholds`` (numbers
+        or per-point arrays) the points whose comparison with some threshold the bounds leave open,
+        otherwise every point with a lower bound ``<= reach``. The inside flag is exact wherever
+        the returned bound exceeds :attr:`lookup_radius`.
         """
+        lo_f, up_f = self._field()
         idx = np.rint((q - self.origin) / self.hf).astype(np.int64)
         valid = np.all((idx >= 0) & (idx < np.array(self.shape)), axis=1)
         inside = np.zeros(len(q), dtype=bool)
-        dlb = np.full(len(q), np.inf)
+        dlb, dub = np.full(len(q), np.inf), np.full(len(q), np.inf)
         iv = idx[valid]
         inside[valid] = self.inside_f[iv[:, 0], iv[:, 1], iv[:, 2]]
-        dlb[valid] = (self.edt[iv[:, 0], iv[:, 1], iv[:, 2]] - self.hf * SQRT3 - self.s) / SQRT3
-        band = np.nonzero(dlb <= self.reach)[0]
+        dlb[valid] = lo_f[iv[:, 0], iv[:, 1], iv[:, 2]] - self.hf / 2
+        dub[valid] = up_f[iv[:, 0], iv[:, 1], iv[:, 2]] + self.hf / 2 - self.s
+        if thresholds is None:
+            open_ = dlb <= self.reach
+        else:
+            open_ = np.zeros(len(q), dtype=bool)
+            for t in thresholds:
+                open_ |= (dlb <= t) & (t <= dub)
+        band = np.nonzero(open_)[0]
         if band.size:
-            d, _ = self.tree.query(q[band], p=np.inf, distance_upper_bound=self.reach + self.s + self.hf)
-            dlb[band] = d - self.s
+            d, _ = self.tree.query(q[band], p=np.inf, distance_upper_bound=self.reach + self.s + 3 * self.hf)
+            dlb[band] = np.maximum(dlb[band], d - self.s)
         return inside, dlb
 
     def rasters(self, grid: VoxelGrid, R: np.ndarray | None, specs: Mapping[str, tuple[str, float]]
@@ -427,19 +459,22 @@ class Solid:
             Rotation (None: identity).
         specs : mapping name -> (kind, t)
             ``kind`` in {"centre", "inner", "outer"}; ``t`` the distance threshold (module
-            docstring; ignored for "centre"). Thresholds must be in ``[h_f sqrt(3)/2, reach]``.
+            docstring; ignored for "centre"), a number or a nondecreasing function of the voxel
+            centre's distance from the origin (vectorized), for slacks that grow with the radius
+            (rotation cells). Thresholds must be in ``[h_f sqrt(3)/2, reach]``.
 
         Returns
         -------
         dict name -> bool ndarray (n, n, n)
         """
-        for kind, t in specs.values():
-            if kind != "centre" and not (self.lookup_radius <= t <= self.reach + 1e-12):
-                raise ValueError(f"threshold {t:g} outside [{self.lookup_radius:g}, {self.reach:g}]")
         n, c = grid.n, grid.coords
+        lim = self.surf.rho + self.reach + grid.h
+        for kind, t in specs.values():
+            t0, t1 = (float(t(0.0)), float(t(lim))) if callable(t) else (t, t)
+            if kind != "centre" and not (self.lookup_radius <= t0 and t1 <= self.reach + 1e-12):
+                raise ValueError(f"threshold [{t0:g}, {t1:g}] outside [{self.lookup_radius:g}, {self.reach:g}]")
         out = {name: np.zeros(n**3, dtype=bool) for name in specs}
         Rt = np.eye(3) if R is None else np.asarray(R, dtype=np.float64).T  # q = R^T c
-        lim = self.surf.rho + self.reach + grid.h
         sq = c**2
         for l0 in range(0, n, max(1, _CHUNK // (n * n))):  # slabs of z layers bound the memory
             l1 = min(n, l0 + max(1, _CHUNK // (n * n)))
@@ -448,9 +483,11 @@ class Solid:
             i, rest = np.divmod(flat, n * (l1 - l0))
             j, l = np.divmod(rest, l1 - l0)
             pts = np.column_stack([c[i], c[j], c[l0 + l]])
-            inside, dlb = self.classify(pts @ Rt.T)
+            ts = {name: t(np.sqrt(r2.ravel()[flat])) if callable(t) else t for name, (_, t) in specs.items()}
+            inside, dlb = self.classify(pts @ Rt.T, [ts[k] for k, (kind, _) in specs.items() if kind != "centre"])
             lin = (i * n + j) * n + l0 + l
-            for name, (kind, t) in specs.items():
+            for name, (kind, _) in specs.items():
+                t = ts[name]
                 if kind == "centre":
                     m = inside
                 elif kind == "inner":

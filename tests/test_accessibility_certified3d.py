@@ -1,0 +1,150 @@
+"""Certified 3D accessibility (branch and bound over SO(3) cells): analytic cases, nesting,
+symmetry, CLI, serial == MPI. Coarse voxels and few cells keep each test to seconds."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from perifem.accessibility import rotations as rot
+from perifem.accessibility.certified3d import admissible, cell_centres, cell_slope, certified_3d
+from perifem.accessibility.voxel import SurfaceMesh, family_surface, mesh_solid
+
+MESH = 0.1
+
+
+@pytest.fixture(scope="module")
+def shell():
+    import gmsh
+
+    def build():
+        occ = gmsh.model.occ
+        out, _ = occ.cut([(3, occ.addSphere(0, 0, 0, 1.0))], [(3, occ.addSphere(0, 0, 0, 0.6))])
+        return out
+
+    return mesh_solid(build, MESH)
+
+
+@pytest.fixture(scope="module")
+def ell():
+    """L-shaped prism (two 1 x 0.4 x 0.6 bars): a wide concave corner that copies fill in part."""
+    import gmsh
+
+    def build():
+        occ = gmsh.model.occ
+        out, _ = occ.fuse([(3, occ.addBox(-0.5, -0.5, -0.3, 1.0, 0.4, 0.6))],
+                          [(3, occ.addBox(-0.5, -0.5, -0.3, 0.4, 1.0, 0.6))])
+        return out
+
+    return mesh_solid(build, 0.2)
+
+
+def test_cells_cover_so3_and_bound_the_displacement():
+    # Hartley-Kahl: every rotation of a cell moves x by at most 2 |x| sin(min(sqrt(3) sigma, pi)/2)
+    rng = np.random.default_rng(1)
+    level, ijk = 3, np.array([[2, 5, 3], [0, 7, 4]])
+    sigma = math.pi / 2**level
+    from scipy.spatial.transform import Rotation
+
+    for c in cell_centres(level, ijk):
+        v = c + rng.uniform(-sigma, sigma, size=(500, 3))
+        x = rng.normal(size=(500, 3))
+        moved = np.linalg.norm(Rotation.from_rotvec(v).apply(x) - Rotation.from_rotvec(c).apply(x), axis=1)
+        assert np.all(moved <= cell_slope(level) * np.linalg.norm(x, axis=1) + 1e-12)
+    # the kept level-3 cells cover SO(3) and, with a group, its Dirichlet domain
+    all_ijk = np.stack(np.meshgrid(*[np.arange(8)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    G = rot.octahedral_group()
+    kept, ball, sym = admissible(level, all_ijk, G)
+    assert ball > 0 and sym > 0 and len(kept) + ball + sym == 512
+    probes = rot.reduce_by_symmetry(rot.super_fibonacci(4000), G)  # rotations in the domain
+    v = Rotation.from_matrix(probes).as_rotvec()
+    cells = np.floor((v + math.pi) / (2 * sigma)).astype(int)
+    assert set(map(tuple, cells)) <= set(map(tuple, kept))
+
+
+def test_convex_solid_bracket_is_zero():
+    import gmsh
+
+    box = mesh_solid(lambda: [(3, gmsh.model.occ.addBox(-0.5, -0.35, -0.25, 1.0, 0.7, 0.5))], 0.2)
+    r = certified_3d(box, 0.12, width=0.0, max_cells=64, symmetry=None)
+    lo, hi = r.inaccessibility_bracket
+    assert 0.0 <= lo <= hi <= 1e-9  # H \\ D is empty: nothing to refine
+
+
+def test_shell_cavity_is_inaccessible(shell):
+    # D = ball(1) minus ball(0.6): H \ D is the closed cavity, no copy (outer radius 1) enters it,
+    # so I = |cavity| / |H| = 0.6^3 for the spheres, (|H| - |D|) / |H| for the meshed polyhedron.
+    exact_poly = None
+    for symmetry, cells in (("full", None), (None, 33)):
+        r = certified_3d(shell, 0.1, width=0.0, max_cells=cells, symmetry=symmetry, chunk=2)
+        lo, hi = r.inaccessibility_bracket
+        exact_poly = (r.hull_area - r.grain_area) / r.hull_area
+        assert lo <= exact_poly <= hi + 1e-12
+        assert r.extra["width"] == pytest.approx(r.extra["width_voxel"] + r.extra["width_rotation"])
+        if symmetry == "full":  # one exact rotation: only the voxel part is left
+            assert hi - lo < 0.02 and r.extra["width_rotation"] < 1e-12
+    assert abs(exact_poly - 0.6**3) < 3e-3  # sagitta of the two meshed spheres
+
+
+def test_brackets_nested_under_refinement_and_symmetry(ell):
+    runs = [certified_3d(ell, 0.1, width=0.0, max_cells=m, symmetry=None, chunk=2) for m in (1, 17, 33)]
+    br = [r.inaccessibility_bracket for r in runs]
+    for (lo0, hi0), (lo1, hi1) in zip(br, br[1:]):
+        assert lo0 <= lo1 <= hi1 <= hi0
+    total = (runs[0].hull_area - runs[0].grain_area) / runs[0].hull_area
+    assert br[0][1] < total - 0.02  # the identity sample alone certifies part of the corner as accessible
+    for a, b in zip(runs, runs[1:]):  # the subset grows, the undecided set shrinks
+        assert np.all(b.extra["accessible_lower"] >= a.extra["accessible_lower"])
+        assert np.all(b.extra["undecided"] <= a.extra["undecided"])
+    # the same grain with its symmetry group (the half turn about x = y), and turned by 90 degrees
+    # about z: every certified bracket contains the same I, so they overlap
+    sym = certified_3d(ell, 0.1, width=0.0, max_cells=17, symmetry="auto", chunk=2)
+    assert sym.extra["symmetry_order"] == 2
+    Q = rot.axis_rotation((0.0, 0.0, 1.0), math.pi / 2)[0]
+    turned = certified_3d(SurfaceMesh(ell.points @ Q.T, ell.triangles), 0.1, width=0.0, max_cells=17,
+                          symmetry=None, chunk=2)
+    for r in (sym, turned):
+        lo, hi = r.inaccessibility_bracket
+        assert lo <= br[-1][1] and br[-1][0] <= hi
+
+
+def test_sphere_pacman_bracket_contains_finer_estimates():
+    from perifem.accessibility.fft3d import accessibility_3d
+
+    surf = family_surface("sphere_pacman", {"mouth": "60deg"}, MESH)
+    r = certified_3d(surf, 0.15, width=0.0, max_cells=64)
+    lo, hi = r.inaccessibility_bracket
+    assert r.extra["symmetry_order"] == 2  # the half turn about x
+    fine = accessibility_3d(surf, 0.1, "nested:0")  # finer voxels, 36 rotations
+    assert lo <= fine.inaccessibility <= hi
+    assert lo <= fine.inaccessibility_bracket[1] and fine.inaccessibility_bracket[0] <= hi
+
+
+def test_cli_certified_json(capsys):
+    from perifem.cli import main
+
+    assert main(["accessibility", "sphere_pacman", "--dim", "3", "--method", "certified", "--voxel-size", "0.2",
+                 "--max-cells", "65", "--width", "0.001", "--mesh-size", "0.15", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    lo, hi = d["inaccessibility_bracket"]
+    assert d["method"] == "certified3d" and lo <= d["inaccessibility"] <= hi
+    assert d["width"] == pytest.approx(hi - lo) and d["target_width"] == 0.001
+    assert d["work"]["cells_evaluated"] == 65 and d["width_voxel"] + d["width_rotation"] == pytest.approx(hi - lo)
+    assert main(["accessibility", "sphere_pacman", "--dim", "3", "--method", "certified", "--width", "-1"]) == 2
+    assert "--width = -1.0" in capsys.readouterr().err
+
+
+@pytest.mark.mpi
+def test_certified_serial_equals_mpi(ell):
+    from mpi4py import MPI
+
+    kw = dict(voxel_size=0.12, width=0.0, max_cells=21, symmetry=None, chunk=2)
+    ref = certified_3d(ell, comm=MPI.COMM_SELF, **kw)
+    par = certified_3d(ell, comm=MPI.COMM_WORLD, **kw)
+    assert ref.inaccessibility_bracket == par.inaccessibility_bracket
+    assert ref.extra["width_voxel"] == par.extra["width_voxel"]
+    assert np.array_equal(ref.extra["accessible_lower"], par.extra["accessible_lower"])
+    assert np.array_equal(ref.extra["undecided"], par.extra["undecided"])
+    assert ref.extra["work"]["by_level"] == par.extra["work"]["by_level"]
