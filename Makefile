@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
 
-.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem bench-paper-scene peridem-scenes
+.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-accessibility-certified-3d bench-peridem bench-paper-scene peridem-scenes
 
 setup:
 	@bash tools/setup.sh
@@ -38,6 +38,9 @@ bench-pd: setup
 
 bench-contact: setup
 	$(PY) experiments/bench/bench_contact.py
+
+bench-accessibility-certified-3d: setup
+	$(MPIRUN) $(PY) experiments/bench/bench_accessibility_certified3d.py
 
 bench-peridem: setup
 	$(PY) experiments/bench/bench_peridem.py

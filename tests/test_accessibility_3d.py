@@ -27,18 +27,6 @@ def pacman60():
     return family_surface("sphere_pacman", {"mouth": "60deg"}, MESH)
 
 
-@pytest.fixture(scope="module")
-def shell():
-    import gmsh
-
-    def build():
-        occ = gmsh.model.occ
-        out, _ = occ.cut([(3, occ.addSphere(0, 0, 0, 1.0))], [(3, occ.addSphere(0, 0, 0, 0.6))])
-        return out
-
-    return mesh_solid(build, MESH)
-
-
 # --- rotation samplers ------------------------------------------------------------------------
 def test_hopf_grid_is_uniform_and_nested():
     second = []

@@ -16,18 +16,6 @@ MESH = 0.1
 
 
 @pytest.fixture(scope="module")
-def shell():
-    import gmsh
-
-    def build():
-        occ = gmsh.model.occ
-        out, _ = occ.cut([(3, occ.addSphere(0, 0, 0, 1.0))], [(3, occ.addSphere(0, 0, 0, 0.6))])
-        return out
-
-    return mesh_solid(build, MESH)
-
-
-@pytest.fixture(scope="module")
 def ell():
     """L-shaped prism (two 1 x 0.4 x 0.6 bars): a wide concave corner that copies fill in part."""
     import gmsh

@@ -35,20 +35,22 @@ Per cell, on a voxel grid of side ``h`` (voxel sets of :class:`.voxel.Solid`)
 
 Branch and bound
 ----------------
-``L`` = union of all subsets (grows), each leaf keeps its superset restricted to the voxels of
-``H \ D`` not in ``L`` (a child's is intersected with its parent's: both contain the child's
-copies, so the bracket is nested under refinement). Undecided voxels = in some leaf's list, not
-in ``L``; ``Acc ⊆ L ∪ undecided`` and ``L ⊆ Acc``, so with the free weights ``w_H - w_D``
+``L`` = union of all subsets (it only grows; the identity, a cell corner at every level, is
+sampled once more), each leaf keeps its superset restricted to the voxels of ``H \ D`` not in
+``L`` (a child's is intersected with its parent's: both contain the child's copies, so the
+bracket is nested under refinement). Undecided voxels = in some leaf's list, not in ``L``;
+``Acc ⊆ L ∪ undecided`` and ``L ⊆ Acc``, so with the free weights ``w_H - w_D``
 
 ``I_upper = (|H| - |D|)/|H| - |L|_w / |H|``, ``I_lower = I_upper - |undecided|_w / |H|``.
 
-A leaf whose list lies in ``L`` can no longer change the bracket and is closed (pruned); open leaves
-are refined coarsest first (then by undecided weight), in chunks of ``chunk`` leaves, until the
-width reaches ``width`` or a cost limit (cells, seconds). The estimate is the bracket's midpoint
-(within half the width of the true value). The width is split into a **voxel part**: undecided
-voxels that the open leaves' centre rotations still reach with zero rotation slack (only
-translation and voxel quantization left; finer voxels remove it), and a **rotation part**: the
-rest (finer cells remove it).
+``V0`` = union of the zero-slack supersets of the centre rotations evaluated (only translation
+and voxel quantization left). A leaf whose list lies in ``L`` is closed (pruned). Open leaves
+whose list reaches voxels outside ``L ∪ V0`` are refined first (coarsest, then heaviest), then the
+others (coarsest first; their children still add samples to ``L``), ``chunk`` leaves at a time,
+until the width reaches ``width`` or a cost limit (cells, wall seconds). The estimate is the
+bracket's midpoint (within half the width of the true value). The width is reported as a
+**voxel part**, the undecided weight in ``V0`` (finer cells alone cannot remove it: finer voxels
+can), and a **rotation part**, the rest (finer cells remove it).
 
 Parallelism: the cells of each chunk are dealt round-robin over the ranks of ``comm``; subsets are
 OR-reduced and the leaves' lists gathered, so every rank holds the same tree and any rank count
@@ -191,7 +193,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     AccessibilityResult
         ``method = "certified3d"``, ``inaccessibility`` = bracket midpoint, the bracket, and in
         ``extra``: ``width``, ``width_voxel``, ``width_rotation``, ``work`` (cells evaluated per
-        level, pruned, closed, open, chunks, seconds, CPU seconds over all ranks) and masks.
+        level, dropped by the ball and by the symmetry, closed and open leaves, chunks, CPU
+        seconds over all ranks, and ``trace``: ``[wall s, CPU s of this rank, cells, I_lower,
+        I_upper]`` after each chunk) and the masks ``accessible_lower`` and ``undecided``.
     """
     t0, c0 = time.perf_counter(), time.process_time()
     h = float(voxel_size)

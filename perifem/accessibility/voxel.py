@@ -39,7 +39,11 @@ parity of z-ray crossings per fine column, vectorized over (triangle, column) pa
 point takes the value of its nearest fine point, exact whenever ``dist > h_f sqrt(3)/2``, which
 holds wherever the predicates above depend on it. A Euclidean distance transform of the fine
 points nearest to the surface samples gives a cheap lower bound on the distance (Euclidean,
-hence ``>=`` the L-infinity one) that limits the KD-tree queries to a band.
+hence ``>=`` the L-infinity one) that limits the KD-tree queries to a band. Bounds of the
+sampled distance at the fine points, computed once, settle a query point from its nearest fine
+point (the L-infinity distance is 1-Lipschitz, the point is within ``h_f / 2`` per axis); the
+KD-tree is asked only where they leave a threshold comparison open, so the voxel sets are those
+of a direct query.
 
 Volumes (documented boundary rule)
 ----------------------------------
