@@ -27,8 +27,6 @@ import platform
 import time
 from pathlib import Path
 
-import numpy as np
-
 from perifem.accessibility.certified3d import certified_3d
 from perifem.accessibility.cli3d import summary
 from perifem.accessibility.fft3d import accessibility_3d
