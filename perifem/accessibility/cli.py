@@ -124,8 +124,12 @@ def _certified_options(args: argparse.Namespace) -> dict:
 
 
 def _limits(args: argparse.Namespace) -> dict:
-    """Width and cost limits of the certified method."""
-    return {"width": args.width, "max_seconds": args.max_seconds, "max_intervals": args.max_intervals}
+    """Width and cost limits of the 2D certified method (defaults: width 1e-3, 120 s)."""
+    from perifem.accessibility.certified import DEFAULT_SECONDS, DEFAULT_WIDTH
+
+    return {"width": DEFAULT_WIDTH if args.width is None else args.width,
+            "max_seconds": DEFAULT_SECONDS if args.max_seconds is None else args.max_seconds,
+            "max_intervals": args.max_intervals}
 
 
 def _sweep_values(args: argparse.Namespace):
@@ -237,11 +241,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=("certified", "sampled", "baseline", "fft"), default=None,
                    help="2D: certified (default: guaranteed bracket on I), sampled (exact at sampled "
                    "rotations, an upper estimate of I; with the angular coverage), baseline or fft; "
-                   "3D is always the voxel FFT")
-    p.add_argument("--width", type=float, default=1e-3,
-                   help="certified: requested bracket width on I (absolute, default 1e-3)")
-    p.add_argument("--max-seconds", type=float, default=120.0,
-                   help="certified: cost limit, wall time per grain (s, default 120)")
+                   "3D: fft (voxel FFT, default) or certified")
+    p.add_argument("--width", type=float, default=None,
+                   help="certified: requested bracket width on I (absolute; default 1e-3 in 2D, 0.01 in 3D)")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="certified: cost limit, wall time per grain (s; default 120 in 2D, none in 3D)")
     p.add_argument("--max-intervals", type=int, default=100_000,
                    help="certified: cost limit, rotation intervals per grain (default 100000)")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")
