@@ -24,8 +24,10 @@ from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain
 from perifem.mesh.nodes import NodeCloud
+from perifem.mesh.surface_3d import quaternion_matrices
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
+from perifem.packing.placed_3d import pack_3d
 from perifem.solver.bodies import is_body
 from perifem.solver.collective import on_root
 
@@ -90,16 +92,6 @@ def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return pos, rot.reshape(-1, dim, dim), size
 
 
-def quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of quaternions (n, 4) = (w, x, y, z), normalised first."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
 def reference_mesh(grain: Any) -> ReferenceMesh:
     """Mesh one grain type of a scene (serial: call on one rank)."""
     if grain.mesh_file is not None:
@@ -160,8 +152,12 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         check_no_overlap(references, reference_type, grain_ref, transforms)
     random_types = [t for t, g in enumerate(scene.grains) if g.placement is None and not is_body(g)]
     if random_types:
-        if dim != 2:
-            raise ValueError("random packing is implemented in 2D only; give a placement CSV in 3D")
+        if dim == 3:
+            gap = max(_contact_radius(scene, scene.grains[t]) for t in random_types)
+            for t, tr in pack_3d(scene, refs, random_types, references, grain_ref, transforms, gap):
+                grain_ref.append(ref_index(t, scene.grains[t].size))
+                transforms.append(tr)
+            return grain_ref, transforms, references, reference_type
         obstacles = [shapely.affinity.affine_transform(_outline(references[k]),
                                                        [*tr.rotation.ravel(), *tr.translation])
                      for k, tr in zip(grain_ref, transforms)]

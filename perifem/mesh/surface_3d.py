@@ -1,0 +1,322 @@
+"""Exact geometry of placed tetrahedral grain meshes: clearance between two grains, point location.
+
+A grain is a rigid copy of its reference tetrahedral mesh (:class:`Solid`); its solid is the
+union of the tetrahedra and its boundary the triangles that belong to one tetrahedron only.
+:func:`clearance` gives the distance between two placed grains, 0 when they intersect:
+
+* two closed triangulated surfaces that do not cross are at the distance of the closest
+  (vertex, triangle) or (edge, edge) pair, both ways, computed in closed form (vectorised);
+* they cross when an edge of one passes through a triangle of the other (segment-triangle
+  intersection, both ways);
+* surfaces that neither cross nor touch still intersect as solids when one grain lies inside the
+  other: one boundary vertex of each is located in the other's tetrahedra.
+
+Candidate element pairs come from k-d trees of triangle centroids and edge midpoints, pruned with
+each mesh's largest centroid-to-vertex reach, so the result is exact (to rounding) up to the
+``cutoff`` the caller asks for (distances above it are returned as ``cutoff``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class Solid:
+    """A tetrahedral grain mesh in its reference frame, with its boundary surface.
+
+    Attributes
+    ----------
+    points : ndarray, shape (m, 3)
+        Mesh nodes (m), reference origin at the grain's centre.
+    tets : ndarray of int, shape (c, 4)
+        Tetrahedra.
+    surface : ndarray, shape (v, 3)
+        Boundary nodes (m).
+    faces : ndarray of int, shape (f, 3)
+        Boundary triangles, indices into ``surface``.
+    edges : ndarray of int, shape (e, 2)
+        Boundary edges, indices into ``surface``.
+    """
+
+    points: np.ndarray
+    tets: np.ndarray
+    surface: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+
+    @classmethod
+    def from_mesh(cls, points: np.ndarray, tets: np.ndarray) -> "Solid":
+        """The solid of a tetrahedral mesh (points (m, 3) in m, tets (c, 4))."""
+        points, tets = np.asarray(points, float), np.asarray(tets, np.int64)
+        if points.ndim != 2 or points.shape[1] != 3 or tets.ndim != 2 or tets.shape[1] != 4:
+            raise ValueError(f"a 3D solid needs points (m, 3) and tetrahedra (c, 4), got {points.shape}, {tets.shape}")
+        all_faces = np.sort(tets[:, [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]].reshape(-1, 3), axis=1)
+        uniq, count = np.unique(all_faces, axis=0, return_counts=True)
+        boundary = uniq[count == 1]
+        nodes, local = np.unique(boundary, return_inverse=True)
+        faces = local.reshape(-1, 3)
+        edges = np.unique(np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1), axis=0)
+        return cls(points, tets, points[nodes], faces, edges)
+
+    @cached_property
+    def radius(self) -> float:
+        """Circumscribed radius about the reference origin (m)."""
+        return float(np.sqrt((self.surface**2).sum(1).max()))
+
+    @cached_property
+    def volume(self) -> float:
+        """Mesh volume (m^3)."""
+        p = self.points[self.tets]
+        return float(np.abs(np.linalg.det(p[:, 1:] - p[:, :1])).sum() / 6)
+
+    @cached_property
+    def face_reach(self) -> float:
+        """Largest distance from a boundary triangle's centroid to its vertices (m)."""
+        return _reach(self.surface[self.faces])
+
+    @cached_property
+    def edge_reach(self) -> float:
+        """Largest half-length of a boundary edge (m)."""
+        return _reach(self.surface[self.edges])
+
+    @cached_property
+    def tet_reach(self) -> float:
+        """Largest distance from a tetrahedron's centroid to its vertices (m)."""
+        return _reach(self.points[self.tets])
+
+    @cached_property
+    def _tet_tree(self) -> cKDTree:
+        return cKDTree(self.points[self.tets].mean(1))
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """Which points (n, 3), in the reference frame (m), lie in the solid (closed tetrahedra)."""
+        x = np.asarray(x, float).reshape(-1, 3)
+        inside = np.zeros(len(x), dtype=bool)
+        near = (x**2).sum(1) <= (self.radius * (1 + 1e-12)) ** 2
+        if not near.any():
+            return inside
+        idx = np.flatnonzero(near)
+        lists = self._tet_tree.query_ball_point(x[idx], self.tet_reach * (1 + 1e-9))
+        lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+        if not lengths.sum():
+            return inside
+        point = np.repeat(idx, lengths)
+        tet = np.fromiter((k for l in lists for k in l), dtype=np.int64, count=int(lengths.sum()))
+        hit = _in_tets(x[point], self.points[self.tets[tet]])
+        inside[np.unique(point[hit])] = True
+        return inside
+
+
+def _reach(simplices: np.ndarray) -> float:
+    centre = simplices.mean(1, keepdims=True)
+    return float(np.sqrt(((simplices - centre) ** 2).sum(-1).max()))
+
+
+def _in_tets(x: np.ndarray, tet: np.ndarray) -> np.ndarray:
+    """Whether each point x (n, 3) lies in its tetrahedron tet (n, 4, 3) (barycentric, closed)."""
+    T = np.transpose(tet[:, 1:] - tet[:, :1], (0, 2, 1))
+    lam = np.linalg.solve(T, (x - tet[:, 0])[..., None])[..., 0]
+    tol = 1e-12
+    return (lam >= -tol).all(1) & (lam.sum(1) <= 1 + tol)
+
+
+class Placed:
+    """A :class:`Solid` at a rigid pose x -> R x + t, with its boundary in world coordinates."""
+
+    def __init__(self, solid: Solid, rotation: np.ndarray, translation: np.ndarray) -> None:
+        self.solid = solid
+        self.rotation = np.asarray(rotation, float)
+        self.translation = np.asarray(translation, float)
+        self.surface = solid.surface @ self.rotation.T + self.translation
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Position of the reference origin (m)."""
+        return self.translation
+
+    @property
+    def radius(self) -> float:
+        """Circumscribed radius about :attr:`centre` (m)."""
+        return self.solid.radius
+
+    @cached_property
+    def face_tree(self) -> cKDTree:
+        """k-d tree of the boundary triangles' centroids."""
+        return cKDTree(self.surface[self.solid.faces].mean(1))
+
+    @cached_property
+    def edge_tree(self) -> cKDTree:
+        """k-d tree of the boundary edges' midpoints."""
+        return cKDTree(self.surface[self.solid.edges].mean(1))
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """Which world points (n, 3) lie in the placed solid."""
+        return self.solid.contains((np.asarray(x, float) - self.translation) @ self.rotation)
+
+    def lowest(self, axis: int) -> float:
+        """Smallest world coordinate along ``axis`` of the solid (m)."""
+        return float(self.surface[:, axis].min())
+
+    def highest(self, axis: int) -> float:
+        """Largest world coordinate along ``axis`` of the solid (m)."""
+        return float(self.surface[:, axis].max())
+
+
+def _pairs(tree: cKDTree, x: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """All (i, j) with |x_i - tree_j| <= r, as two index arrays."""
+    lists = tree.query_ball_point(x, r)
+    lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
+    i = np.repeat(np.arange(len(x)), lengths)
+    j = np.fromiter((k for l in lists for k in l), dtype=np.int64, count=int(lengths.sum()))
+    return i, j
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (n,) from points p to segments [a, b], all (n, 3)."""
+    d = b - a
+    s = np.clip(np.einsum("ni,ni->n", p - a, d) / np.maximum(np.einsum("ni,ni->n", d, d), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(a + s[:, None] * d - p, axis=1)
+
+
+def point_triangle_distance(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Distance (n,) from points p (n, 3) to triangles tri (n, 3, 3).
+
+    Inside the triangle's prism the distance is that to its plane; outside, the closest point is
+    on the triangle's boundary.
+    """
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    nn = np.einsum("ni,ni->n", n, n)
+    w = p - a
+    height = np.einsum("ni,ni->n", w, n) / np.sqrt(nn)
+    # barycentric coordinates of the projection (signed sub-areas)
+    u = np.einsum("ni,ni->n", np.cross(c - b, p - b), n) / nn
+    v = np.einsum("ni,ni->n", np.cross(a - c, p - c), n) / nn
+    inside = (u >= 0) & (v >= 0) & (u + v <= 1)
+    edge = np.minimum(np.minimum(point_segment_distance(p, a, b), point_segment_distance(p, b, c)),
+                      point_segment_distance(p, c, a))
+    return np.where(inside, np.abs(height), edge)
+
+
+def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distance (n,) between segments [p1, q1] and [p2, q2], all (n, 3) (non-degenerate)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e = np.einsum("ni,ni->n", d1, d1), np.einsum("ni,ni->n", d2, d2)
+    b, c, f = np.einsum("ni,ni->n", d1, d2), np.einsum("ni,ni->n", d1, r), np.einsum("ni,ni->n", d2, r)
+    denom = a * e - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
+        t = (b * s + f) / e
+        low, high = t < 0, t > 1
+        s = np.where(low, np.clip(-c / a, 0.0, 1.0), np.where(high, np.clip((b - c) / a, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(p1 + s[:, None] * d1 - p2 - t[:, None] * d2, axis=1)
+
+
+def segments_cross_triangles(p: np.ndarray, q: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Whether segments [p, q] (n, 3) meet triangles tri (n, 3, 3) (Moller-Trumbore, closed)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    d, e1, e2 = q - p, b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("ni,ni->n", e1, h)
+    ok = np.abs(det) > 1e-14 * np.linalg.norm(d, axis=1) * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = p - a
+    u = inv * np.einsum("ni,ni->n", s, h)
+    qv = np.cross(s, e1)
+    v = inv * np.einsum("ni,ni->n", d, qv)
+    t = inv * np.einsum("ni,ni->n", e2, qv)
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+
+
+def _one_way(a: Placed, b: Placed, cutoff: float) -> tuple[float, bool]:
+    """Closest (vertex of a, triangle of b) distance (capped at cutoff), and whether an edge of a
+    crosses a triangle of b."""
+    sa, sb = a.solid, b.solid
+    near = np.linalg.norm(a.surface - b.centre, axis=1) <= b.radius + cutoff
+    best = cutoff
+    if near.any():
+        idx = np.flatnonzero(near)
+        i, j = _pairs(b.face_tree, a.surface[idx], cutoff + sb.face_reach)
+        if len(i):
+            best = min(best, float(point_triangle_distance(a.surface[idx[i]], b.surface[sb.faces[j]]).min()))
+    mid = a.surface[sa.edges].mean(1)
+    near = np.linalg.norm(mid - b.centre, axis=1) <= b.radius + sa.edge_reach
+    crossed = False
+    if near.any():
+        idx = np.flatnonzero(near)
+        i, j = _pairs(b.face_tree, mid[idx], sa.edge_reach + sb.face_reach)
+        if len(i):
+            e = sa.edges[idx[i]]
+            crossed = bool(segments_cross_triangles(a.surface[e[:, 0]], a.surface[e[:, 1]],
+                                                    b.surface[sb.faces[j]]).any())
+    return best, crossed
+
+
+def clearance(a: Placed, b: Placed, cutoff: float) -> float:
+    """Distance between two placed solids (m), capped at ``cutoff``; 0 when they intersect.
+
+    Parameters
+    ----------
+    a, b : Placed
+        The two grains.
+    cutoff : float
+        Distances above it are not resolved (``cutoff`` is returned), > 0 (m).
+    """
+    if not cutoff > 0:
+        raise ValueError(f"cutoff = {cutoff!r} must be > 0 (m)")
+    centres = float(np.linalg.norm(a.centre - b.centre))
+    if centres >= a.radius + b.radius + cutoff:
+        return cutoff
+    d_ab, cross_ab = _one_way(a, b, cutoff)
+    d_ba, cross_ba = _one_way(b, a, cutoff)
+    if cross_ab or cross_ba:
+        return 0.0
+    best = min(d_ab, d_ba)
+    ea, eb = a.solid.edges, b.solid.edges
+    mid_a = a.surface[ea].mean(1)
+    near = np.linalg.norm(mid_a - b.centre, axis=1) <= b.radius + a.solid.edge_reach + cutoff
+    if near.any():
+        idx = np.flatnonzero(near)
+        i, j = _pairs(b.edge_tree, mid_a[idx], cutoff + a.solid.edge_reach + b.solid.edge_reach)
+        if len(i):
+            ia, ib = ea[idx[i]], eb[j]
+            best = min(best, float(segment_segment_distance(a.surface[ia[:, 0]], a.surface[ia[:, 1]],
+                                                            b.surface[ib[:, 0]], b.surface[ib[:, 1]]).min()))
+    if best <= 0.0 or b.contains(a.surface[:1])[0] or a.contains(b.surface[:1])[0]:
+        return 0.0
+    return best
+
+
+def uniform_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` rotation matrices (n, 3, 3) uniformly distributed on SO(3) (Shoemake's quaternions)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    q = np.stack([b * np.cos(2 * math.pi * u3), a * np.sin(2 * math.pi * u2), a * np.cos(2 * math.pi * u2),
+                  b * np.sin(2 * math.pi * u3)], -1)  # (w, x, y, z), unit
+    return quaternion_matrices(q)
+
+
+def quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) = (w, x, y, z), normalised first."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def matrix_quaternions(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions (n, 4) = (w, x, y, z), w >= 0, of rotation matrices (n, 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    xyzw = Rotation.from_matrix(np.asarray(rotation, float)).as_quat()
+    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
