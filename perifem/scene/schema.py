@@ -427,7 +427,7 @@ COLUMN = Section(
     "column", "Free-standing-column test after the run: the final packing, at rest, keeps only the "
               "walls that hold it up (planes facing against gravity, a box's floor face, meshed "
               "bodies: side walls and lids go) for `duration`, in `<out>/column/`; the collapse "
-              "goes into summary.json (`column_*`). 2D, free grain types only.",
+              "goes into summary.json (`column_*`). 2D and 3D, free grain types only.",
     record="Column",
     keys=(Key("duration", "float", None, POSITIVE, "s", "simulated time of the column run (none: no test)"),),
 )

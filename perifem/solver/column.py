@@ -3,18 +3,18 @@ on its floor alone.
 
 The column scene is the run's scene with
 
-* every free 2D grain type placed from the run's ``final_<type>.csv`` (fitted rigid poses, at
+* every free grain type placed from the run's ``final_<type>.csv`` (fitted rigid poses, at
   rest: the settled packing's residual velocities are dropped);
 * only the walls that hold the packing up: planes whose normal points against gravity
   (n . g < 0), the floor face of a box (its face facing against gravity, as a plane) and meshed
   bodies; side walls and lids are removed;
-* the container widened by its width on each side (grains may spread out), ``[time] t_end =
+* the container widened by its width (3D: and depth) on each side (grains may spread out), ``[time] t_end =
   [column] duration``, no settle stop, outputs under ``<out>/column/``.
 
 Reported (``summary.json``, keys ``column_*``): the column's maximum and 95th-percentile heights,
 their ratios to the run's final ones (1 = the column stands, < 1 = it collapsed), the collapse
-``height_max - column_height_max`` (m), and the lateral spread of the grain centres over their
-spread before (``column_spread``, 1 = none).
+``height_max - column_height_max`` (m), and the lateral spread of the grain centres (their
+largest horizontal extent) over their spread before (``column_spread``, 1 = none).
 """
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def column_scene(scene: Any, placements: list, duration: float, out: Path) -> An
     Parameters
     ----------
     scene : Scene
-        The run's validated scene (2D).
+        The run's validated scene (2D or 3D).
     placements : list of path
         The run's ``final_<type>.csv`` files.
     duration : float
@@ -65,8 +65,7 @@ def column_scene(scene: Any, placements: list, duration: float, out: Path) -> An
     out : Path
         The column run's output folder.
     """
-    if scene.packing.dim != 2:
-        raise ValueError("[column]: the column test is 2D only (final placements are 2D poses)")
+    dim = scene.packing.dim
     by_name = {Path(p).stem[len("final_"):]: Path(p) for p in placements}
     grains = []
     for g in scene.grains:
@@ -76,10 +75,10 @@ def column_scene(scene: Any, placements: list, duration: float, out: Path) -> An
         if g.name not in by_name:
             raise ValueError(f"[column]: no final placement of grain type {g.name!r}")
         rows = np.loadtxt(by_name[g.name], delimiter=",", skiprows=1, ndmin=2)
-        grains.append(dataclasses.replace(g, placement=by_name[g.name], count=len(rows), velocity=(0.0, 0.0)))
-    x0, y0, x1, y1 = scene.packing.container
-    width = x1 - x0
-    packing = dataclasses.replace(scene.packing, container=(x0 - width, y0, x1 + width, y1))
+        grains.append(dataclasses.replace(g, placement=by_name[g.name], count=len(rows), velocity=(0.0,) * dim))
+    lo, hi = np.array(scene.packing.container[:dim], float), np.array(scene.packing.container[dim:], float)
+    width = (hi - lo) * (np.arange(dim) < dim - 1)  # horizontal extents, 0 vertically
+    packing = dataclasses.replace(scene.packing, container=(*(lo - width), *(hi + width)))
     return dataclasses.replace(
         scene, grains=tuple(grains), walls=_holding_walls(scene), packing=packing,
         time=dataclasses.replace(scene.time, t_end=duration, steps=None),
@@ -88,14 +87,15 @@ def column_scene(scene: Any, placements: list, duration: float, out: Path) -> An
         output=dataclasses.replace(scene.output, dir=str(out)))
 
 
-def _centre_spread(placements: list) -> float:
-    x = np.concatenate([np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)[:, 0] for p in placements])
-    return float(x.max() - x.min())
+def _centre_spread(placements: list, dim: int) -> float:
+    x = np.vstack([np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)[:, : dim - 1] for p in placements])
+    return float(np.ptp(x, axis=0).max())
 
 
 def column_measures(run: dict, column: dict) -> dict:
     """The ``column_*`` summary entries from the run's and the column run's summaries."""
-    before, after = _centre_spread(run["final_placements"]), _centre_spread(column["final_placements"])
+    dim = len(run["momentum_final"])
+    before, after = _centre_spread(run["final_placements"], dim), _centre_spread(column["final_placements"], dim)
     return {
         "column_duration": column["simulated_time"],
         "column_height_max": column["height_max"], "column_height_p95": column["height_p95"],

@@ -10,7 +10,7 @@ rigid pose), its reference outline is placed there, and :mod:`perifem.measures` 
 * entangled pairs (the paper's Definition 3): convex hulls overlap, grains do not (overlap area
   below 1% of the smaller grain: penalty contact lets grains interpenetrate slightly).
 
-Fixed grains and meshed bodies are left out. 3D scenes get ``None`` (the measures are planar).
+Fixed grains and meshed bodies are left out. 3D scenes: :mod:`perifem.solver.measures_3d`.
 """
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.measures import coordination, entangled_pairs, grain_polygons, rigid_fit
+from perifem.mesh.surface_3d import matrix_quaternions
 from perifem.solver.bodies import fixed_grains
+from perifem.solver.measures_3d import measures_3d
 
 __all__ = ["packing_measures", "write_final_placements"]
 
@@ -43,30 +45,30 @@ def _poses(system: Any, x: np.ndarray, comm: MPI.Comm) -> tuple[np.ndarray, np.n
     return ids, rot @ r0, np.einsum("gij,gj->gi", rot, t0) + shift
 
 
-def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: MPI.Comm) -> dict | None:
+def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: MPI.Comm) -> dict:
     """Coordination and entanglement of the free grains at node positions ``x`` (collective).
 
     Parameters
     ----------
     scene, system
         The run's scene and :class:`~perifem.solver.build.GrainSystem`.
-    x : ndarray (n_owned, 2)
+    x : ndarray (n_owned, dim)
         Current node positions (m).
     gap : float
         Contact distance between outlines (m): the largest contact radius.
 
     Returns
     -------
-    dict or None
-        The same on every rank; None in 3D.
+    dict
+        The same on every rank (3D: :func:`perifem.solver.measures_3d.measures_3d`).
     """
-    if system.cloud.dim != 2:
-        return None
     from perifem.solver.build import _outline
 
     poses = _poses(system, x, comm)
     out = None
-    if comm.rank == 0:
+    if comm.rank == 0 and system.cloud.dim == 3:
+        out = measures_3d(scene, system, *poses, gap, OVERLAP_TOLERANCE)
+    elif comm.rank == 0:
         ids, rot, shift = poses
         free = ~fixed_grains(scene, system.grain_type[ids])
         outlines = np.array([_outline(r) for r in system.references], dtype=object)
@@ -77,26 +79,29 @@ def packing_measures(scene: Any, system: Any, x: np.ndarray, gap: float, comm: M
                "coordination_number_no_rattlers": graph.z_no_rattlers, "rattler_fraction": graph.rattler_fraction,
                "entangled_pairs": tangle.n_pairs, "entangled_fraction": tangle.fraction,
                "overlapping_pairs": int(len(tangle.overlapping))}
+    if out is not None:
         out = {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # JSON null
     return comm.bcast(out, root=0)
 
 
 def write_final_placements(scene: Any, system: Any, x: np.ndarray, folder: Any, comm: MPI.Comm) -> list:
-    """``final_<type>.csv`` per free 2D grain type: x, y, theta of each grain's fitted pose.
+    """``final_<type>.csv`` per free grain type: x, y, theta (3D: x, y, z, qw, qx, qy, qz) of each
+    grain's fitted pose.
 
     The files are placement CSVs (``grains.placement``): a scene that starts from the settled
     packing (e.g. the free-standing column test, side walls removed). Returns the paths (rank 0;
-    empty elsewhere and in 3D).
+    empty elsewhere).
     """
     from pathlib import Path
 
-    if system.cloud.dim != 2:
-        return []
     poses = _poses(system, x, comm)
     if comm.rank != 0:
         return []
     ids, rot, shift = poses
-    theta = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+    if system.cloud.dim == 2:
+        angles, header = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])[:, None], "x,y,theta,size"
+    else:
+        angles, header = matrix_quaternions(rot), "x,y,z,qw,qx,qy,qz,size"
     paths = []
     for t, g in enumerate(scene.grains):
         mine = np.flatnonzero(system.grain_type[ids] == t)
@@ -104,8 +109,8 @@ def write_final_placements(scene: Any, system: Any, x: np.ndarray, folder: Any, 
             continue
         mine = mine[np.argsort(ids[mine])]
         size = np.array([system.references[k].size for k in system.grain_ref[ids[mine]]])
-        rows = np.column_stack([shift[mine], theta[mine], size])
+        rows = np.column_stack([shift[mine], angles[mine], size])
         path = Path(folder) / f"final_{g.name}.csv"
-        np.savetxt(path, rows, delimiter=",", header="x,y,theta,size", comments="", fmt="%.17g")
+        np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt="%.17g")
         paths.append(path)
     return paths

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from mpi4py import MPI
 
+from perifem.io.pictures3d import picture_3d
+
 
 def heights(x: np.ndarray, volume: np.ndarray, floor: float, comm: MPI.Comm) -> tuple[float, float]:
     """Maximum node height and the volume-weighted 95th percentile height (m) above ``floor``.
@@ -32,10 +34,13 @@ def heights(x: np.ndarray, volume: np.ndarray, floor: float, comm: MPI.Comm) -> 
 
 
 def snapshot(path: Path, x: np.ndarray, grain: np.ndarray, title: str, comm: MPI.Comm) -> None:
-    """PNG of the nodes coloured by grain (2D; gathered to rank 0)."""
+    """PNG of the nodes coloured by grain (gathered to rank 0; 3D: :func:`perifem.io.pictures3d.picture_3d`)."""
     xs = comm.gather(x, root=0)
     gs = comm.gather(grain, root=0)
-    if comm.rank != 0 or x.shape[1] != 2:
+    if comm.rank != 0:
+        return
+    if x.shape[1] == 3:
+        picture_3d(path, np.vstack(xs), np.concatenate(gs), title)
         return
     import matplotlib
 
