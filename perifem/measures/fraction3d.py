@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from perifem.mesh.surface_3d import Placed
 
 
-def solid_fraction(grains: list[Placed], region: tuple[float, ...], samples: int = 200_000,
+def solid_fraction(grains: list[Placed], region: tuple[float, ...], samples: int = 100_000,
                    seed: int = 0) -> tuple[float, float]:
     """Solid fraction of the grains in ``region`` and its standard error.
 

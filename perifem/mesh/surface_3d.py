@@ -85,44 +85,55 @@ class Solid:
         return _reach(self.surface[self.edges])
 
     @cached_property
-    def tet_reach(self) -> float:
-        """Largest distance from a tetrahedron's centroid to its vertices (m)."""
-        return _reach(self.points[self.tets])
-
-    @cached_property
-    def _tet_tree(self) -> cKDTree:
-        return cKDTree(self.points[self.tets].mean(1))
+    def _buckets(self) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+        """Uniform grid over the mesh: origin, cell size, cells per axis, CSR start and tetrahedra
+        whose bounding boxes meet each cell."""
+        p = self.points[self.tets]
+        lo, hi = p.min(1), p.max(1)
+        origin = self.points.min(0)
+        cell = float(np.median((hi - lo).max(1)))
+        n = np.maximum(np.ceil((self.points.max(0) - origin) / cell).astype(np.int64), 1)
+        i0 = np.clip(np.floor((lo - origin) / cell).astype(np.int64), 0, n - 1)
+        span = np.clip(np.floor((hi - origin) / cell).astype(np.int64), 0, n - 1) - i0 + 1
+        counts = span.prod(1)
+        tet = np.repeat(np.arange(len(p)), counts)
+        k = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        sx, sy = span[tet, 0], span[tet, 1]
+        ijk = i0[tet] + np.stack([k % sx, (k // sx) % sy, k // (sx * sy)], -1)
+        key = (ijk[:, 0] * n[1] + ijk[:, 1]) * n[2] + ijk[:, 2]
+        order = np.argsort(key, kind="stable")
+        start = np.searchsorted(key[order], np.arange(int(n.prod()) + 1))
+        return origin, cell, n, start, tet[order]
 
     def contains(self, x: np.ndarray) -> np.ndarray:
         """Which points (n, 3), in the reference frame (m), lie in the solid (closed tetrahedra)."""
         x = np.asarray(x, float).reshape(-1, 3)
+        origin, cell, n, start, tets = self._buckets
+        ijk = np.floor((x - origin) / cell).astype(np.int64)
+        # points on the grid's upper faces belong to its last cells
+        ijk = np.where((x - origin <= n * cell * (1 + 1e-12)) & (ijk == n), n - 1, ijk)
+        idx = np.flatnonzero(((ijk >= 0) & (ijk < n)).all(1))
         inside = np.zeros(len(x), dtype=bool)
-        near = (x**2).sum(1) <= (self.radius * (1 + 1e-12)) ** 2
-        if not near.any():
-            return inside
-        idx = np.flatnonzero(near)
-        lists = self._tet_tree.query_ball_point(x[idx], self.tet_reach * (1 + 1e-9))
-        lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-        if not lengths.sum():
-            return inside
-        point = np.repeat(idx, lengths)
-        tet = np.fromiter((k for l in lists for k in l), dtype=np.int64, count=int(lengths.sum()))
-        hit = _in_tets(x[point], self.points[self.tets[tet]])
-        inside[np.unique(point[hit])] = True
+        key = (ijk[idx, 0] * n[1] + ijk[idx, 1]) * n[2] + ijk[idx, 2]
+        counts = start[key + 1] - start[key]
+        point = np.repeat(idx, counts)
+        pos = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(start[key], counts)
+        tet = tets[pos]
+        lam = np.einsum("nij,nj->ni", self._inverse[tet], x[point] - self.points[self.tets[tet, 0]])
+        hit = (lam >= -1e-12).all(1) & (lam.sum(1) <= 1 + 1e-12)
+        inside[point[hit]] = True
         return inside
+
+    @cached_property
+    def _inverse(self) -> np.ndarray:
+        """Inverses of the tetrahedra's edge matrices (c, 3, 3): barycentric coordinates."""
+        p = self.points[self.tets]
+        return np.linalg.inv(np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1)))
 
 
 def _reach(simplices: np.ndarray) -> float:
     centre = simplices.mean(1, keepdims=True)
     return float(np.sqrt(((simplices - centre) ** 2).sum(-1).max()))
-
-
-def _in_tets(x: np.ndarray, tet: np.ndarray) -> np.ndarray:
-    """Whether each point x (n, 3) lies in its tetrahedron tet (n, 4, 3) (barycentric, closed)."""
-    T = np.transpose(tet[:, 1:] - tet[:, :1], (0, 2, 1))
-    lam = np.linalg.solve(T, (x - tet[:, 0])[..., None])[..., 0]
-    tol = 1e-12
-    return (lam >= -tol).all(1) & (lam.sum(1) <= 1 + tol)
 
 
 class Placed:
