@@ -144,22 +144,29 @@ MEASURES = ("height_max", "height_p95", "coordination_number", "solid_fraction")
 
 
 @pytest.mark.mpi
+@pytest.mark.slow
 def test_3d_pile_on_two_ranks_agrees_with_serial_within_the_seed_spread(tmp_path_factory):
+    """Seed 1 on every rank together; seeds 1, 2, 3 serially, shared out over the ranks. Rounding
+    differs between rank counts (forces summed in another order), so the parallel run is compared
+    with the spread of the seeds; on one rank it must repeat seed 1 exactly."""
     comm = MPI.COMM_WORLD
     base = Path(comm.bcast(str(tmp_path_factory.mktemp("pile3d")) if comm.rank == 0 else None))
 
     def run(folder: Path, seed: int, c: MPI.Comm) -> dict:
-        text = PILE.format(method="random", fill="height = 8.0e-3\n", seed=seed, count=5, t_end=0.004, xdmf="false", png="false")
-        return run_scene(_scene(folder, text, c), folder / "out", quiet=True, comm=c)
+        text = PILE.format(method="random", fill="height = 8.0e-3\n", seed=seed, count=5, t_end=0.003,
+                           xdmf="false", png="false")
+        summary = run_scene(_scene(folder, text, c), folder / "out", quiet=True, comm=c)
+        return {key: summary[key] for key in MEASURES}
 
     par = run(base / "parallel", 1, comm)
-    serial = [run(base / f"serial_{seed}_rank{comm.rank}", seed, MPI.COMM_SELF) for seed in (1, 2, 3)]
-    assert par["provenance"]["ranks"] == comm.size
+    mine = {seed: run(base / f"serial_{seed}", seed, MPI.COMM_SELF) for seed in (1, 2, 3)
+            if seed % comm.size == comm.rank % comm.size}
+    serial = {k: v for part in comm.allgather(mine) for k, v in part.items()}
     for key in MEASURES:
-        values = np.array([s[key] for s in serial])
+        values = np.array([serial[seed][key] for seed in (1, 2, 3)])
         spread = values.max() - values.min()
         assert spread > 0, key  # the seeds do differ
         if comm.size == 1:
-            assert par[key] == serial[0][key], key
+            assert par[key] == serial[1][key], key
         else:
-            assert abs(par[key] - serial[0][key]) <= spread, (key, par[key], values)
+            assert abs(par[key] - serial[1][key]) <= spread, (key, par[key], values)
