@@ -76,6 +76,27 @@ def checked_request(count: int, container: tuple[float, float, float, float], ga
     return xmin, ymin, xmax, ymax
 
 
+def fill_height(solid_height: float, box_height: float, packing_fraction: float | None, height: float | None,
+                count: int) -> float:
+    """Height (m) of the filled part of a container: given, from the packing fraction, or the whole box.
+
+    ``solid_height`` is the grains' measure over the container's floor measure (m): the height
+    they would fill at packing fraction 1 (ValueError naming the field when it does not fit).
+    """
+    if packing_fraction is not None and height is not None:
+        raise ValueError("give packing_fraction or height, not both")
+    if packing_fraction is not None:
+        if not 0 < packing_fraction < 1:
+            raise ValueError(f"packing_fraction = {packing_fraction:g} is outside its valid range (0, 1)")
+        height = solid_height / packing_fraction
+    height = box_height if height is None else float(height)
+    if not 0 < height <= box_height * (1 + 1e-12):
+        raise ValueError(f"fill height {height:.4g} m does not fit the container height {box_height:.4g} m"
+                         + (f" (packing_fraction = {packing_fraction:g} with {count} grains needs it;"
+                            " raise packing_fraction or enlarge the container)" if packing_fraction else ""))
+    return height
+
+
 def random_packing(grain: Polygon, count: int, container: tuple[float, float, float, float], *,
                    seed: int, packing_fraction: float | None = None, height: float | None = None,
                    gap: float = 0.0, obstacles: list[Polygon] | None = None, batch: int = 64,
@@ -113,17 +134,7 @@ def random_packing(grain: Polygon, count: int, container: tuple[float, float, fl
     """
     xmin, ymin, xmax, ymax = checked_request(count, container, gap)
     width, box_height = xmax - xmin, ymax - ymin
-    if packing_fraction is not None and height is not None:
-        raise ValueError("give packing_fraction or height, not both")
-    if packing_fraction is not None:
-        if not 0 < packing_fraction < 1:
-            raise ValueError(f"packing_fraction = {packing_fraction:g} is outside its valid range (0, 1)")
-        height = count * grain.area / (packing_fraction * width)
-    height = box_height if height is None else float(height)
-    if not 0 < height <= box_height * (1 + 1e-12):
-        raise ValueError(f"fill height {height:.4g} m does not fit the container height {box_height:.4g} m"
-                         + (f" (packing_fraction = {packing_fraction:g} with {count} grains needs it;"
-                            " raise packing_fraction or enlarge the container)" if packing_fraction else ""))
+    height = fill_height(count * grain.area / width, box_height, packing_fraction, height, count)
     radius = float(np.max(np.hypot(*np.asarray(grain.exterior.coords).T))) + gap
     lo = np.array([xmin + radius, ymin + radius])
     hi = np.array([xmax - radius, ymin + height - radius])

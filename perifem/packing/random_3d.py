@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perifem.mesh.surface_3d import Placed, Solid, clearance, uniform_rotations
+from perifem.packing.random_2d import fill_height
 
 Box = tuple[float, float, float, float, float, float]
 
@@ -131,18 +132,8 @@ def random_packing_3d(grain: Solid, count: int, container: Box, *, seed: int,
         Invalid request, or a packing that random sequential addition cannot reach.
     """
     x0, y0, z0, x1, y1, z1 = checked_box(count, container, gap)
-    area, box_height = (x1 - x0) * (y1 - y0), z1 - z0
-    if packing_fraction is not None and height is not None:
-        raise ValueError("give packing_fraction or height, not both")
-    if packing_fraction is not None:
-        if not 0 < packing_fraction < 1:
-            raise ValueError(f"packing_fraction = {packing_fraction:g} is outside its valid range (0, 1)")
-        height = count * grain.volume / (packing_fraction * area)
-    height = box_height if height is None else float(height)
-    if not 0 < height <= box_height * (1 + 1e-12):
-        raise ValueError(f"fill height {height:.4g} m does not fit the container height {box_height:.4g} m"
-                         + (f" (packing_fraction = {packing_fraction:g} with {count} grains needs it;"
-                            " raise packing_fraction or enlarge the container)" if packing_fraction else ""))
+    area = (x1 - x0) * (y1 - y0)
+    height = fill_height(count * grain.volume / area, z1 - z0, packing_fraction, height, count)
     radius = grain.radius + gap
     lo = np.array([x0, y0, z0]) + radius
     hi = np.array([x1 - radius, y1 - radius, z0 + height - radius])
