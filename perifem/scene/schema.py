@@ -262,8 +262,8 @@ PACKING = Section(
             doc="height of the filled part instead (at most the container's; the grains must fit in it)"),
         Key("method", "str", "random", choices=("random", "lattice", "compact"),
             doc="random sequential addition (needs packing_fraction or height), a jittered hexagonal "
-                "lattice from the floor up, or that lattice compacted (each grain dropped and pushed "
-                "sideways to first contact; denser, but some grains start entangled)"),
+                "(3D: face-centred cubic) lattice from the floor up, or that lattice compacted (each grain "
+                "dropped and pushed sideways to first contact; denser, but some grains start entangled)"),
     ),
     groups=(Group(("packing_fraction", "height"), "at most one"),),
 )
