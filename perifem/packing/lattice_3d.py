@@ -13,7 +13,8 @@ least 2 R + gap apart never come within ``gap`` of each other, whatever their or
 
 Compaction (``compact=True``) places the grains one at a time: each starts above every grain
 placed so far, over the next cell of a square grid covering the floor (cells ``a`` wide, visited
-in serpentine order, pass after pass), and is dropped straight down, pushed sideways along x
+in serpentine order, pass after pass, odd passes shifted by half a cell along x and y so that
+grains fall into the hollows of the layer below), and is dropped straight down, pushed sideways along x
 (towards -x on even passes, +x on odd ones) and along y, and dropped again, each move to first
 contact at distance ``gap`` from a grain, a wall or the floor. A move advances by the current
 margin (the exact mesh distance to the nearest grain or wall minus ``gap``, see
@@ -137,11 +138,12 @@ def _compact(grain: Solid, count: int, box: Box, lo: np.ndarray, hi: np.ndarray,
     top = max([g.highest(2) for g in others.grains] + [floor_top])
     while len(placed) < count:
         a, b = grid[examined % len(grid)]
-        sign = 1.0 if (examined // len(grid)) % 2 == 0 else -1.0
+        odd = (examined // len(grid)) % 2
+        sign = -1.0 if odd else 1.0
         examined += 1
         if examined > 4 * count * len(grid):
             _check_capacity(count, len(placed), f"{examined} compaction candidates")
-        xy = lo[:2] + cell * np.array([a, b]) + rng.uniform(-j, j, 2)
+        xy = np.minimum(lo[:2] + cell * (np.array([a, b]) + 0.5 * odd), hi[:2]) + rng.uniform(-j, j, 2)
         start = np.array([*xy, max(top, box[2]) + grain.radius + gap + 1e-6 * grain.radius])
         cand = Placed(grain, uniform_rotations(rng, 1)[0], start)
         if not others.free(cand):
