@@ -180,11 +180,8 @@ class Placed:
 
 def _pairs(tree: cKDTree, x: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
     """All (i, j) with |x_i - tree_j| <= r, as two index arrays."""
-    lists = tree.query_ball_point(x, r)
-    lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
-    i = np.repeat(np.arange(len(x)), lengths)
-    j = np.fromiter((k for l in lists for k in l), dtype=np.int64, count=int(lengths.sum()))
-    return i, j
+    found = cKDTree(x).sparse_distance_matrix(tree, r, output_type="ndarray")
+    return found["i"].astype(np.int64), found["j"].astype(np.int64)
 
 
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
