@@ -140,6 +140,20 @@ def test_a_3d_packing_that_cannot_be_met_is_refused(tmp_path):
     assert not (tmp_path / "out" / "energy.csv").exists()
 
 
+def test_intersecting_3d_placements_are_refused_naming_the_rows(tmp_path):
+    from perifem.solver.build import place_grains, reference_mesh
+
+    rows = "x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n0.0,0.0,0.0036,1,0,0,0\n0.0,0.0,0.0044,0,1,0,0\n"
+    (tmp_path / "ball.csv").write_text(rows)
+    scene = _scene(tmp_path, RESTING)
+    refs = [reference_mesh(g) for g in scene.grains]
+    with pytest.raises(ValueError, match=r"grains\[0\]\.placement row 2 and grains\[0\]\.placement row 3 overlap "
+                                         r"\(they intersect; 1 intersecting pair\(s\) in all\)"):
+        place_grains(scene, refs)
+    (tmp_path / "ball.csv").write_text(rows.replace("0.0044", "0.0058"))  # 0.2 mm apart: accepted
+    assert len(place_grains(scene, refs)[0]) == 3
+
+
 MEASURES = ("height_max", "height_p95", "coordination_number", "solid_fraction")
 
 

@@ -3,14 +3,16 @@
 Each grain type is packed in turn by the scene's ``[packing] method`` (random sequential
 addition, :mod:`.random_3d`; jittered face-centred cubic lattice or its compaction,
 :mod:`.lattice_3d`), keeping ``gap`` to the grains placed from CSVs, to meshed bodies and to the
-types packed before it.
+types packed before it. :func:`intersecting_pairs` finds placed grains that intersect.
 """
 from __future__ import annotations
 
 from typing import Any
 
+from scipy.spatial import cKDTree
+
 from perifem.mesh.assembly import RigidTransform
-from perifem.mesh.surface_3d import Placed, Solid
+from perifem.mesh.surface_3d import Placed, Solid, clearance
 from perifem.packing.lattice_3d import lattice_packing_3d
 from perifem.packing.random_3d import random_packing_3d
 
@@ -52,3 +54,15 @@ def pack_3d(scene: Any, refs: list, random_types: list[int], references: list, g
         out += [(t, RigidTransform(r, p)) for r, p in zip(packing.rotations, packing.positions)]
         obstacles += packing.placed(grain)
     return out
+
+
+def intersecting_pairs(references: list, grain_ref: list[int], transforms: list[RigidTransform]) -> list[tuple[int, int]]:
+    """Pairs (i, j), i < j, of placed 3D grains whose tetrahedral meshes intersect."""
+    solids: dict[int, Solid] = {}
+    placed = [Placed(solids.setdefault(k, Solid.from_mesh(references[k].points, references[k].cells)),
+                     tr.rotation, tr.translation) for k, tr in zip(grain_ref, transforms)]
+    if len(placed) < 2:
+        return []
+    radius = max(g.radius for g in placed)
+    near = sorted(cKDTree([g.centre for g in placed]).query_pairs(2 * radius))
+    return [(i, j) for i, j in near if clearance(placed[i], placed[j], 1e-9 * radius) == 0.0]

@@ -27,7 +27,7 @@ from perifem.mesh.nodes import NodeCloud
 from perifem.mesh.surface_3d import quaternion_matrices
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
-from perifem.packing.placed_3d import pack_3d
+from perifem.packing.placed_3d import intersecting_pairs, pack_3d
 from perifem.solver.bodies import is_body
 from perifem.solver.collective import on_root
 
@@ -148,8 +148,7 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         for p, r, s in zip(pos, rot, sizes):
             grain_ref.append(ref_index(t, g.size if math.isnan(s) else s))
             transforms.append(RigidTransform(r, p))
-    if dim == 2:
-        check_no_overlap(references, reference_type, grain_ref, transforms)
+    check_no_overlap(references, reference_type, grain_ref, transforms)
     random_types = [t for t, g in enumerate(scene.grains) if g.placement is None and not is_body(g)]
     if random_types:
         if dim == 3:
@@ -182,7 +181,8 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
 
 def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int], grain_ref: list[int],
                      transforms: list[RigidTransform]) -> None:
-    """Refuse placed 2D grains that overlap (an intersection of positive area), naming the CSVs.
+    """Refuse placed grains that overlap (2D: an intersection of positive area; 3D: intersecting
+    tetrahedral meshes), naming the CSVs.
 
     Raises
     ------
@@ -190,6 +190,11 @@ def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int],
         ``grains[i].placement``: the first overlapping pair, by row, with the overlap area.
     """
     if not grain_ref:
+        return
+    if references[0].dim == 3:
+        pairs = intersecting_pairs(references, grain_ref, transforms)
+        if pairs:
+            _refuse_overlap(reference_type, grain_ref, *pairs[0], f"they intersect; {len(pairs)} intersecting pair(s)")
         return
     outlines = [_outline(r) for r in references]
     placed = np.array([shapely.affinity.affine_transform(outlines[k], [*tr.rotation.ravel(), *tr.translation])
@@ -204,12 +209,15 @@ def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int],
     bad = np.flatnonzero(area > tol)
     if not len(bad):
         return
+    _refuse_overlap(reference_type, grain_ref, int(a[bad[0]]), int(b[bad[0]]),
+                    f"area {area[bad[0]]:.3g} m^2 > 0; {len(bad)} overlapping pair(s)")
+
+
+def _refuse_overlap(reference_type: list[int], grain_ref: list[int], i: int, j: int, how: str) -> None:
     types = [int(reference_type[k]) for k in grain_ref]
     rows = _rows_by_type(types)
-    i, j = int(a[bad[0]]), int(b[bad[0]])
     raise ValueError(f"grains[{types[i]}].placement row {rows[i] + 1} and grains[{types[j]}].placement row "
-                     f"{rows[j] + 1} overlap (area {area[bad[0]]:.3g} m^2 > 0; {len(bad)} overlapping pair(s) "
-                     "in all): initial grains must not overlap")
+                     f"{rows[j] + 1} overlap ({how} in all): initial grains must not overlap")
 
 
 def _rows_by_type(types: list[int]) -> list[int]:
