@@ -94,7 +94,7 @@ def _centre_spread(placements: list, dim: int) -> float:
 
 def column_measures(run: dict, column: dict) -> dict:
     """The ``column_*`` summary entries from the run's and the column run's summaries."""
-    dim = len(run["momentum_final"])
+    dim = len(run["momentum_final"])  # the spatial dimension of the run
     before, after = _centre_spread(run["final_placements"], dim), _centre_spread(column["final_placements"], dim)
     return {
         "column_duration": column["simulated_time"],
