@@ -33,7 +33,7 @@ def picture_3d(path: Path, x: np.ndarray, grain: np.ndarray, title: str, slab: f
         raise ValueError(f"node positions have shape {x.shape}; expected (n, 3)")
     colour = grain % 10
     mm = x * 1e3
-    fig = plt.figure(figsize=(10, 5))
+    fig = plt.figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d", proj_type="persp")
     ax.scatter(mm[:, 0], mm[:, 1], mm[:, 2], s=3.0, c=colour, cmap="tab10", vmin=0, vmax=9, linewidths=0)
     lo, hi = mm.min(0), mm.max(0)
@@ -52,6 +52,7 @@ def picture_3d(path: Path, x: np.ndarray, grain: np.ndarray, title: str, slab: f
     side.set_ylabel("z (mm)")
     side.set_title(f"slice y = {y0 * 1e3:.3g} mm (+-{half * 1e3:.2g} mm)")
     fig.suptitle(title)
+    fig.subplots_adjust(wspace=0.45)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return Path(path)
