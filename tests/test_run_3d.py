@@ -67,7 +67,7 @@ count = {count}
 [[walls]]
 kind = "box"
 [loads]
-gravity = [0.0, 0.0, -1000.0]
+gravity = [0.0, 0.0, -300.0]
 [contact]
 restitution = 0.3
 damping_factor = 5.0
@@ -111,7 +111,7 @@ def test_a_resting_sphere_carries_its_weight(tmp_path):
 
 @pytest.mark.slow
 def test_a_3d_pile_from_count_runs_with_measures_pictures_and_column(tmp_path):
-    scene = _scene(tmp_path, PILE.format(method="lattice", fill="", seed=1, count=6, t_end=0.003, xdmf="true", png="true")
+    scene = _scene(tmp_path, PILE.format(method="lattice", fill="", seed=1, count=6, t_end=0.006, xdmf="true", png="true")
                    + "[column]\nduration = 0.0005\n")
     summary = run_with_column(run_scene, scene, tmp_path / "out", MPI.COMM_SELF, quiet=True)
     stored = json.loads((tmp_path / "out" / "summary.json").read_text())
@@ -148,7 +148,7 @@ def test_intersecting_3d_placements_are_refused_naming_the_rows(tmp_path):
     scene = _scene(tmp_path, RESTING)
     refs = [reference_mesh(g) for g in scene.grains]
     with pytest.raises(ValueError, match=r"grains\[0\]\.placement row 2 and grains\[0\]\.placement row 3 overlap "
-                                         r"\(they intersect; 1 intersecting pair\(s\) in all\)"):
+                                         r"\(a boundary node of one lies more than 0.00038 m inside the other; 1 such pair\(s\) in all\)"):
         place_grains(scene, refs)
     (tmp_path / "ball.csv").write_text(rows.replace("0.0044", "0.0058"))  # 0.2 mm apart: accepted
     assert len(place_grains(scene, refs)[0]) == 3

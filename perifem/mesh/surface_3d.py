@@ -169,6 +169,15 @@ class Placed:
         """Which world points (n, 3) lie in the placed solid."""
         return self.solid.contains((np.asarray(x, float) - self.translation) @ self.rotation)
 
+    def surface_distance(self, x: np.ndarray, cutoff: float) -> np.ndarray:
+        """Distance (m) of world points (n, 3) to the placed boundary, capped at ``cutoff``."""
+        x = np.asarray(x, float).reshape(-1, 3)
+        d = np.full(len(x), float(cutoff))
+        i, j = _pairs(self.face_tree, x, cutoff + self.solid.face_reach)
+        if len(i):
+            np.minimum.at(d, i, point_triangle_distance(x[i], self.surface[self.solid.faces[j]]))
+        return d
+
     def lowest(self, axis: int) -> float:
         """Smallest world coordinate along ``axis`` of the solid (m)."""
         return float(self.surface[:, axis].min())

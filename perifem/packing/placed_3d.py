@@ -3,7 +3,7 @@
 Each grain type is packed in turn by the scene's ``[packing] method`` (random sequential
 addition, :mod:`.random_3d`; jittered face-centred cubic lattice or its compaction,
 :mod:`.lattice_3d`), keeping ``gap`` to the grains placed from CSVs, to meshed bodies and to the
-types packed before it. :func:`intersecting_pairs` finds placed grains that intersect.
+types packed before it. :func:`intersecting_pairs` finds placed grains that interpenetrate.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 from scipy.spatial import cKDTree
 
 from perifem.mesh.assembly import RigidTransform
-from perifem.mesh.surface_3d import Placed, Solid, clearance
+from perifem.mesh.surface_3d import Placed, Solid
 from perifem.packing.lattice_3d import lattice_packing_3d
 from perifem.packing.random_3d import random_packing_3d
 
@@ -56,13 +56,24 @@ def pack_3d(scene: Any, refs: list, random_types: list[int], references: list, g
     return out
 
 
-def intersecting_pairs(references: list, grain_ref: list[int], transforms: list[RigidTransform]) -> list[tuple[int, int]]:
-    """Pairs (i, j), i < j, of placed 3D grains whose tetrahedral meshes intersect."""
+def intersecting_pairs(references: list, grain_ref: list[int], transforms: list[RigidTransform],
+                       depth: float) -> list[tuple[int, int]]:
+    """Pairs (i, j), i < j, of placed 3D grains of which one has a boundary node inside the other
+    deeper than ``depth`` (m).
+
+    With node-to-node contact of radius Rc, a node that lies less than Rc inside another grain is
+    still within Rc of that grain's nodes (they lie on its surface) and is pushed out; a settled
+    packing has such nodes. A node deeper than Rc is in no contact: an overlap.
+    """
     solids: dict[int, Solid] = {}
     placed = [Placed(solids.setdefault(k, Solid.from_mesh(references[k].points, references[k].cells)),
                      tr.rotation, tr.translation) for k, tr in zip(grain_ref, transforms)]
     if len(placed) < 2:
         return []
-    radius = max(g.radius for g in placed)
-    near = sorted(cKDTree([g.centre for g in placed]).query_pairs(2 * radius))
-    return [(i, j) for i, j in near if clearance(placed[i], placed[j], 1e-9 * radius) == 0.0]
+
+    def deep(a: Placed, b: Placed) -> bool:
+        inside = a.surface[b.contains(a.surface)]
+        return bool(len(inside)) and bool((b.surface_distance(inside, depth) >= depth).any())
+
+    near = sorted(cKDTree([g.centre for g in placed]).query_pairs(2 * max(g.radius for g in placed)))
+    return [(i, j) for i, j in near if deep(placed[i], placed[j]) or deep(placed[j], placed[i])]

@@ -148,7 +148,8 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         for p, r, s in zip(pos, rot, sizes):
             grain_ref.append(ref_index(t, g.size if math.isnan(s) else s))
             transforms.append(RigidTransform(r, p))
-    check_no_overlap(references, reference_type, grain_ref, transforms)
+    depth = max((_contact_radius(scene, g) for g in scene.grains), default=0.0)
+    check_no_overlap(references, reference_type, grain_ref, transforms, depth)
     random_types = [t for t, g in enumerate(scene.grains) if g.placement is None and not is_body(g)]
     if random_types:
         if dim == 3:
@@ -180,9 +181,9 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
 
 
 def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int], grain_ref: list[int],
-                     transforms: list[RigidTransform]) -> None:
-    """Refuse placed grains that overlap (2D: an intersection of positive area; 3D: intersecting
-    tetrahedral meshes), naming the CSVs.
+                     transforms: list[RigidTransform], depth: float = 0.0) -> None:
+    """Refuse placed grains that overlap (2D: an intersection of positive area; 3D: a boundary node
+    of one more than ``depth`` (m, the contact radius) inside the other's mesh), naming the CSVs.
 
     Raises
     ------
@@ -192,9 +193,10 @@ def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int],
     if not grain_ref:
         return
     if references[0].dim == 3:
-        pairs = intersecting_pairs(references, grain_ref, transforms)
+        pairs = intersecting_pairs(references, grain_ref, transforms, depth)
         if pairs:
-            _refuse_overlap(reference_type, grain_ref, *pairs[0], f"they intersect; {len(pairs)} intersecting pair(s)")
+            _refuse_overlap(reference_type, grain_ref, *pairs[0], f"a boundary node of one lies more than {depth:.3g} m "
+                            f"inside the other; {len(pairs)} such pair(s)")
         return
     outlines = [_outline(r) for r in references]
     placed = np.array([shapely.affinity.affine_transform(outlines[k], [*tr.rotation.ravel(), *tr.translation])
