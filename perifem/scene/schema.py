@@ -262,8 +262,8 @@ PACKING = Section(
             doc="height of the filled part instead (at most the container's; the grains must fit in it)"),
         Key("method", "str", "random", choices=("random", "lattice", "compact"),
             doc="random sequential addition (needs packing_fraction or height), a jittered hexagonal "
-                "lattice from the floor up, or that lattice compacted (each grain dropped and pushed "
-                "sideways to first contact; denser, but some grains start entangled)"),
+                "(3D: face-centred cubic) lattice from the floor up, or that lattice compacted (each grain "
+                "dropped and pushed sideways to first contact; denser, but some grains start entangled)"),
     ),
     groups=(Group(("packing_fraction", "height"), "at most one"),),
 )
@@ -433,7 +433,7 @@ COLUMN = Section(
     "column", "Free-standing-column test after the run: the final packing, at rest, keeps only the "
               "walls that hold it up (planes facing against gravity, a box's floor face, meshed "
               "bodies: side walls and lids go) for `duration`, in `<out>/column/`; the collapse "
-              "goes into summary.json (`column_*`). 2D, free grain types only.",
+              "goes into summary.json (`column_*`). 2D and 3D, free grain types only.",
     record="Column",
     keys=(Key("duration", "float", None, POSITIVE, "s", "simulated time of the column run (none: no test)"),),
 )

@@ -24,8 +24,10 @@ from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain, mesh_shape
 from perifem.mesh.nodes import NodeCloud
+from perifem.mesh.surface_3d import quaternion_matrices
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
+from perifem.packing.placed_3d import intersecting_pairs, pack_3d
 from perifem.shapes.user import read_shape
 from perifem.solver.bodies import is_body
 from perifem.solver.collective import on_root
@@ -91,16 +93,6 @@ def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return pos, rot.reshape(-1, dim, dim), size
 
 
-def quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of quaternions (n, 4) = (w, x, y, z), normalised first."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
 def reference_mesh(grain: Any) -> ReferenceMesh:
     """Mesh one grain type of a scene (serial: call on one rank)."""
     if grain.mesh_file is not None:
@@ -159,12 +151,16 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
         for p, r, s in zip(pos, rot, sizes):
             grain_ref.append(ref_index(t, g.size if math.isnan(s) else s))
             transforms.append(RigidTransform(r, p))
-    if dim == 2:
-        check_no_overlap(references, reference_type, grain_ref, transforms)
+    depth = max((_contact_radius(scene, g) for g in scene.grains), default=0.0)
+    check_no_overlap(references, reference_type, grain_ref, transforms, depth)
     random_types = [t for t, g in enumerate(scene.grains) if g.placement is None and not is_body(g)]
     if random_types:
-        if dim != 2:
-            raise ValueError("random packing is implemented in 2D only; give a placement CSV in 3D")
+        if dim == 3:
+            gap = max(_contact_radius(scene, scene.grains[t]) for t in random_types)
+            for t, tr in pack_3d(scene, refs, random_types, references, grain_ref, transforms, gap):
+                grain_ref.append(ref_index(t, scene.grains[t].size))
+                transforms.append(tr)
+            return grain_ref, transforms, references, reference_type
         obstacles = [shapely.affinity.affine_transform(_outline(references[k]),
                                                        [*tr.rotation.ravel(), *tr.translation])
                      for k, tr in zip(grain_ref, transforms)]
@@ -188,8 +184,9 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
 
 
 def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int], grain_ref: list[int],
-                     transforms: list[RigidTransform]) -> None:
-    """Refuse placed 2D grains that overlap (an intersection of positive area), naming the CSVs.
+                     transforms: list[RigidTransform], depth: float = 0.0) -> None:
+    """Refuse placed grains that overlap (2D: an intersection of positive area; 3D: a boundary node
+    of one more than ``depth`` (m, the contact radius) inside the other's mesh), naming the CSVs.
 
     Raises
     ------
@@ -197,6 +194,12 @@ def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int],
         ``grains[i].placement``: the first overlapping pair, by row, with the overlap area.
     """
     if not grain_ref:
+        return
+    if references[0].dim == 3:
+        pairs = intersecting_pairs(references, grain_ref, transforms, depth)
+        if pairs:
+            _refuse_overlap(reference_type, grain_ref, *pairs[0], f"a boundary node of one lies more than {depth:.3g} m "
+                            f"inside the other; {len(pairs)} such pair(s)")
         return
     outlines = [_outline(r) for r in references]
     placed = np.array([shapely.affinity.affine_transform(outlines[k], [*tr.rotation.ravel(), *tr.translation])
@@ -211,12 +214,15 @@ def check_no_overlap(references: list[ReferenceMesh], reference_type: list[int],
     bad = np.flatnonzero(area > tol)
     if not len(bad):
         return
+    _refuse_overlap(reference_type, grain_ref, int(a[bad[0]]), int(b[bad[0]]),
+                    f"area {area[bad[0]]:.3g} m^2 > 0; {len(bad)} overlapping pair(s)")
+
+
+def _refuse_overlap(reference_type: list[int], grain_ref: list[int], i: int, j: int, how: str) -> None:
     types = [int(reference_type[k]) for k in grain_ref]
     rows = _rows_by_type(types)
-    i, j = int(a[bad[0]]), int(b[bad[0]])
     raise ValueError(f"grains[{types[i]}].placement row {rows[i] + 1} and grains[{types[j]}].placement row "
-                     f"{rows[j] + 1} overlap (area {area[bad[0]]:.3g} m^2 > 0; {len(bad)} overlapping pair(s) "
-                     "in all): initial grains must not overlap")
+                     f"{rows[j] + 1} overlap ({how} in all): initial grains must not overlap")
 
 
 def _rows_by_type(types: list[int]) -> list[int]:
