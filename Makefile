@@ -12,7 +12,8 @@ export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
 
-.PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem bench-paper-scene peridem-scenes
+.PHONY: setup demo test test-fast test-serial test-mpi docs docs-tables shapes-figure bench-pd bench-contact bench-peridem \
+	bench-paper-scene peridem-scenes
 
 setup:
 	@bash tools/setup.sh
@@ -20,9 +21,15 @@ setup:
 demo: setup
 	$(MPIRUN) $(VENV)/bin/perifem demo --out results/demo
 
+# make test: everything (the docs build and its staleness check are tests/test_docs.py);
+# make test-fast: the same without the tests marked slow.
 test: setup
 	$(PY) $(PYTEST) -q --with-mpi
 	$(MPIRUN) $(PY) $(PYTEST) -q --with-mpi -m mpi
+
+test-fast: setup
+	$(PY) $(PYTEST) -q --with-mpi -m "not slow"
+	$(MPIRUN) $(PY) $(PYTEST) -q --with-mpi -m "mpi and not slow"
 
 test-serial: setup
 	$(PY) $(PYTEST) -q --with-mpi
@@ -49,5 +56,12 @@ bench-paper-scene: setup
 peridem-scenes: setup
 	$(PY) experiments/peridem_scenes.py
 
-bench-tables: setup
-	$(PY) experiments/bench/tables.py
+# HTML documentation under docs/_build/html; warnings are errors.
+docs: setup
+	$(PY) docs/generate.py --check
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
+	@echo "docs: open docs/_build/html/index.html"
+
+# Rewrite the generated tables and experiment pages of docs/ from the committed results.
+docs-tables: setup
+	$(PY) docs/generate.py

@@ -2,7 +2,7 @@
 #
 # One picture per registered grain family at its default parameters: the 2D families as their
 # shapely polygon (grey) with the Gmsh triangle mesh used for peridynamics on top, the 3D
-# families as the boundary of their Gmsh tetrahedral mesh. The figures shown in the README are
+# families as the boundary of their Gmsh tetrahedral mesh. The figures shown in the documentation are
 # produced by
 #
 #     make shapes-figure        # = .venv/bin/python experiments/shapes_gallery.py

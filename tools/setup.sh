@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 
 DEB_PKGS="python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-scipy python3-h5py
 python3-matplotlib python3-pytest python3-pytest-mpi python3-venv python3-setuptools python3-wheel
-python3-pip python3-numba python3-yaml python3-dev build-essential openmpi-bin"
+python3-pip python3-numba python3-yaml python3-dev build-essential openmpi-bin python3-sphinx python3-myst-parser"
 missing=""
 for p in $DEB_PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -2,9 +2,9 @@
 
 This module is the single place where scene keys are declared. The generic validator
 (:mod:`perifem.scene.load`) walks these tables, the normalized dataclasses are generated from
-them, and :func:`schema_markdown` renders the reference table for the README. Adding a key
-means adding one :class:`Key` line here (and documenting it in
-``experiments/scenes/example.toml``, which a test keeps complete).
+them, and :func:`schema_markdown` renders the reference tables (``perifem check --schema`` and
+the documentation's scene reference). Adding a key means adding one :class:`Key` line here (and
+documenting it in ``experiments/scenes/example.toml``, which a test keeps complete).
 
 SI units throughout. Vectors have ``dim`` components (``packing.dim``, 2 or 3); boxes are
 ``[xmin, ymin, xmax, ymax]`` in 2D and ``[xmin, ymin, zmin, xmax, ymax, zmax]`` in 3D.

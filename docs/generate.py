@@ -1,0 +1,502 @@
+"""The generated parts of the documentation, and a check that they are current.
+
+Three kinds of text in ``docs/`` are written by this script, never by hand:
+
+* tables of measured numbers, between the markers ``<!-- generated:NAME -->`` and
+  ``<!-- /generated:NAME -->`` in any page, each rendered from a committed results JSON under
+  ``experiments/results/`` or ``experiments/bench/results/`` (``BLOCKS`` names the source);
+* the scene-file reference, rendered from the schema (:func:`perifem.scene.schema_markdown`),
+  in the block ``scene_reference``;
+* one page per literate experiment script (``experiments/*.py``,
+  ``experiments/validation/*.py``) under ``docs/experiments/``: its top-level ``# `` comment
+  blocks become prose, the rest code blocks.
+
+Usage, from the repository root::
+
+    .venv/bin/python docs/generate.py           # rewrite what is stale
+    .venv/bin/python docs/generate.py --check   # exit status 1, naming each stale page
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+RESULTS = ROOT / "experiments" / "results"
+BENCH = ROOT / "experiments" / "bench" / "results"
+EXPERIMENT_PAGES = DOCS / "experiments"
+SCRIPTS = sorted((ROOT / "experiments").glob("*.py")) + sorted((ROOT / "experiments" / "validation").glob("*.py"))
+MARKER = re.compile(r"(<!-- generated:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated:(?P=name) -->)", re.S)
+
+
+def _load(path: Path):
+    return json.loads(path.read_text())
+
+
+def _table(head: list[str], rows: list[list]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(out)
+
+
+def _br(pair, fmt: str = ".4f") -> str:
+    return f"[{pair[0]:{fmt}}, {pair[1]:{fmt}}]"
+
+
+def _pm(mean: float, std: float, fmt: str = ".2f", scale: float = 1.0) -> str:
+    return f"{mean * scale:{fmt}} ± {std * scale:{fmt}}"
+
+
+def _deg(rad: float) -> str:
+    return f"{math.degrees(rad):.0f}°"
+
+
+# -- tables from experiments/results --------------------------------------------------------------
+
+def mesh_convergence() -> str:
+    data = _load(RESULTS / "mesh_convergence" / "convergence.json")
+    rows = []
+    for case, d in data.items():
+        orders = [""] + [f"{o:.2f}" if math.isfinite(o) else "-" for o in d["orders"]]
+        rows += [[case, r["h"], r["nodes"], f"{r['relative_error']:.2e}", o] for r, o in zip(d["rows"], orders)]
+    return _table(["case", "h", "nodes", "relative error", "order"], rows)
+
+
+def accessibility_2d_table2() -> str:
+    data = _load(RESULTS / "accessibility_2d" / "summary.json")
+    return _table(["hook", "I exact [bracket]", "I, replica of the paper's Algorithm 1", "I, paper (Table 2)"],
+                  [[r["hook"], f"{r['I_exact']:.4f} {_br(r['bracket'])}", f"{r['I_baseline_replica']:.4f}",
+                    r["I_paper"]] for r in data["table2"]])
+
+
+def accessibility_2d_figure2() -> str:
+    data = _load(RESULTS / "accessibility_2d" / "summary.json")
+
+    def shape(r: dict) -> str:
+        return f"{r['family']} hook={r['hook']:.3g}" if "hook" in r else f"{r['family']} mouth={_deg(r['mouth'])}"
+
+    return _table(["shape", "A", "I [bracket]", "rotations", "s"],
+                  [[shape(r), f"{r['A']:.4f}", f"{r['I']:.4f} {_br(r['bracket'])}", r["rotations"],
+                    f"{r['seconds']:.1f}"] for r in data["figure2"]])
+
+
+def accessibility_2d_jumps() -> str:
+    data = _load(RESULTS / "accessibility_2d" / "summary.json")
+    def analytic(r: dict) -> str:
+        return f"{r['analytic']:.5f}" + (f" (polygon {r['analytic_polygon']:.5f})" if "analytic_polygon" in r else "")
+
+    def sampling(r: dict) -> str:
+        return ", ".join(f"{k.replace('_', ' ')} {r[k]}" for k in ("rotations", "arc_segments") if k in r)
+
+    return _table(["jump", "analytic", "located (bisection)", "sampling"],
+                  [[r["jump"], analytic(r), _br(r["located"], ".5f"), sampling(r)] for r in data["discontinuities"]])
+
+
+def accessibility_reachable() -> str:
+    data = _load(RESULTS / "accessibility_reachable" / "summary.json")
+    first = _table(["case", "A exact", "A certified (pixels)", "A reachable, certified",
+                    "certainly accessible but unreachable"],
+                   [[r["case"], f"{r['A_exact']:.4f}", _br(r["A_bracket"]), _br(r["A_reach_bracket"]),
+                     f"{r['certified_difference']:.4f}"] for r in data["reachable"]])
+    second = _table(["cross hook", "I of D [bracket]", f"I of D ⊕ disk({data['offset']:g}) [bracket]"],
+                    [[f"{r['hook']:g}", f"{r['I']:.4f} {_br(r['I_bracket'])}",
+                      f"{r['I_offset']:.4f} {_br(r['I_offset_bracket'])}"] for r in data["offset_shape"]])
+    return f"Pixel size {data['pixel']:g} (grain radius 1).\n\n{first}\n\n{second}"
+
+
+def _rows3d(rows: list[dict]) -> list[list]:
+    return [[r["family"], ", ".join(f"{k} {v}" for k, v in r["params"].items()), r["voxel_size"], r["rotations"],
+             f"{r['inaccessibility']:.4f}", _br(r["sampled_bracket"]), f"{r['accessibility']:.4f}",
+             f"{r['angular_coverage']:.3f}", f"{r['seconds']:.0f}"] for r in rows]
+
+
+def accessibility_3d() -> str:
+    data = _load(RESULTS / "accessibility_3d" / "summary.json")
+    head = ["family", "parameters", "h", "rotations", "I (centre)", "sampled bracket", "A", "mean coverage", "s"]
+    parts = [("Sphere pacman", data["pacman"]), ("Other families", data["sweeps"]),
+             ("Convergence in h (Hopf level 0)", data["convergence"]["by_h"]),
+             ("Convergence in rotations", data["convergence"]["by_rotations"])]
+    return "\n\n".join(f"**{title}**\n\n{_table(head, _rows3d(rows))}" for title, rows in parts)
+
+
+def pd_verification() -> str:
+    data = _load(RESULTS / "pd_verification" / "verification.json")
+    bulk = _table(["dim", "delta/h", "influence", "bulk E error", "nu (model)"],
+                  [[r["dim"], f"{r['m']:g}", r["influence"], f"{r['E_error']:+.2%}",
+                    f"{r['nu']:.3f} ({r['nu_model']:.3f})"] for r in data["bulk"]])
+    plates = _table(["dim", "delta/h", "nodes per side", "whole-plate E error"],
+                    [[r["dim"], f"{r['m']:g}", r["n"], f"{r['E_error']:+.2%}"] for r in data["plates"]])
+    w = data["wave"]
+    return (f"{bulk}\n\n{plates}\n\nWave in a strip 8 horizons wide (pulse 40 horizons long): {w['speed']:.2f} m/s "
+            f"against sqrt(E/rho) = {w['bar_speed']:.2f} m/s, error {w['error']:+.2%}.")
+
+
+def pd_restitution() -> str:
+    data = _load(RESULTS / "pd_restitution" / "scan.json")
+    return _table(["zeta", "e (Tsuji)", "node, Kn stiff", "centre, Kn stiff", "node, Kn 1e22", "centre, Kn 1e22"],
+                  [[f"{r['zeta']:g}", f"{r['tsuji']:.3f}", f"{r['node']:.3f}", f"{r['centre']:.3f}",
+                    f"{r['node_soft']:.3f}", f"{r['centre_soft']:.3f}"] for r in data])
+
+
+def dt_stability() -> str:
+    data = _load(RESULTS / "rigid_vs_pd" / "dt_stability.json")
+    rows = [[f"{r['factor']:g}", f"{r['dt_over_limit']:g}", r["status"],
+             f"{r['settled_at'] * 1e3:.2f}" if r.get("settled_at") else "-",
+             f"{r['ke_hold_first']:.2g} -> {r['ke_hold_last']:.2g}" if r.get("ke_hold_first") is not None else "-",
+             f"{r['min_r_over_rc']:.3f}"] for r in data["runs"]]
+    table = _table(["dt / default", "dt / bound", "outcome", "settled at (ms)", "energy held: first -> last (J/m)",
+                    "min r/Rc"], rows)
+    return (f"{table}\n\n{data['scene']['grains']} crosses, h = {data['scene']['h']:g} m; default dt "
+            f"{data['dt_default']:.3g} s = 0.5 x the bound {data['dt_limit']:.3g} s; the settled pile's largest "
+            f"linearised contact frequency is {data['omega_bound_over_settled']:.1f}x below the bound's.")
+
+
+def stiff_crosses() -> str:
+    data = _load(RESULTS / "rigid_vs_pd" / "stiff_crosses.json")
+    models = list(data["summary"])
+    seeds = sorted(data["runs"][models[0]], key=int)
+    rows = [[s] + [f"{data['runs'][m][s]['height_change'] * 1e3:.3f}" for m in models] for s in seeds]
+    rows.append(["mean ± std"] + [_pm(data["summary"][m]["mean"], data["summary"][m]["std"], ".3f", 1e3)
+                                  for m in models])
+    rows.append(["wall time (s, all seeds)"] + [f"{data['summary'][m]['seconds']:.0f}" for m in models])
+    notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
+             f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
+             for m, d in data["rigid_vs_pd"].items()]
+    return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
+
+
+def resolution_study() -> str:
+    data = _load(RESULTS / "resolution_study" / "summary.json")
+    base = data["rows"][0]["height_change"]
+    rows = [[r["name"], f"{r['height_initial'] * 1e3:.3f}", f"{r['height_final'] * 1e3:.3f}",
+             f"{r['height_change'] * 1e3:.3f}", f"{(r['height_change'] - base) * 1e3:+.3f}",
+             f"{r['packing_fraction']:.3f}", r["settled"], r["steps"], f"{r['seconds']:.0f}"] for r in data["rows"]]
+    return (_table(["run", "initial height (mm)", "settled height (mm)", "height change (mm)",
+                    "change vs seed1 (mm)", "packing fraction", "settled", "steps", "s"], rows)
+            + f"\n\nSeed-to-seed standard deviation of the height change: {data['seed_std'] * 1e3:.3f} mm.")
+
+
+def settling_study() -> str:
+    data = _load(RESULTS / "settling_study" / "summary.json")
+    rows = [[s["shape"], f"{s['I']:.3f}", f"{s['I_eff']:.3f}", _pm(s["height_change"], s["height_change_std"], scale=1e3),
+             _pm(s["relative_height_change"], s["relative_height_change_std"], ".3f"),
+             _pm(s["packing_fraction"], s["packing_fraction_std"], ".3f"),
+             _pm(s["entangled_pairs_per_grain"], s["entangled_pairs_per_grain_std"]),
+             _pm(s["column_height_ratio"], s["column_height_ratio_std"]), f"{s['settled_runs']}/{s['runs']}"]
+            for s in data["shapes"]]
+    st = data["settings"]
+    table = _table(["shape", "I", "I_eff", "height change (mm)", "change / initial height", "settled packing fraction",
+                    "entangled pairs / grain", "column height kept", "settled"], rows)
+    corr = data["hypothesis"]["I"]
+    lines = [f"- {m}: rho = {corr[m]['all']['spearman']:+.2f} (p = {corr[m]['all']['spearman_p']:.2g}) over all "
+             f"{corr[m]['all']['n']} runs, crosses {corr[m]['cross']['spearman']:+.2f}"
+             for m in ("relative_height_change", "packing_fraction", "entangled_pairs_per_grain", "column_height_ratio")]
+    return (f"{table}\n\n{st['grains']} {st['model']} grains per run, {st['seeds']} seeds, {st['statistics']}. "
+            f"Spearman rank correlation with I:\n\n" + "\n".join(lines))
+
+
+def _run_summary(s: dict) -> list[list]:
+    return [["grains, nodes, bonds", f"{s['grains']}, {s['nodes']:,}, {s['bonds']:,}"],
+            ["steps, dt (s), simulated time (ms)", f"{s['steps']:,}, {s['dt']:.3g}, {s['simulated_time'] * 1e3:.2f}"],
+            ["wall time (s), ranks", f"{s['seconds']:.0f}, {s['provenance']['ranks']}"],
+            ["maximum height (mm)", f"{s['height_max_initial'] * 1e3:.2f} -> {s['height_max'] * 1e3:.2f}"],
+            ["packing fraction", f"{s['packing_fraction_initial']:.3f} -> {s['packing_fraction']:.3f}"],
+            ["coordination number, entangled pairs", f"{s['coordination_number']:.2f}, {s['entangled_pairs']}"],
+            ["settled", str(s["settled"]).lower()]]
+
+
+def paper_scene_rigid() -> str:
+    return _table(["quantity", "value"], _run_summary(_load(RESULTS / "paper_scene_rigid" / "summary.json")))
+
+
+def demo_run() -> str:
+    return _table(["quantity", "value"], _run_summary(_load(RESULTS / "demo" / "summary.json")))
+
+
+def peridem_scenes() -> str:
+    data = _load(RESULTS / "peridem_scenes" / "summary.json")
+    rows = [[name, s["grains"], s["fixed_bodies"], f"{s['nodes']:,}", f"{s['steps']:,}", f"{s['dt']:g}",
+             f"{s['simulated_time']:.3g}", f"{s['seconds']:.0f}"] for name, s in data.items()]
+    tw, co = data["twop_circ"], data["compression_large_set"]
+    bounces = "; ".join(f"{b['speed_in']:.4f} -> {b['speed_out']:.4f} m/s, e = {b['restitution']:.3f}"
+                        for b in tw["bounces"])
+    return (_table(["scene", "grains", "walls/fixed", "nodes", "steps", "dt (s)", "simulated (s)", "wall-clock (s)"],
+                   rows)
+            + f"\n\n- twop_circ: free fall matches y0 + v0 t - g t^2/2 to {tw['free_fall_max_error_m']:.2g} m before "
+              f"contact; bounces (speed in -> out): {bounces}."
+            + f"\n- compression_large_set: packing height {co['height_max_initial'] * 1e3:.2f} -> "
+              f"{co['height_max'] * 1e3:.2f} mm, top-plate reaction at the end "
+              f"{abs(co['top_plate_reaction_final_N_per_m']):.3g} N/m, {co['node_steps_per_second']:.3g} node-steps/s "
+              "(whole run, output included).")
+
+
+# -- tables from experiments/bench/results ---------------------------------------------------------
+
+def _load_note(data: dict) -> str:
+    m = data["machine"]
+    return f"1-min load average during the run {m['load_average'][0]:.1f} on {m['cpus']} cores."
+
+
+def bench_pd() -> str:
+    data = _load(BENCH / "pd.json")
+    rows = []
+    for c in data["cases"]:
+        sp = c["split_seconds_per_step"]
+        parts = (f"{sp['fused']:.2g}" if "fused" in sp else
+                 f"{sp['matmult']:.2g} + {sp['elementwise']:.2g} + {sp['transpose']:.2g}")
+        rows.append([c["dim"], c.get("body", "lattice"), c["bonds"], c["ranks"], c.get("path", "matrix"),
+                     f"{c['bond_updates_per_second_per_core']:.3g}", f"{c['fraction_of_bandwidth_bound']:.0%}",
+                     f"{c['seconds_per_step']:.3g}", parts])
+    return (_table(["dim", "body", "bonds", "ranks", "path", "bond updates/s/core", "of bandwidth bound", "s/step",
+                    "forces: fused pass, or MatMult + elementwise + transpose"], rows)
+            + f"\n\nKernel {data['cases'][0].get('kernel')}, matrix {data['cases'][0].get('matrix')}; {_load_note(data)}")
+
+
+def bench_contact() -> str:
+    data = _load(BENCH / "contact.json")
+    cases = list(data["cases"]) + ([data["peridem_like"]] if "peridem_like" in data else [])
+    return _table(["grains", "boundary nodes", "s/step", "brute force s/step", "speed-up"],
+                  [[c["grains"], c["boundary_nodes"], f"{c['seconds_per_step']:.3g}",
+                    f"{c['brute_force_seconds_per_step']:.3g}", f"{c['speedup_vs_brute_force']:.0f}x"] for c in cases])
+
+
+def bench_force_overlap() -> str:
+    fo = _load(BENCH / "contact.json")["force_overlap"]
+    return (_table(["overlap (m)", "force (N per m of thickness)"],
+                   [[f"{d:.3g}", f"{f:.4g}"] for d, f in zip(fo["overlap_m"], fo["force_N"])])
+            + f"\n\nFitted power law F ~ overlap^{fo['power_law_exponent']:.2f}.")
+
+
+def bench_accessibility() -> str:
+    data = _load(BENCH / "accessibility.json")
+    rows, at5 = [], []
+    for c in data["cases"]:
+        ref = c["reference"]
+        rows.append([c["family"], f"reference ({ref['arc_segments'] or 'exact'} arc segments, {ref['rotations']} rot)",
+                     f"{ref['I']:.5f} {_br(ref['bracket'], '.5f')}", "-", f"{ref['seconds']:.2f}", "-"])
+        rows += [[c["family"], r["label"], f"{r['I']:.5f}", f"{r['rel_error']:.2%}", f"{r['seconds']:.3f}",
+                  f"{r['speedup_vs_baseline_0.2']:.1f}x"] for r in c["runs"]]
+        exact36 = next(r for r in c["runs"] if r["label"] == "exact 36 rot/turn")
+        at5.append([c["family"], f"{c['baseline_seconds_at_5pct']:.0f}", f"{exact36['seconds']:.2f}",
+                    f"{c['speedup_at_5pct']:.0f}x"])
+    sweeps = [[f"{s['family']} {s['param']}", s["values"], s["ranks"], f"{s['wall_seconds']:.1f}",
+               f"{s['max_bracket_width']:.2e}"] for s in data["sweeps"]]
+    sweeps.append(["**total**", sum(s["values"] for s in data["sweeps"]), data["sweeps"][0]["ranks"],
+                   f"{sum(s['wall_seconds'] for s in data['sweeps']):.1f}", ""])
+    return "\n\n".join([
+        _table(["case", "method", "I", "relative error", "time (s)", "speed-up vs baseline step 0.2"], rows),
+        _table(["case", "baseline time extrapolated to 5% error (s)", "exact, 36 rotations a turn (s)",
+                "speed-up at 5%"], at5),
+        _table(["sweep", "values", "ranks", "wall (s)", "widest I bracket"], sweeps),
+        _load_note(data)])
+
+
+def bench_accessibility_3d() -> str:
+    data = _load(BENCH / "accessibility_3d.json")
+    rows = [[r["grid"], r["fft_size"], f"{r['voxel_size']:.3g}", "yes" if r["bracket"] else "no", r["rotations"],
+             f"{r['seconds_per_rotation']:.2f}", f"{r['rasterize_per_rotation']:.2f}", f"{r['fft_per_rotation']:.2f}"]
+            for r in data["per_rotation"]]
+    out = [_table(["grid", "FFT size", "h", "bracket", "rotations", "s/rotation", "rasterize", "FFT"], rows)]
+    bc = data["bracket_vs_cost"]
+    out.append(_table(["h", "Hopf level", "rotations", "s", "I (centre)", "sampled bracket", "width", "certified width"],
+                      [[r["voxel_size"], r["level"], r["rotations"], f"{r['seconds']:.1f}",
+                        f"{r['inaccessibility']:.4f}", _br(r["sampled_bracket"]), f"{r['sampled_width']:.4f}",
+                        f"{r['certified_width']:.4f}"] for r in bc["runs"]]))
+    out.append("Extrapolated, not measured (power law through the last three rows): " + "; ".join(
+        f"{name.replace('_', ' ')} ~ seconds^{e['exponent']:.2f}, {e['extrapolated_width_at_3600s']:.3f} after one "
+        f"hour" for name, e in bc["extrapolation"].items()) + ".")
+    g = data["gmsh_scan_baseline"]
+    scan, same, best = g["gmsh_scan"], g["fft_same_rotations"], g["fft_best"]
+    out.append(_table(["method", "settings", "I", "s"], [
+        ["Gmsh/OCC scan (the paper's method)", f"step {g['case']['scan_step']}, {scan['placements']} placements, "
+         f"{g['case']['rotations']} rotations", f"{scan['inaccessibility']:.4f}", f"{scan['seconds']:.1f}"],
+        ["voxel FFT", f"h = {same['voxel_size']}, the same rotations", f"{same['inaccessibility']:.4f}",
+         f"{same['seconds']:.1f}"],
+        ["voxel FFT (best estimate)", f"h = {best['voxel_size']}, {best['rotations']} rotations",
+         f"{best['inaccessibility']:.4f} {_br(best['sampled_bracket'])}", f"{best['seconds']:.1f}"]]))
+    out.append(f"Sphere pacman mouth {g['case']['params']['mouth']}; time ratio scan / FFT at the same rotations "
+               f"{g['time_ratio_scan_over_fft']:.0f}, per tested placement {g['seconds_per_placement_ratio']:.2g}.")
+    return "\n\n".join(out)
+
+
+def bench_peridem() -> str:
+    data = _load(BENCH / "peridem.json")
+    ref = data["peridem_node_steps_per_second_one_core"]
+    rows = []
+    for c in data["cases"]:
+        sp = c["split_seconds_per_step"]
+        rows.append([c["ranks"], c["nodes"], c["bonds"], f"{c['legs'][0]['node_steps_per_second_per_core']:.3g}",
+                     f"{c['legs'][1]['node_steps_per_second_per_core']:.3g}", f"{c['steps_per_second']:.1f}",
+                     f"{c['node_steps_per_second_per_core']:.3g}", f"{c['node_steps_per_second_per_core'] / ref:.1f}",
+                     f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}"])
+    legs = data["cases"][0]["legs"]
+    return (_table(["ranks", "nodes", "bonds",
+                    f"steps 0-{legs[0]['steps']}: node-steps/s/core",
+                    f"steps {legs[1]['from_step']}-{legs[1]['from_step'] + legs[1]['steps']}: node-steps/s/core",
+                    f"all {data['cases'][0]['steps']}: steps/s", "node-steps/s/core", "x PeriDEM (1 core)",
+                    "s/step (bonds / contact / rest)"], rows)
+            + f"\n\nPeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine. {_load_note(data)}")
+
+
+def _paper_scene(name: str) -> str:
+    data = _load(BENCH / name)
+    rows = []
+    for c in data["cases"]:
+        sp = c["split_seconds_per_step"]
+        rows.append([c["ranks"], c["nodes"], c["bonds"], f"{c['dt']:.3g}", f"{c['setup_seconds']:.0f}",
+                     f"{c['steps_per_second']:.1f}", f"{c['node_steps_per_second_per_core']:.3g}",
+                     f"{sp['bond_operators']:.2g} / {sp['contact']:.2g} / {sp['rest']:.2g}",
+                     f"{c['steps_to_settle']:,}", f"{c['projected_seconds_to_settle'] / 60:.0f} min"])
+    return (_table(["ranks", "nodes", "bonds", "dt (s)", "set-up (s)", "steps/s", "node-steps/s/core",
+                    "s/step (bonds / contact / rest)", "steps for 5.04 ms", "projected wall time"], rows)
+            + f"\n\nThe first {data['cases'][0]['steps']} steps from the scene's start. {_load_note(data)}")
+
+
+def bench_paper_scene() -> str:
+    return _paper_scene("paper_scene.json")
+
+
+def bench_paper_scene_before() -> str:
+    return _paper_scene("paper_scene_89a41bc.json")
+
+
+def bench_rigid_vs_pd() -> str:
+    data = _load(BENCH / "rigid_vs_pd.json")
+
+    def model(r: dict) -> str:
+        cpu = f" ({r['cpu_seconds']:.0f})" if "cpu_seconds" in r else ""
+        end = f"{r['simulated_time'] * 1e3:.2f} ms" if r["settled"] else "not settled"
+        return f"{r['steps']:,}, {r['dt']:.3g} s, {r['seconds']:.0f} s{cpu}, {end}"
+
+    rows = []
+    for c in data["cases"]:
+        rigid, pd = c["rigid"], c["peridynamic"]
+        if c.get("settle_speedup") is not None and not c.get("settle_speedup_is_estimate"):
+            cpu = f" ({c['settle_speedup_cpu']:.0f}x)" if c.get("settle_speedup_cpu") else ""
+            speed = f"**{c['settle_speedup']:.0f}x**{cpu}"
+        else:
+            speed = f"~{c['speedup_per_simulated_second']:.0f}x (estimate)"
+        pd_dh = f"{pd['height_change'] * 1e3:.2f}" if pd["settled"] else "-"
+        cost = f"{c['dt_ratio']:.1f} x {c['step_cost_ratio']:.1f}"
+        if "cpu_seconds" in rigid:
+            cost += f" (CPU {(pd['cpu_seconds'] / pd['steps']) / (rigid['cpu_seconds'] / rigid['steps']):.1f})"
+        rows.append([f"{c['mesh_size']:g}", model(rigid), model(pd), f"{rigid['height_change'] * 1e3:.2f} / {pd_dh} mm",
+                     speed, cost])
+    sc = data["scene"]
+    return (_table(["h (m)", "rigid: steps, dt, s (CPU s), settled at", "PD: steps, dt, s (CPU s), settled at",
+                    "height change rigid / PD", "speed-up to settle: wall (CPU)", "dt ratio x step-cost ratio"], rows)
+            + f"\n\n{sc['grains']} crosses, g = {-sc['gravity']:g} m/s^2, restitution {sc['restitution']}, friction "
+              f"{sc['friction']}; settled = every grain's rigid-body kinetic energy below {sc['settle_tolerance']:g} J/m "
+              f"for {sc['settle_window'] * 1e3:g} ms. CPU seconds are the process's own (one thread).")
+
+
+def scene_reference() -> str:
+    from perifem.scene import schema_markdown
+
+    return re.sub(r"^#### ", "## ", schema_markdown(), flags=re.M).rstrip()
+
+
+BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
+    mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
+    accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
+    resolution_study, settling_study, paper_scene_rigid, demo_run, peridem_scenes, bench_pd, bench_contact,
+    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_paper_scene,
+    bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
+
+
+# -- pages ----------------------------------------------------------------------------------------
+
+def fill_blocks(text: str, page: str) -> str:
+    """``text`` with every generated block rendered anew; an unknown block name is an error."""
+    def render(m: re.Match) -> str:
+        name = m.group("name")
+        if name not in BLOCKS:
+            raise KeyError(f"{page}: unknown generated block '{name}' (known: {', '.join(BLOCKS)})")
+        return m.group(1) + "\n" + BLOCKS[name]() + "\n\n" + m.group(4)
+    return MARKER.sub(render, text)
+
+
+def literate_page(script: Path) -> str:
+    """A literate script as a MyST page: top-level ``# `` comment blocks as prose, the rest as code."""
+    blocks: list[tuple[str, list[str]]] = []
+    for line in script.read_text().splitlines():
+        if line.startswith("#!") or line.strip() == "# %%" or line.startswith("# %% "):
+            blocks.append(("code", []))  # a cell marker ends the block before it
+            continue
+        kind = ("md" if line == "#" or line.startswith("# ") else
+                blocks[-1][0] if blocks and not line.strip() else "code")
+        if not blocks or blocks[-1][0] != kind:
+            blocks.append((kind, []))
+        blocks[-1][1].append(line[2:] if kind == "md" else line)
+    rel = script.relative_to(ROOT).as_posix()
+    out: list[str] = []
+    for kind, lines in blocks:
+        body = "\n".join(lines).strip("\n")
+        if not body.strip():
+            continue
+        out.append(body if kind == "md" else f"```python\n{body}\n```")
+        if kind == "md" and len(out) == 1:
+            out.append(f"*This page is the script `{rel}`, rendered: run it from the repository root with "
+                       f"`.venv/bin/python {rel}`.*")
+    return "<!-- generated from " + rel + " by docs/generate.py: edit the script, not this page -->\n\n" \
+        + "\n\n".join(out) + "\n"
+
+
+def expected_pages() -> dict[Path, str]:
+    """Every file this script writes, with the text it should hold now."""
+    pages = {}
+    for page in sorted(DOCS.glob("*.md")):
+        text = page.read_text()
+        if MARKER.search(text):
+            pages[page] = fill_blocks(text, page.name)
+    for script in SCRIPTS:
+        pages[EXPERIMENT_PAGES / f"{script.stem}.md"] = literate_page(script)
+    return pages
+
+
+def stale() -> list[str]:
+    """Pages whose generated text differs from what this script writes, and orphaned experiment pages."""
+    pages = expected_pages()
+    out = [p.relative_to(ROOT).as_posix() for p, text in pages.items() if not p.exists() or p.read_text() != text]
+    out += [f"{p.relative_to(ROOT).as_posix()} (no script of that name)" for p in EXPERIMENT_PAGES.glob("*.md")
+            if p not in pages]
+    return out
+
+
+def write() -> list[str]:
+    """Rewrite every stale page (and remove orphaned experiment pages); returns what changed."""
+    changed = stale()
+    pages = expected_pages()
+    EXPERIMENT_PAGES.mkdir(exist_ok=True)
+    for p, text in pages.items():
+        if not p.exists() or p.read_text() != text:
+            p.write_text(text)
+    for p in EXPERIMENT_PAGES.glob("*.md"):
+        if p not in pages:
+            p.unlink()
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only report stale pages (exit status 1 if any)")
+    args = parser.parse_args(argv)
+    if args.check:
+        bad = stale()
+        for name in bad:
+            print(f"docs/generate.py: stale: {name}", file=sys.stderr)
+        if bad:
+            print("docs/generate.py: run `.venv/bin/python docs/generate.py` to regenerate", file=sys.stderr)
+        return 1 if bad else 0
+    print("docs/generate.py: rewrote", ", ".join(write()) or "nothing")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
