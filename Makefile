@@ -18,8 +18,9 @@ PYTEST := -m pytest -p no:cacheprovider --color=no
 setup:
 	@bash tools/setup.sh
 
+# One process: the demo's 30 rigid grains are too few to gain from a second rank.
 demo: setup
-	$(MPIRUN) $(VENV)/bin/perifem demo --out results/demo
+	$(VENV)/bin/perifem demo --out results/demo
 
 # make test: everything (the docs build and its staleness check are tests/test_docs.py);
 # make test-fast: the same without the tests marked slow.

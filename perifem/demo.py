@@ -1,50 +1,125 @@
-"""``perifem demo``: the built-in default job, a small settling run.
+"""``perifem demo``: the built-in default job, both halves of perifem on one grain shape.
 
-Fifty hooked crosses (1 mm, peridynamic, h = 0.125 mm, horizon 3h) start on a jittered hexagonal
-lattice with random orientations in a 20 mm x 30 mm box and fall under an accelerated gravity of
-2000 m/s^2 (perigrain's trick to shorten settling) onto the floor, with friction 0.5. The contact
-stiffness is set explicitly (Kn = 1e23 N/m^6, below PeriDEM's 18 K/(pi delta^5)) so that the
-contact and peridynamic stable steps are alike. A few minutes on 2 cores (``make demo`` runs it
-on 2 ranks): XDMF fields for ParaView, ``summary.json`` (heights, packing fraction, coordination,
-entangled pairs, settled or not), ``energy.csv``, ``bulk.csv``, ``walls.csv`` and PNG snapshots
-of the initial and final packing.
+1. **Accessibility** of the demo's grain, a hooked cross (hook 1, arm 1, width 0.25): the exact
+   inaccessibility I from polygon geometry, and a certified bracket on it from inner/outer
+   rasterizations (pixel 0.02 grain radii), computed on rank 0.
+2. **A settling pile** of those grains: 30 rigid 1 mm crosses start on a jittered hexagonal
+   lattice with random orientations in a 16 mm x 20 mm box and fall under an accelerated gravity
+   of 1000 m/s^2 onto the floor (friction 0.5, restitution 0.5) until every grain's rigid-body
+   kinetic energy stays below 1e-9 J/m for 1 ms (``settled: true``), at most 0.15 s.
+
+``make demo`` runs it in one process (``mpirun -n 2 perifem demo`` works too) and writes
+``results/demo/``: ``accessibility.json``, ``fields.xdmf`` for ParaView, ``summary.json``
+(heights, packing fraction, coordination, entangled pairs, settled or not), ``energy.csv``,
+``walls.csv``, ``final_cross.csv`` and PNG snapshots of the initial and final packing.
 """
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from mpi4py import MPI
 
+#: The demo grain: family and parameters (nominal units, unit arm).
+DEMO_GRAIN = {"family": "cross", "params": {"hook": 1.0}}
+#: Pixel side of the certified accessibility bracket (grain radii).
+DEMO_PIXEL = 0.02
+
 DEMO_SCENE = {
-    "description": "built-in demo: 50 hooked crosses settling in a box",
-    "packing": {"dim": 2, "container": [0.0, 0.0, 0.02, 0.03], "seed": 1, "method": "lattice"},
-    "model": {"kind": "peridynamic"},
-    "materials": {"soft": {"rho": 1200.0, "E": 5.0e7}},
-    "grains": [{"name": "cross", "family": "cross", "params": {"hook": 1.0}, "size": 1.0e-3,
-                "mesh_size": 1.25e-4, "horizon_factor": 3.0, "material": "soft", "count": 50}],
-    "walls": [{"kind": "box", "name": "box", "bounds": [0.0, 0.0, 0.02, 0.03]}],
-    "loads": {"gravity": [0.0, -2000.0]},
-    "time": {"steps": 50000},
-    "contact": {"Kn": 1.0e23, "restitution": 0.5, "friction": 0.5},
-    "stop": {"settle_tolerance": 1e-8, "settle_window": 1e-3},
+    "description": "built-in demo: 30 rigid hooked crosses settling in a box",
+    "packing": {"dim": 2, "container": [0.0, 0.0, 0.016, 0.02], "seed": 1, "method": "lattice"},
+    "model": {"kind": "rigid"},
+    "materials": {"stiff": {"rho": 1200.0, "K": 2.0e9}},
+    "grains": [{"name": "cross", "family": DEMO_GRAIN["family"], "params": DEMO_GRAIN["params"], "size": 1.0e-3,
+                "mesh_size": 2.0e-4, "material": "stiff", "count": 30}],
+    "walls": [{"kind": "box", "name": "box", "bounds": [0.0, 0.0, 0.016, 0.02]}],
+    "loads": {"gravity": [0.0, -1000.0]},
+    "time": {"t_end": 0.15},
+    "contact": {"Kn": 1.0e22, "restitution": 0.5, "friction": 0.5},
+    "stop": {"settle_tolerance": 1e-9, "settle_window": 1e-3},
     "output": {"every": 2000},
 }
 
 
-def run_demo(out: Path, steps: int | None = None, quiet: bool = False, comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
-    """Run the built-in scene (at most ``steps`` steps) and return its summary."""
+def demo_accessibility(pixel: float = DEMO_PIXEL) -> dict:
+    """Exact inaccessibility of the demo grain and a certified pixel bracket on it.
+
+    Parameters
+    ----------
+    pixel : float
+        Pixel side of the bracket, in grain radii (nominal units).
+
+    Returns
+    -------
+    dict
+        ``exact`` and ``certified``: each the JSON record of an accessibility result
+        (``accessibility``, ``inaccessibility``, ``inaccessibility_bracket``, ``seconds``, ...).
+    """
+    from perifem.accessibility.exact import accessibility_family
+    from perifem.accessibility.fft import accessibility_fft
+    from perifem.shapes import get_family
+
+    fam = get_family(DEMO_GRAIN["family"])
+    params = fam.resolve(DEMO_GRAIN["params"])
+    exact = accessibility_family(DEMO_GRAIN["family"], params)
+    certified = accessibility_fft(fam.make(params), pixel=pixel, symmetry=fam.symmetry(params) or 1).to_result()
+    return {"grain": {"family": DEMO_GRAIN["family"], "params": params}, "pixel": pixel,
+            "exact": json.loads(exact.to_json()), "certified": json.loads(certified.to_json())}
+
+
+def run_demo(out: Path, steps: int | None = None, quiet: bool = False, accessibility: bool = True,
+             comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
+    """Run the demo: the grain's accessibility (rank 0), then the settling scene.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder.
+    steps : int, optional
+        Stop the settling run after this many steps.
+    quiet : bool
+        No progress output.
+    accessibility : bool
+        Compute the accessibility half (``accessibility.json``) before the settling run.
+    comm : MPI.Comm
+        Communicator of the settling run.
+
+    Returns
+    -------
+    dict
+        The settling run's summary, with the accessibility record under ``"accessibility"``
+        when it was computed.
+    """
     from perifem.scene.load import validate
     from perifem.solver.run import run_scene
 
+    out = Path(out)
+    acc = None
+    if accessibility:
+        if comm.rank == 0:
+            acc = demo_accessibility()
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "accessibility.json").write_text(json.dumps(acc, indent=2) + "\n")
+            if not quiet:
+                ex, ce = acc["exact"], acc["certified"]
+                lo, hi = ce["inaccessibility_bracket"]
+                print(f"demo: accessibility of the cross (hook 1): I = {ex['inaccessibility']:.4f} exact "
+                      f"({ex['seconds']:.1f} s); certified bracket [{lo:.4f}, {hi:.4f}] at pixel {acc['pixel']} "
+                      f"({ce['seconds']:.0f} s); A = {ex['accessibility']:.4f}", flush=True)
+        acc = comm.bcast(acc, root=0)
     scene = validate(DEMO_SCENE, source="built-in demo scene")
     summary = run_scene(scene, out, quiet=quiet, max_steps=steps, comm=comm)
+    if acc is not None:
+        summary["accessibility"] = acc
     if comm.rank == 0 and not quiet:
         print(f"demo: {summary['grains']} crosses, {summary['nodes']} nodes, {summary['steps']} steps in "
               f"{summary['seconds']:.0f} s on {comm.size} rank(s); height {summary['height_max_initial'] * 1e3:.2f} -> "
-              f"{summary['height_max'] * 1e3:.2f} mm, settled: {summary['settled']}")
-        print(f"demo: output in {out}/ (fields.xdmf for ParaView, summary.json, energy.csv, bulk.csv, walls.csv, "
-              "initial.png, final.png)")
+              f"{summary['height_max'] * 1e3:.2f} mm, packing fraction {summary['packing_fraction_initial']:.2f} -> "
+              f"{summary['packing_fraction']:.2f}, {summary['entangled_pairs']} entangled pairs")
+        print(f"demo: open {out}/fields.xdmf in ParaView (colour by 'grain', filter 'Warp By Vector' on "
+              f"'displacement'), {out}/final.png, {out}/summary.json, {out}/accessibility.json")
+        print(f"settled: {str(summary['settled']).lower()}")
     return summary
 
 
@@ -55,10 +130,11 @@ def _main(args: argparse.Namespace) -> int:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register ``perifem demo``."""
-    p = sub.add_parser("demo", help="run the built-in default job (50 crosses settling)",
-                       description="Run the built-in settling scene of 50 peridynamic hooked crosses "
-                       "and write XDMF, energy/wall histories, summary.json and PNG snapshots.")
+    p = sub.add_parser("demo", help="run the built-in default job (a grain's accessibility, then 30 crosses settling)",
+                       description="Compute the accessibility of a hooked cross (exact, and a certified bracket), "
+                       "then settle 30 rigid crosses in a box and write XDMF, energy/wall histories, summary.json "
+                       "and PNG snapshots.")
     p.add_argument("--out", default="results/demo", help="output folder (default results/demo)")
-    p.add_argument("--steps", type=int, help="stop after this many steps (default: the scene's 50000)")
+    p.add_argument("--steps", type=int, help="stop the settling run after this many steps (default: until settled)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_main)

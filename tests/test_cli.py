@@ -66,4 +66,5 @@ def test_accessibility_3d_json(capsys):
     r = json.loads(capsys.readouterr().out)
     assert r["voxel_size"] == 0.15 and r["method"] == "fft3d"
     lo, hi = r["inaccessibility_bracket"]
-    assert lo <= 1e-6 and hi >= 0.0  # a ball is convex: I = 0 within the voxel bracket (round-off 1e-8)
+    # a ball is convex: nothing of its hull is out of reach, so both ends of the bracket are 0 (round-off 1e-8)
+    assert 0.0 <= lo <= hi <= 1e-6 and r["inaccessibility"] <= 1e-6

@@ -10,55 +10,30 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import build_scene, set_keys, write_placement
 
-from perifem.scene.load import load_scene
 from perifem.solver.column import column_scene
 from perifem.solver.run import run_scene
 
-SCENE = """
-[packing]
-dim = 2
-container = [-1.3e-3, 0.0, 1.3e-3, 8.0e-3]
-[model]
-kind = "rigid"
-[materials.stiff]
-rho = 1200.0
-K = 2.0e9
-[[grains]]
-name = "disk"
-family = "circle"
-size = 1.0e-3
-mesh_size = 2.5e-4
-material = "stiff"
-placement = "disks.csv"
-[[walls]]
-kind = "box"
-name = "box"
-[[walls]]
-kind = "plane"
-name = "lid"
-point = [0.0, 8.0e-3]
-normal = [0.0, -1.0]
-[loads]
-gravity = [0.0, -5000.0]
-[time]
-t_end = 2.0e-3
-[contact]
-restitution = 0.3
-friction = 0.3
-[column]
-duration = {duration}
-[output]
-every = 2000
-xdmf = false
-png = false
-"""
+SCENE = {
+    "packing": {"dim": 2, "container": [-1.3e-3, 0.0, 1.3e-3, 8.0e-3]},
+    "model": {"kind": "rigid"},
+    "materials": {"stiff": {"rho": 1200.0, "K": 2.0e9}},
+    "grains": [{"name": "disk", "family": "circle", "size": 1.0e-3, "mesh_size": 2.5e-4, "material": "stiff",
+                "placement": "disks.csv"}],
+    "walls": [{"kind": "box", "name": "box"},
+              {"kind": "plane", "name": "lid", "point": [0.0, 8.0e-3], "normal": [0.0, -1.0]}],
+    "loads": {"gravity": [0.0, -5000.0]},
+    "time": {"t_end": 2.0e-3},
+    "contact": {"restitution": 0.3, "friction": 0.3},
+    "column": {"duration": 6e-3},
+    "output": {"every": 2000, "xdmf": False, "png": False},
+}
 
 
 def _scene(tmp_path: Path, rows: list, duration: float = 6e-3):
-    (tmp_path / "disks.csv").write_text("x,y,theta\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
-    (tmp_path / "column.toml").write_text(SCENE.format(duration=duration))
-    return load_scene(tmp_path / "column.toml")
+    write_placement(tmp_path / "disks.csv", rows)
+    return build_scene(set_keys(SCENE, {"column.duration": duration}), base_dir=tmp_path)
 
 
 STACK = [[0.0, 1.2e-3, 0.0], [0.25e-3, 3.25e-3, 0.0], [-0.25e-3, 5.3e-3, 0.0]]
@@ -88,7 +63,11 @@ def test_leaning_stack_collapses_without_side_walls(tmp_path):
 def test_single_resting_disk_keeps_its_height(tmp_path):
     s = run_scene(_scene(tmp_path, [[0.0, 1.19e-3, 0.0]], duration=1e-3), tmp_path / "out", quiet=True)
     assert s["column_height_ratio"] == pytest.approx(1.0, abs=1e-2)  # to the bounce left at the run's end
-    assert s["column_spread"] == pytest.approx(1.0, abs=1e-9) or np.isnan(s["column_spread"])
+    # one grain has no lateral spread: the ratio is undefined, and the disk must not have moved sideways
+    assert np.isnan(s["column_spread"])
+    settled = np.loadtxt(tmp_path / "out" / "final_disk.csv", delimiter=",", skiprows=1, ndmin=2)
+    standing = np.loadtxt(tmp_path / "out" / "column" / "final_disk.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert abs(standing[0, 0] - settled[0, 0]) < 1e-4  # m: a tenth of the disk, what the bounce left can move it
 
 
 def test_column_refuses_a_scene_without_gravity(tmp_path):

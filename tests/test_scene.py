@@ -2,7 +2,6 @@
 one message naming the key path and the bound; ``perifem check`` exit codes."""
 from __future__ import annotations
 
-import copy
 import math
 import pickle
 import re
@@ -10,6 +9,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from conftest import set_keys
 
 import perifem.cli
 from perifem.scene import SCENE, SceneError, load_scene, schema_keys, schema_markdown, validate
@@ -72,16 +72,7 @@ def test_minimal_scene_gets_documented_defaults():
 
 def _set(data: dict, path: str, value) -> dict:
     """Copy of ``data`` with the dotted ``path`` (``grains.0.size``) set; value ``...`` deletes it."""
-    data = copy.deepcopy(data)
-    *parents, leaf = [int(p) if p.isdigit() else p for p in path.split(".")]
-    node = data
-    for p in parents:
-        node = node.setdefault(p, {}) if isinstance(node, dict) else node[p]
-    if value is ...:
-        del node[leaf]
-    else:
-        node[leaf] = value
-    return data
+    return set_keys(data, {path: value})
 
 
 # (path set, value, pieces the message must contain)
@@ -154,7 +145,10 @@ def test_bad_input_names_key_and_bound(example, path, value, pieces):
     assert "\n" not in message
     for piece in pieces:
         assert piece in message
-    assert isinstance(info.value, ValueError)
+    # the parts a caller reads: the file, the message without it, and the key path the message names
+    err = info.value
+    assert err.source == "example.toml" and message == f"example.toml: {err.message}"
+    assert err.key is None or err.key in err.message
 
 
 def test_mixed_dimensions(example):
