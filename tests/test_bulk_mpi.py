@@ -9,48 +9,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import build_scene, set_keys
 from mpi4py import MPI
 
-from perifem.scene.load import load_scene
 from perifem.solver.run import run_scene
 
-SCENE = """
-[packing]
-dim = 2
-container = [0.0, 0.0, 9.5e-3, 12.0e-3]
-method = "lattice"
-seed = {seed}
-[model]
-kind = "rigid"
-[materials.stiff]
-rho = 1200.0
-K = 2.0e9
-[[grains]]
-name = "cross"
-family = "cross"
-params = {{ hook = 0.75, arm = 1.0, width = 0.25 }}
-size = 1.0e-3
-mesh_size = 2.5e-4
-material = "stiff"
-count = 6
-[[walls]]
-kind = "box"
-name = "box"
-[loads]
-gravity = [0.0, -5000.0]
-[time]
-t_end = 0.02
-[contact]
-restitution = 0.5
-friction = 0.5
-[stop]
-settle_tolerance = 1.0e-8
-settle_window = 2.0e-4
-[output]
-every = 500
-xdmf = false
-png = false
-"""
+SCENE = {
+    "packing": {"dim": 2, "container": [0.0, 0.0, 9.5e-3, 12.0e-3], "method": "lattice", "seed": 1},
+    "model": {"kind": "rigid"},
+    "materials": {"stiff": {"rho": 1200.0, "K": 2.0e9}},
+    "grains": [{"name": "cross", "family": "cross", "params": {"hook": 0.75, "arm": 1.0, "width": 0.25},
+                "size": 1.0e-3, "mesh_size": 2.5e-4, "material": "stiff", "count": 6}],
+    "walls": [{"kind": "box", "name": "box"}],
+    "loads": {"gravity": [0.0, -5000.0]},
+    "time": {"t_end": 0.02},
+    "contact": {"restitution": 0.5, "friction": 0.5},
+    "stop": {"settle_tolerance": 1.0e-8, "settle_window": 2.0e-4},
+    "output": {"every": 500, "xdmf": False, "png": False},
+}
+
 
 def _grain_mass(scene) -> float:
     from perifem.rigid.body import body_from_mesh
@@ -64,11 +41,7 @@ MEASURES = ("height_max", "height_p95", "height_change", "packing_fraction", "co
 
 
 def _run(folder: Path, seed: int, comm: MPI.Comm) -> dict:
-    if comm.rank == 0:
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / "scene.toml").write_text(SCENE.format(seed=seed))
-    comm.Barrier()
-    return run_scene(load_scene(folder / "scene.toml"), folder / "out", quiet=True, comm=comm)
+    return run_scene(build_scene(set_keys(SCENE, {"packing.seed": seed})), folder / "out", quiet=True, comm=comm)
 
 
 @pytest.mark.mpi
@@ -79,7 +52,7 @@ def test_two_ranks_agree_with_serial_within_the_seed_spread(tmp_path_factory):
     serial = [_run(base / f"serial_{seed}_rank{comm.rank}", seed, MPI.COMM_SELF) for seed in (1, 2, 3)]
     assert par["provenance"]["ranks"] == comm.size
     assert par["settled"] and all(s["settled"] for s in serial)
-    weight = 6 * _grain_mass(load_scene(base / "parallel" / "scene.toml")) * 5000.0
+    weight = 6 * _grain_mass(build_scene(SCENE)) * 5000.0
     for s in [par, *serial]:  # a settled pile is static and the box carries its weight
         assert s["max_grain_rigid_energy_final"] < 1.0e-8
         fx, fy = np.sum(s["wall_reactions"], axis=0)
@@ -99,9 +72,6 @@ def test_a_packing_that_does_not_fit_fails_on_every_rank(tmp_path_factory):
     """Rank 0 packs the grains; its error reaches every rank (no rank left waiting), before any step."""
     comm = MPI.COMM_WORLD
     base = Path(comm.bcast(str(tmp_path_factory.mktemp("bulk_mpi_bad")) if comm.rank == 0 else None))
-    if comm.rank == 0:
-        (base / "scene.toml").write_text(SCENE.format(seed=1).replace("count = 6", "count = 60"))
-    comm.Barrier()
     with pytest.raises(ValueError, match="count = 60 exceeds"):
-        run_scene(load_scene(base / "scene.toml"), base / "out", quiet=True, comm=comm)
+        run_scene(build_scene(set_keys(SCENE, {"grains.0.count": 60})), base / "out", quiet=True, comm=comm)
     assert not (base / "out" / "energy.csv").exists()

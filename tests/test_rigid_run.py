@@ -7,11 +7,11 @@ import csv
 import dataclasses
 import json
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import VALIDATION, build_scene, scene_data
 from mpi4py import MPI
 
 from perifem.cli import main
@@ -19,7 +19,6 @@ from perifem.scene.load import load_scene
 from perifem.solver.model_choice import SMALL_STRAIN, choose_models
 from perifem.solver.run import run_scene
 
-VALIDATION = Path(__file__).parents[1] / "experiments" / "validation"
 
 
 def _run_cli(name: str, out: Path, *extra: str) -> dict:
@@ -131,35 +130,31 @@ def test_rigid_and_pd_collisions_agree_with_damping(tmp_path):
 
 
 # --- model choice -------------------------------------------------------------------------------
-def _settling(tmp_path, gravity=-9.81, K=2.0e9, Gc=None):
+def _settling(gravity=-9.81, K=2.0e9, Gc=None):
     """The resting-grain scene as an ``auto`` settling case (gravity, stiffness and Gc varied)."""
-    shutil.copy(VALIDATION / "resting.csv", tmp_path)
-    text = (VALIDATION / "resting_grain.toml").read_text().replace('kind = "rigid"', 'kind = "auto"')
-    text = text.replace("gravity = [0.0, -5000.0]", f"gravity = [0.0, {gravity}]").replace("K = 2.0e9", f"K = {K}")
+    changes = {"model.kind": "auto", "loads.gravity": [0.0, gravity], "materials.stiff.K": K}
     if Gc is not None:
-        text = text.replace("rho = 1200.0", f"rho = 1200.0\nGc = {Gc}")
-    path = tmp_path / "auto.toml"
-    path.write_text(text)
-    return load_scene(path)
+        changes["materials.stiff.Gc"] = Gc
+    return build_scene(scene_data(VALIDATION / "resting_grain.toml", changes), base_dir=VALIDATION)
 
 
 def test_auto_chooses_from_the_expected_strain(tmp_path):
-    stiff = choose_models(_settling(tmp_path))
+    stiff = choose_models(_settling())
     assert stiff.kinds == ("rigid",) and stiff.all_rigid
     assert "no Gc" in stiff.reasons[0] and f"{SMALL_STRAIN:g}" in stiff.reasons[0]
     # impact strain: free fall over H = 4 mm at g = 9.81: v = 0.28 m/s over c = sqrt(E/rho) = 1491 m/s
     assert "0.28 m/s / 1491 m/s" in stiff.reasons[0]
-    assert choose_models(_settling(tmp_path, Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 7.5e-4
-    assert choose_models(_settling(tmp_path, gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)  # 6.3 m/s
-    soft = choose_models(_settling(tmp_path, K=2.0e6))  # c = 47 m/s: strain 6e-3
+    assert choose_models(_settling(Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 7.5e-4
+    assert choose_models(_settling(gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)  # 6.3 m/s
+    soft = choose_models(_settling(K=2.0e6))  # c = 47 m/s: strain 6e-3
     assert soft.kinds == ("peridynamic",) and "not below" in soft.reasons[0]
 
 
 def test_auto_reason_lands_in_the_summary(tmp_path):
-    scene = _settling(tmp_path)
+    scene = _settling()
     s = run_scene(scene, tmp_path / "rigid", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
     assert s["model"] == "rigid" and "auto -> rigid" in s["model_reason"]
-    soft = _settling(tmp_path, K=2.0e6)
+    soft = _settling(K=2.0e6)
     s = run_scene(soft, tmp_path / "pd", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
     assert s["model"] == "peridynamic" and "auto -> peridynamic" in s["model_reason"]
 
