@@ -219,6 +219,15 @@ def demo_run() -> str:
     return _table(["quantity", "value"], _run_summary(_load(RESULTS / "demo" / "summary.json")))
 
 
+def demo_accessibility() -> str:
+    data = _load(RESULTS / "demo" / "accessibility.json")
+    rows = [[name, f"{r['inaccessibility']:.4f} {_br(r['inaccessibility_bracket'])}",
+             f"{r['accessibility']:.4f}", r["rotations"], f"{r['seconds']:.1f}"]
+            for name, r in (("exact polygon geometry", data["exact"]),
+                                (f"certified pixel bracket, pixel {data['pixel']}", data["certified"]))]
+    return _table(["method", "I [bracket]", "A", "rotations", "s"], rows)
+
+
 def peridem_scenes() -> str:
     data = _load(RESULTS / "peridem_scenes" / "summary.json")
     rows = [[name, s["grains"], s["fixed_bodies"], f"{s['nodes']:,}", f"{s['steps']:,}", f"{s['dt']:g}",
@@ -405,7 +414,7 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
-    resolution_study, settling_study, paper_scene_rigid, demo_run, peridem_scenes, bench_pd, bench_contact,
+    resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
     bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_paper_scene,
     bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
 
