@@ -77,6 +77,7 @@ def test_super_fibonacci_and_symmetry_reduction():
 
 
 # --- voxelization -----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_voxel_sets_are_conservative_and_volume_converges(ball):
     V = ball.volume
     assert abs(V - 4 * math.pi / 3) < 0.02  # polyhedral ball
@@ -142,6 +143,7 @@ def test_closed_shell_cavity(shell):
     assert math.isclose(r.accessibility + r.inaccessibility + w[dc].sum() / w.sum(), 1.0, abs_tol=1e-12)
 
 
+@pytest.mark.slow
 def test_extruded_ring_and_pacman_match_2d():
     """A prism ``S x [-d/2, d/2]`` moved by rotations about z and any translation: a copy that
     overlaps the slab in height must have a 2D-free cross-section, and every 2D-free placement
@@ -241,6 +243,7 @@ def _same_row(row, r):
     assert row["voxel_size"] == r.voxel_size == SWEEP3["voxel_size"]
 
 
+@pytest.mark.slow
 def test_sweep_3d_equals_single_runs(tmp_path, capsys):
     import csv
     import json
@@ -267,6 +270,7 @@ def test_sweep_3d_equals_single_runs(tmp_path, capsys):
         _sweep(build_parser().parse_args(argv + ["--from", "0deg"]))
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_sweep_3d_mpi_equals_serial():
     """2 values over 2 ranks (one value each), then 1 value over 2 ranks (its rotations split)."""
@@ -286,6 +290,7 @@ def test_sweep_3d_mpi_equals_serial():
 
 
 # --- the paper's Gmsh/OCC boolean scan (baseline) ---------------------------------------------
+@pytest.mark.slow
 def test_gmsh_scan_baseline():
     from scipy.spatial import ConvexHull
 

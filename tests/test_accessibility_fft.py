@@ -122,6 +122,7 @@ def test_closed_ring_bracket_contains_r_squared():
     assert r.inaccessibility == pytest.approx(0.5625, abs=0.01)
 
 
+@pytest.mark.slow
 def test_bracket_identities_and_nesting(cross_runs):
     r = cross_runs[0.02]
     (a_lo, a_hi), (i_lo, i_hi) = r.accessibility_bracket, r.inaccessibility_bracket
@@ -135,18 +136,21 @@ def test_bracket_identities_and_nesting(cross_runs):
     assert wD[r.accessible_lower].max() == 0.0  # certified-free copies never enter D
 
 
+@pytest.mark.slow
 def test_bracket_narrows_linearly_with_pixel(cross_runs):
     w = {h: np.subtract(*r.inaccessibility_bracket[::-1]) for h, r in cross_runs.items()}
     assert all(r.inaccessibility_bracket[0] <= r.inaccessibility_bracket[1] for r in cross_runs.values())
     assert 1.5 < w[0.04] / w[0.02] < 3.0
 
 
+@pytest.mark.slow
 def test_pacman_certified_positive_below_90_degrees(pacman60):
     assert pacman60.inaccessibility_bracket[0] > 0.0
     wide = accessibility_fft(make("pacman", mouth=math.radians(100)), pixel=0.04)
     assert wide.inaccessibility_bracket[0] == 0.0
 
 
+@pytest.mark.slow
 def test_exact_and_fft_agree_within_fft_error(pacman60):
     exact = pytest.importorskip("perifem.accessibility.exact")
     ref = exact.accessibility(make("pacman", mouth=math.pi / 3), rotations=72, coverage=False)
@@ -191,6 +195,7 @@ def test_connected_to_boundary_periodic_and_pockets():
     assert reach[0, 3, 3] and reach[3, 3, 3]
 
 
+@pytest.mark.slow
 def test_reachable_is_below_paper_accessibility_and_differs_for_cshape():
     r = reachable_accessibility(make("cshape", mouth=math.radians(30)), pixel=0.02)
     (rl, ru), (al, au) = r.reachable_bracket, r.accessibility_bracket

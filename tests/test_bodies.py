@@ -105,6 +105,7 @@ def test_meshed_walls_become_kinematic_types(folder):
     assert ref.measure() == pytest.approx(0.006 * 0.0004, rel=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_grain_settles_on_a_meshed_floor_and_its_weight_is_the_reaction(folder):
     """A disk dropped on a fixed meshed floor comes to rest on it; the floor carries its weight

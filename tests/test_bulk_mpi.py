@@ -44,6 +44,7 @@ def _run(folder: Path, seed: int, comm: MPI.Comm) -> dict:
     return run_scene(build_scene(set_keys(SCENE, {"packing.seed": seed})), folder / "out", quiet=True, comm=comm)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_two_ranks_agree_with_serial_within_the_seed_spread(tmp_path_factory):
     comm = MPI.COMM_WORLD

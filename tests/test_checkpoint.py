@@ -123,6 +123,7 @@ def test_other_rank_count_and_missing_checkpoint_are_refused(reference, tmp_path
         run_scene(_scene(), tmp_path, quiet=True, comm=MPI.COMM_SELF, resume=True)
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory, monkeypatch):
     """Also: a SIGTERM seen by the last rank only stops every rank at the same step."""
@@ -161,6 +162,7 @@ def _state_rank(out: Path) -> np.ndarray:
         return f["contact/rank"][...]
 
 
+@pytest.mark.slow
 def test_grain_history_survives_resume(tmp_path):
     """grains.csv of a resumed run holds every output row of the uninterrupted one."""
     import numpy as np

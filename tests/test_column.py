@@ -50,6 +50,7 @@ def test_column_scene_keeps_only_the_floor(tmp_path):
     assert col.packing.container[0] < scene.packing.container[0] and col.column.duration is None
 
 
+@pytest.mark.slow
 def test_leaning_stack_collapses_without_side_walls(tmp_path):
     s = run_scene(_scene(tmp_path, STACK), tmp_path / "out", quiet=True)
     assert s["height_max"] > 5.5e-3  # the box held the stack up
@@ -60,6 +61,7 @@ def test_leaning_stack_collapses_without_side_walls(tmp_path):
     assert (tmp_path / "out" / "column" / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_single_resting_disk_keeps_its_height(tmp_path):
     s = run_scene(_scene(tmp_path, [[0.0, 1.19e-3, 0.0]], duration=1e-3), tmp_path / "out", quiet=True)
     assert s["column_height_ratio"] == pytest.approx(1.0, abs=1e-2)  # to the bounce left at the run's end

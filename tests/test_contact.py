@@ -223,6 +223,7 @@ def test_restitution_after_calibration(disk, target):
 
 
 # --- walls, resting grain, incline ----------------------------------------------------------------
+@pytest.mark.slow
 def test_resting_grain_carries_its_weight(disk):
     """Drop at 0.05 m/s under g = 5000 m/s^2 (perigrain's value, to shorten the run); 30000 steps
     (10^5 in experiments: same result)."""
@@ -392,6 +393,7 @@ def test_pile_forces_agree_between_serial_and_parallel(disk):
     assert st_par.energy == pytest.approx(st_ser.energy, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_3d_spheres_collide_and_rest_in_a_box():
     """Two rigid spheres (Fibonacci surface nodes) in 3D: head-on collision conserves momentum and,
     undamped, energy; with the box walls and gravity everything stays inside and finite."""
@@ -555,6 +557,7 @@ def test_compiled_pair_kernel_equals_numpy(dim, monkeypatch):
             np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max(), err_msg=field)
 
 
+@pytest.mark.slow
 def test_compiled_wall_pass_equals_numpy(disk, monkeypatch):
     """A spinning disk thrown into a box corner with friction (several planes, sticking and sliding
     node pairs, history carried over steps): the compiled wall pass gives the numpy path's
@@ -585,6 +588,7 @@ def test_compiled_wall_pass_equals_numpy(disk, monkeypatch):
     np.testing.assert_array_equal(react, react_ref)
 
 
+@pytest.mark.slow
 def test_compiled_grain_pass_equals_numpy(disk, monkeypatch):
     """Three spinning disks thrown together with friction (contacts made, sliding, sticking and
     broken; the Verlet list rebuilt on the way): the compiled grain-pair pass gives the numpy

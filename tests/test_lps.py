@@ -104,7 +104,7 @@ def test_isotropic_expansion_gives_bulk_modulus():
 @pytest.mark.parametrize("dim,m,influence,plane,convention", [
     (2, 4.0, "linear", "stress", "continuum"), (2, 4.0, "linear", "strain", "continuum"),
     (2, 4.0, "constant", "stress", "continuum"), (2, 4.0, "linear", "stress", "peridem"),
-    (3, 4.0, "linear", "stress", "continuum")])
+    pytest.param(3, 4.0, "linear", "stress", "continuum", marks=pytest.mark.slow)])
 def test_uniaxial_stress_recovers_E_and_nu(dim, m, influence, plane, convention):
     """Uniaxial stress in the bulk recovers the model's E and nu (nu = 2/7 here; 2/5 in plane
     strain; PeriDEM's 2D: E_2 = 4 k' G_2/(k' + G_2) with k' = 9K/4, G_2 = 15G/8) within 3%:

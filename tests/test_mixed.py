@@ -28,6 +28,7 @@ def test_mixed_scene_is_chosen_and_refused_in_3d(mixed):
         choose_models(three)
 
 
+@pytest.mark.slow
 def test_rigid_disk_stays_rigid_and_momentum_is_kept(mixed):
     """Through the collision: total momentum is conserved to round-off, the rigid disk's nodes keep
     every pairwise distance, the peridynamic disk deforms, energy (kinetic + elastic) is kept to 1%."""
@@ -75,6 +76,7 @@ def test_spinning_rigid_grain_keeps_its_angular_momentum(mixed):
     np.testing.assert_allclose(np.linalg.norm(st.x[left] - st.rigid.c[0], axis=1), radius0, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_mixed_run_resumes_exactly(mixed, tmp_path):
     full = run_scene(mixed, tmp_path / "full", quiet=True, max_steps=400, comm=MPI.COMM_SELF)
     part = dataclasses.replace(mixed, output=dataclasses.replace(mixed.output, xdmf=False, png=False))
@@ -85,6 +87,7 @@ def test_mixed_run_resumes_exactly(mixed, tmp_path):
         assert resumed[key] == full[key], key
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_mixed_collision_on_two_ranks_equals_serial(mixed):
     """The two disks on one rank each (grains are whole per rank): the same collision as serial."""

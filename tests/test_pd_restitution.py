@@ -18,6 +18,7 @@ def _measured(summary: dict) -> float:
     return math.sqrt(summary["max_grain_rigid_energy_final"] / (0.5 * summary["kinetic_energy_initial"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("target", [0.3, 0.6, 0.9])
 def test_run_honours_the_restitution_after_calibration(tmp_path, target):
     base = load_scene(SCENE)
@@ -27,6 +28,7 @@ def test_run_honours_the_restitution_after_calibration(tmp_path, target):
     assert s["deepest_penetration_ratio"] > 0.5  # no pass-through
 
 
+@pytest.mark.slow
 def test_calibration_holds_at_another_speed():
     scene = load_scene(SCENE)
     zeta = calibrated_zeta(scene, 0, 0.5, 1.0)

@@ -34,7 +34,7 @@ def _mouth_depth(bonds, cloud, transforms, mouth, samples=64):
     return (x * np.sin(mouth / 2) - np.abs(y) * np.cos(mouth / 2)).max(axis=1)
 
 
-@pytest.mark.parametrize("family,h", [("pacman", 1e-4), ("sphere_pacman", 1.6e-4)])
+@pytest.mark.parametrize("family,h", [("pacman", 1e-4), pytest.param("sphere_pacman", 1.6e-4, marks=pytest.mark.slow)])
 def test_bonds_removed_exactly_where_they_cross_the_mouth(family, h):
     mouth = math.radians(40)
     ref = mesh_grain(family, {"mouth": mouth}, size=1e-3, h=h)

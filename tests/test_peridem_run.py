@@ -23,6 +23,7 @@ def _import(name: str, folder: Path) -> Path:
         return import_peridem(PEER / name / "input_0.yaml", folder / f"{name}.toml").out
 
 
+@pytest.mark.slow
 def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
     """The upper centre follows y0 + v0 t - g t^2 / 2 until contact, then comes to rest on the
     fixed lower particle, at PeriDEM's dt with PeriDEM's particle-level damping. The shipped
@@ -56,6 +57,7 @@ def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
     assert np.ptp(x) < 1e-6
 
 
+@pytest.mark.slow
 def test_compression_scene_runs_with_its_walls(tmp_path):
     """350 grains and two meshed walls: the walls move as PeriDEM prescribes (the top plate at
     -0.06 m/s), grains fall under gravity, nothing touches the plate yet."""

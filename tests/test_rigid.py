@@ -101,6 +101,7 @@ def test_free_flight_2d_conserves_energy_and_angular_momentum():
     assert np.isfinite(L0)
 
 
+@pytest.mark.slow
 def test_symmetric_top_free_flight_3d():
     """A symmetric top (I1 = I2 != I3, tensor given in a turned frame): the space angular momentum
     is conserved to round-off, the energy without drift, the spin about the axis to O(dt^2)."""

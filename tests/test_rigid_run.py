@@ -117,6 +117,7 @@ def test_rigid_and_pd_collisions_agree_without_damping(tmp_path, pd_two_disks):
     assert rigid["dt"] > 5 * pd["dt"]  # the rigid step is limited by contact on the grain mass alone
 
 
+@pytest.mark.slow
 def test_rigid_and_pd_collisions_agree_with_damping(tmp_path):
     """Stiff grains: the damped collision gives the same restitution in both models, each with its
     own calibration (rigid: node dashpots; peridynamic: grain-centre dashpots)."""
