@@ -207,7 +207,8 @@ def _run_summary(s: dict) -> list[list]:
             ["wall time (s), ranks", f"{s['seconds']:.0f}, {s['provenance']['ranks']}"],
             ["maximum height (mm)", f"{s['height_max_initial'] * 1e3:.2f} -> {s['height_max'] * 1e3:.2f}"],
             ["packing fraction", f"{s['packing_fraction_initial']:.3f} -> {s['packing_fraction']:.3f}"],
-            ["coordination number, entangled pairs", f"{s['coordination_number']:.2f}, {s['entangled_pairs']}"],
+            ["coordination number, hull-overlap pairs",
+             f"{s['coordination_number']:.2f}, {s.get('hull_overlap_pairs', s.get('entangled_pairs'))}"],
             ["settled", str(s["settled"]).lower()]]
 
 
@@ -223,8 +224,8 @@ def demo_accessibility() -> str:
     data = _load(RESULTS / "demo" / "accessibility.json")
     rows = [[name, f"{r['inaccessibility']:.4f} {_br(r['inaccessibility_bracket'])}",
              f"{r['accessibility']:.4f}", r["rotations"], f"{r['seconds']:.1f}"]
-            for name, r in (("exact polygon geometry", data["exact"]),
-                                (f"certified pixel bracket, pixel {data['pixel']}", data["certified"]))]
+            for name, r in ((f"certified (rotation intervals, width {data['width']:g})", data["certified"]),
+                            ("sampled rotations (upper estimate of I)", data["sampled"]))]
     return _table(["method", "I [bracket]", "A", "rotations", "s"], rows)
 
 

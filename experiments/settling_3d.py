@@ -103,7 +103,7 @@ def run_one(folder: Path, text: str) -> dict:
         scene_path.write_text(text)
         run_with_column(run_scene, load_scene(scene_path), folder / "out", MPI.COMM_SELF, quiet=True)
     s = json.loads(summary_path.read_text())
-    s["entangled_pairs_per_grain"] = s["entangled_pairs"] / s["grains"]
+    s["entangled_pairs_per_grain"] = s["hull_overlap_pairs"] / s["grains"]
     return {k: s.get(k) for k in MEASURES + ("settled", "simulated_time", "seconds", "grains")}
 
 

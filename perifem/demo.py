@@ -1,8 +1,9 @@
 """``perifem demo``: the built-in default job, both halves of perifem on one grain shape.
 
-1. **Accessibility** of the demo's grain, a hooked cross (hook 1, arm 1, width 0.25): the exact
-   inaccessibility I from polygon geometry, and a certified bracket on it from inner/outer
-   rasterizations (pixel 0.02 grain radii), computed on rank 0.
+1. **Accessibility** of the demo's grain, a hooked cross (hook 1, arm 1, width 0.25): a certified
+   bracket on the inaccessibility I (branch and bound over rotation intervals, exact polygon
+   geometry, width 1e-3), beside the per-rotation value at 72 sampled rotations (an upper
+   estimate of I) with its angular coverage, computed on rank 0.
 2. **A settling pile** of those grains: 30 rigid 1 mm crosses start on a jittered hexagonal
    lattice with random orientations in a 16 mm x 20 mm box and fall under an accelerated gravity
    of 1000 m/s^2 onto the floor (friction 0.5, restitution 0.5) until every grain's rigid-body
@@ -10,7 +11,7 @@
 
 ``make demo`` runs it in one process (``mpirun -n 2 perifem demo`` works too) and writes
 ``results/demo/``: ``accessibility.json``, ``fields.xdmf`` for ParaView, ``summary.json``
-(heights, packing fraction, coordination, entangled pairs, settled or not), ``energy.csv``,
+(heights, packing fraction, coordination, hull-overlap pairs, settled or not), ``energy.csv``,
 ``walls.csv``, ``final_cross.csv`` and PNG snapshots of the initial and final packing.
 """
 from __future__ import annotations
@@ -23,8 +24,8 @@ from mpi4py import MPI
 
 #: The demo grain: family and parameters (nominal units, unit arm).
 DEMO_GRAIN = {"family": "cross", "params": {"hook": 1.0}}
-#: Pixel side of the certified accessibility bracket (grain radii).
-DEMO_PIXEL = 0.02
+#: Requested width of the certified bracket on I (absolute).
+DEMO_WIDTH = 1e-3
 
 DEMO_SCENE = {
     "description": "built-in demo: 30 rigid hooked crosses settling in a box",
@@ -42,30 +43,30 @@ DEMO_SCENE = {
 }
 
 
-def demo_accessibility(pixel: float = DEMO_PIXEL) -> dict:
-    """Exact inaccessibility of the demo grain and a certified pixel bracket on it.
+def demo_accessibility(width: float = DEMO_WIDTH) -> dict:
+    """Certified bracket on the inaccessibility of the demo grain, and its sampled value.
 
     Parameters
     ----------
-    pixel : float
-        Pixel side of the bracket, in grain radii (nominal units).
+    width : float
+        Requested width of the certified bracket on I (absolute).
 
     Returns
     -------
     dict
-        ``exact`` and ``certified``: each the JSON record of an accessibility result
-        (``accessibility``, ``inaccessibility``, ``inaccessibility_bracket``, ``seconds``, ...).
+        ``certified`` (the JSON record of the certified method: ``bracket``, ``estimate``, ``work``,
+        ``inaccessibility_bracket``, ...) and ``sampled`` (the per-rotation method at 72 rotations
+        with the critical angles: an upper estimate of I, and the angular coverage).
     """
+    from perifem.accessibility.certified import accessibility_certified_family, certified_json
     from perifem.accessibility.exact import accessibility_family
-    from perifem.accessibility.fft import accessibility_fft
     from perifem.shapes import get_family
 
-    fam = get_family(DEMO_GRAIN["family"])
-    params = fam.resolve(DEMO_GRAIN["params"])
-    exact = accessibility_family(DEMO_GRAIN["family"], params)
-    certified = accessibility_fft(fam.make(params), pixel=pixel, symmetry=fam.symmetry(params) or 1).to_result()
-    return {"grain": {"family": DEMO_GRAIN["family"], "params": params}, "pixel": pixel,
-            "exact": json.loads(exact.to_json()), "certified": json.loads(certified.to_json())}
+    params = get_family(DEMO_GRAIN["family"]).resolve(DEMO_GRAIN["params"])
+    certified = accessibility_certified_family(DEMO_GRAIN["family"], params, width=width)
+    sampled = accessibility_family(DEMO_GRAIN["family"], params)
+    return {"grain": {"family": DEMO_GRAIN["family"], "params": params}, "width": width,
+            "certified": certified_json(certified), "sampled": json.loads(sampled.to_json())}
 
 
 def run_demo(out: Path, steps: int | None = None, quiet: bool = False, accessibility: bool = True,
@@ -102,11 +103,11 @@ def run_demo(out: Path, steps: int | None = None, quiet: bool = False, accessibi
             out.mkdir(parents=True, exist_ok=True)
             (out / "accessibility.json").write_text(json.dumps(acc, indent=2) + "\n")
             if not quiet:
-                ex, ce = acc["exact"], acc["certified"]
+                ce, sa = acc["certified"], acc["sampled"]
                 lo, hi = ce["inaccessibility_bracket"]
-                print(f"demo: accessibility of the cross (hook 1): I = {ex['inaccessibility']:.4f} exact "
-                      f"({ex['seconds']:.1f} s); certified bracket [{lo:.4f}, {hi:.4f}] at pixel {acc['pixel']} "
-                      f"({ce['seconds']:.0f} s); A = {ex['accessibility']:.4f}", flush=True)
+                print(f"demo: accessibility of the cross (hook 1): I in [{lo:.4f}, {hi:.4f}] certified "
+                      f"(width {hi - lo:.1e}, {ce['seconds']:.1f} s); A = {sa['accessibility']:.4f}, angular "
+                      f"coverage {sa['angular_coverage']:.4f} at {sa['rotations']} sampled rotations", flush=True)
         acc = comm.bcast(acc, root=0)
     scene = validate(DEMO_SCENE, source="built-in demo scene")
     summary = run_scene(scene, out, quiet=quiet, max_steps=steps, comm=comm)
@@ -116,7 +117,7 @@ def run_demo(out: Path, steps: int | None = None, quiet: bool = False, accessibi
         print(f"demo: {summary['grains']} crosses, {summary['nodes']} nodes, {summary['steps']} steps in "
               f"{summary['seconds']:.0f} s on {comm.size} rank(s); height {summary['height_max_initial'] * 1e3:.2f} -> "
               f"{summary['height_max'] * 1e3:.2f} mm, packing fraction {summary['packing_fraction_initial']:.2f} -> "
-              f"{summary['packing_fraction']:.2f}, {summary['entangled_pairs']} entangled pairs")
+              f"{summary['packing_fraction']:.2f}, {summary['hull_overlap_pairs']} hull-overlap pairs")
         print(f"demo: open {out}/fields.xdmf in ParaView (colour by 'grain', filter 'Warp By Vector' on "
               f"'displacement'), {out}/final.png, {out}/summary.json, {out}/accessibility.json")
         print(f"settled: {str(summary['settled']).lower()}")

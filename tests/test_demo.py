@@ -1,5 +1,5 @@
-"""The built-in demo: its accessibility half brackets the exact value, its grains start in free
-fall (analytic momentum), and its pile settles."""
+"""The built-in demo: its certified accessibility bracket is consistent with the sampled value, its
+grains start in free fall (analytic momentum), and its pile settles."""
 import pytest
 from mpi4py import MPI
 
@@ -13,14 +13,17 @@ SIZE, WIDTH = GRAIN["size"], 0.25 * GRAIN["size"]  # cross hook 1, arm 1, width 
 CROSS_AREA = 4 * SIZE * WIDTH - WIDTH ** 2 + 4 * SIZE * WIDTH
 
 
-def test_demo_certified_bracket_holds_the_exact_value():
-    acc = demo_accessibility(pixel=0.04)
-    exact, certified = acc["exact"], acc["certified"]
+def test_demo_certified_bracket_holds_the_sampled_upper_estimate():
+    acc = demo_accessibility(width=1e-2)
+    sampled, certified = acc["sampled"], acc["certified"]
     lo, hi = certified["inaccessibility_bracket"]
-    assert lo <= exact["inaccessibility"] <= hi
-    assert hi - lo < 0.5  # a bracket, not the trivial [0, 1]
-    assert exact["grain_area"] == pytest.approx(CROSS_AREA / SIZE ** 2, rel=1e-12)
-    assert exact["accessibility"] + exact["inaccessibility"] + exact["grain_area"] / exact["hull_area"] == \
+    # the sampled value is an upper estimate of I (missed rotations only lose covered area), so it
+    # cannot fall below a certified lower bound; the bracket meets the requested width
+    assert lo <= sampled["inaccessibility"] + 1e-12
+    assert 0 < hi - lo <= 1e-2 or hi == lo
+    assert lo > 0  # hook 1: the caps' pockets are inaccessible
+    assert sampled["grain_area"] == pytest.approx(CROSS_AREA / SIZE ** 2, rel=1e-12)
+    assert sampled["accessibility"] + sampled["inaccessibility"] + sampled["grain_area"] / sampled["hull_area"] == \
         pytest.approx(1.0, abs=1e-9)
 
 
