@@ -13,16 +13,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy.spatial.distance import pdist
 
 import perifem.peridem.convert as convert
 from perifem.peridem import IgnoredKeysWarning, PeriDEMInputError, import_peridem, read_msh22, regenerate, to_toml
 from perifem.peridem.yaml_input import zone_pair
 from perifem.scene import SceneError, load_scene
 from perifem.shapes import get_family
+from peer_decks import decks_dir, require_deck
 
-PEER = Path("/work/shared/peer-scenes/peridem")
+PEER = decks_dir()
 TWOP, COMPRESSION = PEER / "twop_circ", PEER / "compression_large_set"
-pytestmark = pytest.mark.skipif(not PEER.is_dir(), reason="PeriDEM peer scenes not available")
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _decks():
+    """The decks must exist (a failure under CI=true, else a skip)."""
+    for name in ("twop_circ", "compression_large_set"):
+        require_deck(name)
 
 
 def _import(deck: Path, out: Path, **kw):
@@ -113,8 +121,14 @@ def test_compression_copies_resolved(compression):
     assert scene.contact.law("zone4_hexagon", "zone10_wall").Kn == pytest.approx(_kn(5e3, 1e4, 4e-4), rel=1e-6)
     law = scene.contact.law("zone3_drum2d", "zone9_wall")
     assert (law.restitution, law.friction) == (1.0, 0.0)  # Damping_On false, Friction_On false
-    h_drum, h_wall = compression.meshes[3].min_edge(), compression.meshes[9].min_edge()
-    assert law.contact_radius == pytest.approx(0.95 * min(h_drum, h_wall), rel=1e-14)
+    # PeriDEM's h_min: the smallest node spacing of any placed particle (its zone mesh scaled to its
+    # radius; zone radius 1 mm) or wall, one value for every pair
+    spacing = {z: pdist(m.points).min() for z, m in compression.meshes.items()}
+    rows = convert.read_placement(compression.deck)
+    h_min = min(min(spacing[int(z)] * r / 1e-3 for z, r in zip(rows[:, 0], rows[:, 3])), spacing[9], spacing[10])
+    assert h_min < min(spacing.values())  # the smallest particles are scaled-down meshes
+    assert law.contact_radius == pytest.approx(0.95 * h_min, rel=1e-14)
+    assert scene.contact.law("zone1_circle", "zone1_circle").contact_radius == law.contact_radius
     assert scene.grain_type("zone6_triangle").material == "zone5"
     assert scene.materials["zone9"].K == 1e4 and scene.grain_type("zone3_drum2d").params["neck"] == pytest.approx(0.2)
     assert not any("zone9_wall" in p.between and "zone10_wall" in p.between for p in scene.contact.pairs)

@@ -11,9 +11,18 @@ from perifem.peridem.convert import import_peridem
 from perifem.peridem.yaml_input import IgnoredKeysWarning
 from perifem.scene.load import load_scene
 from perifem.solver.run import run_scene
+from peer_decks import decks_dir, require_deck
 
-PEER = Path("/work/shared/peer-scenes/peridem")
-pytestmark = pytest.mark.skipif(not PEER.is_dir(), reason="PeriDEM peer scenes not available")
+PEER = decks_dir()
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _decks():
+    """The decks must exist (a failure under CI=true, else a skip)."""
+    for name in ("twop_circ", "compression_large_set"):
+        require_deck(name)
+
+
 R, G = 1.0e-3, 10.0  # twop_circ: radius (m), gravity (m/s^2)
 
 

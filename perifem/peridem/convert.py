@@ -14,7 +14,8 @@ How PeriDEM's scene maps:
 - wall zones become ``kind = "mesh"`` walls; all dofs constrained gives ``fixed = true`` with the
   velocity of their linear ``Displacement_BC`` (a moving lid);
 - each contact law is written per pair with an absolute contact radius,
-  ``Contact_Radius_Factor`` times the smaller of the two zones' smallest mesh edges;
+  ``Contact_Radius_Factor`` times PeriDEM's ``h_min``, the smallest node spacing over all placed
+  particles (meshes scaled to their radius) and walls (:func:`smallest_mesh_size`);
   ``Damping_On = false`` is restitution 1 and ``Friction_On = false`` is friction 0; damping is
   PeriDEM's particle-level law (``damping = "peridem"``, :mod:`perifem.contact.peridem_damping`)
   with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
@@ -315,7 +316,30 @@ def _material_table(zone: ZoneSpec) -> dict:
     return table
 
 
-def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) -> dict:
+def node_spacing(points: np.ndarray) -> float:
+    """PeriDEM's mesh size of a particle: the smallest distance between two of its nodes (m)
+    (``fe::Mesh::computeMeshSize``, ``util::computeMeshSize``)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(d[:, 1].min())
+
+
+def smallest_mesh_size(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> float:
+    """PeriDEM's ``h_min`` (m): the smallest mesh size over every particle and wall of the scene.
+
+    Each placed particle's mesh is its zone's mesh scaled by its radius over the zone's reference
+    radius, so its mesh size scales too (``DEMModel::setupContact`` takes the minimum over all
+    particles, walls included; every ``Contact_Radius_Factor`` multiplies this one value).
+    """
+    spacing = {k: node_spacing(m.points) for k, (_, m) in meshes.items()}
+    zones = {z.index: z for z in deck.zones}
+    h = [spacing[int(zone)] * radius / zones[int(zone)].radius for zone, radius in zip(rows[:, 0], rows[:, 3])]
+    h += [spacing[z.index] for z in deck.zones if z.is_wall]
+    return float(min(h))
+
+
+def _law(deck: PeriDEMInput, za: int, zb: int, h_min: float, where: str) -> dict:
     pair = (min(za, zb), max(za, zb))
     law = deck.contact.get(pair)
     key = f"Contact.Zone_{pair[0]}{pair[1]}"
@@ -324,7 +348,7 @@ def _law(deck: PeriDEMInput, za: int, zb: int, h: dict[int, float], where: str) 
     if law.Kn <= 0.0:
         raise PeriDEMInputError(f"{key}.Kn = 0 (no contact) between {where}: perifem cannot switch off "
                                 "contact of a grain", f"{key}.Kn")
-    return {"Kn": law.Kn, "contact_radius": law.radius_factor * min(h[za], h[zb]),
+    return {"Kn": law.Kn, "contact_radius": law.radius_factor * h_min,
             "restitution": law.restitution if law.damping_on else 1.0,
             "friction": law.friction if law.friction_on else 0.0, "damping": "peridem",
             "damping_factor": law.beta_n_factor}
@@ -338,7 +362,7 @@ def _header(deck: PeriDEMInput, conv_counts: str) -> str:
         conv_counts,
         "Grain meshes are the zones' reference grains at radius `size`; the placement `size` column",
         "is each grain's radius (PeriDEM's radius scale). Contact radii are absolute:",
-        "Contact_Radius_Factor x the smaller smallest mesh edge of the two zones.",
+        "Contact_Radius_Factor x the smallest node spacing of all placed particles and walls.",
         f"PeriDEM time scheme {deck.time_scheme!r}: {ext} (perifem steps velocity Verlet).",
     ])
 
@@ -410,6 +434,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     h = {k: m.min_edge() for k, (_, m) in meshes.items()}
     rows = read_placement(deck)
     st = _states(deck, rows[:, 0])
+    h_min = smallest_mesh_size(deck, rows, meshes)
 
     materials = {f"zone{z.material.source}": _material_table(z) for z in deck.zones}
     grains, ids, placements, zone_of = _grain_types(deck, rows, st, meshes, h, out)
@@ -426,7 +451,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     names = [g["name"] for g in grains]
     for i, a in enumerate(names):
         for b in names[i:] + [w["name"] for w in walls]:
-            pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h, f"{a} and {b}")})
+            pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h_min, f"{a} and {b}")})
     contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
     contact["pairs"] = pairs
 

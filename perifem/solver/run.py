@@ -166,16 +166,16 @@ def choose_time_step(scene: Any, ops: list[BondOperator], contact_limit: float) 
 
 
 def peridem_dashpots(scene: Any, system: GrainSystem, cloud: Any, grain_rho: np.ndarray, fixed_grain: np.ndarray,
-                     beta: np.ndarray, laws: Any, contact: ContactModel) -> PeriDEMDashpots:
+                     zeta: np.ndarray, laws: Any, contact: ContactModel) -> PeriDEMDashpots:
     """PeriDEM's particle-level dashpots of a scene (``contact.damping = "peridem"``)."""
     K = np.array([bulk_modulus(scene.materials[g.material]) for g in scene.grains])
     K_eff = 2.0 * np.outer(K, K) / np.add.outer(K, K)
     radius = np.array([system.references[k].size for k in system.grain_ref])
+    site = np.array([t.translation for t in system.transforms], float).reshape(len(radius), -1)
     wall = np.array([is_body(scene.grains[t]) for t in system.grain_type], bool)
     wall_nodes = np.concatenate(cloud.comm.allgather(cloud.global_index[wall[cloud.grain]]))
-    return PeriDEMDashpots(cloud.comm, cloud.grain, cloud.volume, grain_rho[cloud.grain] * cloud.volume,
-                           system.grain_type, radius, grain_rho, fixed_grain, wall, wall_nodes, beta, K_eff,
-                           laws.table["Rc"], contact)
+    return PeriDEMDashpots(cloud.comm, cloud.grain, cloud.volume, cloud.x, site, system.grain_type, radius,
+                           grain_rho, fixed_grain, wall, wall_nodes, zeta, K_eff, laws.table["Rc"], contact)
 
 
 @dataclass
