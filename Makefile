@@ -11,6 +11,11 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
+# PERIDEM=path/to/PeriDEM (its executable or build folder): the PeriDEM comparisons run PeriDEM too
+# (tests: the PERIDEM environment variable); without it they use PeriDEM's recorded figures.
+PERIDEM ?=
+export PERIDEM
+PERIDEM_ARG := $(if $(PERIDEM),--peridem $(PERIDEM))
 
 .PHONY: setup demo test test-serial test-mpi shapes-figure bench-pd bench-contact bench-accessibility bench-peridem bench-paper-scene peridem-scenes
 
@@ -40,14 +45,14 @@ bench-contact: setup
 	$(PY) experiments/bench/bench_contact.py
 
 bench-peridem: setup
-	$(PY) experiments/bench/bench_peridem.py
+	$(PY) experiments/bench/bench_peridem.py $(PERIDEM_ARG)
 
 bench-paper-scene: setup
 	$(PY) experiments/bench/bench_peridem.py --scene experiments/scenes/paper_crosses_400.toml --legs 200 600 \
 		--settle-time 5.04e-3 --out experiments/bench/results/paper_scene.json
 
 peridem-scenes: setup
-	$(PY) experiments/peridem_scenes.py
+	$(PY) experiments/peridem_scenes.py $(PERIDEM_ARG)
 
 bench-tables: setup
 	$(PY) experiments/bench/tables.py

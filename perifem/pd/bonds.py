@@ -92,7 +92,7 @@ def _halo(cloud: NodeCloud, radius: float) -> tuple[np.ndarray, ...]:
 
 
 def find_bonds(cloud: NodeCloud, delta: float, segment_filter: SegmentFilter | None = None,
-               partial_volume: bool = True) -> Bonds:
+               partial_volume: bool = True, peridem_h: np.ndarray | None = None) -> Bonds:
     """Bonds of the owned nodes of ``cloud`` (collective).
 
     Parameters
@@ -108,6 +108,10 @@ def find_bonds(cloud: NodeCloud, delta: float, segment_filter: SegmentFilter | N
         Weight each bond by the fraction of the partner cell (side ``h = (V_i^(1/dim) +
         V_j^(1/dim))/2``) inside the horizon, ``clip((delta + h/2 - r)/h, 0, 1)``; bonds up to
         ``delta + h/2`` are then kept. Without it, bonds with ``r <= delta`` have weight 1.
+    peridem_h : ndarray (n,), optional
+        PeriDEM's bond family instead (``DEMModel::computePeridynamicForces``): bonds with
+        ``r < delta`` only, weighted ``min(1, (delta + h/2 - r)/h)`` with ``h`` the mesh size of
+        the bond's particle (per owned node, m); ``partial_volume`` is then not used.
 
     Returns
     -------
@@ -118,7 +122,7 @@ def find_bonds(cloud: NodeCloud, delta: float, segment_filter: SegmentFilter | N
     comm, dim = cloud.comm, cloud.dim
     cell = cloud.volume ** (1.0 / dim)
     h_max = comm.allreduce(float(cell.max()) if cloud.n else 0.0, op=MPI.MAX)
-    radius = delta + 0.5 * h_max if partial_volume else delta
+    radius = delta + 0.5 * h_max if partial_volume and peridem_h is None else delta
     x_all, vol_all, grain_all, gid_all = _halo(cloud, radius)
 
     pairs = cKDTree(cloud.x).sparse_distance_matrix(cKDTree(x_all), radius, output_type="ndarray")
@@ -127,7 +131,10 @@ def find_bonds(cloud: NodeCloud, delta: float, segment_filter: SegmentFilter | N
     a, b = a[keep], b[keep]
     xi = x_all[b] - cloud.x[a]
     r = np.sqrt(np.einsum("ij,ij->i", xi, xi))
-    if partial_volume:
+    if peridem_h is not None:
+        h = np.asarray(peridem_h, float)[a]
+        beta = np.where(r < delta, np.minimum(1.0, (delta + 0.5 * h - r) / h), 0.0)
+    elif partial_volume:
         h = 0.5 * (cell[a] + vol_all[b] ** (1.0 / dim))
         beta = np.clip((delta + 0.5 * h - r) / h, 0.0, 1.0)
     else:

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from perifem.peridem.gmsh22 import TriMesh, read_msh22, regenerate
+from perifem.peridem.gmsh22 import TriMesh, node_spacing, read_msh22, regenerate
 from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
 __all__ = ["EMIT_EXTENSIONS", "Conversion", "import_peridem", "read_placement", "to_toml"]
@@ -314,15 +314,6 @@ def _material_table(zone: ZoneSpec) -> dict:
     if m.model == "lps":
         table["convention"] = "peridem"  # PeriDEM's PDState applies its 3D formulas in 2D
     return table
-
-
-def node_spacing(points: np.ndarray) -> float:
-    """PeriDEM's mesh size of a particle: the smallest distance between two of its nodes (m)
-    (``fe::Mesh::computeMeshSize``, ``util::computeMeshSize``)."""
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(points).query(points, k=2)
-    return float(d[:, 1].min())
 
 
 def smallest_mesh_size(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> float:

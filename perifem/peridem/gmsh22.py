@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TriMesh", "read_msh22", "regenerate"]
+__all__ = ["TriMesh", "node_spacing", "read_msh22", "regenerate"]
 
 #: Gmsh element types: number of nodes of those that may appear besides triangles (type 2).
 _SKIPPED_TYPES = {15: 1, 1: 2}
@@ -176,3 +176,12 @@ def regenerate(geo: str | Path, out: str | Path) -> Path:
         finally:
             gmsh.clear()
     return out
+
+
+def node_spacing(points: np.ndarray) -> float:
+    """PeriDEM's mesh size of a particle: the smallest distance between two of its nodes (m)
+    (``fe::Mesh::computeMeshSize``, ``util::computeMeshSize``)."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(d[:, 1].min())

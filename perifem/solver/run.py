@@ -93,7 +93,13 @@ def bond_operators(scene: Any, system: GrainSystem, rigid_type: np.ndarray | Non
     for (mat_name, horizon), types in groups.items():
         m = scene.materials[mat_name]
         gc = None if (m.Gc is None or math.isinf(m.Gc)) else m.Gc
-        bonds = find_bonds(cloud, horizon, seg)
+        if m.model == "lps" and m.convention == "peridem":  # PeriDEM's bond family: no segment filter
+            from perifem.peridem.gmsh22 import node_spacing
+
+            h_ref = np.array([node_spacing(r.points) for r in system.references])
+            bonds = find_bonds(cloud, horizon, peridem_h=h_ref[system.grain_ref][cloud.grain])
+        else:
+            bonds = find_bonds(cloud, horizon, seg)
         index = bonds.i - cloud.offset
         subset = _subset(bonds, np.isin(node_type[index], types), comm)
         if m.model == "lps":
