@@ -1,29 +1,32 @@
-# # PeriDEM's two example scenes, run by perifem
+# # PeriDEM's example scenes, run by perifem and compared with PeriDEM's own runs
 #
 # Researchers who use PeriDEM bring their inputs unchanged: `perifem import-peridem` converts the
-# deck (YAML, Gmsh MSH 2.2 meshes, placement CSV) into a scene file, and `perifem run` runs it with
-# PeriDEM's physics: the state-based linear peridynamic solid with linear influence (PDState),
-# PeriDEM's time step, its particle-level contact damping (`damping = "peridem"`, Beta_n_Factor
-# as `damping_factor`), fixed particles and meshed walls (kinematic bodies: at rest, or the top
-# plate moving at its prescribed velocity).
+# deck (YAML, Gmsh MSH 2.2 meshes, placement CSV) into a scene file, and perifem runs it with
+# PeriDEM's physics (`docs/peridem.md`). This experiment runs both codes on the same decks and
+# compares what they produce, output time by output time:
 #
-#     .venv/bin/python experiments/peridem_scenes.py [--quick]
+#     .venv/bin/python experiments/peridem_scenes.py [--peridem PATH] [--quick]
 #
-# writes `experiments/results/peridem_scenes/`: `summary.json`, `summary.md`, and for each scene
-# a PNG of the observables a reader can set beside PeriDEM's own output:
+# With `--peridem PATH` (PeriDEM's executable or build folder, built by you from PeriDEM's source)
+# PeriDEM runs the decks too, one thread, and its figures are written to
+# `experiments/results/peridem_parity/peridem_<commit>_<scene>.csv` (`--commit`, default the
+# recorded one). Without it the figures recorded there are used. Results:
+# `experiments/results/peridem_parity/summary.json`, `summary.md`, and a PNG per scene.
 #
-# * `twop_circ`: the upper particle's centre height and velocity against time, with the free
-#   fall y0 + v0 t - g t^2/2 and the contact height; its bounce restitutions.
-# * `compression_large_set`: the reaction on the top plate, the kinetic energy and the packing
-#   height (highest grain node) against time.
-#
-# The full runs (XDMF for ParaView, energy/bulk/walls CSVs, checkpoints) go to
-# `results/peridem_scenes/<scene>/` (not committed: large).
+# * `twop_circ`: the upper disk's centre (volume-weighted) height and sideways position, its
+#   vertical velocity and bounces; targets: first-bounce restitution within 2 % of PeriDEM's,
+#   resting height within 0.02 mm, sideways drift below 0.01 mm, centre height within 0.05 mm at
+#   every output time.
+# * `compression_large_set`: kinetic energy of the grains, packing height (highest grain node),
+#   the largest bond stretch over the critical one (PeriDEM's Damage_Z) and the reaction on the
+#   top plate (recomputed from the node positions with PeriDEM's contact law), within 2 % of
+#   PeriDEM's at every output.
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -34,156 +37,240 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 
-from perifem.peridem.convert import import_peridem  # noqa: E402
+from perifem.peridem.convert import Conversion, import_peridem  # noqa: E402
+from perifem.peridem.parity import (NodeState, bounces, bulk_observables, critical_stretch,  # noqa: E402
+                                    particle_centres, peridem_states, prepare_deck, run_peridem)
 from perifem.peridem.yaml_input import IgnoredKeysWarning  # noqa: E402
 from perifem.scene.load import load_scene  # noqa: E402
-from perifem.solver.run import run_scene  # noqa: E402
+from perifem.solver.bodies import with_mesh_bodies  # noqa: E402
+from perifem.solver.run import build_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PEER = ROOT.parent / "shared" / "peer-scenes" / "peridem"
-RESULTS = ROOT / "experiments" / "results" / "peridem_scenes"
-RUNS = ROOT / "results" / "peridem_scenes"
+RESULTS = ROOT / "experiments" / "results" / "peridem_parity"
+COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
+#: Output interval (steps) and full length of each scene's comparison.
+PLAN = {"twop_circ": (100, 200000), "compression_large_set": (500, 10000)}
+QUICK = {"twop_circ": 40000, "compression_large_set": 1000}
 
 
-def imported(name: str, folder: Path) -> Path:
-    """The scene file converted from PeriDEM's deck ``name`` (rank 0 writes, all ranks wait)."""
-    out = folder / name / "scene.toml"
-    if MPI.COMM_WORLD.rank == 0:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", IgnoredKeysWarning)
-            import_peridem(PEER / name / "input_0.yaml", out)
-    MPI.COMM_WORLD.barrier()
-    return out
+def decks_dir() -> Path:
+    """PeriDEM's decks beside the repository, or ``$PERIFEM_PERIDEM_DECKS``."""
+    import os
+
+    env = os.environ.get("PERIFEM_PERIDEM_DECKS")
+    return Path(env) if env else ROOT.parent / "shared" / "peer-scenes" / "peridem"
 
 
-def rows(path: Path) -> dict[str, np.ndarray]:
-    """A CSV written by perifem run, as columns."""
-    with open(path, newline="") as f:
-        data = list(csv.DictReader(f))
+def convert(name: str, folder: Path) -> Conversion:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgnoredKeysWarning)
+        return import_peridem(decks_dir() / name / "input_0.yaml", folder / name / "scene.toml")
+
+
+def perifem_states(conv: Conversion, every: int, steps: int) -> tuple[list[NodeState], float, int]:
+    """perifem's run of a converted deck (serial), sampled every ``every`` steps from step 0, with
+    PeriDEM's particle numbering; also the seconds of stepping and the node count."""
+    import time
+
+    scene = with_mesh_bodies(load_scene(conv.out))
+    model = build_model(scene, MPI.COMM_SELF)
+    st, system = model.stepper, model.system
+    peridem_id = np.concatenate([conv.particle_ids[g.name] for g in scene.grains]).astype(np.int64)
+    if len(peridem_id) != system.n_grains:
+        raise RuntimeError("grain numbering of the converted scene does not match the deck's")
+    particle = peridem_id[st.cloud.grain]
+    x_ref, volume = st.cloud.x.copy(), st.cloud.volume.copy()
+    states = [NodeState(st.time, x_ref, st.x.copy(), st.v.copy(), volume, particle)]
+    seconds = 0.0
+    for _ in range(steps // every):
+        t = time.perf_counter()
+        for _ in range(every):
+            st.step()
+        seconds += time.perf_counter() - t
+        states.append(NodeState(st.time, x_ref, st.x.copy(), st.v.copy(), volume, particle))
+    return states, seconds, st.cloud.n_global
+
+
+def twop_rows(states: list[NodeState]) -> dict[str, np.ndarray]:
+    """Per output: time, the upper disk's centre x, y and vertical velocity, highest node."""
+    rows = []
+    for s in states:
+        xc, vc = particle_centres(s)
+        rows.append([s.time, xc[1, 0], xc[1, 1], vc[1, 1], s.x[s.particle == 1, 1].max()])
+    a = np.array(rows)
+    return dict(zip(("time", "x", "y", "vy", "y_max"), a.T))
+
+
+def compression_rows(conv: Conversion, states: list[NodeState]) -> dict[str, np.ndarray]:
+    """Per output: time, kinetic energy, packing height, damage ratio, top-plate reaction."""
+    deck = conv.deck
+    walls = np.array([ids[0] for name, ids in conv.particle_ids.items() if name.endswith("_wall")])
+    plate = int(conv.particle_ids["zone10_wall"][0])
+    n = int(states[0].particle.max()) + 1
+    zone = np.zeros(n, int)
+    for name, ids in conv.particle_ids.items():
+        zone[ids] = conv.zone_of[name]
+    rho = np.array([deck.zone(z).material.rho for z in zone])
+    kn = np.array([deck.contact[(min(z, 10), max(z, 10))].Kn if z != 10 else 0.0 for z in zone])
+    mats = {(m.K, m.G, m.Gc, m.horizon) for m in (deck.zone(z).material for z in zone[~np.isin(np.arange(n), walls)])}
+    if len(mats) != 1:
+        raise RuntimeError("the grains of this deck have more than one material")
+    K, G, Gc, horizon = mats.pop()
+    s0 = critical_stretch(K, G, Gc, horizon)
+    scene = load_scene(conv.out)
+    rc = scene.contact.law("zone1_circle", "zone10_wall").contact_radius
+    obs = [bulk_observables(s, rho, walls, plate, kn, rc, horizon, s0) for s in states]
+    return {k: np.array([o[k] for o in obs]) for k in obs[0]}
+
+
+def write_csv(path: Path, rows: dict[str, np.ndarray], comment: str) -> None:
+    keys = list(rows)
+    lines = [f"# {comment}", ",".join(keys)]
+    lines += [",".join(repr(float(rows[k][i])) for k in keys) for i in range(len(rows[keys[0]]))]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path) as f:
+        lines = [line for line in f if not line.startswith("#")]
+    data = list(csv.DictReader(lines))
     return {k: np.array([float(r[k]) for r in data]) for k in data[0]}
 
 
-# ## The two-particle scene
-#
-# The upper disk (radius 1 mm) starts 3.6 mm high at -0.0894 m/s and falls under g = 10 m/s^2 onto
-# the fixed lower disk. Before contact its centre follows the free fall exactly; the bounces give
-# the restitution that PeriDEM's damping (Epsilon 0.9, Beta_n_Factor 100) really produces. Without
-# friction, resting on top of the lower disk is an unstable equilibrium: after its bounces die
-# out the upper disk slides off sideways (the end of the curve).
-
-def bounces(t: np.ndarray, v: np.ndarray) -> list[dict]:
-    """Rebounds: the vertical velocity turning from down to up at an approach speed above a
-    tenth of the first one (the later wobbles while the disk slides off are not bounces)."""
-    k = np.flatnonzero((v[:-1] < 0) & (v[1:] > 0)) + 1
-    k = k[-v[k - 1] > 0.1 * -v[k[0] - 1]] if len(k) else k
-    return [{"time": float(t[i]), "speed_in": float(-v[i - 1]), "speed_out": float(v[i]),
-             "restitution": float(v[i] / -v[i - 1])} for i in k]
+def recorded(name: str, commit: str) -> Path:
+    return RESULTS / f"peridem_{commit}_{name}.csv"
 
 
-def run_imported(name: str, folder: Path, old: str, new: str, max_steps: int | None) -> tuple[Path, Path, dict]:
-    """Import PeriDEM's scene ``name``, replace ``old`` by ``new`` in it (output settings only), run
-    it into ``RUNS / name``; returns the scene file, the output folder and the summary."""
-    path = imported(name, folder)
-    if MPI.COMM_WORLD.rank == 0:
-        path.write_text(path.read_text().replace(old, new))
-    MPI.COMM_WORLD.barrier()
-    out = RUNS / name
-    return path, out, run_scene(load_scene(path), out, quiet=True, max_steps=max_steps)
+def peridem_rows(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
+                 reduce) -> tuple[dict[str, np.ndarray], float | None]:
+    """PeriDEM's figures of a scene: from a run of ``binary`` (recorded when it is the full run),
+    else from the recorded CSV, cut to ``steps``."""
+    every, full = PLAN[name]
+    if binary is None:
+        rows = read_csv(recorded(name, commit))
+        keep = rows["time"] <= rows["time"][0] + 1e-12 + steps * _dt(name)
+        return {k: v[keep] for k, v in rows.items()}, None
+    deck = prepare_deck(decks_dir() / name, folder / f"peridem_{name}", steps=steps, every=every)
+    seconds = run_peridem(binary, deck, threads=1)
+    rows = reduce(peridem_states(deck.parent / "out", 2))
+    if steps == full:
+        write_csv(recorded(name, commit), rows, f"PeriDEM {commit}, deck {name}, one thread, output every {every} steps")
+    return rows, seconds
 
 
-def twop(folder: Path, max_steps: int | None) -> dict:
-    path, out, s = run_imported("twop_circ", folder, "every = 5000", "every = 250", max_steps)
-    if MPI.COMM_WORLD.rank:
-        return s
-    g = rows(out / "grains.csv")
-    up, low = g["grain"] == 1, g["grain"] == 0
-    t, y, v = g["time"][up], g["y"][up], g["vy"][up]
-    y0, v0, grav = y[0], v[0], 10.0
-    rc = load_scene(path).contact.contact_radius
-    contact_height = g["y"][low][0] + 2e-3 + rc
-    flight = y > contact_height + 1e-5
-    first = np.argmin(flight)
-    fall_error = float(np.abs(y[:first] - (y0 + v0 * t[:first] - 0.5 * grav * t[:first] ** 2)).max())
+def _dt(name: str) -> float:
+    return {"twop_circ": 3e-7, "compression_large_set": 2.5e-6}[name]
+
+
+def compare_twop(p: dict, q: dict) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on twop_circ (same output times)."""
+    n = min(len(p["time"]), len(q["time"]))
+    bp, bq = bounces(p["time"][:n], p["vy"][:n]), bounces(q["time"][:n], q["vy"][:n])
+    e_p, e_q = (bp[0]["restitution"] if bp else float("nan")), (bq[0]["restitution"] if bq else float("nan"))
+    return {"outputs": n, "time_end": float(p["time"][n - 1]),
+            "restitution_first": {"perifem": e_p, "peridem": e_q, "relative_difference": abs(e_p / e_q - 1)},
+            "bounces": {"perifem": bp, "peridem": bq},
+            "final_height_mm": {"perifem": 1e3 * p["y"][n - 1], "peridem": 1e3 * q["y"][n - 1],
+                                "difference": 1e3 * abs(p["y"][n - 1] - q["y"][n - 1])},
+            "highest_node_final_mm": {"perifem": 1e3 * p["y_max"][n - 1], "peridem": 1e3 * q["y_max"][n - 1]},
+            "drift_mm": {"perifem": 1e3 * float(np.abs(p["x"][:n] - p["x"][0]).max()),
+                         "peridem": 1e3 * float(np.abs(q["x"][:n] - q["x"][0]).max())},
+            "drift_max_difference_mm": 1e3 * float(np.abs(p["x"][:n] - q["x"][:n]).max()),
+            "height_max_difference_mm": 1e3 * float(np.abs(p["y"][:n] - q["y"][:n]).max())}
+
+
+def twop_targets(c: dict, full: bool) -> dict:
+    """The targets; the sideways drift as the largest difference from PeriDEM's sideways position
+    (PeriDEM's own disk drifts about 0.07 mm over the 60 ms: the rotated mesh of the upper disk
+    is not mirror-symmetric, so each impact pushes it a little sideways)."""
+    t = {"restitution_within_2_percent": c["restitution_first"]["relative_difference"] < 0.02,
+         "drift_matches_peridem_within_0.01_mm": c["drift_max_difference_mm"] < 0.01,
+         "height_within_0.05_mm_every_output": c["height_max_difference_mm"] < 0.05}
+    if full:
+        t["rest_height_within_0.02_mm"] = c["final_height_mm"]["difference"] < 0.02
+    return t
+
+
+def compare_compression(p: dict, q: dict) -> dict:
+    n = min(len(p["time"]), len(q["time"]))
+    out = {"outputs": n, "time_end": float(p["time"][n - 1])}
+    for k in ("kinetic", "height", "damage_z", "plate_fy"):
+        a, b = p[k][1:n], q[k][1:n]  # from the first output after the start (PeriDEM's step 0 precedes its IC)
+        scale = np.maximum(np.abs(b), 1e-300)
+        rel = np.where((a == 0) & (b == 0), 0.0, np.abs(a - b) / scale)
+        out[k] = {"max_relative_difference": float(rel.max()) if len(rel) else 0.0,
+                  "perifem_final": float(p[k][n - 1]), "peridem_final": float(q[k][n - 1])}
+    return out
+
+
+def plot_twop(p: dict, q: dict, path: Path) -> None:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    a1.plot(t * 1e3, y * 1e3, label="upper centre (perifem)")
-    tt = np.linspace(0, t[first], 50)
-    a1.plot(tt * 1e3, (y0 + v0 * tt - 0.5 * grav * tt**2) * 1e3, "k--", label="free fall y0 + v0 t - g t²/2")
-    a1.axhline(contact_height * 1e3, color="grey", lw=0.8, label="first contact (2R + Rc above the lower centre)")
-    a1.set_ylabel("height (mm)")
-    a1.legend(fontsize=8)
-    a2.plot(t * 1e3, v, label="vertical velocity")
-    a2.set_xlabel("time (ms)")
+    for rows, label, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
+        a1.plot(rows["time"] * 1e3, rows["y"] * 1e3, style, label=label)
+        a2.plot(rows["time"] * 1e3, rows["vy"], style, label=label)
+    a1.set_ylabel("upper centre height (mm)")
     a2.set_ylabel("v_y (m/s)")
-    fig.suptitle("PeriDEM twop_circ in perifem (PeriDEM's dt 3e-7 s, damping = peridem, Beta_n_Factor 100)",
-                 fontsize=9)
-    fig.savefig(RESULTS / "twop_circ.png", dpi=110)
+    a2.set_xlabel("time (ms)")
+    a1.legend(fontsize=8)
+    fig.suptitle("twop_circ: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {**{k: s[k] for k in ("grains", "fixed_bodies", "nodes", "bonds", "steps", "dt", "seconds",
-                                 "simulated_time", "dt_limit")},
-            "free_fall_max_error_m": fall_error, "bounces": bounces(t, v),
-            "final_height_m": float(y[-1]), "final_velocity_m_per_s": float(v[-1])}
 
 
-# ## The compression scene
-#
-# 350 grains (circles, triangles, hexagons, drums) settle in a fixed container while the top
-# plate comes down at 0.06 m/s: the plate's reaction rises once it reaches the packing.
-
-def compression(folder: Path, max_steps: int | None) -> dict:
-    _, out, s = run_imported("compression_large_set", folder, "[output]\n", "[output]\ncheckpoint_every = 2000\n",
-                             max_steps)
-    if MPI.COMM_WORLD.rank:
-        return s
-    w, e, b = rows(out / "walls.csv"), rows(out / "energy.csv"), rows(out / "bulk.csv")
-    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-    axes[0].plot(w["time"] * 1e3, -w["zone10_wall_fy"], label="top plate")
-    axes[0].plot(w["time"] * 1e3, -w["zone9_wall_fy"], label="container")
-    axes[0].set_ylabel("reaction -F_y (N/m)")
+def plot_compression(p: dict, q: dict, path: Path) -> None:
+    fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
+    labels = {"kinetic": "kinetic energy (J/m)", "height": "packing height (m)", "damage_z": "max |s| / s0",
+              "plate_fy": "top-plate reaction (N/m)"}
+    for ax, (k, label) in zip(axes, labels.items()):
+        for rows, name, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
+            ax.plot(rows["time"] * 1e3, rows[k], style, label=name)
+        ax.set_ylabel(label, fontsize=8)
     axes[0].legend(fontsize=8)
-    axes[1].semilogy(e["time"] * 1e3, e["kinetic"])
-    axes[1].set_ylabel("kinetic energy (J/m)")
-    axes[2].plot(b["time"] * 1e3, b["height_max"] * 1e3)
-    axes[2].set_ylabel("packing height (mm)")
-    axes[2].set_xlabel("time (ms)")
-    fig.suptitle("PeriDEM compression_large_set in perifem (dt 2.5e-6 s)", fontsize=9)
-    fig.savefig(RESULTS / "compression_large_set.png", dpi=110)
+    axes[-1].set_xlabel("time (ms)")
+    fig.suptitle("compression_large_set: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {**{k: s[k] for k in ("grains", "fixed_bodies", "nodes", "bonds", "steps", "dt", "seconds",
-                                 "simulated_time", "dt_limit", "height_max_initial", "height_max",
-                                 "kinetic_energy_final", "broken_bonds", "coordination_number")},
-            "top_plate_reaction_final_N_per_m": float(-w["zone10_wall_fy"][-1]),
-            "node_steps_per_second": s["nodes"] * s["steps"] / s["seconds"]}
 
 
-def markdown(summary: dict) -> str:
-    tp, cp = summary["twop_circ"], summary["compression_large_set"]
-    lines = ["# PeriDEM's scenes in perifem (generated by experiments/peridem_scenes.py)", "",
-             "| scene | grains | walls/fixed | nodes | steps | dt (s) | simulated (s) | wall-clock (s) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for name, s in summary.items():
-        lines.append(f"| {name} | {s['grains']} | {s['fixed_bodies']} | {s['nodes']} | {s['steps']} | {s['dt']:.3g} "
-                     f"| {s['simulated_time']:.4g} | {s['seconds']:.0f} |")
-    lines += ["", f"twop_circ: free fall matches y0 + v0 t - g t^2/2 to {tp['free_fall_max_error_m']:.2e} m before "
-              "contact; bounces (speed in -> out, e): " + "; ".join(
-                  f"{b['speed_in']:.4f} -> {b['speed_out']:.4f} m/s, e = {b['restitution']:.3f}" for b in tp["bounces"]),
-              "", f"compression_large_set: packing height {cp['height_max_initial'] * 1e3:.2f} -> "
-              f"{cp['height_max'] * 1e3:.2f} mm, top-plate reaction at the end {cp['top_plate_reaction_final_N_per_m'] + 0.0:.4g} "
-              f"N/m, {cp['node_steps_per_second']:.3g} node-steps/s (whole run incl. output)."]
-    return "\n".join(lines) + "\n"
+def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path) -> dict:
+    every, full = PLAN[name]
+    conv = convert(name, folder)
+    reduce = twop_rows if name == "twop_circ" else (lambda s: compression_rows(conv, s))
+    q, peridem_seconds = peridem_rows(name, binary, commit, steps, folder, reduce)
+    states, seconds, nodes = perifem_states(conv, every, steps)
+    p = reduce(states)
+    if name == "twop_circ":
+        c = compare_twop(p, q)
+        c["targets"] = twop_targets(c, steps == full)
+        plot_twop(p, q, RESULTS / f"{name}.png")
+    else:
+        c = compare_compression(p, q)
+        c["targets"] = {f"{k}_within_2_percent": c[k]["max_relative_difference"] < 0.02
+                        for k in ("kinetic", "height", "damage_z", "plate_fy")}
+        plot_compression(p, q, RESULTS / f"{name}.png")
+    c.update({"steps": steps, "nodes": nodes, "perifem_step_seconds": seconds,
+              "peridem": "run here" if binary is not None else f"recorded ({recorded(name, commit).name})"})
+    if peridem_seconds is not None:
+        c["peridem_seconds_whole_run"] = peridem_seconds
+    return c
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Run PeriDEM's two shared scenes with perifem")
-    parser.add_argument("--quick", action="store_true", help="20,000 and 1,000 steps only")
+    parser = argparse.ArgumentParser(description="perifem and PeriDEM on PeriDEM's decks")
+    parser.add_argument("--peridem", type=Path, help="PeriDEM executable or build folder (runs PeriDEM too)")
+    parser.add_argument("--commit", default=COMMIT, help="PeriDEM commit of that build (names the CSVs)")
+    parser.add_argument("--quick", action="store_true", help="the first 40,000 and 1,000 steps only")
+    parser.add_argument("--scenes", nargs="+", default=list(PLAN), choices=list(PLAN))
     args = parser.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    folder = RUNS / "scenes"
-    summary = {"twop_circ": twop(folder, 20000 if args.quick else None),
-               "compression_large_set": compression(folder, 1000 if args.quick else None)}
-    if MPI.COMM_WORLD.rank == 0:
-        (RESULTS / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (RESULTS / "summary.md").write_text(markdown(summary))
-        print(markdown(summary))
+    summary = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.scenes:
+            steps = QUICK[name] if args.quick else PLAN[name][1]
+            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp))
+            print(name, json.dumps(summary[name]["targets"]), flush=True)
+    suffix = "_quick" if args.quick else ""
+    (RESULTS / f"summary{suffix}.json").write_text(json.dumps(summary, indent=2) + "\n")
     return 0
 
 

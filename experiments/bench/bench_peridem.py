@@ -16,14 +16,20 @@ million node-steps per second on one core of this kind of machine; the target is
 and 600, ``results/paper_scene.json``), with ``--settle-time`` (simulated s) projected to a wall
 time at the measured rate (set-up included).
 
-Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2] [--scene TOML --legs A B
---settle-time T]`` (``make bench-peridem``)
+``--peridem PATH`` (PeriDEM's executable or build folder; ``make bench-peridem PERIDEM=PATH``) times
+PeriDEM in the same run, one thread, on the same deck: two runs of 200 and 1,200 steps (output
+only at their start and end), whose difference is PeriDEM's time for 1,000 steps without its
+set-up; the ratio to perifem's first 1,000 steps, serial, is reported (``speedup_vs_peridem``).
+
+Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2] [--peridem PATH] [--scene
+TOML --legs A B --settle-time T]`` (``make bench-peridem``)
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 import time
@@ -33,7 +39,8 @@ from mpi4py import MPI
 from mpi_child import machine, rerun
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENE = ROOT.parent / "shared" / "peer-scenes" / "peridem" / "compression_large_set" / "input_0.yaml"
+DECKS = Path(os.environ.get("PERIFEM_PERIDEM_DECKS", ROOT.parent / "shared" / "peer-scenes" / "peridem"))
+SCENE = DECKS / "compression_large_set" / "input_0.yaml"
 OUT = ROOT / "experiments" / "bench" / "results" / "peridem.json"
 LEGS = (1000, 4000)  # steps timed: the first 1,000, then the next 3,000 up to 4,000
 PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine
@@ -99,6 +106,19 @@ def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) ->
             "simulated_time": st.time}
 
 
+def time_peridem(binary: Path, folder: Path, short: int = 200, long: int = 1200) -> dict:
+    """PeriDEM's seconds for ``long - short`` steps of the deck (difference of two runs, one thread)."""
+    from perifem.peridem.parity import prepare_deck, run_peridem
+
+    seconds = {}
+    for steps in (short, long):
+        deck = prepare_deck(SCENE.parent, folder / f"peridem_{steps}", steps=steps, every=steps)
+        seconds[steps] = run_peridem(binary, deck, threads=1)
+    sec = seconds[long] - seconds[short]
+    return {"binary": str(binary), "threads": 1, "runs_seconds": {str(k): v for k, v in seconds.items()},
+            "steps": long - short, "seconds": sec, "steps_per_second": (long - short) / sec}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT)
@@ -106,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scene", type=Path, help="a perifem scene instead of PeriDEM's deck")
     parser.add_argument("--legs", type=int, nargs="+", default=list(LEGS), help="step counts timed (increasing)")
     parser.add_argument("--settle-time", type=float, help="simulated time (s) projected to a wall time at the rate")
+    parser.add_argument("--peridem", type=Path, help="PeriDEM executable or build folder: time it side by side")
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
@@ -125,18 +146,29 @@ def main(argv: list[str] | None = None) -> int:
             args.child.write_text(json.dumps(res))
         return 0
     results = [res]
+    peridem = None
+    if args.peridem is not None and args.scene is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            peridem = time_peridem(args.peridem, Path(tmp))
+        first = res["legs"][0]
+        peridem["perifem_steps_per_second_first_leg"] = first["steps_per_second"]
+        peridem["speedup_vs_peridem"] = first["steps_per_second"] / peridem["steps_per_second"]
+        print(f"bench-peridem: PeriDEM {peridem['steps_per_second']:.2f} steps/s (1 thread), perifem "
+              f"{first['steps_per_second']:.2f} steps/s (1 rank): {peridem['speedup_vs_peridem']:.1f}x", flush=True)
     if args.ranks > 1:
         child_args = [] if args.scene is None else ["--scene", str(args.scene), "--legs", *map(str, args.legs)]
         if args.settle_time:
             child_args += ["--settle-time", repr(args.settle_time)]
         results.append(rerun(__file__, args.ranks, child_args))
-    scene = SCENE.relative_to(ROOT.parent) if args.scene is None else args.scene.resolve().relative_to(ROOT)
+    scene = os.path.relpath(SCENE, ROOT) if args.scene is None else args.scene.resolve().relative_to(ROOT)
     report = {"benchmark": "peridem" if args.scene is None else args.scene.stem, "scene": str(scene),
               "peridem_node_steps_per_second_one_core": PERIDEM_NODE_STEPS,
               "machine": machine(),
               "notes": "steps from the scene's start at its own dt; node-steps count all nodes (walls "
                        "included); per core = per rank; seconds of the slowest rank",
               "cases": results}
+    if peridem is not None:
+        report["peridem_side_by_side"] = peridem
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"bench-peridem: wrote {args.out}")

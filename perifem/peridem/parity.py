@@ -53,6 +53,9 @@ class NodeState:
         Nodal volumes (m^dim).
     particle : ndarray (n,), int
         Particle (grain or wall body) of each node.
+    damage_z : ndarray (n,), optional
+        PeriDEM's own ``Damage_Z`` (largest |bond stretch| / s0 of each node, in double
+        precision; PeriDEM writes the positions in single precision).
     """
 
     time: float
@@ -61,6 +64,7 @@ class NodeState:
     v: np.ndarray
     volume: np.ndarray
     particle: np.ndarray
+    damage_z: np.ndarray | None = None
 
 
 def peridem_binary(path: str | Path) -> Path:
@@ -130,10 +134,10 @@ def _decode(raw: bytes, pos: int, encoded: bool, header: str) -> tuple[np.ndarra
     if not encoded:
         n = struct.unpack(fmt, raw[pos:pos + hsize])[0]
         return raw[pos + hsize:pos + hsize + n], pos + hsize + n
-    hlen = 4 * ((hsize + 2) // 3)
-    n = struct.unpack(fmt, base64.b64decode(raw[pos:pos + hlen])[:hsize])[0]
-    dlen = 4 * ((n + 2) // 3)
-    return base64.b64decode(raw[pos + hlen:pos + hlen + dlen]), pos + hlen + dlen
+    # uncompressed base64: the header and the data are one encoded block
+    n = struct.unpack(fmt, base64.b64decode(raw[pos:pos + 4 * ((hsize + 2) // 3) + 4])[:hsize])[0]
+    blen = 4 * ((hsize + n + 2) // 3)
+    return base64.b64decode(raw[pos:pos + blen])[hsize:hsize + n], pos + blen
 
 
 def read_vtu(path: str | Path) -> dict:
@@ -180,9 +184,10 @@ def peridem_states(out_dir: str | Path, dim: int) -> list[NodeState]:
     for f in files:
         d = read_vtu(f)
         u = d["Displacement"][:, :dim]
-        x = d["Points"][:, :dim]  # PeriDEM writes the current positions as the points
+        x = d["Points"][:, :dim].astype(float)  # the current positions (single precision)
         states.append(NodeState(float(np.ravel(d["TIME"])[0]), x - u, x, d["Velocity"][:, :dim],
-                                d["Nodal_Volume"].astype(float), d["Particle_ID"].astype(np.int64)))
+                                d["Nodal_Volume"].astype(float), d["Particle_ID"].astype(np.int64),
+                                d["Damage_Z"].astype(float)))
     return states
 
 
@@ -239,7 +244,8 @@ def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate
     -------
     dict
         ``kinetic`` (J, per unit thickness in 2D), ``height`` (m, highest particle node),
-        ``damage_z`` (largest |bond stretch| / s0) and ``plate_fy`` (N: the force the particles
+        ``damage_z`` (largest |bond stretch| / s0 over bonds shorter than the horizon;
+        ``state.damage_z`` when given) and ``plate_fy`` (N: the force the particles
         exert on the plate, second coordinate; Kn (Rc - r) V_i V_j along the node pair).
     """
     grain = ~np.isin(state.particle, walls)
@@ -252,9 +258,11 @@ def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate
     a, b, r = free[near["i"]], on_plate[near["j"]], near["v"]
     dy = state.x[b, 1] - state.x[a, 1]
     fy = float((kn[state.particle[a]] * (rc - r) * state.volume[a] * state.volume[b] * dy / np.maximum(r, 1e-300)).sum())
-    grains = np.setdiff1d(np.unique(state.particle), walls)
-    return {"time": state.time, "kinetic": kinetic, "height": height,
-            "damage_z": _bond_ratio(state, grains, horizon, s0), "plate_fy": fy}
+    if state.damage_z is not None:
+        damage = float(state.damage_z[grain].max())
+    else:
+        damage = _bond_ratio(state, np.setdiff1d(np.unique(state.particle), walls), horizon, s0)
+    return {"time": state.time, "kinetic": kinetic, "height": height, "damage_z": damage, "plate_fy": fy}
 
 
 def bounces(t: np.ndarray, v: np.ndarray) -> list[dict]:
