@@ -192,13 +192,20 @@ def twop_targets(c: dict, full: bool) -> dict:
 
 
 def compare_compression(p: dict, q: dict) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on compression_large_set, output by output (from the
+    first output after the start: PeriDEM writes its step 0 before applying its initial
+    conditions). A difference is relative to PeriDEM's value, or to a thousandth of its largest
+    value over the run where it is smaller (a quantity that is zero, as the damage before the
+    first impact, has no relative error)."""
     n = min(len(p["time"]), len(q["time"]))
     out = {"outputs": n, "time_end": float(p["time"][n - 1])}
     for k in ("kinetic", "height", "damage_z", "plate_fy"):
-        a, b = p[k][1:n], q[k][1:n]  # from the first output after the start (PeriDEM's step 0 precedes its IC)
-        scale = np.maximum(np.abs(b), 1e-300)
-        rel = np.where((a == 0) & (b == 0), 0.0, np.abs(a - b) / scale)
+        a, b = p[k][1:n], q[k][1:n]
+        scale = np.maximum(np.abs(b), 1e-3 * np.abs(b).max()) if len(b) else b
+        rel = np.divide(np.abs(a - b), scale, out=np.zeros_like(b), where=scale > 0)
+        worst = int(np.argmax(rel)) if len(rel) else 0
         out[k] = {"max_relative_difference": float(rel.max()) if len(rel) else 0.0,
+                  "at_time": float(p["time"][1 + worst]) if len(rel) else 0.0,
                   "perifem_final": float(p[k][n - 1]), "peridem_final": float(q[k][n - 1])}
     return out
 
@@ -255,6 +262,35 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path)
     return c
 
 
+def markdown(summary: dict) -> str:
+    """The comparison as a short Markdown report."""
+    lines = ["# perifem against PeriDEM on PeriDEM's decks (experiments/peridem_scenes.py)", ""]
+    if "twop_circ" in summary:
+        c = summary["twop_circ"]
+        e = c["restitution_first"]
+        lines += [f"## twop_circ ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
+                  "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
+                  f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % "
+                  f"({100 * e['relative_difference']:.2f} %) | {c['targets']['restitution_within_2_percent']} |",
+                  f"| final centre height (mm) | {c['final_height_mm']['perifem']:.4f} | "
+                  f"{c['final_height_mm']['peridem']:.4f} | within 0.02 mm | "
+                  f"{c['targets'].get('rest_height_within_0.02_mm', 'n/a (prefix)')} |",
+                  f"| sideways drift (mm) | {c['drift_mm']['perifem']:.4f} | {c['drift_mm']['peridem']:.4f} | "
+                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.4f}) | "
+                  f"{c['targets']['drift_matches_peridem_within_0.01_mm']} |",
+                  f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.4f} | | < 0.05 mm | "
+                  f"{c['targets']['height_within_0.05_mm_every_output']} |", ""]
+    if "compression_large_set" in summary:
+        c = summary["compression_large_set"]
+        lines += [f"## compression_large_set ({c['outputs']} outputs to t = {c['time_end']:.4g} s; PeriDEM "
+                  f"{c['peridem']})", "", "| measure | perifem (end) | PeriDEM (end) | largest relative difference |",
+                  "|---|---|---|---|"]
+        for k in ("kinetic", "height", "damage_z", "plate_fy"):
+            lines.append(f"| {k} | {c[k]['perifem_final']:.6g} | {c[k]['peridem_final']:.6g} | "
+                         f"{c[k]['max_relative_difference']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="perifem and PeriDEM on PeriDEM's decks")
     parser.add_argument("--peridem", type=Path, help="PeriDEM executable or build folder (runs PeriDEM too)")
@@ -263,14 +299,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenes", nargs="+", default=list(PLAN), choices=list(PLAN))
     args = parser.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    summary = {}
+    suffix = "_quick" if args.quick else ""
+    previous = RESULTS / f"summary{suffix}.json"
+    summary = json.loads(previous.read_text()) if previous.exists() else {}  # scenes not run now are kept
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             steps = QUICK[name] if args.quick else PLAN[name][1]
             summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp))
             print(name, json.dumps(summary[name]["targets"]), flush=True)
-    suffix = "_quick" if args.quick else ""
     (RESULTS / f"summary{suffix}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (RESULTS / f"summary{suffix}.md").write_text(markdown(summary))
     return 0
 
 

@@ -35,11 +35,11 @@ def _import(name: str, folder: Path) -> Path:
 def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
     """The upper centre follows y0 + v0 t - g t^2 / 2 until contact, then comes to rest on the
     fixed lower particle, at PeriDEM's dt with PeriDEM's particle-level damping. The shipped
-    Beta_n_Factor 100 damps little (e ~ 0.96 per bounce, still bouncing at the scene's end,
-    experiments/peridem_scenes.py); here it is raised to 8000 (e ~ 0.3, the only physics edit) so
-    that the particle rests within 0.02 s. Resting on top of a disk without friction is an
-    unstable equilibrium: the upper disk slides off later (its lateral drift grows from 1e-7 m
-    at 0.019 s), so the run ends at 0.0195 s."""
+    Beta_n_Factor 100 gives e ~ 0.87 per bounce, as in PeriDEM (still bouncing at 45 ms, see
+    tests/test_peridem_parity.py); here it is raised to 8000 (the only physics edit) so that the
+    particle rests within 0.02 s. Each impact pushes the upper disk a little sideways (its
+    rotated mesh is not mirror-symmetric; PeriDEM's disk drifts the same way), far below 1e-6 m
+    by 0.0195 s, when the run ends."""
     path = _import("twop_circ", tmp_path)
     text = path.read_text().replace("damping_factor = 100.0", "damping_factor = 8000.0")
     path.write_text(text.replace("steps = 200000", "steps = 65000").replace("every = 5000", "every = 500"))
