@@ -7,7 +7,7 @@ physics here (output, policy, neighbour-search settings, labels: collected and r
 ``Copy_Material_Data`` and ``Copy_Contact_Data`` are resolved here, so each zone has its own
 material and each zone pair its own contact law.
 
-PeriDEM's conventions (see ``peer-scenes/peridem/README.md``): zones are numbered from 1;
+PeriDEM's conventions: zones are numbered from 1;
 ``Contact.Zone_ij`` is the law between zones i and j; ``Kn`` is already multiplied out; the
 contact radius is ``Contact_Radius_Factor`` times the smallest mesh size; ``Epsilon`` is the
 normal restitution; ``Influence_Function.Type`` 0 is J = 1 and 1 is J = 1 - r/delta; particles
@@ -26,8 +26,8 @@ __all__ = ["PeriDEMInputError", "IgnoredKeysWarning", "MaterialSpec", "ContactSp
            "DisplacementSet", "VelocitySet", "PeriDEMInput", "read_input", "zone_pair",
            "DEFAULT_DAMPING_ON", "DEFAULT_FRICTION_ON"]
 
-#: PeriDEM's value of a contact zone's ``Damping_On`` / ``Friction_On`` when the key is absent
-#: (the README of ``twop_circ`` says "the code's default applies"; it is taken to be on).
+#: PeriDEM's value of a contact zone's ``Damping_On`` / ``Friction_On`` when the key is absent: on
+#: (``inp::ContactPairDeck``'s constructor in PeriDEM's ``src/inp/pdecks/contactDeck.h``).
 DEFAULT_DAMPING_ON = True
 DEFAULT_FRICTION_ON = True
 
