@@ -188,7 +188,7 @@ def twop_targets(c: dict, full: bool) -> dict:
          "height_within_0.05_mm_every_output": c["height_max_difference_mm"] < 0.05}
     if full:
         t["rest_height_within_0.02_mm"] = c["final_height_mm"]["difference"] < 0.02
-    return t
+    return {k: bool(v) for k, v in t.items()}
 
 
 def compare_compression(p: dict, q: dict) -> dict:
@@ -252,7 +252,7 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path)
         plot_twop(p, q, RESULTS / f"{name}.png")
     else:
         c = compare_compression(p, q)
-        c["targets"] = {f"{k}_within_2_percent": c[k]["max_relative_difference"] < 0.02
+        c["targets"] = {f"{k}_within_2_percent": bool(c[k]["max_relative_difference"] < 0.02)
                         for k in ("kinetic", "height", "damage_z", "plate_fy")}
         plot_compression(p, q, RESULTS / f"{name}.png")
     c.update({"steps": steps, "nodes": nodes, "perifem_step_seconds": seconds,
