@@ -154,7 +154,8 @@ def peridem_rows(name: str, binary: Path | None, commit: str, steps: int, folder
     seconds = run_peridem(binary, deck, threads=1)
     rows = reduce(peridem_states(deck.parent / "out", 2))
     if steps == full:
-        write_csv(recorded(name, commit), rows, f"PeriDEM {commit}, deck {name}, one thread, output every {every} steps")
+        write_csv(recorded(name, commit), rows,
+                  f"PeriDEM {commit}, deck {name}, one thread, output every {every} steps")
     return rows, seconds
 
 

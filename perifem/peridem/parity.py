@@ -31,7 +31,8 @@ import numpy as np
 import yaml
 from scipy.spatial import cKDTree
 
-__all__ = ["NodeState", "critical_stretch", "prepare_deck", "peridem_binary", "run_peridem", "read_vtu", "peridem_states",
+__all__ = ["NodeState", "critical_stretch", "prepare_deck", "peridem_binary", "run_peridem", "read_vtu",
+           "peridem_states",
            "particle_centres", "bulk_observables", "bounces"]
 
 _VTK_TYPES = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4", "UInt64": "<u8",
@@ -197,9 +198,11 @@ def particle_centres(state: NodeState) -> tuple[np.ndarray, np.ndarray]:
     w = np.bincount(state.particle, weights=state.volume, minlength=n)
     w = np.where(w > 0, w, 1.0)
     dim = state.x.shape[1]
-    xc = np.stack([np.bincount(state.particle, weights=state.volume * state.x[:, d], minlength=n) for d in range(dim)], 1)
-    vc = np.stack([np.bincount(state.particle, weights=state.volume * state.v[:, d], minlength=n) for d in range(dim)], 1)
-    return xc / w[:, None], vc / w[:, None]
+    def mean(f: np.ndarray) -> np.ndarray:
+        sums = [np.bincount(state.particle, weights=state.volume * f[:, d], minlength=n) for d in range(dim)]
+        return np.stack(sums, 1) / w[:, None]
+
+    return mean(state.x), mean(state.v)
 
 
 def critical_stretch(K: float, G: float, Gc: float, horizon: float) -> float:
@@ -257,7 +260,8 @@ def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate
     near = cKDTree(state.x[free]).sparse_distance_matrix(cKDTree(state.x[on_plate]), rc, output_type="ndarray")
     a, b, r = free[near["i"]], on_plate[near["j"]], near["v"]
     dy = state.x[b, 1] - state.x[a, 1]
-    fy = float((kn[state.particle[a]] * (rc - r) * state.volume[a] * state.volume[b] * dy / np.maximum(r, 1e-300)).sum())
+    pair = kn[state.particle[a]] * (rc - r) * state.volume[a] * state.volume[b]
+    fy = float((pair * dy / np.maximum(r, 1e-300)).sum())
     if state.damage_z is not None:
         damage = float(state.damage_z[grain].max())
     else:
