@@ -90,3 +90,37 @@ def test_a_fixed_particle_damps_like_a_particle_but_feels_nothing_a_wall_damps_t
     c = 2 * ZETA * math.sqrt(K * RC * m)  # M = the particle's disc mass (no factor 2) against the node
     np.testing.assert_allclose(out[:5].sum(0), [-c * 0.1, 0.0], rtol=1e-12)
     assert not out[5:].any()
+
+
+@pytest.mark.mpi
+@pytest.mark.slow
+def test_twop_bounce_is_the_same_on_every_rank_count(tmp_path_factory):
+    """PeriDEM's twop_circ through its first bounce (15,000 steps): the upper disk's momentum on
+    the ranks of COMM_WORLD equals a serial run's (centre nodes found on their owning rank)."""
+    import warnings
+
+    from peer_decks import require_deck
+    from perifem.peridem.convert import import_peridem
+    from perifem.scene.load import load_scene
+    from perifem.solver.bodies import with_mesh_bodies
+    from perifem.solver.run import build_model
+
+    comm = MPI.COMM_WORLD
+    deck = require_deck("twop_circ")
+    folder = comm.bcast(str(tmp_path_factory.mktemp("twop")) if comm.rank == 0 else None)
+    if comm.rank == 0:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import_peridem(deck / "input_0.yaml", f"{folder}/twop.toml")
+    comm.barrier()
+    scene = with_mesh_bodies(load_scene(f"{folder}/twop.toml"))
+
+    def momentum(c: MPI.Comm) -> float:
+        st = build_model(scene, c).stepper
+        for _ in range(15000):
+            st.step()
+        return c.allreduce(float((st.mass * st.v[:, 1])[st.cloud.grain == 1].sum()), op=MPI.SUM)
+
+    parallel, serial = momentum(comm), momentum(MPI.COMM_SELF)
+    assert serial > 0  # it has bounced: moving up
+    assert parallel == pytest.approx(serial, rel=1e-9)

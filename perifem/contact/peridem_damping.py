@@ -114,9 +114,9 @@ class PeriDEMDashpots:
         mine = np.full(self.n_grains, -1, np.int64)
         hit = np.flatnonzero(dist == best[self.grain])
         mine[self.grain[hit[::-1]]] = hit[::-1]  # the first such node of the rank
-        owner = np.where(mine >= 0, self.comm.rank, self.comm.size)
+        owner = np.where(mine >= 0, self.comm.rank, self.comm.size).astype(np.int64)
         if self.comm.size > 1:
-            owner = self.comm.allreduce(owner, op=MPI.MIN)  # one rank owns each centre node
+            self.comm.Allreduce(MPI.IN_PLACE, owner, op=MPI.MIN)  # one rank owns each centre node
         mine[(owner != self.comm.rank) | wall] = -1
         return mine
 
