@@ -11,6 +11,11 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --allow-run-as-root --oversubscribe -n $(NP)
 PYTEST := -m pytest -p no:cacheprovider --color=no
+# PERIDEM=path/to/PeriDEM (its executable or build folder): the PeriDEM comparisons run PeriDEM too
+# (tests: the PERIDEM environment variable); without it they use PeriDEM's recorded figures.
+PERIDEM ?=
+export PERIDEM
+PERIDEM_ARG := $(if $(PERIDEM),--peridem $(PERIDEM))
 
 .PHONY: setup demo test test-fast test-serial test-mpi docs docs-tables shapes-figure bench-pd bench-contact bench-accessibility \
 	bench-accessibility-certified bench-accessibility-certified-3d bench-peridem bench-paper-scene peridem-scenes
@@ -54,14 +59,14 @@ bench-accessibility-certified-3d: setup
 	$(MPIRUN) $(PY) experiments/bench/bench_accessibility_certified3d.py
 
 bench-peridem: setup
-	$(PY) experiments/bench/bench_peridem.py
+	$(PY) experiments/bench/bench_peridem.py $(PERIDEM_ARG)
 
 bench-paper-scene: setup
 	$(PY) experiments/bench/bench_peridem.py --scene experiments/scenes/paper_crosses_400.toml --legs 200 600 \
 		--settle-time 5.04e-3 --out experiments/bench/results/paper_scene.json
 
 peridem-scenes: setup
-	$(PY) experiments/peridem_scenes.py
+	$(PY) experiments/peridem_scenes.py $(PERIDEM_ARG)
 
 # HTML documentation under docs/_build/html; warnings are errors.
 docs: setup
