@@ -230,20 +230,21 @@ def demo_accessibility() -> str:
 
 
 def peridem_scenes() -> str:
-    data = _load(RESULTS / "peridem_scenes" / "summary.json")
-    rows = [[name, s["grains"], s["fixed_bodies"], f"{s['nodes']:,}", f"{s['steps']:,}", f"{s['dt']:g}",
-             f"{s['simulated_time']:.3g}", f"{s['seconds']:.0f}"] for name, s in data.items()]
+    data = _load(RESULTS / "peridem_parity" / "summary.json")
     tw, co = data["twop_circ"], data["compression_large_set"]
-    bounces = "; ".join(f"{b['speed_in']:.4f} -> {b['speed_out']:.4f} m/s, e = {b['restitution']:.3f}"
-                        for b in tw["bounces"])
-    return (_table(["scene", "grains", "walls/fixed", "nodes", "steps", "dt (s)", "simulated (s)", "wall-clock (s)"],
-                   rows)
-            + f"\n\n- twop_circ: free fall matches y0 + v0 t - g t^2/2 to {tw['free_fall_max_error_m']:.2g} m before "
-              f"contact; bounces (speed in -> out): {bounces}."
-            + f"\n- compression_large_set: packing height {co['height_max_initial'] * 1e3:.2f} -> "
-              f"{co['height_max'] * 1e3:.2f} mm, top-plate reaction at the end "
-              f"{abs(co['top_plate_reaction_final_N_per_m']):.3g} N/m, {co['node_steps_per_second']:.3g} node-steps/s "
-              "(whole run, output included).")
+    r, h, d = tw["restitution_first"], tw["final_height_mm"], tw["drift_mm"]
+    rows = [["first-bounce restitution", f"{r['perifem']:.4f}", f"{r['peridem']:.4f}",
+             f"{100 * r['relative_difference']:.2f} %"],
+            ["centre height at rest (mm)", f"{h['perifem']:.4f}", f"{h['peridem']:.4f}", f"{h['difference']:.4f} mm"],
+            ["sideways drift (mm)", f"{d['perifem']:.4f}", f"{d['peridem']:.4f}",
+             f"{abs(d['perifem'] - d['peridem']):.4f} mm"],
+            ["centre height, largest difference over the run (mm)", "", "", f"{tw['height_max_difference_mm']:.4f} mm"]]
+    first = _table(["twop_circ", "perifem", "PeriDEM", "difference"], rows)
+    rows = [[name, f"{co[name]['perifem_final']:.6g}", f"{co[name]['peridem_final']:.6g}",
+             f"{co[name]['max_relative_difference']:.3g}"] for name in ("kinetic", "height", "damage_z", "plate_fy")]
+    second = _table([f"compression_large_set to t = {co['time_end'] * 1e3:.1f} ms", "perifem (end)",
+                     "PeriDEM (end)", "largest relative difference"], rows)
+    return (f"PeriDEM: {tw['peridem']}; {co['peridem']}.\n\n{first}\n\n{second}")
 
 
 # -- tables from experiments/bench/results ---------------------------------------------------------
