@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from perifem.peridem.gmsh22 import read_msh22, regenerate
+from perifem.io.gmsh22 import read_msh22, regenerate
 from perifem.scene.load import load_scene
 from perifem.solver.bodies import MESH_BODY, with_mesh_bodies
 from perifem.solver.build import reference_mesh
@@ -128,7 +128,7 @@ def test_grain_settles_on_a_meshed_floor_and_its_weight_is_the_reaction(folder):
 
 
 def test_moving_body_follows_its_velocity_exactly(folder, tmp_path):
-    from perifem.solver.run import build_model
+    from perifem.solver.model import build_model
 
     scene = with_mesh_bodies(_scene(folder, "move.toml", 40, -0.05))
     model = build_model(scene, MPI.COMM_SELF)

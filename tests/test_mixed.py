@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from perifem.scene.load import load_scene
+from perifem.scene.load import FrozenMap, load_scene
 from perifem.solver.model_choice import choose_models
-from perifem.solver.run import build_model, run_scene
+from perifem.solver.model import build_model
+from perifem.solver.run import run_scene
 
 VALIDATION = Path(__file__).parents[1] / "experiments" / "validation"
 
@@ -83,6 +84,34 @@ def test_mixed_run_resumes_exactly(mixed, tmp_path):
     assert full["model"] == "mixed"
     for key in ("kinetic_energy_final", "elastic_energy_final", "momentum_final", "height_max"):
         assert resumed[key] == full[key], key
+
+
+def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain(tmp_path):
+    """The calibrated rigid collision (restitution 0.5) with a peridynamic disk at rest far away in
+    the scene (the mixed runner, rigid disks moving as bodies over their nodes): the same damping
+    ratio as in the all-rigid run, and at the same dt the same measured restitution (to the 12
+    digits of grains.csv; with Tsuji's ratio, as mixed scenes had before, e was ~0.9)."""
+    scene = load_scene(VALIDATION / "two_grain_collision.toml")
+    (tmp_path / "far.csv").write_text("x,y,theta\n0.0045,0.0015,0.0\n")
+    far = dataclasses.replace(scene.grains[1], name="far", model="peridynamic", velocity=(0.0, 0.0),
+                              placement=tmp_path / "far.csv", material="soft")  # soft: a longer PD step
+    soft = dataclasses.replace(scene.materials["stiff"], name="soft", K=2e7)
+    span = dataclasses.replace(scene.time, steps=None, t_end=1.92e-4)
+    mixed = dataclasses.replace(scene, grains=scene.grains + (far,), materials=FrozenMap({**scene.materials, "soft": soft}),
+                                time=span)
+    s = run_scene(mixed, tmp_path / "mixed", quiet=True, comm=MPI.COMM_SELF)
+    rigid = run_scene(dataclasses.replace(scene, time=dataclasses.replace(span, dt=s["dt"])), tmp_path / "rigid",
+                      quiet=True, comm=MPI.COMM_SELF)
+    assert s["model"] == "mixed" and rigid["model"] == "rigid" and s["steps"] == rigid["steps"]
+    assert s["contact_zeta"]["left-right"] == rigid["contact_zeta"]["left-right"] > 1.0
+    rows = np.loadtxt(tmp_path / "mixed" / "grains.csv", delimiter=",", skiprows=1)
+    last = rows[rows[:, 0] == rows[-1, 0]]
+    e_mixed = last[1, 5] - last[0, 5]  # grains 0 and 1: separation speed over the approach speed 1 m/s
+    v = np.array(rigid["grain_velocity_final"])
+    e_rigid = v[1, 0] - v[0, 0]
+    assert e_rigid == pytest.approx(0.5, rel=0.05)
+    assert e_mixed == pytest.approx(e_rigid, rel=1e-10, abs=1e-11)
+    assert np.abs(last[2, 5:]).max() < 1e-12  # the far disk was never touched
 
 
 @pytest.mark.mpi

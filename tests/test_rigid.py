@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from perifem.rigid import (GrainTemplate, RigidBody, RigidSystem, body_from_mesh, body_from_nodes, boundary_mask,
-                           lumped_volumes, matrix_to_quaternion, quaternion_to_matrix)
+from perifem.mesh.cells import boundary_mask, lumped_volumes
+from perifem.rigid import (GrainTemplate, RigidBody, RigidSystem, body_from_mesh, body_from_nodes, matrix_to_quaternion,
+                           quaternion_to_matrix)
 
 
 def unit_cube_tets() -> tuple[np.ndarray, np.ndarray]:

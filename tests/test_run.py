@@ -118,3 +118,19 @@ def test_forced_unstable_dt_stops_with_a_clear_error(tmp_path):
                               output=dataclasses.replace(scene.output, every=50))
     with pytest.raises(FloatingPointError, match=r"non-finite or runaway positions at step \d+ .* last good fields"):
         run_scene(bad, tmp_path, quiet=True, comm=MPI.COMM_SELF)
+
+
+def test_summary_has_the_same_keys_for_every_model(tmp_path):
+    """Peridynamic, rigid and mixed runs write the same summary.json keys (time-averaged wall
+    reactions, grains.csv and bulk.csv for every model)."""
+    runs = {"peridynamic": ["pd_two_disks.toml"], "rigid": ["two_grain_collision.toml"],
+            "mixed": ["pd_two_disks.toml", "-o", "grains[0].model=rigid"]}
+    keys = {}
+    for model, (name, *extra) in runs.items():
+        out = tmp_path / model
+        assert main(["run", str(VALIDATION / name), "--out", str(out), "--quiet", "--max-steps", "20",
+                     "-o", "output.xdmf=false", "-o", "output.png=false", *extra]) == 0
+        s = json.loads((out / "summary.json").read_text())
+        assert s["model"] == model and (out / "grains.csv").exists() and (out / "bulk.csv").exists()
+        keys[model] = set(s)
+    assert keys["peridynamic"] == keys["rigid"] == keys["mixed"]

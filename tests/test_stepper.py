@@ -5,7 +5,7 @@ from mpi4py import MPI
 
 import perifem.solver.stepper as stepper_mod
 from perifem.scene.load import load_scene
-from perifem.solver.run import build_model
+from perifem.solver.model import build_model
 
 SCENE = """
 description = "two peridynamic disks fall on a floor, hitting each other: gravity, wall, friction"

@@ -57,7 +57,7 @@ def ring_scene(n_grains: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def disk_scene(n_grains: int, rng, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Meshed disks (all nodes, boundary flagged) on a jittered grid."""
     from perifem.mesh.grain import mesh_grain
-    from perifem.rigid import boundary_mask
+    from perifem.mesh.cells import boundary_mask
 
     ref = mesh_grain("circle", size=R, h=h)
     bnd = boundary_mask(ref.cells, len(ref.points))

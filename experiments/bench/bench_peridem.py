@@ -60,13 +60,17 @@ def _slowest(seconds: float) -> float:
 
 def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) -> dict:
     """Build the model, step to each of ``leg_ends``, time the split; one dict (rank 0's view)."""
+    from perifem.contact.law import damping_mode
     from perifem.solver.bodies import with_mesh_bodies
-    from perifem.solver.run import build_model
+    from perifem.solver.calibration import contact_laws
+    from perifem.solver.model import build_model
+    from perifem.solver.model_choice import choose_models
 
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     scene = with_mesh_bodies(bench_scene(folder, scene_path))
-    model = build_model(scene, comm)
+    kinds = choose_models(scene).kinds  # the contact laws of perifem run (its calibration pre-pass)
+    model = build_model(scene, comm, lambda sc, system: contact_laws(sc, system, comm, kinds, damping_mode(sc)))
     setup = _slowest(time.perf_counter() - t0)
     st = model.stepper
     nodes = st.cloud.n_global

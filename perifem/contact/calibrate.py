@@ -80,7 +80,8 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
 
     Grain 0 moves along +x at speed/2, grain 1 (turned by pi + ``angle``) along -x; they start with
     their extreme nodes 1.05 Rc apart. The step resolves the estimated contact duration
-    pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps.
+    pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps. A collision
+    that has not ended after ``max_steps`` raises ``ValueError``.
     """
     from perifem.contact import ContactModel
     from perifem.rigid import RigidSystem
@@ -119,6 +120,10 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
             contact_steps += 1
         elif started and system.v[0, 0] < system.v[1, 0]:
             break
+    else:
+        raise ValueError(f"two-grain collision at {speed:.4g} m/s did not end in {max_steps} steps of {dt:.4g} s "
+                         f"({'in contact' if started else 'no contact yet'}; Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m, "
+                         f"estimated contact duration {duration:.4g} s): change contact.Kn")
     v_after = system.v[0, 0] - system.v[1, 0]
     return Collision(restitution=-v_after / speed, energy_ratio=system.kinetic_energy() / e0,
                      momentum_error=float(np.linalg.norm(system.momentum() - p0)) / (body.mass * speed),
@@ -146,6 +151,14 @@ def calibrate_zeta(target: float, template, law: PairLaw, speed: float, rtol: fl
     -------
     zeta, restitution : float
         The calibrated ratio and the restitution measured with it.
+
+    Raises
+    ------
+    ValueError
+        When the undamped collision already rebounds with less than the target (the contact
+        chatters or lets the grains through: no damping ratio reaches it), or when the
+        iteration does not reach the target within ``rtol`` in ``max_iter`` steps; the message
+        names the contact stiffness and the restitutions measured.
     """
     if not 0.0 < target <= 1.0:
         raise ValueError(f"calibrate_zeta: target restitution {target} must be in (0, 1]")
@@ -156,8 +169,12 @@ def calibrate_zeta(target: float, template, law: PairLaw, speed: float, rtol: fl
     lo, hi = 0.0, None  # e(lo) >= target >= e(hi)
     z0 = tsuji_zeta(target)
     e_prev, z_prev = e_of(0.0), 0.0
-    if e_prev <= target:
+    if abs(e_prev - target) <= rtol * target:
         return 0.0, e_prev
+    if e_prev < target:
+        raise ValueError(f"restitution {target:g} cannot be calibrated: the undamped two-grain collision already "
+                         f"gives e = {e_prev:.4g} (Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m, impact speed "
+                         f"{speed:.4g} m/s): the contact is too stiff or too soft for these grains; change contact.Kn")
     z, e = z0, e_of(z0)
     for _ in range(max_iter):
         if abs(e - target) <= rtol * target:
@@ -173,4 +190,8 @@ def calibrate_zeta(target: float, template, law: PairLaw, speed: float, rtol: fl
             z_new = 0.5 * (lo + upper) if hi is not None else min(2.0 * max(z, 0.05), upper)
         z_prev, e_prev = z, e
         z, e = z_new, e_of(z_new)
-    return z, e
+    if abs(e - target) <= rtol * target:
+        return z, e
+    raise ValueError(f"restitution {target:g} not calibrated in {max_iter} iterations: zeta = {z:.4g} gives "
+                     f"e = {e:.4g} (Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m, impact speed {speed:.4g} m/s); "
+                     "e(zeta) is not monotone at this contact stiffness: change contact.Kn")

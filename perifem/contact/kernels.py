@@ -11,17 +11,18 @@ numpy path makes ~100 array calls per step, whose fixed cost dominates below a f
 pairs (the rigid bench step: 0.24 -> 0.12 ms). The numba functions live in
 :mod:`perifem.contact._compiled` (module level, so numba's disk cache serves later processes).
 
-Used when numba is importable (Debian ``python3-numba``); ``PERIFEM_CONTACT_KERNEL=numpy``
-forces the numpy path (as ``PERIFEM_PD_KERNEL`` does for the bonds).
+Used when numba is importable (Debian ``python3-numba``); ``[solver] kernel = "numpy"``, else
+``PERIFEM_CONTACT_KERNEL=numpy``, forces the numpy path (:mod:`perifem.compiled`).
 """
 from __future__ import annotations
 
 import functools
-import os
 import warnings
 from typing import Callable
 
 import numpy as np
+
+from perifem.compiled import kernel_choice, kernel_loader
 
 __all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance"]
 
@@ -42,14 +43,13 @@ def _compiled() -> tuple[PairKernel, Callable, Callable, Callable] | None:
     return jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance
 
 
-@functools.lru_cache(maxsize=None)
+@kernel_loader
 def _selected() -> tuple | None:
-    name = os.environ.get("PERIFEM_CONTACT_KERNEL", "auto")
-    if name not in ("auto", "numpy", "numba"):
-        raise ValueError(f"PERIFEM_CONTACT_KERNEL = {name!r} is not 'auto', 'numpy' or 'numba'")
+    name = kernel_choice("PERIFEM_CONTACT_KERNEL")
     kernels = None if name == "numpy" else _compiled()
     if kernels is None and name == "numba":
-        raise ValueError("PERIFEM_CONTACT_KERNEL = 'numba' but numba is not importable")
+        raise ValueError("contact kernel 'numba' asked for (PERIFEM_CONTACT_KERNEL or solver.kernel) but numba "
+                         "is not importable")
     return kernels
 
 

@@ -40,6 +40,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from perifem.contact.kernels import pair_kernel, run_pair_kernel
+from perifem.pd.material import bulk_modulus
 
 __all__ = ["ContactNodes", "PairLaw", "LawTable", "laws_from_scene", "PairHistory", "PairResult", "evaluate_pairs",
            "kn_from_materials",
@@ -56,21 +57,6 @@ def tsuji_zeta(restitution: float) -> float:
         raise ValueError(f"restitution = {restitution} must be in (0, 1]")
     ln = math.log(restitution)
     return -ln / math.sqrt(math.pi**2 + ln**2)
-
-
-def bulk_modulus(material: Any) -> float:
-    """Bulk modulus K (Pa) of a scene material: K, or E/(3(1 - 2 nu)) (nu = 1/4 when not given).
-
-    ``material`` is a :class:`perifem.scene.Material` (or anything with ``K``, ``E``, ``nu``, ``G``).
-    With E and G, K = E G/(3(3G - E)).
-    """
-    if material.K is not None:
-        return float(material.K)
-    E = float(material.E)
-    if material.G is not None:
-        return E * material.G / (3.0 * (3.0 * material.G - E))
-    nu = 0.25 if material.nu is None else float(material.nu)
-    return E / (3.0 * (1.0 - 2.0 * nu))
 
 
 def kn_from_materials(K_a: float, K_b: float, horizon: float) -> float:

@@ -17,11 +17,12 @@ gather both ends, the elementwise force, scatter-add to both nodes, in the order
 from __future__ import annotations
 
 import functools
-import os
 import warnings
 from typing import Callable
 
 import numpy as np
+
+from perifem.compiled import kernel_choice
 
 CHUNK = 8192
 """Bonds per numpy chunk (temporaries stay in cache)."""
@@ -207,9 +208,9 @@ def local_force_kernel() -> LocalForceKernel | None:
 
 
 def get_kernel(name: str | None = None) -> tuple[str, Kernel]:
-    """The kernel ``name`` ("numpy" or "numba"); default: $PERIFEM_PD_KERNEL, else numba if
-    importable, else numpy."""
-    name = name or os.environ.get("PERIFEM_PD_KERNEL") or "auto"
+    """The kernel ``name`` ("numpy" or "numba"); default: ``[solver] kernel``, else
+    $PERIFEM_PD_KERNEL (:mod:`perifem.compiled`), else numba if importable, else numpy."""
+    name = name or kernel_choice("PERIFEM_PD_KERNEL")
     if name not in ("auto", "numpy", "numba"):
         raise ValueError(f"PD kernel {name!r} is not 'numpy' or 'numba'")
     fused = _numba_kernel() if name != "numpy" else None

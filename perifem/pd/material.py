@@ -48,15 +48,55 @@ it when their polar angle :math:`\phi < \arccos(z/\xi)`.
 
 Both constants are checked numerically in ``tests/test_pd.py`` (lattice sums at a large
 horizon-to-spacing ratio).
+
+Moduli of a scene material
+--------------------------
+A scene material gives K or E (and optionally nu or G). :func:`bulk_modulus`: K, or
+E/(3(1 - 2 nu)) (nu = 1/4 when not given; with G, K = E G/(3(3G - E))). :func:`young_modulus`:
+the E of the bond-based model, E given, or from K with the model's fixed Poisson ratio (nu = 1/3 in
+2D plane stress, E = 4K/3; nu = 1/4 in 3D, E = 3K/2). :func:`shear_modulus` (the state-based
+model): G, or 3K(1 - 2 nu)/(2(1 + nu)).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 INFLUENCES = ("constant", "conical")
+
+
+def bulk_modulus(material: Any) -> float:
+    """Bulk modulus K (Pa) of a scene material (see the module docstring).
+
+    ``material`` is a :class:`perifem.scene.Material` (or anything with ``K``, ``E``, ``nu``, ``G``).
+    """
+    if material.K is not None:
+        return float(material.K)
+    E = float(material.E)
+    if material.G is not None:
+        return E * material.G / (3.0 * (3.0 * material.G - E))
+    nu = 0.25 if material.nu is None else float(material.nu)
+    return E / (3.0 * (1.0 - 2.0 * nu))
+
+
+def young_modulus(material: Any, dim: int) -> float:
+    """E (Pa) of a scene material for the bond-based model (see the module docstring)."""
+    if material.E is not None:
+        return float(material.E)
+    return float(material.K) * (4.0 / 3.0 if dim == 2 else 1.5)
+
+
+def shear_modulus(material: Any) -> float:
+    """G (Pa) of a scene material for the state-based model: G, or from nu (K or E given)."""
+    if material.G is not None:
+        return float(material.G)
+    if material.nu is None:
+        raise ValueError(f"materials.{material.name}: model = 'lps' needs G or nu besides K or E")
+    K = bulk_modulus(material)
+    return 3.0 * K * (1.0 - 2.0 * material.nu) / (2.0 * (1.0 + material.nu))
 
 
 @dataclass(frozen=True)

@@ -22,17 +22,18 @@ chunks (:mod:`perifem.pd.kernels`). When no bond of any rank reaches an off-rank
 whole on a rank, as in the bulk scenes), :meth:`BondOperator.forces` skips the three passes and
 their bond buffer: one compiled pass gathers both ends, computes the force and scatter-adds it,
 with the products' floating-point operations in their order (equal forces, bit for bit),
-1.3-2x faster (``make bench-pd``). ``PERIFEM_PD_FUSED=0`` keeps the matrix products.
+1.3-2x faster (``make bench-pd``). ``[solver] pd_fused = false`` (or ``PERIFEM_PD_FUSED=false``)
+keeps the matrix products.
 """
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from perifem.compiled import pd_fused
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.bonds import Bonds
 from perifem.pd.kernels import get_kernel, local_force_kernel
@@ -62,8 +63,8 @@ class BondOperator:
         Storage of B (:mod:`perifem.pd.matrices`); default MAIJ over the scalar pair matrix.
     fused : bool, optional
         Evaluate forces in one compiled pass over the bonds (needs numba and every bond local on
-        every rank). Default: when possible, unless ``PERIFEM_PD_FUSED=0``; True where it is not
-        possible is an error.
+        every rank). Default: when possible, unless switched off (:func:`perifem.compiled.pd_fused`);
+        True where it is not possible is an error.
 
     Attributes
     ----------
@@ -128,7 +129,7 @@ class BondOperator:
         """(kernel, local i, local j) of the fused force pass, or None (collective)."""
         required = bool(wanted)
         if wanted is None:
-            wanted = os.environ.get("PERIFEM_PD_FUSED", "1") != "0"
+            wanted = pd_fused()
         if not wanted:
             return None
         kernel = local_force_kernel() if self.kernel_name == "numba" else None

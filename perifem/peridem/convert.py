@@ -1,6 +1,6 @@
 """Convert a PeriDEM 2D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
 
-:func:`import_peridem` reads the deck (:mod:`.yaml_input`), the meshes (:mod:`.gmsh22`) and the
+:func:`import_peridem` reads the deck (:mod:`.yaml_input`), the meshes (:mod:`perifem.io.gmsh22`) and the
 placement file, builds the scene as a dict of the perifem schema, writes it as TOML next to one
 placement CSV per grain type, and validates the result with :func:`perifem.scene.load_scene`.
 
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from perifem.peridem.gmsh22 import TriMesh, read_msh22, regenerate
+from perifem.io.gmsh22 import TriMesh, read_msh22, regenerate
 from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
 __all__ = ["EMIT_EXTENSIONS", "Conversion", "import_peridem", "read_placement", "to_toml"]

@@ -1,7 +1,6 @@
 """Rigid-grain model: mass properties from the mesh, symplectic stepping, contact nodes."""
-from perifem.rigid.body import (GrainTemplate, RigidBody, body_from_mesh, body_from_nodes, boundary_mask,
-                                lumped_volumes, simplex_moments)
+from perifem.rigid.body import GrainTemplate, RigidBody, body_from_mesh, body_from_nodes, simplex_moments
 from perifem.rigid.integrator import RigidSystem, matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix
 
-__all__ = ["GrainTemplate", "RigidBody", "RigidSystem", "body_from_mesh", "body_from_nodes", "boundary_mask",
-           "lumped_volumes", "matrix_to_quaternion", "quaternion_multiply", "quaternion_to_matrix", "simplex_moments"]
+__all__ = ["GrainTemplate", "RigidBody", "RigidSystem", "body_from_mesh", "body_from_nodes", "matrix_to_quaternion",
+           "quaternion_multiply", "quaternion_to_matrix", "simplex_moments"]

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GrainTemplate", "RigidBody", "body_from_mesh", "body_from_nodes", "lumped_volumes", "boundary_mask",
-           "simplex_moments"]
+from perifem.mesh.cells import boundary_mask, lumped_volumes
+
+__all__ = ["GrainTemplate", "RigidBody", "body_from_mesh", "body_from_nodes", "simplex_moments"]
 
 
 @dataclass(frozen=True)
@@ -78,25 +79,6 @@ def body_from_nodes(x: np.ndarray, volume: np.ndarray, rho: float) -> RigidBody:
     r = x - c
     second_c = np.einsum("n,nd,ne->de", volume, r, r) / meas
     return RigidBody(rho * meas, c, _inertia(rho * meas, second_c))
-
-
-def lumped_volumes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
-    """Lumped P1 mass of each node, V_i = |T|/(dim+1) summed over the cells at i (m^dim)."""
-    dim = points.shape[1]
-    p = points[cells]
-    meas = np.abs(np.linalg.det(p[:, 1:, :] - p[:, :1, :])) / math.factorial(dim)
-    return np.bincount(cells.ravel(), weights=np.repeat(meas / (dim + 1), dim + 1), minlength=len(points))
-
-
-def boundary_mask(cells: np.ndarray, n_points: int) -> np.ndarray:
-    """Nodes on a facet that belongs to one cell only (the surface)."""
-    dim = cells.shape[1] - 1
-    facets = np.vstack([np.delete(cells, k, axis=1) for k in range(dim + 1)])
-    facets = np.sort(facets, axis=1)
-    uniq, counts = np.unique(facets, axis=0, return_counts=True)
-    mask = np.zeros(n_points, dtype=bool)
-    mask[uniq[counts == 1].ravel()] = True
-    return mask
 
 
 @dataclass(frozen=True)

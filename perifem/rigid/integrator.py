@@ -24,12 +24,11 @@ product), into buffers allocated once. ``force_fn`` gets those buffers and must 
 """
 from __future__ import annotations
 
-import functools
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from perifem.compiled import optional_kernels
+from perifem.compiled import kernel_loader, optional_kernels
 from perifem.rigid.body import GrainTemplate, RigidBody
 
 __all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quaternion_multiply"]
@@ -37,10 +36,10 @@ __all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quate
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
 
-@functools.lru_cache(maxsize=None)
+@kernel_loader
 def _kernels() -> Any:
     """The numba loops of the 2D step (:mod:`perifem.rigid._compiled`), or None when numba is not
-    importable or ``PERIFEM_RIGID_KERNEL=numpy``."""
+    importable or the numpy kernel is chosen (``[solver] kernel``, else ``PERIFEM_RIGID_KERNEL``)."""
     return optional_kernels("perifem.rigid._compiled", "PERIFEM_RIGID_KERNEL")
 
 

@@ -41,7 +41,7 @@ def _check(args: argparse.Namespace) -> int:
         return 0
     if args.scene is None:
         raise ValueError("give a SCENE.toml to check (or --schema)")
-    print(summary(load_scene(args.scene)))
+    print(summary(load_scene(args.scene, args.override or ())))
     return 0
 
 
@@ -52,5 +52,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         description="Validate a TOML scene file and print a summary of it; exit status 2 with one "
                     "message naming the key path on the first problem.")
     p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file")
+    p.add_argument("-o", "--override", action="append", metavar="KEY.PATH=VALUE",
+                   help="set a scene key before validation (as perifem run -o); repeatable")
     p.add_argument("--schema", action="store_true", help="print the reference of every key (Markdown) and exit")
     p.set_defaults(func=_check)

@@ -30,10 +30,11 @@ import dataclasses
 import difflib
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Iterator
 
+from perifem.scene.overrides import OverrideError, apply_overrides
 from perifem.scene.schema import (PLACEMENT_COLUMNS, PLACEMENT_OPTIONAL, REQUIRED, SCENE, TYPES, Key,
                                   Section, _walk)
 
@@ -128,6 +129,8 @@ def _make_record(section: Section) -> type:
     fields = [(name, ann) for name, ann, _ in extras]
     fields += [(k.name, _ANNOTATIONS[k.type]) for k in section.keys]
     fields += [(c.name, _CHILD_ANNOTATIONS[c.form].format(c.record)) for c in section.children]
+    if section.record == "Scene":
+        fields.append(("overrides", "tuple[str, ...]", dataclasses.field(default=())))
     cls = dataclasses.make_dataclass(section.record, fields, frozen=True,
                                      namespace=dict(_METHODS.get(section.record, {})))
     cls.__module__ = __name__
@@ -139,6 +142,8 @@ def _make_record(section: Section) -> type:
         doc += [f"{k.name} : {_ANNOTATIONS[k.type]}", f"    {k.doc}{unit}; default {k.describe_default()}."]
     for c in section.children:
         doc += [f"{c.name} : {_CHILD_ANNOTATIONS[c.form].format(c.record)}", f"    {c.doc}"]
+    if section.record == "Scene":
+        doc += ["overrides : tuple of str", "    The ``key.path=value`` assignments applied before validation."]
     cls.__doc__ = "\n".join(doc)
     return cls
 
@@ -160,6 +165,7 @@ ContactLaw = _RECORDS["ContactLaw"]
 Stop = _RECORDS["Stop"]
 Column = _RECORDS["Column"]
 Output = _RECORDS["Output"]
+Solver = _RECORDS["Solver"]
 
 
 # --- generic checks -----------------------------------------------------------------------------
@@ -520,7 +526,7 @@ def _build(data: Mapping[str, Any], source: str, base_dir: Path) -> Any:
         "loads": _record(SCENE.child("loads"), v["loads"]), "time": _record(SCENE.child("time"), time),
         "contact": _contact(v["contact"], [g.name for g in grains], [w.name for w in walls]),
         "stop": _record(SCENE.child("stop"), v["stop"]), "column": _record(SCENE.child("column"), v["column"]),
-        "output": _record(SCENE.child("output"), output),
+        "output": _record(SCENE.child("output"), output), "solver": _record(SCENE.child("solver"), v["solver"]),
     }, source=source, base_dir=base_dir)
 
 
@@ -554,13 +560,16 @@ def validate(data: Mapping[str, Any], source: str = "<scene>", base_dir: str | P
         raise SceneError(err.message, err.key, source) from None
 
 
-def load_scene(path: str | Path) -> Any:
+def load_scene(path: str | Path, overrides: Sequence[str] = ()) -> Any:
     """Read a TOML scene file and :func:`validate` it (paths relative to the file's directory).
+
+    ``overrides`` are ``key.path=value`` assignments applied before the validation
+    (:mod:`perifem.scene.overrides`), kept in the scene's ``overrides``.
 
     Raises
     ------
     SceneError
-        Unreadable file, TOML syntax error or invalid scene.
+        Unreadable file, TOML syntax error, an override naming no key, or an invalid scene.
     """
     path = Path(path)
     try:
@@ -570,4 +579,9 @@ def load_scene(path: str | Path) -> Any:
         raise SceneError(f"cannot read scene file: {err.strerror}", source=str(path)) from None
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"invalid TOML: {err}", source=str(path)) from None
-    return validate(data, source=str(path), base_dir=path.parent)
+    try:
+        data = apply_overrides(data, overrides)
+    except OverrideError as err:
+        raise SceneError(str(err), source=str(path)) from None
+    scene = validate(data, source=str(path), base_dir=path.parent)
+    return dataclasses.replace(scene, overrides=tuple(overrides)) if overrides else scene

@@ -368,7 +368,11 @@ TIME = Section(
         Key("t_end", "float", None, POSITIVE, "s", "simulated time to run (the run may stop earlier, [stop])"),
         Key("steps", "int", None, AT_LEAST_ONE, doc="number of steps to run"),
         Key("safety_factor", "float", 0.5, UNIT_HALF_OPEN, doc="fraction of the stability limit used as dt"),
-        Key("force_dt", "bool", False, doc="accept a given dt above the stability limit (needs dt)"),
+        Key("force_dt", "bool", False,
+            doc="accept a given dt above the stability limit or the travel bound, and a contact too soft "
+                "to hold the weight (warned; needs dt)"),
+        Key("max_steps", "int", 10_000_000, AT_LEAST_ONE,
+            doc="refuse a run of more steps (t_end / dt) before any work; raise it knowingly"),
     ),
     groups=(Group(("t_end", "steps"), "exactly one"),),
 )
@@ -445,10 +449,29 @@ OUTPUT = Section(
     ),
 )
 
+SOLVER = Section(
+    "solver", "Numerical choices that do not change the physics. The `PERIFEM_*` environment variables give the "
+              "defaults of unset keys (`PERIFEM_PD_KERNEL`, `PERIFEM_CONTACT_KERNEL`, `PERIFEM_STEP_KERNEL`, "
+              "`PERIFEM_RIGID_KERNEL`: auto | numba | numpy; `PERIFEM_PD_FUSED`: true | false).",
+    record="Solver",
+    keys=(
+        Key("kernel", "str", None, choices=("auto", "numba", "numpy"), default_text="$PERIFEM_*_KERNEL, else auto",
+            doc="compiled (numba) or numpy loops for bonds, contact, node and rigid-body updates (the same "
+                "trajectory); auto: numba when importable"),
+        Key("pd_fused", "bool", None, default_text="$PERIFEM_PD_FUSED, else true",
+            doc="one fused pass over the bonds for peridynamic forces (numba, bonds local to the rank)"),
+        Key("runaway_factor", "float", 1e6, POSITIVE,
+            doc="a node farther from its start than this times the extent of the grains stops the run"),
+        Key("grain_history_limit", "int", 100, NONNEGATIVE,
+            doc="grains.csv (grain centre trajectories) and the final grain velocities only for scenes of at "
+                "most this many grains"),
+    ),
+)
+
 SCENE = Section(
     "", "A perifem scene file (TOML).", record="Scene",
     keys=(Key("description", "str", "", doc="free text about the scene"),),
-    children=(PACKING, MODEL, MATERIALS, GRAINS, WALLS, LOADS, TIME, CONTACT, STOP, COLUMN, OUTPUT),
+    children=(PACKING, MODEL, MATERIALS, GRAINS, WALLS, LOADS, TIME, CONTACT, STOP, COLUMN, OUTPUT, SOLVER),
 )
 
 

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from perifem.io.gmsh22 import read_msh22
+
 __all__ = ["MESH_BODY", "body_contact_grain", "fixed_grains", "fixed_types", "is_body", "with_mesh_bodies"]
 
 #: Family name of a grain type made from a meshed wall (placed as meshed, not a shape family).
@@ -35,8 +37,6 @@ def is_body(grain: Any) -> bool:
 
 def _mesh_scale(path: Any) -> tuple[float, float]:
     """(half bounding-box diagonal, mean edge length) of a 2D Gmsh mesh (m)."""
-    from perifem.peridem.gmsh22 import read_msh22
-
     tri = read_msh22(path)
     p = tri.points
     edges = np.concatenate([tri.triangles[:, [0, 1]], tri.triangles[:, [1, 2]], tri.triangles[:, [2, 0]]])

@@ -20,6 +20,7 @@ import numpy as np
 import shapely
 from mpi4py import MPI
 
+from perifem.io.gmsh22 import read_msh22
 from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain
@@ -79,7 +80,7 @@ class GrainSystem:
 def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows of a placement CSV: positions (n, dim) m, rotations (n, dim, dim), sizes (n,) or NaN."""
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+        rows = [{(k or "").strip(): (v or "").strip() for k, v in r.items()} for r in csv.DictReader(f)]
     pos = np.array([[float(r[c]) for c in ("x", "y", "z")[:dim]] for r in rows]).reshape(-1, dim)
     if dim == 2:
         rot = np.array([RigidTransform.planar(float(r["theta"]), (0, 0)).rotation for r in rows])
@@ -103,8 +104,6 @@ def quaternion_matrices(q: np.ndarray) -> np.ndarray:
 def reference_mesh(grain: Any) -> ReferenceMesh:
     """Mesh one grain type of a scene (serial: call on one rank)."""
     if grain.mesh_file is not None:
-        from perifem.peridem.gmsh22 import read_msh22
-
         tri = read_msh22(grain.mesh_file)
         ref = ReferenceMesh(grain.family, dict(grain.params), grain.size, grain.mesh_size,
                             tri.points, tri.triangles, float("nan"), {"mesh_file": str(grain.mesh_file)})

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from perifem.pd.material import PMB, young_modulus
+
 __all__ = ["ModelChoice", "choose_models", "expected_impact_speed", "RIGID_FRACTION", "SMALL_STRAIN"]
 
 #: ``auto`` takes rigid when the expected strain is below this fraction of the critical stretch.
@@ -74,9 +76,6 @@ def expected_impact_speed(scene: Any, t: int) -> float:
 
 
 def _auto(scene: Any, t: int) -> tuple[str, str]:
-    from perifem.pd.material import PMB
-    from perifem.solver.run import young_modulus
-
     g = scene.grains[t]
     m = scene.materials[g.material]
     dim = scene.packing.dim

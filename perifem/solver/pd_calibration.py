@@ -8,8 +8,9 @@ the scene's time step (a given ``time.dt``, else the same safety factor: the dis
 dissipates differently at another dt);
 e = (separation speed of the centres after) / (approach speed before); zeta is bisected in
 log space until e matches the target within ``rtol``. Results are cached per (grain, material,
-contact law, target, speed, time step). The calibration runs on one rank (every rank computes the same
-deterministic result).
+contact law, target, speed, time step). The calibration pre-pass
+(:mod:`perifem.solver.calibration`) runs it on rank 0 for every pair with a peridynamic grain type
+and grain-centre dashpots.
 
 Limits: e(zeta) must be monotone over the bracket; at very stiff contact (PeriDEM's
 18 K/(pi delta^5) on soft grains) the touching nodes chatter and e stays high for any zeta: the
@@ -26,15 +27,15 @@ from typing import Any
 
 from mpi4py import MPI
 
-from perifem.solver.collective import on_root
+from perifem.contact.law import laws_from_scene
+from perifem.solver.build import reference_mesh
+from perifem.solver.model import build_model
 
 _CACHE: dict[tuple, float] = {}
 
 
 def _pair_scene(scene: Any, t: int, speed: float, folder: Path) -> Any:
     """The two-grain collision scene of grain type ``t`` (2D)."""
-    from perifem.solver.build import reference_mesh
-
     g = scene.grains[t]
     ref = reference_mesh(g)
     law = scene.contact.law(g.name, g.name)
@@ -58,11 +59,9 @@ def _pair_scene(scene: Any, t: int, speed: float, folder: Path) -> Any:
 
 def collision_restitution(scene: Any, t: int, zeta: float, speed: float, max_steps: int = 400_000) -> float:
     """Measured restitution of a head-on collision of two grains of type ``t`` at ``speed`` (m/s)."""
-    from perifem.solver.run import build_model
-
     with tempfile.TemporaryDirectory() as tmp:
         pair = _pair_scene(scene, t, speed, Path(tmp))
-        stepper = build_model(pair, MPI.COMM_SELF, zeta_of=lambda e: zeta).stepper
+        stepper = build_model(pair, MPI.COMM_SELF, lambda sc, system: laws_from_scene(sc, zeta_of=lambda e: zeta)).stepper
         touched, quiet = False, 0
         for _ in range(max_steps):
             stepper.step()
@@ -92,34 +91,13 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
         raise ValueError(f"contact.restitution = {target:g} for grains {g.name!r} cannot be reached: even "
                          f"zeta = 5 gives e = {e_hi:.3f} (the contact is too stiff, Kn = {law.Kn}; the touching "
                          "nodes chatter); lower contact.Kn")
-    z = math.exp(0.5 * (lo + hi))
     for _ in range(40):
         z = math.exp(0.5 * (lo + hi))
         e = collision_restitution(scene, t, z, speed)
         if abs(e - target) <= rtol * target:
-            break
+            _CACHE[key] = z
+            return z
         lo, hi = (math.log(z), hi) if e > target else (lo, math.log(z))
-    _CACHE[key] = z
-    return z
-
-
-def calibrated_zeta_of(scene: Any, comm: MPI.Comm) -> Any:
-    """``zeta_of(e)`` for :func:`perifem.contact.law.laws_from_scene`, calibrated on the first free
-    grain type's self-collision at its expected impact speed (rank 0 computes, every rank receives)."""
-    from perifem.solver.model_choice import expected_impact_speed
-
-    t = calibration_type(scene)
-    speed = max(expected_impact_speed(scene, t), 1e-3)
-    table: dict[float, float] = {}
-
-    def zeta_of(e: float) -> float:
-        if e not in table:
-            table[e] = on_root(comm, calibrated_zeta, scene, t, e, speed)
-        return table[e]
-
-    return zeta_of
-
-
-def calibration_type(scene: Any) -> int:
-    """Index of the grain type the damping calibration collides: the first that is not fixed."""
-    return next((t for t, g in enumerate(scene.grains) if not g.fixed), 0)
+    raise ValueError(f"contact.restitution = {target:g} for grains {g.name!r} not calibrated: the bisection ended at "
+                     f"zeta = {z:.4g} with e = {e:.4g} (Kn = {law.Kn}); e(zeta) is not monotone at this contact "
+                     "stiffness: change contact.Kn")

@@ -61,7 +61,8 @@ def provenance(scene: Any, comm: MPI.Comm) -> dict:
     import perifem
 
     return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
-            "numpy": np.__version__, "scene": str(scene.source), "seed": scene.packing.seed, "ranks": comm.size}
+            "numpy": np.__version__, "scene": str(scene.source), "overrides": list(scene.overrides), "seed": scene.packing.seed,
+            "ranks": comm.size}
 
 
 class SettleWatch:

@@ -8,17 +8,9 @@ global indices, volumes and masses as in the peridynamic run), so :class:`Contac
 MPI halo: grains are whole per rank, each rank integrates its own) and the analytic
 :class:`WallSet` see exactly what they see in a peridynamic run.
 
-Restitution -> damping ratio: a node-pair dashpot on rigid grains acts on the grain's mass
-through the rigid constraint, so Tsuji's zeta gives far too little damping (e = 0.5 needs zeta
-~3.7 on 1 mm disks, Tsuji says 0.22). With ``restitution_map = "calibrated"`` (default) every
-grain-type pair gets :func:`perifem.contact.calibrate.calibrate_zeta` on the two-grain head-on
-collision of the lighter type's template with the pair's law, at the scene's expected impact
-speed (:func:`perifem.solver.model_choice.expected_impact_speed`, 1 m/s when nothing moves);
-results are cached per (mesh, density, law, target, speed) in the process and computed on rank 0.
-A wall gets the calibrated zeta of its grain type against itself: with the wall as the mirror
-node (infinite mass) the pair damping is sqrt(2) larger and the effective mass twice, so the
-grain-level damping ratio is the same. 3D (no 3D calibration yet) and ``"tsuji"`` use Tsuji's
-value.
+Restitution -> damping ratio: the calibration pre-pass (:mod:`perifem.solver.calibration`),
+which gives a pair of rigid grains the same law whether or not other kinds of grains share the
+scene.
 
 Time step: :func:`perifem.contact.timestep.rigid_contact_time_step` for every pair of reference
 meshes and every (wall, type): pair stiffness Kn V_a V_b of the largest nodal volumes, the most
@@ -40,17 +32,16 @@ finiteness check run at output intervals.
 
 Outputs are those of :func:`perifem.solver.run.run_scene` (same summary keys, energy.csv,
 PNGs, XDMF of all mesh nodes moved rigidly, x = c + Q(t) Q(0)^T (X - c(0))), plus ``"model":
-"rigid"``, ``"model_reason"``, ``"contact_zeta"`` and, for up to 100 grains,
-``"grain_velocity_final"`` (centre velocities by global grain id). The "elastic" energy is that
-of the contact springs (rigid grains store none).
+"rigid"``, ``"model_reason"``, ``"contact_zeta"`` and, for up to ``solver.grain_history_limit``
+grains, ``"grain_velocity_final"`` (centre velocities by global grain id). The "elastic" energy
+is that of the contact springs (rigid grains store none).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,114 +50,23 @@ from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
 from perifem.contact.law import laws_from_scene
-from perifem.contact.timestep import PenetrationMonitor, admissible_speed, max_partners, rigid_contact_time_step
+from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.history import EnergyHistory
-from perifem.rigid import GrainTemplate, RigidBody, RigidSystem, matrix_to_quaternion
-from perifem.rigid.body import body_from_mesh, boundary_mask, lumped_volumes
+from perifem.rigid import RigidBody, RigidSystem, matrix_to_quaternion
+from perifem.rigid.body import body_from_mesh
+from perifem.io.xdmf import FieldSeries
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.collective import on_root
+from perifem.solver.calibration import contact_laws, named_zetas
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
 from perifem.solver.packing_measures import packing_measures, write_final_placements
-from perifem.solver.report import (SettleWatch, WallHistory, bulk_summary, heights, non_finite_error, progress,
-                                   provenance, run_length, run_logger, snapshot)
+from perifem.solver.bodies import fixed_grains
+from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
+                                   non_finite_error, progress, provenance, run_length, run_logger, snapshot)
+from perifem.solver.time_step import (check_run_length, check_run_length_early, check_weight_held, choose_time_step,
+                                      rigid_time_step, type_supports)
 
-__all__ = ["run_rigid", "build_rigid", "RigidModel", "RigidForces", "calibrated_laws", "rigid_time_step", "RigidGrains"]
-
-_ZETA_CACHE: dict[tuple, float] = {}
-
-
-def _mesh_key(points: np.ndarray, cells: np.ndarray) -> str:
-    return hashlib.sha1(np.ascontiguousarray(points).tobytes() + np.ascontiguousarray(cells).tobytes()).hexdigest()
-
-
-def _calibrated_zeta(ref: Any, rho: float, law: Any, target: float, speed: float) -> float:
-    """calibrate_zeta on the head-on collision of two copies of ``ref``, cached in the process."""
-    from perifem.contact.calibrate import calibrate_zeta
-
-    if target >= 1.0:
-        return 0.0
-    key = (_mesh_key(ref.points, ref.cells), rho, law.Kn, law.Rc, law.kt_ratio, target, round(speed, 12))
-    if key not in _ZETA_CACHE:
-        template = GrainTemplate.from_mesh(ref.points, ref.cells, rho)
-        _ZETA_CACHE[key] = calibrate_zeta(target, template, replace(law, zeta=0.0, mu=0.0), speed)[0]
-    return _ZETA_CACHE[key]
-
-
-def calibrated_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, restitution_map: str = "calibrated"
-                    ) -> tuple[LawTable, dict, dict[str, float]]:
-    """Contact laws of the scene with zeta from the restitution (see the module docstring).
-
-    Returns the grain-pair table, the (wall, type) laws and the zeta of each pair by name
-    (``"a-b"``), identical on every rank (computed on rank 0).
-    """
-    if restitution_map not in ("calibrated", "tsuji"):
-        raise ValueError(f"restitution_map = {restitution_map!r}: use 'calibrated' or 'tsuji'")
-    laws, wall_laws = laws_from_scene(scene)
-    grains, dim = scene.grains, scene.packing.dim
-
-    def calibrate() -> dict:
-        first_ref: dict[int, Any] = {}
-        for ref, t in zip(system.references, system.reference_type):
-            first_ref.setdefault(int(t), ref)
-        rho = [scene.materials[g.material].rho for g in grains]
-        mass = {t: rho[t] * first_ref[t].measure() for t in first_ref}
-        speed = {t: expected_impact_speed(scene, t) or 1.0 for t in range(len(grains))}
-        zetas = {}
-        for (a, b), law in laws.laws.items():
-            if a not in first_ref or b not in first_ref:
-                continue
-            t = a if mass[a] <= mass[b] else b
-            target = scene.contact.law(grains[a].name, grains[b].name).restitution
-            zetas[(a, b)] = _calibrated_zeta(first_ref[t], rho[t], law, target, max(speed[a], speed[b]))
-        for (w, t), law in wall_laws.items():
-            if t in first_ref:
-                target = scene.contact.law(grains[t].name, scene.walls[w].name).restitution
-                zetas[("wall", w, t)] = _calibrated_zeta(first_ref[t], rho[t], law, target, speed[t])
-        return zetas
-
-    zetas = on_root(comm, calibrate) if restitution_map == "calibrated" and dim == 2 else {}
-    pairs = {k: replace(law, zeta=zetas.get(k, law.zeta)) for k, law in laws.laws.items()}
-    walls = {(w, t): replace(law, zeta=zetas.get(("wall", w, t), law.zeta)) for (w, t), law in wall_laws.items()}
-    named = {f"{grains[a].name}-{grains[b].name}": law.zeta for (a, b), law in pairs.items()}
-    named.update({f"{grains[t].name}-{scene.walls[w].name}": law.zeta for (w, t), law in walls.items()})
-    return LawTable(len(grains), pairs), walls, named
-
-
-def rigid_time_step(scene: Any, system: GrainSystem, laws: LawTable, wall_laws: dict) -> tuple[float, float]:
-    """Contact stable step (s) of rigid grains over every pair of reference meshes and walls, and
-    the smallest admissible approach speed (m/s, :func:`admissible_speed` with the translational
-    reduced mass of the two grains, or the grain's against a wall or fixed grain)."""
-    grains = scene.grains
-    info = []
-    for k, ref in enumerate(system.references):
-        t = int(system.reference_type[k])
-        rho = scene.materials[grains[t].material].rho
-        body = body_from_mesh(ref.points, ref.cells, rho)
-        mask = boundary_mask(ref.cells, len(ref.points))
-        pts = ref.points[mask]
-        vmax = float(lumped_volumes(ref.points, ref.cells)[mask].max())
-        lever = float(np.linalg.norm(pts - body.centroid, axis=1).max())
-        info.append((t, body, pts, vmax, rho * vmax, lever, bool(grains[t].fixed)))
-    limit, speed = math.inf, math.inf
-    for ta, ba, pa, va, ma, la, fa in info:
-        for tb, bb, pb, vb, mb, lb, fb in info:
-            if fa and fb:
-                continue
-            law = laws.laws.get((min(ta, tb), max(ta, tb)))
-            bodies = [b for b, fixed in ((ba, fa), (bb, fb)) if not fixed]
-            partners = max(max_partners(pa, law.Rc), max_partners(pb, law.Rc))
-            limit = min(limit, rigid_contact_time_step(law.Kn * va * vb, partners, bodies, max(la, lb), law.zeta,
-                                                       ma * mb / (ma + mb)))
-            m_red = 1.0 / sum(1.0 / b.mass for b in bodies)
-            speed = min(speed, admissible_speed(partners * law.Kn * va * vb, m_red, law.Rc))
-        for (w, t), law in wall_laws.items():
-            if t == ta and not fa:
-                partners = max_partners(pa, law.Rc)
-                limit = min(limit, rigid_contact_time_step(law.Kn * va * va, partners, [ba], la, law.zeta, ma))
-                speed = min(speed, admissible_speed(partners * law.Kn * va * va, ba.mass, law.Rc))
-    return limit, speed
-
+__all__ = ["run_rigid", "build_rigid", "RigidModel", "RigidForces", "RigidGrains"]
 
 class RigidGrains:
     """The grains of this rank as rigid bodies carrying the cloud's boundary nodes.
@@ -249,11 +149,13 @@ class RigidGrains:
         state = [s.x, s.v] + ([s.theta, s.omega] if self.dim == 2 else [s.q, s.pi])
         return bool(self.comm.allreduce(all(np.isfinite(a).all() for a in state), op=MPI.LAND))
 
-    def velocities(self, n_grains: int) -> np.ndarray:
-        """Centre velocities (n_grains, dim) by global grain id, on every rank."""
-        v = np.zeros((n_grains, self.dim))
-        v[self.grain] = self.rigid.v
-        return self.comm.allreduce(v, op=MPI.SUM)
+    def centres(self, n_grains: int) -> tuple[np.ndarray, np.ndarray]:
+        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
+        every rank (collective)."""
+        xv = np.zeros((2, n_grains, self.dim))
+        xv[0, self.grain], xv[1, self.grain] = self.rigid.x, self.rigid.v
+        xv = self.comm.allreduce(xv, op=MPI.SUM)
+        return xv[0], xv[1]
 
 
 class RigidForces:
@@ -336,34 +238,33 @@ class RigidModel:
     wall_laws: dict
 
 
-def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated",
-                log=None) -> RigidModel:
+def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> RigidModel:
     """Build the rigid model of a validated, all-rigid scene: grains, calibrated laws, time step
-    (the scene's ``time.dt`` is checked against the limit), bodies and force callback."""
+    (:mod:`perifem.solver.time_step`; a run above ``time.max_steps`` or a contact too soft for the
+    weight is refused before the calibration), bodies and force callback."""
     log = log or (lambda line: None)
     system = build_grains(scene, comm)
     cloud = system.cloud
     dim = cloud.dim
     log(f"rigid model: {system.n_grains} grains, {cloud.n_global} nodes "
         f"({comm.allreduce(int(cloud.boundary.sum()), op=MPI.SUM)} contact nodes) on {comm.size} rank(s)")
-    laws, wall_laws, zetas = calibrated_laws(scene, system, comm, restitution_map)
-    log("contact damping ratio per pair (" + ("calibrated restitution" if restitution_map == "calibrated"
-                                               and dim == 2 else "Tsuji") + "): "
-        + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
+    undamped, undamped_walls = laws_from_scene(scene, zeta_of=lambda e: 0.0)  # the largest stable step
+    rc = min(law.Rc for law in [*undamped.laws.values(), *undamped_walls.values()])
+    check_weight_held(scene, type_supports(scene, system), undamped, undamped_walls, log)
+    check_run_length_early(scene, math.inf, rigid_time_step(scene, system, undamped, undamped_walls)[0], rc,
+                           max_steps, "rigid contact")
+    laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
+    zetas = named_zetas(scene, laws, wall_laws)
+    log("contact damping ratio per pair: " + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
     limit, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
     v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
     if v_expected > v_admissible:
         log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
             f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
-    ts = scene.time
-    if ts.dt is None:
-        dt, source = ts.safety_factor * limit, "rigid contact"
-    else:
-        if ts.dt > limit and not ts.force_dt:
-            raise ValueError(f"time.dt = {ts.dt:.6g} s exceeds the stable limit {limit:.6g} s (rigid contact); "
-                             "lower time.dt or set time.force_dt = true")
-        dt, source = float(ts.dt), "user"
-    log(f"dt = {dt:.4g} s (rigid contact limit {limit:.4g} s; {'given' if source == 'user' else 'safety factor'})")
+    ts = choose_time_step(scene, math.inf, limit, rc, "rigid contact")
+    check_run_length(scene, ts.dt, max_steps)
+    dt = ts.dt
+    log(f"dt = {dt:.4g} s ({ts.source}; rigid contact limit {limit:.4g} s)")
     grains = RigidGrains(scene, system, dt, comm)
     forces = RigidForces(grains.rigid, grains.nodes, laws, scene, wall_laws)
     grains.rigid.set_force_fn(forces)
@@ -371,14 +272,12 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: st
 
 
 def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD, restitution_map: str = "calibrated") -> dict:
+              comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
     """Run a validated scene whose grain types are all rigid; returns the summary (also
-    written to ``out/summary.json``). ``restitution_map``: ``"calibrated"`` or ``"tsuji"``."""
-    from perifem.io.xdmf import FieldSeries
-
+    written to ``out/summary.json``)."""
     start = time.perf_counter()
     log = run_logger(comm, quiet)
-    model = build_rigid(scene, comm, restitution_map, log)
+    model = build_rigid(scene, comm, log, max_steps)
     system, grains, forces, dt, limit, zetas = (model.system, model.grains, model.forces, model.dt, model.limit,
                                                 model.zetas)
     cloud, walls = system.cloud, model.forces.walls
@@ -389,27 +288,36 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
+    free = ~fixed_grains(scene, system.grain_type)[cloud.grain]  # fixed grains: not part of the packing
     x_all, _ = grains.node_positions()
-    h0 = heights(x_all, cloud.volume, floor, comm)
+    h0 = heights(x_all[free], cloud.volume[free], floor, comm)
     if scene.output.png:
         snapshot(out / "initial.png", x_all, cloud.grain, "initial", comm)
     series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
     history = EnergyHistory()
     zeros = np.zeros(cloud.n)
     wall_history = WallHistory([w.name for w in scene.walls], dim)
+    grain_history = GrainHistory(system.n_grains, dim, scene.solver.grain_history_limit)
+    bulk = BulkHistory()
+    reaction_sum, reaction_steps = np.zeros((len(scene.walls), dim)), 0
     contacts = 0
 
     def output() -> float:
-        nonlocal contacts
+        nonlocal contacts, reaction_steps
         ke = grains.kinetic_energy()
         contacts, elastic = forces.global_stats()
-        history.record(grains.rigid.steps, grains.rigid.t, ke, elastic, 0)
+        t, step = grains.rigid.t, grains.rigid.steps
+        history.record(step, t, ke, elastic, 0)
+        x, v = grains.node_positions()
         if series is not None:
-            x, v = grains.node_positions()
-            series.write(grains.rigid.t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
-                                          "grain": cloud.grain.astype(float)})
-        if walls is not None:
-            wall_history.record(grains.rigid.steps, grains.rigid.t, walls.reactions)
+            series.write(t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
+                             "grain": cloud.grain.astype(float)})
+        if walls is not None:  # averaged over the output interval, as in peridynamic runs
+            wall_history.record(step, t, reaction_sum / reaction_steps if reaction_steps else walls.reactions)
+            reaction_sum[:], reaction_steps = 0.0, 0
+        if grain_history.active:
+            grain_history.record(step, t, *grains.centres(system.n_grains))
+        bulk.record(step, t, heights(x[free], cloud.volume[free], floor, comm), grains.max_grain_energy(), contacts)
         return ke
 
     output()
@@ -418,6 +326,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     for k in range(1, n_steps + 1):
         grains.rigid.step()
         if walls is not None:
+            reaction_sum += forces.reactions
+            reaction_steps += 1
             walls.advance(dt)
         if k % every == 0 or k == n_steps:
             if not grains.finite():
@@ -437,33 +347,39 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
+    grain_history.write_csv(out / "grains.csv", comm)
+    bulk.write_csv(out / "bulk.csv", comm)
+    n_free = int(np.count_nonzero(~fixed_grains(scene, system.grain_type)))
     measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
                 for when, x in (("initial", cloud.x), ("final", x_all))}
     placements = write_final_placements(scene, system, x_all, out, comm)
     summary = {
-        "grains": system.n_grains, "nodes": cloud.n_global, "bonds": 0, "steps": grains.rigid.steps,
+        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": 0,
+        "steps": grains.rigid.steps,
         "dt": dt, "dt_limit": limit, "dt_limit_source": "rigid contact",
         "seconds": time.perf_counter() - start, "simulated_time": grains.rigid.t,
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": grains.kinetic_energy(),
         "elastic_energy_final": history.rows[-1][3], "momentum_initial": p0.tolist(),
         "momentum_final": grains.momentum().tolist(),
-        **bulk_summary(scene, x_all, cloud.volume, h0, comm),
+        **bulk_summary(scene, x_all[free], cloud.volume[free], h0, comm),
         **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
            if measures["final"] is not None else {}),
         "final_placements": [str(p) for p in placements],
         "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
         "max_grain_rigid_energy_final": grains.max_grain_energy(),
-        "wall_reactions": np.asarray(forces.reactions).tolist(),
+        "wall_names": wall_history.names,
+        "wall_reactions": np.reshape(wall_history.rows[-1][2:], (-1, dim)).tolist() if wall_history.rows else [],
         "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
-        "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
+        "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png and dim == 2 else [],
         "provenance": provenance(scene, comm),
-        "contact_zeta": zetas, "restitution_map": restitution_map if dim == 2 else "tsuji",
+        "contact_zeta": zetas,
         "deepest_penetration_ratio": monitor.worst_ratio, "penetration_ok": monitor.ok,
+        "checkpoint": None, "resumed_from_step": None, "interrupted": None,
+        "grain_velocity_final": grains.centres(system.n_grains)[1].tolist()
+        if system.n_grains <= scene.solver.grain_history_limit else None,
     }
-    if system.n_grains <= 100:
-        summary["grain_velocity_final"] = grains.velocities(system.n_grains).tolist()
     if comm.rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         log(f"wrote {out / 'summary.json'}, energy.csv" + (", fields.xdmf" if series else "")
-            + (", initial.png, final.png" if scene.output.png else ""))
+            + "".join(f", {Path(p).name}" for p in summary["png"]))
     return summary

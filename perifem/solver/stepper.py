@@ -14,11 +14,11 @@ settling: undamped peridynamic vibration never dies out, the motion of grain cen
 
 The node updates (kicks, drift, accelerations, grain centre velocities, the runaway check) run as
 numba loops (:mod:`perifem.solver._compiled`) with numpy's operations in numpy's order: the same
-trajectory bit for bit, in one pass each; ``PERIFEM_STEP_KERNEL=numpy`` keeps the numpy path.
+trajectory bit for bit, in one pass each; ``[solver] kernel = "numpy"`` (or
+``PERIFEM_STEP_KERNEL=numpy``) keeps the numpy path.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -26,17 +26,19 @@ from typing import Sequence
 import numpy as np
 from mpi4py import MPI
 
-from perifem.compiled import optional_kernels
+from perifem.compiled import kernel_loader, optional_kernels
 from perifem.contact import ContactModel, ContactStats
 from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
+from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
 from perifem.solver.rigid_nodes import RigidGrains
 
 
-@functools.lru_cache(maxsize=None)
+@kernel_loader
 def _kernels():
-    """:mod:`perifem.solver._compiled`, or None (no numba, or ``PERIFEM_STEP_KERNEL=numpy``)."""
+    """:mod:`perifem.solver._compiled`, or None (no numba, or the numpy kernel chosen:
+    ``[solver] kernel``, else ``PERIFEM_STEP_KERNEL``)."""
     return optional_kernels("perifem.solver._compiled", "PERIFEM_STEP_KERNEL")
 
 
@@ -76,6 +78,9 @@ class CoupledStepper:
         More forces after contact, each with ``forces(x, v, out)`` (e.g. PeriDEM's dashpots).
     rigid : ndarray (n_grains,), bool, optional
         Global grains that move as rigid bodies (:mod:`perifem.solver.rigid_nodes`; 2D).
+    runaway_factor : float
+        A node farther from its reference position than this times the extent of all grains
+        stops the run (:meth:`finite`; ``[solver] runaway_factor``).
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -85,7 +90,7 @@ class CoupledStepper:
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
                  dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
-                 providers: Sequence = (), rigid: np.ndarray | None = None) -> None:
+                 providers: Sequence = (), rigid: np.ndarray | None = None, runaway_factor: float = 1e6) -> None:
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
@@ -108,8 +113,8 @@ class CoupledStepper:
         self._force = np.zeros_like(self.x)
         lo = self.comm.allreduce(float(cloud.x.min()) if cloud.n else np.inf, op=MPI.MIN)
         hi = self.comm.allreduce(float(cloud.x.max()) if cloud.n else -np.inf, op=MPI.MAX)
-        # largest displacement (m) taken as physical: a million times the extent of the grains
-        self.runaway_span = 1e6 * max(hi - lo, np.finfo(float).tiny)
+        # largest displacement (m) taken as physical: runaway_factor times the extent of the grains
+        self.runaway_span = runaway_factor * max(hi - lo, np.finfo(float).tiny)
         _, self._local_grain = np.unique(cloud.grain, return_inverse=True)
         self._grain_mass = np.bincount(self._local_grain, weights=self.mass)
         self._rigid_grain = None if rigid is None or not np.any(rigid) else np.asarray(rigid, bool)
@@ -330,7 +335,5 @@ class CoupledStepper:
 
 def stable_time_step(operators: Sequence[BondOperator], contact_limit: float) -> tuple[float, dict]:
     """The smaller of the peridynamic (Silling-Askari) and contact limits (s), with both."""
-    from perifem.pd.integrator import silling_askari_time_step
-
     pd = min((silling_askari_time_step(op) for op in operators), default=math.inf)
     return min(pd, contact_limit), {"pd_silling_askari": pd, "contact": contact_limit}

@@ -1,4 +1,4 @@
-"""Read 2D Gmsh meshes in MSH 2.2 ASCII format (PeriDEM's particle and wall meshes) with numpy.
+"""Read 2D Gmsh meshes in MSH 2.2 ASCII format (grain and wall meshes, e.g. PeriDEM's) with numpy.
 
 Only what a 2D peridynamic body needs is kept: node coordinates (the z column must be zero) and
 the 3-node triangles. Points and lines of the file (Gmsh writes them for embedded points and
@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from perifem.mesh.grain import gmsh_session
 
 __all__ = ["TriMesh", "read_msh22", "regenerate"]
 
@@ -158,8 +160,6 @@ def regenerate(geo: str | Path, out: str | Path) -> Path:
     Path
         ``out``.
     """
-    from perifem.mesh.grain import gmsh_session
-
     geo, out = Path(geo), Path(out)
     if not geo.is_file():
         raise ValueError(f"{geo}: no such .geo file to regenerate the mesh from")
