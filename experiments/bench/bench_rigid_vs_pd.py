@@ -4,7 +4,7 @@ A few stiff hooked crosses (1 mm, K = 2 GPa, no Gc) dropped in a box under perig
 g = 5000 m/s^2 with restitution 0.5 and friction 0.5, run until every grain's rigid-body kinetic
 energy stays below a tolerance for a window (``perifem run``'s settle test), once with
 ``[model] kind = "rigid"`` and once with ``"peridynamic"``, each with its damping calibrated to
-the restitution (rigid: node dashpots, :func:`perifem.solver.rigid_run.calibrated_laws`;
+the restitution (rigid: node dashpots, :func:`perifem.solver.calibration.contact_laws`;
 peridynamic: grain-centre dashpots, ``contact.damping = "centre"``, as in
 ``tests/test_rigid_run.py``). Reported per model: wall time
 (set-up included) and the process's CPU time (one thread: robust to other jobs on the machine), steps, dt, simulated time, whether it settled, height change (max node height

@@ -41,8 +41,8 @@ from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types,
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import choose_models
 from perifem.solver.stepper import CoupledStepper, stable_time_step
-from perifem.solver.time_step import (TimeStep, check_run_length, check_run_length_early, check_weight_held,
-                                      choose_time_step, rigid_time_step, type_supports)
+from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
+                                      rigid_time_step)
 
 __all__ = ["Model", "build_model", "bond_operators", "contact_time_limit", "LawsOf"]
 
@@ -173,11 +173,9 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
     mode = damping_mode(scene)
-    undamped, undamped_walls = laws_from_scene(scene, zeta_of=lambda e: 0.0)  # the largest stable step
-    rc = min(law.Rc for law in [*undamped.laws.values(), *undamped_walls.values()])
-    check_weight_held(scene, type_supports(scene, system), undamped, undamped_walls, log)
-    check_run_length_early(scene, stable_time_step(ops, math.inf)[0],
-                           contact_time_limit(scene, system, undamped, undamped_walls, rigid_type), rc, max_steps)
+    rc = check_before_calibration(scene, system, stable_time_step(ops, math.inf)[0],
+                                  lambda laws, walls: contact_time_limit(scene, system, laws, walls, rigid_type),
+                                  max_steps, log)
     laws, wall_laws = laws_from_scene(scene) if laws_of is None else laws_of(scene, system)
     fixed_grain = fixed_grains(scene, system.grain_type)
     providers = []

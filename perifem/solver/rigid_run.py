@@ -49,7 +49,6 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
-from perifem.contact.law import laws_from_scene
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.pd.history import EnergyHistory
@@ -63,8 +62,7 @@ from perifem.solver.packing_measures import packing_measures, write_final_placem
 from perifem.solver.bodies import fixed_grains
 from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
-from perifem.solver.time_step import (check_run_length, check_run_length_early, check_weight_held, choose_time_step,
-                                      rigid_time_step, type_supports)
+from perifem.solver.time_step import check_before_calibration, check_run_length, choose_time_step, rigid_time_step
 
 __all__ = ["run_rigid", "build_rigid", "RigidModel", "RigidForces", "RigidGrains"]
 
@@ -248,11 +246,9 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     dim = cloud.dim
     log(f"rigid model: {system.n_grains} grains, {cloud.n_global} nodes "
         f"({comm.allreduce(int(cloud.boundary.sum()), op=MPI.SUM)} contact nodes) on {comm.size} rank(s)")
-    undamped, undamped_walls = laws_from_scene(scene, zeta_of=lambda e: 0.0)  # the largest stable step
-    rc = min(law.Rc for law in [*undamped.laws.values(), *undamped_walls.values()])
-    check_weight_held(scene, type_supports(scene, system), undamped, undamped_walls, log)
-    check_run_length_early(scene, math.inf, rigid_time_step(scene, system, undamped, undamped_walls)[0], rc,
-                           max_steps, "rigid contact")
+    rc = check_before_calibration(scene, system, math.inf,
+                                  lambda laws, walls: rigid_time_step(scene, system, laws, walls)[0], max_steps, log,
+                                  "rigid contact")
     laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
     zetas = named_zetas(scene, laws, wall_laws)
     log("contact damping ratio per pair: " + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))

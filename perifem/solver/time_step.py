@@ -24,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from perifem.contact.law import laws_from_scene
 from perifem.contact.timestep import admissible_speed, max_partners, rigid_contact_time_step
 from perifem.mesh.cells import boundary_mask, lumped_volumes
 from perifem.rigid.body import body_from_mesh
@@ -31,7 +32,7 @@ from perifem.solver.build import GrainSystem
 from perifem.solver.model_choice import expected_impact_speed
 from perifem.solver.report import run_length
 
-__all__ = ["MAX_TRAVEL", "TimeStep", "choose_time_step", "check_run_length", "check_run_length_early",
+__all__ = ["MAX_TRAVEL", "TimeStep", "choose_time_step", "check_before_calibration", "check_run_length", "check_run_length_early",
            "check_weight_held", "rigid_time_step", "type_supports"]
 
 #: Largest fraction of the contact radius a grain may travel in one step at the expected impact speed.
@@ -178,6 +179,20 @@ def check_run_length_early(scene: Any, pd_limit: float, undamped_limit: float, r
         return check_run_length(scene, scene.time.dt, max_steps)
     ts = choose_time_step(scene, pd_limit, undamped_limit, rc, contact_name)
     return check_run_length(scene, ts.dt, max_steps, " (the undamped bound)")
+
+
+def check_before_calibration(scene: Any, system: GrainSystem, pd_limit: float,
+                             contact_limit: Callable[[Any, dict], float], max_steps: int | None,
+                             log: Callable[[str], None], contact_name: str = "contact") -> float:
+    """The checks that need no damping ratio, run before the calibration: the weight held
+    (:func:`check_weight_held`) and the run length at the undamped contact limit
+    ``contact_limit(laws, wall_laws)`` (:func:`check_run_length_early`). Returns the smallest
+    contact radius (m)."""
+    laws, walls = laws_from_scene(scene, zeta_of=lambda e: 0.0)
+    rc = min(law.Rc for law in [*laws.laws.values(), *walls.values()])
+    check_weight_held(scene, type_supports(scene, system), laws, walls, log)
+    check_run_length_early(scene, pd_limit, contact_limit(laws, walls), rc, max_steps, contact_name)
+    return rc
 
 
 def check_weight_held(scene: Any, types: dict[int, tuple[float, float, int]], laws: Any, wall_laws: dict,
