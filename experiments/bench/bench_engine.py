@@ -62,12 +62,15 @@ def _env(tree: Path) -> dict:
 def pd_rate(tree: Path, work: Path, legs: list[int]) -> dict:
     """Steps per second of the last leg of the tree's bench_peridem on the paper scene."""
     text = (tree / "experiments" / "scenes" / "paper_crosses_400.toml").read_text()
-    scene = work / "paper.toml"
+    scene = tree / "experiments" / "scenes" / "bench_engine_paper.toml"  # bench_peridem wants it in the tree
     scene.write_text(text.replace("[contact]\n", '[contact]\nzeta_from = "formula"\n', 1))
     out = work / "pd.json"
-    subprocess.run([sys.executable, str(tree / "experiments" / "bench" / "bench_peridem.py"), "--scene", str(scene),
-                    "--ranks", "0", "--legs", *map(str, legs), "--out", str(out)], cwd=tree, env=_env(tree),
-                   check=True, stdout=subprocess.DEVNULL)
+    try:
+        subprocess.run([sys.executable, str(tree / "experiments" / "bench" / "bench_peridem.py"), "--scene",
+                        str(scene), "--ranks", "0", "--legs", *map(str, legs), "--out", str(out)], cwd=tree,
+                       env=_env(tree), check=True, stdout=subprocess.DEVNULL)
+    finally:
+        scene.unlink()
     case = json.loads(out.read_text())["cases"][0]
     return {"nodes": case["nodes"], "dt": case["dt"], "steps_per_second": case["legs"][-1]["steps_per_second"],
             "setup_seconds": case["setup_seconds"], "kinetic_energy_final": case["kinetic_energy_final"]}
