@@ -295,11 +295,10 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     wall_history = WallHistory([w.name for w in scene.walls], dim)
     grain_history = GrainHistory(system.n_grains, dim, scene.solver.grain_history_limit)
     bulk = BulkHistory()
-    reaction_sum, reaction_steps = np.zeros((len(scene.walls), dim)), 0
     contacts = 0
 
     def output() -> float:
-        nonlocal contacts, reaction_steps
+        nonlocal contacts
         ke = grains.kinetic_energy()
         contacts, elastic = forces.global_stats()
         t, step = grains.rigid.t, grains.rigid.steps
@@ -308,9 +307,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         if series is not None:
             series.write(t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
                              "grain": cloud.grain.astype(float)})
-        if walls is not None:  # averaged over the output interval, as in peridynamic runs
-            wall_history.record(step, t, reaction_sum / reaction_steps if reaction_steps else walls.reactions)
-            reaction_sum[:], reaction_steps = 0.0, 0
+        if walls is not None:
+            wall_history.record(step, t, walls.reactions)
         if grain_history.active:
             grain_history.record(step, t, *grains.centres(system.n_grains))
         bulk.record(step, t, heights(x[free], cloud.volume[free], floor, comm), grains.max_grain_energy(), contacts)
@@ -322,8 +320,6 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     for k in range(1, n_steps + 1):
         grains.rigid.step()
         if walls is not None:
-            reaction_sum += forces.reactions
-            reaction_steps += 1
             walls.advance(dt)
         if k % every == 0 or k == n_steps:
             if not grains.finite():
