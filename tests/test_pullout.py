@@ -54,7 +54,7 @@ friction = {MU}
 restitution = 0.5
 
 [output]
-every = 50
+every = 2
 xdmf = false
 png = false
 """

@@ -74,7 +74,7 @@ def provenance(scene: Any, comm: MPI.Comm) -> dict:
             "numpy": np.__version__, "code": code_version(), "scene": str(scene.source),
             "scene_sha256": file_digest(source) if source.is_file() else None,
             "scene_text": source.read_text() if source.is_file() else None, "placement_sha256": inputs,
-            "seed": scene.packing.seed, "ranks": comm.size}
+            "overrides": list(scene.overrides), "seed": scene.packing.seed, "ranks": comm.size}
 
 
 class SettleWatch:
