@@ -385,9 +385,17 @@ def test_scene_validation_of_shape_files(tmp_path):
         validate(neither, base_dir=tmp_path)
 
 
-def test_example_scene_validates():
+def test_example_scene_validates_and_starts_in_free_fall(tmp_path):
+    """The example scene builds, calibrates and steps (no grain touches anything in 50 steps: the
+    momentum is that of free fall, -M g t with M = count rho |D| size^2)."""
     from perifem.scene import load_scene
+    from perifem.solver.run import run_scene
 
     scene = load_scene(REPO / "experiments" / "scenes" / "user_shape.toml")
     g = scene.grains[0]
     assert g.family is None and g.shape_file.name == "hook.wkt" and g.count == 30
+    s = run_scene(scene, tmp_path / "out", quiet=True, max_steps=50, comm=MPI.COMM_SELF)
+    shape = read_polygon(g.shape_file)
+    mass = g.count * scene.materials[g.material].rho * shape.polygon.area * g.size ** 2
+    assert s["steps"] == 50 and s["contacts"] == 0
+    assert s["momentum_final"][1] == pytest.approx(mass * scene.loads.gravity[1] * s["simulated_time"], rel=1e-9)
