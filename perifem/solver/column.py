@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from mpi4py import MPI
 
+from perifem.solver.packing_measures import settled_grains
+
 __all__ = ["column_scene", "column_measures", "run_with_column"]
 
 
@@ -66,16 +68,7 @@ def column_scene(scene: Any, placements: list, duration: float, out: Path) -> An
         The column run's output folder.
     """
     dim = scene.packing.dim
-    by_name = {Path(p).stem[len("final_"):]: Path(p) for p in placements}
-    grains = []
-    for g in scene.grains:
-        if g.fixed:
-            grains.append(g)
-            continue
-        if g.name not in by_name:
-            raise ValueError(f"[column]: no final placement of grain type {g.name!r}")
-        rows = np.loadtxt(by_name[g.name], delimiter=",", skiprows=1, ndmin=2)
-        grains.append(dataclasses.replace(g, placement=by_name[g.name], count=len(rows), velocity=(0.0,) * dim))
+    grains = settled_grains(scene, placements, "[column]")
     lo, hi = np.array(scene.packing.container[:dim], float), np.array(scene.packing.container[dim:], float)
     width = (hi - lo) * (np.arange(dim) < dim - 1)  # horizontal extents, 0 vertically
     packing = dataclasses.replace(scene.packing, container=(*(lo - width), *(hi + width)))

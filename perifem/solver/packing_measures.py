@@ -13,7 +13,9 @@ Fixed grains and meshed bodies are left out. 3D scenes: :mod:`perifem.solver.mea
 """
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 from mpi4py import MPI
@@ -25,7 +27,7 @@ from perifem.mesh.surface_3d import matrix_quaternions
 from perifem.solver.bodies import fixed_grains
 from perifem.solver.measures_3d import measures_3d
 
-__all__ = ["packing_measures", "write_final_placements"]
+__all__ = ["packing_measures", "settled_grains", "write_final_placements"]
 
 # 3D grain overlap is estimated by sampling the hull intersection, and penalty contact lets grains
 # interpenetrate by up to the contact radius: a pair counts as overlapping above 1% of the smaller grain.
@@ -116,3 +118,23 @@ def write_final_placements(scene: Any, system: Any, x: np.ndarray, folder: Any, 
         np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt="%.17g")
         paths.append(path)
     return paths
+
+
+def settled_grains(scene: Any, placements: Sequence, what: str) -> list:
+    """The scene's grain types placed at rest from a run's ``final_<type>.csv`` files (the inverse
+    of :func:`write_final_placements`); fixed types are kept as they are.
+
+    ``what`` names the caller in the error raised for a free type without a final placement.
+    """
+    dim = scene.packing.dim
+    by_name = {Path(p).stem[len("final_"):]: Path(p) for p in placements}
+    grains = []
+    for g in scene.grains:
+        if g.fixed:
+            grains.append(g)
+            continue
+        if g.name not in by_name:
+            raise ValueError(f"{what}: no final placement of grain type {g.name!r}")
+        rows = np.loadtxt(by_name[g.name], delimiter=",", skiprows=1, ndmin=2)
+        grains.append(dataclasses.replace(g, placement=by_name[g.name], count=len(rows), velocity=(0.0,) * dim))
+    return grains

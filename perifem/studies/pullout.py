@@ -28,6 +28,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.measures.pullout import pullout_resistance
+from perifem.solver.packing_measures import settled_grains
 
 __all__ = ["choose_grains", "pull_direction", "pullout_scene", "pull_out"]
 
@@ -80,25 +81,18 @@ def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], spee
     out.mkdir(parents=True, exist_ok=True)
     pulled = f"{name}_pulled"
     velocity = tuple(float(c) for c in speed * pull_direction(scene))
-    grains = []
-    for g in scene.grains:
-        if g.fixed:
-            grains.append(g)
-            continue
-        if g.name not in by_name:
-            raise ValueError(f"pull-out: no final placement of grain type {g.name!r}")
-        header, rows = _rows(by_name[g.name])
-        if g.name != name:
-            grains.append(dataclasses.replace(g, placement=by_name[g.name], count=len(rows), velocity=(0.0, 0.0)))
-            continue
-        if not 0 <= row < len(rows):
-            raise ValueError(f"pull-out: grain row {row} is outside 0..{len(rows) - 1} of type {name!r}")
-        rest = rows[:row] + rows[row + 1:]
-        if rest:
-            grains.append(dataclasses.replace(g, placement=_write(out / f"rest_{name}.csv", header, rest),
-                                              count=len(rest), velocity=(0.0, 0.0)))
-        grains.append(dataclasses.replace(g, name=pulled, placement=_write(out / f"{pulled}.csv", header, [rows[row]]),
-                                          count=1, velocity=velocity, fixed=True, model="peridynamic"))
+    grains = settled_grains(scene, placements, "pull-out")
+    k = next(i for i, g in enumerate(grains) if g.name == name and not g.fixed)
+    g = grains[k]
+    header, rows = _rows(g.placement)
+    if not 0 <= row < len(rows):
+        raise ValueError(f"pull-out: grain row {row} is outside 0..{len(rows) - 1} of type {name!r}")
+    rest = rows[:row] + rows[row + 1:]
+    replaced = [dataclasses.replace(g, placement=_write(out / f"rest_{name}.csv", header, rest),
+                                    count=len(rest))] if rest else []
+    replaced.append(dataclasses.replace(g, name=pulled, placement=_write(out / f"{pulled}.csv", header, [rows[row]]),
+                                        count=1, velocity=velocity, fixed=True, model="peridynamic"))
+    grains[k:k + 1] = replaced
     pairs = tuple(scene.contact.pairs) + tuple(
         dataclasses.replace(p, between=tuple(pulled if b == name else b for b in p.between))
         for p in scene.contact.pairs if name in p.between)
