@@ -41,3 +41,43 @@ def test_too_stiff_contact_is_refused_with_the_reason():
                                                                   restitution=0.3))
     with pytest.raises(ValueError, match=r"contact.restitution = 0.3 for grains 'left' cannot be reached"):
         calibrated_zeta(stiff, 0, 0.3, 1.0)
+
+
+CROSSES = """
+[packing]
+dim = 2
+container = [0.0, 0.0, 8e-3, 12e-3]
+seed = 3
+height = 12e-3
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+[[grains]]
+name = "cross"
+family = "cross"
+params = { hook = 1.0, arm = 1.0, width = 0.25 }
+size = 1.0e-3
+mesh_size = 2.0e-4
+material = "stiff"
+count = 2
+[[walls]]
+kind = "box"
+name = "box"
+[time]
+t_end = 1e-3
+[contact]
+restitution = 0.5
+damping = "centre"
+"""
+
+
+def test_restitution_lost_in_the_collision_itself_is_refused_with_the_reason(tmp_path):
+    """Two peridynamic hooked crosses meeting head on rebound at e < 0.5 even undamped (the energy
+    goes into vibration and spin): no damping ratio can give 0.5, and the calibration says so."""
+    (tmp_path / "crosses.toml").write_text(CROSSES)
+    scene = load_scene(tmp_path / "crosses.toml")
+    assert collision_restitution(scene, 0, 1e-3, 1.0) < 0.5
+    with pytest.raises(ValueError, match=r"contact.restitution = 0.5 for grains 'cross' cannot be reached: even "
+                                         r"zeta = 0.001 gives e = 0\.\d+ \(Kn from materials\): the head-on "
+                                         r"collision itself loses that much energy"):
+        calibrated_zeta(scene, 0, 0.5, 1.0)

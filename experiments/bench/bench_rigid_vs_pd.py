@@ -4,9 +4,11 @@ A few stiff hooked crosses (1 mm, K = 2 GPa, no Gc) dropped in a box under perig
 g = 5000 m/s^2 with restitution 0.5 and friction 0.5, run until every grain's rigid-body kinetic
 energy stays below a tolerance for a window (``perifem run``'s settle test), once with
 ``[model] kind = "rigid"`` and once with ``"peridynamic"``, each with its damping calibrated to
-the restitution (rigid: node dashpots, :func:`perifem.solver.calibration.contact_laws`;
-peridynamic: grain-centre dashpots, ``contact.damping = "centre"``, as in
-``tests/test_rigid_run.py``). Reported per model: wall time
+the restitution (rigid: node dashpots calibrated by a two-grain collision,
+:func:`perifem.solver.calibration.contact_laws`; peridynamic: grain-centre dashpots,
+``contact.damping = "centre"``, with the spring-dashpot damping ratio for e = 0.5,
+``zeta_from = "formula"``: the head-on collision of two peridynamic crosses already gives
+e = 0.16 at zeta = 0.001, so no calibrated ratio reaches 0.5). Reported per model: wall time
 (set-up included) and the process's CPU time (one thread: robust to other jobs on the machine), steps, dt, simulated time, whether it settled, height change (max node height
 and its 95th percentile) and the seconds per step.
 
@@ -78,6 +80,7 @@ t_end = {t_end}
 restitution = 0.5
 friction = 0.5
 damping = "{damping}"
+zeta_from = "{zeta_from}"
 [stop]
 settle_tolerance = {tol}
 settle_window = 2.0e-4
@@ -96,7 +99,8 @@ def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height
                every: int, K: float = 2.0e9) -> str:
     """The bench scene (TOML) for one model and mesh size."""
     return SCENE.format(kind=kind, h=h, grains=grains, seed=seed, width=width, height=height, t_end=t_end, tol=tol,
-                        every=every, K=K, damping="node" if kind == "rigid" else "centre")
+                        every=every, K=K, damping="node" if kind == "rigid" else "centre",
+                        zeta_from="calibrated" if kind == "rigid" else "formula")
 
 
 def run(kind: str, h: float, args: argparse.Namespace, work: Path, max_steps: int | None, tag: str = "") -> dict:

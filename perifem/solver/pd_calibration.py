@@ -75,6 +75,10 @@ def collision_restitution(scene: Any, t: int, zeta: float, speed: float, max_ste
     raise RuntimeError(f"calibration collision of grain type {scene.grains[t].name!r} did not end in {max_steps} steps")
 
 
+def _kn(law: Any) -> str:
+    return f"Kn = {law.Kn:g}" if law.Kn is not None else f"Kn from {law.kn_from}"
+
+
 def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float = 5e-3) -> float:
     """The damping ratio giving restitution ``target`` (in (0, 1]) for grain type ``t`` at ``speed``."""
     if target >= 1.0:
@@ -91,6 +95,12 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
         raise ValueError(f"contact.restitution = {target:g} for grains {g.name!r} cannot be reached: even "
                          f"zeta = 5 gives e = {e_hi:.3f} (the contact is too stiff, Kn = {law.Kn}; the touching "
                          "nodes chatter); lower contact.Kn")
+    e_lo = collision_restitution(scene, t, math.exp(lo), speed)
+    if e_lo < target:
+        raise ValueError(f"contact.restitution = {target:g} for grains {g.name!r} cannot be reached: even "
+                         f"zeta = {math.exp(lo):.3g} gives e = {e_lo:.4g} ({_kn(law)}): the head-on collision itself "
+                         "loses that much energy (grain vibration or spin); lower contact.restitution, or set "
+                         "contact.zeta_from = \"formula\" (the spring-dashpot ratio for the requested e)")
     for _ in range(40):
         z = math.exp(0.5 * (lo + hi))
         e = collision_restitution(scene, t, z, speed)
@@ -99,5 +109,5 @@ def calibrated_zeta(scene: Any, t: int, target: float, speed: float, rtol: float
             return z
         lo, hi = (math.log(z), hi) if e > target else (lo, math.log(z))
     raise ValueError(f"contact.restitution = {target:g} for grains {g.name!r} not calibrated: the bisection ended at "
-                     f"zeta = {z:.4g} with e = {e:.4g} (Kn = {law.Kn}); e(zeta) is not monotone at this contact "
+                     f"zeta = {z:.4g} with e = {e:.4g} ({_kn(law)}); e(zeta) is not monotone at this contact "
                      "stiffness: change contact.Kn")
