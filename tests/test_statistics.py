@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from perifem.studies.statistics import benjamini_hochberg, bootstrap_ci, correlation_test, holm, permutation_test
+from perifem.studies.statistics import (benjamini_hochberg, bootstrap_ci, correlation_test, holm, mean_std,
+                                       permutation_test)
 
 
 def test_bootstrap_interval_covers_the_true_mean_at_its_level():
@@ -64,3 +65,9 @@ def test_design_helpers():
     assert box_width(2e-3, 18) == pytest.approx(0.036)
     n = grains_for_aspect(1.2e-6, 0.036, 1.0, 0.3)
     assert n == round(0.3 * 0.036**2 / 1.2e-6) and abs(n * 1.2e-6 / (0.3 * 0.036) / 0.036 - 1) < 0.01
+
+
+def test_mean_std_is_the_sample_deviation_and_skips_missing_runs():
+    assert mean_std([1.0, None, 3.0]) == (2.0, pytest.approx(np.sqrt(2.0)))  # ddof = 1: ((1)^2 + (1)^2) / 1
+    assert mean_std([5.0]) == (5.0, 0.0)
+    assert all(np.isnan(mean_std([None])))

@@ -8,7 +8,7 @@ For each repeat and each tree, in turn (so that both see the same load on a shar
   ``contact.zeta_from = "formula"`` so that neither tree spends minutes calibrating (the step does
   not depend on how zeta was found); the figure is the steps per second of the last leg (the
   first includes the first steps' warm-up);
-* rigid: the scene of ``experiments/bench/bench_rigid_vs_pd.py`` (6 hooked crosses, h = 2e-4 m)
+* rigid: the stiff-crosses scene of ``perifem.studies.stiff_crosses`` (6 hooked crosses, h = 2e-4 m)
   run by the tree's ``run_scene`` once for one step (calibration, compilation) and then for
   ``--rigid-steps`` N1 and N2 steps; the figure is the process CPU seconds per step of the
   difference, (cpu(N2) - cpu(N1)) / (N2 - N1), set-up and output cancelling.
@@ -30,20 +30,18 @@ import sys
 import tempfile
 from pathlib import Path
 
+from perifem.studies.stiff_crosses import scene_text
+
 OUT = Path(__file__).resolve().parent / "results" / "engine_before_after.json"
 
 RIGID_CHILD = r"""
 import json, sys, time
 from pathlib import Path
 from mpi4py import MPI
-sys.path.insert(0, str(Path.cwd() / "experiments" / "bench"))
-from bench_rigid_vs_pd import scene_text
 from perifem.scene.load import load_scene
 from perifem.solver.run import run_scene
 work = Path(sys.argv[1])
-path = work / "rigid.toml"
-path.write_text(scene_text("rigid", 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-30, 10**9))
-scene = load_scene(path)
+scene = load_scene(work / "rigid.toml")
 cpu = {}
 for n in [1] + [int(a) for a in sys.argv[2:]]:
     t = time.process_time()
@@ -77,7 +75,9 @@ def pd_rate(tree: Path, work: Path, legs: list[int]) -> dict:
 
 
 def rigid_rate(tree: Path, work: Path, steps: list[int]) -> dict:
-    """CPU seconds per step of the rigid settling scene run by the tree's run_scene."""
+    """CPU seconds per step of the rigid settling scene run by the tree's run_scene (the same scene file
+    for every tree, written from this tree's :func:`perifem.studies.stiff_crosses.scene_text`)."""
+    (work / "rigid.toml").write_text(scene_text("rigid", 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-30, 10**9))
     done = subprocess.run([sys.executable, "-c", RIGID_CHILD, str(work), *map(str, steps)], cwd=tree, env=_env(tree),
                           check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])

@@ -47,60 +47,13 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-OUT = Path(__file__).resolve().parent / "results" / "rigid_vs_pd.json"
+from perifem.studies.stiff_crosses import GRAVITY, SETTLE_WINDOW, scene_text
 
-SCENE = """
-description = "bench: stiff crosses settling, rigid vs peridynamic"
-[packing]
-dim = 2
-container = [0.0, 0.0, {width}, {height}]
-seed = {seed}
-height = {height}
-[model]
-kind = "{kind}"
-[materials.stiff]
-rho = 1200.0
-K = {K}
-[[grains]]
-name = "cross"
-family = "cross"
-params = {{ hook = 1.0, arm = 1.0, width = 0.25 }}
-size = 1.0e-3
-mesh_size = {h}
-material = "stiff"
-count = {grains}
-[[walls]]
-kind = "box"
-name = "box"
-[loads]
-gravity = [0.0, -5000.0]
-[time]
-t_end = {t_end}
-[contact]
-restitution = 0.5
-friction = 0.5
-damping = "{damping}"
-zeta_from = "{zeta_from}"
-[stop]
-settle_tolerance = {tol}
-settle_window = 2.0e-4
-[output]
-every = {every}
-xdmf = false
-png = false
-"""
+OUT = Path(__file__).resolve().parent / "results" / "rigid_vs_pd.json"
 
 KEYS = ("grains", "nodes", "bonds", "steps", "dt", "seconds", "simulated_time", "settled", "height_change",
         "height_change_p95", "height_max", "height_max_initial", "packing_fraction", "kinetic_energy_final",
         "max_grain_rigid_energy_final", "model", "model_reason")
-
-
-def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height: float, t_end: float, tol: float,
-               every: int, K: float = 2.0e9) -> str:
-    """The bench scene (TOML) for one model and mesh size."""
-    return SCENE.format(kind=kind, h=h, grains=grains, seed=seed, width=width, height=height, t_end=t_end, tol=tol,
-                        every=every, K=K, damping="node" if kind == "rigid" else "centre",
-                        zeta_from="calibrated" if kind == "rigid" else "formula")
 
 
 def run(kind: str, h: float, args: argparse.Namespace, work: Path, max_steps: int | None, tag: str = "") -> dict:
@@ -176,9 +129,9 @@ def main() -> None:
                           "settle_speedup": rate(pd) * rigid["simulated_time"] / rigid["seconds"],
                           "settle_speedup_is_estimate": True, "height_change_difference_over_h": None})
     result = {
-        "scene": {"grains": args.grains, "family": "cross", "size": 1e-3, "gravity": -5000.0,
+        "scene": {"grains": args.grains, "family": "cross", "size": 1e-3, "gravity": -GRAVITY,
                   "container": [args.width, args.height], "restitution": 0.5, "friction": 0.5,
-                  "settle_tolerance": args.tol, "settle_window": 2e-4, "seed": args.seed,
+                  "settle_tolerance": args.tol, "settle_window": SETTLE_WINDOW, "seed": args.seed,
                   "pd_steps": args.pd_steps, "pd_cap": args.pd_cap},
         "cases": cases, "target_speedup": 100.0,
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),

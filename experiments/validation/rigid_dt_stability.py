@@ -25,15 +25,13 @@ import argparse
 import dataclasses
 import json
 import math
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_rigid_vs_pd import scene_text  # noqa: E402  (the benchmark's grains)
+from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 

@@ -26,14 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
 from mpi4py import MPI
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_rigid_vs_pd import scene_text  # noqa: E402  (the benchmark's scene)
+from perifem.studies.statistics import mean_std
+from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 RUNS = (("rigid", "rigid", 0.5), ("rigid_dt_limit", "rigid", 1.0), ("peridynamic", "peridynamic", 0.5))
@@ -55,11 +54,6 @@ def settle(kind: str, safety: float, h: float, seed: int, args: argparse.Namespa
     print(f"seed {seed} {kind} (safety {safety:g}): settled {s['settled']} at t = {s['simulated_time']:.4g} s, "
           f"height change {s['height_change'] * 1e3:.4f} mm, {s['seconds']:.0f} s", flush=True)
     return row
-
-
-def stats(values: list[float]) -> dict:
-    """Mean and sample standard deviation (0 for one value)."""
-    return {"mean": statistics.fmean(values), "std": statistics.stdev(values) if len(values) > 1 else 0.0}
 
 
 def main() -> None:
@@ -87,7 +81,7 @@ def write(rows: dict, seeds: list[int], args: argparse.Namespace) -> None:
     summary = {}
     for name in rows:
         ok = [r["height_change"] for r in rows[name].values() if r["settled"]]
-        summary[name] = {**stats(ok), "settled": len(ok), "runs": len(rows[name]),
+        summary[name] = {**dict(zip(("mean", "std"), mean_std(ok))), "settled": len(ok), "runs": len(rows[name]),
                          "seconds": sum(r["seconds"] for r in rows[name].values())}
     spread = max(summary["rigid"]["std"], summary["peridynamic"]["std"])
     checks = {}

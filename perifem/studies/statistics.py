@@ -3,6 +3,7 @@
 A study's unit of replication is the run (one seed of one shape); these functions take the
 per-run values. All resampling is seeded (numpy's default generator) and vectorised.
 
+* :func:`mean_std`: mean and sample standard deviation (ddof = 1) of per-run values.
 * :func:`bootstrap_ci`: percentile bootstrap interval of a statistic (default the mean).
 * :func:`permutation_test`: two-sample test of a difference in means, by relabelling the runs;
   exact (every relabelling) when there are at most ``n_perm`` of them.
@@ -18,7 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy import stats
@@ -40,6 +41,17 @@ def _sample(values, name: str, minimum: int = 1) -> np.ndarray:
         raise ValueError(f"{name}: need at least {minimum} finite values, got {len(x)} "
                          f"({np.count_nonzero(~np.isfinite(x))} not finite)")
     return x
+
+
+def mean_std(values: Sequence[float | None]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof = 1; 0 for one value) of the values that are not None.
+
+    Both are NaN when no value is given: a measure no run recorded.
+    """
+    v = np.array([x for x in values if x is not None], float)
+    if not len(v):
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
 
 
 def bootstrap_ci(values, statistic: Callable[[np.ndarray], np.ndarray] = np.mean, *, level: float = 0.95,
