@@ -9,6 +9,8 @@ per-run values. All resampling is seeded (numpy's default generator) and vectori
   exact (every relabelling) when there are at most ``n_perm`` of them.
 * :func:`correlation_test`: permutation test of Spearman's rank correlation (a trend of a measure
   against a shape parameter such as I), exact for few points.
+* :func:`trend`: Spearman's rank correlation (asymptotic p) and the least-squares slope with its
+  standard error, for tables of many measures against one shape parameter.
 * :func:`holm` and :func:`benjamini_hochberg`: p-values adjusted for the number of tests
   (family-wise error and false discovery rate).
 
@@ -139,6 +141,26 @@ def correlation_test(x, y, *, alternative: str = "two-sided", n_perm: int = 10_0
     null = rv[perms] @ ru
     rho = float(ru @ rv)
     return rho, _p_value(rho, null, alternative, exact)
+
+
+def trend(x: Sequence[float], y: Sequence[float]) -> dict:
+    """Spearman's rank correlation of ``y`` on ``x`` with scipy's p-value, and the least-squares
+    slope of ``y`` on ``x`` with its standard error and p-value; pairs with a non-finite member are
+    dropped.
+
+    Returns ``n``, ``spearman``, ``spearman_p``, ``slope``, ``slope_se``, ``slope_p``; all but
+    ``n`` are NaN with fewer than 3 pairs or a constant ``x``.
+    """
+    u, v = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(u) & np.isfinite(v)
+    u, v = u[ok], v[ok]
+    if len(u) < 3 or np.ptp(u) == 0:
+        return {"n": int(len(u)), "spearman": math.nan, "spearman_p": math.nan, "slope": math.nan,
+                "slope_se": math.nan, "slope_p": math.nan}
+    rho, p = stats.spearmanr(u, v)
+    fit = stats.linregress(u, v)
+    return {"n": int(len(u)), "spearman": float(rho), "spearman_p": float(p), "slope": float(fit.slope),
+            "slope_se": float(fit.stderr), "slope_p": float(fit.pvalue)}
 
 
 def holm(pvalues) -> np.ndarray:
