@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Reachable accessibility and the contact-effective shape
 #
 # Two refinements of the paper's accessibility (Definition 5), both reported beside it:
@@ -14,6 +15,9 @@
 #     .venv/bin/python experiments/accessibility_reachable.py
 #
 # writes `experiments/results/accessibility_reachable/{summary.json,summary.md,unreachable.png}`.
+
+
+# %%
 from __future__ import annotations
 
 import json
@@ -36,8 +40,13 @@ CASES = [("cshape", {"mouth": "30deg"}), ("cshape", {"mouth": "40deg"}), ("pacma
 OFFSET = 0.95 * 0.1 / 2
 
 
+# %% [markdown]
 # ## Reachable accessibility beside the paper's A (certified brackets, pixel 0.02)
+
+
+# %%
 def reachable_rows() -> tuple[list[dict], dict]:
+    """Per case: A exact, the certified brackets of A and of the reachable A; and each case's result."""
     rows, masks = [], {}
     for family, params in CASES:
         fam = get_family(family)
@@ -52,8 +61,13 @@ def reachable_rows() -> tuple[list[dict], dict]:
     return rows, masks
 
 
+# %% [markdown]
 # ## Inaccessibility of the grain and of its contact-effective shape
+
+
+# %%
 def offset_rows() -> list[dict]:
+    """I of crosses by hook, of the grain and of the grain dilated by OFFSET, with their brackets."""
     rows = []
     for hook in (0.5, 0.75, 1.0, 1.25, 1.5):
         plain = accessibility_family("cross", {"hook": hook}, coverage=False)
@@ -63,6 +77,11 @@ def offset_rows() -> list[dict]:
     return rows
 
 
+# %% [markdown]
+# ## Tables and the picture of the unreachable placements
+
+
+# %%
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     reach, masks = reachable_rows()

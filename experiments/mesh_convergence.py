@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Mesh convergence of grain areas and volumes
 #
 # Peridynamic grains carry mass through their nodal volumes, the lumped P1 mass of the Gmsh mesh
@@ -7,6 +8,9 @@
 # `experiments/results/mesh_convergence/{table.md,convergence.json,convergence.png}`.
 #
 #     .venv/bin/python experiments/mesh_convergence.py
+
+
+# %%
 from __future__ import annotations
 
 import json
@@ -31,8 +35,13 @@ CASES = {
 }
 
 
+# %% [markdown]
 # ## One row per mesh size: nodes, lumped-mass measure, relative error
+
+
+# %%
 def measure_case(family: str, params: dict, sizes: list[float]) -> list[dict]:
+    """Per mesh size h (nominal units): nodes, the lumped-mass measure, the exact one, the relative error."""
     rows = []
     for h in sizes:
         ref = mesh_grain(family, params, h=h)
@@ -43,12 +52,18 @@ def measure_case(family: str, params: dict, sizes: list[float]) -> list[dict]:
 
 
 def observed_orders(rows: list[dict]) -> list[float]:
+    """log(e_k / e_k+1) / log(h_k / h_k+1) between successive sizes (NaN or inf where an error is 0)."""
     e = np.array([r["relative_error"] for r in rows])
     h = np.array([r["h"] for r in rows])
     with np.errstate(divide="ignore", invalid="ignore"):
         return list(np.log(e[:-1] / e[1:]) / np.log(h[:-1] / h[1:]))
 
 
+# %% [markdown]
+# ## The table and the plot
+
+
+# %%
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     results, lines = {}, ["| case | h | nodes | relative error | order |", "|---|---|---|---|---|"]

@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Verification of the peridynamic grains (PMB)
 #
 # A bond-based model fixes Poisson's ratio (1/3 in 2D plane stress, 1/4 in 3D) and honours one
@@ -12,6 +13,9 @@
 #     .venv/bin/python experiments/pd_verification.py
 #
 # writes `experiments/results/pd_verification/{verification.json,table.md,plate_convergence.png}`.
+
+
+# %%
 from __future__ import annotations
 
 import json
@@ -29,8 +33,13 @@ OUT = Path(__file__).parent / "results" / "pd_verification"
 E, RHO = 1e9, 1e3
 
 
+# %% [markdown]
 # ## 1. Bulk modulus and Poisson's ratio
+
+
+# %%
 def bulk_rows() -> list[dict]:
+    """Bulk E error and nu of an interior node per (dim, delta/h, influence function)."""
     rows = []
     for dim, m, influence in [(2, 3.0, "constant"), (2, 4.0, "constant"), (2, 4.0, "conical"),
                               (3, 3.0, "constant"), (3, 3.0, "conical")]:
@@ -41,8 +50,13 @@ def bulk_rows() -> list[dict]:
     return rows
 
 
+# %% [markdown]
 # ## 2. Whole plates at fixed delta/h
+
+
+# %%
 def plate_rows() -> list[dict]:
+    """Whole-plate E error per (dim, delta/h, nodes per side n)."""
     rows = []
     for dim, m, sizes in [(2, 4.0, (12, 24, 48, 96)), (3, 3.0, (6, 9, 12, 16))]:
         for n in sizes:
@@ -50,6 +64,14 @@ def plate_rows() -> list[dict]:
     return rows
 
 
+# %% [markdown]
+# ## 3. A wave in a free strip, and the outputs
+#
+# `strip_wave_speed` times a smooth pulse along a strip 8 horizons wide; then the JSON, the table
+# and the plot of the plate errors against h.
+
+
+# %%
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     bulk, plates = bulk_rows(), plate_rows()

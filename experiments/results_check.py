@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Results that match the code
 #
 # Names every result file under the folders given that is older than the measure or solver code
@@ -6,6 +7,9 @@
 #     .venv/bin/python experiments/results_check.py experiments/results
 #
 # Exit status 1 when any file is named.
+
+
+# %%
 import sys
 
 from perifem.studies.provenance import main

@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Settling of non-convex 3D grains: height change, solid fraction, coordination, entanglement
 #
 # The 3D counterpart of `experiments/settling_study.py`: N identical rigid grains on a jittered
@@ -12,12 +13,12 @@
 #     .venv/bin/python experiments/settling_3d.py --quick      # 2 shapes, 6 grains, 2 seeds (minutes)
 #     .venv/bin/python experiments/settling_3d.py              # all shapes, 200 grains, 3 seeds (hours)
 #
-# Quick runs stop at t = 0.04 s (full: 0.3 s or settled), column tests last a fifth of that.
-# Shapes (size 1 mm): sphere pacmen with mouth 30, 60, 90, 120 deg; branched cubes and branched
-# spheres with branch length 0.8 and 1.0 (cap angle 25 deg); dumbbells with neck 0.6 and 1.0.
 # Outputs: `experiments/results/settling_3d/` (`runs.json`, `table.md`: mean +- sample standard
 # deviation over the seeds); simulation folders under `results/settling_3d/` (ignored by git).
 # The certified 3D inaccessibility of each shape is not computed here.
+
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -25,7 +26,11 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
+from mpi4py import MPI
+
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+from perifem.studies.statistics import mean_std
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "settling_3d"
@@ -36,6 +41,14 @@ MEASURES = ("height_change", "solid_fraction", "solid_fraction_error", "coordina
             "coordination_number_no_rattlers", "entangled_pairs_per_grain", "column_height_ratio")
 
 
+# %% [markdown]
+# ## Shapes
+#
+# Size 1 mm: sphere pacmen with mouth 30, 60, 90, 120 deg; branched cubes and branched spheres with
+# branch length 0.8 and 1.0 (cap angle 25 deg); dumbbells with neck 0.6 and 1.0.
+
+
+# %%
 def shapes(quick: bool) -> list[tuple[str, dict]]:
     """(family, params) of the study (quick: one pacman, one branched cube)."""
     if quick:
@@ -45,6 +58,17 @@ def shapes(quick: bool) -> list[tuple[str, dict]]:
             + [("dumbbell", {"neck": n}) for n in (0.6, 1.0)])
 
 
+# %% [markdown]
+# ## Scene
+#
+# A face-centred cubic lattice in a box (`[[walls]] kind = "box"`), rigid grains (E = 1e7 Pa,
+# 1200 kg/m^3), restitution 0.5, friction 0.5, a settle stop, and the scene's column test
+# (`[column]`) for a fifth of the run's time cap. Quick runs stop at t = 0.04 s (full: 0.3 s or
+# settled). Each run's folder keeps its scene; a folder holding the same scene text and its
+# summary is reused.
+
+
+# %%
 def scene_toml(family: str, params: dict, grains: int, seed: int, width: float, h: float, t_end: float) -> str:
     """A settling scene: lattice in a box of side ``width`` (m), rigid grains, settle stop, column test."""
     size, rho = 1e-3, 1200.0
@@ -89,22 +113,40 @@ xdmf = false
 
 
 def run_one(folder: Path, text: str) -> dict:
-    """Run (or reuse) one scene with its column test; the measures of its summary."""
-    from mpi4py import MPI
-
-    from perifem.scene.load import load_scene
-    from perifem.solver.column import run_with_column
-    from perifem.solver.run import run_scene
-
+    """Run (or reuse) one scene with its column test (``run_scene`` runs ``[column]``); the measures
+    of its summary."""
     folder.mkdir(parents=True, exist_ok=True)
     summary_path = folder / "out" / "summary.json"
     scene_path = folder / "scene.toml"
     if not (summary_path.exists() and scene_path.exists() and scene_path.read_text() == text):
         scene_path.write_text(text)
-        run_with_column(run_scene, load_scene(scene_path), folder / "out", MPI.COMM_SELF, quiet=True)
+        run_scene(load_scene(scene_path), folder / "out", quiet=True, comm=MPI.COMM_SELF)
     s = json.loads(summary_path.read_text())
     s["entangled_pairs_per_grain"] = s["hull_overlap_pairs"] / s["grains"]
     return {k: s.get(k) for k in MEASURES + ("settled", "simulated_time", "seconds", "grains")}
+
+
+# %% [markdown]
+# ## The study
+#
+# Shape by shape, seed by seed; then one table row per shape, mean +- sample standard deviation
+# over the seeds.
+
+
+# %%
+def table(runs: list[dict], grains: int, seeds: int) -> str:
+    """The Markdown table of the runs, one row per shape."""
+    lines = ["| shape | " + " | ".join(MEASURES) + " |", "|---" * (len(MEASURES) + 1) + "|"]
+    for label in dict.fromkeys(r["shape"] for r in runs):
+        mine = [r for r in runs if r["shape"] == label]
+        cells = []
+        for key in MEASURES:
+            values = [r[key] for r in mine if r[key] is not None]
+            mean, std = mean_std(values)
+            cells.append(f"{mean:.4g} +- {std:.2g}" if len(values) > 1 else (f"{mean:.4g}" if values else "-"))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return (f"{grains} grains per run, {seeds} seeds, mean +- sample standard deviation over the seeds\n\n"
+            + "\n".join(lines) + "\n")
 
 
 def main() -> int:
@@ -127,16 +169,9 @@ def main() -> int:
             print(json.dumps(runs[-1]), flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / ("runs_quick.json" if args.quick else "runs.json")).write_text(json.dumps(runs, indent=2))
-    lines = ["| shape | " + " | ".join(MEASURES) + " |", "|---" * (len(MEASURES) + 1) + "|"]
-    for label in dict.fromkeys(r["shape"] for r in runs):
-        cells = []
-        for key in MEASURES:
-            v = np.array([r[key] for r in runs if r["shape"] == label and r[key] is not None], float)
-            cells.append(f"{v.mean():.4g} +- {v.std(ddof=1):.2g}" if len(v) > 1 else (f"{v[0]:.4g}" if len(v) else "-"))
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    table = f"{grains} grains per run, {seeds} seeds, mean +- sample standard deviation over the seeds\n\n" + "\n".join(lines) + "\n"
-    (OUT / ("table_quick.md" if args.quick else "table.md")).write_text(table)
-    print(table)
+    text = table(runs, grains, seeds)
+    (OUT / ("table_quick.md" if args.quick else "table.md")).write_text(text)
+    print(text)
     return 0
 
 

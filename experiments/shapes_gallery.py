@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Shape families of perifem
 #
 # One picture per registered grain family at its default parameters: the 2D families as their
@@ -8,6 +9,9 @@
 #     make shapes-figure        # = .venv/bin/python experiments/shapes_gallery.py
 #
 # and land in `experiments/results/shapes/`.
+
+
+# %%
 from __future__ import annotations
 
 from pathlib import Path
@@ -25,7 +29,11 @@ from perifem.shapes import families  # noqa: E402
 OUT = Path(__file__).parent / "results" / "shapes"
 
 
+# %% [markdown]
 # ## 2D: polygon and mesh
+
+
+# %%
 def draw_planar(ax, family) -> None:
     """The polygon (filled) and its mesh (h = 0.08) on a matplotlib axis."""
     poly = family.make(resolution=128)
@@ -40,7 +48,11 @@ def draw_planar(ax, family) -> None:
     ax.axis("off")
 
 
+# %% [markdown]
 # ## 3D: boundary triangles of the tetrahedral mesh
+
+
+# %%
 def boundary_triangles(cells: np.ndarray) -> np.ndarray:
     """Faces of a tetrahedral mesh that belong to exactly one cell."""
     faces = np.sort(cells[:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), axis=1)
@@ -63,6 +75,11 @@ def draw_solid(ax, family) -> None:
     ax.axis("off")
 
 
+# %% [markdown]
+# ## One picture per family
+
+
+# %%
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     for fam in families():

@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Two-disk impact: modal grains against full peridynamics, error against the number of modes
 #
 # Two identical PMB disks (R = 1 mm, mesh size h, horizon 3h, E = 2.67 GPa, rho = 1200 kg/m^2 per
@@ -25,6 +26,9 @@
 #     OMP_NUM_THREADS=1 .venv/bin/python experiments/validation/modal_vs_pd.py [--h 1e-4]
 #
 # writes `experiments/results/modal_vs_pd/h<h>.{json,md}`.
+
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -56,12 +60,15 @@ KN_FRACTIONS = (1e-4, 1e-2, 1.0)
 SAFETY = 0.8
 STEPS_PER_CONTACT = 60
 
+
+# %% [markdown]
 # ## Set-up: one reference disk, placed twice
 #
 # The disks start with their nearest boundary nodes 1.5 Rc apart (x) and offset by 0.2 R in y;
 # grain 1 is the copy of grain 0 turned by pi (the same node set, mirrored).
 
 
+# %%
 def setup(h: float) -> dict:
     ref = mesh_grain("circle", size=RADIUS, h=h)
     mat = PMB(E=2.67e9, rho=1200.0, delta=3 * h, dim=2)
@@ -119,12 +126,14 @@ def contact_partners(s: dict) -> int:
     return max_partners(s["X"][s["boundary"]], s["rc"], surfaces=1)
 
 
+# %% [markdown]
 # ## Full peridynamics
 #
 # Velocity Verlet of all nodes of both disks: one node cloud, bonds within each grain, the contact
 # forces on the boundary nodes added to the bond forces.
 
 
+# %%
 def run_pd(s: dict, law: PairLaw, t_max: float) -> dict:
     mat, X, n1 = s["mat"], s["X"], len(s["X"])
     x = np.vstack([s["pos"][g] + rotate(X, s["angle"][g]) for g in range(2)])
@@ -167,6 +176,7 @@ def run_pd(s: dict, law: PairLaw, t_max: float) -> dict:
     return finish("pd", -1, rec, vc, e_total, e_rigid, e0, steps, dt, wall)
 
 
+# %% [markdown]
 # ## Modal and rigid grains
 #
 # The same contact model on the boundary nodes of the deformed (modal) or rigid grains; the step
@@ -177,6 +187,7 @@ def run_pd(s: dict, law: PairLaw, t_max: float) -> dict:
 # step alone can be longer than the whole contact.
 
 
+# %%
 def run_reduced(s: dict, law: PairLaw, t_max: float, method: str | None, k: int) -> dict:
     mat, ref = s["mat"], s["ref"]
     n_springs = contact_partners(s)
@@ -213,9 +224,11 @@ def run_reduced(s: dict, law: PairLaw, t_max: float, method: str | None, k: int)
                   rigid.kinetic_energy(), e0, steps, dt, wall)
 
 
+# %% [markdown]
 # ## The scan
 
 
+# %%
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--h", type=float, default=1e-4, help="mesh size (m)")

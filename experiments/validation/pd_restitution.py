@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Restitution of colliding peridynamic disks against the contact damping ratio
 #
 # The contact input is a restitution e; the dashpots need a damping ratio zeta. For rigid grains
@@ -9,14 +10,12 @@
 # (Kn = 18 K/(pi delta^5) = 3.5e25) and at a softer Kn = 1e22. e is sqrt(rigid-body kinetic energy
 # of one disk after / before), so that the vibration left in the disks does not count as rebound.
 #
-# Finding: at the stiff Kn the node contact chatters (the one touching node pair bounces on and off
-# some 30 times during the impact), so no dashpot acting on contacting nodes dissipates much; at
-# Kn = 1e22 the contact is sustained and the centre dashpots give a monotone e(zeta) close to a
-# linear oscillator's, which a calibration can invert.
-#
 #     .venv/bin/python experiments/validation/pd_restitution.py
 #
 # writes `experiments/results/pd_restitution/{scan.json,scan.md}`.
+
+
+# %%
 from __future__ import annotations
 
 import dataclasses
@@ -35,12 +34,22 @@ ZETAS = (0.1, 0.2, 0.36, 0.6, 1.0, 2.0)
 SOFT_KN = 1e22
 
 
+# %% [markdown]
+# ## One collision per damping ratio
+#
+# A linear spring-dashpot's restitution (Tsuji's) is the reference; each run forces the damping
+# ratio (`zeta_of`) instead of calibrating it.
+
+
+# %%
 def tsuji(zeta: float) -> float:
     """Restitution of a linear spring-dashpot (0 when overdamped)."""
     return math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta)) if zeta < 1 else 0.0
 
 
 def restitution(mode: str, zeta: float, work: Path, kn: float | None = None) -> float:
+    """e of the two-disk collision with dashpots ``mode`` at damping ratio ``zeta``; the contact
+    stiffness is the scene's (from the materials) or ``kn`` (N/m^7)."""
     base = load_scene(HERE / "pd_two_disks.toml")
     contact = dataclasses.replace(base.contact, damping=mode, restitution=0.5)
     if kn is not None:
@@ -50,6 +59,11 @@ def restitution(mode: str, zeta: float, work: Path, kn: float | None = None) -> 
     return math.sqrt(s["max_grain_rigid_energy_final"] / (0.5 * s["kinetic_energy_initial"]))
 
 
+# %% [markdown]
+# ## The scan
+
+
+# %%
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     work = OUT / "runs"
@@ -66,3 +80,12 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+# %% [markdown]
+# ## What the data say
+#
+# At the stiff Kn the node contact chatters (the one touching node pair bounces on and off
+# some 30 times during the impact), so no dashpot acting on contacting nodes dissipates much; at
+# Kn = 1e22 the contact is sustained and the centre dashpots give a monotone e(zeta) close to a
+# linear oscillator's, which a calibration can invert.

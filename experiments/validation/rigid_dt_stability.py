@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Is the rigid-grain time step stable, and how much margin does it keep?
 #
 # The rigid step (`perifem.contact.timestep.rigid_contact_time_step`) is an a priori bound: the
@@ -6,19 +7,16 @@
 # 1/m + (r x n)^2/I of both grains, lowered by the node dashpots (calibrated per restitution) to
 # the damped central-difference limit; the run takes ``time.safety_factor`` (0.5) of it.
 #
-# The hard case here: 12 stiff crosses (the benchmark's grains) fall into a box, pile up and
-# rest; each run goes on for 1 ms after the settle test holds. It is repeated at dt = factor x
-# the default step. Outcomes: "quiet" (settled, the kinetic energy of the resting pile decays over
-# the hold), "energy growth" (settled, but the held energy ends above where it started), "jitter"
-# (never settles by t = 20 ms: energy fed in by the integrator balances the damping), "blow-up"
-# (non-finite or runaway energy). For the settled pile at the default step the actual
-# largest contact frequency is computed from its contact springs (normal and tangential springs of
-# the active node pairs and wall contacts, linearized about the resting state, grain masses and
-# inertias): omega_max = sqrt(max eig M^-1 K), to compare with the bound's omega.
+# The hard case here: 12 stiff crosses (the grains of `perifem.studies.stiff_crosses`, the
+# rigid-against-PD benchmark's) fall into a box, pile up and rest, at dt = factor x the default
+# step.
 #
 #     .venv/bin/python experiments/validation/rigid_dt_stability.py [--factors 1 2 4 8 12 16]
 #
 # writes `experiments/results/rigid_vs_pd/{dt_stability.json,dt_stability.md}` (a few minutes).
+
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -36,6 +34,16 @@ from perifem.studies.stiff_crosses import scene_text
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 
 
+# %% [markdown]
+# ## The largest contact frequency of a resting pile
+#
+# For the settled pile at the default step the actual largest contact frequency is computed from
+# its contact springs (normal and tangential springs of the active node pairs and wall contacts,
+# linearized about the resting state, grain masses and inertias): omega_max = sqrt(max eig
+# M^-1 K), to compare with the bound's omega.
+
+
+# %%
 def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jacobian rows (springs, 3 N) of the active normal and tangential springs and their stiffness (N/m)."""
     r, c, w = model.grains.rigid, model.forces.contact, model.forces.walls
@@ -79,6 +87,16 @@ def omega_max(model) -> float:
     return float(math.sqrt(max(np.linalg.eigvalsh(scale[:, None] * K * scale[None, :]).max(), 0.0)))
 
 
+# %% [markdown]
+# ## Settle, then hold
+#
+# Each run goes on for 1 ms after the settle test holds. Outcomes: "quiet" (settled, the kinetic
+# energy of the resting pile decays over the hold), "energy growth" (settled, but the held energy
+# ends above where it started), "jitter" (never settles by t = 20 ms: energy fed in by the
+# integrator balances the damping), "blow-up" (non-finite or runaway energy).
+
+
+# %%
 def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, tol: float) -> dict:
     """Settle at dt = factor x base_dt, then keep the pile for ``hold_time``; the outcome."""
     from perifem.solver.rigid_run import build_rigid
@@ -114,6 +132,14 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
     return row
 
 
+# %% [markdown]
+# ## The scan
+#
+# Every factor on the same pile; then the bound without the dashpots (2 / omega_bound), which the
+# damping lowers to the limit the runner takes, and the table.
+
+
+# %%
 def main() -> None:
     from perifem.scene.load import load_scene
     from perifem.solver.rigid_run import build_rigid

@@ -1,26 +1,22 @@
+# %% [markdown]
 # # Settled packings of stiff crosses: rigid grains against peridynamic grains
 #
 # The rigid model is meant to replace the peridynamic one for grains that hardly deform. Its bulk
 # answer must then be the peridynamic one: here the height change of a settled packing (initial
 # minus final maximum node height) of a few stiff hooked crosses dropped in a box (the scene of
-# `experiments/bench/bench_rigid_vs_pd.py`: 1 mm crosses, K = 2 GPa, rho = 1200, g = 5000 m/s^2,
-# restitution 0.5 and friction 0.5, each model with its damping calibrated to the restitution),
-# over a few packing seeds, each run until the settle test of `perifem run` holds. A settled
+# `perifem.studies.stiff_crosses`, the rigid-against-PD benchmark's: 1 mm crosses, K = 2 GPa,
+# rho = 1200, g = 5000 m/s^2, restitution 0.5 and friction 0.5, each model with its damping
+# calibrated to the restitution), over a few packing seeds, each run until the settle test of `perifem run` holds. A settled
 # packing is chaotic in its initial state, so the two models are not compared seed by seed but by
 # their mean over the seeds against the seed-to-seed spread (sample standard deviation).
-#
-# Why these grains count as stiff: the static strain at the bottom of the packing,
-# rho g H / E, is ~1e-5, so the settled shapes differ from the rigid ones by ~1e-5 of their size
-# (1e-8 m, 1e-4 of the mesh size); impacts strain them by v/c ~ 5e-3 while they last.
-#
-# The rigid model runs twice per seed: at its default step (0.5 of the contact stability limit)
-# and at the limit itself (``time.safety_factor = 1``), which
-# `experiments/results/rigid_vs_pd/dt_stability.json` shows to be stable too.
 #
 #     .venv/bin/python experiments/validation/stiff_crosses_rigid_vs_pd.py [--seeds 1 2 3] [--h 2e-4]
 #
 # writes `experiments/results/rigid_vs_pd/{stiff_crosses.json,stiff_crosses.md,stiff_crosses.png}`
 # (about 10 minutes on one core for three seeds: the peridynamic runs dominate).
+
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -31,18 +27,32 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
 from perifem.studies.statistics import mean_std
 from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
+
+
+# %% [markdown]
+# ## The runs
+#
+# Why these grains count as stiff: the static strain at the bottom of the packing,
+# rho g H / E, is ~1e-5, so the settled shapes differ from the rigid ones by ~1e-5 of their size
+# (1e-8 m, 1e-4 of the mesh size); impacts strain them by v/c ~ 5e-3 while they last.
+#
+# The rigid model runs twice per seed: at its default step (0.5 of the contact stability limit)
+# and at the limit itself (``time.safety_factor = 1``), which
+# `experiments/results/rigid_vs_pd/dt_stability.json` shows to be stable too.
+
+
+# %%
 RUNS = (("rigid", "rigid", 0.5), ("rigid_dt_limit", "rigid", 1.0), ("peridynamic", "peridynamic", 0.5))
 
 
 def settle(kind: str, safety: float, h: float, seed: int, args: argparse.Namespace, work: Path) -> dict:
     """One settling run; the bulk figures of its summary."""
-    from perifem.scene.load import load_scene
-    from perifem.solver.run import run_scene
-
     text = scene_text(kind, h, args.grains, seed, args.width, args.height, args.t_end, args.tol,
                       200 if kind == "rigid" else 2000)
     path = work / f"{kind}_{safety:g}_{seed}.toml"
@@ -56,6 +66,15 @@ def settle(kind: str, safety: float, h: float, seed: int, args: argparse.Namespa
     return row
 
 
+# %% [markdown]
+# ## The comparison
+#
+# Seed by seed (the outputs are rewritten after every seed), then per model the mean and sample
+# standard deviation of the settled runs' height changes; the rigid means count as the
+# peridynamic one when they differ from it by less than the larger seed spread.
+
+
+# %%
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
