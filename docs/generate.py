@@ -8,8 +8,8 @@ Three kinds of text in ``docs/`` are written by this script, never by hand:
 * the scene-file reference, rendered from the schema (:func:`perifem.scene.schema_markdown`),
   in the block ``scene_reference``;
 * one page per literate experiment script (``experiments/*.py``,
-  ``experiments/validation/*.py``) under ``docs/experiments/``: its top-level ``# `` comment
-  blocks become prose, the rest code blocks.
+  ``experiments/validation/*.py``, jupytext percent format) under ``docs/experiments/``: its
+  ``# %% [markdown]`` cells become prose, its ``# %%`` cells code blocks.
 
 Usage, from the repository root::
 
@@ -433,26 +433,34 @@ def fill_blocks(text: str, page: str) -> str:
     return MARKER.sub(render, text)
 
 
+CELL_MARKER = re.compile(r"^# %%(?P<markdown> \[markdown\])?(?: .*)?$")
+
+
+def cells(script: Path) -> list[tuple[str, str]]:
+    """The cells of a jupytext percent script, in order: ``("markdown", text)`` with the comment
+    marks stripped, or ``("code", text)``. Lines before the first ``# %%`` marker form a code cell.
+    A markdown cell line that is not a comment (``#``, ``# ...``) or blank is an error."""
+    out: list[tuple[str, list[str]]] = [("code", [])]
+    for n, line in enumerate(script.read_text().splitlines(), 1):
+        marker = CELL_MARKER.match(line)
+        if marker:
+            out.append(("markdown" if marker.group("markdown") else "code", []))
+        elif out[-1][0] == "markdown":
+            if line.strip() and line != "#" and not line.startswith("# "):
+                raise ValueError(f"{script}:{n}: a markdown cell holds a line that is not a '# ' comment: {line!r}")
+            out[-1][1].append(line[2:])
+        else:
+            out[-1][1].append(line)
+    return [(kind, "\n".join(lines).strip("\n")) for kind, lines in out if "\n".join(lines).strip()]
+
+
 def literate_page(script: Path) -> str:
-    """A literate script as a MyST page: top-level ``# `` comment blocks as prose, the rest as code."""
-    blocks: list[tuple[str, list[str]]] = []
-    for line in script.read_text().splitlines():
-        if line.startswith("#!") or line.strip() == "# %%" or line.startswith("# %% "):
-            blocks.append(("code", []))  # a cell marker ends the block before it
-            continue
-        kind = ("md" if line == "#" or line.startswith("# ") else
-                blocks[-1][0] if blocks and not line.strip() else "code")
-        if not blocks or blocks[-1][0] != kind:
-            blocks.append((kind, []))
-        blocks[-1][1].append(line[2:] if kind == "md" else line)
+    """A jupytext percent script as a MyST page: markdown cells as prose, code cells as code blocks."""
     rel = script.relative_to(ROOT).as_posix()
     out: list[str] = []
-    for kind, lines in blocks:
-        body = "\n".join(lines).strip("\n")
-        if not body.strip():
-            continue
-        out.append(body if kind == "md" else f"```python\n{body}\n```")
-        if kind == "md" and len(out) == 1:
+    for kind, text in cells(script):
+        out.append(text if kind == "markdown" else f"```python\n{text}\n```")
+        if kind == "markdown" and len(out) == 1:
             out.append(f"*This page is the script `{rel}`, rendered: run it from the repository root with "
                        f"`.venv/bin/python {rel}`.*")
     return "<!-- generated from " + rel + " by docs/generate.py: edit the script, not this page -->\n\n" \

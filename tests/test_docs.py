@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO
 
 from perifem.scene.load import load_scene
@@ -53,11 +54,20 @@ def test_literate_script_becomes_prose_and_code(tmp_path, monkeypatch):
     gen = _generate()
     monkeypatch.setattr(gen, "ROOT", tmp_path)
     script = tmp_path / "study.py"
-    script.write_text("# # Title\n#\n# Some *prose*.\nimport math\n\nx = math.pi  # a comment\n# ## Next\n# more\n")
+    script.write_text("# %% [markdown]\n# # Title\n#\n# Some *prose*.\n\n# %%\nimport math\n\n"
+                      "# a comment in code\nx = math.pi\n# %% [markdown]\n# ## Next\n# more\n")
     page = gen.literate_page(script)
     assert "# Title\n\nSome *prose*." in page
-    assert "```python\nimport math\n\nx = math.pi  # a comment\n```" in page
+    assert "```python\nimport math\n\n# a comment in code\nx = math.pi\n```" in page
     assert "## Next\nmore" in page
+    assert page.index("# Title") < page.index("import math") < page.index("## Next")
+
+
+def test_markdown_cell_with_code_is_refused(tmp_path):
+    script = tmp_path / "study.py"
+    script.write_text("# %% [markdown]\n# # Title\nx = 1\n")
+    with pytest.raises(ValueError, match="study.py:3: a markdown cell holds a line"):
+        _generate().cells(script)
 
 
 def test_sphinx_builds_without_warnings(tmp_path):
