@@ -230,7 +230,7 @@ def run_reduced(s: dict, law: PairLaw, t_max: float, method: str | None, k: int)
 
 # %%
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description="two-disk impact: modal grains against full peridynamics")
     parser.add_argument("--h", type=float, default=1e-4, help="mesh size (m)")
     args = parser.parse_args()
     s = setup(args.h)

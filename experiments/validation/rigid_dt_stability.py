@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from perifem.contact import LawTable
+from perifem.scene.load import load_scene
+from perifem.solver.rigid_run import build_rigid, rigid_time_step
 from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
@@ -99,8 +102,6 @@ def omega_max(model) -> float:
 # %%
 def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, tol: float) -> dict:
     """Settle at dt = factor x base_dt, then keep the pile for ``hold_time``; the outcome."""
-    from perifem.solver.rigid_run import build_rigid
-
     dt = factor * base_dt
     model = build_rigid(dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=dt, force_dt=True)),
                         MPI.COMM_SELF)
@@ -141,10 +142,7 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
 
 # %%
 def main() -> None:
-    from perifem.scene.load import load_scene
-    from perifem.solver.rigid_run import build_rigid
-
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description="rigid time step: stability and margin of a resting pile")
     p.add_argument("--factors", type=float, nargs="+", default=[1, 2, 4, 8, 12, 16])
     p.add_argument("--grains", type=int, default=12)
     p.add_argument("--h", type=float, default=2e-4)
@@ -162,9 +160,6 @@ def main() -> None:
     base = build_rigid(scene, MPI.COMM_SELF)
     rows = [hold(scene, f, base.dt, args.hold, args.t_max, args.tol) for f in args.factors]
     # the bound without the dashpots: 2 / omega_bound; the damping lowers it to dt_limit
-    from perifem.contact import LawTable
-    from perifem.solver.rigid_run import rigid_time_step
-
     laws = base.laws
     undamped = LawTable(laws.n_types, {key: dataclasses.replace(law, zeta=0.0) for key, law in laws.laws.items()})
     walls = {key: dataclasses.replace(law, zeta=0.0) for key, law in base.wall_laws.items()}

@@ -76,7 +76,7 @@ def settle(kind: str, safety: float, h: float, seed: int, args: argparse.Namespa
 
 # %%
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description="settled stiff crosses: rigid against peridynamic grains")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--h", type=float, default=2e-4, help="mesh size (m)")
     p.add_argument("--grains", type=int, default=6)
