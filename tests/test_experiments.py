@@ -27,8 +27,9 @@ def _cells(script):
 
 
 def _is_literate(script) -> bool:
+    first = next((line for line in script.read_text().splitlines() if line.strip()), "")
     cells = _cells(script)
-    return (bool(cells) and cells[0][0] == "markdown" and cells[0][1].startswith("# ")
+    return (first == "# %% [markdown]" and cells[0][0] == "markdown" and cells[0][1].startswith("# ")
             and any(kind == "code" for kind, _ in cells))
 
 
