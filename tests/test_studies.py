@@ -85,3 +85,19 @@ def test_stiff_crosses_scene_per_model(kind, damping, zeta_from, tmp_path):
 def test_stiff_crosses_scene_refuses_an_unknown_model():
     with pytest.raises(ValueError, match=r"\[model\] kind = 'modal'"):
         scene_text("modal", 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-7, 200)
+
+
+def test_run_is_reused_only_when_its_scene_and_the_required_entries_are_there(tmp_path, monkeypatch):
+    import perifem.studies.settling as settling
+
+    calls = []
+    monkeypatch.setattr(settling, "run_scene", lambda scene, folder, quiet: calls.append(folder) or {"ran": 1})
+    monkeypatch.setattr(settling, "load_scene", lambda path: path)
+    (tmp_path / "scene.toml").write_text("same")
+    (tmp_path / "summary.json").write_text('{"height_max": 1.0}')  # interrupted before its column test
+    assert settling.run_cached("same", tmp_path) == {"height_max": 1.0}
+    assert settling.run_cached("same", tmp_path, require=("column_height_ratio",)) == {"ran": 1}
+    assert not (tmp_path / "summary.json").exists()  # the stale summary went before the run
+    (tmp_path / "summary.json").write_text('{"height_max": 1.0}')
+    assert settling.run_cached("other", tmp_path) == {"ran": 1} and (tmp_path / "scene.toml").read_text() == "other"
+    assert len(calls) == 2

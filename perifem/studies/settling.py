@@ -171,16 +171,19 @@ png = true
 """
 
 
-def run_cached(text: str, folder: Path, rerun: bool = False) -> dict:
+def run_cached(text: str, folder: Path, rerun: bool = False, require: tuple[str, ...] = ()) -> dict:
     """Write the scene ``text`` to ``folder/scene.toml`` and run it there; the summary.
 
-    A folder that already holds this very scene text and its ``summary.json`` is reused unless
-    ``rerun``.
+    A folder that already holds this very scene text and a ``summary.json`` with every key of
+    ``require`` (e.g. the column test's, which a run interrupted during its column test lacks) is
+    reused unless ``rerun``.
     """
     folder.mkdir(parents=True, exist_ok=True)
     path, done = folder / "scene.toml", folder / "summary.json"
     if not rerun and done.exists() and path.exists() and path.read_text() == text:
-        return json.loads(done.read_text())
+        summary = json.loads(done.read_text())
+        if all(k in summary for k in require):
+            return summary
     done.unlink(missing_ok=True)
     path.write_text(text)
     return run_scene(load_scene(path), folder, quiet=True)
@@ -210,7 +213,7 @@ def settle_and_stand(shape: Shape, s: Settings, seed: int, folder: Path, rerun: 
     the settled and the column's final placements, and ``wall_seconds`` (this call, s).
     """
     t0 = time.perf_counter()
-    summary = run_cached(scene_toml(shape, s, seed), folder, rerun)
+    summary = run_cached(scene_toml(shape, s, seed), folder, rerun, require=("column_height_ratio",))
     column = json.loads((folder / "column" / "summary.json").read_text())
     row = {k: summary.get(k) for k in MEASURES}
     # the folder may have moved since the run: the placements are named from it
