@@ -22,11 +22,8 @@ def mixed():
     return dataclasses.replace(scene, grains=grains)
 
 
-def test_mixed_scene_is_chosen_and_refused_in_3d(mixed):
-    assert choose_models(mixed).kinds == ("rigid", "peridynamic")
-    three = dataclasses.replace(mixed, packing=dataclasses.replace(mixed.packing, dim=3))
-    with pytest.raises(ValueError, match=r"rigid types \['left'\] beside peridynamic types \['right'\]"):
-        choose_models(three)
+def test_mixed_scene_is_chosen(mixed):
+    assert choose_models(mixed).kinds == ("rigid", "peridynamic")  # 3D: tests/test_mixed_3d.py
 
 
 @pytest.mark.slow

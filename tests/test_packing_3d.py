@@ -5,8 +5,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from perifem.mesh.grain import mesh_grain
-from perifem.mesh.surface_3d import (Placed, Solid, clearance, matrix_quaternions, point_triangle_distance,
-                                     quaternion_matrices, segment_segment_distance, uniform_rotations)
+from perifem.mesh.rotations import matrix_quaternions, quaternion_to_matrix
+from perifem.mesh.surface_3d import (Placed, Solid, clearance, point_triangle_distance,
+                                     segment_segment_distance, uniform_rotations)
 from perifem.packing.lattice_3d import lattice_packing_3d
 from perifem.packing.random_3d import random_packing_3d
 
@@ -112,7 +113,7 @@ def test_rotations_are_uniform_on_so3():
     se = 1 / np.sqrt(3 * 20000)
     assert np.abs(R.mean(0)).max() < 5 * se
     assert np.abs((R**2).mean(0) - 1 / 3).max() < 5 * np.sqrt(np.var(R[:, 0, 0] ** 2) / 20000)
-    np.testing.assert_allclose(quaternion_matrices(matrix_quaternions(R[:50])), R[:50], atol=1e-12)
+    np.testing.assert_allclose(quaternion_to_matrix(matrix_quaternions(R[:50])), R[:50], atol=1e-12)
 
 
 @pytest.mark.parametrize("method", ["random", "lattice", "compact"])

@@ -24,6 +24,8 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial import cKDTree
 
+from perifem.mesh.rotations import quaternion_to_matrix
+
 
 @dataclass(frozen=True)
 class Solid:
@@ -316,24 +318,5 @@ def uniform_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
     a, b = np.sqrt(1 - u1), np.sqrt(u1)
     q = np.stack([b * np.cos(2 * math.pi * u3), a * np.sin(2 * math.pi * u2), a * np.cos(2 * math.pi * u2),
                   b * np.sin(2 * math.pi * u3)], -1)  # (w, x, y, z), unit
-    return quaternion_matrices(q)
+    return quaternion_to_matrix(q)
 
-
-def quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of quaternions (n, 4) = (w, x, y, z), normalised first."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def matrix_quaternions(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternions (n, 4) = (w, x, y, z), w >= 0, of rotation matrices (n, 3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    xyzw = Rotation.from_matrix(np.asarray(rotation, float)).as_quat()
-    q = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)
-    return q * np.where(q[:, :1] < 0, -1.0, 1.0)

@@ -29,9 +29,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from perifem.compiled import kernel_loader, optional_kernels
+from perifem.mesh.rotations import matrix_to_quaternion, quaternion_multiply, quaternion_to_matrix
 from perifem.rigid.body import GrainTemplate, RigidBody
 
-__all__ = ["RigidSystem", "quaternion_to_matrix", "matrix_to_quaternion", "quaternion_multiply"]
+__all__ = ["RigidSystem", "body_torque_kick", "free_rotor_drift", "principal_frames"]
 
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -43,42 +44,55 @@ def _kernels() -> Any:
     return optional_kernels("perifem.rigid._compiled", "PERIFEM_RIGID_KERNEL")
 
 
-def quaternion_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product p q of (n, 4) quaternions (w, x, y, z)."""
-    pw, pv = p[:, :1], p[:, 1:]
-    qw, qv = q[:, :1], q[:, 1:]
-    w = pw * qw - np.sum(pv * qv, axis=1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.hstack([w, v])
+def principal_frames(tensors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal moments (n, 3) and right-handed principal axes (n, 3, 3; columns) of inertia
+    tensors (n, 3, 3), in kg m^2."""
+    moments, axes = np.linalg.eigh(np.asarray(tensors, float).reshape(-1, 3, 3))
+    axes[np.linalg.det(axes) < 0, :, 2] *= -1
+    return moments, axes
 
 
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of unit quaternions (n, 4)."""
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+def body_torque_kick(q: np.ndarray, pi: np.ndarray, torque: np.ndarray, h: float) -> None:
+    """Kick the body-frame angular momenta ``pi`` (n, 3) in place by ``h`` seconds of the
+    space-frame torques (n, 3) turned into the frames of ``q`` (n, 4): pi += h Q^T tau."""
+    pi += h * np.einsum("nji,nj->ni", quaternion_to_matrix(q, normalise=False), torque)
 
 
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (4,) of a rotation matrix (3, 3) (Shepperd's method)."""
-    t = np.trace(R)
-    k = int(np.argmax([t, R[0, 0], R[1, 1], R[2, 2]]))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i, j, m = (k - 1), k % 3, (k + 1) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[m, m])
-        q = np.zeros(4)
-        q[0] = (R[m, j] - R[j, m]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + m] = (R[m, i] + R[i, m]) / s
-        return q / np.linalg.norm(q)
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
+def _rotate_axis(q: np.ndarray, pi: np.ndarray, moments: np.ndarray, k: int, h: float) -> np.ndarray:
+    """Exact flow of the part pi_k^2 / (2 I_k) over ``h``: pi turned by -phi, q by +phi about axis k."""
+    phi = h * pi[:, k] / moments[:, k]
+    c, s = np.cos(phi), np.sin(phi)
+    i, j = (k + 1) % 3, (k + 2) % 3
+    pi_i, pi_j = pi[:, i].copy(), pi[:, j].copy()
+    pi[:, i] = c * pi_i + s * pi_j
+    pi[:, j] = -s * pi_i + c * pi_j
+    dq = np.zeros((len(phi), 4))
+    dq[:, 0] = np.cos(0.5 * phi)
+    dq[:, 1 + k] = np.sin(0.5 * phi)
+    return quaternion_multiply(q, dq)
+
+
+def free_rotor_drift(q: np.ndarray, pi: np.ndarray, moments: np.ndarray, h: float) -> np.ndarray:
+    """The free-rotor flow over ``h`` seconds (module docstring): R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2).
+
+    Parameters
+    ----------
+    q : ndarray (n, 4)
+        Unit quaternions of the principal frames.
+    pi : ndarray (n, 3)
+        Body-frame angular momenta (kg m^2/s), turned in place.
+    moments : ndarray (n, 3)
+        Principal moments (kg m^2).
+    h : float
+
+    Returns
+    -------
+    ndarray (n, 4)
+        The new orientations, normalised.
+    """
+    for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
+        q = _rotate_axis(q, pi, moments, k, frac * h)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 class RigidSystem:
@@ -151,20 +165,14 @@ class RigidSystem:
             self._force_index = (2 * self.node_body[:, None] + np.arange(2)).ravel()
         else:
             self.x = np.array(position, float).reshape(nb, dim)
-            self.inertia = np.empty((nb, 3))
-            axes = np.empty((nb, 3, 3))
-            for k, b in enumerate(bodies):  # once per body at set-up
-                w, P = np.linalg.eigh(b.inertia)
-                if np.linalg.det(P) < 0:
-                    P[:, 2] *= -1
-                self.inertia[k], axes[k] = w, P
+            self.inertia, axes = principal_frames(np.array([b.inertia for b in bodies], float))
             # principal frame Q = R(q_user) P; node offsets in the principal frame
             self.r_body = np.einsum("nji,nj->ni", axes[self.node_body], r0)
             q_user = np.array(orientation, float).reshape(nb, 4)
             q_axes = np.array([matrix_to_quaternion(P) for P in axes])
             self.q = quaternion_multiply(q_user / np.linalg.norm(q_user, axis=1, keepdims=True), q_axes)
             w_space = np.zeros((nb, 3)) if omega is None else np.array(omega, float).reshape(nb, 3)
-            self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q), w_space)
+            self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q, normalise=False), w_space)
             self.v = np.zeros((nb, dim))
             self.force, self.torque = np.zeros((nb, dim)), np.zeros((nb, 3))
             self._mass_divisor = np.where(self.fixed, np.inf, self.mass)[:, None]
@@ -211,7 +219,7 @@ class RigidSystem:
         if self.dim == 2:
             c, s = np.cos(self.theta), np.sin(self.theta)
             return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        return quaternion_to_matrix(self.q)
+        return quaternion_to_matrix(self.q, normalise=False)
 
     def angular_velocity(self) -> np.ndarray:
         """Space-frame angular velocities (N,) in 2D, (N, 3) in 3D (rad/s)."""
@@ -286,29 +294,14 @@ class RigidSystem:
             self._vel += h * self._load / self._divisor
             return
         self.v += h * self.force / self._mass_divisor
-        body_torque = np.einsum("nji,nj->ni", self.rotation(), self.torque)
-        self.pi += h * body_torque * self._free
-
-    def _rotate_axis(self, k: int, h: float) -> None:
-        phi = h * self.pi[:, k] / self.inertia[:, k]
-        c, s = np.cos(phi), np.sin(phi)
-        i, j = (k + 1) % 3, (k + 2) % 3
-        pi_i, pi_j = self.pi[:, i].copy(), self.pi[:, j].copy()
-        self.pi[:, i] = c * pi_i + s * pi_j
-        self.pi[:, j] = -s * pi_i + c * pi_j
-        dq = np.zeros((len(phi), 4))
-        dq[:, 0] = np.cos(0.5 * phi)
-        dq[:, 1 + k] = np.sin(0.5 * phi)
-        self.q = quaternion_multiply(self.q, dq)
+        body_torque_kick(self.q, self.pi, self.torque * self._free, h)
 
     def _drift(self, h: float) -> None:
         if self.dim == 2:
             self._pos += h * self._vel
             return
         self.x += h * self.v
-        for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
-            self._rotate_axis(k, frac * h)
-        self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
+        self.q = free_rotor_drift(self.q, self.pi, self.inertia, h)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``dt``."""

@@ -25,7 +25,7 @@ from perifem.mesh.assembly import RigidTransform, distribute, stack_grains
 from perifem.mesh.fem import node_cloud, scalar_space
 from perifem.mesh.grain import ReferenceMesh, mesh_grain, mesh_shape
 from perifem.mesh.nodes import NodeCloud
-from perifem.mesh.surface_3d import quaternion_matrices
+from perifem.mesh.rotations import quaternion_to_matrix
 from perifem.packing.lattice_2d import lattice_packing
 from perifem.packing.random_2d import random_packing
 from perifem.packing.placed_3d import intersecting_pairs, pack_3d
@@ -89,7 +89,7 @@ def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.nda
         rot = np.array([RigidTransform.planar(float(r["theta"]), (0, 0)).rotation for r in rows])
     else:
         q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows])
-        rot = quaternion_matrices(q)
+        rot = quaternion_to_matrix(q)
     size = np.array([float(r["size"]) if r.get("size") not in (None, "") else math.nan for r in rows])
     return pos, rot.reshape(-1, dim, dim), size
 

@@ -12,7 +12,9 @@ carries from one step to the next):
 * the friction history (:class:`~perifem.contact.law.PairHistory`) of the grain-grain contact per
   rank (a pair across two ranks is evaluated, and stored, on both), and of the walls keyed by
   (node, plane);
-* the rigid grains of a mixed scene (centre, angle, velocities, last force and torque);
+* the rigid grains of a mixed scene, one row per grain (:meth:`~perifem.solver.rigid_nodes.RigidGrains.state`):
+  centre, angle (2D) or unit quaternion (3D), centre velocity, angular velocity (2D) or body-frame
+  angular momentum (3D), last force and torque;
 * the walls' plane offsets, velocities and last reactions (force-driven lids), and the per-rank sums
   behind the time-averaged reactions of walls and kinematic bodies;
 * the energy and wall-reaction history rows, the settling watch, the penetration monitor, the

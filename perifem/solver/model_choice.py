@@ -18,7 +18,7 @@ the small-strain bound ``SMALL_STRAIN`` instead, and the reason says so. The rea
 naming the numbers; ``summary.json`` carries them as ``model_reason``.
 
 Mixed scenes (rigid and peridynamic types in one run) are run by the peridynamic runner, the
-rigid grains moving as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`; 2D only).
+rigid grains moving as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`), in 2D and 3D.
 """
 from __future__ import annotations
 
@@ -101,13 +101,7 @@ def _auto(scene: Any, t: int) -> tuple[str, str]:
 
 
 def choose_models(scene: Any) -> ModelChoice:
-    """The model of each grain type of ``scene`` (see the module docstring).
-
-    Raises
-    ------
-    ValueError
-        For a 3D scene with rigid types beside peridynamic ones (given or chosen).
-    """
+    """The model of each grain type of ``scene`` (see the module docstring)."""
     kinds, reasons = [], []
     for t, g in enumerate(scene.grains):
         if g.fixed and any(g.velocity) and g.model == "peridynamic":  # the runner that moves kinematic grains
@@ -120,10 +114,5 @@ def choose_models(scene: Any) -> ModelChoice:
             kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
         kinds.append(kind)
         reasons.append(reason)
-    if "rigid" in kinds and "peridynamic" in kinds and scene.packing.dim != 2:
-        rigid = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "rigid"]
-        pd = [g.name for t, g in enumerate(scene.grains) if kinds[t] == "peridynamic"]
-        raise ValueError(f"grains: rigid types {rigid} beside peridynamic types {pd}: mixed scenes are "
-                         "implemented in 2D only (packing.dim = 3)")
     free = "rigid" if "rigid" in kinds else "peridynamic"
     return ModelChoice(tuple(free if k is None else k for k in kinds), tuple(reasons))

@@ -23,7 +23,7 @@ from mpi4py import MPI
 from perifem.measures import grain_polygons, rigid_fit
 from perifem.measures.contacts import scene_planes
 from perifem.measures.summary import pile_measures
-from perifem.mesh.surface_3d import matrix_quaternions
+from perifem.mesh.rotations import matrix_quaternions
 from perifem.solver.bodies import fixed_grains
 from perifem.solver.measures_3d import measures_3d
 

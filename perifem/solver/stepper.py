@@ -32,7 +32,7 @@ from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
-from perifem.solver.rigid_nodes import RigidGrains
+from perifem.solver.rigid_nodes import RigidGrains, rigid_grains
 
 
 @kernel_loader
@@ -77,7 +77,7 @@ class CoupledStepper:
     providers : sequence, optional
         More forces after contact, each with ``forces(x, v, out)`` (e.g. PeriDEM's dashpots).
     rigid : ndarray (n_grains,), bool, optional
-        Global grains that move as rigid bodies (:mod:`perifem.solver.rigid_nodes`; 2D).
+        Global grains that move as rigid bodies (:mod:`perifem.solver.rigid_nodes`).
     runaway_factor : float
         A node farther from its reference position than this times the extent of all grains
         stops the run (:meth:`finite`; ``[solver] runaway_factor``).
@@ -124,7 +124,7 @@ class CoupledStepper:
     def _bodies(self) -> RigidGrains | None:
         if self._rigid_grain is None:
             return None
-        return RigidGrains(self.x, self.v, self.mass, self.cloud.grain, self._rigid_grain)
+        return rigid_grains(self.x, self.v, self.mass, self.cloud.grain, self._rigid_grain)
 
     def set_velocity(self, v: np.ndarray) -> None:
         """Set nodal velocities (n, dim) in m/s (fixed nodes keep theirs from then on)."""

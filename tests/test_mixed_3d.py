@@ -1,0 +1,181 @@
+"""Mixed 3D scenes: rigid grains beside peridynamic ones in one run (rigid bodies over their nodes,
+quaternion orientation, body-frame angular momentum, the nodes' exact inertia tensor)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from conftest import build_scene, scene_data, write_placement
+from perifem.mesh.rotations import quaternion_to_matrix
+from perifem.rigid import RigidSystem, body_from_nodes
+from perifem.solver.checkpoint import CHECKPOINT
+from perifem.solver.model import build_model
+from perifem.solver.model_choice import choose_models
+from perifem.solver.run import run_scene
+
+HEADER = "x,y,z,qw,qx,qy,qz"
+RHO = 1000.0
+
+#: A rigid pacman (mouth 90 deg: three distinct principal moments) and a peridynamic ball, 1 mm
+#: radius, coarse meshes (h = 0.5 mm), 1 m/s relative speed along x with a 0.1 mm offset in y
+#: so that the rigid grain is set spinning; no gravity, no walls.
+SCENE = {
+    "packing": {"dim": 3, "container": [-0.003, -0.002, -0.002, 0.003, 0.002, 0.002]},
+    "model": {"kind": "peridynamic"},
+    "materials": {"m": {"rho": RHO, "K": 1.0e7}},
+    "grains": [
+        {"name": "rig", "family": "sphere_pacman", "params": {"mouth": "90deg"}, "size": 1.0e-3,
+         "mesh_size": 5.0e-4, "material": "m", "model": "rigid", "placement": "rig.csv", "velocity": [0.5, 0.0, 0.0]},
+        {"name": "pd", "family": "sphere_pacman", "params": {"mouth": 0}, "size": 1.0e-3,
+         "mesh_size": 5.0e-4, "material": "m", "placement": "pd.csv", "velocity": [-0.5, 0.0, 0.0]},
+    ],
+    "loads": {"gravity": [0.0, 0.0, 0.0]},
+    "contact": {"Kn": 2.5e22, "restitution": 0.5, "friction": 0.0},
+    "time": {"steps": 300},
+    "output": {"every": 50, "xdmf": False, "png": False},
+}
+
+
+def _scene(folder: Path, changes: dict | None = None, comm: MPI.Comm = MPI.COMM_SELF, half_gap: float = 0.98e-3):
+    """:data:`SCENE` in ``folder``, the centres at -+``half_gap`` (m) along x (contact radius 0.475
+    mm: the default touches from the start)."""
+    if comm.rank == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_placement(folder / "rig.csv", [[-half_gap, 1.0e-4, 0.0, 1, 0, 0, 0]], HEADER)
+        write_placement(folder / "pd.csv", [[half_gap, 0.0, 0.0, 1, 0, 0, 0]], HEADER)
+    comm.Barrier()
+    return build_scene(scene_data(SCENE, changes), base_dir=folder)
+
+
+def _angular_momentum(st) -> np.ndarray:
+    """Total angular momentum about the origin of the free nodes (kg m^2/s)."""
+    return np.einsum("n,nd->d", st._free_mass, np.cross(st.x, st.v))
+
+
+def test_a_3d_scene_mixing_rigid_and_peridynamic_types_is_chosen(tmp_path):
+    assert choose_models(_scene(tmp_path)).kinds == ("rigid", "peridynamic")
+
+
+def test_mixed_3d_collision_keeps_momentum_and_the_rigid_grain_whole(tmp_path):
+    """Through the collision (contact from the first step to about step 480 of 500): total
+    linear and angular momentum (about the origin; the normal contact forces are central, no
+    friction) stay at their initial values to round-off: measured 1e-20 kg m/s and 3e-24 kg m^2/s
+    against the scales |M V| ~ 3e-6 and |M V| R ~ 2e-9, i.e. ~4e-15 and ~2e-15 relative; the bound
+    is 1e-13 relative. The rigid grain keeps every node distance (to 1e-17 m); its nodal kinetic
+    energy is its rigid-body energy; it is set spinning about all three axes."""
+    st = build_model(_scene(tmp_path), MPI.COMM_SELF).stepper
+    rig = np.isin(st.cloud.grain, st.rigid.gid)
+    x0 = st.x[rig].copy()
+    p0, L0 = st.momentum(), _angular_momentum(st)
+    p_scale = float(np.abs(st._free_mass[:, None] * st.v).sum())
+    L_scale = p_scale * 1e-3
+    dp = dL = 0.0
+    contacts = 0
+    for _ in range(500):
+        st.step()
+        dp = max(dp, float(np.abs(st.momentum() - p0).max()))
+        dL = max(dL, float(np.abs(_angular_momentum(st) - L0).max()))
+        contacts = max(contacts, st.stats.contacts)
+    assert contacts > 0
+    assert dp < 1e-13 * p_scale and dL < 1e-13 * L_scale
+    d0 = np.linalg.norm(x0[:, None] - x0[None], axis=2)
+    d1 = np.linalg.norm(st.x[rig][:, None] - st.x[rig][None], axis=2)
+    assert np.abs(d1 - d0).max() < 1e-14 * 1e-3
+    nodal = 0.5 * np.einsum("n,nd,nd->", st.mass[rig], st.v[rig], st.v[rig])
+    assert nodal == pytest.approx(st.rigid.energy()[0], rel=1e-13)
+    assert st.grain_rigid_energy()[st.rigid.gid[0]] == pytest.approx(nodal, rel=1e-12)
+    assert np.all(np.abs(st.rigid.angular_velocity()[0]) > 1.0)  # rad/s: the offset impact turned it
+    assert st.rigid.V[0, 0] < 0 < st.grain_centres()[1][1, 0]  # they bounce apart
+
+
+def test_free_rigid_grain_in_a_pd_run_follows_the_all_rigid_integrator(tmp_path):
+    """A rigid pacman (three distinct moments) spinning about a general axis in free flight, the
+    peridynamic ball flying away: its nodes follow the all-rigid 3D integrator (RigidSystem with
+    the same nodes and the lumped mass properties of :func:`body_from_nodes`, the same tensor)
+    to rounding over 600 steps and 6 rad of rotation, with the same energy; the space angular
+    momentum stays as set."""
+    scene = _scene(tmp_path, {"grains.0.velocity": [-0.1, 0.05, 0.0], "grains.1.velocity": [1.0, 0.0, 0.0]},
+                   half_gap=1.5e-3)
+    st = build_model(scene, MPI.COMM_SELF).stepper
+    rig = np.isin(st.cloud.grain, st.rigid.gid)
+    volume = st.cloud.volume[rig]
+    body = body_from_nodes(st.x[rig], volume, RHO)
+    w = np.array([3000.0, -4000.0, 6000.0])  # rad/s
+    V = np.array([-0.1, 0.05, 0.0])
+    v = st.v.copy()
+    v[rig] = V + np.cross(w, st.x[rig] - body.centroid)
+    st.set_velocity(v)
+    moments = np.sort(st.rigid.inertia[0])
+    assert np.diff(moments).min() > 0.05 * moments.max()  # asymmetric: no near-degenerate axes
+    reference = RigidSystem([body], np.zeros(int(rig.sum()), int), st.x[rig], body.centroid[None],
+                            np.array([[1.0, 0, 0, 0]]), velocity=V[None], omega=w[None], dt=st.dt)
+    e0 = st.rigid.energy()[0]
+    spin0 = _spin(st.rigid)
+    steps = 600
+    for _ in range(steps):
+        st.step()
+    reference.step(steps)
+    assert np.linalg.norm(w) * st.time > 6.0
+    x_ref, v_ref = reference.node_state()
+    np.testing.assert_allclose(st.x[rig], x_ref, rtol=0, atol=1e-12 * 1e-3)
+    np.testing.assert_allclose(st.v[rig], v_ref, rtol=0, atol=1e-12 * np.linalg.norm(w) * 1e-3)
+    assert st.rigid.energy()[0] == pytest.approx(reference.kinetic_energy(), rel=1e-12)
+    assert st.rigid.energy()[0] == pytest.approx(e0, rel=1e-4)  # the splitting: O(dt^2), no drift (4e-6 here)
+    np.testing.assert_allclose(_spin(st.rigid), spin0, rtol=1e-13)
+
+
+def _spin(rigid) -> np.ndarray:
+    """Space-frame spin angular momenta Q pi (kg m^2/s) of 3D rigid grains."""
+    return np.einsum("nij,nj->ni", quaternion_to_matrix(rigid.q), rigid.pi)
+
+
+RESUME_STEPS = 300  # the grains touch from the first step to about step 480: the checkpoint at 150 is in contact
+
+
+def _checkpoint(out: Path) -> dict:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        return {n: f[n][...] for n in ("nodes/x", "nodes/v", "nodes/a", "rigid/gid", "rigid/state", "contact/key",
+                                       "contact/xi", "contact/rel", "bonds0/mu", "run/energy_rows")} \
+            | {"step": int(f.attrs["step"])}
+
+
+def _resumes_bit_for_bit(folder: Path, comm: MPI.Comm) -> None:
+    """A mixed 3D run (friction 0.3: the friction history is loaded too) stopped at step 150 and
+    resumed ends in the state of the uninterrupted run, bit for bit: nodes, rigid grains
+    (centre, quaternion, velocity, body-frame angular momentum, last force and torque), contact
+    history, bonds, energy rows."""
+    scene = _scene(folder, {"contact.friction": 0.3}, comm)
+    whole, part = folder / "whole", folder / "part"
+    run_scene(scene, whole, quiet=True, max_steps=RESUME_STEPS, comm=comm)
+    run_scene(scene, part, quiet=True, max_steps=RESUME_STEPS // 2, comm=comm)
+    if comm.rank == 0:
+        half = _checkpoint(part)
+        assert half["rigid/state"].shape == (1, 19)  # c (3), q (4), V (3), pi (3), F (3), T (3)
+        assert np.abs(half["rigid/state"][0, 13:]).min() > 0  # loaded: force and torque on every axis
+        assert len(half["contact/key"]) > 0
+    s = run_scene(scene, part, quiet=True, max_steps=RESUME_STEPS, comm=comm, resume=True)
+    assert s["model"] == "mixed" and s["resumed_from_step"] == RESUME_STEPS // 2
+    if comm.rank == 0:
+        a, b = _checkpoint(whole), _checkpoint(part)
+        assert a["step"] == RESUME_STEPS
+        for name in a:
+            assert np.array_equal(a[name], b[name]), name  # bit for bit
+    comm.Barrier()
+
+
+def test_mixed_3d_run_resumes_bit_for_bit(tmp_path):
+    _resumes_bit_for_bit(tmp_path, MPI.COMM_SELF)
+
+
+@pytest.mark.slow
+@pytest.mark.mpi
+def test_mixed_3d_run_resumes_bit_for_bit_on_two_ranks(tmp_path_factory):
+    """One grain per rank (grains are whole per rank: the rank of the peridynamic ball holds no
+    rigid grain)."""
+    comm = MPI.COMM_WORLD
+    folder = Path(comm.bcast(str(tmp_path_factory.mktemp("mixed3d")) if comm.rank == 0 else None))
+    _resumes_bit_for_bit(folder, comm)
