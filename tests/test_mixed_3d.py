@@ -2,6 +2,7 @@
 quaternion orientation, body-frame angular momentum, the nodes' exact inertia tensor)."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import h5py
@@ -9,7 +10,8 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import build_scene, scene_data, write_placement
+from conftest import build_scene, scene_data, write_placement, write_scene
+from perifem.cli import main
 from perifem.mesh.rotations import quaternion_to_matrix
 from perifem.rigid import RigidSystem, body_from_nodes
 from perifem.solver.checkpoint import CHECKPOINT
@@ -59,6 +61,24 @@ def _angular_momentum(st) -> np.ndarray:
 def test_a_3d_scene_mixing_rigid_and_peridynamic_types_is_chosen(tmp_path):
     assert choose_models(_scene(tmp_path)).kinds == ("rigid", "peridynamic")
 
+
+def test_perifem_run_of_a_mixed_3d_scene_writes_every_output(tmp_path):
+    """``perifem run`` end to end: XDMF fields, summary.json with the 3D measures, the 3D
+    pictures, final placements with unit quaternions."""
+    _scene(tmp_path)
+    write_scene(tmp_path / "mixed.toml", scene_data(SCENE))
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path / "mixed.toml"), "--out", str(out), "--quiet", "-o", "time.steps=100",
+                 "-o", "output.xdmf=true", "-o", "output.png=true"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model"] == "mixed" and summary["steps"] == 100 and summary["grains"] == 2
+    assert summary["contacts"] > 0 and summary["coordination_number"] == pytest.approx(1.0)
+    assert (out / "fields.xdmf").exists() and (out / "fields.h5").stat().st_size > 0
+    for png in ("initial.png", "final.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG" and (out / png).stat().st_size > 10_000
+    rows = np.loadtxt(out / "final_rig.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert (out / "final_rig.csv").read_text().splitlines()[0] == "x,y,z,qw,qx,qy,qz,size"
+    np.testing.assert_allclose(np.linalg.norm(rows[:, 3:7], axis=1), 1.0, atol=1e-12)
 
 def test_mixed_3d_collision_keeps_momentum_and_the_rigid_grain_whole(tmp_path):
     """Through the collision (contact from the first step to about step 480 of 500): total
@@ -179,3 +199,46 @@ def test_mixed_3d_run_resumes_bit_for_bit_on_two_ranks(tmp_path_factory):
     comm = MPI.COMM_WORLD
     folder = Path(comm.bcast(str(tmp_path_factory.mktemp("mixed3d")) if comm.rank == 0 else None))
     _resumes_bit_for_bit(folder, comm)
+
+
+BALL = {"family": "sphere_pacman", "params": {"mouth": 0}, "size": 1.0e-3, "mesh_size": 5.0e-4, "material": "m"}
+
+#: Two rigid balls (R = 1 mm, h = R/2) head on at 1 m/s relative speed, restitution 0.5, no
+#: friction, no gravity; surfaces 0.6 mm apart (contact radius 0.475 mm).
+PAIR = {
+    "packing": {"dim": 3, "container": [-0.004, -0.003, -0.003, 0.004, 0.003, 0.006]},
+    "model": {"kind": "rigid"},
+    "materials": {"m": {"rho": RHO, "K": 1.0e7}, "soft": {"rho": RHO, "K": 1.0e6}},
+    "grains": [dict(BALL, name="left", placement="left.csv", velocity=[0.5, 0.0, 0.0]),
+               dict(BALL, name="right", placement="right.csv", velocity=[-0.5, 0.0, 0.0])],
+    "loads": {"gravity": [0.0, 0.0, 0.0]},
+    "contact": {"Kn": 2.5e22, "restitution": 0.5, "friction": 0.0},
+    "time": {"t_end": 1.0e-3},
+    "output": {"every": 50, "xdmf": False, "png": False},
+}
+
+
+def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_path):
+    """The rigid pair alone (the all-rigid runner) and with a soft peridynamic ball at rest far
+    away (the mixed runner, rigid balls moving as bodies over their nodes), at the same dt: the same
+    damping ratio of the pair, and the same restitution to 2%. What is left is the mass model, not
+    the contact: the mixed runner's rigid grain has the inertia of its nodal masses, 17% above the
+    mesh's exact inertia that the all-rigid runner takes at this coarse h = R/2 (O(h^2)), and the
+    coarse sphere meshes set the balls spinning (lateral velocities 0.07 m/s): measured e = 0.807
+    against 0.799 (1.0%); with the exact moments put into the mixed run by hand the two agree to
+    1e-4."""
+    write_placement(tmp_path / "left.csv", [[-1.3e-3, 0, 0, 1, 0, 0, 0]], HEADER)
+    write_placement(tmp_path / "right.csv", [[1.3e-3, 0, 0, 1, 0, 0, 0]], HEADER)
+    write_placement(tmp_path / "far.csv", [[0.0, 0.0, 4.0e-3, 1, 0, 0, 0]], HEADER)
+    data = scene_data(PAIR)
+    data["grains"].append(dict(BALL, name="far", material="soft", model="peridynamic", placement="far.csv"))
+    mixed = run_scene(build_scene(data, base_dir=tmp_path), tmp_path / "mixed", quiet=True, comm=MPI.COMM_SELF)
+    alone = run_scene(build_scene(scene_data(PAIR, {"time.dt": mixed["dt"]}), base_dir=tmp_path), tmp_path / "alone",
+                      quiet=True, comm=MPI.COMM_SELF)
+    assert mixed["model"] == "mixed" and alone["model"] == "rigid" and mixed["steps"] == alone["steps"]
+    assert mixed["contact_zeta"]["left-right"] == alone["contact_zeta"]["left-right"]
+    v_mixed, v_alone = np.array(mixed["grain_velocity_final"]), np.array(alone["grain_velocity_final"])
+    e_mixed, e_alone = (v[1, 0] - v[0, 0] for v in (v_mixed, v_alone))  # over the approach speed 1 m/s
+    assert 0.5 < e_alone < 0.95  # damped (Tsuji's ratio on node dashpots of rigid grains: weakly)
+    assert e_mixed == pytest.approx(e_alone, rel=0.02)
+    assert np.abs(v_mixed[2]).max() < 1e-20  # the far ball was never touched
