@@ -69,19 +69,15 @@ class RigidGrains(ABC):
                  rigid_grain: np.ndarray) -> None:
         self.dim = dim = x.shape[1]
         self.nodes = np.flatnonzero(np.asarray(rigid_grain, bool)[grain])
-        self.gid, local = np.unique(grain[self.nodes], return_inverse=True)
-        self.local = local
-        n = len(self.gid)
-        m = mass[self.nodes]
-        self.m = m
-        self.M = np.bincount(local, weights=m, minlength=n)
-        xn = x[self.nodes]
-        self.c = np.stack([np.bincount(local, weights=m * xn[:, d], minlength=n) for d in range(dim)], 1) / self.M[:, None]
-        self.r0 = xn - self.c[local]
-        vn = v[self.nodes]
-        self.V = np.stack([np.bincount(local, weights=m * vn[:, d], minlength=n) for d in range(dim)], 1) / self.M[:, None]
-        self.F = np.zeros((n, dim))
-        self._start_rotation(vn - self.V[local])
+        self.gid, self.local = np.unique(grain[self.nodes], return_inverse=True)
+        self.m = m = mass[self.nodes]
+        self.M = np.bincount(self.local, weights=m, minlength=self.n)
+        xn, vn = x[self.nodes], v[self.nodes]
+        self.c = self._sum(m[:, None] * xn) / self.M[:, None]
+        self.r0 = xn - self.c[self.local]
+        self.V = self._sum(m[:, None] * vn) / self.M[:, None]
+        self.F = np.zeros((self.n, dim))
+        self._start_rotation(vn - self.V[self.local])
         self.r = self._offsets()
 
     @property
