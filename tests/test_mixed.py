@@ -53,7 +53,7 @@ def test_rigid_disk_stays_rigid_and_momentum_is_kept(mixed):
 
 def test_spinning_rigid_grain_keeps_its_angular_momentum(mixed):
     """A rigid disk spinning in free flight (no contact): rigid-body energy and angular momentum
-    exactly as set, nodes on their circle."""
+    exactly as set, nodes on their circle, the nodal kinetic energy the body's."""
     model = build_model(mixed, MPI.COMM_SELF)
     st = model.stepper
     left = model.system.node_type == 0
@@ -69,6 +69,8 @@ def test_spinning_rigid_grain_keeps_its_angular_momentum(mixed):
     for _ in range(500):
         st.step()
     assert st.grain_rigid_energy()[0] == pytest.approx(e0, rel=1e-12)
+    nodal = 0.5 * np.einsum("n,nd,nd->", st.mass[left], st.v[left], st.v[left])
+    assert st.rigid.energy()[0] == pytest.approx(nodal, rel=1e-13)  # the body's energy is its nodes'
     assert st.rigid.w[0] == pytest.approx(w, rel=1e-12)
     assert np.linalg.norm(st.rigid.c[0] - c0 - [0.1 * st.time, 0.0]) < 1e-15
     np.testing.assert_allclose(np.linalg.norm(st.x[left] - st.rigid.c[0], axis=1), radius0, atol=1e-15)
