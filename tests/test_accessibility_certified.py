@@ -12,6 +12,10 @@ Analytic values used
   reach every such apex). Per slot the inaccessible area is w h - pi w^2 / 8, so
   I = 4 (w h - pi w^2/8) / |H| = w h - pi w^2 / 8. The copy reaches the half-circle only at
   rotations spread over 90 degrees, between any rotation samples.
+- Pacman with a mouth of at least 90 degrees: a copy's 90-degree-or-wider mouth corners and its
+  arc reach every point of the hull outside the grain, I = 0 (the first pocket opens below 90).
+- Turned copies of mouth families: over |theta| <= a about the origin, the member with the mouth
+  widened by 2a lies inside the turned grain and the one narrowed by 2a contains it.
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ import shapely
 from shapely.geometry import Polygon, box
 
 from perifem.accessibility.certified import (accessibility_certified, accessibility_certified_family, arc_bounds,
-                                             certified_json)
+                                             certified_json, mouth_turned_bounds)
 from perifem.accessibility.exact import accessibility
 from perifem.accessibility.result import JSON_KEYS
 from perifem.shapes import get_family
@@ -144,3 +148,49 @@ def test_sweep_parallel_equals_serial():
 def test_certified_json_round_trips():
     r = accessibility_certified(box(0, 0, 1, 1))
     assert json.loads(json.dumps(certified_json(r)))["bracket"]["width"] == 0.0
+
+
+def _turned(family: str, mouth: float, **fixed):
+    fam = get_family(family)
+    return mouth_turned_bounds(lambda m, n: fam.make({**fixed, "mouth": m}, resolution=n), mouth)
+
+
+@pytest.mark.parametrize("family, mouth", [("pacman", math.radians(60)), ("cshape", math.radians(30)),
+                                           ("cshape", 0.0)])
+def test_turned_bounds_enclose_the_turning_grain(family, mouth):
+    fam = get_family(family)
+    fine_in, fine_out = arc_bounds(fam.make({"mouth": mouth}, resolution=4096), 4096)  # D_in ⊆ D ⊆ D_out
+    for half in (0.03, 0.2):
+        inner, outer = _turned(family, mouth)(half, 64)
+        # a bound that widens the mouth by only one half-width must fail the same check
+        too_big = mouth_turned_bounds(lambda m, n: fam.make({"mouth": m}, resolution=n),
+                                      mouth - half)(half, 64)[0] if mouth >= half else None
+        leak = 0.0
+        for theta in np.linspace(-half, half, 9):
+            turned_in = shapely.affinity.rotate(fine_in, theta, origin=(0, 0), use_radians=True)
+            turned_out = shapely.affinity.rotate(fine_out, theta, origin=(0, 0), use_radians=True)
+            assert inner.difference(turned_in).area < 1e-8      # E ⊆ R_theta D
+            assert turned_out.difference(outer).area < 1e-8     # R_theta D ⊆ B
+            if too_big is not None:
+                leak = max(leak, too_big.difference(turned_in).area)
+        assert leak > 1e-4 or too_big is None
+
+
+def test_turned_bounds_keep_the_analytic_values():
+    r_in = 0.75
+    make = lambda n: get_family("cshape").make({"mouth": 0.0, "inner": r_in}, resolution=n)  # noqa: E731
+    ring = accessibility_certified(make, symmetry=8, arc_segments=64, rotations=72, turned=_turned("cshape", 0.0))
+    assert contains(ring, r_in**2) and ring.extra["work"]["intervals"] >= 9
+    wide = accessibility_certified_family("pacman", {"mouth": math.radians(120)}, resolution=64, max_intervals=40)
+    assert contains(wide, 0.0)
+    with pytest.raises(ValueError, match="turned"):
+        accessibility_certified(box(0, 0, 1, 1), turned=_turned("pacman", 1.0))
+
+
+def test_turned_bounds_agree_with_the_displacement_bound_and_are_tighter():
+    kw = dict(resolution=64, max_intervals=30)
+    tight = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, **kw)
+    loose = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, turned=None, **kw)
+    (a, b), (c, d) = tight.inaccessibility_bracket, loose.inaccessibility_bracket
+    assert max(a, c) <= min(b, d)  # both certified: they overlap
+    assert b - a < 0.5 * (d - c)

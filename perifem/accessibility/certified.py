@@ -19,6 +19,17 @@ Bounds per rotation interval
     another point differs by a translation, which the free set absorbs): the centre of the
     grain's minimum bounding circle is used, so that r is small.
 
+Turned copies of mouth families
+    The displacement bound treats every point as free to move in any direction, although a
+    grain made of arcs about the rotation centre and the radial edges of one mouth sector
+    (pacman, C-shape) maps onto itself except at the mouth. For such grains the tight bounds
+    are known members of the family: over ``|theta| <= a`` about the origin,
+    ``D(mouth + 2a) ⊆ R_theta D(mouth) ⊆ D(mouth − 2a)`` (``D(0)``: the closed member; empty
+    on the left once ``mouth + 2a >= 2 pi``). The superset then uses the inner polygon of
+    the first as collider and the outer polygon of the second as covering copy
+    (:func:`mouth_turned_bounds`), rotation centre the origin; no erosion margin is left, only
+    the true widening of the mouth.
+
 Branch and bound
     ``U = T ∖ ∪ Acc_theta`` (sampled rotations) is the upper-bound inaccessible region and
     ``L = U ∖ ∪_J Sup_J`` the lower-bound one, on the target ``T = H ∖ D``; the undecided area
@@ -84,9 +95,17 @@ MITRE_LIMIT = 10.0
 COARSE_SHARE = 0.25
 """A superset uses the coarsest bounds whose gap (Hausdorff distance of D_in', D_out') is at
 most this share of the interval's largest displacement bound."""
+"""Mitre limit of the piece dilations (a bevel beyond the limit still contains the disk offset)."""
 COARSE_LEVELS = 3
 """Coarser arc resolutions offered to the supersets of curved grains (halving each time, >= 16)."""
-"""Mitre limit of the piece dilations (a bevel beyond the limit still contains the disk offset)."""
+MOUTH_FAMILIES = ("pacman", "cshape")
+"""Families made of arcs about the origin and the radial edges of one mouth sector (parameter
+``mouth``), for which :func:`mouth_turned_bounds` holds."""
+
+TurnedBounds = Callable[[float, int], tuple]
+"""``turned(half, segments) -> (E, B)``: polygons (E may be None: empty) with
+``E ⊆ R_theta D ⊆ B`` for the true grain D and every ``|theta| <= half`` about the origin,
+arcs at ``segments`` per turn."""
 
 
 def _rings(poly: Polygon) -> list[np.ndarray]:
@@ -143,6 +162,31 @@ def arc_bounds(poly: Polygon, segments: int) -> tuple[Polygon, Polygon]:
         rings = [_push_arcs(xy, segments, bulge) for xy in _rings(poly)]
         out.append(validate_polygon(Polygon(rings[0], rings[1:])))
     return out[0], out[1]
+
+
+def mouth_turned_bounds(make: Callable[[float, int], Polygon], mouth: float) -> TurnedBounds:
+    """Bounds on a turning mouth-family grain (module doc, *Turned copies*).
+
+    Parameters
+    ----------
+    make : callable
+        ``make(mouth, segments) -> Polygon``: the family member with that mouth (rad), arcs
+        about the origin at ``segments`` per turn, mouth sector centred on +x.
+    mouth : float
+        The grain's mouth (rad).
+
+    Returns
+    -------
+    TurnedBounds
+        ``turned(half, segments)``: the inner polygon of ``D(mouth + 2 half)`` (None once that
+        mouth reaches 2 pi) and the outer polygon of ``D(max(mouth − 2 half, 0))``.
+    """
+    def turned(half: float, segments: int) -> tuple[Polygon | None, Polygon]:
+        wide, narrow = mouth + 2.0 * half, max(mouth - 2.0 * half, 0.0)
+        inner = None if wide >= TWO_PI else arc_bounds(validate_polygon(make(wide, segments)), segments)[0]
+        return inner, arc_bounds(validate_polygon(make(narrow, segments)), segments)[1]
+
+    return turned
 
 
 @dataclass
@@ -241,13 +285,26 @@ class CertifiedGrain:
         Coarser bounds ``D_in' ⊆ D ⊆ D_out'`` (curved grains at fewer arc segments), coarsest
         first; a superset may use them where their gap is small against the interval's
         displacement bound (:data:`COARSE_SHARE`), which is cheaper and still certified.
+    turned : TurnedBounds, optional
+        Tight bounds on the turning grain about the origin (mouth families); the supersets then
+        use them instead of the eroded and dilated copies, and the rotation centre is the origin.
+    segments : sequence of int, optional
+        Arc segments per turn of each superset level (coarse ones first, then the computing
+        polygons), passed to ``turned``.
+    offset : float
+        Offset of the grain (nominal units), applied to the turned bounds.
     """
 
     def __init__(self, inner: Polygon, outer: Polygon, areas: tuple[float, float, float, float],
                  period: float, pieces: Sequence[np.ndarray] | None = None,
-                 coarse: Sequence[tuple[Polygon, Polygon]] = ()) -> None:
-        centre = shapely.get_coordinates(shapely.minimum_bounding_circle(outer).centroid)[0]
+                 coarse: Sequence[tuple[Polygon, Polygon]] = (), turned: TurnedBounds | None = None,
+                 segments: Sequence[int] = (), offset: float = 0.0) -> None:
+        if turned is not None and len(segments) != len(coarse) + 1:
+            raise ValueError(f"segments: {len(segments)} arc resolutions given for {len(coarse) + 1} superset levels")
+        centre = np.zeros(2) if turned is not None else \
+            shapely.get_coordinates(shapely.minimum_bounding_circle(outer).centroid)[0]
         self.centre = centre
+        self.turned, self.segments, self.offset = turned, list(segments), offset
         shift = lambda g: shapely.transform(g, lambda xy: xy - centre)  # noqa: E731
         pieces_c = None if pieces is None else [np.asarray(p, float) - centre for p in pieces]
         self.inner = _Shape.build(shift(inner), pieces_c)
@@ -282,13 +339,23 @@ class CertifiedGrain:
         level = next(i for i, (_, _, gap) in enumerate(self.levels) if gap <= COARSE_SHARE * d_max or gap == 0.0)
         inner, outer, _ = self.levels[level]
         if (level, half) not in self._offsets:
-            self._offsets[level, half] = (_eroded(inner, half), _dilated(outer, half))
+            self._offsets[level, half] = self._turned_copies(level, half) if self.turned is not None \
+                else (_eroded(inner, half), _dilated(outer, half))
         eroded, (dilated, dil_hull) = self._offsets[level, half]
         if eroded is None:
             return target
         rot = _rotation(mid)
         return covered_set(inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
                            target, self.scale, 0.0)
+
+    def _turned_copies(self, level: int, half: float) -> tuple[Decomposed | None, tuple[Decomposed, np.ndarray]]:
+        """Collider and covering copy of a superset from :attr:`turned` (centre frame)."""
+        n = self.segments[level]
+        e, b = _grown(*self.turned(half, n), self.offset, n)
+        shift = lambda g: shapely.orient_polygons(shapely.transform(g, lambda xy: xy - self.centre))  # noqa: E731
+        cover = Decomposed.build(shift(b))
+        hull = shapely.orient_polygons(cover.polygon.convex_hull)
+        return (None if e is None else Decomposed.build(shift(e))), (cover, np.asarray(hull.exterior.coords)[:-1])
 
     def drop_slivers(self, geom: BaseGeometry) -> BaseGeometry:
         return as_areal([p for p in polygon_parts(geom) if p.area > SLIVER * self.scale**2])
@@ -415,17 +482,23 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
                      "stopped": stopped, "rounds": len(history)}}
 
 
+def _grown(inner: Polygon | None, outer: Polygon, offset: float,
+           segments: int | None) -> tuple[Polygon | None, Polygon]:
+    """``inner ⊕ disk(offset)`` and a polygon containing ``outer ⊕ disk(offset)`` (the chords
+    of its rounded joins stay outside the disk offset); unchanged when ``offset == 0``."""
+    if offset <= 0:
+        return inner, outer
+    quad = max(4, (segments or 64) // 4)
+    grow = offset / math.cos(math.pi / (4 * quad))
+    grown = None if inner is None else validate_polygon(inner.buffer(offset, quad_segs=quad))
+    return grown, validate_polygon(outer.buffer(grow, quad_segs=quad))
+
+
 def _bounds(make: Callable[[int], Polygon] | None, poly: Polygon, segments: int | None,
             offset: float) -> tuple[Polygon, Polygon, tuple[float, float, float, float]]:
     """Inner/outer polygons at ``segments`` and the |D|, |H| bounds (finer arcs when curved)."""
     def pair(p: Polygon, n: int | None) -> tuple[Polygon, Polygon]:
-        inner, outer = arc_bounds(p, n) if n else (p, p)
-        if offset > 0:
-            quad = max(4, (n or 64) // 4)
-            grow = offset / math.cos(math.pi / (4 * quad))  # chords of the rounded joins stay outside
-            inner = validate_polygon(inner.buffer(offset, quad_segs=quad))
-            outer = validate_polygon(outer.buffer(grow, quad_segs=quad))
-        return inner, outer
+        return _grown(*(arc_bounds(p, n) if n else (p, p)), offset, n)
 
     inner, outer = pair(poly, segments)
     if make is not None and segments:
@@ -440,7 +513,8 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
                             arc_segments: int = 128, width: float = DEFAULT_WIDTH,
                             max_seconds: float = DEFAULT_SECONDS, max_intervals: int = DEFAULT_INTERVALS,
                             rotations: int = START_ROTATIONS, offset: float = 0.0,
-                            pieces: Sequence[np.ndarray] | None = None) -> AccessibilityResult:
+                            pieces: Sequence[np.ndarray] | None = None,
+                            turned: TurnedBounds | None = None) -> AccessibilityResult:
     """Certified bracket of the inaccessibility I (and accessibility A) of a 2D grain.
 
     Parameters
@@ -463,6 +537,9 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
         Compute for ``D ⊕ disk(offset)`` (nominal units).
     pieces : sequence of (k, 2) arrays, optional
         Convex pieces of a polygonal grain.
+    turned : TurnedBounds, optional
+        Tight bounds on the turning curved grain about the origin (mouth families:
+        :func:`mouth_turned_bounds`), used by the supersets instead of eroded and dilated copies.
 
     Returns
     -------
@@ -481,17 +558,20 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
     if offset < 0 or not math.isfinite(offset):
         raise ValueError(f"offset = {offset!r} must be finite and >= 0")
     make = grain if callable(grain) else None
+    if turned is not None and make is None:
+        raise ValueError("turned: bounds on the turning grain need a curved grain given as make(segments)")
     if make is not None and arc_segments < 3:
         raise ValueError(f"arc_segments = {arc_segments!r} must be >= 3")
     poly = validate_polygon(make(arc_segments) if make is not None else grain)
     period = symmetry_period(poly, symmetry)
     inner, outer, areas = _bounds(make, poly, arc_segments if make is not None else None, offset)
     same = inner is outer
-    coarse = []
+    coarse, ladder = [], []
     if make is not None:
         ladder = [arc_segments >> j for j in range(COARSE_LEVELS, 0, -1) if arc_segments >> j >= 16]
         coarse = [_bounds(None, validate_polygon(make(n)), n, offset)[:2] for n in ladder]
-    cg = CertifiedGrain(inner, inner if same else outer, areas, period, pieces if offset == 0 else None, coarse)
+    cg = CertifiedGrain(inner, inner if same else outer, areas, period, pieces if offset == 0 else None, coarse,
+                        turned, [*ladder, arc_segments] if turned is not None else (), offset)
     out = refine(cg, width, max_seconds, int(max_intervals), int(rotations))
     lo, hi = out["bracket"]
     est = 0.5 * (lo + hi)
@@ -523,6 +603,9 @@ def accessibility_certified_family(family: str, params: dict | None = None, reso
         raise ValueError(f"family {family!r} is {fam.dim}D; certified accessibility here is 2D")
     values = fam.resolve(params)
     grain = (lambda n: fam.make(values, resolution=n)) if fam.curved else fam.make(values)
+    if family in MOUTH_FAMILIES and "turned" not in kwargs:
+        kwargs["turned"] = mouth_turned_bounds(lambda m, n: fam.make({**values, "mouth": m}, resolution=n),
+                                               values["mouth"])
     result = accessibility_certified(grain, symmetry=fam.symmetry(values), arc_segments=resolution, **kwargs)
     result.extra["params"] = values
     result.extra["family"] = family
