@@ -120,11 +120,28 @@ def test_cli_default_is_certified(capsys):
         accessibility_certified(box(0, 0, 1, 1), width=0.0)
 
 
-def _sweep(comm=None):
+def _sweep(comm=None, costs=None):
     from perifem.accessibility.sweep import run_sweep
 
-    return run_sweep("pacman", "mouth", [0.5, 0.8], comm=comm, method="certified", resolution=32,
-                     max_intervals=10)
+    return run_sweep("pacman", "mouth", [0.5, 0.8, 1.2], comm=comm, method="certified", resolution=32,
+                     max_intervals=10, costs=costs)
+
+
+def test_balanced_groups_put_the_heavy_value_alone(tmp_path):
+    from perifem.accessibility.sweep import balanced_groups, previous_costs, write_sweep
+
+    assert balanced_groups([5, 1, 1, 1, 1, 1], 2).tolist() == [0, 1, 1, 1, 1, 1]
+    assert balanced_groups([1, 2, 3, 4], 2).tolist() == [0, 1, 1, 0]  # loads 5 and 5
+    with pytest.raises(ValueError, match="costs"):
+        balanced_groups([1.0, -1.0], 2)
+    result = _sweep(costs=[3.0, 1.0, 1.0])
+    assert result["group_of_value"] == [0, 0, 0]  # serial: one group
+    write_sweep(result, tmp_path, plot=False)
+    costs = previous_costs(tmp_path / "pacman_mouth.json", [0.5, 0.65, 1.2])
+    seconds = result["row_seconds"]
+    assert costs[0] == pytest.approx(seconds[0]) and costs[2] == pytest.approx(seconds[2])
+    assert min(seconds[:2]) <= costs[1] <= max(seconds[:2])
+    assert previous_costs(tmp_path / "missing.json", [0.5]) is None
 
 
 def test_sweep_rows_are_certified():
@@ -139,10 +156,13 @@ def test_sweep_parallel_equals_serial():
 
     comm = MPI.COMM_WORLD
     parallel = _sweep(comm)
+    balanced = _sweep(comm, costs=[1.0, 1.0, 5.0])  # the last value alone on one rank
     if comm.Get_rank() == 0:
-        assert json.dumps(parallel["rows"]) == json.dumps(_sweep()["rows"])
+        serial = json.dumps(_sweep()["rows"])
+        assert json.dumps(parallel["rows"]) == serial and json.dumps(balanced["rows"]) == serial
+        assert balanced["group_of_value"] == [1, 1, 0]
     else:
-        assert parallel is None
+        assert parallel is None and balanced is None
 
 
 def test_certified_json_round_trips():

@@ -1,7 +1,9 @@
 """Parameter sweeps of the accessibility, split over MPI ranks, in 2D and 3D.
 
-Values are dealt round-robin over groups of ranks (value ``i`` to group ``i % groups``), every
-group computes its values and rank 0 gathers the rows in the original order. The 2D methods
+Values are dealt round-robin over groups of ranks (value ``i`` to group ``i % groups``), or,
+given their expected costs, largest first to the least-loaded group (:func:`balanced_groups`;
+:func:`previous_costs` reads them from an earlier sweep's JSON); every group computes its values
+and rank 0 gathers the rows in the original order. The 2D methods
 (:func:`.exact.accessibility_family`, :func:`.certified.accessibility_certified_family`, the
 baseline) run on one rank each (``groups = size``).
 The 3D voxel FFT method (``method="fft3d"``, :func:`.fft3d.accessibility_3d`) also splits the
@@ -50,6 +52,45 @@ def sweep_values(start: float, stop: float, step: float) -> np.ndarray:
 def table_columns(method: str = "exact") -> tuple[str, ...]:
     """Columns of the sweep table of ``method``: :data:`TABLE_COLUMNS`, plus ``voxel_size`` in 3D."""
     return TABLE_COLUMNS + (("voxel_size",) if _method(method).dim == 3 else ())
+
+
+def balanced_groups(costs: Sequence[float], groups: int) -> np.ndarray:
+    """Group of each value: largest expected cost first, each to the group with the least cost
+    so far (ties: the lower group), so that the groups finish close together.
+
+    Parameters
+    ----------
+    costs : sequence of float
+        Expected cost of each value (any unit, >= 0).
+    groups : int
+        Number of groups (>= 1).
+
+    Returns
+    -------
+    ndarray of int, the group of each value (deterministic).
+    """
+    costs = np.asarray(costs, float)
+    if groups < 1:
+        raise ValueError(f"groups = {groups!r} must be >= 1")
+    if not (np.isfinite(costs).all() and (costs >= 0).all()):
+        raise ValueError("costs: expected costs must be finite and >= 0")
+    load, owner = np.zeros(groups), np.zeros(len(costs), int)
+    for i in np.argsort(-costs, kind="stable"):
+        g = int(np.argmin(load))
+        owner[i], load[g] = g, load[g] + costs[i]
+    return owner
+
+
+def previous_costs(path: str | Path, values: Sequence[float]) -> list[float] | None:
+    """Expected cost of each value from an earlier sweep's JSON (:func:`write_sweep`): its row
+    times, interpolated linearly in the swept parameter; None when the file does not exist."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    old = json.loads(path.read_text())
+    x = np.array([r["value"] for r in old["rows"]], float)
+    order = np.argsort(x)
+    return np.interp(np.asarray(values, float), x[order], np.asarray(old["row_seconds"], float)[order]).tolist()
 
 
 class _Method(NamedTuple):
@@ -125,7 +166,8 @@ def compute_row(family: str, param: str, value: float, fixed: Mapping[str, Any] 
 
 
 def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[str, Any] | None = None,
-              comm: Any = None, method: str = "exact", **kwargs) -> dict[str, Any] | None:
+              comm: Any = None, method: str = "exact", costs: Sequence[float] | None = None,
+              **kwargs) -> dict[str, Any] | None:
     """Compute a sweep, splitting ``values`` (and in 3D the rotations) over the ranks of ``comm``.
 
     Parameters
@@ -141,6 +183,9 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     method : {"exact", "certified", "baseline", "fft3d"}
         ``"exact"``: exact at sampled rotations; ``"certified"``: guaranteed bracket (columns
         ``i_lower``, ``i_upper``; the width and work of each row go to ``row_work``).
+    costs : sequence of float, optional
+        Expected cost of each value: values go to groups by :func:`balanced_groups` instead of
+        round-robin (the table is the same either way).
     **kwargs
         Passed to the method (:func:`.exact.accessibility_family`, or
         :func:`.fft3d.accessibility_3d`: ``voxel_size``, ``rotations``, ...).
@@ -149,7 +194,7 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     -------
     dict or None
         On rank 0: ``{"family", "param", "fixed", "method", "options", "columns", "rows",
-        "row_seconds", "seconds", "ranks", "groups"}``, for the certified method ``"row_work"``,
+        "row_seconds", "seconds", "ranks", "groups", "group_of_value"}``, for the certified method ``"row_work"``,
         in 3D also ``"voxel_size"`` and ``"diagnostics"``; None on the other ranks.
     """
     m = _method(method)
@@ -160,9 +205,12 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     sub = None
     if comm is not None and groups < size:
         sub = comm.Split(rank % groups, rank)
+    if costs is not None and len(costs) != len(values):
+        raise ValueError(f"costs: {len(costs)} expected costs for {len(values)} values")
+    owner = np.arange(len(values)) % groups if costs is None else balanced_groups(costs, groups)
     t0 = time.perf_counter()
     mine = [(i, compute_row(family, param, v, fixed, method, comm=sub, **kwargs))
-            for i, v in enumerate(values) if i % groups == rank % groups]
+            for i, v in enumerate(values) if owner[i] == rank % groups]
     if sub is not None:
         if sub.Get_rank() != 0:
             mine = []
@@ -177,7 +225,7 @@ def run_sweep(family: str, param: str, values: Sequence[float], fixed: Mapping[s
     out = {"family": family, "param": param, "fixed": dict(fixed or {}), "method": method,
            "options": {k: v for k, v in kwargs.items()}, "columns": list(table_columns(method)),
            "rows": [r["row"] for _, r in merged], "row_seconds": [r["seconds"] for _, r in merged],
-           "seconds": elapsed, "ranks": size, "groups": groups}
+           "seconds": elapsed, "ranks": size, "groups": groups, "group_of_value": owner.tolist()}
     if method == "certified":
         out["row_work"] = [r["work"] for _, r in merged]
     if m.dim == 3:
