@@ -1,17 +1,23 @@
+# %% [markdown]
 # # Accessibility of non-convex grains in 2D
 #
-# This script reproduces the accessibility study of the paper (its Figures 2-5 and Table 2)
-# with the exact per-rotation method of `perifem.accessibility.exact`, and adds what the paper
-# left open: the error of every number, the angular-coverage field and the discontinuities of
-# the accessibility as a shape parameter varies (its empty Section 3).
+# **Question.** How much of a grain's convex hull can a copy of the same grain reach, and how
+# does that change with the shape parameter: the mouth of a pacman or C-shape, the hook of a
+# cross? The paper answers with a brute-force search (its Figures 2-5 and Table 2) whose error is
+# unknown. Here every number carries a bracket, and the Figure 3 sweep is *certified*: each value
+# of the inaccessibility I comes with I_lower <= I <= I_upper that holds for every rotation of the
+# copy and for the true circular arcs, not only for sampled rotations of a polygon.
 #
-# Run from the repository root (about 5 minutes on 2 cores; `--quick` for a smoke run):
+# The study also draws the angular-coverage field and locates the discontinuities of I as a
+# parameter varies (the paper's empty Section 3).
+#
+# Run from the repository root (`--quick` for a smoke run, `--sweep-only` for Figure 3 alone):
 #
 #     .venv/bin/python experiments/accessibility_2d.py
 #     mpirun -n 2 .venv/bin/python experiments/accessibility_2d.py   # the sweeps split over ranks
 #
-# Outputs go to `experiments/results/accessibility_2d/` (PNG figures, `summary.json`,
-# `summary.md`).
+# Outputs go to `experiments/results/accessibility_2d/` (PNG figures, the sweep tables as CSV and
+# JSON with the bracket of every value, `summary.json`, `summary.md`).
 #
 # ## Definitions
 #
@@ -20,9 +26,12 @@
 # allowed). The accessible set Acc is the union of all admissible copies;
 # A = |Acc ∩ H| / |H| and I = |H \ (D ∪ Acc)| / |H|, so that A + I + |D|/|H| = 1.
 # Per rotation the admissible translations are exactly the complement of the Minkowski sum
-# D ⊕ (−R D), and the covered set is the Minkowski sum of that free set with R D: the only
-# discretization left is the rotation sampling (plus the polygonal arcs), and both are reported
-# as a bracket on I.
+# D ⊕ (−R D), and the covered set is the Minkowski sum of that free set with R D
+# (`perifem.accessibility.exact`). The certified method (`perifem.accessibility.certified`)
+# adds, per rotation interval, a superset of what every rotation inside it covers, and refines
+# the intervals where the two still differ (branch and bound).
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -30,6 +39,7 @@ import json
 import math
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -44,7 +54,7 @@ import shapely  # noqa: E402
 from perifem.accessibility.baseline import accessibility_baseline  # noqa: E402
 from perifem.accessibility.exact import Grain, accessibility, accessibility_family  # noqa: E402
 from perifem.accessibility.minkowski import as_areal, polygon_parts  # noqa: E402
-from perifem.accessibility.sweep import run_sweep, write_sweep  # noqa: E402
+from perifem.accessibility.sweep import previous_costs, run_sweep, write_sweep  # noqa: E402
 from perifem.shapes import get_family  # noqa: E402
 
 OUT = ROOT / "experiments" / "results" / "accessibility_2d"
@@ -52,7 +62,7 @@ RES = 128  # arc segments per full turn
 DEG = math.pi / 180
 
 
-def draw(ax, geom, **kw):
+def draw(ax, geom: shapely.Geometry, **kw) -> None:
     """Fill every polygon part of a shapely geometry (holes drawn in white)."""
     for p in polygon_parts(geom):
         ax.fill(*p.exterior.xy, **kw)
@@ -60,11 +70,14 @@ def draw(ax, geom, **kw):
             ax.fill(*ring.xy, color="white", lw=0)
 
 
+# %% [markdown]
 # ## Figure 2: the accessible area inside the hull
 #
 # Grey: Acc ∩ H; blue: the grain; white inside the hull outline: the inaccessible region.
 # C-shapes (inner radius 0.75) at mouth 20, 30, 40, 60 degrees; pacmen at 20, 40, 60, 90;
 # crosses (arm 1, width 0.25) at hook 1/3, 3/4, 1, 1.5. Every number carries its bracket.
+
+# %%
 FIG2 = [("cshape", "mouth", [20 * DEG, 30 * DEG, 40 * DEG, 60 * DEG]),
         ("pacman", "mouth", [20 * DEG, 40 * DEG, 60 * DEG, 90 * DEG]),
         ("cross", "hook", [1 / 3, 3 / 4, 1.0, 1.5])]
@@ -95,47 +108,91 @@ def figure2(rotations: int) -> list[dict]:
     return rows
 
 
-# ## Figure 3: accessibility against the shape parameter
+# %% [markdown]
+# ## Figure 3: accessibility against the shape parameter, certified
 #
-# Pacman and C-shape mouth in [0, pi]; cross hook in [0.4, 2.0) (arm 1, width 0.25; the
-# caps of neighbouring arms touch at hook = 2 arm = 2, the end of the valid range). Each value
-# is refined in rotation until I changes by less than 1e-3 (`tol`), with the arc-resolution
-# error folded into the bracket. The sweeps split over MPI ranks when launched with mpirun.
-def figure3(n_values: int, comm) -> dict | None:
-    sweeps = [("pacman", "mouth", 0.0, math.pi), ("cshape", "mouth", 0.0, math.pi),
-              ("cross", "hook", 0.4, 1.99)]
-    out = {}
-    for family, param, lo, hi in sweeps:
-        values = list(np.linspace(lo, hi, n_values))
-        res = run_sweep(family, param, values, comm=comm, resolution=RES, rotations=36, tol=1e-3,
-                        coverage=False)
-        if res is not None:
-            write_sweep(res, OUT)
-            out[family] = res
-    if not out:
-        return None
+# Pacman and C-shape mouth in [0, pi]; cross hook in [0.4, 2.0) (arm 1, width 0.25; the caps of
+# neighbouring arms touch at hook = 2 arm = 2, the end of the valid range). By default every
+# value is certified (`method="certified"`): the branch and bound runs until the bracket on I is
+# at most `width` wide (1e-3) or its time limit is hit, and the table keeps the bracket of every
+# value. The C-shape is computed on 256 arc segments a turn: at 128 the polygonal arcs alone
+# leave about 1.5e-3 of the width (a copy's polygonal rim cannot fill the corners of the
+# polygonal cavity wall). `--method sampled` gives the earlier sampled-rotation sweep.
+#
+# The values are split over MPI ranks under mpirun, balanced by expected cost: the row times of
+# the previous sweep of the same method when its JSON is present (`perifem.accessibility.sweep`).
+SWEEPS = [("pacman", "mouth", 0.0, math.pi), ("cshape", "mouth", 0.0, math.pi), ("cross", "hook", 0.4, 1.99)]
+CERTIFIED_RESOLUTION = {"pacman": 128, "cshape": 256, "cross": 128}
+"""Arc segments per turn of the certified sweeps (the cross has no arcs)."""
+
+
+def sweep_options(family: str, method: str, width: float, max_seconds: float) -> dict:
+    """Keyword arguments of :func:`perifem.accessibility.sweep.run_sweep` for one family."""
+    if method == "certified":
+        return {"resolution": CERTIFIED_RESOLUTION[family], "width": width, "max_seconds": max_seconds}
+    return {"resolution": RES, "rotations": 36, "tol": 1e-3, "coverage": False}
+
+
+def sweep_family(family: str, param: str, values: list[float], comm, method: str, width: float,
+                 max_seconds: float) -> dict | None:
+    """One Figure 3 sweep (rank 0: the result, written under OUT; other ranks: None)."""
+    costs = previous_costs(OUT / f"{family}_{param}.json", values, method)
+    res = run_sweep(family, param, values, comm=comm, method=method, costs=costs,
+                    **sweep_options(family, method, width, max_seconds))
+    if res is not None:
+        write_sweep(res, OUT)
+    return res
+
+
+def plot_figure3(results: dict[str, dict]) -> None:
+    """A and I against the parameter, I with its bracket as error bars."""
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-    for ax, (family, param, _, _) in zip(axes, sweeps):
-        rows = out[family]["rows"]
+    for ax, (family, param, _, _) in zip(axes, SWEEPS):
+        rows = results[family]["rows"]
         x = np.array([r["value"] for r in rows])
         x = x / DEG if param == "mouth" else x
+        i = np.array([r["inaccessibility"] for r in rows])
+        err = np.array([i - [r["i_lower"] for r in rows], [r["i_upper"] for r in rows] - i])
         ax.plot(x, [r["accessibility"] for r in rows], "o-", ms=3, label="A")
-        ax.plot(x, [r["inaccessibility"] for r in rows], "s-", ms=3, label="I")
-        ax.fill_between(x, [r["i_lower"] for r in rows], [r["i_upper"] for r in rows], color="C1", alpha=0.3)
+        ax.errorbar(x, i, yerr=np.maximum(err, 0.0), fmt="s-", ms=3, capsize=2, label="I [bracket]")
         ax.set_xlabel(f"{param} ({'deg' if param == 'mouth' else 'nominal units'})")
         ax.set_title(family)
         ax.legend(frameon=False)
     fig.tight_layout()
     fig.savefig(OUT / "figure3_accessibility_vs_parameter.png", dpi=130)
     plt.close(fig)
-    return {f: {"seconds": v["seconds"], "ranks": v["ranks"]} for f, v in out.items()}
 
 
+def sweep_summary(res: dict, width: float) -> dict:
+    """Wall time, ranks and the widest bracket of one sweep."""
+    widths = [r["i_upper"] - r["i_lower"] for r in res["rows"]]
+    return {"seconds": res["seconds"], "ranks": res["ranks"], "values": len(widths), "max_width": max(widths),
+            "within_width": sum(w <= width for w in widths), "row_seconds_max": max(res["row_seconds"])}
+
+
+def figure3(n_values: int, comm, method: str = "certified", width: float = 1e-3,
+            max_seconds: float = 60.0) -> dict | None:
+    """The three sweeps, their figure, and a summary (rank 0; None elsewhere)."""
+    results = {}
+    for family, param, lo, hi in SWEEPS:
+        res = sweep_family(family, param, list(np.linspace(lo, hi, n_values)), comm, method, width, max_seconds)
+        if res is not None:
+            results[family] = res
+            print(f"  {family}: {json.dumps(sweep_summary(res, width))}", flush=True)
+    if not results:
+        return None
+    plot_figure3(results)
+    return {f: sweep_summary(r, width) for f, r in results.items()}
+
+
+# %% [markdown]
 # ## Figures 4-5: the accessible region around a fixed grain
 #
 # The same construction with the target region enlarged from the hull to a window around the
 # grain: green is every point that some admissible copy covers. Away from the grain everything
 # is accessible; what is left white are the pockets that no copy can reach.
+
+# %%
 def figure45(rotations: int) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
     for ax, (family, params) in zip(axes, [("cshape", {"mouth": 30 * DEG}), ("pacman", {"mouth": 60 * DEG})]):
@@ -156,12 +213,15 @@ def figure45(rotations: int) -> None:
     plt.close(fig)
 
 
+# %% [markdown]
 # ## The angular-coverage field
 #
 # c(p) is the fraction of rotations for which some admissible copy covers p (uniform rotation
 # samples only: the critical angles have measure zero). c > 0 implies accessible, but not the
 # converse: a point reached only by an exact fit has c = 0. The field shows *how easily* the
 # pockets are entered, which the binary A/I does not.
+
+# %%
 def coverage_figure(rotations: int) -> list[dict]:
     cases = [("pacman", {"mouth": 60 * DEG}), ("cshape", {"mouth": 30 * DEG}), ("cross", {"hook": 1.0})]
     fig, axes = plt.subplots(1, 3, figsize=(12, 4))
@@ -183,12 +243,15 @@ def coverage_figure(rotations: int) -> list[dict]:
     return rows
 
 
+# %% [markdown]
 # ## Comparison with the paper's brute-force values (its Table 2)
 #
 # The paper reports I = 0.0473, 0.0166, 0.0078 for crosses with hook 1, 0.75, 0.5, and says its
 # brute-force numbers over-estimate I by 2.5-10x. Its Algorithm 1 is replicated in
 # `perifem.accessibility.baseline` (translation grid 0.2, rotation step 5 degrees, touching
 # counted as overlap); we list the converged exact value, the replica, and the paper.
+
+# %%
 PAPER_TABLE2 = {1.0: 0.0473, 0.75: 0.0166, 0.5: 0.0078}
 
 
@@ -202,6 +265,7 @@ def table2() -> list[dict]:
     return rows
 
 
+# %% [markdown]
 # ## Discontinuities (the paper's Section 3)
 #
 # A and I jump where a fit appears or disappears as a parameter varies. Each jump is located by
@@ -230,13 +294,16 @@ def table2() -> list[dict]:
 #   at 96 segments). Near this threshold the admissible rotations shrink to a point, which a
 #   uniform rotation sample would find late; the critical angles (mouth edge anti-parallel to
 #   mouth edge) contain that point, so the located value is the same with 36 and 144 rotations.
+
+# %%
 I_FLOOR = 1e-8
 """I below this counts as zero when locating a threshold: the 1e-9-wide channels dropped by
 design (`perifem.accessibility.exact.CHANNEL`) and the polygon's corner rounding leave residuals
 of 1e-10 to 1e-9 near an exact fit, which are not monotone in the parameter."""
 
 
-def locate(f, lo: float, hi: float, tol: float = 1e-4, above=None) -> tuple[float, float, int]:
+def locate(f: Callable[[float], float], lo: float, hi: float, tol: float = 1e-4,
+           above: Callable[[float], bool] | None = None) -> tuple[float, float, int]:
     """Bisection for the jump of ``f`` in ``[lo, hi]``; returns (lower, upper, evaluations)."""
     f_lo, f_hi = f(lo), f(hi)
     is_above = above or (lambda v: abs(v - f_hi) < abs(v - f_lo))
@@ -254,7 +321,7 @@ def locate(f, lo: float, hi: float, tol: float = 1e-4, above=None) -> tuple[floa
 def discontinuities(quick: bool) -> list[dict]:
     out = []
 
-    def cross_i(rotations):
+    def cross_i(rotations: int) -> Callable[[float], float]:
         return lambda h: accessibility(get_family("cross").make({"hook": h}), symmetry=4, rotations=rotations,
                                        coverage=False).inaccessibility
 
@@ -263,7 +330,7 @@ def discontinuities(quick: bool) -> list[dict]:
         a, b, n = locate(cross_i(36), lo, hi)
         out.append({"jump": name, "analytic": exact, "located": [a, b], "rotations": 36, "evaluations": n})
 
-    def pacman_i(res):
+    def pacman_i(res: int) -> Callable[[float], float]:
         return lambda m: accessibility_family("pacman", {"mouth": m}, resolution=res, rotations=36,
                                               coverage=False, arc_check=False).inaccessibility
 
@@ -272,7 +339,7 @@ def discontinuities(quick: bool) -> list[dict]:
         out.append({"jump": "pacman I > 0", "analytic": math.pi / 2, "analytic_polygon": math.pi / 2 - math.pi / res,
                     "located": [a, b], "arc_segments": res, "evaluations": n})
 
-    def cshape_i(rotations, res=96):
+    def cshape_i(rotations: int, res: int = 96) -> Callable[[float], float]:
         return lambda m: accessibility_family("cshape", {"mouth": m}, resolution=res, rotations=rotations,
                                               coverage=False, arc_check=False).inaccessibility
 
@@ -306,10 +373,26 @@ def discontinuity_figure() -> None:
     plt.close(fig)
 
 
+# %% [markdown]
+# ## Running the study
+#
+# Under mpirun only the Figure 3 sweeps are split over the ranks; rank 0 then draws the other
+# figures and writes the summaries.
+
+# %%
 def main() -> None:
+    global OUT
     ap = argparse.ArgumentParser(description="2D accessibility study (paper Figures 2-5, Table 2, Section 3)")
     ap.add_argument("--quick", action="store_true", help="fewer rotations and sweep values")
+    ap.add_argument("--sweep-only", action="store_true", help="only the Figure 3 sweeps")
+    ap.add_argument("--values", type=int, default=None, help="values per sweep (default 46, quick 12)")
+    ap.add_argument("--method", choices=("certified", "sampled"), default="certified",
+                    help="Figure 3 method (default: certified brackets)")
+    ap.add_argument("--width", type=float, default=1e-3, help="certified bracket width per value (absolute in I)")
+    ap.add_argument("--max-seconds", type=float, default=60.0, help="certified time limit per value (s)")
+    ap.add_argument("--out", default=str(OUT), help="output folder")
     args = ap.parse_args()
+    OUT = Path(args.out)
     try:
         from mpi4py import MPI
 
@@ -319,10 +402,15 @@ def main() -> None:
     rank = 0 if comm is None else comm.Get_rank()
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sweep_info = figure3(12 if args.quick else 46, comm)
+    n_values = args.values or (12 if args.quick else 46)
+    sweep_info = figure3(n_values, comm, "certified" if args.method == "certified" else "exact", args.width,
+                         args.max_seconds)
     if rank != 0:
         return
     summary = {"figure3_sweeps": sweep_info}
+    if args.sweep_only:
+        (OUT / "figure3_summary.json").write_text(json.dumps(sweep_info, indent=1, default=float))
+        return
     summary["figure2"] = figure2(36 if args.quick else 72)
     figure45(12 if args.quick else 36)
     summary["coverage"] = coverage_figure(24 if args.quick else 72)

@@ -420,17 +420,23 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
         state.supersets += 1
         return [lo, hi, grain.superset(lo, hi, target)]
 
+    def in_time() -> bool:
+        return time.perf_counter() - t0 <= max_seconds
+
     ends, critical = _initial_angles(grain, rotations)
     for theta in np.concatenate([ends, critical]):
-        sample(float(theta))
+        if in_time() or theta == ends[0]:  # past the time limit, U keeps what is sampled so far
+            sample(float(theta))
     lo0, hi0 = grain.bracket(state.upper.area, 0.0)
     if grain.period == 0.0:  # continuous symmetry: one rotation is all of them
         state.intervals = []
     elif hi0 - lo0 <= width:  # [0, I_upper] is narrow enough: U itself bounds what turning adds
         state.intervals = [[0.0, grain.period, state.upper]]
     else:
+        # an interval not evaluated in time keeps U itself as its (valid) superset
         loop = np.append(ends, ends[0] + grain.period)
-        state.intervals = [superset(float(a), float(b), state.upper) for a, b in zip(loop[:-1], loop[1:])]
+        state.intervals = [superset(float(a), float(b), state.upper) if in_time() else
+                           [float(a), float(b), state.upper] for a, b in zip(loop[:-1], loop[1:])]
     history, stopped = [], "width"
     while True:
         und = shapely.intersection(np.array([iv[2] for iv in state.intervals] or [Polygon()], dtype=object),
@@ -458,9 +464,6 @@ def refine(grain: CertifiedGrain, width: float = DEFAULT_WIDTH, max_seconds: flo
         chosen = set(order[:int(np.searchsorted(share, split_share)) + 1].tolist())
         parents = [iv for i, iv in enumerate(state.intervals) if i in chosen]
         kept = [iv for i, iv in enumerate(state.intervals) if i not in chosen]
-        def in_time() -> bool:
-            return time.perf_counter() - t0 <= max_seconds
-
         sampled = 0
         while sampled < len(parents) and in_time():
             a, b, region = parents[sampled]

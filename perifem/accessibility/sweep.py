@@ -81,13 +81,16 @@ def balanced_groups(costs: Sequence[float], groups: int) -> np.ndarray:
     return owner
 
 
-def previous_costs(path: str | Path, values: Sequence[float]) -> list[float] | None:
+def previous_costs(path: str | Path, values: Sequence[float], method: str | None = None) -> list[float] | None:
     """Expected cost of each value from an earlier sweep's JSON (:func:`write_sweep`): its row
-    times, interpolated linearly in the swept parameter; None when the file does not exist."""
+    times, interpolated linearly in the swept parameter; None when the file does not exist or
+    (``method`` given) holds another method's sweep."""
     path = Path(path)
     if not path.exists():
         return None
     old = json.loads(path.read_text())
+    if method is not None and old.get("method") != method:
+        return None
     x = np.array([r["value"] for r in old["rows"]], float)
     order = np.argsort(x)
     return np.interp(np.asarray(values, float), x[order], np.asarray(old["row_seconds"], float)[order]).tolist()
