@@ -142,6 +142,7 @@ def test_balanced_groups_put_the_heavy_value_alone(tmp_path):
     assert costs[0] == pytest.approx(seconds[0]) and costs[2] == pytest.approx(seconds[2])
     assert min(seconds[:2]) <= costs[1] <= max(seconds[:2])
     assert previous_costs(tmp_path / "missing.json", [0.5]) is None
+    assert previous_costs(tmp_path / "pacman_mouth.json", [0.5], method="exact") is None  # another method's times
 
 
 def test_sweep_rows_are_certified():
