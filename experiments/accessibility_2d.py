@@ -121,6 +121,8 @@ def figure2(rotations: int) -> list[dict]:
 #
 # The values are split over MPI ranks under mpirun, balanced by expected cost: the row times of
 # the previous sweep of the same method when its JSON is present (`perifem.accessibility.sweep`).
+
+# %%
 SWEEPS = [("pacman", "mouth", 0.0, math.pi), ("cshape", "mouth", 0.0, math.pi), ("cross", "hook", 0.4, 1.99)]
 CERTIFIED_RESOLUTION = {"pacman": 128, "cshape": 256, "cross": 128}
 """Arc segments per turn of the certified sweeps (the cross has no arcs)."""

@@ -29,11 +29,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 
-from perifem.accessibility.baseline import accessibility_baseline  # noqa: E402
-from perifem.accessibility.exact import accessibility_family  # noqa: E402
-from perifem.shapes import get_family  # noqa: E402
+from perifem.accessibility.baseline import accessibility_baseline
+from perifem.accessibility.exact import accessibility_family
+from perifem.shapes import get_family
 
 OUT = ROOT / "experiments" / "bench" / "results"
 CASES = [("pacman", {"mouth": math.radians(60)}), ("cshape", {"mouth": math.radians(30)}),

@@ -34,13 +34,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 
-import shapely  # noqa: E402
-from shapely.geometry import box  # noqa: E402
+import shapely
+from shapely.geometry import box
 
-from perifem.accessibility.certified import accessibility_certified, accessibility_certified_family  # noqa: E402
-from perifem.accessibility.exact import accessibility, accessibility_family  # noqa: E402
+from perifem.accessibility.certified import accessibility_certified, accessibility_certified_family
+from perifem.accessibility.exact import accessibility, accessibility_family
 
 OUT = ROOT / "experiments" / "bench" / "results"
 CASES = [("pacman", {"mouth": math.radians(60)}, 128), ("cshape", {"mouth": math.radians(30)}, 256),
