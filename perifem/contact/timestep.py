@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 __all__ = ["damped_limit", "max_partners", "node_contact_time_step", "rigid_contact_time_step",
@@ -123,6 +124,15 @@ class PenetrationMonitor:
         self.worst_overlap = max(self.worst_overlap, stats.max_overlap)
         if stats.min_distance_ratio < self.limit:
             self.violations += 1
+
+    def reduced(self, comm: MPI.Comm) -> "PenetrationMonitor":
+        """The record over all ranks of ``comm`` (collective): the deepest ratio and overlap over
+        ranks; ``violations`` is the most evaluations below the limit on one rank."""
+        if comm.size == 1:
+            return self
+        ratio, rank = comm.allreduce((self.worst_ratio, comm.rank), op=MPI.MIN)
+        return PenetrationMonitor(self.limit, ratio, comm.allreduce(self.worst_overlap, op=MPI.MAX),
+                                  comm.bcast(self.worst_step, root=rank), comm.allreduce(self.violations, op=MPI.MAX))
 
     @property
     def ok(self) -> bool:

@@ -321,6 +321,23 @@ class RigidSystem:
             self._update_loads()
             self._kick(0.5 * h)
 
+    # --- checkpoints -------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """Every float the next step reads, one row per body (checkpoints): 2D x, y, angle,
+        vx, vy, omega, fx, fy, torque; 3D x (3), quaternion (4), v (3), body angular momentum
+        (3), force (3), torque (3). Time and step count are ``t`` and ``steps``."""
+        if self.dim == 2:
+            return np.hstack([self._pos, self._vel, self._load])
+        return np.hstack([self.x, self.q, self.v, self.pi, self.force, self.torque])
+
+    def set_state(self, rows: np.ndarray) -> None:
+        """Restore :meth:`state` rows (same body order), without evaluating the forces."""
+        if self.dim == 2:
+            self._pos[:], self._vel[:], self._load[:] = rows[:, 0:3], rows[:, 3:6], rows[:, 6:9]
+            return
+        self.x[:], self.q, self.v[:] = rows[:, 0:3], rows[:, 3:7].copy(), rows[:, 7:10]
+        self.pi[:], self.force[:], self.torque[:] = rows[:, 10:13], rows[:, 13:16], rows[:, 16:19]
+
     # --- invariants --------------------------------------------------------------------------
     def kinetic_energy(self) -> float:
         """Translational plus rotational kinetic energy (J)."""

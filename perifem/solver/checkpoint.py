@@ -1,12 +1,16 @@
-"""HDF5 checkpoints of a peridynamic run (``perifem run``): write every N steps and on a signal,
+"""HDF5 checkpoints of a run (``perifem run``, every model): write every N steps and on a signal,
 resume bit for bit.
 
-What a checkpoint holds (everything the velocity-Verlet loop of :func:`perifem.solver.run.run_scene`
-carries from one step to the next):
+What a checkpoint holds (everything the loop of :func:`perifem.solver.run.run_model` and its
+engine carry from one step to the next):
 
-* nodes, keyed by global node id: positions ``x``, velocities ``v`` and accelerations ``a`` (the
-  accelerations of the last force evaluation, so the first half kick after a resume uses the same
-  numbers; recomputing them would also advance the friction history once more);
+* peridynamic and mixed runs (:class:`~perifem.solver.stepper.CoupledStepper`): nodes, keyed by
+  global node id: positions ``x``, velocities ``v`` and accelerations ``a`` (the accelerations of
+  the last force evaluation, so the first half kick after a resume uses the same numbers;
+  recomputing them would also advance the friction history once more);
+* rigid runs (:class:`~perifem.solver.rigid_run.RigidEngine`): the bodies, keyed by global grain
+  id (:meth:`perifem.rigid.RigidSystem.state`: pose, velocities and the last loads, for the same
+  reason);
 * time (s) and step count;
 * the bond mask of every operator, keyed by the global bond key ``i * n_nodes + j``;
 * the friction history (:class:`~perifem.contact.law.PairHistory`) of the grain-grain contact per
@@ -15,8 +19,8 @@ carries from one step to the next):
 * the rigid grains of a mixed scene (centre, angle, velocities, last force and torque);
 * the walls' plane offsets, velocities and last reactions (force-driven lids), and the per-rank sums
   behind the time-averaged reactions of walls and kinematic bodies;
-* the energy and wall-reaction history rows, the settling watch, the penetration monitor, the
-  initial heights and momentum, and the wall-clock seconds of the earlier legs.
+* the energy and wall-reaction history rows, the settling watch, the penetration monitor of each
+  rank, the initial heights and momentum, and the wall-clock seconds of the earlier legs.
 
 The Verlet list is not stored: a resume forces a rebuild at its first force evaluation. That
 does not change the trajectory: every valid list (no node moved more than skin/2 since its
@@ -28,7 +32,7 @@ Debian's h5py is serial: every rank's state is gathered to rank 0, which writes 
 temporary name and renames it (``os.replace``), so a crash while writing leaves the previous
 checkpoint intact. On resume every rank reads the file and takes its own rows by global ids;
 grains are whole per rank and the partition is a function of the rank count, so a checkpoint
-is refused unless the rank count, node count and time step match.
+is refused unless the model, rank count, node count and time step match.
 """
 from __future__ import annotations
 
@@ -42,27 +46,28 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact.law import PairHistory
-from perifem.contact.timestep import PenetrationMonitor
 from perifem.pd.history import EnergyHistory
+from perifem.solver.engine import Engine
 from perifem.solver.report import BulkHistory, GrainHistory, SettleWatch, WallHistory
+from perifem.solver.rigid_run import RigidEngine
 from perifem.solver.stepper import CoupledStepper, StepStats
 
 __all__ = ["CHECKPOINT", "RunRecord", "StopSignal", "write_checkpoint", "read_checkpoint"]
 
 CHECKPOINT = "checkpoint.h5"
-FORMAT = 1
+FORMAT = 2
+_MODELS = {"rigid": "rigid", "nodes": "peridynamic or mixed"}  # the engine attribute of a checkpoint
 
 
 @dataclass
 class RunRecord:
-    """The run loop's bookkeeping besides the stepper (identical on every rank).
+    """The run loop's bookkeeping besides the engine (identical on every rank).
 
     Attributes
     ----------
     history : EnergyHistory
     walls : WallHistory
     watch : SettleWatch
-    penetration : PenetrationMonitor
     grains : GrainHistory, optional
         Grain centre rows (small scenes).
     bulk : BulkHistory, optional
@@ -78,7 +83,6 @@ class RunRecord:
     history: EnergyHistory
     walls: WallHistory
     watch: SettleWatch
-    penetration: PenetrationMonitor
     grains: GrainHistory | None = None
     bulk: BulkHistory | None = None
     h0: tuple = (float("nan"), float("nan"))
@@ -120,59 +124,83 @@ class StopSignal:
         return comm.allreduce(self.signum, op=MPI.MAX) if comm.size > 1 else self.signum
 
 
+
 def _bond_keys(op, n_nodes: int) -> np.ndarray:
     return op.bonds.i.astype(np.int64) * n_nodes + op.bonds.j.astype(np.int64)
 
 
+def _pair_state(contact, walls, rank: int, dim: int) -> dict[str, np.ndarray]:
+    """The friction histories of the grain contact (per rank) and of the walls."""
+    s = {}
+    h = contact.history if contact is not None else None
+    if h is not None:
+        s.update({"contact/rank": np.full(len(h), rank, np.int64), "contact/key": h.keys,
+                  "contact/xi": h.xi.reshape(-1, dim), "contact/rel": h.rel.reshape(-1, dim)})
+    if walls is not None:
+        w = walls.history
+        s.update({"walls/key": w.keys, "walls/xi": w.xi.reshape(-1, dim), "walls/rel": w.rel.reshape(-1, dim)})
+    return s
+
+
 def _local_state(stepper: CoupledStepper) -> dict[str, np.ndarray]:
-    """Per-rank arrays, to be concatenated over ranks (keys sorted on rank 0)."""
+    """Per-rank arrays of a node stepper, to be concatenated over ranks (keys sorted on rank 0)."""
     cloud, comm = stepper.cloud, stepper.comm
     n_nodes = cloud.n_global
-    dim = stepper.dim
     s = {"nodes/gid": cloud.global_index, "nodes/x": stepper.x, "nodes/v": stepper.v, "nodes/a": stepper.a}
     for k, op in enumerate(stepper.operators):
         s[f"bonds{k}/key"], s[f"bonds{k}/mu"] = _bond_keys(op, n_nodes), op.mu
-    h = stepper.contact.history if stepper.contact is not None else None
-    if h is not None:
-        s.update({"contact/rank": np.full(len(h), comm.rank, np.int64), "contact/key": h.keys,
-                  "contact/xi": h.xi.reshape(-1, dim), "contact/rel": h.rel.reshape(-1, dim)})
-    if stepper.walls is not None:
-        w = stepper.walls.history
-        s.update({"walls/key": w.keys, "walls/xi": w.xi.reshape(-1, dim), "walls/rel": w.rel.reshape(-1, dim)})
+    s.update(_pair_state(stepper.contact, stepper.walls, comm.rank, stepper.dim))
     if stepper.rigid is not None:
         s["rigid/gid"], s["rigid/state"] = stepper.rigid.state()
     return s
 
 
-def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord, comm: MPI.Comm) -> None:
+def _rigid_state(engine: RigidEngine) -> dict[str, np.ndarray]:
+    """Per-rank arrays of a rigid engine: bodies by global grain id, friction histories."""
+    s = {"bodies/gid": engine.grains.grain, "bodies/state": engine.rigid.state()}
+    s.update(_pair_state(engine.forces.contact, engine.walls, engine.comm.rank, engine.dim))
+    return s
+
+
+def _shape(engine: Engine) -> dict:
+    """What a checkpoint must match: the engine kind, node and bond-operator counts."""
+    if isinstance(engine, RigidEngine):
+        return {"engine": "rigid", "nodes": engine.grains.cloud.n_global, "operators": 0}
+    return {"engine": "nodes", "nodes": engine.cloud.n_global, "operators": len(engine.operators)}
+
+
+def write_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: MPI.Comm) -> None:
     """Write the run state to ``path`` (collective; rank 0 writes, atomically).
 
     Parameters
     ----------
     path : path
         The ``.h5`` file (replaced if present).
-    stepper : CoupledStepper
+    engine : CoupledStepper or RigidEngine
     record : RunRecord
     comm : MPI.Comm
     """
     import h5py
 
-    parts = comm.gather(_local_state(stepper), root=0)
-    reaction_sums = comm.gather(stepper.reaction_sum, root=0)  # per rank (bodies: this rank's part)
+    rigid = isinstance(engine, RigidEngine)
+    parts = comm.gather(_rigid_state(engine) if rigid else _local_state(engine), root=0)
+    reaction_sums = comm.gather(engine.reactions.total, root=0)  # per rank (bodies: this rank's part)
+    pm = engine.penetration
+    monitors = comm.gather([pm.worst_ratio, pm.worst_overlap, pm.worst_step, pm.violations], root=0)
     if comm.rank == 0:
         path = Path(path)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}")
         merged = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-        for group, key in [("nodes", "gid")] + [(f"bonds{k}", "key") for k in range(len(stepper.operators))] + \
-                [("walls", "key"), ("rigid", "gid")]:
+        n_ops = _shape(engine)["operators"]
+        for group, key in [("nodes", "gid")] + [(f"bonds{k}", "key") for k in range(n_ops)] + \
+                [("walls", "key"), ("rigid", "gid"), ("bodies", "gid")]:
             if f"{group}/{key}" in merged:
                 order = np.argsort(merged[f"{group}/{key}"], kind="stable")
                 for name in [n for n in merged if n.startswith(group + "/")]:
                     merged[name] = merged[name][order]
         with h5py.File(tmp, "w") as f:
-            f.attrs.update({"format": FORMAT, "ranks": comm.size, "nodes": stepper.cloud.n_global,
-                            "operators": len(stepper.operators), "dt": stepper.dt, "time": stepper.time,
-                            "step": stepper.step_count})
+            f.attrs.update({"format": FORMAT, "ranks": comm.size, **_shape(engine), "dt": engine.dt,
+                            "time": engine.time, "step": engine.step_count})
             for name, arr in merged.items():
                 f[name] = np.asarray(arr)
             run = f.create_group("run")
@@ -185,34 +213,38 @@ def write_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecor
                 run["bulk_rows"] = np.array(record.bulk.rows, float)
             run["h0"], run["p0"] = np.asarray(record.h0, float), np.asarray(record.p0, float)
             run["reaction_sums"] = np.stack(reaction_sums)
-            run.attrs["reaction_steps"] = stepper.reaction_steps
-            pm = record.penetration
+            run["penetration"] = np.array(monitors, float)  # per rank: ratio, overlap, step, violations
+            run.attrs["reaction_steps"] = engine.reactions.steps
             run.attrs.update({"calm_since": np.nan if record.watch.calm_since is None else record.watch.calm_since,
-                              "settled": record.watch.settled, "seconds": record.seconds,
-                              "worst_ratio": pm.worst_ratio, "worst_overlap": pm.worst_overlap,
-                              "worst_step": pm.worst_step, "violations": pm.violations})
-            if stepper.walls is not None:
-                w = stepper.walls
+                              "settled": record.watch.settled, "seconds": record.seconds})
+            if engine.walls is not None:
+                w = engine.walls
                 f["walls/offset"], f["walls/velocity"], f["walls/reactions"] = w.offset, w.wall_velocity, w.reactions
         os.replace(tmp, path)
     comm.barrier()
 
 
-def _check(path: Path, stepper: CoupledStepper, comm: MPI.Comm) -> str | None:
+def _check(path: Path, engine: Engine, comm: MPI.Comm) -> str | None:
     import h5py
 
     if not path.exists():
         return f"--resume: no checkpoint {path} (run without --resume first)"
+    shape = _shape(engine)
     with h5py.File(path, "r") as f:
         a = f.attrs
+        if int(a["format"]) != FORMAT:
+            return f"--resume: {path} has checkpoint format {int(a['format'])}, this perifem reads {FORMAT}"
         if int(a["ranks"]) != comm.size:
             return (f"--resume: {path} was written by a run on {int(a['ranks'])} rank(s), this run has "
                     f"{comm.size}: grains are distributed by rank count, resume with mpirun -n {int(a['ranks'])}")
-        if int(a["nodes"]) != stepper.cloud.n_global or int(a["operators"]) != len(stepper.operators):
+        if str(a["engine"]) != shape["engine"]:
+            return (f"--resume: {path} was written by a {_MODELS[str(a['engine'])]} run, the scene gives a "
+                    f"{_MODELS[shape['engine']]} run: the scene changed")
+        if int(a["nodes"]) != shape["nodes"] or int(a["operators"]) != shape["operators"]:
             return (f"--resume: {path} holds {int(a['nodes'])} nodes and {int(a['operators'])} bond operators, "
-                    f"the scene gives {stepper.cloud.n_global} and {len(stepper.operators)}: the scene changed")
-        if float(a["dt"]) != stepper.dt:
-            return f"--resume: {path} was written with dt = {float(a['dt']):.6g} s, this run has {stepper.dt:.6g} s"
+                    f"the scene gives {shape['nodes']} and {shape['operators']}: the scene changed")
+        if float(a["dt"]) != engine.dt:
+            return f"--resume: {path} was written with dt = {float(a['dt']):.6g} s, this run has {engine.dt:.6g} s"
     return None
 
 
@@ -230,40 +262,64 @@ def _history(dim: int, keys: np.ndarray, xi: np.ndarray, rel: np.ndarray) -> Pai
     return h
 
 
-def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord, comm: MPI.Comm) -> int:
-    """Restore the stepper (its operators, contact and walls) and ``record`` from ``path``.
+def _restore_pairs(f, contact, walls, node_gid: np.ndarray, comm: MPI.Comm, dim: int) -> None:
+    """Friction histories (the contact's Verlet list is rebuilt) and the walls' state."""
+    if contact is not None:
+        mine = f["contact/rank"][...] == comm.rank
+        contact.history = _history(dim, *(f[f"contact/{n}"][...][mine] for n in ("key", "xi", "rel")))
+        contact.verlet.invalidate()
+    if walls is not None:
+        keys = f["walls/key"][...]
+        mine = np.isin(keys // max(len(walls.p0), 1), node_gid)
+        walls.history = _history(dim, *(f[f"walls/{n}"][...][mine] for n in ("key", "xi", "rel")))
+        walls.offset[:], walls.wall_velocity[:] = f["walls/offset"][...], f["walls/velocity"][...]
+        walls.reactions = f["walls/reactions"][...]
+
+
+def _restore_nodes(f, stepper: CoupledStepper, comm: MPI.Comm) -> None:
+    """A node stepper's state: nodes, bond masks, friction, walls, rigid grains of a mixed scene."""
+    n_nodes = stepper.cloud.n_global
+    pos = _rows(f["nodes/gid"][...], stepper.cloud.global_index, "nodes")
+    for name in ("x", "v", "a"):
+        getattr(stepper, name)[:] = f[f"nodes/{name}"][...][pos]
+    stepper.time, stepper.step_count = float(f.attrs["time"]), int(f.attrs["step"])
+    for k, op in enumerate(stepper.operators):
+        op.set_mask(f[f"bonds{k}/mu"][...][_rows(f[f"bonds{k}/key"][...], _bond_keys(op, n_nodes), "bonds")])
+    _restore_pairs(f, stepper.contact, stepper.walls, stepper.cloud.global_index, comm, stepper.dim)
+    if stepper.walls is not None:
+        stepper.stats = StepStats(wall_reactions=stepper.walls.reactions.copy())
+    if stepper.rigid is not None:
+        stepper.rigid.set_state(f["rigid/state"][...][_rows(f["rigid/gid"][...], stepper.rigid.gid, "rigid grains")])
+
+
+def _restore_rigid(f, engine: RigidEngine, comm: MPI.Comm) -> None:
+    """A rigid engine's state: bodies (their last loads included), friction, walls."""
+    r = engine.rigid
+    r.set_state(f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grains.grain, "grains")])
+    r.t, r.steps = float(f.attrs["time"]), int(f.attrs["step"])
+    _restore_pairs(f, engine.forces.contact, engine.walls, engine.grains.nodes.gid, comm, engine.dim)
+    if engine.walls is not None:
+        engine.forces.reactions = engine.walls.reactions.copy()
+
+
+def read_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: MPI.Comm) -> int:
+    """Restore the engine (its bodies or nodes, operators, contact and walls) and ``record`` from
+    ``path``.
 
     Collective. Returns the step count of the checkpoint. Raises ValueError, on every rank, when
-    the file is missing or was written by another rank count, node count or time step.
+    the file is missing or was written by another model, rank count, node count or time step.
     """
     import h5py
 
     path = Path(path)
-    error = comm.bcast(_check(path, stepper, comm) if comm.rank == 0 else None, root=0)
+    error = comm.bcast(_check(path, engine, comm) if comm.rank == 0 else None, root=0)
     if error:
         raise ValueError(error)
-    dim, n_nodes = stepper.dim, stepper.cloud.n_global
     with h5py.File(path, "r") as f:
-        pos = _rows(f["nodes/gid"][...], stepper.cloud.global_index, "nodes")
-        for name in ("x", "v", "a"):
-            getattr(stepper, name)[:] = f[f"nodes/{name}"][...][pos]
-        stepper.time, stepper.step_count = float(f.attrs["time"]), int(f.attrs["step"])
-        for k, op in enumerate(stepper.operators):
-            op.set_mask(f[f"bonds{k}/mu"][...][_rows(f[f"bonds{k}/key"][...], _bond_keys(op, n_nodes), "bonds")])
-        if stepper.contact is not None:
-            mine = f["contact/rank"][...] == comm.rank
-            stepper.contact.history = _history(dim, *(f[f"contact/{n}"][...][mine] for n in ("key", "xi", "rel")))
-            stepper.contact.verlet.invalidate()
-        if stepper.walls is not None:
-            w = stepper.walls
-            keys = f["walls/key"][...]
-            mine = np.isin(keys // max(len(w.p0), 1), stepper.cloud.global_index)
-            w.history = _history(dim, *(f[f"walls/{n}"][...][mine] for n in ("key", "xi", "rel")))
-            w.offset[:], w.wall_velocity[:] = f["walls/offset"][...], f["walls/velocity"][...]
-            w.reactions = f["walls/reactions"][...]
-            stepper.stats = StepStats(wall_reactions=w.reactions.copy())
-        if stepper.rigid is not None:
-            stepper.rigid.set_state(f["rigid/state"][...][_rows(f["rigid/gid"][...], stepper.rigid.gid, "rigid grains")])
+        if isinstance(engine, RigidEngine):
+            _restore_rigid(f, engine, comm)
+        else:
+            _restore_nodes(f, engine, comm)
         run = f["run"]
         record.history.rows = [(int(r[0]), *map(float, r[1:5]), int(r[5])) for r in run["energy_rows"][...]]
         record.walls.rows = [[int(r[0]), *map(float, r[1:])] for r in run["wall_rows"][...]]
@@ -272,12 +328,12 @@ def read_checkpoint(path: str | Path, stepper: CoupledStepper, record: RunRecord
         if record.bulk is not None and "bulk_rows" in run:
             record.bulk.rows = run["bulk_rows"][...].tolist()
         record.h0, record.p0 = tuple(map(float, run["h0"][...])), run["p0"][...]
-        stepper.reaction_sum[:] = run["reaction_sums"][comm.rank]
-        stepper.reaction_steps = int(run.attrs["reaction_steps"])
+        engine.reactions.total[:] = run["reaction_sums"][comm.rank]
+        engine.reactions.steps = int(run.attrs["reaction_steps"])
         a = run.attrs
         record.watch.calm_since = None if np.isnan(a["calm_since"]) else float(a["calm_since"])
         record.watch.settled, record.seconds = bool(a["settled"]), float(a["seconds"])
-        pm = record.penetration
-        pm.worst_ratio, pm.worst_overlap = float(a["worst_ratio"]), float(a["worst_overlap"])
-        pm.worst_step, pm.violations = int(a["worst_step"]), int(a["violations"])
-    return stepper.step_count
+        pm, row = engine.penetration, run["penetration"][comm.rank]
+        pm.worst_ratio, pm.worst_overlap, pm.worst_step, pm.violations = float(row[0]), float(row[1]), int(row[2]), \
+            int(row[3])
+    return engine.step_count

@@ -154,6 +154,11 @@ class Model:
     ts: TimeStep
     stepper: CoupledStepper
 
+    @property
+    def engine(self) -> CoupledStepper:
+        """The stepper, as the run loop's :class:`~perifem.solver.engine.Engine`."""
+        return self.stepper
+
 
 def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=lambda message: None,
                 max_steps: int | None = None) -> Model:

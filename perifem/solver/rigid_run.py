@@ -1,4 +1,4 @@
-r"""``perifem run`` for rigid grains: same scene, same contact nodes and law, no bonds.
+r"""The rigid model of ``perifem run``: same scene, same contact nodes and law, no bonds.
 
 Each grain is a :class:`perifem.rigid.RigidSystem` body: exact mass, centroid and inertia of its
 type's reference mesh with the type's density, placed by the grain's transform, with the type's
@@ -30,19 +30,16 @@ contact statistics are not reduced over ranks per step (the Verlet rebuild test 
 reactions are the only per-step collectives); energies, contact counts, the settle test and the
 finiteness check run at output intervals.
 
-Outputs are those of :func:`perifem.solver.run.run_scene` (same summary keys, energy.csv,
-PNGs, XDMF of all mesh nodes moved rigidly, x = c + Q(t) Q(0)^T (X - c(0))), plus ``"model":
-"rigid"``, ``"model_reason"``, ``"contact_zeta"`` and, for up to ``solver.grain_history_limit``
-grains, ``"grain_velocity_final"`` (centre velocities by global grain id). The "elastic" energy
-is that of the contact springs (rigid grains store none).
+:class:`RigidEngine` is the run loop's :class:`~perifem.solver.engine.Engine` of an all-rigid
+scene (:func:`perifem.solver.run.run_model`: the outputs, summary keys, checkpoints and resume
+of every model; XDMF of all mesh nodes moved rigidly, x = c + Q(t) Q(0)^T (X - c(0))). The
+reactions of the walls and of the fixed grain types are summed every step and averaged at each
+output. The "elastic" energy is that of the contact springs (rigid grains store none).
 """
 from __future__ import annotations
 
-import json
 import math
-import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,20 +48,17 @@ from mpi4py import MPI
 from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import AnalyticWall, WallSet
-from perifem.pd.history import EnergyHistory
 from perifem.rigid import RigidBody, RigidSystem, matrix_to_quaternion
 from perifem.rigid.body import body_from_mesh
-from perifem.io.xdmf import FieldSeries
+from perifem.solver.bodies import fixed_types
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.calibration import contact_laws, named_zetas
-from perifem.solver.model_choice import ModelChoice, expected_impact_speed
-from perifem.solver.packing_measures import packing_measures, write_final_placements
-from perifem.solver.bodies import fixed_grains
-from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
-                                   non_finite_error, progress, provenance, run_length, run_logger, snapshot)
-from perifem.solver.time_step import check_before_calibration, check_run_length, choose_time_step, rigid_time_step
+from perifem.solver.engine import ReactionSums, body_sums
+from perifem.solver.model_choice import expected_impact_speed
+from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
+                                      rigid_time_step)
 
-__all__ = ["run_rigid", "build_rigid", "RigidModel", "RigidForces", "RigidGrains"]
+__all__ = ["build_rigid", "RigidModel", "RigidEngine", "RigidForces", "RigidGrains"]
 
 class RigidGrains:
     """The grains of this rank as rigid bodies carrying the cloud's boundary nodes.
@@ -160,9 +154,9 @@ class RigidForces:
     """The nodal force callback of a rigid run: grain contact and walls added into one buffer.
 
     The contact statistics of each evaluation stay local to the rank (no reduction per step):
-    :meth:`global_stats` reduces the last one at output time, :meth:`global_monitor` the
+    :meth:`global_stats` reduces the last one at output time, ``monitor.reduced`` the
     penetration record at the end. Walls reduce their reactions every evaluation (force-driven
-    lids need them).
+    lids need them). ``nodal`` holds the nodal forces of the last evaluation.
     """
 
     def __init__(self, rigid: RigidSystem, nodes: ContactNodes, laws: LawTable, scene: Any,
@@ -175,10 +169,10 @@ class RigidForces:
         dim = rigid.dim
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), dim))
-        self._f = np.zeros((nodes.n, dim))
+        self.nodal = np.zeros((nodes.n, dim))
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
-        f = self._f
+        f = self.nodal
         f.fill(0.0)
         self.stats = self.contact.forces(x, v, f)
         self.monitor.update(self.stats, self.rigid.steps)
@@ -192,15 +186,109 @@ class RigidForces:
         st = self.stats.reduce(self.comm)
         return st.n_active, st.energy + (self.walls.energy if self.walls is not None else 0.0)
 
-    def global_monitor(self) -> PenetrationMonitor:
-        """The penetration record over all ranks (collective): deepest ratio and overlap over
-        ranks; ``violations`` is the most evaluations below the limit on one rank."""
-        m, comm = self.monitor, self.comm
-        if comm.size == 1:
-            return m
-        ratio, rank = comm.allreduce((m.worst_ratio, comm.rank), op=MPI.MIN)
-        return PenetrationMonitor(m.limit, ratio, comm.allreduce(m.worst_overlap, op=MPI.MAX),
-                                  comm.bcast(m.worst_step, root=rank), comm.allreduce(m.violations, op=MPI.MAX))
+
+class RigidEngine:
+    """The run loop's engine of an all-rigid scene (:class:`~perifem.solver.engine.Engine`).
+
+    A step is one :meth:`RigidSystem.step` (the contact nodes only), then the walls' motion; the
+    reactions of the walls and of the fixed grain types (the sums of the nodal forces on their
+    contact nodes) are added to :attr:`reactions`. Every mesh node is placed only when asked
+    (:meth:`node_state`, at outputs).
+
+    Parameters
+    ----------
+    grains : RigidGrains
+    forces : RigidForces
+        The force callback set on ``grains.rigid``.
+    n_grains : int
+        Grains of the scene (all ranks).
+    node_body : ndarray (n,), int
+        Per contact node of ``grains``, the index of its fixed grain type among the scene's fixed
+        types (the kinematic bodies of the wall reactions), -1 for a free grain's node.
+    n_bodies : int
+        Fixed grain types of the scene.
+    """
+
+    non_finite = "rigid-body state"
+
+    def __init__(self, grains: RigidGrains, forces: RigidForces, n_grains: int, node_body: np.ndarray,
+                 n_bodies: int) -> None:
+        self.grains, self.forces, self.rigid = grains, forces, grains.rigid
+        self.walls, self.comm, self.dim, self.dt = forces.walls, grains.comm, grains.dim, grains.rigid.dt
+        self.n_grains, self.n_bodies = n_grains, n_bodies
+        self._body_nodes = np.flatnonzero(node_body >= 0)
+        self._body = node_body[self._body_nodes]
+        self.reactions = ReactionSums(len(forces.reactions), n_bodies, self.dim, self.comm)
+        self.penetration = forces.monitor
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return self.rigid.t
+
+    @property
+    def step_count(self) -> int:
+        """Steps taken."""
+        return self.rigid.steps
+
+    def step(self) -> None:
+        """One step of the bodies, then of the walls; the reactions are summed."""
+        self.rigid.step()
+        if self.walls is not None:
+            self.walls.advance(self.dt)
+        self.reactions.add(self.forces.reactions, self._local_body_forces() if self.n_bodies else None)
+
+    def _local_body_forces(self) -> np.ndarray:
+        return body_sums(self._body, self.forces.nodal[self._body_nodes], self.n_bodies)
+
+    def finite(self) -> bool:
+        """Whether every body state is finite on every rank (collective)."""
+        return self.grains.finite()
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of every owned mesh node, moved rigidly (n, dim)."""
+        return self.grains.node_positions()
+
+    def kinetic_energy(self) -> float:
+        """Total kinetic energy (J; collective)."""
+        return self.grains.kinetic_energy()
+
+    def elastic_energy(self) -> float:
+        """Energy of the contact and wall springs at the last evaluation (J; collective)."""
+        return self.forces.global_stats()[1]
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum (kg m/s; collective)."""
+        return self.grains.momentum()
+
+    def contact_count(self) -> int:
+        """Active contact pairs at the last evaluation (collective)."""
+        return self.forces.global_stats()[0]
+
+    def mean_reactions(self) -> np.ndarray:
+        """Reactions (N) of the walls, then of the fixed grain types, averaged over the steps since
+        the last call (the current ones if none); resets the sums (collective)."""
+        def current() -> np.ndarray:
+            bodies = self.comm.allreduce(self._local_body_forces(), op=MPI.SUM)
+            return np.vstack([np.reshape(self.forces.reactions, (-1, self.dim)), bodies])
+
+        return self.reactions.mean(current)
+
+    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre positions (m) and velocities (m/s) by global grain id (collective)."""
+        return self.grains.centres(self.n_grains)
+
+    def max_grain_rigid_energy(self) -> float:
+        """Largest per-grain rigid-body kinetic energy (J; collective)."""
+        return self.grains.max_grain_energy()
+
+    def damage(self) -> np.ndarray:
+        """Zeros: rigid grains do not break."""
+        return np.zeros(self.grains.cloud.n)
+
+    def broken_bonds(self) -> int:
+        """Zero: rigid grains have no bonds."""
+        return 0
 
 
 @dataclass
@@ -211,29 +299,25 @@ class RigidModel:
     ----------
     system : GrainSystem
         The built grains (meshes, cloud).
-    grains : RigidGrains
-        The bodies of this rank.
-    forces : RigidForces
-        The force callback set on ``grains.rigid``.
-    dt, limit : float
+    engine : RigidEngine
+        The bodies of this rank (``engine.grains``) and their force callback (``engine.forces``).
+    ts : TimeStep
         Time step and the rigid contact stability limit (s).
     v_admissible : float
         Smallest admissible approach speed (m/s).
-    zetas : dict
-        Damping ratio of each contact pair by name.
     laws, wall_laws : LawTable, dict
         The calibrated contact laws of grain-type pairs and of (wall, type) pairs.
+    n_bonds : int
+        Zero (the peridynamic model's bond count).
     """
 
     system: GrainSystem
-    grains: RigidGrains
-    forces: RigidForces
-    dt: float
-    limit: float
+    engine: RigidEngine
+    ts: TimeStep
     v_admissible: float
-    zetas: dict
     laws: LawTable
     wall_laws: dict
+    n_bonds: int = 0
 
 
 def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> RigidModel:
@@ -264,114 +348,9 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     grains = RigidGrains(scene, system, dt, comm)
     forces = RigidForces(grains.rigid, grains.nodes, laws, scene, wall_laws)
     grains.rigid.set_force_fn(forces)
-    return RigidModel(system, grains, forces, dt, limit, v_admissible, zetas, laws, wall_laws)
-
-
-def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
-    """Run a validated scene whose grain types are all rigid; returns the summary (also
-    written to ``out/summary.json``)."""
-    start = time.perf_counter()
-    log = run_logger(comm, quiet)
-    model = build_rigid(scene, comm, log, max_steps)
-    system, grains, forces, dt, limit, zetas = (model.system, model.grains, model.forces, model.dt, model.limit,
-                                                model.zetas)
-    cloud, walls = system.cloud, model.forces.walls
-    dim = cloud.dim
-    n_steps = run_length(scene.time, dt, max_steps)
-    every = max(1, scene.output.every)
-    out = Path(out)
-    if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    floor = scene.packing.container[dim - 1]
-    free = ~fixed_grains(scene, system.grain_type)[cloud.grain]  # fixed grains: not part of the packing
-    x_all, _ = grains.node_positions()
-    h0 = heights(x_all[free], cloud.volume[free], floor, comm)
-    if scene.output.png:
-        snapshot(out / "initial.png", x_all, cloud.grain, "initial", comm)
-    series = FieldSeries(out / "fields.xdmf", system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
-    history = EnergyHistory()
-    zeros = np.zeros(cloud.n)
-    wall_history = WallHistory([w.name for w in scene.walls], dim)
-    grain_history = GrainHistory(system.n_grains, dim, scene.solver.grain_history_limit)
-    bulk = BulkHistory()
-    contacts = 0
-
-    def output() -> float:
-        nonlocal contacts
-        ke = grains.kinetic_energy()
-        contacts, elastic = forces.global_stats()
-        t, step = grains.rigid.t, grains.rigid.steps
-        history.record(step, t, ke, elastic, 0)
-        x, v = grains.node_positions()
-        if series is not None:
-            series.write(t, {"displacement": x - cloud.x, "velocity": v, "damage": zeros,
-                             "grain": cloud.grain.astype(float)})
-        if walls is not None:
-            wall_history.record(step, t, walls.reactions)
-        if grain_history.active:
-            grain_history.record(step, t, *grains.centres(system.n_grains))
-        bulk.record(step, t, heights(x[free], cloud.volume[free], floor, comm), grains.max_grain_energy(), contacts)
-        return ke
-
-    output()
-    p0 = grains.momentum()
-    watch, t0 = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window), time.perf_counter()
-    for k in range(1, n_steps + 1):
-        grains.rigid.step()
-        if walls is not None:
-            walls.advance(dt)
-        if k % every == 0 or k == n_steps:
-            if not grains.finite():
-                raise non_finite_error("rigid-body state", k, grains.rigid.t, out / "fields.xdmf", history.rows[-1][1])
-            ke = output()
-            settled = watch.update(grains.rigid.t, grains.max_grain_energy)
-            log(progress(k, n_steps, grains.rigid.t, ke, contacts, time.perf_counter() - t0))
-            if settled:
-                log(watch.message(grains.rigid.t))
-                break
-    if series is not None:
-        series.close()
-    monitor = forces.global_monitor()
-    log(monitor.report())
-    x_all, _ = grains.node_positions()
-    if scene.output.png:
-        snapshot(out / "final.png", x_all, cloud.grain, f"t = {grains.rigid.t:.4g} s", comm)
-    history.write_csv(out / "energy.csv", comm)
-    wall_history.write_csv(out / "walls.csv", comm)
-    grain_history.write_csv(out / "grains.csv", comm)
-    bulk.write_csv(out / "bulk.csv", comm)
-    n_free = int(np.count_nonzero(~fixed_grains(scene, system.grain_type)))
-    measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
-                for when, x in (("initial", cloud.x), ("final", x_all))}
-    placements = write_final_placements(scene, system, x_all, out, comm)
-    summary = {
-        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": 0,
-        "steps": grains.rigid.steps,
-        "dt": dt, "dt_limit": limit, "dt_limit_source": "rigid contact",
-        "seconds": time.perf_counter() - start, "simulated_time": grains.rigid.t,
-        "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": grains.kinetic_energy(),
-        "elastic_energy_final": history.rows[-1][3], "momentum_initial": p0.tolist(),
-        "momentum_final": grains.momentum().tolist(),
-        **bulk_summary(scene, x_all[free], cloud.volume[free], h0, comm),
-        **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
-           if measures["final"] is not None else {}),
-        "final_placements": [str(p) for p in placements],
-        "settled": watch.settled, "model": "rigid", "model_reason": "; ".join(choice.reasons), "broken_bonds": 0,
-        "max_grain_rigid_energy_final": grains.max_grain_energy(),
-        "wall_names": wall_history.names,
-        "wall_reactions": np.reshape(wall_history.rows[-1][2:], (-1, dim)).tolist() if wall_history.rows else [],
-        "energy_history": str(out / "energy.csv"), "xdmf": str(out / "fields.xdmf") if series else None,
-        "png": [str(out / "initial.png"), str(out / "final.png")] if scene.output.png else [],
-        "provenance": provenance(scene, comm),
-        "contact_zeta": zetas,
-        "deepest_penetration_ratio": monitor.worst_ratio, "penetration_ok": monitor.ok,
-        "checkpoint": None, "resumed_from_step": None, "interrupted": None,
-        "grain_velocity_final": grains.centres(system.n_grains)[1].tolist()
-        if system.n_grains <= scene.solver.grain_history_limit else None,
-    }
-    if comm.rank == 0:
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-        log(f"wrote {out / 'summary.json'}, energy.csv" + (", fields.xdmf" if series else "")
-            + "".join(f", {Path(p).name}" for p in summary["png"]))
-    return summary
+    bodies = fixed_types(scene)
+    body_of_type = np.full(len(scene.grains), -1, np.int64)
+    body_of_type[bodies] = np.arange(len(bodies))
+    node_body = body_of_type[system.grain_type[cloud.grain[grains.node_index]]]
+    engine = RigidEngine(grains, forces, system.n_grains, node_body, len(bodies))
+    return RigidModel(system, engine, ts, v_admissible, laws, wall_laws)

@@ -3,16 +3,20 @@
 The run, in order, with every check before the first step:
 
 1. validate the scene (``-o key.path=value`` overrides first), choose the model of each grain type
-   (:mod:`perifem.solver.model_choice`); all-rigid scenes go to :mod:`perifem.solver.rigid_run`;
-2. build the model (:mod:`perifem.solver.model`: grains, bond operators, contact, walls, time
-   step), the contact laws coming from the calibration pre-pass
-   (:mod:`perifem.solver.calibration`) once the run is known to fit ``time.max_steps``;
-3. step with velocity Verlet; every ``output.every`` steps: XDMF fields, energy history and a
-   progress line (step, simulated time, kinetic energy, contacts, ETA) on rank 0; stop at
-   ``t_end``/``steps`` or when every grain's rigid-body kinetic energy stays below
-   ``stop.settle_tolerance`` for ``stop.settle_window``; NaN/Inf stops with an error;
-4. write ``summary.json`` (heights, packing fraction, steps, seconds, provenance) and, in 2D, PNG
-   snapshots of the initial and final packing.
+   (:mod:`perifem.solver.model_choice`);
+2. build the model and its stepping engine (:mod:`perifem.solver.engine`): all-rigid scenes
+   :mod:`perifem.solver.rigid_run` (bodies over their contact nodes), the others
+   :mod:`perifem.solver.model` (grains, bond operators, contact, walls, time step), the contact
+   laws coming from the calibration pre-pass (:mod:`perifem.solver.calibration`) once the run is
+   known to fit ``time.max_steps``;
+3. step with velocity Verlet, whatever the engine; every ``output.every`` steps: XDMF fields,
+   energy history, time-averaged wall reactions, grain centres, bulk measures and a progress
+   line (step, simulated time, kinetic energy, contacts, ETA) on rank 0; checkpoints every
+   ``output.checkpoint_every`` steps and on SIGTERM/SIGINT; stop at ``t_end``/``steps`` or when
+   every grain's rigid-body kinetic energy stays below ``stop.settle_tolerance`` for
+   ``stop.settle_window``; NaN/Inf stops with an error;
+4. write ``summary.json`` (heights, packing fraction, steps, seconds, provenance; the same keys
+   for every model) and PNG snapshots of the initial and final packing.
 """
 from __future__ import annotations
 
@@ -28,7 +32,6 @@ from mpi4py import MPI
 
 from perifem.compiled import configure
 from perifem.contact.law import damping_mode, laws_from_scene
-from perifem.contact.timestep import PenetrationMonitor
 from perifem.io.xdmf import FieldSeries
 from perifem.pd.history import EnergyHistory
 from perifem.scene.load import load_scene
@@ -41,7 +44,7 @@ from perifem.solver.model_choice import choose_models
 from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
-from perifem.solver.rigid_run import run_rigid
+from perifem.solver.rigid_run import build_rigid
 
 
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
@@ -60,8 +63,12 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
               comm: MPI.Comm = MPI.COMM_WORLD, zeta_of=None, resume: bool = False) -> dict:
     """Run a validated scene with its model(s); returns the summary (also in ``out/summary.json``).
 
-    ``zeta_of`` maps a contact restitution to the damping ratio of every pair (calibration
-    studies pass their own); default: the calibration pre-pass
+    All-rigid scenes are stepped by :class:`~perifem.solver.rigid_run.RigidEngine`
+    (:func:`~perifem.solver.rigid_run.build_rigid`), the others by
+    :class:`~perifem.solver.stepper.CoupledStepper` (:func:`~perifem.solver.model.build_model`);
+    the loop, outputs, checkpoints and summary keys are the same. ``zeta_of`` maps a contact
+    restitution to the damping ratio of every pair (calibration studies pass their own; the
+    rigid model always takes its calibration); default: the calibration pre-pass
     (:func:`perifem.solver.calibration.contact_laws`). ``out/checkpoint.h5`` is written every
     ``output.checkpoint_every`` steps, at the end and on SIGTERM/SIGINT (which end the run
     cleanly); ``resume`` continues from it (same rank count; :mod:`perifem.solver.checkpoint`).
@@ -74,17 +81,16 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     for line in choice.reasons:
         log(line)
     if choice.all_rigid:
-        if resume:
-            raise ValueError("--resume: checkpoints cover peridynamic runs only, not the rigid model")
-        return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
-    if zeta_of is None:
-        def laws_of(sc, system):
-            return contact_laws(sc, system, comm, choice.kinds, damping_mode(sc), log)
+        model = build_rigid(scene, comm, log, max_steps)
     else:
-        def laws_of(sc, system):
-            return laws_from_scene(sc, zeta_of=zeta_of)
-    model = build_model(scene, comm, laws_of, log, max_steps)
-    system, ops, n_bonds, ts, stepper = model.system, model.ops, model.n_bonds, model.ts, model.stepper
+        if zeta_of is None:
+            def laws_of(sc, system):
+                return contact_laws(sc, system, comm, choice.kinds, damping_mode(sc), log)
+        else:
+            def laws_of(sc, system):
+                return laws_from_scene(sc, zeta_of=zeta_of)
+        model = build_model(scene, comm, laws_of, log, max_steps)
+    system, ts, engine = model.system, model.ts, model.engine
     cloud, dim = system.cloud, system.cloud.dim
     n_steps = run_length(scene.time, ts.dt, max_steps)
     every = max(1, scene.output.every)
@@ -93,62 +99,63 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         out.mkdir(parents=True, exist_ok=True)
     floor = scene.packing.container[dim - 1]
     history = EnergyHistory()
-    bodies = fixed_types(scene)
-    wall_history = WallHistory([w.name for w in scene.walls] + [scene.grains[t].name for t in bodies], dim)
-    free = ~stepper.fixed
+    wall_history = WallHistory([w.name for w in scene.walls] + [scene.grains[t].name for t in fixed_types(scene)], dim)
+    free = ~fixed_grains(scene, system.grain_type)[cloud.grain]  # fixed grains: not part of the packing
     grain_history = GrainHistory(system.n_grains, dim, scene.solver.grain_history_limit)
-    penetration = PenetrationMonitor()
     watch = SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window)
     bulk = BulkHistory()
-    record = RunRecord(history, wall_history, watch, penetration, grain_history, bulk)
-    k0 = read_checkpoint(out / CHECKPOINT, stepper, record, comm) if resume else 0
+    record = RunRecord(history, wall_history, watch, grain_history, bulk)
+    k0 = read_checkpoint(out / CHECKPOINT, engine, record, comm) if resume else 0
+    x, _ = engine.node_state()
     if resume:
-        log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {stepper.time:.6g} s)")
+        log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {engine.time:.6g} s)")
     else:
-        record.h0 = heights(stepper.x[free], cloud.volume[free], floor, comm)
+        record.h0 = heights(x[free], cloud.volume[free], floor, comm)
     h0 = record.h0
     if scene.output.png and not resume:
-        snapshot(out / "initial.png", stepper.x, cloud.grain, "initial", comm)
+        snapshot(out / "initial.png", x, cloud.grain, "initial", comm)
     xdmf = out / ("fields.xdmf" if not resume else f"fields_from_step{k0}.xdmf")
     series = FieldSeries(xdmf, system.mesh, cell_tags=system.cell_tags) if scene.output.xdmf else None
 
-    def output() -> float:
-        ke, ee = stepper.kinetic_energy(), stepper.elastic_energy()
-        history.record(stepper.step_count, stepper.time, ke, ee, sum(op.n_broken for op in ops))
+    def output() -> tuple[float, int]:
+        ke, ee, contacts = engine.kinetic_energy(), engine.elastic_energy(), engine.contact_count()
+        history.record(engine.step_count, engine.time, ke, ee, engine.broken_bonds())
+        x, v = engine.node_state()
         if series is not None:
-            series.write(stepper.time, {"displacement": stepper.x - cloud.x, "velocity": stepper.v,
-                                        "damage": stepper.damage(), "grain": cloud.grain.astype(float)})
+            series.write(engine.time, {"displacement": x - cloud.x, "velocity": v, "damage": engine.damage(),
+                                       "grain": cloud.grain.astype(float)})
         if wall_history.names:
-            wall_history.record(stepper.step_count, stepper.time, stepper.mean_reactions())
+            wall_history.record(engine.step_count, engine.time, engine.mean_reactions())
         if grain_history.active:
-            grain_history.record(stepper.step_count, stepper.time, *stepper.grain_centres())
-        bulk.record(stepper.step_count, stepper.time, heights(stepper.x[free], cloud.volume[free], floor, comm),
-                    stepper.max_grain_rigid_energy(), stepper.stats.contacts)
-        return ke
+            grain_history.record(engine.step_count, engine.time, *engine.grain_centres())
+        bulk.record(engine.step_count, engine.time, heights(x[free], cloud.volume[free], floor, comm),
+                    engine.max_grain_rigid_energy(), contacts)
+        return ke, contacts
 
     if not resume:
         output()
-        record.p0 = stepper.momentum()
+        record.p0 = engine.momentum()
     p0, t0, seconds0 = record.p0, time.perf_counter(), record.seconds
     checkpoint_every, signum = scene.output.checkpoint_every, 0
 
     def checkpoint() -> None:
         record.seconds = seconds0 + time.perf_counter() - start
-        write_checkpoint(out / CHECKPOINT, stepper, record, comm)
+        write_checkpoint(out / CHECKPOINT, engine, record, comm)
 
     with StopSignal() as stop:
         for k in range(k0 + 1, n_steps + 1):
             try:
-                stepper.step()
+                engine.step()
             except FloatingPointError:
-                raise non_finite_error("or runaway positions", k, stepper.time, xdmf, history.rows[-1][1]) from None
-            penetration.update(stepper.stats.contact, k)
+                raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1]) from None
             if k % every == 0 or k == n_steps:
-                ke = output()
-                settled = watch.update(stepper.time, lambda: bulk.rows[-1][4])
-                log(progress(k, n_steps, stepper.time, ke, stepper.stats.contacts, time.perf_counter() - t0))
+                if not engine.finite():
+                    raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1])
+                ke, contacts = output()
+                settled = watch.update(engine.time, lambda: bulk.rows[-1][4])
+                log(progress(k, n_steps, engine.time, ke, contacts, time.perf_counter() - t0))
                 if settled:
-                    log(watch.message(stepper.time))
+                    log(watch.message(engine.time))
                     break
             signum = stop.requested(comm)
             if signum:
@@ -157,36 +164,39 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                 checkpoint()
         checkpoint()
     if signum:
-        log(f"stopped by {signal.Signals(signum).name} at step {stepper.step_count} (t = {stepper.time:.6g} s); "
+        log(f"stopped by {signal.Signals(signum).name} at step {engine.step_count} (t = {engine.time:.6g} s); "
             f"checkpoint {out / CHECKPOINT}: continue with --resume")
+    penetration = engine.penetration.reduced(comm)
     log(penetration.report())
     if series is not None:
         series.close()
+    x, _ = engine.node_state()
     if scene.output.png:
-        snapshot(out / "final.png", stepper.x, cloud.grain, f"t = {stepper.time:.4g} s", comm)
+        snapshot(out / "final.png", x, cloud.grain, f"t = {engine.time:.4g} s", comm)
     history.write_csv(out / "energy.csv", comm)
     wall_history.write_csv(out / "walls.csv", comm)
     grain_history.write_csv(out / "grains.csv", comm)
     bulk.write_csv(out / "bulk.csv", comm)
     n_free = int(np.count_nonzero(~fixed_grains(scene, system.grain_type)))
-    measures = {when: packing_measures(scene, system, x, model.laws.max_rc, comm)
-                for when, x in (("initial", cloud.x), ("final", stepper.x))}
-    placements = write_final_placements(scene, system, stepper.x, out, comm)
+    measures = {when: packing_measures(scene, system, y, model.laws.max_rc, comm)
+                for when, y in (("initial", cloud.x), ("final", x))}
+    placements = write_final_placements(scene, system, x, out, comm)
     summary = {
-        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": n_bonds,
-        "steps": stepper.step_count,
+        "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": model.n_bonds,
+        "steps": engine.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
-        "seconds": seconds0 + time.perf_counter() - start, "simulated_time": stepper.time,
-        "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": stepper.kinetic_energy(),
-        "elastic_energy_final": stepper.elastic_energy(), "momentum_initial": p0.tolist(),
-        "momentum_final": stepper.momentum().tolist(),
-        **bulk_summary(scene, stepper.x[free], cloud.volume[free], h0, comm),
+        "seconds": seconds0 + time.perf_counter() - start, "simulated_time": engine.time,
+        "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": engine.kinetic_energy(),
+        "elastic_energy_final": engine.elastic_energy(), "momentum_initial": p0.tolist(),
+        "momentum_final": engine.momentum().tolist(),
+        **bulk_summary(scene, x[free], cloud.volume[free], h0, comm),
         **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
            if measures["final"] is not None else {}),
-        "settled": watch.settled, "model": "mixed" if "rigid" in choice.kinds else "peridynamic",
+        "settled": watch.settled,
+        "model": "rigid" if choice.all_rigid else "mixed" if "rigid" in choice.kinds else "peridynamic",
         "model_reason": "; ".join(choice.reasons),
-        "broken_bonds": sum(op.n_broken for op in ops),
-        "max_grain_rigid_energy_final": stepper.max_grain_rigid_energy(),
+        "broken_bonds": engine.broken_bonds(),
+        "max_grain_rigid_energy_final": engine.max_grain_rigid_energy(),
         "wall_names": wall_history.names,
         "wall_reactions": np.reshape(wall_history.rows[-1][2:], (-1, dim)).tolist() if wall_history.rows else [],
         "deepest_penetration_ratio": penetration.worst_ratio, "penetration_ok": penetration.ok,
@@ -197,7 +207,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "png": [str(out / p) for p in ("initial.png", "final.png")
                 if scene.output.png and not (resume and p == "initial.png")],
         "provenance": provenance(scene, comm), "contact_zeta": named_zetas(scene, model.laws, model.wall_laws),
-        "grain_velocity_final": stepper.grain_centres()[1].tolist() if grain_history.active else None,
+        "grain_velocity_final": engine.grain_centres()[1].tolist() if grain_history.active else None,
     }
     if comm.rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))

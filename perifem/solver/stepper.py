@@ -28,10 +28,12 @@ from mpi4py import MPI
 
 from perifem.compiled import kernel_loader, optional_kernels
 from perifem.contact import ContactModel, ContactStats
+from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import WallSet
 from perifem.mesh.nodes import NodeCloud
 from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
+from perifem.solver.engine import ReactionSums, body_sums
 from perifem.solver.rigid_nodes import RigidGrains
 
 
@@ -53,7 +55,8 @@ class StepStats:
 
 
 class CoupledStepper:
-    """Velocity Verlet for all nodes of the grains of one rank (collective methods).
+    """Velocity Verlet for all nodes of the grains of one rank (collective methods); the
+    :class:`~perifem.solver.engine.Engine` of peridynamic and mixed runs.
 
     Parameters
     ----------
@@ -103,8 +106,8 @@ class CoupledStepper:
         self.n_bodies = int(self.comm.allreduce(int(self.body.max()) + 1 if cloud.n else 0, op=MPI.MAX))
         self._body_nodes = np.flatnonzero(self.body >= 0)
         n_walls = len(walls.walls) if walls is not None else 0
-        self.reaction_sum = np.zeros((n_walls + self.n_bodies, self.dim))  # walls: global; bodies: this rank
-        self.reaction_steps = 0
+        self.reactions = ReactionSums(n_walls, self.n_bodies, self.dim, self.comm)
+        self.penetration = PenetrationMonitor()
         self.x = cloud.x.copy()
         self.v = np.zeros_like(self.x)
         self.a = np.zeros_like(self.x)
@@ -192,7 +195,8 @@ class CoupledStepper:
         if body is not None:
             body.kick(half, self.gravity)
             body.place(self.x, self.v, positions=False)
-        self._accumulate_reactions()
+        self.penetration.update(self.stats.contact, self.step_count)
+        self.reactions.add(self.stats.wall_reactions, self._local_body_forces() if self.n_bodies else None)
 
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:
         """Per node: the velocity of its grain's centre of mass (m/s)."""
@@ -207,6 +211,20 @@ class CoupledStepper:
         return centre[g]
 
     # --- diagnostics (collective) ------------------------------------------------------------
+    non_finite = "or runaway positions"
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of the owned nodes (the stepper's arrays)."""
+        return self.x, self.v
+
+    def contact_count(self) -> int:
+        """Active contact pairs at the last force evaluation (over all ranks)."""
+        return self.stats.contacts
+
+    def broken_bonds(self) -> int:
+        """Broken bonds of all operators over all ranks."""
+        return sum(op.n_broken for op in self.operators)
+
     def kinetic_energy(self) -> float:
         """Total kinetic energy (J) of the free nodes over all ranks."""
         return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self._free_mass, self.v, self.v)),
@@ -218,17 +236,7 @@ class CoupledStepper:
 
     def _local_body_forces(self) -> np.ndarray:
         """Sum of the forces (N) on the nodes of each kinematic body on this rank, (n_bodies, dim)."""
-        k, f = self.body[self._body_nodes], self._force[self._body_nodes]
-        return np.stack([np.bincount(k, weights=f[:, d], minlength=self.n_bodies) for d in range(self.dim)],
-                        1).reshape(self.n_bodies, self.dim)
-
-    def _accumulate_reactions(self) -> None:
-        n_walls = len(self.reaction_sum) - self.n_bodies
-        if n_walls:
-            self.reaction_sum[:n_walls] += self.stats.wall_reactions
-        if self.n_bodies:
-            self.reaction_sum[n_walls:] += self._local_body_forces()
-        self.reaction_steps += 1
+        return body_sums(self.body[self._body_nodes], self._force[self._body_nodes], self.n_bodies)
 
     def body_reactions(self) -> np.ndarray:
         """Force (N) the grains exert on each kinematic body at the last evaluation, (n_bodies, dim)."""
@@ -241,15 +249,11 @@ class CoupledStepper:
         The time average is what balances the weight of a resting packing: the instantaneous
         reaction carries the undamped peridynamic vibration.
         """
-        n_walls = len(self.reaction_sum) - self.n_bodies
-        if self.reaction_steps == 0:
-            current = self.stats.wall_reactions if n_walls else np.zeros((0, self.dim))
-            return np.vstack([current, self.body_reactions()])
-        total = self.reaction_sum.copy()
-        total[n_walls:] = self.comm.allreduce(total[n_walls:], op=MPI.SUM)
-        self.reaction_sum[:] = 0.0
-        steps, self.reaction_steps = self.reaction_steps, 0
-        return total / steps
+        def current() -> np.ndarray:
+            walls = self.stats.wall_reactions if self.reactions.n_walls else np.zeros((0, self.dim))
+            return np.vstack([walls, self.body_reactions()])
+
+        return self.reactions.mean(current)
 
     def elastic_energy(self) -> float:
         """Total bond energy (J) over all ranks."""
