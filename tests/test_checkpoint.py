@@ -7,6 +7,11 @@ every operation of a step is deterministic and the checkpoint holds every float 
 (positions, velocities, accelerations, time, bond masks, friction histories), so there is no
 reason for even a last-bit difference; the Verlet list is rebuilt on resume, which leaves the
 set and order of active pairs, hence the forces, unchanged.
+
+Rigid runs (the same loop, :class:`RigidEngine`) are checked the same way, in 2D on the rigid
+oblique collision (friction loaded at the checkpoint) and in 3D on a ball landing and sliding on a
+floor with friction, stopped by SIGTERM between two outputs (so that the time-averaged wall
+reaction of the resumed interval adds steps of both legs).
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from mpi4py import MPI
 
 from perifem.scene.load import validate
 from perifem.solver.checkpoint import CHECKPOINT, StopSignal
+from perifem.solver.rigid_run import RigidEngine
 from perifem.solver.run import run_scene
 from perifem.solver.stepper import CoupledStepper
 
@@ -180,3 +186,110 @@ def test_grain_history_survives_resume(tmp_path):
     # grain 1 (right disk) starts at x = 2.1995 mm moving at -0.5 m/s
     first = a[a[:, 2] == 1][0]
     assert first[3] == pytest.approx(0.0021995, rel=1e-9) and first[5] == pytest.approx(-0.5, rel=1e-12)
+
+
+# --- rigid runs ----------------------------------------------------------------------------------
+RIGID_N = 300  # the rigid disks touch from step 100 to 118; the first leg stops at 110
+
+
+def _rigid_scene(**output):
+    data = tomllib.loads((VALIDATION / "two_grain_collision.toml").read_text())
+    data["contact"]["friction"] = 0.5
+    data["grains"][0]["velocity"] = [0.5, 0.3]
+    data["grains"][1]["velocity"] = [-0.5, -0.3]
+    data["output"].update(xdmf=False, png=False, every=10, **output)
+    return validate(data, source="oblique_rigid_disks.toml", base_dir=VALIDATION)
+
+
+def _sliding_ball(folder: Path):
+    """A meshed 3D ball thrown down and sideways onto a floor with friction (rigid)."""
+    (folder / "ball.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n")
+    data = {"packing": {"dim": 3, "container": [-0.002, -0.002, 0.0, 0.002, 0.002, 0.004]},
+            "model": {"kind": "rigid"}, "materials": {"m": {"rho": 1000.0, "E": 1.0e7, "nu": 0.25}},
+            "grains": [{"name": "ball", "family": "sphere_pacman", "params": {"mouth": 0}, "size": 1.0e-3,
+                        "mesh_size": 4.0e-4, "material": "m", "placement": "ball.csv",
+                        "velocity": [0.05, 0.0, -0.2]}],
+            "walls": [{"kind": "plane", "name": "floor", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}],
+            "contact": {"restitution": 0.1, "damping_factor": 10.0, "friction": 0.5},
+            "time": {"steps": RIGID_N}, "output": {"every": 20, "xdmf": False, "png": False}}
+    return validate(data, source="sliding_ball.toml", base_dir=folder)
+
+
+def _rigid_state(out: Path) -> dict:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        names = [n for n in ("bodies/gid", "bodies/state", "contact/key", "contact/xi", "walls/key", "walls/xi",
+                             "run/energy_rows", "run/wall_rows", "run/reaction_sums") if n in f]
+        return {n: f[n][...] for n in names} | {"step": int(f.attrs["step"])}
+
+
+def _signal_at(monkeypatch, step: int, rank: int = 0, comm: MPI.Comm = MPI.COMM_SELF) -> None:
+    original = RigidEngine.step
+
+    def step_then_signal(self):
+        original(self)
+        if self.step_count == step and comm.rank == rank:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(RigidEngine, "step", step_then_signal)
+
+
+def test_rigid_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
+    whole = run_scene(_rigid_scene(), tmp_path / "whole", quiet=True, max_steps=RIGID_N, comm=MPI.COMM_SELF)
+    run_scene(_rigid_scene(), tmp_path / "part", quiet=True, max_steps=110, comm=MPI.COMM_SELF)
+    half = _rigid_state(tmp_path / "part")
+    assert half["step"] == 110 and len(half["contact/key"]) > 0 and np.abs(half["contact/xi"]).max() > 0
+    s = run_scene(_rigid_scene(), tmp_path / "part", quiet=True, max_steps=RIGID_N, comm=MPI.COMM_SELF, resume=True)
+    assert s["model"] == "rigid" and s["resumed_from_step"] == 110 and s["steps"] == RIGID_N
+    _same(_rigid_state(tmp_path / "whole"), _rigid_state(tmp_path / "part"))
+    for name in ("energy.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+    assert s["grain_velocity_final"] == whole["grain_velocity_final"]
+    assert s["momentum_final"] == whole["momentum_final"] and s["height_change"] == whole["height_change"]
+
+
+def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, monkeypatch):
+    scene = _sliding_ball(tmp_path)
+    whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
+    _signal_at(monkeypatch, 137)  # between the outputs at 120 and 140, the ball on the floor
+    s = run_scene(scene, tmp_path / "part", quiet=True, comm=MPI.COMM_SELF)
+    assert s["interrupted"] == "SIGTERM" and s["steps"] == 137
+    half = _rigid_state(tmp_path / "part")
+    assert len(half["walls/key"]) > 0 and np.abs(half["walls/xi"]).max() > 0  # the floor's friction is loaded
+    monkeypatch.undo()
+    s = run_scene(scene, tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+    assert s["steps"] == RIGID_N and s["interrupted"] is None
+    _same(_rigid_state(tmp_path / "whole"), _rigid_state(tmp_path / "part"))
+    for name in ("energy.csv", "walls.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+    assert s["wall_reactions"] == whole["wall_reactions"] and s["penetration_ok"] == whole["penetration_ok"]
+    assert s["deepest_penetration_ratio"] == whole["deepest_penetration_ratio"]
+
+
+def test_a_checkpoint_of_another_model_is_refused(reference, tmp_path):
+    (tmp_path / CHECKPOINT).write_bytes((reference[0] / CHECKPOINT).read_bytes())  # peridynamic disks
+    with pytest.raises(ValueError, match="written by a peridynamic or mixed run, the scene gives a rigid run"):
+        run_scene(_rigid_scene(), tmp_path, quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+@pytest.mark.mpi
+def test_rigid_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory, monkeypatch):
+    """One disk per rank (the pair in contact at the checkpoint is held on both); a SIGTERM seen by
+    the last rank only stops both at the same step."""
+    comm = MPI.COMM_WORLD
+    whole, part, killed = (_out(tmp_path_factory, comm, name) for name in ("rigid_whole", "rigid_part", "rigid_killed"))
+    run_scene(_rigid_scene(), whole, quiet=True, max_steps=RIGID_N, comm=comm)
+    run_scene(_rigid_scene(), part, quiet=True, max_steps=110, comm=comm)
+    if comm.rank == 0 and comm.size == 2:
+        assert set(_state_rank(part)) == {0, 1}
+    run_scene(_rigid_scene(), part, quiet=True, max_steps=RIGID_N, comm=comm, resume=True)
+    _signal_at(monkeypatch, 113, comm.size - 1, comm)
+    s = run_scene(_rigid_scene(), killed, quiet=True, max_steps=RIGID_N, comm=comm)
+    assert s["interrupted"] == "SIGTERM" and s["steps"] == 113
+    monkeypatch.undo()
+    run_scene(_rigid_scene(), killed, quiet=True, max_steps=RIGID_N, comm=comm, resume=True)
+    if comm.rank == 0:
+        a = _rigid_state(whole)
+        for other in (part, killed):
+            _same(a, _rigid_state(other))
+            assert (whole / "energy.csv").read_text() == (other / "energy.csv").read_text()
+    comm.barrier()

@@ -11,12 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import VALIDATION, build_scene, scene_data
+from conftest import VALIDATION, build_scene, scene_data, write_placement
 from mpi4py import MPI
 
 from perifem.cli import main
 from perifem.scene.load import load_scene
 from perifem.solver.model_choice import SMALL_STRAIN, choose_models
+from perifem.solver.rigid_run import build_rigid
 from perifem.solver.run import run_scene
 
 
@@ -74,6 +75,42 @@ def test_resting_grain_wall_reaction_equals_weight(tmp_path):
     assert float(rows[-1]["floor_fy"]) == pytest.approx(fy, rel=1e-9)  # written with 10 digits
     late = [-float(r["floor_fy"]) for r in rows[len(rows) // 2:]]
     assert np.allclose(late, weight, rtol=0.01)  # no drift once at rest
+
+
+def _pile(tmp_path):
+    """Three disks of the resting-grain scene, two on the floor and one dropped on top."""
+    top = 0.00119 + math.sqrt(2.2**2 - 1.1**2) * 1e-3
+    write_placement(tmp_path / "pile.csv", [[-1.1e-3, 0.00119, 0.0], [1.1e-3, 0.00119, 0.0], [0.0, top, 0.0]])
+    changes = {"grains.0.placement": str(tmp_path / "pile.csv"), "packing.container": [-0.004, 0.0, 0.004, 0.006],
+               "time.steps": 4400, "output.every": 200, "output.xdmf": False, "output.png": False}
+    return build_scene(scene_data(VALIDATION / "resting_grain.toml", changes), base_dir=VALIDATION)
+
+
+def test_a_rigid_pile_floor_reaction_is_time_averaged(tmp_path):
+    """The top disk lands on the two others near step 3000. Over each output interval of
+    T = 200 steps the floor's reaction in walls.csv is the mean that momentum balance asks for,
+    M g - dP/T (P: the pile's momentum), to 0.5% of the weight (Verlet's end-point terms, at
+    most the force swing over 400); the reaction of the output step itself misses the landing's
+    impulse by more than the weight. At rest it is the weight to 1e-4 (the bottom disks alone
+    before the landing: 2/3 of it)."""
+    scene = _pile(tmp_path)
+    s = run_scene(scene, tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    walls = np.loadtxt(tmp_path / "out" / "walls.csv", delimiter=",", skiprows=1)
+    engine = build_rigid(scene, MPI.COMM_SELF).engine  # the same steps, read at every output step
+    rows = [(engine.momentum(), engine.mean_reactions()[0], engine.forces.reactions[0].copy())]
+    while engine.step_count < 4400:
+        engine.step()
+        if engine.step_count % 200 == 0:
+            rows.append((engine.momentum(), engine.mean_reactions()[0], engine.forces.reactions[0].copy()))
+    momentum, mean, instant = (np.array(r) for r in zip(*rows))
+    np.testing.assert_allclose(walls[:, 2:4], mean, rtol=1e-9, atol=1e-12)  # walls.csv holds the means
+    weight = 3 * _grain_mass(scene) * 5000.0
+    expected = np.array([0.0, -weight]) - np.diff(momentum, axis=0) / (200 * s["dt"])
+    np.testing.assert_allclose(mean[1:], expected, rtol=0, atol=5e-3 * weight)
+    assert np.abs(instant[1:] - expected).max() > weight
+    assert -mean[-1, 1] == pytest.approx(weight, rel=1e-4) and abs(mean[-1, 0]) < 1e-4 * weight
+    assert -mean[5, 1] == pytest.approx(2 * weight / 3, rel=1e-4)  # step 1000: the top disk still falls
+    assert s["wall_reactions"][0] == mean[-1].tolist()  # the same steps, bit for bit
 
 
 def test_incline_slides_with_coulomb_acceleration(tmp_path):

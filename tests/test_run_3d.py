@@ -1,5 +1,6 @@
 """3D runs end to end: a resting sphere carries its weight, a pile packed from `count` gets its
 measures, pictures and column test, and 2 ranks agree with serial within the seed-to-seed spread."""
+import dataclasses
 import json
 from pathlib import Path
 
@@ -107,6 +108,26 @@ def test_a_resting_sphere_carries_its_weight(tmp_path):
     weight = _ball_mass(scene) * 9.81
     assert -walls["floor_fz"][late].mean() == pytest.approx(weight, rel=0.02)
     assert np.abs(walls["floor_fx"][late].mean()) < 0.02 * weight
+
+
+def test_3d_summaries_have_the_keys_of_2d_ones(tmp_path):
+    """Rigid and peridynamic 3D runs write the same summary.json keys, and those of a 2D rigid run
+    (the 2D models agree with each other: tests/test_run.py) but for the packing measures of each
+    dimension (2D: interlocking and the windowed packing fraction; 3D: the solid fraction), each
+    reported for the initial and the final packing."""
+    (tmp_path / "ball.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n")
+    rigid = _scene(tmp_path, RESTING)
+    pd = dataclasses.replace(rigid, model=dataclasses.replace(rigid.model, kind="peridynamic"))
+    flat = load_scene(Path(__file__).resolve().parents[1] / "experiments" / "validation" / "two_grain_collision.toml")
+    keys = {}
+    for name, scene in (("rigid3d", rigid), ("pd3d", pd), ("rigid2d", flat)):
+        s = run_scene(scene, tmp_path / name, quiet=True, max_steps=20, comm=MPI.COMM_SELF)
+        keys[name] = set(s)
+        assert s["steps"] == 20 and (tmp_path / name / "walls.csv").exists() == (name != "rigid2d")
+    assert keys["rigid3d"] == keys["pd3d"]
+    measures = keys["rigid3d"] ^ keys["rigid2d"]
+    finals = {k for k in measures if not k.endswith("_initial")}
+    assert {"solid_fraction", "locked_fraction"} <= finals and measures == finals | {f"{k}_initial" for k in finals}
 
 
 @pytest.mark.slow

@@ -40,7 +40,7 @@ OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 
 def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jacobian rows (springs, 3 N) of the active normal and tangential springs and their stiffness (N/m)."""
-    r, c, w = model.grains.rigid, model.forces.contact, model.forces.walls
+    r, c, w = model.engine.grains.rigid, model.engine.forces.contact, model.engine.forces.walls
     nb = len(r.mass)
     arm = x - r.x[r.node_body]
     d = x[c.pb] - x[c.pa]
@@ -72,7 +72,7 @@ def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def omega_max(model) -> float:
     """Largest contact frequency (rad/s) of the current configuration, linearized, undamped."""
-    r = model.grains.rigid
+    r = model.engine.grains.rigid
     x, _ = r.node_state()
     J, k = spring_rows(model, x)
     m = np.column_stack([r.mass, r.mass, r.inertia]).ravel()
@@ -88,13 +88,13 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
     dt = factor * base_dt
     model = build_rigid(dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=dt, force_dt=True)),
                         MPI.COMM_SELF)
-    r = model.grains.rigid
+    r = model.engine.grains.rigid
     calm = settled = None
     held: list[float] = []
     status = "jitter"
     while r.t < t_max:
         r.step(100)
-        e = model.grains.grain_energy()
+        e = model.engine.grains.grain_energy()
         if not np.all(np.isfinite(e)) or e.sum() > 1.0:
             status = "blow-up"
             break
@@ -106,10 +106,10 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
             if r.t - settled >= hold_time:
                 status = "quiet" if held[-1] <= held[0] else "energy growth"
                 break
-    row = {"factor": factor, "dt": dt, "dt_over_limit": dt / model.limit, "status": status, "t": r.t,
+    row = {"factor": factor, "dt": dt, "dt_over_limit": dt / model.ts.limit, "status": status, "t": r.t,
            "settled_at": settled, "ke_hold_first": held[0] if held else None,
            "ke_hold_max": max(held) if held else None, "ke_hold_last": held[-1] if held else None,
-           "min_r_over_rc": model.forces.monitor.worst_ratio}
+           "min_r_over_rc": model.engine.forces.monitor.worst_ratio}
     if factor == 1.0 and status == "quiet":
         row["omega_max_settled"] = omega_max(model)
     print(json.dumps(row), flush=True)
@@ -136,7 +136,7 @@ def main() -> None:
         path.write_text(scene_text("rigid", args.h, args.grains, 3, args.width, args.height, args.t_max, args.tol, 200))
         scene = load_scene(path)
     base = build_rigid(scene, MPI.COMM_SELF)
-    rows = [hold(scene, f, base.dt, args.hold, args.t_max, args.tol) for f in args.factors]
+    rows = [hold(scene, f, base.ts.dt, args.hold, args.t_max, args.tol) for f in args.factors]
     # the bound without the dashpots: 2 / omega_bound; the damping lowers it to dt_limit
     from perifem.contact import LawTable
     from perifem.solver.rigid_run import rigid_time_step
@@ -146,8 +146,8 @@ def main() -> None:
     walls = {key: dataclasses.replace(law, zeta=0.0) for key, law in base.wall_laws.items()}
     limit0, _ = rigid_time_step(scene, base.system, undamped, walls)
     result = {"scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height]},
-              "dt_default": base.dt, "dt_limit": base.limit, "dt_limit_undamped": limit0,
-              "omega_bound": 2.0 / limit0, "damping_factor_of_limit": base.limit / limit0,
+              "dt_default": base.ts.dt, "dt_limit": base.ts.limit, "dt_limit_undamped": limit0,
+              "omega_bound": 2.0 / limit0, "damping_factor_of_limit": base.ts.limit / limit0,
               "zeta_node": laws.laws[(0, 0)].zeta, "runs": rows}
     settled = [r for r in rows if "omega_max_settled" in r]
     if settled:
