@@ -40,7 +40,7 @@ OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 
 def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jacobian rows (springs, 3 N) of the active normal and tangential springs and their stiffness (N/m)."""
-    r, c, w = model.engine.grains.rigid, model.engine.forces.contact, model.engine.forces.walls
+    r, c, w = model.engine.rigid, model.engine.forces.contact, model.engine.forces.walls
     nb = len(r.mass)
     arm = x - r.x[r.node_body]
     d = x[c.pb] - x[c.pa]
@@ -72,7 +72,7 @@ def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def omega_max(model) -> float:
     """Largest contact frequency (rad/s) of the current configuration, linearized, undamped."""
-    r = model.engine.grains.rigid
+    r = model.engine.rigid
     x, _ = r.node_state()
     J, k = spring_rows(model, x)
     m = np.column_stack([r.mass, r.mass, r.inertia]).ravel()
@@ -88,13 +88,13 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
     dt = factor * base_dt
     model = build_rigid(dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=dt, force_dt=True)),
                         MPI.COMM_SELF)
-    r = model.engine.grains.rigid
+    r = model.engine.rigid
     calm = settled = None
     held: list[float] = []
     status = "jitter"
     while r.t < t_max:
         r.step(100)
-        e = model.engine.grains.grain_energy()
+        e = model.engine.grain_energy()
         if not np.all(np.isfinite(e)) or e.sum() > 1.0:
             status = "blow-up"
             break

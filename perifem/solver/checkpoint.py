@@ -157,7 +157,7 @@ def _local_state(stepper: CoupledStepper) -> dict[str, np.ndarray]:
 
 def _rigid_state(engine: RigidEngine) -> dict[str, np.ndarray]:
     """Per-rank arrays of a rigid engine: bodies by global grain id, friction histories."""
-    s = {"bodies/gid": engine.grains.grain, "bodies/state": engine.rigid.state()}
+    s = {"bodies/gid": engine.grain, "bodies/state": engine.rigid.state()}
     s.update(_pair_state(engine.forces.contact, engine.walls, engine.comm.rank, engine.dim))
     return s
 
@@ -165,7 +165,7 @@ def _rigid_state(engine: RigidEngine) -> dict[str, np.ndarray]:
 def _shape(engine: Engine) -> dict:
     """What a checkpoint must match: the engine kind, node and bond-operator counts."""
     if isinstance(engine, RigidEngine):
-        return {"engine": "rigid", "nodes": engine.grains.cloud.n_global, "operators": 0}
+        return {"engine": "rigid", "nodes": engine.cloud.n_global, "operators": 0}
     return {"engine": "nodes", "nodes": engine.cloud.n_global, "operators": len(engine.operators)}
 
 
@@ -295,9 +295,9 @@ def _restore_nodes(f, stepper: CoupledStepper, comm: MPI.Comm) -> None:
 def _restore_rigid(f, engine: RigidEngine, comm: MPI.Comm) -> None:
     """A rigid engine's state: bodies (their last loads included), friction, walls."""
     r = engine.rigid
-    r.set_state(f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grains.grain, "grains")])
+    r.set_state(f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grain, "grains")])
     r.t, r.steps = float(f.attrs["time"]), int(f.attrs["step"])
-    _restore_pairs(f, engine.forces.contact, engine.walls, engine.grains.nodes.gid, comm, engine.dim)
+    _restore_pairs(f, engine.forces.contact, engine.walls, engine.nodes.gid, comm, engine.dim)
     if engine.walls is not None:
         engine.forces.reactions = engine.walls.reactions.copy()
 

@@ -58,97 +58,7 @@ from perifem.solver.model_choice import expected_impact_speed
 from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
                                       rigid_time_step)
 
-__all__ = ["build_rigid", "RigidModel", "RigidEngine", "RigidForces", "RigidGrains"]
-
-class RigidGrains:
-    """The grains of this rank as rigid bodies carrying the cloud's boundary nodes.
-
-    Attributes
-    ----------
-    rigid : RigidSystem
-        Bodies in the order of ``grain`` (global grain ids owned here, sorted).
-    nodes : ContactNodes
-        The boundary nodes (the rigid system's nodes).
-    """
-
-    def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm) -> None:
-        cloud = system.cloud
-        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
-        dim = self.dim
-        self.grain = np.unique(cloud.grain)
-        if len(self.grain) == 0:
-            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
-        grains = scene.grains
-        rho_t = np.array([scene.materials[g.material].rho for g in grains])
-        ref_bodies = [body_from_mesh(ref.points, ref.cells, rho_t[t])
-                      for ref, t in zip(system.references, system.reference_type)]
-        types = system.grain_type[self.grain]
-        bodies: list[RigidBody] = [ref_bodies[system.grain_ref[g]] for g in self.grain]
-        R = np.array([system.transforms[g].rotation for g in self.grain])
-        shift = np.array([system.transforms[g].translation for g in self.grain])
-        centroid = np.array([b.centroid for b in bodies])
-        position = np.einsum("nij,nj->ni", R, centroid) + shift
-        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
-            np.array([matrix_to_quaternion(r) for r in R])
-        velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
-        fixed = np.array([grains[t].fixed for t in types], bool)
-        self.node_index = np.flatnonzero(cloud.boundary)
-        self.node_body = np.searchsorted(self.grain, cloud.grain[self.node_index])
-        nb = self.node_body
-        node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
-        self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
-                                 gravity=scene.loads.gravity, dt=dt, fixed=fixed)
-        vol = cloud.volume[self.node_index]
-        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, cloud.grain[self.node_index], types[nb],
-                                  cloud.global_index[self.node_index], np.ones(len(nb), bool))
-        # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
-        self.all_body = np.searchsorted(self.grain, cloud.grain)
-        self.arm0 = cloud.x - position[self.all_body]
-        self.q0 = self.rigid.rotation()
-
-    def node_positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m) and velocities (m/s) of every owned mesh node (n, dim)."""
-        s, b = self.rigid, self.all_body
-        turn = np.einsum("bij,bkj->bik", s.rotation(), self.q0)
-        arm = np.einsum("nij,nj->ni", turn[b], self.arm0)
-        w = s.angular_velocity()[b]
-        spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
-        return s.x[b] + arm, s.v[b] + spin
-
-    def grain_energy(self) -> np.ndarray:
-        """Rigid-body kinetic energy (J) of each local grain."""
-        s = self.rigid
-        e = 0.5 * s.mass * (s.v**2).sum(axis=1)
-        if self.dim == 2:
-            return e + 0.5 * s.inertia * s.omega**2
-        return e + 0.5 * (s.pi**2 / s.inertia).sum(axis=1)
-
-    def max_grain_energy(self) -> float:
-        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
-        return self.comm.allreduce(float(self.grain_energy().max()), op=MPI.MAX)
-
-    def kinetic_energy(self) -> float:
-        """Total kinetic energy over all ranks (J)."""
-        return self.comm.allreduce(self.rigid.kinetic_energy(), op=MPI.SUM)
-
-    def momentum(self) -> np.ndarray:
-        """Total linear momentum over all ranks (kg m/s)."""
-        return self.comm.allreduce(self.rigid.momentum(), op=MPI.SUM)
-
-    def finite(self) -> bool:
-        """Whether every body state is finite on every rank."""
-        s = self.rigid
-        state = [s.x, s.v] + ([s.theta, s.omega] if self.dim == 2 else [s.q, s.pi])
-        return bool(self.comm.allreduce(all(np.isfinite(a).all() for a in state), op=MPI.LAND))
-
-    def centres(self, n_grains: int) -> tuple[np.ndarray, np.ndarray]:
-        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
-        every rank (collective)."""
-        xv = np.zeros((2, n_grains, self.dim))
-        xv[0, self.grain], xv[1, self.grain] = self.rigid.x, self.rigid.v
-        xv = self.comm.allreduce(xv, op=MPI.SUM)
-        return xv[0], xv[1]
-
+__all__ = ["build_rigid", "RigidModel", "RigidEngine", "RigidForces"]
 
 class RigidForces:
     """The nodal force callback of a rigid run: grain contact and walls added into one buffer.
@@ -188,7 +98,8 @@ class RigidForces:
 
 
 class RigidEngine:
-    """The run loop's engine of an all-rigid scene (:class:`~perifem.solver.engine.Engine`).
+    """The grains of this rank as rigid bodies carrying the cloud's boundary nodes: the run loop's
+    engine of an all-rigid scene (:class:`~perifem.solver.engine.Engine`).
 
     A step is one :meth:`RigidSystem.step` (the contact nodes only), then the walls' motion; the
     reactions of the walls and of the fixed grain types (the sums of the nodal forces on their
@@ -197,29 +108,72 @@ class RigidEngine:
 
     Parameters
     ----------
-    grains : RigidGrains
+    scene, system
+        The validated all-rigid scene and its built grains.
+    dt : float
+        Time step (s).
+    comm : MPI.Comm
+    laws, wall_laws : LawTable, dict
+        The contact laws of grain-type pairs and of (wall, type) pairs.
+
+    Attributes
+    ----------
+    rigid : RigidSystem
+        Bodies in the order of ``grain`` (global grain ids owned here, sorted).
+    nodes : ContactNodes
+        The boundary nodes (the rigid system's nodes).
     forces : RigidForces
-        The force callback set on ``grains.rigid``.
-    n_grains : int
-        Grains of the scene (all ranks).
-    node_body : ndarray (n,), int
-        Per contact node of ``grains``, the index of its fixed grain type among the scene's fixed
-        types (the kinematic bodies of the wall reactions), -1 for a free grain's node.
-    n_bodies : int
-        Fixed grain types of the scene.
+        The force callback set on ``rigid``.
     """
 
     non_finite = "rigid-body state"
 
-    def __init__(self, grains: RigidGrains, forces: RigidForces, n_grains: int, node_body: np.ndarray,
-                 n_bodies: int) -> None:
-        self.grains, self.forces, self.rigid = grains, forces, grains.rigid
-        self.walls, self.comm, self.dim, self.dt = forces.walls, grains.comm, grains.dim, grains.rigid.dt
-        self.n_grains, self.n_bodies = n_grains, n_bodies
+    def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm, laws: LawTable,
+                 wall_laws: dict) -> None:
+        cloud = system.cloud
+        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
+        dim = self.dim
+        self.grain = np.unique(cloud.grain)
+        if len(self.grain) == 0:
+            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
+        grains = scene.grains
+        rho_t = np.array([scene.materials[g.material].rho for g in grains])
+        ref_bodies = [body_from_mesh(ref.points, ref.cells, rho_t[t])
+                      for ref, t in zip(system.references, system.reference_type)]
+        types = system.grain_type[self.grain]
+        bodies: list[RigidBody] = [ref_bodies[system.grain_ref[g]] for g in self.grain]
+        R = np.array([system.transforms[g].rotation for g in self.grain])
+        shift = np.array([system.transforms[g].translation for g in self.grain])
+        centroid = np.array([b.centroid for b in bodies])
+        position = np.einsum("nij,nj->ni", R, centroid) + shift
+        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
+            np.array([matrix_to_quaternion(r) for r in R])
+        velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
+        fixed = np.array([grains[t].fixed for t in types], bool)
+        self.node_index = np.flatnonzero(cloud.boundary)
+        self.node_body = np.searchsorted(self.grain, cloud.grain[self.node_index])
+        nb = self.node_body
+        node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
+        self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
+                                 gravity=scene.loads.gravity, dt=dt, fixed=fixed)
+        vol = cloud.volume[self.node_index]
+        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, cloud.grain[self.node_index], types[nb],
+                                  cloud.global_index[self.node_index], np.ones(len(nb), bool))
+        # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
+        self.all_body = np.searchsorted(self.grain, cloud.grain)
+        self.arm0 = cloud.x - position[self.all_body]
+        self.q0 = self.rigid.rotation()
+        self.forces = RigidForces(self.rigid, self.nodes, laws, scene, wall_laws)
+        self.rigid.set_force_fn(self.forces)
+        self.walls, self.dt, self.n_grains = self.forces.walls, float(dt), system.n_grains
+        kinematic = fixed_types(scene)  # the bodies of the wall reactions, by fixed type
+        body_of_type = np.full(len(grains), -1, np.int64)
+        body_of_type[kinematic] = np.arange(len(kinematic))
+        node_body = body_of_type[types[nb]]
         self._body_nodes = np.flatnonzero(node_body >= 0)
-        self._body = node_body[self._body_nodes]
-        self.reactions = ReactionSums(len(forces.reactions), n_bodies, self.dim, self.comm)
-        self.penetration = forces.monitor
+        self._body, self.n_bodies = node_body[self._body_nodes], len(kinematic)
+        self.reactions = ReactionSums(len(self.forces.reactions), self.n_bodies, dim, comm)
+        self.penetration = self.forces.monitor
 
     @property
     def time(self) -> float:
@@ -241,25 +195,52 @@ class RigidEngine:
     def _local_body_forces(self) -> np.ndarray:
         return body_sums(self._body, self.forces.nodal[self._body_nodes], self.n_bodies)
 
-    def finite(self) -> bool:
-        """Whether every body state is finite on every rank (collective)."""
-        return self.grains.finite()
-
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m) and velocities (m/s) of every owned mesh node, moved rigidly (n, dim)."""
-        return self.grains.node_positions()
+        """Positions (m) and velocities (m/s) of every owned mesh node (n, dim)."""
+        s, b = self.rigid, self.all_body
+        turn = np.einsum("bij,bkj->bik", s.rotation(), self.q0)
+        arm = np.einsum("nij,nj->ni", turn[b], self.arm0)
+        w = s.angular_velocity()[b]
+        spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
+        return s.x[b] + arm, s.v[b] + spin
+
+    def grain_energy(self) -> np.ndarray:
+        """Rigid-body kinetic energy (J) of each local grain."""
+        s = self.rigid
+        e = 0.5 * s.mass * (s.v**2).sum(axis=1)
+        if self.dim == 2:
+            return e + 0.5 * s.inertia * s.omega**2
+        return e + 0.5 * (s.pi**2 / s.inertia).sum(axis=1)
+
+    def max_grain_rigid_energy(self) -> float:
+        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
+        return self.comm.allreduce(float(self.grain_energy().max()), op=MPI.MAX)
 
     def kinetic_energy(self) -> float:
-        """Total kinetic energy (J; collective)."""
-        return self.grains.kinetic_energy()
+        """Total kinetic energy over all ranks (J)."""
+        return self.comm.allreduce(self.rigid.kinetic_energy(), op=MPI.SUM)
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum over all ranks (kg m/s)."""
+        return self.comm.allreduce(self.rigid.momentum(), op=MPI.SUM)
+
+    def finite(self) -> bool:
+        """Whether every body state is finite on every rank."""
+        s = self.rigid
+        state = [s.x, s.v] + ([s.theta, s.omega] if self.dim == 2 else [s.q, s.pi])
+        return bool(self.comm.allreduce(all(np.isfinite(a).all() for a in state), op=MPI.LAND))
+
+    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
+        every rank (collective)."""
+        xv = np.zeros((2, self.n_grains, self.dim))
+        xv[0, self.grain], xv[1, self.grain] = self.rigid.x, self.rigid.v
+        xv = self.comm.allreduce(xv, op=MPI.SUM)
+        return xv[0], xv[1]
 
     def elastic_energy(self) -> float:
         """Energy of the contact and wall springs at the last evaluation (J; collective)."""
         return self.forces.global_stats()[1]
-
-    def momentum(self) -> np.ndarray:
-        """Total linear momentum (kg m/s; collective)."""
-        return self.grains.momentum()
 
     def contact_count(self) -> int:
         """Active contact pairs at the last evaluation (collective)."""
@@ -274,17 +255,9 @@ class RigidEngine:
 
         return self.reactions.mean(current)
 
-    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Centre positions (m) and velocities (m/s) by global grain id (collective)."""
-        return self.grains.centres(self.n_grains)
-
-    def max_grain_rigid_energy(self) -> float:
-        """Largest per-grain rigid-body kinetic energy (J; collective)."""
-        return self.grains.max_grain_energy()
-
     def damage(self) -> np.ndarray:
         """Zeros: rigid grains do not break."""
-        return np.zeros(self.grains.cloud.n)
+        return np.zeros(self.cloud.n)
 
     def broken_bonds(self) -> int:
         """Zero: rigid grains have no bonds."""
@@ -300,7 +273,7 @@ class RigidModel:
     system : GrainSystem
         The built grains (meshes, cloud).
     engine : RigidEngine
-        The bodies of this rank (``engine.grains``) and their force callback (``engine.forces``).
+        The bodies of this rank and their force callback (``engine.forces``).
     ts : TimeStep
         Time step and the rigid contact stability limit (s).
     v_admissible : float
@@ -345,12 +318,5 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     check_run_length(scene, ts.dt, max_steps)
     dt = ts.dt
     log(f"dt = {dt:.4g} s ({ts.source}; rigid contact limit {limit:.4g} s)")
-    grains = RigidGrains(scene, system, dt, comm)
-    forces = RigidForces(grains.rigid, grains.nodes, laws, scene, wall_laws)
-    grains.rigid.set_force_fn(forces)
-    bodies = fixed_types(scene)
-    body_of_type = np.full(len(scene.grains), -1, np.int64)
-    body_of_type[bodies] = np.arange(len(bodies))
-    node_body = body_of_type[system.grain_type[cloud.grain[grains.node_index]]]
-    engine = RigidEngine(grains, forces, system.n_grains, node_body, len(bodies))
+    engine = RigidEngine(scene, system, dt, comm, laws, wall_laws)
     return RigidModel(system, engine, ts, v_admissible, laws, wall_laws)
