@@ -135,6 +135,11 @@ def test_fixed_grain_stays_put_and_reflects_the_other(tmp_path):
     v = np.array(s["grain_velocity_final"])
     assert np.all(v[1] == 0.0)
     assert -1.0 < v[0, 0] / 0.5 < -0.5  # bounced back, less damped than against a free grain
+    # the fixed grain's time-averaged reaction (walls.csv) carries the impulse that turned the other
+    assert s["wall_names"] == ["right"]
+    rows = np.loadtxt(tmp_path / "walls.csv", delimiter=",", skiprows=1)
+    impulse = (rows[1:, 2] * np.diff(rows[:, 1])).sum()
+    assert impulse == pytest.approx(_grain_mass(scene) * (0.5 - v[0, 0]), rel=1e-6)
 
 
 # --- rigid vs peridynamic -----------------------------------------------------------------------

@@ -53,15 +53,16 @@ class ReactionSums:
     def __init__(self, n_walls: int, n_bodies: int, dim: int, comm: MPI.Comm) -> None:
         self.n_walls, self.n_bodies, self.comm = n_walls, n_bodies, comm
         self.total = np.zeros((n_walls + n_bodies, dim))
+        self._walls, self._bodies = self.total[:n_walls], self.total[n_walls:]  # views: one add a step each
         self.steps = 0
 
     def add(self, walls: np.ndarray, bodies: np.ndarray | None) -> None:
         """Add one step: the walls' global reactions (n_walls, dim) and this rank's body forces
         (n_bodies, dim; None when there are no bodies)."""
         if self.n_walls:
-            self.total[:self.n_walls] += walls
+            np.add(self._walls, walls, out=self._walls)
         if self.n_bodies:
-            self.total[self.n_walls:] += bodies
+            np.add(self._bodies, bodies, out=self._bodies)
         self.steps += 1
 
     def mean(self, current: Callable[[], np.ndarray]) -> np.ndarray:
