@@ -52,21 +52,42 @@ def test_cells_cover_so3_and_bound_the_displacement():
     assert set(map(tuple, cells)) <= set(map(tuple, kept))
 
 
+def test_face_to_face_rotations_put_faces_flush():
+    import gmsh
+
+    box = mesh_solid(lambda: [(3, gmsh.model.occ.addBox(-0.5, -0.35, -0.25, 1.0, 0.7, 0.5))], 0.2)
+    normals, areas, on_hull = box.planar_faces()
+    assert len(normals) == 6 and on_hull.all()  # a convex solid's faces all lie on its hull
+    assert sorted(np.round(areas, 9)) == sorted([0.35] * 2 + [0.5] * 2 + [0.7] * 2)
+    R = rot.face_to_face(normals[:2], normals[2:5], 3)
+    assert R.shape == (2 * 3 * 3, 3, 3)
+    for k, M in enumerate(R):
+        i, j = divmod(k // 3, 3)
+        assert np.allclose(M @ M.T, np.eye(3)) and np.isclose(np.linalg.det(M), 1.0)
+        assert np.allclose(M @ normals[i], -normals[2 + j])  # the copy's face i faces the grain's face j
+    pac = family_surface("sphere_pacman", {"mouth": "60deg"}, 0.15)
+    n, _, hull = pac.planar_faces()
+    walls = np.array([[0.5, -math.sqrt(3) / 2, 0.0], [0.5, math.sqrt(3) / 2, 0.0]])  # outward, into the mouth
+    assert len(n) == 2 and not hull.any() and np.allclose(np.sort(n, axis=0), np.sort(walls, axis=0))
+
+
 def test_convex_solid_bracket_is_zero():
     import gmsh
 
     box = mesh_solid(lambda: [(3, gmsh.model.occ.addBox(-0.5, -0.35, -0.25, 1.0, 0.7, 0.5))], 0.2)
-    r = certified_3d(box, 0.12, width=0.0, max_cells=64, symmetry=None)
-    lo, hi = r.inaccessibility_bracket
-    assert 0.0 <= lo <= hi <= 1e-9  # H \\ D is empty: nothing to refine
+    for refine in (1, 3):
+        r = certified_3d(box, 0.12, width=0.0, max_cells=64, symmetry=None, refine=refine)
+        lo, hi = r.inaccessibility_bracket
+        assert 0.0 <= lo <= hi <= 1e-9  # H \\ D is empty: nothing to refine
+        assert r.extra["work"]["critical_rotations"] == 0  # every face is on the hull
 
 
 def test_shell_cavity_is_inaccessible(shell):
     # D = ball(1) minus ball(0.6): H \ D is the closed cavity, no copy (outer radius 1) enters it,
     # so I = |cavity| / |H| = 0.6^3 for the spheres, (|H| - |D|) / |H| for the meshed polyhedron.
     exact_poly = None
-    for symmetry, cells in (("full", None), (None, 33)):
-        r = certified_3d(shell, 0.1, width=0.0, max_cells=cells, symmetry=symmetry, chunk=2)
+    for symmetry, cells, refine in (("full", None, 1), (None, 33, 1), (None, 17, 3)):
+        r = certified_3d(shell, 0.1, width=0.0, max_cells=cells, symmetry=symmetry, chunk=2, refine=refine)
         lo, hi = r.inaccessibility_bracket
         exact_poly = (r.hull_area - r.grain_area) / r.hull_area
         assert lo <= exact_poly <= hi + 1e-12
@@ -77,7 +98,8 @@ def test_shell_cavity_is_inaccessible(shell):
 
 
 def test_brackets_nested_under_refinement_and_symmetry(ell):
-    runs = [certified_3d(ell, 0.1, width=0.0, max_cells=m, symmetry=None, chunk=2) for m in (1, 17, 33)]
+    runs = [certified_3d(ell, 0.1, width=0.0, max_cells=m, symmetry=None, chunk=2, aligned_spins=0)
+            for m in (1, 17, 33)]
     br = [r.inaccessibility_bracket for r in runs]
     for (lo0, hi0), (lo1, hi1) in zip(br, br[1:]):
         assert lo0 <= lo1 <= hi1 <= hi0
@@ -88,23 +110,42 @@ def test_brackets_nested_under_refinement_and_symmetry(ell):
         assert np.all(b.extra["undecided"] <= a.extra["undecided"])
     # the same grain with its symmetry group (the half turn about x = y), and turned by 90 degrees
     # about z: every certified bracket contains the same I, so they overlap
-    sym = certified_3d(ell, 0.1, width=0.0, max_cells=17, symmetry="auto", chunk=2)
+    sym = certified_3d(ell, 0.1, width=0.0, max_cells=17, symmetry="auto", chunk=2, aligned_spins=0)
     assert sym.extra["symmetry_order"] == 2
     Q = rot.axis_rotation((0.0, 0.0, 1.0), math.pi / 2)[0]
     turned = certified_3d(SurfaceMesh(ell.points @ Q.T, ell.triangles), 0.1, width=0.0, max_cells=17,
-                          symmetry=None, chunk=2)
+                          symmetry=None, chunk=2, aligned_spins=0)
     for r in (sym, turned):
         lo, hi = r.inaccessibility_bracket
         assert lo <= br[-1][1] and br[-1][0] <= hi
+
+
+def test_critical_rotations_and_voxel_refinement_nest(ell):
+    # the same tree (17 cells) without and with the face-to-face samples, then with the band
+    # refined 3x: the subset only grows, so I_upper falls and I_lower stays
+    kw = dict(width=0.0, max_cells=17, symmetry=None, chunk=2)
+    base = certified_3d(ell, 0.15, aligned_spins=0, **kw)
+    crit = certified_3d(ell, 0.15, aligned_spins=2, **kw)
+    fine = certified_3d(ell, 0.15, aligned_spins=2, refine=3, refine_rotations=12, **kw)
+    assert crit.extra["work"]["critical_rotations"] == 8 * 2 * 2  # 8 faces against the 2 inner ones
+    assert fine.extra["work"]["refined_rotations"] == 12 and fine.extra["work"]["fine_voxel_size"] == pytest.approx(0.05)
+    (l0, h0), (l1, h1), (l2, h2) = (r.inaccessibility_bracket for r in (base, crit, fine))
+    assert l0 <= l1 <= h1 <= h0 and l1 == l2 and h2 < h1 - 0.01  # the refinement decides part of the band
+    assert np.all(crit.extra["accessible_lower"] >= base.extra["accessible_lower"])
+    phi = fine.extra["refined_fraction"]
+    assert np.all((phi >= 0) & (phi <= 1)) and not np.any(phi[~fine.extra["undecided"]])
+    for r in (base, crit, fine):
+        assert r.extra["width"] == pytest.approx(r.extra["width_voxel"] + r.extra["width_rotation"])
 
 
 def test_sphere_pacman_bracket_contains_finer_estimates():
     from perifem.accessibility.fft3d import accessibility_3d
 
     surf = family_surface("sphere_pacman", {"mouth": "60deg"}, MESH)
-    r = certified_3d(surf, 0.15, width=0.0, max_cells=64)
+    r = certified_3d(surf, 0.15, width=0.0, max_cells=64, refine=3, refine_rotations=8)
     lo, hi = r.inaccessibility_bracket
     assert r.extra["symmetry_order"] == 2  # the half turn about x
+    assert r.extra["work"]["critical_rotations"] == 2 * 2 * 8 // 2  # the half turn pairs them
     fine = accessibility_3d(surf, 0.1, "nested:0")  # finer voxels, 36 rotations
     assert lo <= fine.inaccessibility <= hi
     assert lo <= fine.inaccessibility_bracket[1] and fine.inaccessibility_bracket[0] <= hi
@@ -114,7 +155,7 @@ def test_cli_certified_json(capsys):
     from perifem.cli import main
 
     assert main(["accessibility", "sphere_pacman", "--dim", "3", "--method", "certified", "--voxel-size", "0.2",
-                 "--max-cells", "65", "--width", "0.001", "--mesh-size", "0.15", "--json"]) == 0
+                 "--max-cells", "65", "--width", "0.001", "--mesh-size", "0.15", "--aligned-spins", "0", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     lo, hi = d["inaccessibility_bracket"]
     assert d["method"] == "certified3d" and lo <= d["inaccessibility"] <= hi
@@ -122,17 +163,21 @@ def test_cli_certified_json(capsys):
     assert d["work"]["cells_evaluated"] == 65 and d["width_voxel"] + d["width_rotation"] == pytest.approx(hi - lo)
     assert main(["accessibility", "sphere_pacman", "--dim", "3", "--method", "certified", "--width", "-1"]) == 2
     assert "--width = -1.0" in capsys.readouterr().err
+    assert main(["accessibility", "sphere_pacman", "--dim", "3", "--method", "certified", "--refine", "2"]) == 2
+    assert "--refine = 2" in capsys.readouterr().err
 
 
 @pytest.mark.mpi
 def test_certified_serial_equals_mpi(ell):
     from mpi4py import MPI
 
-    kw = dict(voxel_size=0.12, width=0.0, max_cells=21, symmetry=None, chunk=2)
+    kw = dict(voxel_size=0.12, width=0.0, max_cells=21, symmetry=None, chunk=2, aligned_spins=1, refine=3,
+              refine_rotations=5)
     ref = certified_3d(ell, comm=MPI.COMM_SELF, **kw)
     par = certified_3d(ell, comm=MPI.COMM_WORLD, **kw)
     assert ref.inaccessibility_bracket == par.inaccessibility_bracket
     assert ref.extra["width_voxel"] == par.extra["width_voxel"]
     assert np.array_equal(ref.extra["accessible_lower"], par.extra["accessible_lower"])
     assert np.array_equal(ref.extra["undecided"], par.extra["undecided"])
+    assert np.array_equal(ref.extra["refined_fraction"], par.extra["refined_fraction"])
     assert ref.extra["work"]["by_level"] == par.extra["work"]["by_level"]

@@ -48,9 +48,42 @@ and voxel quantization left). A leaf whose list lies in ``L`` is closed (pruned)
 whose list reaches voxels outside ``L ∪ V0`` are refined first (coarsest, then heaviest), then the
 others (coarsest first; their children still add samples to ``L``), ``chunk`` leaves at a time,
 until the width reaches ``width`` or a cost limit (cells, wall seconds). The estimate is the
-bracket's midpoint (within half the width of the true value). The width is reported as a
-**voxel part**, the undecided weight in ``V0`` (finer cells alone cannot remove it: finer voxels
-can), and a **rotation part**, the rest (finer cells remove it).
+bracket's midpoint (within half the width of the true value).
+
+Critical rotations
+------------------
+A uniform sample misses the poses that reach closest to a flat wall: a copy's planar face flush
+against one of the grain's (a copy tilted by ``t`` against a face of radius ``r`` leaves a gap
+up to ``r t``). The rotations ``R n_i = -n_j`` for every planar face ``i`` of the mesh and every planar face
+``j`` off the convex hull's boundary (a face on it bounds no part of ``H \ D``;
+:meth:`.voxel.SurfaceMesh.planar_faces`), spun about ``n_j`` by ``aligned_spins`` angles
+(:func:`.rotations.face_to_face`), are evaluated once as exact samples: they add to ``L`` only
+(any exact rotation's subset lies in ``Acc``), so the bracket stays certified.
+
+Voxel refinement in the undecided band
+--------------------------------------
+With ``refine = m`` (odd), after the branch and bound the subsets of the exact samples (the
+identity, the critical rotations and the cell centres whose subset reached the region) are
+recomputed on the lattice of side ``h / m`` aligned with the coarse one (each coarse voxel is
+exactly ``m^3`` fine voxels; the fine window only needs to hold the grain, not the superset
+margin), by the same outer free test and inner cover: a subset of ``Acc`` again. Only the
+undecided coarse voxels use it: with ``phi(v)`` the fraction of the fine free weight of ``v``
+inside the fine subsets, ``v`` contributes ``w(v) phi(v)`` to ``|L|_w`` and ``w(v) (1 - phi(v))``
+to the undecided weight, so ``I_lower`` is unchanged, ``I_upper`` can only fall (the bracket is
+nested), and the fine quadrature only splits each coarse voxel's weight. The FFTs are over the
+whole fine window: the free test of a copy involves the whole copy, and a sparse test of the
+band points against the free copies costs more than the window's FFT wherever the band is most
+of the hull (the sphere pacman's mouth at every affordable ``h``).
+
+Width split
+-----------
+The width is reported as a **voxel part**, the undecided weight in ``V0`` (voxels in the voxel
+gap between the zero-slack superset and the subset of some rotation evaluated; finer voxels at
+those rotations would decide them, though a finer cell may also bring a sample that covers
+them), and a **rotation part**, the rest: undecided only because no cell reaching them is fine
+enough. ``work["supersets"]`` counts the cells fine enough (slack ``<= max_slack * rho``) to have
+a superset at all; while it is 1 (the identity), ``I_lower`` is 0 and every undecided voxel
+outside the identity's voxel gap counts as rotation part.
 
 Parallelism: the cells of each chunk are dealt round-robin over the ranks of ``comm``; subsets are
 OR-reduced and the leaves' lists gathered, so every rank holds the same tree and any rank count
@@ -70,7 +103,7 @@ from scipy.spatial.transform import Rotation
 from perifem.accessibility import rotations as rot
 from perifem.accessibility.fft3d import Correlator, grain_symmetry, volumes
 from perifem.accessibility.result import AccessibilityResult
-from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, VoxelGrid, as_surface
+from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, SurfaceMesh, VoxelGrid, as_surface
 
 SQRT3 = math.sqrt(3.0)
 AXIAL_ORDER = 12
@@ -151,11 +184,66 @@ class _Tree:
         return (self.count > 0) & ~self.L
 
 
+def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np.ndarray], band: np.ndarray,
+                  comm=None, *, fine: int = 2, surface_tol: float = 0.25, workers: int | None = None) -> np.ndarray:
+    """Fraction of each band voxel's free weight covered by certified subsets on a grid ``m`` times finer.
+
+    The fine lattice (side ``h / m``, ``m`` odd, centred at the origin) splits each coarse voxel
+    of ``grid`` into exactly ``m^3`` fine ones; its window holds the grain plus one coarse voxel
+    (the copies' extent), not the coarse superset margin. Per rotation ``R`` (exact; dealt over the
+    ranks of ``comm``, OR-reduced): free translations by the outer test, covered by the inner set
+    (:mod:`.fft3d`'s lower cover), a subset of the accessible set.
+
+    Parameters
+    ----------
+    surf : SurfaceMesh
+    grid : VoxelGrid
+        The coarse grid.
+    m : int
+        Odd refinement factor.
+    rotations : list of ndarray (3, 3)
+    band : bool ndarray (n, n, n)
+        Coarse voxels to refine (the undecided ones).
+
+    Returns
+    -------
+    ndarray (n, n, n)
+        ``phi``: fine free weight inside the subsets over the fine free weight, in the band (0 where
+        the fine free weight is 0 and outside the band).
+    """
+    h, n, M = grid.h, grid.n, grid.M
+    hf = h / m
+    K = min(M, int(math.ceil((surf.rho + h) / h)) + 1)  # coarse half-width of the fine window
+    fgrid = VoxelGrid(hf, m * K + (m - 1) // 2)
+    solid = Solid(surf, hf, reach=hf / 2 * (1 + 1e-9), fine=fine, surface_tol=surface_tol)
+    corr = Correlator(fgrid.n, workers)
+    D_out = corr.spectrum(solid.rasters(fgrid, None, {"out": ("outer", hf / 2)})["out"])
+    w_D, w_H, _, _ = volumes(solid, fgrid)
+    cover = np.zeros((fgrid.n,) * 3, dtype=bool)
+    rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
+    for R in rotations[rank::size]:
+        k = solid.rasters(fgrid, R, {"out": ("outer", hf / 2), "in": ("inner", hf / 2)})
+        cover |= corr.cover(corr.free(D_out, corr.spectrum(k["out"])), corr.spectrum(k["in"]))
+    if size > 1:
+        from mpi4py import MPI
+
+        comm.Allreduce(MPI.IN_PLACE, cover.view(np.uint8), op=MPI.MAX)
+    blocks = (2 * K + 1, m) * 3
+    free_f = np.clip(w_H - w_D, 0.0, None)
+    total = free_f.reshape(blocks).sum(axis=(1, 3, 5))
+    inside = (free_f * cover).reshape(blocks).sum(axis=(1, 3, 5))
+    phi = np.zeros((n,) * 3)
+    sl = (slice(M - K, M + K + 1),) * 3
+    phi[sl] = np.divide(inside, total, out=np.zeros_like(total), where=total > 0)
+    return np.where(band, phi, 0.0)
+
+
 def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e-2, *,
                  max_cells: int | None = None, max_seconds: float | None = None, comm=None,
                  params: Mapping[str, Any] | None = None, symmetry: Any = "auto",
                  mesh_size: float = DEFAULT_MESH_SIZE, fine: int = 2, surface_tol: float = 0.25,
                  max_slack: float = 0.2, start_level: int = 2, chunk: int = 8,
+                 aligned_spins: int = 8, refine: int = 1, refine_rotations: int | None = None,
                  workers: int | None = None) -> AccessibilityResult:
     """Certified bracket of the inaccessibility of a 3D grain by branch and bound over SO(3) cells.
 
@@ -185,6 +273,14 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         only split.
     chunk : int
         Leaves refined between two bracket updates (the result depends on it, not on the ranks).
+    aligned_spins : int
+        Spins per pair of planar faces of the critical face-to-face rotations (0: none; see the
+        module docstring). A grain without planar faces has none.
+    refine : int
+        Odd voxel refinement factor of the undecided band (1: none).
+    refine_rotations : int, optional
+        Most exact samples recomputed on the fine lattice (critical rotations first, then the
+        identity, then productive cell centres in evaluation order; None: all).
     workers : int, optional
         ``scipy.fft`` threads.
 
@@ -193,9 +289,11 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     AccessibilityResult
         ``method = "certified3d"``, ``inaccessibility`` = bracket midpoint, the bracket, and in
         ``extra``: ``width``, ``width_voxel``, ``width_rotation``, ``work`` (cells evaluated per
-        level, dropped by the ball and by the symmetry, closed and open leaves, chunks, CPU
+        level, cells with a superset, dropped by the ball and by the symmetry, closed and open
+        leaves, chunks, critical rotations, refined rotations and the fine voxel size, CPU
         seconds over all ranks, and ``trace``: ``[wall s, CPU s of this rank, cells, I_lower,
-        I_upper]`` after each chunk) and the masks ``accessible_lower`` and ``undecided``.
+        I_upper]`` after each chunk and after the refinement), the masks ``accessible_lower`` and
+        ``undecided`` (coarse) and ``refined_fraction`` (``phi``, 0 outside the refined band).
     """
     t0, c0 = time.perf_counter(), time.process_time()
     h = float(voxel_size)
@@ -209,6 +307,10 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         raise ValueError(f"max_slack = {max_slack!r} must be in (0, 2]")
     if int(start_level) < 0 or int(chunk) < 1:
         raise ValueError(f"start_level = {start_level!r} must be >= 0 and chunk = {chunk!r} >= 1")
+    if int(refine) < 1 or int(refine) % 2 == 0:
+        raise ValueError(f"refine = {refine!r} must be an odd integer >= 1")
+    if int(aligned_spins) < 0 or (refine_rotations is not None and int(refine_rotations) < 0):
+        raise ValueError(f"aligned_spins = {aligned_spins!r} and refine_rotations = {refine_rotations!r} must be >= 0")
     surf = as_surface(mesh_or_family, params, mesh_size)
     rho = surf.rho
     continuous, group = grain_symmetry(surf, mesh_or_family, params, symmetry, h)
@@ -226,14 +328,25 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     free_w = (w_H - w_D) * grid.voxel_volume / V_H
     tree = _Tree(free_w, free_w > 0)
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
+    exact = [np.eye(3)]  # exact samples: the identity, then the critical rotations
+    if not full and aligned_spins:
+        normals, _, on_hull = surf.planar_faces()  # faces on the hull bound no free region of H
+        exact += list(rot.reduce_by_symmetry(rot.face_to_face(normals, normals[~on_hull], int(aligned_spins)), group))
     work = {"cells_evaluated": 0, "supersets": 0, "by_level": {}, "dropped_ball": 0, "dropped_symmetry": 0,
-            "chunks": 0, "trace": []}
+            "chunks": 0, "critical_rotations": len(exact) - 1, "trace": []}
+    productive: list[np.ndarray] = []  # centre rotations whose subset reached the region
 
-    def evaluate(level: int | None, ijk: tuple[int, int, int] | None, parent: np.ndarray):
+    def matrix(level: int | None, ijk) -> np.ndarray:
+        """Rotation of a cell centre, or exact sample ``ijk`` (``level`` None)."""
+        if level is None:
+            return exact[ijk]
+        return Rotation.from_rotvec(cell_centres(level, np.array([ijk]))[0]).as_matrix()
+
+    def evaluate(level: int | None, ijk, parent: np.ndarray):
         """Subset, zero-slack superset (flat masks) and superset list of one cell (``level`` None:
-        the identity, exact)."""
+        exact sample ``ijk``, no rotation slack)."""
         slope = 0.0 if level is None else cell_slope(level)
-        R = np.eye(3) if level is None else Rotation.from_rotvec(cell_centres(level, np.array([ijk]))[0]).as_matrix()
+        R = matrix(level, ijk)
         sup = slope <= max_slack
         specs = {"out": ("outer", h / 2), "in": ("inner", h / 2), "up0": ("outer", h)}
         if sup and slope > 0:
@@ -249,7 +362,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                                                corr.spectrum(k["up"])).ravel()
         return lo, up0, parent[up[parent]]
 
-    def run(cells: list[tuple[int | None, tuple[int, int, int] | None, np.ndarray]], leaves: bool = True) -> None:
+    region = tree.free_w > 0
+
+    def run(cells: list[tuple[int | None, Any, np.ndarray]], leaves: bool = True) -> None:
         """Evaluate ``cells`` (split over the ranks), then add their subsets and (if ``leaves``)
         leaves everywhere."""
         mine = [evaluate(*c) for c in cells[rank::size]]
@@ -257,28 +372,32 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         for lo, up0, _ in mine:
             masks[0] |= lo
             masks[1] |= up0
-        lists = [lst for _, _, lst in mine]
+        lists = [(lst, bool((lo & region).any())) for lo, _, lst in mine]
         if size > 1:
             from mpi4py import MPI
 
             comm.Allreduce(MPI.IN_PLACE, masks.view(np.uint8), op=MPI.MAX)
             gathered = comm.allgather(lists)
             lists = [gathered[i % size][i // size] for i in range(len(cells))]
-        region = tree.free_w > 0
         tree.L |= masks[0] & region
         tree.V0 |= masks[1] & region
-        for (level, ijk, _), lst in zip(cells, lists):
+        for (level, ijk, _), (lst, reached) in zip(cells, lists):
             if leaves:
-                tree.add(-1 if level is None else level, ijk, lst)  # -1: the exact identity, never refined
-            key = "identity" if level is None else str(level)
+                tree.add(-1 if level is None else level, ijk, lst)  # -1: an exact sample, never refined
+            if level is not None and reached:
+                productive.append(matrix(level, ijk))
+            key = "identity" if level is None and ijk == 0 else ("critical" if level is None else str(level))
             work["by_level"][key] = work["by_level"].get(key, 0) + 1
         work["cells_evaluated"] += len(cells)
         work["supersets"] += sum(1 for c in cells if c[0] is None or cell_slope(c[0]) <= max_slack)
         work["chunks"] += 1
 
+    phi = np.zeros(tree.L.size)  # fine-subset fraction of the undecided voxels (refinement)
+
     def bracket() -> tuple[float, float]:
-        hi = (V_H - V_D) / V_H - float(tree.free_w[tree.L].sum())
-        lo = hi - float(tree.free_w[tree.undecided()].sum())
+        und = tree.undecided()
+        hi = (V_H - V_D) / V_H - float(tree.free_w[tree.L].sum()) - float((tree.free_w * phi)[und].sum())
+        lo = (V_H - V_D) / V_H - float(tree.free_w[tree.L].sum()) - float(tree.free_w[und].sum())
         return min(1.0, max(0.0, lo)), min(1.0, max(0.0, hi))
 
     def stop() -> bool:
@@ -290,9 +409,10 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         return bool(comm.bcast(done, root=0)) if size > 1 else done
 
     if full:
-        run([(None, None, tree.root)])
+        run([(None, 0, tree.root)])
     else:
-        run([(None, None, tree.root)], leaves=False)  # the identity (a cell corner) as one more sample
+        # the identity (a cell corner) and the critical rotations as exact samples, subsets only
+        run([(None, i, tree.root) for i in range(len(exact))], leaves=False)
         tree.add(0, (0, 0, 0), tree.root)  # the whole cube, superset everything
         offsets = np.stack(np.meshgrid(*[np.arange(2)] * 3, indexing="ij"), axis=-1).reshape(8, 3)
         while not stop():
@@ -308,10 +428,21 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                         cells.append((level + 1, tuple(int(x) for x in c), lst))
             if cells:
                 run(cells)
+    fine_h = None
+    if int(refine) > 1:
+        todo = (exact[1:] + exact[:1] + productive)[:refine_rotations]
+        band = tree.undecided()
+        if todo and band.any():
+            phi = band_fraction(surf, grid, int(refine), todo, band.reshape((n,) * 3), comm, fine=fine,
+                                surface_tol=surface_tol, workers=workers).ravel()
+        fine_h = h / int(refine)
+        work["refined_rotations"] = len(todo)
+        lo_, hi_ = bracket()
+        work["trace"].append([time.perf_counter() - t0, time.process_time() - c0, work["cells_evaluated"], lo_, hi_])
     I_lo, I_hi = bracket()
     und = tree.undecided()
     w_total = I_hi - I_lo
-    w_vox = min(w_total, float(tree.free_w[und & tree.V0].sum()))
+    w_vox = min(w_total, float((tree.free_w * (1.0 - phi))[und & tree.V0].sum()))
     cpu = time.process_time() - c0
     if size > 1:
         from mpi4py import MPI
@@ -319,7 +450,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         cpu = comm.allreduce(cpu, op=MPI.SUM)
     work.update(open_leaves=len(tree.heap), closed_leaves=tree.closed,
                 cpu_seconds_all_ranks=cpu, ranks=size,
-                grid_size=n, fft_size=corr.N, finest_level=max((int(k) for k in work["by_level"] if k != "identity"),
+                grid_size=n, fft_size=corr.N, fine_voxel_size=fine_h, finest_level=max((int(k) for k in work["by_level"] if k.isdigit()),
                                                                default=None))
     I_mid = 0.5 * (I_lo + I_hi)
     shape = (n,) * 3
@@ -327,7 +458,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                  work=work, target_width=width, symmetry_order=1 if group is None else len(group),
                  continuous_symmetry=continuous, hull_weight=w_H, grain_weight=w_D,
                  accessible_lower=tree.L.reshape(shape), undecided=und.reshape(shape),
-                 accessibility_bracket=(float(tree.free_w[tree.L].sum()), float(tree.free_w[tree.L | und].sum())),
+                 refined_fraction=np.where(und, phi, 0.0).reshape(shape),
+                 accessibility_bracket=(float(tree.free_w[tree.L].sum() + (tree.free_w * phi)[und].sum()),
+                                        float(tree.free_w[tree.L | und].sum())),
                  correlation_roundoff=corr.max_roundoff, surface_triangles=len(surf.triangles), mesh_size=mesh_size)
     return AccessibilityResult(
         accessibility=(V_H - V_D) / V_H - I_mid, inaccessibility=I_mid, angular_coverage=math.nan,

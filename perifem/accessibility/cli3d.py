@@ -47,6 +47,10 @@ def add_3d_options(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--max-cells", type=int, default=None, help="cost limit: rotation cells evaluated")
     if "--max-seconds" not in parser._option_string_actions:  # likewise
         c.add_argument("--max-seconds", type=float, default=None, help="cost limit: wall seconds")
+    c.add_argument("--aligned-spins", type=int, default=8,
+                   help="spins of the face-to-face critical rotations per pair of planar faces (0: none)")
+    c.add_argument("--refine", type=int, default=1,
+                   help="odd voxel refinement factor of the undecided band (1: none)")
 
 
 def options_3d(args: argparse.Namespace) -> dict[str, Any]:
@@ -67,12 +71,16 @@ def options_certified(args: argparse.Namespace) -> dict[str, Any]:
     width = 0.01 if args.width is None else args.width
     for name, v, ok in (("--voxel-size", args.voxel_size, args.voxel_size > 0), ("--width", width, width >= 0),
                         ("--max-cells", args.max_cells, args.max_cells is None or args.max_cells >= 1),
-                        ("--max-seconds", args.max_seconds, args.max_seconds is None or args.max_seconds > 0)):
+                        ("--max-seconds", args.max_seconds, args.max_seconds is None or args.max_seconds > 0),
+                        ("--aligned-spins", args.aligned_spins, args.aligned_spins >= 0),
+                        ("--refine", args.refine, args.refine >= 1 and args.refine % 2 == 1)):
         if not ok:
-            raise ValueError(f"{name} = {v!r} is out of range (voxel size, seconds > 0; width >= 0; cells >= 1)")
+            raise ValueError(f"{name} = {v!r} is out of range (voxel size, seconds > 0; width, spins >= 0; "
+                             f"cells >= 1; refine odd >= 1)")
     return {"voxel_size": args.voxel_size, "width": width, "max_cells": args.max_cells,
             "max_seconds": args.max_seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
-            "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine}
+            "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine,
+            "aligned_spins": args.aligned_spins, "refine": args.refine}
 
 
 def run_3d(args: argparse.Namespace) -> int:

@@ -293,6 +293,34 @@ def outside_domain(R: np.ndarray, radius: float, group: np.ndarray | None) -> np
     return orbit.min(axis=1) + radius < own - radius
 
 
+def face_to_face(copy_normals: np.ndarray, grain_normals: np.ndarray, spins: int) -> np.ndarray:
+    """Rotations that put each planar face of a copy against each planar face of the grain.
+
+    For outward unit normals ``n_i`` of the copy's faces and ``n_j`` of the grain's,
+    ``R = Rz_j(2 pi k / spins) A_ij`` with ``A_ij`` the shortest rotation taking ``n_i``
+    to ``-n_j`` and ``Rz_j`` the rotation about ``n_j``: then ``R n_i = -n_j``, the two faces are
+    parallel and face each other, so the copy can slide flush along the grain's face. Such
+    critical rotations are what a uniform sample misses (a copy tilted by ``t`` against a face
+    of radius ``r`` leaves a gap up to ``r t``).
+
+    Parameters
+    ----------
+    copy_normals, grain_normals : ndarray (k, 3), (l, 3)
+        Unit outward normals of the planar faces.
+    spins : int
+        Rotations about each target normal (``>= 1``).
+
+    Returns
+    -------
+    ndarray (k l spins, 3, 3)
+    """
+    ci = np.asarray(copy_normals, dtype=np.float64).reshape(-1, 3)
+    gj = np.asarray(grain_normals, dtype=np.float64).reshape(-1, 3)
+    out = [axis_rotation(nj, 2 * math.pi * np.arange(int(spins)) / int(spins)) @ _min_rotation(ni, -nj[None])[0]
+           for ni in ci for nj in gj]
+    return np.concatenate(out) if out else np.zeros((0, 3, 3))
+
+
 def cyclic_group(order: int, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
     """The ``order`` rotations by ``2 pi k / order`` about ``axis`` (a subgroup of axial symmetry)."""
     return axis_rotation(axis, 2 * math.pi * np.arange(int(order)) / int(order))

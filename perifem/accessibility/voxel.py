@@ -106,6 +106,37 @@ class SurfaceMesh:
         """This mesh rotated by ``R`` about the origin."""
         return SurfaceMesh(self.points @ np.asarray(R).T, self.triangles)
 
+    def planar_faces(self, min_fraction: float = 0.02, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Planar faces: triangles grouped by outward normal and plane offset (rounded to ``tol``),
+        kept when their area is at least ``min_fraction`` of the surface area.
+
+        Returns
+        -------
+        normals : ndarray (k, 3)
+            Unit outward normals, largest face first.
+        areas : ndarray (k,)
+        on_hull : bool ndarray (k,)
+            Whether the face's plane supports the solid (every vertex on its inner side, within
+            ``tol * rho``): such a face lies on the convex hull's boundary.
+        """
+        p = self.points[self.triangles]
+        cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        a2 = np.linalg.norm(cr, axis=1)
+        ok = a2 > 0
+        nrm = cr[ok] / a2[ok, None]
+        off = np.einsum("ij,ij->i", nrm, p[ok, 0]) / max(1.0, self.rho)
+        key = np.rint(np.column_stack([nrm, off]) / tol).astype(np.int64)
+        _, inv, _ = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.ravel()
+        area = np.bincount(inv, weights=0.5 * a2[ok])
+        normal = np.stack([np.bincount(inv, weights=0.5 * a2[ok] * nrm[:, d]) for d in range(3)], axis=1)
+        keep = np.nonzero(area >= min_fraction * area.sum())[0]
+        keep = keep[np.argsort(-area[keep], kind="stable")]
+        normal = normal[keep] / np.linalg.norm(normal[keep], axis=1, keepdims=True)
+        offset = np.bincount(inv, weights=0.5 * a2[ok] * off)[keep] / area[keep] * max(1.0, self.rho)
+        on_hull = (self.points @ normal.T).max(axis=0) <= offset + tol * max(1.0, self.rho)
+        return normal, area[keep], on_hull
+
     def check_closed(self) -> None:
         """Raise ValueError unless every directed edge has exactly one reversed partner."""
         t = self.triangles
