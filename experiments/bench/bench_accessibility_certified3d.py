@@ -2,19 +2,23 @@
 
 Sphere pacman, mouth 60 degrees. In one run (run it on 2 MPI ranks):
 
-1. the certified branch and bound at each voxel size of ``--voxel-sizes`` for ``--budget`` wall
-   seconds each: the bracket after every chunk of cells (width against wall and CPU time), and
-   the final width split into its voxel part and rotation part;
+1. the certified branch and bound for each ``--runs`` entry ``h:refine:spins:seconds`` (coarse
+   voxel, odd voxel refinement of the undecided band, face-to-face spins, wall seconds of branch
+   and bound before the refinement): the bracket after every chunk of cells and after the
+   refinement (width against wall and CPU time), and the final width split into its voxel part
+   and rotation part;
 2. beside it, the voxel FFT method with sampled rotations (:func:`.fft3d.accessibility_3d`) at
    ``(voxel size, nested Hopf level)`` pairs of comparable cost: its certified bracket (lower end
    0 unless the covering radius is small) and its sampled bracket (rotations as sampled, not a
    bound on I).
 
-The machine is shared: wall seconds, CPU seconds summed over the ranks and the load average
-before and after are recorded side by side.
+The machine is shared: wall seconds, CPU seconds summed over the ranks, the load average before
+and after, and a fixed reference workload (single-threaded FFTs on every rank) timed before and
+after are recorded side by side; ``load_factor`` = reference wall seconds over its CPU seconds
+(1 on an idle core), so ``seconds / load_factor`` projects a run to unloaded cores.
 
     mpirun -n 2 .venv/bin/python experiments/bench/bench_accessibility_certified3d.py \
-        [--voxel-sizes 0.07 0.05] [--budget 240] [--fft 0.1:0 0.07:1]
+        [--runs 0.1:1:8:60 0.1:3:8:60] [--fft 0.1:0]
 
 writes ``experiments/bench/results/accessibility_certified3d.json`` and ``..._width.png`` (rank 0).
 """
@@ -40,11 +44,32 @@ def cpu_all(comm, seconds: float) -> float:
     return comm.allreduce(seconds) if comm is not None else seconds
 
 
-def certified_run(surf, h: float, budget: float, comm) -> dict:
-    r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm)
+def reference(comm) -> dict:
+    """A fixed workload (8 single-threaded float64 FFTs of 96^3) on every rank: wall and CPU seconds."""
+    import numpy as np
+    from scipy import fft as sfft
+
+    a = np.random.default_rng(0).random((96, 96, 96))
+    if comm is not None:
+        comm.Barrier()
+    t, c = time.perf_counter(), time.process_time()
+    for _ in range(8):
+        sfft.irfftn(sfft.rfftn(a, workers=1), s=a.shape, workers=1)
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    if comm is not None:
+        from mpi4py import MPI
+
+        wall, cpu = comm.allreduce(wall, op=MPI.MAX), comm.allreduce(cpu, op=MPI.MAX)
+    return {"wall_seconds": wall, "cpu_seconds": cpu, "load_factor": wall / max(cpu, 1e-9)}
+
+
+def certified_run(surf, spec: str, comm) -> dict:
+    h, refine, spins, budget = (float(x) for x in spec.split(":"))
+    r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm, refine=int(refine), aligned_spins=int(spins))
     s = summary(r)
     lo, hi = r.inaccessibility_bracket
-    return {"voxel_size": h, "budget_seconds": budget, "bracket": [lo, hi], "width": hi - lo,
+    return {"voxel_size": h, "refine": int(refine), "fine_voxel_size": h / int(refine), "aligned_spins": int(spins),
+            "budget_seconds": budget, "bracket": [lo, hi], "width": hi - lo,
             "width_voxel": s["width_voxel"], "width_rotation": s["width_rotation"], "estimate": r.inaccessibility,
             "seconds": r.seconds, "cpu_seconds_all_ranks": s["work"]["cpu_seconds_all_ranks"],
             "work": {k: v for k, v in s["work"].items() if k != "trace"},
@@ -72,7 +97,8 @@ def plot(res: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for run in res["certified"]:
         t = [p["seconds"] for p in run["trace"]]
-        ax.semilogx(t, [p["i_upper"] - p["i_lower"] for p in run["trace"]], "-", label=f"certified B&B, h={run['voxel_size']:g}")
+        ax.semilogx(t, [p["i_upper"] - p["i_lower"] for p in run["trace"]], ".-",
+                    label=f"certified, h={run['voxel_size']:g}, refine {run['refine']}, spins {run['aligned_spins']}")
     for run in res["fft_sampled"]:
         ax.semilogx([run["seconds"]], [run["certified_width"]], "s", label=f"FFT certified, h={run['voxel_size']:g} L{run['level']}")
         ax.semilogx([run["seconds"]], [run["sampled_width"]], "o", mfc="none",
@@ -89,9 +115,9 @@ def plot(res: dict, path: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--voxel-sizes", type=float, nargs="+", default=[0.07, 0.05])
-    ap.add_argument("--budget", type=float, default=240.0, help="wall seconds per certified run")
-    ap.add_argument("--fft", nargs="*", default=["0.1:0", "0.07:1"], help="voxel size:nested Hopf level pairs")
+    ap.add_argument("--runs", nargs="+", default=["0.1:1:0:60", "0.1:1:8:60", "0.1:3:8:60", "0.1:5:8:60"],
+                    help="certified runs h:refine:spins:seconds")
+    ap.add_argument("--fft", nargs="*", default=["0.1:0"], help="voxel size:nested Hopf level pairs")
     a = ap.parse_args()
     comm = None
     try:
@@ -103,10 +129,10 @@ def main() -> None:
     rank = 0 if comm is None else comm.Get_rank()
     surf = family_surface("sphere_pacman", PARAMS)
     res = {"machine": platform.processor() or platform.machine(), "ranks": 1 if comm is None else comm.Get_size(),
-           "load_average_before": os.getloadavg(), "case": {"family": "sphere_pacman", "params": PARAMS},
-           "certified": [], "fft_sampled": []}
-    for h in a.voxel_sizes:
-        res["certified"].append(certified_run(surf, h, a.budget, comm))
+           "load_average_before": os.getloadavg(), "reference_before": reference(comm),
+           "case": {"family": "sphere_pacman", "params": PARAMS}, "certified": [], "fft_sampled": []}
+    for spec in a.runs:
+        res["certified"].append(certified_run(surf, spec, comm))
         if rank == 0:
             print({k: v for k, v in res["certified"][-1].items() if k != "trace"}, flush=True)
     for spec in a.fft:
@@ -115,15 +141,20 @@ def main() -> None:
         if rank == 0:
             print(res["fft_sampled"][-1], flush=True)
     res["load_average_after"] = os.getloadavg()
+    res["reference_after"] = reference(comm)
+    load = 0.5 * (res["reference_before"]["load_factor"] + res["reference_after"]["load_factor"])
+    for run in res["certified"]:
+        run["projected_unloaded_seconds"] = run["seconds"] / load
     if rank == 0:
         OUT.parent.mkdir(parents=True, exist_ok=True)
         OUT.write_text(json.dumps(res, indent=1, default=float))
         plot(res, OUT.with_name("accessibility_certified3d_width.png"))
         best = min(res["certified"], key=lambda r: r["width"])
         print(f"best certified width {best['width']:.4f} (voxel {best['width_voxel']:.4f}, rotation "
-              f"{best['width_rotation']:.4f}) at h = {best['voxel_size']}, {best['seconds']:.0f} s wall, "
+              f"{best['width_rotation']:.4f}) at h = {best['voxel_size']}, refine {best['refine']}, "
+              f"{best['seconds']:.0f} s wall ({best['projected_unloaded_seconds']:.0f} s projected unloaded), "
               f"{best['cpu_seconds_all_ranks']:.0f} CPU s; load {res['load_average_before'][0]:.1f} -> "
-              f"{res['load_average_after'][0]:.1f}", flush=True)
+              f"{res['load_average_after'][0]:.1f}, load factor {load:.2f}", flush=True)
 
 
 if __name__ == "__main__":
