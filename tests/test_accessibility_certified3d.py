@@ -146,6 +146,7 @@ def test_sphere_pacman_bracket_contains_finer_estimates():
     lo, hi = r.inaccessibility_bracket
     assert r.extra["symmetry_order"] == 2  # the half turn about x
     assert r.extra["work"]["critical_rotations"] == 2 * 2 * 8 // 2  # the half turn pairs them
+    assert r.extra["work"]["supersets"] == 0  # no cell of levels 2-3 is fine enough for a superset
     fine = accessibility_3d(surf, 0.1, "nested:0")  # finer voxels, 36 rotations
     assert lo <= fine.inaccessibility <= hi
     assert lo <= fine.inaccessibility_bracket[1] and fine.inaccessibility_bracket[0] <= hi

@@ -20,7 +20,8 @@ after are recorded side by side; ``load_factor`` = reference wall seconds over i
     mpirun -n 2 .venv/bin/python experiments/bench/bench_accessibility_certified3d.py \
         [--runs 0.1:1:8:60 0.1:3:8:60] [--fft 0.1:0]
 
-writes ``experiments/bench/results/accessibility_certified3d.json`` and ``..._width.png`` (rank 0).
+writes ``experiments/bench/results/accessibility_certified3d.json`` (or ``--out``) and the PNG
+``..._width.png`` beside it (rank 0).
 """
 from __future__ import annotations
 
@@ -118,6 +119,7 @@ def main() -> None:
     ap.add_argument("--runs", nargs="+", default=["0.1:1:0:60", "0.1:1:8:60", "0.1:3:8:60", "0.1:5:8:60"],
                     help="certified runs h:refine:spins:seconds")
     ap.add_argument("--fft", nargs="*", default=["0.1:0"], help="voxel size:nested Hopf level pairs")
+    ap.add_argument("--out", type=Path, default=OUT, help="results JSON (the PNG goes beside it)")
     a = ap.parse_args()
     comm = None
     try:
@@ -146,9 +148,9 @@ def main() -> None:
     for run in res["certified"]:
         run["projected_unloaded_seconds"] = run["seconds"] / load
     if rank == 0:
-        OUT.parent.mkdir(parents=True, exist_ok=True)
-        OUT.write_text(json.dumps(res, indent=1, default=float))
-        plot(res, OUT.with_name("accessibility_certified3d_width.png"))
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(res, indent=1, default=float))
+        plot(res, a.out.with_name(a.out.stem + "_width.png"))
         best = min(res["certified"], key=lambda r: r["width"])
         print(f"best certified width {best['width']:.4f} (voxel {best['width_voxel']:.4f}, rotation "
               f"{best['width_rotation']:.4f}) at h = {best['voxel_size']}, refine {best['refine']}, "

@@ -81,9 +81,11 @@ The width is reported as a **voxel part**, the undecided weight in ``V0`` (voxel
 gap between the zero-slack superset and the subset of some rotation evaluated; finer voxels at
 those rotations would decide them, though a finer cell may also bring a sample that covers
 them), and a **rotation part**, the rest: undecided only because no cell reaching them is fine
-enough. ``work["supersets"]`` counts the cells fine enough (slack ``<= max_slack * rho``) to have
-a superset at all; while it is 1 (the identity), ``I_lower`` is 0 and every undecided voxel
-outside the identity's voxel gap counts as rotation part.
+enough. ``work["supersets"]`` counts the leaves with a superset of their own (cells of slack
+``<= max_slack * rho``, or the single exact identity of an SO(3)-invariant grain); while it is 0
+every leaf lists the whole region, ``I_lower`` is the quadrature offset ``max(0, (|H| - |D|)/|H|
+- sum(w_H - w_D))``, and the split only says which undecided voxels lie in the voxel gap
+of some sampled rotation.
 
 Parallelism: the cells of each chunk are dealt round-robin over the ranks of ``comm``; subsets are
 OR-reduced and the leaves' lists gathered, so every rank holds the same tree and any rank count
@@ -257,7 +259,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     width : float
         Stop when ``I_upper - I_lower <= width`` (absolute, in I).
     max_cells, max_seconds : int, float, optional
-        Cost limits: cells evaluated (deterministic) and wall seconds, checked after each chunk.
+        Cost limits of the branch and bound: cells evaluated (deterministic; the exact samples
+        count) and wall seconds, checked after each chunk. The voxel refinement runs after it,
+        bounded by ``refine_rotations``.
     comm : mpi4py communicator, optional
         Cells are split over its ranks (None: serial).
     symmetry : "auto", None, "full" or ndarray (m, 3, 3)
@@ -389,7 +393,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
             key = "identity" if level is None and ijk == 0 else ("critical" if level is None else str(level))
             work["by_level"][key] = work["by_level"].get(key, 0) + 1
         work["cells_evaluated"] += len(cells)
-        work["supersets"] += sum(1 for c in cells if c[0] is None or cell_slope(c[0]) <= max_slack)
+        work["supersets"] += sum(1 for c in cells if (leaves if c[0] is None else cell_slope(c[0]) <= max_slack))
         work["chunks"] += 1
 
     phi = np.zeros(tree.L.size)  # fine-subset fraction of the undecided voxels (refinement)
