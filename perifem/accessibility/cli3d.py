@@ -3,7 +3,8 @@
 :func:`add_3d_options` / :func:`run_3d` implement
 ``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]`` (or ``--mesh FILE``
 instead of FAMILY: the user's closed surface, :func:`perifem.shapes.user.read_surface`);
-with ``--method certified --width W [--max-cells N] [--max-seconds S]``, the certified bracket;
+with ``--method certified --width W [--max-cells N] [--max-seconds S] [--aligned-spins N]
+[--refine M]``, the certified bracket;
 :func:`options_3d` is shared with ``perifem accessibility sweep --dim 3`` (:mod:`.sweep`).
 
 XDMF output (:func:`write_xdmf`)
