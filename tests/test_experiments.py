@@ -12,7 +12,7 @@ EXPERIMENTS = REPO / "experiments"
 SCRIPTS = sorted(EXPERIMENTS.glob("*.py")) + sorted((EXPERIMENTS / "validation").glob("*.py"))
 # Scripts still being converted to the percent format elsewhere; remove a name once its script is converted
 # (the test then fails until it is removed, so the list cannot go stale).
-PENDING = {"accessibility_3d.py", "peridem_scenes.py"}
+PENDING = {"peridem_scenes.py"}
 # Files that still put folders on sys.path (their conversion is pending too); the same rule applies.
 PENDING_SYS_PATH = {"tests/test_peridem_parity.py"}
 SYS_PATH = re.compile(r"sys\.path\.(insert|append|extend)|sys\.path\s*(\+=|=)")
