@@ -221,14 +221,15 @@ PAIR = {
 def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_path):
     """The rigid pair alone (the all-rigid runner) and with a soft peridynamic ball at rest far
     away (the mixed runner, rigid balls moving as bodies over their nodes), at the same dt: the same
-    damping ratio of the pair, and the same restitution to 2%. What is left is the mass model, not
-    the contact: the mixed runner's rigid grain has the inertia of its nodal masses, 17% above the
-    mesh's exact inertia that the all-rigid runner takes at this coarse h = R/2 (O(h^2)), and the
-    coarse sphere meshes set the balls spinning (lateral velocities 0.07 m/s): measured e = 0.807
-    against 0.799 (1.0%); with the exact moments put into the mixed run by hand the two agree to
-    1e-4."""
+    calibrated damping ratio of the pair, the calibration's target restitution 0.5 in the all-rigid
+    run (the balls meet in the calibration's relative orientation, the right one turned by pi about
+    z: on this coarse mesh, h = R/2, identity orientations give e = 0.42 with the same law) and the
+    same restitution to 1% in the mixed run. What is left is the mass model, not the contact: the
+    mixed runner's rigid grain has the inertia of its nodal masses, 17% above the mesh's exact
+    inertia that the all-rigid runner takes at this coarse h (O(h^2)), and the coarse sphere
+    meshes set the balls spinning (measured: 0.5034 against 0.5013)."""
     write_placement(tmp_path / "left.csv", [[-1.3e-3, 0, 0, 1, 0, 0, 0]], HEADER)
-    write_placement(tmp_path / "right.csv", [[1.3e-3, 0, 0, 1, 0, 0, 0]], HEADER)
+    write_placement(tmp_path / "right.csv", [[1.3e-3, 0, 0, 0, 0, 0, 1]], HEADER)
     write_placement(tmp_path / "far.csv", [[0.0, 0.0, 4.0e-3, 1, 0, 0, 0]], HEADER)
     data = scene_data(PAIR)
     data["grains"].append(dict(BALL, name="far", material="soft", model="peridynamic", placement="far.csv"))
@@ -239,6 +240,6 @@ def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_p
     assert mixed["contact_zeta"]["left-right"] == alone["contact_zeta"]["left-right"]
     v_mixed, v_alone = np.array(mixed["grain_velocity_final"]), np.array(alone["grain_velocity_final"])
     e_mixed, e_alone = (v[1, 0] - v[0, 0] for v in (v_mixed, v_alone))  # over the approach speed 1 m/s
-    assert 0.5 < e_alone < 0.95  # damped (Tsuji's ratio on node dashpots of rigid grains: weakly)
-    assert e_mixed == pytest.approx(e_alone, rel=0.02)
+    assert e_alone == pytest.approx(0.5, abs=0.01)  # the calibration target
+    assert e_mixed == pytest.approx(e_alone, rel=0.01)
     assert np.abs(v_mixed[2]).max() < 1e-20  # the far ball was never touched

@@ -78,8 +78,8 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
                         max_steps: int = 200000, angle: float = 0.0) -> Collision:
     """Head-on collision of two copies of a rigid grain template at relative speed ``speed`` (m/s).
 
-    Grain 0 moves along +x at speed/2, grain 1 (turned by pi + ``angle``) along -x; they start with
-    their extreme nodes 1.05 Rc apart. The step resolves the estimated contact duration
+    Grain 0 moves along +x at speed/2, grain 1 (turned by pi + ``angle`` about z) along -x (2D or
+    3D templates); they start with their extreme nodes 1.05 Rc apart. The step resolves the estimated contact duration
     pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps. A collision
     that has not ended after ``max_steps`` raises ``ValueError``.
     """
@@ -87,19 +87,21 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
     from perifem.rigid import RigidSystem
 
     body, dim = template.body, template.body.dim
-    if dim != 2:
-        raise ValueError("two_grain_collision: 2D templates only")
     reach = float((template.points[:, 0] - body.centroid[0]).max())
-    c, s = math.cos(math.pi + angle), math.sin(math.pi + angle)
-    turned = (template.points - body.centroid) @ np.array([[c, -s], [s, c]]).T
+    turn = math.pi + angle
+    c, s = math.cos(turn), math.sin(turn)
+    rotation = np.eye(dim)
+    rotation[:2, :2] = [[c, -s], [s, c]]  # about z (the plane's normal in 2D)
+    turned = (template.points - body.centroid) @ rotation.T
     sep = reach - float(turned[:, 0].min()) + 1.05 * law.Rc
-    pos = np.array([[0.0, 0.0], [sep, 0.0]])
-    vel = np.array([[0.5 * speed, 0.0], [-0.5 * speed, 0.0]])
+    pos, vel = np.zeros((2, dim)), np.zeros((2, dim))
+    pos[1, 0], vel[:, 0] = sep, (0.5 * speed, -0.5 * speed)
+    orientation = [0.0, turn] if dim == 2 else [[1.0, 0.0, 0.0, 0.0], [math.cos(turn / 2), 0.0, 0.0, math.sin(turn / 2)]]
     k = law.Kn * float(template.volume.max()) ** 2
     partners = max_partners(template.points, law.Rc, surfaces=1)
     duration = math.pi * math.sqrt(0.5 * body.mass / (partners * k))
     dt = duration / steps_per_contact
-    system = RigidSystem.from_templates([template], [0, 0], pos, [0.0, math.pi + angle], velocity=vel, dt=dt)
+    system = RigidSystem.from_templates([template], [0, 0], pos, orientation, velocity=vel, dt=dt)
     model = ContactModel(rigid_contact_nodes(system), LawTable.uniform(law))
     record = {"active": 0, "min": 1.0}
 

@@ -417,8 +417,9 @@ CONTACT = Section(
     record="Contact", groups=_LAW_GROUPS, children=(CONTACT_PAIRS,),
     keys=_LAW_KEYS + (
         Key("zeta_from", "str", "calibrated", choices=("calibrated", "formula"),
-            doc="restitution -> damping ratio: numerical two-grain collision at the run's dt (2D centre "
-                "damping), or the linear spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),),
+            doc="restitution -> damping ratio: a numerical two-grain collision (rigid pairs with node "
+                "damping, 2D and 3D; 2D peridynamic pairs with centre damping), or the linear "
+                "spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),),
 )
 
 STOP = Section(

@@ -5,9 +5,9 @@ Kn, Rc and friction come from the scene (:func:`perifem.contact.law.laws_from_sc
 ratio zeta of a pair depends only on the pair itself (its two grain types, or a grain type and a
 wall, their models and the contact's damping mode), never on which other bodies the scene holds:
 
-* ``contact.zeta_from = "formula"``, and every 3D scene: Tsuji's linear spring-dashpot value
+* ``contact.zeta_from = "formula"``: Tsuji's linear spring-dashpot value
   :math:`-\ln e/\sqrt{\pi^2 + \ln^2 e}` times the pair's ``damping_factor``;
-* ``"calibrated"`` (2D), a pair of rigid grains (or a rigid grain and a wall or fixed body) with
+* ``"calibrated"`` (2D and 3D), a pair of rigid grains (or a rigid grain and a wall or fixed body) with
   node dashpots: :func:`perifem.contact.calibrate.calibrate_zeta` on the head-on collision of two
   rigid copies of the lighter type at the scene's expected impact speed
   (:func:`perifem.solver.model_choice.expected_impact_speed`, 1 m/s when nothing moves); a wall
@@ -16,7 +16,7 @@ wall, their models and the contact's damping mode), never on which other bodies 
   grain-level damping ratio is the same). A node dashpot on rigid grains acts on the grain's mass
   through the rigid constraint, so Tsuji's zeta gives far too little damping (e = 0.5 needs zeta
   ~3.7 on 1 mm disks, Tsuji says 0.22);
-* ``"calibrated"`` (2D), a pair with a peridynamic grain type and grain-centre dashpots: the
+* ``"calibrated"`` (2D; 3D peridynamic pairs take Tsuji's value), a pair with a peridynamic grain type and grain-centre dashpots: the
   two-grain collision of that type (:mod:`perifem.solver.pd_calibration`), times
   ``damping_factor``;
 * any other pair (peridynamic grains with node dashpots, PeriDEM's particle dashpots, rigid grains
@@ -92,7 +92,7 @@ def contact_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, kinds: tuple[s
     """
     laws, wall_laws = laws_from_scene(scene)
     grains = scene.grains
-    calibrate = scene.contact.zeta_from == "calibrated" and scene.packing.dim == 2
+    calibrate = scene.contact.zeta_from == "calibrated"
     keys = list(laws.laws) + [("wall", w, t) for (w, t) in wall_laws]
 
     def pair_of(key: tuple) -> tuple[int, ...]:
@@ -102,7 +102,7 @@ def contact_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, kinds: tuple[s
         types = pair_of(key)
         if calibrate and mode == "node" and all(kinds[t] == "rigid" for t in types):
             return "rigid collision"
-        if calibrate and mode == "centre" and any(kinds[t] == "peridynamic" and not grains[t].fixed for t in types):
+        if calibrate and mode == "centre" and scene.packing.dim == 2 and any(kinds[t] == "peridynamic" and not grains[t].fixed for t in types):
             return "peridynamic collision"
         return "formula"
 
