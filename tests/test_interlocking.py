@@ -90,3 +90,45 @@ def test_walls_are_obstacles_of_the_pile_test():
     assert locked_grains(disks, reach=0.01, walls=[floor]).verdict[1] == "free"
     lid = ((0.0, 1.0001), (0.0, -1.0))
     assert locked_grains(disks, reach=0.01, walls=[floor, lid]).locked[1]
+
+
+def _bent_corridor():
+    """A disk of radius 0.5 at the origin in a corridor 1.1 high, closed on the left, that turns up
+    into a shaft 1.95 wide, walled up to y = 3."""
+    disk = shapely.Point(0, 0).buffer(0.5, quad_segs=32)
+    walls = shapely.union_all([shapely.box(-3, -2, 2.5, -0.55),  # floor of the corridor and the shaft
+                               shapely.box(-3, 0.55, 0.05, 3),  # ceiling of the corridor
+                               shapely.box(-3, -2, -0.6, 3),  # its closed left end
+                               shapely.box(2.0, -2, 2.5, 3)])  # the shaft's right wall
+    return disk, walls
+
+
+def test_a_disk_that_must_turn_a_corner_escapes_by_a_checked_motion():
+    # No straight translation frees the disk (asserted), and it is not caged (right, then up the
+    # shaft): the straight-sweep test cannot say free and a certified cage test cannot say
+    # interlocked, so without a motion the verdict could only be undetermined.
+    disk, walls = _bent_corridor()
+    assert not translation_escapes(disk, walls)
+    result = escape(disk, walls)
+    assert result.verdict == "free" and result.motion is not None
+    q = result.motion
+    assert np.allclose(q[0], 0) and q[-1, 0] > 0.4  # from where it is, along the corridor
+    # the motion, checked independently: fine samples of each straight segment miss the walls,
+    # and a straight translation frees the disk from its end
+    s = np.linspace(0, 1, 50)[:, None]
+    for a, b in zip(q[:-1], q[1:]):
+        for x, y, _ in a + s * (b - a):
+            assert af.translate(disk, x, y).intersection(walls).area == 0
+    assert translation_escapes(af.translate(disk, q[-1, 0], q[-1, 1]), walls)
+
+
+def test_checked_motions_refuse_a_path_through_an_obstacle():
+    from perifem.measures.motion import free_motion
+
+    disk, walls = _bent_corridor()
+    up = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # straight into the ceiling
+    assert not free_motion(disk, walls, up, rho=0.5)
+    along = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [0.7, 1.5, 0.0]])  # right, then up the shaft
+    assert free_motion(disk, walls, along, rho=0.5)
+    bar = shapely.box(-0.9, -0.2, 0.9, 0.2)  # a bar 1.8 long turning in the 1.1-high corridor hits it
+    assert not free_motion(bar, walls, np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2]]), rho=math.hypot(0.9, 0.2))

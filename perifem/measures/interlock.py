@@ -37,9 +37,17 @@ from the window). The grain is interlocked when the current placement's cell (ta
 grain is there) is not joined to the outside of the window through possibly-free cells: any free
 path away would cross such a chain, so the grain cannot even move ``window`` away.
 
-**Undetermined**: neither, at the finest pixel tried (:func:`escape` starts coarse and halves
-the pixel up to ``refine`` times). A grain that can only leave along a curved path or by turning
-stays undetermined unless the pixels resolve its cage.
+**Free** (exact, along a motion): when the current cell is joined to the outside, the widest
+chain of possibly-free cells from it to the window's frame (:func:`.motion.widest_path`) gives
+configurations (cell centres: translations and rotations together); the motion through them is
+checked exactly with shapely distances and the displacement bound of each segment
+(:func:`.motion.free_motion`), up to the first of a few configurations along it from which a
+straight translation escapes. A chain of possibly-free cells alone proves nothing; the checked
+motion does, and :attr:`Escape.motion` holds it.
+
+**Undetermined**: none of these, at the finest pixel tried (:func:`escape` starts coarse and
+halves the pixel up to ``refine`` times): the cells leak through passages narrower than their
+slack and no chain through them is a free motion.
 
 **Overlapping**: the grain overlaps the obstacles in positive area where it is (no verdict).
 
@@ -47,7 +55,9 @@ stays undetermined unless the pixels resolve its cage.
 than the contact radius that no simulated grain would pass, can be absorbed or kept by it.
 Cost per test: the sweeps (a parallelogram per front edge and direction), then per slab one
 rasterization of the grain (on its own small grid) and one FFT correlation on a grid of side
-about 2 (window sqrt(2) + 2 rho) / h.
+about 2 (window sqrt(2) + 2 rho) / h; per open level a widest-chain search (a breadth-first
+search per halving of the clearance bracket), up to 6 straight sweeps along the chain and the
+exact check of the motion (a shapely distance per configuration and split).
 """
 from __future__ import annotations
 
@@ -62,6 +72,7 @@ from shapely.geometry.base import BaseGeometry
 from perifem.accessibility.fft import default_slabs
 from perifem.accessibility.raster import PixelGrid, offset_pair, rasterize, rotate, rotation_radius
 from perifem.accessibility.reachable import connected_to_boundary
+from perifem.measures.motion import free_motion, place, widest_path
 from perifem.measures.pairs import query_pairs
 
 VERDICTS = ("free", "interlocked", "undetermined", "overlapping")
@@ -78,11 +89,17 @@ class Escape:
         Pixel side (m) of the deciding (finest) grid.
     slabs : int
         Rotation slabs over a full turn.
+    motion : ndarray, shape (k, 3), optional
+        A free escape found on the cells: configurations (x, y, theta) (m, m, rad) of the grain's
+        centroid relative to its current placement, joined by straight segments and checked
+        exactly (:func:`perifem.measures.motion.free_motion`), after which a straight translation
+        takes it away. None for the other verdicts and for straight escapes from where it is.
     """
 
     verdict: str
     pixel: float
     slabs: int
+    motion: np.ndarray | None = None
 
     @property
     def interlocked(self) -> bool:
@@ -148,10 +165,13 @@ def escape(body: BaseGeometry, obstacles: BaseGeometry, *, pixel: float | None =
     if translation_escapes(moving, fixed, directions):
         return Escape("free", h, 0)
     for k in range(refine + 1):
-        out = _caged(moving, fixed, h / 2**k, slabs, w)
-        if out.verdict != "undetermined":
-            return out
-    return out
+        cells = _cells(moving, fixed, h / 2**k, slabs, w)
+        if not cells.open:
+            return Escape("interlocked", cells.h, cells.slabs)
+        motion = _escape_motion(moving, fixed, cells, directions)
+        if motion is not None:
+            return Escape("free", cells.h, cells.slabs, motion)
+    return Escape("undetermined", cells.h, cells.slabs)
 
 
 def translation_escapes(body: BaseGeometry, obstacles: BaseGeometry, directions: int = 72) -> bool:
@@ -182,8 +202,30 @@ def translation_escapes(body: BaseGeometry, obstacles: BaseGeometry, directions:
     return False
 
 
-def _caged(moving: BaseGeometry, fixed: BaseGeometry, h: float, slabs: int | None, window: float) -> Escape:
-    """The certified interlocking test on one pixel grid (grain about the origin)."""
+@dataclass(frozen=True)
+class _Cells:
+    """Possibly-free cells of one pixel grid about the grain's current placement."""
+
+    free: np.ndarray  # (slabs, m, m) bool, a free frame of two cells around the window
+    open: bool  # the current placement's cell joins the frame
+    h: float
+    slabs: int
+
+    @property
+    def here(self) -> tuple[int, int, int]:
+        return 0, self.free.shape[1] // 2, self.free.shape[2] // 2
+
+    def configurations(self, cells: np.ndarray) -> np.ndarray:
+        """(x, y, theta) of the centres of a chain of cells (slab, y, x), theta unwrapped along it."""
+        c = self.free.shape[1] // 2
+        slab = np.cumsum(np.concatenate([[0], (np.diff(cells[:, 0]) + self.slabs // 2) % self.slabs
+                                         - self.slabs // 2]))
+        return np.column_stack([(cells[:, 2] - c) * self.h, (cells[:, 1] - c) * self.h,
+                                slab * (2 * math.pi / self.slabs)])
+
+
+def _cells(moving: BaseGeometry, fixed: BaseGeometry, h: float, slabs: int | None, window: float) -> _Cells:
+    """The possibly-free cells on one pixel grid (grain about the origin; module docstring)."""
     rho = rotation_radius(moving)
     S = int(slabs) if slabs else default_slabs(rho, h)
     dt = 2 * math.pi / S
@@ -205,9 +247,23 @@ def _caged(moving: BaseGeometry, fixed: BaseGeometry, h: float, slabs: int | Non
         free[j, 2:-2, 2:-2] = signal.fftconvolve(obstacle, copy[::-1, ::-1], mode="valid") < 0.5
     here = kw + 2
     free[0, here, here] = True
-    if connected_to_boundary(free)[0, here, here]:
-        return Escape("undetermined", h, S)
-    return Escape("interlocked", h, S)
+    return _Cells(free, bool(connected_to_boundary(free)[0, here, here]), h, S)
+
+
+def _escape_motion(moving: BaseGeometry, fixed: BaseGeometry, cells: _Cells, directions: int) -> np.ndarray | None:
+    """A certified escape: a widest chain of possibly-free cells, checked exactly
+    (:func:`.motion.free_motion`) up to its first configuration from which a straight translation
+    escapes (:func:`translation_escapes`); its configurations, or None."""
+    rho = rotation_radius(moving)
+    chain = widest_path(cells.free, cells.here, (rho * 2 * math.pi / cells.slabs, cells.h, cells.h))
+    if chain is None:
+        return None
+    q = cells.configurations(chain)
+    placed = place(moving, q)
+    for k in np.unique(np.linspace(1, len(q) - 1, min(len(q) - 1, 6)).round().astype(int)):
+        if translation_escapes(placed[k], fixed, directions):
+            return q[:k + 1] if free_motion(moving, fixed, q[:k + 1], rho) else None
+    return None
 
 
 @dataclass(frozen=True)
