@@ -60,16 +60,19 @@ png = false
 """
 
 
-def test_pull_out_of_a_grain_held_by_friction_between_two_walls_is_the_coulomb_force(tmp_path):
-    # disk 0 is squeezed between the walls (its outline Rc/2 inside each); disk 1, half as large,
-    # floats in the slot far above it, touching nothing
-    (tmp_path / "final_disk.csv").write_text(f"x,y,theta,size\n0,0,0,{R}\n0,0.005,0,{R / 2}\n")
+@pytest.mark.parametrize("free_within", [None, 4e-3])
+def test_pull_out_of_a_grain_held_by_friction_between_two_walls_is_the_coulomb_force(tmp_path, free_within):
+    # disk 0 is squeezed between the walls (its outline Rc/2 inside each); disks 1 and 2, half as
+    # large, float in the slot far above it, touching nothing (with free_within = 4 mm disk 1,
+    # 3.3 mm from the pulled disk's path, stays free and disk 2, 5.1 mm away, is held at rest:
+    # that changes nothing)
+    (tmp_path / "final_disk.csv").write_text(f"x,y,theta,size\n0,0,0,{R}\n0,0.0035,0,{R / 2}\n0,0.0053,0,{R / 2}\n")
     (tmp_path / "settled.csv").write_text((tmp_path / "final_disk.csv").read_text())
     (tmp_path / "s.toml").write_text(SCENE)
     scene = load_scene(tmp_path / "s.toml")
     speed, distance = 0.05, 2e-4
     [res] = pull_out(scene, [tmp_path / "final_disk.csv"], [("disk", 0)], tmp_path / "pull", speed=speed,
-                     distance=distance, comm=MPI.COMM_SELF)
+                     distance=distance, free_within=free_within, comm=MPI.COMM_SELF)
     walls = np.genfromtxt(tmp_path / "pull" / "disk_0" / "walls.csv", delimiter=",", names=True)
     normal = np.abs(walls["left_fx"]) + np.abs(walls["right_fx"])  # the walls' normal reactions
     assert normal[-1] > 0 and np.allclose(normal[1:], normal[-1], rtol=1e-6)  # constant squeeze
@@ -88,6 +91,33 @@ def test_pull_out_of_a_grain_held_by_friction_between_two_walls_is_the_coulomb_f
     assert 0 < delta < 0.75 * distance
     assert coulomb * (distance - delta) < res["work"] <= coulomb * distance * (1 + 1e-3)
     assert res["distance"] == pytest.approx(distance, rel=0.02)
+    held = tmp_path / "pull" / "disk_0" / "disk_held.csv"
+    assert held.exists() == (free_within is not None)
+
+
+def test_only_the_neighbourhood_of_the_pulled_path_stays_free(tmp_path):
+    from perifem.studies.pullout import pullout_scene
+
+    # disk 0 is pulled up (+y) by 2e-4 m; the others lie at known distances from that segment
+    xy = [(0, 0), (2e-3, 0), (4e-3, 0), (6e-3, 0), (0, 2e-4 + 2.9e-3), (-4.5e-3, 1e-4)]
+    (tmp_path / "final_disk.csv").write_text("x,y,theta,size\n" + "".join(f"{x},{y},0,{R}\n" for x, y in xy))
+    (tmp_path / "settled.csv").write_text((tmp_path / "final_disk.csv").read_text())
+    (tmp_path / "s.toml").write_text(SCENE)
+    scene = load_scene(tmp_path / "s.toml")
+    sub = pullout_scene(scene, [tmp_path / "final_disk.csv"], ("disk", 0), 0.05, 2e-4, tmp_path / "p", free_within=3e-3)
+
+    def centres(name):
+        g = next(g for g in sub.grains if g.name == name)
+        return np.loadtxt(g.placement, delimiter=",", skiprows=1, ndmin=2)[:, :2].tolist()
+
+    # within 3 mm free; 3 to 3 + 2 R = 5 mm held at rest; farther left out
+    assert centres("disk") == [[2e-3, 0], [0, 2e-4 + 2.9e-3]]
+    assert centres("disk_held") == [[4e-3, 0], [-4.5e-3, 1e-4]]
+    held = next(g for g in sub.grains if g.name == "disk_held")
+    assert held.fixed and not any(held.velocity)
+    assert centres("disk_pulled") == [[0, 0]]
+    with pytest.raises(ValueError, match="free_within"):
+        pullout_scene(scene, [tmp_path / "final_disk.csv"], ("disk", 0), 0.05, 2e-4, tmp_path / "q", free_within=0.0)
 
 
 def test_pullout_resistance_of_a_known_record():

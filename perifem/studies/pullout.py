@@ -7,7 +7,14 @@ For each chosen grain the pull-out scene is the run's scene with
   at ``speed`` against gravity (+y without gravity) whatever the forces, same shape, size and
   material, and the contact laws of its type (pairs naming the type are copied for it);
 * the same walls and loads, ``[time] t_end = distance / speed``, no settle stop, no column test,
-  outputs under ``<out>/<type>_<row>/``.
+  outputs under ``<out>/<type>_<row>/``;
+* with ``free_within`` (m), only the grains of the pulled grain's type whose centres lie within
+  that distance of the pulled centre's path (the segment it travels) stay free: those up to
+  ``2 * size`` beyond (``size``: the type's size, the outer radius) are held at rest (kinematic,
+  type ``<type>_held``, contact laws of the type), and the others are left out. A held grain
+  touches only free grains near the path, and a left-out one could touch only a grain that moved
+  a grain diameter, far more than a slow pull moves the grains beside the pulled one; the cost
+  then follows the neighbourhood, not the pile.
 
 The force the other grains and the walls exert on the pulled grain is recorded like a wall
 reaction (``walls.csv``, column ``<type>_pulled_f*``: the mean over each output interval) and
@@ -53,7 +60,7 @@ def _write(path: Path, header: list[str], rows: list[list[str]]) -> Path:
 
 
 def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], speed: float, distance: float,
-                  out: Path) -> Any:
+                  out: Path, free_within: float | None = None) -> Any:
     """The pull-out scene of one grain (module docstring); writes its placement CSVs into ``out``.
 
     Parameters
@@ -68,7 +75,12 @@ def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], spee
         Pull speed (m/s, > 0) and distance (m, > 0).
     out : Path
         The pull run's output folder (created).
+    free_within : float, optional
+        Distance (m, > 0) from the pulled centre's path within which the grains stay free (module
+        docstring); default: every grain free.
     """
+    if free_within is not None and not free_within > 0:
+        raise ValueError(f"pull-out: free_within = {free_within!r} m must be > 0")
     if scene.packing.dim != 2:
         raise ValueError("pull-out: 2D scenes only (final placements are 2D poses)")
     if not speed > 0 or not distance > 0:
@@ -87,15 +99,23 @@ def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], spee
     header, rows = _rows(g.placement)
     if not 0 <= row < len(rows):
         raise ValueError(f"pull-out: grain row {row} is outside 0..{len(rows) - 1} of type {name!r}")
-    rest = rows[:row] + rows[row + 1:]
-    replaced = [dataclasses.replace(g, placement=_write(out / f"rest_{name}.csv", header, rest),
-                                    count=len(rest))] if rest else []
+    xy = np.array([[float(r[header.index("x")]), float(r[header.index("y")])] for r in rows])
+    gap = _path_distance(xy, xy[row], distance * pull_direction(scene))
+    near = np.inf if free_within is None else free_within
+    free = [r for i, r in enumerate(rows) if i != row and gap[i] <= near]
+    held = [r for i, r in enumerate(rows) if near < gap[i] <= near + 2 * g.size]
+    held_name = f"{name}_held"
+    replaced = [dataclasses.replace(g, placement=_write(out / f"rest_{name}.csv", header, free),
+                                    count=len(free))] if free else []
+    if held:
+        replaced.append(dataclasses.replace(g, name=held_name, placement=_write(out / f"{held_name}.csv", header, held),
+                                            count=len(held), fixed=True))
     replaced.append(dataclasses.replace(g, name=pulled, placement=_write(out / f"{pulled}.csv", header, [rows[row]]),
                                         count=1, velocity=velocity, fixed=True, model="peridynamic"))
     grains[k:k + 1] = replaced
     pairs = tuple(scene.contact.pairs) + tuple(
-        dataclasses.replace(p, between=tuple(pulled if b == name else b for b in p.between))
-        for p in scene.contact.pairs if name in p.between)
+        dataclasses.replace(p, between=tuple(copy if b == name else b for b in p.between))
+        for copy in ((pulled, held_name) if held else (pulled,)) for p in scene.contact.pairs if name in p.between)
     return dataclasses.replace(
         scene, grains=tuple(grains), contact=dataclasses.replace(scene.contact, pairs=pairs),
         time=dataclasses.replace(scene.time, t_end=distance / speed, steps=None),
@@ -104,19 +124,29 @@ def pullout_scene(scene: Any, placements: Sequence, grain: tuple[str, int], spee
         output=dataclasses.replace(scene.output, dir=str(out)))
 
 
+def _path_distance(points: np.ndarray, start: np.ndarray, travel: np.ndarray) -> np.ndarray:
+    """Distance (m) of ``points`` (n, 2) from the segment from ``start`` to ``start + travel``."""
+    rel = points - start
+    s = np.clip(rel @ travel / float(travel @ travel), 0.0, 1.0)
+    return np.hypot(*(rel - s[:, None] * travel).T)
+
+
 def pull_out(scene: Any, placements: Sequence, grains: Sequence[tuple[str, int]], out: Path, *, speed: float,
-             distance: float, comm: MPI.Comm = MPI.COMM_WORLD, quiet: bool = True) -> list[dict]:
+             distance: float, free_within: float | None = None, comm: MPI.Comm = MPI.COMM_WORLD,
+             quiet: bool = True) -> list[dict]:
     """Pull each of ``grains`` out of the settled pile in turn (collective); one dict per grain.
 
     Each dict holds ``type``, ``row``, ``peak`` (N), ``peak_distance`` (m), ``work`` (J),
-    ``distance`` (m), ``speed`` (m/s) and the run ``folder``. See :func:`pullout_scene`.
+    ``distance`` (m), ``speed`` (m/s), ``free_within`` (m or None) and the run ``folder``. See
+    :func:`pullout_scene`.
     """
     from perifem.solver.run import run_scene
 
     results = []
     for name, row in grains:
         folder = Path(out) / f"{name}_{row}"
-        sub = pullout_scene(scene, placements, (name, row), speed, distance, folder) if comm.rank == 0 else None
+        sub = pullout_scene(scene, placements, (name, row), speed, distance, folder, free_within) \
+            if comm.rank == 0 else None
         sub = comm.bcast(sub, root=0)
         run_scene(sub, folder, quiet=quiet, comm=comm)
         res = None
@@ -124,7 +154,8 @@ def pull_out(scene: Any, placements: Sequence, grains: Sequence[tuple[str, int]]
             time, force = pulled_force(folder / "walls.csv", f"{name}_pulled")
             r = pullout_resistance(time - time[0], force, speed * pull_direction(scene))
             res = {"type": name, "row": int(row), "peak": r.peak, "peak_distance": r.peak_distance,
-                   "work": r.work, "distance": r.distance, "speed": float(speed), "folder": str(folder)}
+                   "work": r.work, "distance": r.distance, "speed": float(speed), "free_within": free_within,
+                   "folder": str(folder)}
         results.append(comm.bcast(res, root=0))
     return results
 
@@ -160,7 +191,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--grains", type=int, default=3, help="grains to pull (default 3)")
     parser.add_argument("--speed", type=float, default=0.01, help="pull speed, m/s (default 0.01)")
     parser.add_argument("--distance", type=float, default=None,
-                        help="pull distance, m (default: two grain sizes)")
+                        help="pull distance, m (default: two grain diameters)")
+    parser.add_argument("--free-within", type=float, default=None,
+                        help="grains farther than this from the pulled grain's path are held or left out, m "
+                             "(default: three grain diameters)")
     args = parser.parse_args(argv)
     summary = json.loads((args.run / "summary.json").read_text())
     scene = load_scene(args.scene or summary["provenance"]["scene"])
@@ -172,7 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = choose_grains(placements[0], args.grains)
     out = args.run / "pullout"
     results = pull_out(scene, placements, [(name, r) for r in rows], out, speed=args.speed,
-                       distance=args.distance or 4 * size, quiet=False)
+                       distance=args.distance or 4 * size,
+                       free_within=args.free_within or 6 * size, quiet=False)
     if MPI.COMM_WORLD.rank == 0:
         (out / "pullout.json").write_text(json.dumps({"code": code_version(), "run": str(args.run),
                                                       "results": results}, indent=2))
