@@ -41,8 +41,8 @@ path away would cross such a chain, so the grain cannot even move ``window`` awa
 chain of possibly-free cells from it to the window's frame (:func:`.motion.widest_path`) gives
 configurations (cell centres: translations and rotations together); the motion through them is
 checked exactly with shapely distances and the displacement bound of each segment
-(:func:`.motion.free_motion`), up to the first of a few configurations along it from which a
-straight translation escapes. A chain of possibly-free cells alone proves nothing; the checked
+(:func:`.motion.free_motion`), up to one of a few configurations along it (before the first that
+overlaps the obstacles) from which a straight translation escapes. A chain of possibly-free cells alone proves nothing; the checked
 motion does, and :attr:`Escape.motion` holds it.
 
 **Undetermined**: none of these, at the finest pixel tried (:func:`escape` starts coarse and
@@ -56,7 +56,7 @@ than the contact radius that no simulated grain would pass, can be absorbed or k
 Cost per test: the sweeps (a parallelogram per front edge and direction), then per slab one
 rasterization of the grain (on its own small grid) and one FFT correlation on a grid of side
 about 2 (window sqrt(2) + 2 rho) / h; per open level a widest-chain search (a breadth-first
-search per halving of the clearance bracket), up to 6 straight sweeps along the chain and the
+search per halving of the clearance bracket), up to 4 straight sweeps along the chain and the
 exact check of the motion (a shapely distance per configuration and split).
 """
 from __future__ import annotations
@@ -252,15 +252,21 @@ def _cells(moving: BaseGeometry, fixed: BaseGeometry, h: float, slabs: int | Non
 
 def _escape_motion(moving: BaseGeometry, fixed: BaseGeometry, cells: _Cells, directions: int) -> np.ndarray | None:
     """A certified escape: a widest chain of possibly-free cells, checked exactly
-    (:func:`.motion.free_motion`) up to its first configuration from which a straight translation
-    escapes (:func:`translation_escapes`); its configurations, or None."""
+    (:func:`.motion.free_motion`) up to the farthest of up to 4 of its configurations, before the
+    first one that overlaps the obstacles, from which a straight translation escapes
+    (:func:`translation_escapes`); its configurations, or None."""
     rho = rotation_radius(moving)
     chain = widest_path(cells.free, cells.here, (rho * 2 * math.pi / cells.slabs, cells.h, cells.h))
     if chain is None:
         return None
     q = cells.configurations(chain)
     placed = place(moving, q)
-    for k in np.unique(np.linspace(1, len(q) - 1, min(len(q) - 1, 6)).round().astype(int)):
+    shapely.prepare(fixed)
+    clear = np.flatnonzero(shapely.distance(placed, fixed) <= 0)
+    last = (clear[0] if len(clear) else len(q)) - 1  # the chain's placements are free up to here
+    if last < 1:
+        return None
+    for k in np.unique(np.linspace(1, last, min(last, 4)).round().astype(int))[::-1]:
         if translation_escapes(placed[k], fixed, directions):
             return q[:k + 1] if free_motion(moving, fixed, q[:k + 1], rho) else None
     return None
