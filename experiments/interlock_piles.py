@@ -9,6 +9,12 @@
 #
 #     .venv/bin/python experiments/interlock_piles.py            # settle (if not there) and measure
 #     .venv/bin/python experiments/interlock_piles.py --resettle # settle again
+#
+# `verdicts_before_78b2ee0.json` is the same measure with the package of commit 78b2ee0 (free only
+# by a straight translation), run back to back with `verdicts.json` on the same loaded machine:
+#
+#     git archive 78b2ee0 perifem | tar -x -C /tmp/before
+#     PYTHONPATH=/tmp/before .venv/bin/python experiments/interlock_piles.py --out /tmp/before.json
 from __future__ import annotations
 
 import argparse

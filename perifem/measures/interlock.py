@@ -398,7 +398,9 @@ def locked_grains(polygons: np.ndarray, reach: float, *, walls=(), pixel: float 
         Planar walls (m), normals towards the grains; each is an obstacle where it lies within
         ``2 * reach`` plus the grain's diameter of the grain (see :func:`half_plane`).
     pixel, refine, clearance
-        As in :func:`escape`.
+        As in :func:`escape`. For settled piles ``clearance = 0``: the contact law keeps the
+        outlines of resting neighbours 0.85-1 contact radius apart, so there is no penetration to
+        absorb, and an erosion would open gaps that no simulated grain passes.
 
     Returns
     -------
