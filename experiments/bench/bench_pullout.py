@@ -5,6 +5,8 @@ the grain pulled is the middle one of :func:`perifem.studies.pullout.choose_grai
 are made back to back in one process, the whole pile free (``free_within=None``) and only the grains
 within ``--free-within`` grain radii of the pulled grain's path free (held shell beyond, the rest
 left out). Written: wall seconds, simulated steps, peak force and work of each, and their ratio.
+``results/pullout_free_within_10.json``: with 10 radii every grain is free, so the two runs are
+the same computation; their time ratio shows the timing noise of the machine.
 
 Usage: ``python experiments/bench/bench_pullout.py [--distance-radii 1] [--free-within 6] [--out PATH]``
 """

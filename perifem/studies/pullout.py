@@ -14,7 +14,10 @@ For each chosen grain the pull-out scene is the run's scene with
   type ``<type>_held``, contact laws of the type), and the others are left out. A held grain
   touches only free grains near the path, and a left-out one could touch only a grain that moved
   a grain diameter, far more than a slow pull moves the grains beside the pulled one; the cost
-  then follows the neighbourhood, not the pile.
+  then follows the neighbourhood, not the pile. It is an approximation: the grains left out no
+  longer weigh on the neighbourhood and the held ones do not give way (on a settled 30-cross pile,
+  free within three diameters, the peak force came out 23 % and the work 9 % below the whole
+  pile's: ``experiments/bench/bench_pullout.py``).
 
 The force the other grains and the walls exert on the pulled grain is recorded like a wall
 reaction (``walls.csv``, column ``<type>_pulled_f*``: the mean over each output interval) and
@@ -194,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="pull distance, m (default: two grain diameters)")
     parser.add_argument("--free-within", type=float, default=None,
                         help="grains farther than this from the pulled grain's path are held or left out, m "
-                             "(default: three grain diameters)")
+                             "(default: every grain free)")
     args = parser.parse_args(argv)
     summary = json.loads((args.run / "summary.json").read_text())
     scene = load_scene(args.scene or summary["provenance"]["scene"])
@@ -207,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.run / "pullout"
     results = pull_out(scene, placements, [(name, r) for r in rows], out, speed=args.speed,
                        distance=args.distance or 4 * size,
-                       free_within=args.free_within or 6 * size, quiet=False)
+                       free_within=args.free_within, quiet=False)
     if MPI.COMM_WORLD.rank == 0:
         (out / "pullout.json").write_text(json.dumps({"code": code_version(), "run": str(args.run),
                                                       "results": results}, indent=2))
