@@ -42,8 +42,8 @@ chain of possibly-free cells from it to the window's frame (:func:`.motion.wides
 configurations (cell centres: translations and rotations together); the motion through them is
 checked exactly with shapely distances and the displacement bound of each segment
 (:func:`.motion.free_motion`), up to one of a few configurations along it (before the first that
-overlaps the obstacles) from which a straight translation escapes. A chain of possibly-free cells alone proves nothing; the checked
-motion does, and :attr:`Escape.motion` holds it.
+overlaps the obstacles) from which a straight translation escapes. A chain of possibly-free
+cells alone proves nothing; the checked motion does, and :attr:`Escape.motion` holds it.
 
 **Undetermined**: none of these, at the finest pixel tried (:func:`escape` starts coarse and
 halves the pixel up to ``refine`` times): the cells leak through passages narrower than their
