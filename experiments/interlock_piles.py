@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Kinematic interlocking on settled piles: how many grains get a verdict, and at what cost
 #
 # Settles small piles of the settling study's grains with the rigid model (30 grains, the study's
@@ -15,6 +16,8 @@
 #
 #     git archive 78b2ee0 perifem | tar -x -C /tmp/before
 #     PYTHONPATH=/tmp/before .venv/bin/python experiments/interlock_piles.py --out /tmp/before.json
+
+# %%
 from __future__ import annotations
 
 import argparse
@@ -26,9 +29,17 @@ from pathlib import Path
 
 import numpy as np
 
+import perifem.studies.settling as ss
+from perifem.contact.law import laws_from_scene
+from perifem.io.provenance import code_version
+from perifem.measures import grain_polygons
+from perifem.measures.contacts import scene_planes
+from perifem.measures.interlock import VERDICTS, interlocked_pairs, locked_grains
+from perifem.scene.load import load_scene
+from perifem.solver.build import _outline, read_placement, reference_mesh
+from perifem.solver.run import run_scene
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "experiments"))
-import settling_study as ss  # noqa: E402
 
 OUT = ROOT / "experiments" / "results" / "interlock"
 WORK = ROOT / "results" / "interlock"
@@ -38,15 +49,21 @@ CASES = ((ss.Shape("cross", "hook", 0.5, CROSS), 2),
          (ss.Shape("pacman", "mouth", 60 * ss.DEG), 1))
 
 
+# %% [markdown]
+# ## The piles
+#
+# Each case is one settled pile of the settling study's scene (rigid grains), settled once and
+# kept: its scene and final placement are committed beside the verdicts.
+
+# %%
+
+
 def case_name(shape: ss.Shape, seed: int) -> str:
     return f"{shape.slug}_seed{seed}"
 
 
 def settle(shape: ss.Shape, seed: int) -> Path:
     """Settle one pile (rigid model, no pictures); copy its scene and final placement under OUT."""
-    from perifem.scene.load import load_scene
-    from perifem.solver.run import run_scene
-
     folder = WORK / case_name(shape, seed)
     folder.mkdir(parents=True, exist_ok=True)
     text = ss.scene_toml(shape, ss.Settings(), seed).replace("png = true", "png = false")
@@ -63,12 +80,6 @@ def settle(shape: ss.Shape, seed: int) -> Path:
 
 def pile(folder: Path):
     """Grain outlines (the meshed outline placed at the final poses), contact radius and walls."""
-    from perifem.contact.law import laws_from_scene
-    from perifem.measures import grain_polygons
-    from perifem.measures.contacts import scene_planes
-    from perifem.scene.load import load_scene
-    from perifem.solver.build import _outline, read_placement, reference_mesh
-
     scene = load_scene(folder / "scene.toml")
     [grain] = scene.grains
     pos, rot, _ = read_placement(folder / "final_g.csv", 2)
@@ -76,9 +87,15 @@ def pile(folder: Path):
     return polygons, laws_from_scene(scene)[0].max_rc, scene_planes(scene.walls, scene.packing.container)
 
 
-def measure(folder: Path, refine: int) -> dict:
-    from perifem.measures.interlock import VERDICTS, interlocked_pairs, locked_grains
+# %% [markdown]
+# ## The verdicts
+#
+# Every grain is tested against its neighbours within the contact radius and the walls, every
+# hull-overlap pair against each other: free, locked (interlocked) or undetermined, with the
+# seconds each test took.
 
+# %%
+def measure(folder: Path, refine: int) -> dict:
     polygons, rc, walls = pile(folder)
     t0 = time.perf_counter()
     grains = locked_grains(polygons, rc, walls=walls, refine=refine)
@@ -108,8 +125,6 @@ def main() -> int:
         results[case_name(shape, seed)] = r = measure(folder, args.refine)
         print(case_name(shape, seed), r["grain_verdicts"], f"{r['grain_seconds']:.1f} s",
               r["pair_verdicts"], f"{r['pair_seconds']:.1f} s", flush=True)
-    from perifem.io.provenance import code_version
-
     args.out.write_text(json.dumps({"code": code_version(), "results": results}, indent=1))
     return 0
 
