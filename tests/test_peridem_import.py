@@ -18,7 +18,7 @@ from scipy.spatial.distance import pdist
 import perifem.peridem.convert as convert
 from perifem.peridem import IgnoredKeysWarning, PeriDEMInputError, import_peridem, read_msh22, regenerate, to_toml
 from perifem.peridem.yaml_input import zone_pair
-from perifem.scene import SceneError, load_scene
+from perifem.scene import load_scene
 from perifem.shapes import get_family
 from peer_decks import decks_dir, require_deck
 
@@ -278,13 +278,14 @@ def test_zone_pair_names():
         zone_pair("Zone_99", 2, "Contact.Zone_99")
 
 
-def test_extensions_table_when_enabled(tmp_path, monkeypatch):
-    """With EMIT_EXTENSIONS the [peridem] table carries the integrator; today's schema rejects it by
-    name (perifem steps velocity Verlet)."""
-    monkeypatch.setattr(convert, "EMIT_EXTENSIONS", True)
-    out = tmp_path / "s.toml"
-    with pytest.raises(SceneError, match="peridem"):
-        _import(TWOP / "input_0.yaml", out)
-    ext = tomllib.loads(out.read_text())["peridem"]
-    assert ext["integrator"] == "symplectic_euler"
-
+@pytest.mark.parametrize("peridem,perifem", [("central_difference", "central_difference"),
+                                               ("velocity_verlet", "verlet")])
+def test_time_scheme_is_kept(tmp_path, peridem, perifem):
+    """PeriDEM's Discretization_Type.Time becomes time.scheme (the same steps)."""
+    deck = tmp_path / "deck"
+    shutil.copytree(TWOP, deck)
+    text = (deck / "input_0.yaml").read_text()
+    assert "Time: central_difference" in text
+    (deck / "input_0.yaml").write_text(text.replace("Time: central_difference", f"Time: {peridem}"))
+    conv = _import(deck / "input_0.yaml", tmp_path / "s.toml")
+    assert load_scene(conv.out).time.scheme == perifem

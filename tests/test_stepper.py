@@ -81,3 +81,46 @@ def test_compiled_step_equals_numpy_bitwise(scene, monkeypatch):
     assert contacts_ref > 0 and floor_ref > 0  # both contacts happened
     assert (contacts, floor) == (contacts_ref, floor_ref)
     np.testing.assert_array_equal(compiled, reference)
+
+
+FALL = """
+description = "one peridynamic disk in free fall"
+[packing]
+dim = 2
+container = [-0.004, -0.003, 0.004, 0.003]
+[model]
+kind = "peridynamic"
+[materials.stiff]
+rho = 1200.0
+K = 2.0e9
+[[grains]]
+name = "disk"
+family = "circle"
+size = 1.0e-3
+mesh_size = 2.5e-4
+material = "stiff"
+placement = "disk.csv"
+velocity = [0.0, -0.5]
+[loads]
+gravity = [0.0, -10.0]
+[time]
+dt = 2.0e-8
+steps = 40
+scheme = "{scheme}"
+"""
+
+
+@pytest.mark.parametrize("scheme", ["verlet", "central_difference"])
+def test_free_fall_follows_the_scheme(tmp_path, scheme):
+    """A grain in free fall: velocity Verlet's positions are v0 t + g t^2/2; PeriDEM's central
+    difference (v += dt g, then x += dt v) gives v0 t + g dt^2 n (n + 1)/2 and v = v0 + n dt g."""
+    (tmp_path / "disk.csv").write_text("x,y,theta\n0.0,0.0,0.0\n")
+    (tmp_path / "scene.toml").write_text(FALL.format(scheme=scheme))
+    st = build_model(load_scene(tmp_path / "scene.toml"), MPI.COMM_SELF).stepper
+    x0, n, dt, g, v0 = st.x.copy(), 40, 2.0e-8, -10.0, -0.5
+    for _ in range(n):
+        st.step()
+    drop = v0 * n * dt + g * dt**2 * (n * n if scheme == "verlet" else n * (n + 1)) / 2
+    np.testing.assert_allclose(st.x[:, 1] - x0[:, 1], drop, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(st.x[:, 0], x0[:, 0], rtol=0, atol=1e-18)
+    np.testing.assert_allclose(st.v[:, 1], v0 + n * dt * g, rtol=1e-9)

@@ -21,11 +21,9 @@ How PeriDEM's scene maps:
   with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
   not move against each other's contact in perifem);
 - PeriDEM's ``dt = Final_Time / Time_Steps`` is kept (``force_dt = true``: the run reports its
-  stability margin instead of refusing it).
-
-Settings the scene schema cannot hold yet (PeriDEM's symplectic-Euler integrator) go into a
-``[peridem]`` table when :data:`EMIT_EXTENSIONS` is true; while false the
-output validates against today's schema and those settings are only named in the header comment.
+  stability margin instead of refusing it), and its time scheme: ``central_difference``
+  (``DEMModel::integrateCD``, symplectic Euler) as ``time.scheme = "central_difference"``,
+  ``velocity_verlet`` as ``"verlet"``.
 """
 from __future__ import annotations
 
@@ -41,10 +39,8 @@ import numpy as np
 from perifem.io.gmsh22 import TriMesh, node_spacing, read_msh22, regenerate
 from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
-__all__ = ["EMIT_EXTENSIONS", "Conversion", "import_peridem", "read_placement", "to_toml"]
+__all__ = ["Conversion", "import_peridem", "read_placement", "to_toml"]
 
-#: Emit the ``[peridem]`` table of settings the scene schema lacks (see the module docstring).
-EMIT_EXTENSIONS = False
 #: Tolerances of the check that a grain mesh is its zone's shape at the reference radius.
 AREA_TOLERANCE = 0.05
 CENTRE_TOLERANCE = 1e-3
@@ -345,8 +341,12 @@ def _law(deck: PeriDEMInput, za: int, zb: int, h_min: float, where: str) -> dict
             "damping_factor": law.beta_n_factor}
 
 
+def _scheme(deck: PeriDEMInput) -> str:
+    """perifem's ``time.scheme`` of PeriDEM's ``Discretization_Type.Time``."""
+    return "central_difference" if deck.time_scheme == "central_difference" else "verlet"
+
+
 def _header(deck: PeriDEMInput, conv_counts: str) -> str:
-    ext = "written in [peridem]" if EMIT_EXTENSIONS else "not expressible yet (see perifem.peridem.convert)"
     return "\n".join([
         f"Imported from PeriDEM: {deck.path}",
         f"dt = Final_Time / Time_Steps = {deck.final_time!r} / {deck.time_steps} s (kept: force_dt = true)",
@@ -354,7 +354,7 @@ def _header(deck: PeriDEMInput, conv_counts: str) -> str:
         "Grain meshes are the zones' reference grains at radius `size`; the placement `size` column",
         "is each grain's radius (PeriDEM's radius scale). Contact radii are absolute:",
         "Contact_Radius_Factor x the smallest node spacing of all placed particles and walls.",
-        f"PeriDEM time scheme {deck.time_scheme!r}: {ext} (perifem steps velocity Verlet).",
+        f"PeriDEM time scheme {deck.time_scheme!r}: time.scheme = {_scheme(deck)!r}.",
     ])
 
 
@@ -458,13 +458,10 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     if walls:
         scene["walls"] = walls
     scene["loads"] = {"gravity": list(deck.gravity)}
-    scene["time"] = {"dt": deck.dt, "steps": deck.time_steps, "force_dt": True}
+    scene["time"] = {"dt": deck.dt, "steps": deck.time_steps, "force_dt": True, "scheme": _scheme(deck)}
     scene["contact"] = contact
     if deck.output_interval is not None:
         scene["output"] = {"every": deck.output_interval}
-    if EMIT_EXTENSIONS:
-        scene["peridem"] = {"integrator": "symplectic_euler" if deck.time_scheme == "central_difference"
-                            else "velocity_verlet"}
 
     for name, p in placements.items():
         lines = ["x,y,theta,size"] + [",".join(repr(float(v)) for v in row) for row in p]

@@ -367,8 +367,11 @@ LOADS = Section(
 )
 
 TIME = Section(
-    "time", "Time integration (velocity Verlet) and run length.", record="TimeSettings", required=True,
+    "time", "Time integration and run length.", record="TimeSettings", required=True,
     keys=(
+        Key("scheme", "str", "verlet", choices=("verlet", "central_difference"),
+            doc="velocity Verlet, or PeriDEM's central_difference (symplectic Euler: v += dt a, then "
+                "x += dt v; the velocities are those of the half steps; imported PeriDEM scenes)"),
         Key("dt", "float", None, POSITIVE, "s", default_text="from stability",
             doc="time step; default: safety_factor times the smallest stability limit (PD and contact)"),
         Key("t_end", "float", None, POSITIVE, "s", "simulated time to run (the run may stop earlier, [stop])"),

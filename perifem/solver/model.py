@@ -208,7 +208,8 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
-                             body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor)
+                             body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor,
+                             scheme=scene.time.scheme)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)

@@ -1,4 +1,5 @@
-"""Velocity-Verlet stepping of peridynamic grains with contact, walls and gravity.
+"""Velocity-Verlet (or PeriDEM's central-difference) stepping of peridynamic grains with contact,
+walls and gravity.
 
 All owned nodes of a rank advance together: accelerations are the sum of the peridynamic bond
 forces (one :class:`~perifem.pd.operator.BondOperator` per material), the node-to-node contact
@@ -8,6 +9,13 @@ that keeps the scheme explicit. Fixed nodes (fixed grains, meshed wall bodies) a
 they keep the velocity they were given (zero: at rest) whatever the forces, and the force on
 them is their reaction; they are left out of the kinetic energy, momentum and settling measures.
 Rigid grains of a mixed scene move as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`).
+
+``scheme = "central_difference"`` steps as PeriDEM's ``DEMModel::integrateCD`` does (symplectic
+Euler: ``v += dt a(x)``, then ``x += dt v``, then the forces at the new positions). Its positions
+are those of velocity Verlet started from ``v0 + (dt/2) a0`` instead of ``v0`` (both are the
+leapfrog scheme); its velocities are the half-step ones, which velocity Verlet reports only
+after its first half kick. Keeping PeriDEM's scheme makes imported scenes follow PeriDEM's
+trajectories exactly, not an offset of ``dt/2 a`` in velocity from the first step on.
 
 Per-grain rigid-body kinetic energy (centre velocity and spin, from nodal momenta) measures
 settling: undamped peridynamic vibration never dies out, the motion of grain centres does.
@@ -53,7 +61,8 @@ class StepStats:
 
 
 class CoupledStepper:
-    """Velocity Verlet for all nodes of the grains of one rank (collective methods).
+    """Velocity Verlet (or central difference) for all nodes of the grains of one rank (collective
+    methods).
 
     Parameters
     ----------
@@ -81,6 +90,8 @@ class CoupledStepper:
     runaway_factor : float
         A node farther from its reference position than this times the extent of all grains
         stops the run (:meth:`finite`; ``[solver] runaway_factor``).
+    scheme : {"verlet", "central_difference"}
+        Velocity Verlet, or PeriDEM's central difference (module docstring; ``time.scheme``).
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -90,7 +101,11 @@ class CoupledStepper:
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
                  dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
-                 providers: Sequence = (), rigid: np.ndarray | None = None, runaway_factor: float = 1e6) -> None:
+                 providers: Sequence = (), rigid: np.ndarray | None = None, runaway_factor: float = 1e6,
+                 scheme: str = "verlet") -> None:
+        if scheme not in ("verlet", "central_difference"):
+            raise ValueError(f"time.scheme = {scheme!r} is not 'verlet' or 'central_difference'")
+        self.scheme = scheme
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
@@ -162,13 +177,15 @@ class CoupledStepper:
             self.a[self.rigid.nodes] = 0.0
 
     def step(self) -> None:
-        """One step: half kick, drift, forces at v(t + dt/2), half kick.
+        """One step: half kick, drift, forces at v(t + dt/2), half kick (``"central_difference"``:
+        full kick, drift, forces).
 
         Raises ``FloatingPointError`` on every rank when a position became NaN/Inf or ran away
         (:meth:`finite`; checked after the drift, before the forces, so that the neighbour search
         never sees it).
         """
-        half, body, kernels = 0.5 * self.dt, self.rigid, _kernels()
+        verlet, body, kernels = self.scheme == "verlet", self.rigid, _kernels()
+        half = 0.5 * self.dt if verlet else self.dt  # the first kick
         if kernels is not None:
             kernels.kick_drift(self.v.reshape(-1), self.a.reshape(-1), self.x.reshape(-1), half, self.dt)
         else:
@@ -185,13 +202,14 @@ class CoupledStepper:
         if self.walls is not None:
             self.walls.advance(self.dt)
         self._accelerations(self.v)
-        if kernels is not None:
-            kernels.kick(self.v.reshape(-1), self.a.reshape(-1), half)
-        else:
-            self.v += half * self.a
-        if body is not None:
-            body.kick(half, self.gravity)
-            body.place(self.x, self.v, positions=False)
+        if verlet:
+            if kernels is not None:
+                kernels.kick(self.v.reshape(-1), self.a.reshape(-1), half)
+            else:
+                self.v += half * self.a
+            if body is not None:
+                body.kick(half, self.gravity)
+                body.place(self.x, self.v, positions=False)
         self._accumulate_reactions()
 
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:
