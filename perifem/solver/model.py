@@ -194,7 +194,7 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain),
                                                mass=np.where(kinematic, np.inf, nodes.mass)), laws,
                            damping="node" if mode == "peridem" else mode)
-    if mode == "peridem":
+    if mode == "peridem" and np.any(beta > 0):  # without damping PeriDEM's dashpot force is zero
         providers.append(peridem_dashpots(scene, system, cloud, grain_rho, fixed_grain, beta, laws, contact))
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
