@@ -1,0 +1,208 @@
+r"""perifem against PeriDEM on PeriDEM's decks, output time by output time.
+
+Both codes run the same deck (PeriDEM's ``input_0.yaml`` folder): perifem on the scene written
+by :func:`perifem.peridem.convert.import_peridem`, PeriDEM (a binary the user built) on a copy
+prepared by :func:`perifem.peridem.parity.prepare_deck`, or PeriDEM's figures recorded in a CSV
+(:func:`read_csv`, :func:`recorded_csv`). Both codes' node states go through the same reductions
+(:mod:`perifem.peridem.parity`), so a difference is one of the physics:
+
+* ``twop_circ`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's volume-weighted
+  centre, its vertical velocity and bounces;
+* ``compression_large_set`` (:func:`compression_rows`, :func:`compare_compression`): kinetic
+  energy of the grains, packing height, the largest bond stretch over the critical one
+  (PeriDEM's ``Damage_Z``) and the reaction on the top plate.
+"""
+from __future__ import annotations
+
+import csv
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.peridem.convert import Conversion, import_peridem
+from perifem.peridem.parity import (NodeState, bounces, bulk_observables, critical_stretch, particle_centres,
+                                    peridem_states, prepare_deck, run_peridem)
+from perifem.peridem.yaml_input import IgnoredKeysWarning
+from perifem.scene.load import load_scene
+from perifem.solver.bodies import with_mesh_bodies
+from perifem.solver.run import build_model
+
+__all__ = ["PLAN", "Plan", "compare_compression", "compare_twop", "compression_rows", "convert", "peridem_rows",
+           "perifem_states", "read_csv", "recorded_csv", "twop_rows", "twop_targets", "write_csv"]
+
+Rows = dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How a scene is compared: output interval and full length (steps), time step (s)."""
+
+    every: int
+    steps: int
+    dt: float
+
+
+#: PeriDEM's example decks compared here, as shipped.
+PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6)}
+
+
+def convert(deck_dir: Path, folder: Path) -> Conversion:
+    """Import PeriDEM's deck folder ``deck_dir`` into ``folder/<deck name>/scene.toml``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgnoredKeysWarning)
+        return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml")
+
+
+def perifem_states(conv: Conversion, every: int, steps: int) -> tuple[list[NodeState], float, int]:
+    """perifem's serial run of a converted deck, sampled every ``every`` steps from step 0, with
+    PeriDEM's particle numbering; also the seconds of stepping (s) and the node count."""
+    scene = with_mesh_bodies(load_scene(conv.out))
+    model = build_model(scene, MPI.COMM_SELF)
+    st, system = model.stepper, model.system
+    peridem_id = np.concatenate([conv.particle_ids[g.name] for g in scene.grains]).astype(np.int64)
+    if len(peridem_id) != system.n_grains:
+        raise RuntimeError("grain numbering of the converted scene does not match the deck's")
+    particle = peridem_id[st.cloud.grain]
+    x_ref, volume = st.cloud.x.copy(), st.cloud.volume.copy()
+    states = [NodeState(st.time, x_ref, st.x.copy(), st.v.copy(), volume, particle)]
+    seconds = 0.0
+    for _ in range(steps // every):
+        t = time.perf_counter()
+        for _ in range(every):
+            st.step()
+        seconds += time.perf_counter() - t
+        states.append(NodeState(st.time, x_ref, st.x.copy(), st.v.copy(), volume, particle))
+    return states, seconds, st.cloud.n_global
+
+
+def twop_rows(states: list[NodeState]) -> Rows:
+    """Per output: time (s), the upper disk's centre ``x``, ``y`` (m), vertical velocity ``vy``
+    (m/s) and highest node ``y_max`` (m)."""
+    rows = []
+    for s in states:
+        xc, vc = particle_centres(s)
+        rows.append([s.time, xc[1, 0], xc[1, 1], vc[1, 1], s.x[s.particle == 1, 1].max()])
+    return dict(zip(("time", "x", "y", "vy", "y_max"), np.array(rows).T))
+
+
+def compression_rows(conv: Conversion, states: list[NodeState]) -> Rows:
+    """Per output: time (s), kinetic energy (J/m), packing height (m), damage ratio, top-plate
+    reaction (N/m) (:func:`perifem.peridem.parity.bulk_observables`)."""
+    deck = conv.deck
+    walls = np.array([ids[0] for name, ids in conv.particle_ids.items() if name.endswith("_wall")])
+    plate = int(conv.particle_ids["zone10_wall"][0])
+    n = int(states[0].particle.max()) + 1
+    zone = np.zeros(n, int)
+    for name, ids in conv.particle_ids.items():
+        zone[ids] = conv.zone_of[name]
+    rho = np.array([deck.zone(z).material.rho for z in zone])
+    kn = np.array([deck.contact[(min(z, 10), max(z, 10))].Kn if z != 10 else 0.0 for z in zone])
+    grains = ~np.isin(np.arange(n), walls)
+    mats = {(m.K, m.G, m.Gc, m.horizon) for m in (deck.zone(z).material for z in zone[grains])}
+    if len(mats) != 1:
+        raise RuntimeError("the grains of this deck have more than one material")
+    K, G, Gc, horizon = mats.pop()
+    s0 = critical_stretch(K, G, Gc, horizon)
+    rc = load_scene(conv.out).contact.law("zone1_circle", "zone10_wall").contact_radius
+    obs = [bulk_observables(s, rho, walls, plate, kn, rc, horizon, s0) for s in states]
+    return {k: np.array([o[k] for o in obs]) for k in obs[0]}
+
+
+def write_csv(path: Path, rows: Rows, comment: str) -> None:
+    """Write ``rows`` (equal-length columns) as CSV with a ``# comment`` first line."""
+    keys = list(rows)
+    lines = [f"# {comment}", ",".join(keys)]
+    lines += [",".join(repr(float(rows[k][i])) for k in keys) for i in range(len(rows[keys[0]]))]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def read_csv(path: Path) -> Rows:
+    """Columns of a CSV written by :func:`write_csv`."""
+    with open(path) as f:
+        lines = [line for line in f if not line.startswith("#")]
+    data = list(csv.DictReader(lines))
+    return {k: np.array([float(r[k]) for r in data]) for k in data[0]}
+
+
+def recorded_csv(results: Path, name: str, commit: str) -> Path:
+    """The CSV of PeriDEM's figures of scene ``name`` at ``commit`` in ``results``."""
+    return results / f"peridem_{commit}_{name}.csv"
+
+
+def peridem_rows(deck_dir: Path, binary: Path | None, commit: str, steps: int, folder: Path,
+                 reduce: Callable[[list[NodeState]], Rows], results: Path) -> tuple[Rows, float | None]:
+    """PeriDEM's figures of a deck's first ``steps`` steps, and its wall-clock seconds.
+
+    With ``binary`` PeriDEM runs a copy of the deck in ``folder`` (one thread) and, for the
+    full run, its figures are recorded in ``results``; without it they are read from there
+    (:func:`recorded_csv`, cut to ``steps``).
+    """
+    name = deck_dir.name
+    plan = PLAN[name]
+    if binary is None:
+        rows = read_csv(recorded_csv(results, name, commit))
+        keep = rows["time"] <= rows["time"][0] + 1e-12 + steps * plan.dt
+        return {k: v[keep] for k, v in rows.items()}, None
+    deck = prepare_deck(deck_dir, folder / f"peridem_{name}", steps=steps, every=plan.every)
+    seconds = run_peridem(binary, deck, threads=1)
+    rows = reduce(peridem_states(deck.parent / "out", 2))
+    if steps == plan.steps:
+        write_csv(recorded_csv(results, name, commit), rows,
+                  f"PeriDEM {commit}, deck {name} as shipped, one thread, output every {plan.every} steps")
+    return rows, seconds
+
+
+def compare_twop(p: Rows, q: Rows) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on twop_circ (same output times): first-bounce
+    restitution, final and largest height difference (mm), sideways drift (mm)."""
+    n = min(len(p["time"]), len(q["time"]))
+    bp, bq = bounces(p["time"][:n], p["vy"][:n]), bounces(q["time"][:n], q["vy"][:n])
+    e_p, e_q = (bp[0]["restitution"] if bp else float("nan")), (bq[0]["restitution"] if bq else float("nan"))
+    return {"outputs": n, "time_end": float(p["time"][n - 1]),
+            "restitution_first": {"perifem": e_p, "peridem": e_q, "relative_difference": abs(e_p / e_q - 1)},
+            "bounces": {"perifem": bp, "peridem": bq},
+            "final_height_mm": {"perifem": 1e3 * p["y"][n - 1], "peridem": 1e3 * q["y"][n - 1],
+                                "difference": 1e3 * abs(p["y"][n - 1] - q["y"][n - 1])},
+            "highest_node_final_mm": {"perifem": 1e3 * p["y_max"][n - 1], "peridem": 1e3 * q["y_max"][n - 1]},
+            "drift_mm": {"perifem": 1e3 * float(np.abs(p["x"][:n] - p["x"][0]).max()),
+                         "peridem": 1e3 * float(np.abs(q["x"][:n] - q["x"][0]).max())},
+            "drift_max_difference_mm": 1e3 * float(np.abs(p["x"][:n] - q["x"][:n]).max()),
+            "height_max_difference_mm": 1e3 * float(np.abs(p["y"][:n] - q["y"][:n]).max())}
+
+
+def twop_targets(c: dict, full: bool) -> dict[str, bool]:
+    """The twop_circ targets met by comparison ``c``; the resting height only for the full run.
+    The sideways drift is the largest difference from PeriDEM's sideways position (PeriDEM's own
+    disk drifts: its rotated mesh is not mirror-symmetric, so each impact pushes it sideways)."""
+    t = {"restitution_within_2_percent": c["restitution_first"]["relative_difference"] < 0.02,
+         "drift_matches_peridem_within_0.01_mm": c["drift_max_difference_mm"] < 0.01,
+         "height_within_0.05_mm_every_output": c["height_max_difference_mm"] < 0.05}
+    if full:
+        t["rest_height_within_0.02_mm"] = c["final_height_mm"]["difference"] < 0.02
+    return {k: bool(v) for k, v in t.items()}
+
+
+def compare_compression(p: Rows, q: Rows) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on compression_large_set, output by output from the
+    first output after the start (PeriDEM writes its step 0 before applying its initial
+    conditions). A difference is relative to PeriDEM's value, or to a thousandth of its largest
+    value over the run where that is larger (a quantity that is zero, as the damage before the
+    first impact, has no relative error)."""
+    n = min(len(p["time"]), len(q["time"]))
+    out: dict = {"outputs": n, "time_end": float(p["time"][n - 1])}
+    for k in ("kinetic", "height", "damage_z", "plate_fy"):
+        a, b = p[k][1:n], q[k][1:n]
+        scale = np.maximum(np.abs(b), 1e-3 * np.abs(b).max()) if len(b) else b
+        rel = np.divide(np.abs(a - b), scale, out=np.zeros_like(b), where=scale > 0)
+        worst = int(np.argmax(rel)) if len(rel) else 0
+        out[k] = {"max_relative_difference": float(rel.max()) if len(rel) else 0.0,
+                  "at_time": float(p["time"][1 + worst]) if len(rel) else 0.0,
+                  "perifem_final": float(p[k][n - 1]), "peridem_final": float(q[k][n - 1])}
+    out["targets"] = {f"{k}_within_2_percent": bool(out[k]["max_relative_difference"] < 0.02)
+                      for k in ("kinetic", "height", "damage_z", "plate_fy")}
+    return out
