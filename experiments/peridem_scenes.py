@@ -95,21 +95,28 @@ def plot_compression(p: pp.Rows, q: pp.Rows, path: Path) -> None:
 # serially and both are reduced by the same functions, then compared output by output.
 
 # %%
-def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path) -> dict:
-    """Run and compare one scene for ``steps`` steps; the comparison as a dict."""
+def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path, noise: float) -> dict:
+    """Run and compare one scene for ``steps`` steps; the comparison as a dict. With ``noise``
+    (m), compression_large_set runs a second time from positions perturbed by that much and
+    the two perifem runs are compared as well (``noise_floor``)."""
     plan = pp.PLAN[name]
     deck = decks_dir() / name
     conv = pp.convert(deck, folder)
     reduce = pp.twop_rows if name == "twop_circ" else (lambda s: pp.compression_rows(conv, s))
-    q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
     states, seconds, nodes = pp.perifem_states(conv, plan.every, steps)
     p = reduce(states)
+    floor = None
+    if noise > 0 and name != "twop_circ":
+        floor = pp.compare_compression(reduce(pp.perifem_states(conv, plan.every, steps, noise)[0]), p)
+    q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
     if name == "twop_circ":
         c = pp.compare_twop(p, q)
         c["targets"] = pp.twop_targets(c, steps == plan.steps)
         plot_twop(p, q, RESULTS / f"{name}.png")
     else:
         c = pp.compare_compression(p, q)
+        if floor is not None:
+            c["noise_floor"] = {"noise_m": noise, **floor}
         plot_compression(p, q, RESULTS / f"{name}.png")
     c.update({"steps": steps, "nodes": nodes, "perifem_step_seconds": seconds,
               "peridem": "run here" if binary is not None else
@@ -149,11 +156,34 @@ def markdown(summary: dict) -> str:
                   f"PeriDEM {c['peridem']})", "",
                   "| measure | perifem (end) | PeriDEM (end) | largest relative difference | within 2 % |",
                   "|---|---|---|---|---|"]
+        floor = c.get("noise_floor")
+        if floor is not None:
+            lines[-2] += (f" perifem against itself from positions moved by {floor['noise_m']:.3g} m "
+                          f"(to t = {floor['time_end']:.4g} s) |")
+            lines[-1] += "---|"
         for k in ("kinetic", "height", "damage_z", "plate_fy"):
             lines.append(f"| {k} | {c[k]['perifem_final']:.6g} | {c[k]['peridem_final']:.6g} | "
-                         f"{c[k]['max_relative_difference']:.3g} | {c['targets'][f'{k}_within_2_percent']} |")
+                         f"{c[k]['max_relative_difference']:.3g} | {c['targets'][f'{k}_within_2_percent']} |"
+                         + (f" {floor[k]['max_relative_difference']:.3g} |" if floor is not None else ""))
     return "\n".join(lines) + "\n"
 
+
+# %% [markdown]
+# ## What it finds (PeriDEM 0c16b1e, one thread; `summary.md`)
+#
+# * `twop_circ` meets all four targets: restitution 0.8746 against 0.8759, resting centre
+#   3.118 mm against 3.109 mm, centre heights within 0.0097 mm, sideways positions within
+#   0.0059 mm of PeriDEM's.
+# * `compression_large_set`: the node positions are PeriDEM's (to its single-precision output)
+#   until the first impacts on the floor; kinetic energy within 0.81 % and packing height within
+#   5e-8 at every output of the 10,000 steps; the top plate reaches no grain in either code. The
+#   largest bond stretch differs by up to 37 %, but perifem started from positions moved by
+#   1e-12 m differs from itself by up to 20 % in it by 17.5 ms (`--noise`): a maximum over one
+#   node pair of the impact that peaks at that instant does not survive rounding-level changes,
+#   so its 2 % target cannot be met by a code that is not PeriDEM bit for bit.
+# * The velocity Verlet that perifem used before (positions half a kick behind PeriDEM's
+#   symplectic Euler) put the largest stretch 13.5 % off within 5,000 steps; with PeriDEM's
+#   scheme (`time.scheme = "central_difference"`) it is 4.1 % there.
 
 # %% [markdown]
 # ## Run
@@ -168,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--commit", default=COMMIT, help="PeriDEM commit of that build (names the CSVs)")
     parser.add_argument("--quick", action="store_true", help="the first 40,000 and 1,000 steps only")
     parser.add_argument("--scenes", nargs="+", default=list(pp.PLAN), choices=list(pp.PLAN))
+    parser.add_argument("--noise", type=float, default=1e-12,
+                        help="start displacement (m) of compression_large_set's noise-floor run (0: none)")
     args = parser.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     suffix = "_quick" if args.quick else ""
@@ -176,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             steps = QUICK[name] if args.quick else pp.PLAN[name].steps
-            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp))
+            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp), args.noise)
             print(name, json.dumps(summary[name]["targets"]), flush=True)
     (RESULTS / f"summary{suffix}.json").write_text(json.dumps(summary, indent=2) + "\n")
     (RESULTS / f"summary{suffix}.md").write_text(markdown(summary))

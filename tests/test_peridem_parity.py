@@ -39,6 +39,14 @@ def _compression(tmp_path: Path, steps: int) -> dict:
     return c
 
 
+def test_recorded_compression_run_is_complete():
+    """The recorded PeriDEM run covers all 10,000 steps at every output interval."""
+    rows = pp.read_csv(pp.recorded_csv(RESULTS, "compression_large_set", COMMIT))
+    plan = pp.PLAN["compression_large_set"]
+    np.testing.assert_allclose(rows["time"], np.arange(plan.steps // plan.every + 1) * plan.every * plan.dt,
+                               rtol=1e-9, atol=1e-12)
+
+
 def test_compression_free_fall_is_peridem_step_for_step(tmp_path):
     """Before the first impact (step 500) the grains' kinetic energy and the packing height are
     PeriDEM's to rounding (its positions are written in single precision, 2e-9 m here): the same

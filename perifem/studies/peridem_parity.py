@@ -58,12 +58,21 @@ def convert(deck_dir: Path, folder: Path) -> Conversion:
         return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml")
 
 
-def perifem_states(conv: Conversion, every: int, steps: int) -> tuple[list[NodeState], float, int]:
+def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
+                   seed: int = 1) -> tuple[list[NodeState], float, int]:
     """perifem's serial run of a converted deck, sampled every ``every`` steps from step 0, with
-    PeriDEM's particle numbering; also the seconds of stepping (s) and the node count."""
+    PeriDEM's particle numbering; also the seconds of stepping (s) and the node count.
+
+    ``noise`` (m) displaces every free node at the start by a normal random vector of that
+    standard deviation (``seed``): the run then measures how far the observables of the same
+    code drift apart from a perturbation far below any physical length (the noise floor of a
+    comparison output by output)."""
     scene = with_mesh_bodies(load_scene(conv.out))
     model = build_model(scene, MPI.COMM_SELF)
     st, system = model.stepper, model.system
+    if noise > 0:
+        free = ~st.fixed
+        st.x[free] += noise * np.random.default_rng(seed).standard_normal(st.x[free].shape)
     peridem_id = np.concatenate([conv.particle_ids[g.name] for g in scene.grains]).astype(np.int64)
     if len(peridem_id) != system.n_grains:
         raise RuntimeError("grain numbering of the converted scene does not match the deck's")
