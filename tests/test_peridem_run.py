@@ -34,7 +34,8 @@ def _import(name: str, folder: Path) -> Path:
 
 @pytest.mark.slow
 def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
-    """The upper centre follows y0 + v0 t - g t^2 / 2 until contact, then comes to rest on the
+    """The upper centre follows PeriDEM's central difference in free fall, y0 + v0 t - g t^2 / 2
+    - g dt t / 2 (v += dt g before x += dt v), until contact, then comes to rest on the
     fixed lower particle, at PeriDEM's dt with PeriDEM's particle-level damping. The shipped
     Beta_n_Factor 100 gives e ~ 0.87 per bounce, as in PeriDEM (still bouncing at 45 ms, see
     tests/test_peridem_parity.py); here it is raised to 8000 (the only physics edit) so that the
@@ -57,7 +58,8 @@ def test_twop_falls_freely_then_rests_on_the_fixed_particle(tmp_path):
     assert flight.sum() >= 5 and not flight[-1]
     first = np.argmin(flight)  # the first sample in contact
     free = np.arange(len(t)) < first
-    np.testing.assert_allclose(y[free], y0 + v0 * t[free] - 0.5 * G * t[free] ** 2, rtol=0, atol=1e-9)
+    dt = load_scene(path).time.dt
+    np.testing.assert_allclose(y[free], y0 + v0 * t[free] - 0.5 * G * t[free] * (t[free] + dt), rtol=0, atol=1e-9)
     assert s["grains"] == 1 and s["fixed_bodies"] == 1
     gap = y[-1] - lower[0, 2] - 2 * R  # at rest the surfaces sit about Rc apart (node springs)
     assert 0.5 * rc < gap < 1.05 * rc and abs(upper[-1, 3]) < 1e-3 and np.ptp(y[-6:]) < 1e-6
