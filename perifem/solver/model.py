@@ -199,7 +199,7 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain),
                                                mass=np.where(kinematic, np.inf, nodes.mass)), laws,
                            damping="node" if mode == "peridem" else mode)
-    if mode == "peridem":
+    if mode == "peridem" and np.any(beta > 0):  # without damping PeriDEM's dashpot force is zero
         providers.append(peridem_dashpots(scene, system, cloud, grain_rho, fixed_grain, beta, laws, contact))
     walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
         if scene.walls else None
@@ -213,7 +213,8 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
-                             body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor)
+                             body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor,
+                             scheme=scene.time.scheme)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)
