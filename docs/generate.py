@@ -436,27 +436,14 @@ def fill_blocks(text: str, page: str) -> str:
 CELL_MARKER = re.compile(r"^# %%(?P<markdown> \[markdown\])?(?: .*)?$")
 
 
-def _comment_blocks(lines: list[str]) -> list[tuple[str, list[str]]]:
-    """A script without cell markers (one not yet converted to the percent format): its top-level
-    ``# `` comment blocks as markdown, the rest as code."""
-    out: list[tuple[str, list[str]]] = []
-    for line in lines:
-        kind = "markdown" if line == "#" or line.startswith("# ") else \
-            out[-1][0] if out and not line.strip() else "code"
-        if not out or out[-1][0] != kind:
-            out.append((kind, []))
-        out[-1][1].append(line[2:] if kind == "markdown" else line)
-    return out
-
-
 def cells(script: Path) -> list[tuple[str, str]]:
     """The cells of a jupytext percent script, in order: ``("markdown", text)`` with the comment
     marks stripped, or ``("code", text)``. Lines before the first ``# %%`` marker form a code cell.
-    A markdown cell line that is not a comment (``#``, ``# ...``) or blank is an error. A script
-    without any marker is read as comment blocks (:func:`_comment_blocks`)."""
+    A markdown cell line that is not a comment (``#``, ``# ...``) or blank is an error; so is a
+    script without any marker (every experiment is a percent script)."""
     lines = script.read_text().splitlines()
     if not any(CELL_MARKER.match(line) for line in lines):
-        return [(kind, "\n".join(b).strip("\n")) for kind, b in _comment_blocks(lines) if "\n".join(b).strip()]
+        raise ValueError(f"{script}: no '# %%' cell markers: write it as a jupytext percent script")
     out: list[tuple[str, list[str]]] = [("code", [])]
     for n, line in enumerate(lines, 1):
         marker = CELL_MARKER.match(line)

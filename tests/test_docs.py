@@ -63,15 +63,11 @@ def test_literate_script_becomes_prose_and_code(tmp_path, monkeypatch):
     assert page.index("# Title") < page.index("import math") < page.index("## Next")
 
 
-def test_script_without_cell_markers_renders_its_comment_blocks_as_prose(tmp_path, monkeypatch):
-    gen = _generate()
-    monkeypatch.setattr(gen, "ROOT", tmp_path)
+def test_script_without_cell_markers_is_refused(tmp_path):
     script = tmp_path / "study.py"
-    script.write_text("# # Title\n#\n# Some *prose*.\nimport math\n\nx = math.pi  # a comment\n# ## Next\n# more\n")
-    page = gen.literate_page(script)
-    assert "# Title\n\nSome *prose*." in page
-    assert "```python\nimport math\n\nx = math.pi  # a comment\n```" in page
-    assert "## Next\nmore" in page
+    script.write_text("# # Title\n#\n# Some *prose*.\nimport math\n")
+    with pytest.raises(ValueError, match="study.py: no '# %%' cell markers"):
+        _generate().cells(script)
 
 
 def test_markdown_cell_with_code_is_refused(tmp_path):

@@ -10,11 +10,6 @@ from conftest import REPO
 
 EXPERIMENTS = REPO / "experiments"
 SCRIPTS = sorted(EXPERIMENTS.glob("*.py")) + sorted((EXPERIMENTS / "validation").glob("*.py"))
-# Scripts still being converted to the percent format elsewhere; remove a name once its script is converted
-# (the test then fails until it is removed, so the list cannot go stale).
-PENDING = {"peridem_scenes.py"}
-# Files that still put folders on sys.path (their conversion is pending too); the same rule applies.
-PENDING_SYS_PATH = {"tests/test_peridem_parity.py"}
 SYS_PATH = re.compile(r"sys\.path\.(insert|append|extend)|sys\.path\s*(\+=|=)")
 
 
@@ -35,11 +30,7 @@ def _is_literate(script) -> bool:
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.relative_to(EXPERIMENTS).as_posix())
 def test_experiment_is_a_percent_script_that_opens_with_its_title(script):
     compile(script.read_text(), str(script), "exec")
-    literate = _is_literate(script)
-    if script.name in PENDING:
-        assert not literate, f"{script.name} is now a percent script: remove it from PENDING"
-        return
-    assert literate, (f"{script.relative_to(REPO)}: expected jupytext percent cells, the first a '# %% [markdown]' "
+    assert _is_literate(script), (f"{script.relative_to(REPO)}: expected jupytext percent cells, the first a '# %% [markdown]' "
                       "cell opening with a '# Title' heading, then code cells")
 
 
@@ -47,7 +38,4 @@ def test_scripts_and_tests_do_not_edit_sys_path():
     files = sorted(EXPERIMENTS.rglob("*.py")) + sorted((REPO / "tests").glob("*.py"))
     found = {p.relative_to(REPO).as_posix() for p in files
              if p.name != "test_experiments.py" and SYS_PATH.search(p.read_text())}
-    assert not found - PENDING_SYS_PATH, f"these put folders on sys.path (import from perifem instead): " \
-                                         f"{sorted(found - PENDING_SYS_PATH)}"
-    assert not PENDING_SYS_PATH - found, f"no longer touch sys.path: remove {sorted(PENDING_SYS_PATH - found)} " \
-                                         "from PENDING_SYS_PATH"
+    assert not found, f"these put folders on sys.path (import from perifem instead): {sorted(found)}"
