@@ -22,7 +22,9 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact.law import ContactNodes, LawTable, PairLaw, tsuji_zeta
+from perifem.contact import ContactModel
 from perifem.contact.timestep import max_partners
+from perifem.rigid.integrator import RigidSystem
 
 __all__ = ["Collision", "rigid_contact_nodes", "two_grain_collision", "restitution_table", "calibrate_zeta",
            "tsuji_restitution"]
@@ -83,9 +85,6 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
     pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps. A collision
     that has not ended after ``max_steps`` raises ``ValueError``.
     """
-    from perifem.contact import ContactModel
-    from perifem.rigid import RigidSystem
-
     body, dim = template.body, template.body.dim
     reach = float((template.points[:, 0] - body.centroid[0]).max())
     turn = math.pi + angle
