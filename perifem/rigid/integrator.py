@@ -123,6 +123,7 @@ class RigidSystem:
         centroid = np.array([b.centroid for b in bodies], float)
         r0 = np.asarray(node_ref, float) - centroid[self.node_body]
         self.force_fn, self.dt, self.t, self.steps = force_fn, float(dt), 0.0, 0
+        self.last_dt = self.dt
         self.gravity = np.zeros(dim) if gravity is None else np.asarray(gravity, float)
         self.fixed = np.zeros(nb, bool) if fixed is None else np.asarray(fixed, bool)
         n = len(self.node_body)
@@ -311,9 +312,10 @@ class RigidSystem:
         self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` steps of ``dt``."""
-        h = self.dt
+        """Advance ``n`` steps of ``dt``, read at the start of each step (``last_dt``: the last
+        step taken, s); the force callback may set ``dt`` for the next step."""
         for _ in range(n):
+            h = self.last_dt = self.dt
             self._kick(0.5 * h)
             self._drift(h)
             self.t += h

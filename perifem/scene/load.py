@@ -546,6 +546,13 @@ def _build(data: Mapping[str, Any], source: str, base_dir: Path) -> Any:
     time = v["time"]
     if time["force_dt"] and time["dt"] is None:
         raise SceneError("time.force_dt = true needs time.dt", "time.force_dt")
+    if time["adaptive"] and time["dt"] is not None:
+        raise SceneError("time.adaptive = true chooses the step itself: remove time.dt", "time.adaptive")
+    if v["contact"]["surface"] == "sampled" and not time["adaptive"]:
+        raise SceneError('contact.surface = "sampled" needs time.adaptive = true (the static rigid step counts '
+                         "the mesh's boundary nodes)", "contact.surface")
+    if time["adaptive"] and any(g.model == "peridynamic" for g in grains):
+        raise SceneError("time.adaptive = true is for rigid runs: every grain type must be rigid", "time.adaptive")
     output = dict(v["output"])
     stem = Path(source).stem if source.endswith(".toml") else "scene"
     output["dir"] = output["dir"] or f"results/{stem}"

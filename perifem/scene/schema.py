@@ -379,6 +379,11 @@ TIME = Section(
                 "to hold the weight (warned; needs dt)"),
         Key("max_steps", "int", 10_000_000, AT_LEAST_ONE,
             doc="refuse a run of more steps (t_end / dt) before any work; raise it knowingly"),
+        Key("adaptive", "bool", False,
+            doc="rigid runs: re-estimate dt at every contact-list rebuild from the springs the grains have "
+                "(mass, inertia, contact stiffness and count per grain); not with dt"),
+        Key("adaptive_safety", "float", 0.35, UNIT_HALF_OPEN,
+            doc="with adaptive: fraction of the estimated critical step used as dt"),
     ),
     groups=(Group(("t_end", "steps"), "exactly one"),),
 )
@@ -418,7 +423,13 @@ CONTACT = Section(
     keys=_LAW_KEYS + (
         Key("zeta_from", "str", "calibrated", choices=("calibrated", "formula"),
             doc="restitution -> damping ratio: numerical two-grain collision at the run's dt (2D centre "
-                "damping), or the linear spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),),
+                "damping), or the linear spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),
+        Key("surface", "str", "mesh", choices=("mesh", "sampled"),
+            doc="contact nodes of rigid grains: the mesh's boundary nodes, or the boundary resampled at a "
+                "spacing set by the contact radius and surface_tolerance (needs time.adaptive)"),
+        Key("surface_tolerance", "float", 0.1, UNIT_OPEN,
+            doc="with surface = \"sampled\": largest relative error of the force of a flat contact at a gap of "
+                "half the contact radius, which sets the sample spacing"),),
 )
 
 STOP = Section(

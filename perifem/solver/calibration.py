@@ -36,7 +36,8 @@ from mpi4py import MPI
 
 from perifem.contact.calibrate import calibrate_zeta
 from perifem.contact.law import LawTable, PairLaw, laws_from_scene
-from perifem.rigid.body import GrainTemplate
+from perifem.mesh.contact_surface import contact_surface
+from perifem.rigid.body import GrainTemplate, body_from_mesh
 from perifem.solver.build import GrainSystem
 from perifem.solver.collective import on_root
 from perifem.solver.model_choice import expected_impact_speed
@@ -51,13 +52,20 @@ def _mesh_key(points: np.ndarray, cells: np.ndarray) -> str:
     return hashlib.sha1(np.ascontiguousarray(points).tobytes() + np.ascontiguousarray(cells).tobytes()).hexdigest()
 
 
-def _rigid_zeta(ref: Any, rho: float, law: PairLaw, target: float, speed: float) -> float:
-    """calibrate_zeta on the head-on collision of two rigid copies of ``ref``, cached in the process."""
+def _rigid_zeta(ref: Any, rho: float, law: PairLaw, target: float, speed: float,
+                surface_tolerance: float | None = None) -> float:
+    """calibrate_zeta on the head-on collision of two rigid copies of ``ref`` (contact nodes: the
+    mesh's boundary nodes, or its sampled contact surface at ``surface_tolerance``), cached in the process."""
     if target >= 1.0:
         return 0.0
-    key = (_mesh_key(ref.points, ref.cells), rho, law.Kn, law.Rc, law.kt_ratio, target, round(speed, 12))
+    key = (_mesh_key(ref.points, ref.cells), rho, law.Kn, law.Rc, law.kt_ratio, target, round(speed, 12),
+           surface_tolerance)
     if key not in _RIGID_CACHE:
-        template = GrainTemplate.from_mesh(ref.points, ref.cells, rho)
+        if surface_tolerance is None:
+            template = GrainTemplate.from_mesh(ref.points, ref.cells, rho)
+        else:
+            surface = contact_surface(ref.points, ref.cells, law.Rc, surface_tolerance)
+            template = GrainTemplate(body_from_mesh(ref.points, ref.cells, rho), surface.points, surface.volume, rho)
         _RIGID_CACHE[key] = calibrate_zeta(target, template, dataclasses.replace(law, zeta=0.0, mu=0.0), speed)[0]
     return _RIGID_CACHE[key]
 
@@ -108,6 +116,8 @@ def contact_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, kinds: tuple[s
 
     how = {key: method(key) for key in keys}
 
+    sampled = scene.contact.surface_tolerance if scene.contact.surface == "sampled" else None
+
     def compute() -> dict:
         first_ref: dict[int, Any] = {}
         for ref, t in zip(system.references, system.reference_type):
@@ -124,7 +134,7 @@ def contact_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, kinds: tuple[s
                 t = min(types, key=lambda u: rho[u] * first_ref[u].measure())
                 speed = max(expected_impact_speed(scene, u) or 1.0 for u in types)
                 law = laws.laws[key] if key[0] != "wall" else wall_laws[key[1:]]
-                zetas[key] = _rigid_zeta(first_ref[t], rho[t], law, spec.restitution, speed)
+                zetas[key] = _rigid_zeta(first_ref[t], rho[t], law, spec.restitution, speed, sampled)
             elif how[key] == "peridynamic collision":
                 t = next(u for u in types if kinds[u] == "peridynamic" and not grains[u].fixed)
                 speed = max(expected_impact_speed(scene, t), 1e-3)

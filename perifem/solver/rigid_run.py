@@ -16,7 +16,8 @@ Time step: :func:`perifem.contact.timestep.rigid_contact_time_step` for every pa
 meshes and every (wall, type): pair stiffness Kn V_a V_b of the largest nodal volumes, the most
 simultaneous springs :func:`max_partners`, the effective mass 1/m + (r x n)^2/I at the farthest
 boundary node of each free body (fixed grains and walls: infinite mass), with the node dashpot;
-times ``time.safety_factor``. A user ``time.dt`` above the limit is refused unless
+times ``time.safety_factor``; with ``time.adaptive`` the step follows the grains' contacts
+instead (:mod:`perifem.solver.adaptive_step`). A user ``time.dt`` above the limit is refused unless
 ``time.force_dt``. Force-controlled lids move after each step's force evaluation. The bound is a
 worst case (all the springs at the farthest node of both grains; the node dashpots bring it to
 0.6 of the undamped limit): in a settled pile of 12 crosses the largest linearized contact
@@ -55,11 +56,13 @@ from perifem.pd.history import EnergyHistory
 from perifem.rigid import RigidBody, RigidSystem, matrix_to_quaternion
 from perifem.rigid.body import body_from_mesh
 from perifem.io.xdmf import FieldSeries
+from perifem.solver.adaptive_step import AdaptiveStep
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.calibration import contact_laws, named_zetas
 from perifem.solver.model_choice import ModelChoice, expected_impact_speed
 from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.bodies import fixed_grains
+from perifem.solver.rigid_surface import SampledSurfaces
 from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
 from perifem.solver.time_step import check_before_calibration, check_run_length, choose_time_step, rigid_time_step
@@ -77,7 +80,8 @@ class RigidGrains:
         The boundary nodes (the rigid system's nodes).
     """
 
-    def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm) -> None:
+    def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm,
+                 surfaces: SampledSurfaces | None = None) -> None:
         cloud = system.cloud
         self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
         dim = self.dim
@@ -99,14 +103,16 @@ class RigidGrains:
         velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
         fixed = np.array([grains[t].fixed for t in types], bool)
         self.node_index = np.flatnonzero(cloud.boundary)
-        self.node_body = np.searchsorted(self.grain, cloud.grain[self.node_index])
-        nb = self.node_body
+        nb = np.searchsorted(self.grain, cloud.grain[self.node_index])
         node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
+        vol, gid = cloud.volume[self.node_index], cloud.global_index[self.node_index]
+        if surfaces is not None:  # contact.surface = "sampled"
+            nb, node_ref, vol, gid = surfaces.nodes(self.grain, cloud.n_global)
+        self.node_body = nb
         self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
                                  gravity=scene.loads.gravity, dt=dt, fixed=fixed)
-        vol = cloud.volume[self.node_index]
-        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, cloud.grain[self.node_index], types[nb],
-                                  cloud.global_index[self.node_index], np.ones(len(nb), bool))
+        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb], gid,
+                                  np.ones(len(nb), bool))
         # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
         self.all_body = np.searchsorted(self.grain, cloud.grain)
         self.arm0 = cloud.x - position[self.all_body]
@@ -234,6 +240,7 @@ class RigidModel:
     zetas: dict
     laws: LawTable
     wall_laws: dict
+    adaptive: AdaptiveStep | None = None
 
 
 def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> RigidModel:
@@ -261,10 +268,15 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     check_run_length(scene, ts.dt, max_steps)
     dt = ts.dt
     log(f"dt = {dt:.4g} s ({ts.source}; rigid contact limit {limit:.4g} s)")
-    grains = RigidGrains(scene, system, dt, comm)
+    surfaces = SampledSurfaces(scene, system, laws) if scene.contact.surface == "sampled" else None
+    grains = RigidGrains(scene, system, dt, comm, surfaces)
     forces = RigidForces(grains.rigid, grains.nodes, laws, scene, wall_laws)
-    grains.rigid.set_force_fn(forces)
-    return RigidModel(system, grains, forces, dt, limit, v_admissible, zetas, laws, wall_laws)
+    adaptive = AdaptiveStep(scene, grains.rigid, forces, rc) if scene.time.adaptive else None
+    grains.rigid.set_force_fn(adaptive or forces)
+    if adaptive is not None:
+        log(f"time.adaptive: dt re-estimated at each contact-list rebuild, first {grains.rigid.dt:.4g} s "
+            f"(safety {adaptive.safety:g}, static cap {adaptive.cap:.4g} s)")
+    return RigidModel(system, grains, forces, dt, limit, v_admissible, zetas, laws, wall_laws, adaptive)
 
 
 def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, max_steps: int | None = None,
@@ -278,7 +290,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
                                                 model.zetas)
     cloud, walls = system.cloud, model.forces.walls
     dim = cloud.dim
-    n_steps = run_length(scene.time, dt, max_steps)
+    adaptive = model.adaptive
+    n_steps = run_length(scene.time, dt, max_steps) if adaptive is None else adaptive.step_budget(max_steps, scene.time)
     every = max(1, scene.output.every)
     out = Path(out)
     if comm.rank == 0:
@@ -320,8 +333,9 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
     for k in range(1, n_steps + 1):
         grains.rigid.step()
         if walls is not None:
-            walls.advance(dt)
-        if k % every == 0 or k == n_steps:
+            walls.advance(grains.rigid.last_dt)
+        last = k == n_steps or (adaptive is not None and adaptive.finished())
+        if k % every == 0 or last:
             if not grains.finite():
                 raise non_finite_error("rigid-body state", k, grains.rigid.t, out / "fields.xdmf", history.rows[-1][1])
             ke = output()
@@ -330,6 +344,8 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
             if settled:
                 log(watch.message(grains.rigid.t))
                 break
+        if last:
+            break
     if series is not None:
         series.close()
     monitor = forces.global_monitor()
@@ -369,6 +385,7 @@ def run_rigid(scene: Any, out: Path, choice: ModelChoice, quiet: bool = False, m
         "checkpoint": None, "resumed_from_step": None, "interrupted": None,
         "grain_velocity_final": grains.centres(system.n_grains)[1].tolist()
         if system.n_grains <= scene.solver.grain_history_limit else None,
+        **(adaptive.summary() if adaptive is not None else {"dt_adaptive": False}),
     }
     if comm.rank == 0:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))

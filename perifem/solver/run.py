@@ -77,6 +77,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         if resume:
             raise ValueError("--resume: checkpoints cover peridynamic runs only, not the rigid model")
         return run_rigid(scene, out, choice, quiet=quiet, max_steps=max_steps, comm=comm)
+    if scene.time.adaptive:
+        raise ValueError("time.adaptive = true is for all-rigid runs; this one is not: " + "; ".join(choice.reasons))
     if zeta_of is None:
         def laws_of(sc, system):
             return contact_laws(sc, system, comm, choice.kinds, damping_mode(sc), log)

@@ -1,0 +1,125 @@
+"""Benchmark: the paper scene (400 hooked crosses) with rigid grains, fixed vs adaptive time step.
+
+Legs, side by side in one invocation on the same ranks (default 2):
+
+* ``fixed``: today's rigid step (``time.safety_factor`` x the static rigid contact limit), run
+  for ``--fixed-steps`` steps from the start; gives steps per wall second and simulated seconds
+  per wall second. Its time to settle is projected as (the adaptive leg's simulated settle time)
+  / (its simulated seconds per wall second): the early fall it measures has no contacts and is
+  the cheapest part of a run, so the projection is optimistic for the fixed step and the
+  speedup built on it a lower bound.
+* ``adaptive``: ``time.adaptive = true`` (``--safety``), run until the settle test stops it (or
+  ``time.t_end``): wall seconds, steps, dt min/mean/max and the settled measures (height, p95
+  height, packing fraction, coordination) for the comparison with the fixed-step run of the same
+  scene (``--reference``: a committed summary of the full fixed-step settle).
+
+Both legs take the scene with ``[model] kind = "rigid"`` and ``contact.zeta_from = "calibrated"``
+(the rigid two-grain calibration of the node dashpots for e = 0.5, as in the committed rigid run
+of this scene; the scene's own "formula" is there for its peridynamic grains), no pictures.
+
+The machine may be loaded by other jobs: compare only the legs of one invocation (ratios).
+
+Usage: ``python experiments/bench/bench_rigid_adaptive.py [--ranks 2] [--fixed-steps 20000]
+[--safety 0.35] [--seeds 1] [--out PATH]``; writes ``results/rigid_adaptive.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from mpi_child import machine, rerun  # noqa: E402
+
+SCENE = HERE.parents[0] / "scenes" / "paper_crosses_400.toml"
+REFERENCE = HERE.parents[0] / "results" / "paper_scene_rigid" / "summary.json"
+OUT = HERE / "results" / "rigid_adaptive.json"
+KEYS = ("steps", "simulated_time", "seconds", "settled", "dt", "dt_limit", "dt_min", "dt_mean", "dt_max",
+        "dt_estimates", "height_max", "height_p95", "height_change", "packing_fraction", "coordination_number",
+        "entangled_pairs", "deepest_penetration_ratio", "penetration_ok")
+
+
+def leg(args: argparse.Namespace, adaptive: bool, seed: int, work: Path) -> dict:
+    """One run of the paper scene with rigid grains on COMM_WORLD; the summary's keys of interest."""
+    from mpi4py import MPI
+
+    from perifem.scene.load import load_scene
+    from perifem.solver.run import run_scene
+
+    scene = load_scene(SCENE)
+    scene = dataclasses.replace(
+        scene, model=dataclasses.replace(scene.model, kind="rigid"),
+        grains=tuple(dataclasses.replace(g, model="rigid") for g in scene.grains),
+        packing=dataclasses.replace(scene.packing, seed=seed),
+        contact=dataclasses.replace(scene.contact, zeta_from="calibrated"),
+        time=dataclasses.replace(scene.time, adaptive=adaptive, adaptive_safety=args.safety),
+        output=dataclasses.replace(scene.output, png=False, xdmf=False))
+    comm = MPI.COMM_WORLD
+    comm.Barrier()
+    start = time.perf_counter()
+    s = run_scene(scene, work / f"{'adaptive' if adaptive else 'fixed'}_{seed}", quiet=True,
+                  max_steps=None if adaptive else args.fixed_steps, comm=comm)
+    wall = time.perf_counter() - start
+    out = {k: s.get(k) for k in KEYS}
+    out.update(seed=seed, wall_seconds=wall, steps_per_wall_second=s["steps"] / wall,
+               simulated_per_wall_second=s["simulated_time"] / wall)
+    if comm.rank == 0:
+        print(json.dumps({"adaptive": adaptive, **out}), flush=True)
+    return out
+
+
+def child(args: argparse.Namespace) -> None:
+    from mpi4py import MPI
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(MPI.COMM_WORLD.bcast(tmp if MPI.COMM_WORLD.rank == 0 else None))
+        fixed = leg(args, False, args.seeds[0], work)
+        adaptive = [leg(args, True, seed, work) for seed in args.seeds]
+    if MPI.COMM_WORLD.rank == 0:
+        Path(args.child).write_text(json.dumps({"fixed": fixed, "adaptive": adaptive}))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ranks", type=int, default=2)
+    p.add_argument("--fixed-steps", type=int, default=20000)
+    p.add_argument("--safety", type=float, default=0.35)
+    p.add_argument("--seeds", type=int, nargs="+", default=[1])
+    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.child:
+        child(args)
+        return
+    before = machine()
+    got = rerun(__file__, args.ranks, ["--fixed-steps", str(args.fixed_steps), "--safety", str(args.safety),
+                                       "--seeds", *map(str, args.seeds)])
+    fixed, adaptive = got["fixed"], got["adaptive"]
+    first = adaptive[0]
+    projected = first["simulated_time"] / fixed["simulated_per_wall_second"]
+    ref = json.loads(REFERENCE.read_text())
+    result = {
+        "scene": str(SCENE.relative_to(HERE.parents[1])), "ranks": args.ranks, "safety": args.safety,
+        "fixed": fixed, "adaptive": adaptive,
+        "fixed_projected_settle_wall_seconds": projected,
+        "speedup_settle_lower_bound": projected / first["wall_seconds"],
+        "steps_ratio_fixed_over_adaptive": first["simulated_time"] / fixed["dt"] / first["steps"],
+        "step_cost_ratio_adaptive_over_fixed": (first["wall_seconds"] / first["steps"])
+        / (fixed["wall_seconds"] / fixed["steps"]),
+        "reference_fixed_settle": {k: ref.get(k) for k in ("steps", "seconds", "simulated_time", "height_max",
+                                                           "height_p95", "packing_fraction", "coordination_number")},
+        "machine_before": before, "machine_after": machine(),
+        "note": "one invocation on a shared machine: compare the legs' ratios, not absolute seconds",
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2))
+    print(json.dumps({k: v for k, v in result.items() if k not in ("fixed", "adaptive")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

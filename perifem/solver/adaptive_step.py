@@ -1,0 +1,190 @@
+r"""``time.adaptive``: the step of a rigid run from the contacts its grains have now.
+
+Every ``ESTIMATE_EVERY`` steps and at every rebuild of the contact candidate list (Verlet list,
+:mod:`perifem.contact.search`) the critical step is bounded
+(:func:`perifem.rigid.critical_step.critical_step`) from the springs that can act before the
+next estimate: the candidate node pairs closer than :math:`R_c + T v_{close} + |g| T^2`,
+:math:`T = 2 n \Delta t` (twice the :math:`n` = ``ESTIMATE_EVERY`` steps to the next estimate),
+with the pair's approach speed :math:`v_{close}` and gravity (a grain resting on the floor still
+accelerates onto it), and the nodes as close to a wall plane. A grain knocked towards a neighbour
+after an estimate is seen at the next one, or sooner at the rebuild its motion triggers once it has
+moved a quarter of the contact radius (half the Verlet skin); the safety factor covers those steps.
+The reach grows with the step: the step from the springs within reach at the static cap is safe
+(fewer springs are within its own, shorter reach); it is doubled (up to the cap) while the
+springs within the reach of the doubled step allow it.
+Each end of a pair weighs its spring :math:`k = K_n V_a V_b` (N/m) with the inverse effective
+masses :math:`w = 1/m + |r|^2/I` (1/kg) of the two grains at the two nodes (the node of another
+rank's grain gets its *w* through the contact halo at each rebuild). A settled pile has few
+active springs against many candidates (a pile of 12 crosses: 22 of 126), so taking every
+candidate would bound the step 3 times lower. The step is
+
+.. math:: \Delta t = \min\big(f \min_{ranks} \min_b \Delta t_{c,b},\; \Delta t_{static},\; t_{end} - t\big)
+
+with :math:`f` = ``time.adaptive_safety`` and :math:`\Delta t_{static}` the static guards of
+:func:`perifem.solver.time_step.choose_time_step` without a stability limit (the travel bound
+0.1 Rc at the expected impact speed, ``time.t_end``). The run's finiteness check at output
+intervals (the blow-up guard) is unchanged.
+
+Leapfrog with a changing step: each step is one symmetric kick(h/2) drift(h) kick(h/2) with the
+same *h* (:meth:`perifem.rigid.RigidSystem.step` reads ``dt`` at the start of each step); a new
+estimate, made in the force evaluation after the drift, takes effect at the next step. Each step
+is then second order and time-symmetric, and the global error stays O(h^2) for a step that varies
+with the state; symplecticity over the whole run (no secular energy drift) is not kept, which a
+damped settling run does not need.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from mpi4py import MPI
+
+from perifem.rigid import RigidSystem
+from perifem.rigid.critical_step import ContactEnds, critical_step, inverse_effective_mass
+from perifem.solver.time_step import choose_time_step
+
+__all__ = ["AdaptiveStep", "ESTIMATE_EVERY"]
+
+#: Steps between two estimates of the critical step (and one at every contact-list rebuild).
+ESTIMATE_EVERY = 50
+
+
+class AdaptiveStep:
+    """The force callback of a rigid run with ``time.adaptive``: forces, then the next step.
+
+    Parameters
+    ----------
+    scene : Scene
+        The validated scene (``time.adaptive_safety``, ``time.t_end``, guards).
+    rigid : RigidSystem
+        The bodies (their ``dt`` is set here before every step).
+    forces : callable
+        The run's force callback with ``contact`` (:class:`perifem.contact.ContactModel`) and
+        ``walls`` (:class:`perifem.contact.walls.WallSet` or None).
+    rc : float
+        Smallest contact radius (m), for the travel bound.
+    """
+
+    def __init__(self, scene: Any, rigid: RigidSystem, forces: Any, rc: float) -> None:
+        self.rigid, self.forces, self.comm = rigid, forces, forces.contact.comm
+        self.safety = float(scene.time.adaptive_safety)
+        self.t_end = scene.time.t_end if scene.time.t_end is not None else math.inf
+        self.cap = choose_time_step(scene, math.inf, math.inf, rc).dt
+        s = rigid
+        nb = s.node_body
+        if forces.contact.nb != len(nb):
+            raise ValueError("AdaptiveStep: the contact nodes must be the rigid system's nodes")
+        self.g = float(np.linalg.norm(s.gravity))
+        self.w = inverse_effective_mass(s.mass[nb], s.inertia[nb], s.r_body, s.fixed[nb])
+        self.estimate, self.limit = self.cap, math.inf
+        self.estimates, self._builds, self._steps, self._estimated = 0, -1, s.steps, s.steps
+        self.dt_min, self.dt_max, self.limit_min, self.limit_max = math.inf, 0.0, math.inf, 0.0
+
+    def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+        f = self.forces(x, v, t)
+        s, c = self.rigid, self.forces.contact
+        if s.steps > self._steps:  # a step of s.dt was just taken
+            self.dt_min, self.dt_max, self._steps = min(self.dt_min, s.dt), max(self.dt_max, s.dt), s.steps
+        rebuilt = c.builds != self._builds  # the same on every rank (a collective decision), as the step count
+        if rebuilt:
+            self._builds = c.builds
+            self.w_all = np.concatenate([self.w, c.halo.update(self.w[:, None])[0][:, 0]])  # collective
+        if rebuilt or s.steps - self._estimated >= ESTIMATE_EVERY:
+            self._estimate(x, v, t)
+        left = self.t_end - t
+        s.dt = min(self.estimate, left) if left > 0 else self.estimate
+        return f
+
+    def finished(self) -> bool:
+        """Whether the run has reached ``time.t_end`` (to round-off)."""
+        return self.rigid.t >= self.t_end * (1.0 - 1e-12)
+
+    def step_budget(self, max_steps: int | None, time: Any) -> int:
+        """Most steps of the run loop: ``--max-steps``, else ``time.steps``, else ``time.max_steps``
+        (the loop stops at ``time.t_end``)."""
+        return max_steps if max_steps is not None else (time.steps or time.max_steps)
+
+    def _reach(self, dt: float) -> tuple[float, float]:
+        """(T, |g| T^2) of the reach at step ``dt`` (s, m; module docstring)."""
+        horizon = 2.0 * ESTIMATE_EVERY * dt
+        return horizon, self.g * horizon**2
+
+    def _springs(self, x: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
+        """Every spring end within reach at the cap: its body, lever, k', c', w of both sides, gap and
+        approach speed (module docstring)."""
+        c, s, w = self.forces.contact, self.rigid, self.w
+        nb = s.node_body
+        horizon, fall = self._reach(self.cap)
+        a, b = c.pa, c.pb
+        X, V = c.last_active[2], c.last_active[3]  # owned and halo nodes of the last evaluation
+        d = X[b] - X[a]
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        closing = np.maximum(-np.einsum("ij,ij->i", d, V[b] - V[a]) / np.maximum(r, 1e-300), 0.0)  # m/s
+        gap = r - c.plaw["Rc"]
+        near = np.flatnonzero(gap < horizon * closing + fall)
+        a, b, gap, closing = a[near], b[near], gap[near], closing[near]
+        law = {f: c.plaw[f][near] for f in ("mu", "kt_ratio", "zeta")}
+        kt = np.where(law["mu"] > 0, np.maximum(1.0, law["kt_ratio"]), 1.0)
+        k = c.pk[near] * kt
+        damp = 2.0 * law["zeta"] * np.sqrt(c.pk[near] * c.pm[near] * kt)
+        parts = []
+        for me, other in ((a, b), (b, a)):
+            own = me < c.nb
+            i, j = me[own], other[own]
+            parts.append((nb[i], s.r_body[i], k[own], damp[own], self.w_all[i], self.w_all[j], gap[own],
+                          closing[own]))
+        walls = self.forces.walls
+        if walls is not None and len(walls.walls):
+            gt = c.nodes.gtype[c.bidx]
+            dist = (x @ walls.normal.T) - np.einsum("pd,pd->p", walls.plane_points(s.t), walls.normal)[None, :]
+            plane_v = np.einsum("pd,pd->p", walls.wall_velocity[walls.plane_wall], walls.normal)
+            speed = np.maximum(plane_v[None, :] - v @ walls.normal.T, 0.0)  # approach speed (m/s)
+            gap_w = dist - walls.table["Rc"][walls.plane_wall[None, :], gt[:, None]]
+            node, plane = np.nonzero(gap_w < horizon * speed + fall)
+            wall = walls.plane_wall[plane]
+            kw = walls.table["Kn"][wall, gt[node]] * c.nodes.volume[c.bidx][node] ** 2
+            ktw = np.where(walls.table["mu"][wall, gt[node]] > 0,
+                           np.maximum(1.0, walls.table["kt_ratio"][wall, gt[node]]), 1.0)
+            dw = 2.0 * walls.table["zeta"][wall, gt[node]] * np.sqrt(kw * c.nodes.mass[c.bidx][node] * ktw)
+            parts.append((nb[node], s.r_body[node], kw * ktw, dw, w[node], np.zeros(len(node)), gap_w[node, plane],
+                          speed[node, plane]))
+        names = ("body", "lever", "k", "c", "w_self", "w_other", "gap", "closing")
+        return {f: np.concatenate([p[i] for p in parts]) for i, f in enumerate(names)}
+
+    def _estimate(self, x: np.ndarray, v: np.ndarray, t: float) -> None:
+        """The next steps' dt from the springs that can act before the next estimate (collective)."""
+        s = self.rigid
+        springs = self._springs(x, v)
+
+        def limit_at(dt: float) -> float:  # the critical step of the springs within reach at step dt
+            horizon, fall = self._reach(dt)
+            m = springs["gap"] < horizon * springs["closing"] + fall
+            ends = ContactEnds(springs["body"][m], springs["lever"][m], springs["k"][m], springs["c"][m],
+                               springs["w_self"][m], springs["w_other"][m])
+            limit, _ = critical_step(s.mass, s.inertia, ends)
+            local = float(limit.min()) if len(limit) else math.inf
+            return self.comm.allreduce(local, op=MPI.MIN) if self.comm.size > 1 else local
+
+        # the springs within reach grow with the step: the step from those within reach at the cap
+        # is safe; it doubles while the springs within the reach of the doubled step allow it
+        self.limit = limit_at(self.cap)
+        self.estimate = min(self.safety * self.limit, self.cap)
+        while self.estimate < self.cap:
+            longer = min(2.0 * self.estimate, self.cap)
+            limit = limit_at(longer)
+            if self.safety * limit < longer:
+                break
+            self.estimate, self.limit = longer, limit
+        self.estimates, self._estimated = self.estimates + 1, s.steps
+        if math.isfinite(self.limit):
+            self.limit_min, self.limit_max = min(self.limit_min, self.limit), max(self.limit_max, self.limit)
+
+    def summary(self) -> dict:
+        """Keys for ``summary.json``: the steps taken (s), the estimates and the guard."""
+        s = self.rigid
+        return {"dt_adaptive": True, "adaptive_safety": self.safety, "dt_min": self.dt_min, "dt_max": self.dt_max,
+                "dt_mean": s.t / s.steps if s.steps else None, "dt_estimates": self.estimates,
+                "dt_critical_min": self.limit_min if math.isfinite(self.limit_min) else None,
+                "dt_critical_max": self.limit_max or None, "dt_static_cap": self.cap,
+                "reached_t_end": self.finished() if math.isfinite(self.t_end) else None}
