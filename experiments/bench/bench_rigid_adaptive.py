@@ -63,7 +63,7 @@ def leg(args: argparse.Namespace, adaptive: bool, seed: int, work: Path) -> dict
     comm.Barrier()
     start = time.perf_counter()
     s = run_scene(scene, work / f"{'adaptive' if adaptive else 'fixed'}_{seed}", quiet=True,
-                  max_steps=None if adaptive else args.fixed_steps, comm=comm)
+                  max_steps=args.adaptive_steps if adaptive else args.fixed_steps, comm=comm)
     wall = time.perf_counter() - start
     out = {k: s.get(k) for k in KEYS}
     out.update(seed=seed, wall_seconds=wall, steps_per_wall_second=s["steps"] / wall,
@@ -89,6 +89,7 @@ def main() -> None:
     p.add_argument("--ranks", type=int, default=2)
     p.add_argument("--fixed-steps", type=int, default=20000)
     p.add_argument("--safety", type=float, default=0.35)
+    p.add_argument("--adaptive-steps", type=int, default=None, help="cap on the adaptive legs (a dry run)")
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
     p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
@@ -98,7 +99,8 @@ def main() -> None:
         return
     before = machine()
     got = rerun(__file__, args.ranks, ["--fixed-steps", str(args.fixed_steps), "--safety", str(args.safety),
-                                       "--seeds", *map(str, args.seeds)])
+                                       "--seeds", *map(str, args.seeds)]
+                + (["--adaptive-steps", str(args.adaptive_steps)] if args.adaptive_steps else []))
     fixed, adaptive = got["fixed"], got["adaptive"]
     first = adaptive[0]
     projected = first["simulated_time"] / fixed["simulated_per_wall_second"]

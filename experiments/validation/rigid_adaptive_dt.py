@@ -8,9 +8,12 @@
 # every run settles, penetration stays above 0.5 Rc and the adaptive heights fall within the
 # spread of the fixed-step heights over the seeds.
 #
-#     .venv/bin/python experiments/validation/rigid_adaptive_dt.py [--seeds 1 2 3] [--factors 0.5 0.7 0.9]
+#     .venv/bin/python experiments/validation/rigid_adaptive_dt.py [--seeds 1 2 3] [--factors 0.35 0.5]
+#     .venv/bin/python experiments/validation/rigid_adaptive_dt.py --factors 0.35 --surfaces 0.05 0.2
 #
-# writes `experiments/results/rigid_vs_pd/adaptive_dt.json`.
+# writes `experiments/results/rigid_vs_pd/adaptive_dt.json`; the second form compares the mesh's
+# boundary nodes with sampled contact surfaces (`contact.surface = "sampled"`) at the adaptive
+# step and writes `adaptive_surface.json`.
 from __future__ import annotations
 
 import argparse
@@ -32,17 +35,21 @@ KEYS = ("steps", "settled", "simulated_time", "height_max", "height_change", "pa
         "deepest_penetration_ratio", "dt", "dt_min", "dt_mean", "dt_max")
 
 
-def one(scene, factor: float | None, work: Path) -> dict:
-    """Run the pile with the fixed step (``factor`` None) or adaptive at ``factor``."""
+def one(scene, factor: float | None, work: Path, tolerance: float | None = None) -> dict:
+    """Run the pile with the fixed step (``factor`` None) or adaptive at ``factor``, on the mesh's
+    boundary nodes or (``tolerance``) the sampled contact surface."""
     from perifem.solver.run import run_scene
 
     t = dataclasses.replace(scene.time, adaptive=factor is not None, adaptive_safety=factor or 0.5)
+    c = dataclasses.replace(scene.contact, surface="mesh" if tolerance is None else "sampled",
+                            surface_tolerance=tolerance or 0.1)
     start = time.perf_counter()
     try:
-        s = run_scene(dataclasses.replace(scene, time=t), work, quiet=True, comm=MPI.COMM_SELF)
+        s = run_scene(dataclasses.replace(scene, time=t, contact=c), work, quiet=True, comm=MPI.COMM_SELF)
     except ValueError as err:  # the non-finite guard
-        return {"factor": factor, "status": f"blow-up: {err}"[:200]}
-    row = {"factor": factor, "status": "settled" if s["settled"] else "not settled",
+        return {"factor": factor, "surface_tolerance": tolerance, "status": f"blow-up: {err}"[:200]}
+    row = {"factor": factor, "surface_tolerance": tolerance,
+           "status": "settled" if s["settled"] else "not settled",
            "wall_seconds": time.perf_counter() - start, **{k: s.get(k) for k in KEYS}}
     print(json.dumps(row), flush=True)
     return row
@@ -55,8 +62,14 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--factors", type=float, nargs="+", default=[0.5, 0.7, 0.9])
     p.add_argument("--grains", type=int, default=12)
+    p.add_argument("--surfaces", type=float, nargs="*", default=[],
+                   help="instead: adaptive at the first factor on the mesh nodes and on sampled surfaces of these "
+                        "tolerances (no fixed-step runs); writes adaptive_surface.json")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
+    if args.surfaces:
+        surfaces(args)
+        return
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
@@ -83,6 +96,31 @@ def main() -> None:
     result["factors"] = per
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
+    print(json.dumps(per, indent=1))
+
+
+def surfaces(args: argparse.Namespace) -> None:
+    """Settled heights on the mesh's boundary nodes and on sampled contact surfaces, over the seeds."""
+    from perifem.scene.load import load_scene
+
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in args.seeds:
+            path = Path(tmp) / f"pile{seed}.toml"
+            path.write_text(scene_text("rigid", 2e-4, args.grains, seed, 8e-3, 24e-3, 0.02, 1e-7, 200))
+            scene = load_scene(path)
+            for tol in [None, *args.surfaces]:
+                runs.append({"seed": seed, **one(scene, args.factors[0], Path(tmp) / f"s{seed}_{tol}", tol)})
+    per = {}
+    for tol in [None, *args.surfaces]:
+        rows = [r for r in runs if r["surface_tolerance"] == tol and r["status"] == "settled"]
+        per["mesh" if tol is None else f"sampled {tol:g}"] = {
+            "settled": len(rows), "height_mean": statistics.mean(r["height_max"] for r in rows) if rows else None,
+            "height_range": [min(r["height_max"] for r in rows), max(r["height_max"] for r in rows)] if rows else None,
+            "wall_seconds_total": sum(r["wall_seconds"] for r in rows)}
+    out = args.out.with_name("adaptive_surface.json")
+    out.write_text(json.dumps({"safety": args.factors[0], "runs": runs, "surfaces": per,
+                               "machine_note": "one invocation on a shared, loaded machine: compare ratios"}, indent=2))
     print(json.dumps(per, indent=1))
 
 
