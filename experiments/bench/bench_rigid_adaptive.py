@@ -9,9 +9,11 @@ Legs, side by side in one invocation on the same ranks (default 2):
   the cheapest part of a run, so the projection is optimistic for the fixed step and the
   speedup built on it a lower bound.
 * ``adaptive``: ``time.adaptive = true`` (``--safety``), run until the settle test stops it (or
-  ``time.t_end``): wall seconds, steps, dt min/mean/max and the settled measures (height, p95
-  height, packing fraction, coordination) for the comparison with the fixed-step run of the same
-  scene (``--reference``: a committed summary of the full fixed-step settle).
+  ``time.t_end``, or ``--adaptive-steps``): wall seconds, steps, dt min/mean/max and the settled
+  measures (height, p95 height, packing fraction, coordination) for the comparison with the
+  committed summary of the full fixed-step settle of the same scene. A capped window instead
+  gives both legs' simulated seconds per wall second over the same early part of the run and
+  their projections to the committed settle time (labelled ``window_only``).
 
 Both legs take the scene with ``[model] kind = "rigid"`` and ``contact.zeta_from = "calibrated"``
 (the rigid two-grain calibration of the node dashpots for e = 0.5, as in the committed rigid run
@@ -84,12 +86,41 @@ def child(args: argparse.Namespace) -> None:
         Path(args.child).write_text(json.dumps({"fixed": fixed, "adaptive": adaptive}))
 
 
+def summarize(fixed: dict, adaptive: list[dict], ranks: int, safety: float) -> dict:
+    """Ratios of the legs; when the adaptive leg did not settle (a capped window), the rates and the
+    projections of both to the committed fixed-step settle time."""
+    first = adaptive[0]
+    ref = json.loads(REFERENCE.read_text())
+    rate_ratio = first["simulated_per_wall_second"] / fixed["simulated_per_wall_second"]
+    out = {
+        "scene": str(SCENE.relative_to(HERE.parents[1])), "ranks": ranks, "safety": safety,
+        "fixed": fixed, "adaptive": adaptive,
+        "simulated_per_wall_second_ratio_adaptive_over_fixed": rate_ratio,
+        "step_cost_ratio_adaptive_over_fixed": (first["wall_seconds"] / first["steps"])
+        / (fixed["wall_seconds"] / fixed["steps"]),
+        "mean_dt_ratio_adaptive_over_fixed": first["simulated_time"] / first["steps"] / fixed["dt"],
+        "reference_fixed_settle": {k: ref.get(k) for k in ("steps", "seconds", "simulated_time", "height_max",
+                                                           "height_p95", "packing_fraction", "coordination_number")},
+        "note": "one invocation on a shared machine: compare the legs' ratios, not absolute seconds",
+    }
+    if first["settled"]:
+        projected = first["simulated_time"] / fixed["simulated_per_wall_second"]
+        out.update(fixed_projected_settle_wall_seconds=projected,
+                   speedup_settle_lower_bound=projected / first["wall_seconds"])
+    else:  # both windows cover the same early part of the run only
+        t_ref = ref["simulated_time"]
+        out.update(window_only=True,
+                   fixed_projected_settle_wall_seconds=t_ref / fixed["simulated_per_wall_second"],
+                   adaptive_projected_settle_wall_seconds_at_window_rate=t_ref / first["simulated_per_wall_second"])
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ranks", type=int, default=2)
     p.add_argument("--fixed-steps", type=int, default=20000)
     p.add_argument("--safety", type=float, default=0.35)
-    p.add_argument("--adaptive-steps", type=int, default=None, help="cap on the adaptive legs (a dry run)")
+    p.add_argument("--adaptive-steps", type=int, default=None, help="cap on the adaptive legs (a window)")
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
     p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
@@ -101,23 +132,8 @@ def main() -> None:
     got = rerun(__file__, args.ranks, ["--fixed-steps", str(args.fixed_steps), "--safety", str(args.safety),
                                        "--seeds", *map(str, args.seeds)]
                 + (["--adaptive-steps", str(args.adaptive_steps)] if args.adaptive_steps else []))
-    fixed, adaptive = got["fixed"], got["adaptive"]
-    first = adaptive[0]
-    projected = first["simulated_time"] / fixed["simulated_per_wall_second"]
-    ref = json.loads(REFERENCE.read_text())
-    result = {
-        "scene": str(SCENE.relative_to(HERE.parents[1])), "ranks": args.ranks, "safety": args.safety,
-        "fixed": fixed, "adaptive": adaptive,
-        "fixed_projected_settle_wall_seconds": projected,
-        "speedup_settle_lower_bound": projected / first["wall_seconds"],
-        "steps_ratio_fixed_over_adaptive": first["simulated_time"] / fixed["dt"] / first["steps"],
-        "step_cost_ratio_adaptive_over_fixed": (first["wall_seconds"] / first["steps"])
-        / (fixed["wall_seconds"] / fixed["steps"]),
-        "reference_fixed_settle": {k: ref.get(k) for k in ("steps", "seconds", "simulated_time", "height_max",
-                                                           "height_p95", "packing_fraction", "coordination_number")},
-        "machine_before": before, "machine_after": machine(),
-        "note": "one invocation on a shared machine: compare the legs' ratios, not absolute seconds",
-    }
+    result = summarize(got["fixed"], got["adaptive"], args.ranks, args.safety)
+    result.update(machine_before=before, machine_after=machine())
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(json.dumps({k: v for k, v in result.items() if k not in ("fixed", "adaptive")}, indent=1))
