@@ -87,6 +87,41 @@ def test_bound_is_never_below_the_exact_frequency_of_random_piles():
     assert np.median(ratios) < 2.0  # and not a loose bound
 
 
+def _cross(r: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+def test_bound_in_3d_is_never_below_the_exact_frequency():
+    """Principal moments, 6 dofs a body: G(r) = [1, -[r]_x] against the assembled system."""
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        n = int(rng.integers(1, 5))
+        mass, inertia = rng.uniform(0.5, 2.0, n), rng.uniform(0.05, 0.5, (n, 3))
+        K = np.zeros((6 * n, 6 * n))
+        parts = []
+        for _ in range(int(rng.integers(1, 8))):
+            a, b = int(rng.integers(0, n)), int(rng.integers(-1, n))
+            if a == b:
+                b = -1
+            ra, rb, k = rng.normal(size=3) * 0.5, rng.normal(size=3) * 0.5, rng.uniform(1, 100)
+            J = np.zeros((3, 6 * n))
+            J[:, 6 * a:6 * a + 6] = np.hstack([np.eye(3), -_cross(ra)])
+            if b >= 0:
+                J[:, 6 * b:6 * b + 6] = -np.hstack([np.eye(3), -_cross(rb)])
+            K += k * J.T @ J
+            wa = inverse_effective_mass(mass[[a]], inertia[[a]], ra[None])
+            wb = inverse_effective_mass(mass[[b]], inertia[[b]], rb[None]) if b >= 0 else np.zeros(1)
+            parts.append(ContactEnds(np.array([a]), ra[None], np.array([k]), np.zeros(1), wa, wb))
+            if b >= 0:
+                parts.append(ContactEnds(np.array([b]), rb[None], np.array([k]), np.zeros(1), wb, wa))
+        s = 1.0 / np.sqrt(np.column_stack([mass, mass, mass, inertia]).ravel())
+        exact = math.sqrt(np.linalg.eigvalsh(s[:, None] * K * s[None, :]).max())
+        _, omega = critical_step(mass, inertia, ContactEnds.concatenate(parts))
+        assert omega.max() >= exact * (1 - 1e-12)
+        if len(parts) == 1:  # one spring on a wall: exact
+            assert omega.max() == pytest.approx(exact, rel=1e-12)
+
+
 def test_damping_lowers_the_step_as_the_damped_oscillator():
     """One spring-dashpot on a wall: (2/omega)(sqrt(1 + zeta^2) - zeta)."""
     m, k, zeta = 2.0, 8.0, 0.3

@@ -3,8 +3,8 @@
 Legs, side by side in one invocation on the same ranks (default 2):
 
 * ``fixed``: today's rigid step (``time.safety_factor`` x the static rigid contact limit), run
-  for ``--fixed-steps`` steps from the start; gives steps per wall second and simulated seconds
-  per wall second. Its time to settle is projected as (the adaptive leg's simulated settle time)
+  for ``--fixed-steps`` steps from the start, the loop timed apart from the set-up; gives steps
+  per wall second and simulated seconds per wall second. Its time to settle is projected as (the adaptive leg's simulated settle time)
   / (its simulated seconds per wall second): the early fall it measures has no contacts and is
   the cheapest part of a run, so the projection is optimistic for the fixed step and the
   speedup built on it a lower bound.
@@ -46,26 +46,63 @@ KEYS = ("steps", "simulated_time", "seconds", "settled", "dt", "dt_limit", "dt_m
         "entangled_pairs", "deepest_penetration_ratio", "penetration_ok")
 
 
-def leg(args: argparse.Namespace, adaptive: bool, seed: int, work: Path) -> dict:
-    """One run of the paper scene with rigid grains on COMM_WORLD; the summary's keys of interest."""
-    from mpi4py import MPI
-
+def _scene(args: argparse.Namespace, adaptive: bool, seed: int):
     from perifem.scene.load import load_scene
-    from perifem.solver.run import run_scene
 
     scene = load_scene(SCENE)
-    scene = dataclasses.replace(
+    return dataclasses.replace(
         scene, model=dataclasses.replace(scene.model, kind="rigid"),
         grains=tuple(dataclasses.replace(g, model="rigid") for g in scene.grains),
         packing=dataclasses.replace(scene.packing, seed=seed),
         contact=dataclasses.replace(scene.contact, zeta_from="calibrated"),
         time=dataclasses.replace(scene.time, adaptive=adaptive, adaptive_safety=args.safety),
         output=dataclasses.replace(scene.output, png=False, xdmf=False))
+
+
+def window(args: argparse.Namespace, adaptive: bool, steps: int, seed: int) -> dict:
+    """Build the rigid model (timed apart: set-up and the calibration, cached in the process after
+    the first leg) and time ``steps`` steps of it alone."""
+    from mpi4py import MPI
+
+    from perifem.solver.rigid_run import build_rigid
+
     comm = MPI.COMM_WORLD
     comm.Barrier()
     start = time.perf_counter()
-    s = run_scene(scene, work / f"{'adaptive' if adaptive else 'fixed'}_{seed}", quiet=True,
-                  max_steps=args.adaptive_steps if adaptive else args.fixed_steps, comm=comm)
+    model = build_rigid(_scene(args, adaptive, seed), comm)
+    r, walls = model.grains.rigid, model.forces.walls
+    comm.Barrier()
+    setup = time.perf_counter() - start
+    start = time.perf_counter()
+    for _ in range(steps):
+        r.step()
+        if walls is not None:
+            walls.advance(r.last_dt)
+    comm.Barrier()
+    loop = time.perf_counter() - start
+    out = {"seed": seed, "steps": steps, "simulated_time": r.t, "setup_seconds": setup, "loop_seconds": loop,
+           "dt": model.dt, "dt_limit": model.limit, "steps_per_wall_second": steps / loop,
+           "simulated_per_wall_second": r.t / loop, "settled": False,
+           "kinetic_energy": model.grains.kinetic_energy(), "finite": model.grains.finite()}
+    if model.adaptive is not None:
+        out.update({k: v for k, v in model.adaptive.summary().items() if k.startswith("dt_")})
+    if comm.rank == 0:
+        print(json.dumps({"adaptive": adaptive, **out}), flush=True)
+    return out
+
+
+def leg(args: argparse.Namespace, adaptive: bool, seed: int, work: Path) -> dict:
+    """One run of the paper scene with rigid grains on COMM_WORLD to its settle (or ``time.t_end``);
+    the summary's keys of interest."""
+    from mpi4py import MPI
+
+    from perifem.solver.run import run_scene
+
+    comm = MPI.COMM_WORLD
+    comm.Barrier()
+    start = time.perf_counter()
+    s = run_scene(_scene(args, adaptive, seed), work / f"{'adaptive' if adaptive else 'fixed'}_{seed}", quiet=True,
+                  comm=comm)
     wall = time.perf_counter() - start
     out = {k: s.get(k) for k in KEYS}
     out.update(seed=seed, wall_seconds=wall, steps_per_wall_second=s["steps"] / wall,
@@ -78,10 +115,14 @@ def leg(args: argparse.Namespace, adaptive: bool, seed: int, work: Path) -> dict
 def child(args: argparse.Namespace) -> None:
     from mpi4py import MPI
 
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(MPI.COMM_WORLD.bcast(tmp if MPI.COMM_WORLD.rank == 0 else None))
-        fixed = leg(args, False, args.seeds[0], work)
-        adaptive = [leg(args, True, seed, work) for seed in args.seeds]
+    if args.adaptive_steps:  # windows of the same start of the run, loops timed alone
+        fixed = window(args, False, args.fixed_steps, args.seeds[0])
+        adaptive = [window(args, True, args.adaptive_steps, seed) for seed in args.seeds]
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(MPI.COMM_WORLD.bcast(tmp if MPI.COMM_WORLD.rank == 0 else None))
+            fixed = window(args, False, args.fixed_steps, args.seeds[0])
+            adaptive = [leg(args, True, seed, work) for seed in args.seeds]
     if MPI.COMM_WORLD.rank == 0:
         Path(args.child).write_text(json.dumps({"fixed": fixed, "adaptive": adaptive}))
 
@@ -96,8 +137,7 @@ def summarize(fixed: dict, adaptive: list[dict], ranks: int, safety: float) -> d
         "scene": str(SCENE.relative_to(HERE.parents[1])), "ranks": ranks, "safety": safety,
         "fixed": fixed, "adaptive": adaptive,
         "simulated_per_wall_second_ratio_adaptive_over_fixed": rate_ratio,
-        "step_cost_ratio_adaptive_over_fixed": (first["wall_seconds"] / first["steps"])
-        / (fixed["wall_seconds"] / fixed["steps"]),
+        "step_cost_ratio_adaptive_over_fixed": fixed["steps_per_wall_second"] / first["steps_per_wall_second"],
         "mean_dt_ratio_adaptive_over_fixed": first["simulated_time"] / first["steps"] / fixed["dt"],
         "reference_fixed_settle": {k: ref.get(k) for k in ("steps", "seconds", "simulated_time", "height_max",
                                                            "height_p95", "packing_fraction", "coordination_number")},
@@ -106,7 +146,7 @@ def summarize(fixed: dict, adaptive: list[dict], ranks: int, safety: float) -> d
     if first["settled"]:
         projected = first["simulated_time"] / fixed["simulated_per_wall_second"]
         out.update(fixed_projected_settle_wall_seconds=projected,
-                   speedup_settle_lower_bound=projected / first["wall_seconds"])
+                   speedup_settle_lower_bound=projected / first["wall_seconds"])  # adaptive: set-up included
     else:  # both windows cover the same early part of the run only
         t_ref = ref["simulated_time"]
         out.update(window_only=True,
