@@ -104,12 +104,16 @@ def surfaces(args: argparse.Namespace) -> None:
     from perifem.scene.load import load_scene
 
     runs = []
+    if args.out.exists():  # the mesh's boundary nodes at this factor: the runs of adaptive_dt.json
+        runs = [{**r, "surface_tolerance": None} for r in json.loads(args.out.read_text())["runs"]
+                if r["factor"] == args.factors[0] and r["seed"] in args.seeds]
+    done = {r["seed"] for r in runs}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             path = Path(tmp) / f"pile{seed}.toml"
             path.write_text(scene_text("rigid", 2e-4, args.grains, seed, 8e-3, 24e-3, 0.02, 1e-7, 200))
             scene = load_scene(path)
-            for tol in [None, *args.surfaces]:
+            for tol in ([] if seed in done else [None]) + list(args.surfaces):
                 runs.append({"seed": seed, **one(scene, args.factors[0], Path(tmp) / f"s{seed}_{tol}", tol)})
     per = {}
     for tol in [None, *args.surfaces]:
@@ -117,10 +121,10 @@ def surfaces(args: argparse.Namespace) -> None:
         per["mesh" if tol is None else f"sampled {tol:g}"] = {
             "settled": len(rows), "height_mean": statistics.mean(r["height_max"] for r in rows) if rows else None,
             "height_range": [min(r["height_max"] for r in rows), max(r["height_max"] for r in rows)] if rows else None,
-            "wall_seconds_total": sum(r["wall_seconds"] for r in rows)}
+            "steps_mean": statistics.mean(r["steps"] for r in rows) if rows else None}
     out = args.out.with_name("adaptive_surface.json")
     out.write_text(json.dumps({"safety": args.factors[0], "runs": runs, "surfaces": per,
-                               "machine_note": "one invocation on a shared, loaded machine: compare ratios"}, indent=2))
+                               "note": "mesh rows from adaptive_dt.json (same code and factor)"}, indent=2))
     print(json.dumps(per, indent=1))
 
 
