@@ -4,10 +4,10 @@ Legs, side by side in one invocation on the same ranks (default 2):
 
 * ``fixed``: today's rigid step (``time.safety_factor`` x the static rigid contact limit), run
   for ``--fixed-steps`` steps from the start, the loop timed apart from the set-up; gives steps
-  per wall second and simulated seconds per wall second. Its time to settle is projected as (the adaptive leg's simulated settle time)
-  / (its simulated seconds per wall second): the early fall it measures has no contacts and is
-  the cheapest part of a run, so the projection is optimistic for the fixed step and the
-  speedup built on it a lower bound.
+  per wall second and simulated seconds per wall second. Its time to settle is projected as
+  (the adaptive leg's simulated settle time) / (its simulated seconds per wall second): the early
+  fall it measures has few contacts and is the cheapest part of a run, so the projection is
+  optimistic for the fixed step and the speedup built on it a lower bound.
 * ``adaptive``: ``time.adaptive = true`` (``--safety``), run until the settle test stops it (or
   ``time.t_end``, or ``--adaptive-steps``): wall seconds, steps, dt min/mean/max and the settled
   measures (height, p95 height, packing fraction, coordination) for the comparison with the

@@ -108,6 +108,12 @@ def surfaces(args: argparse.Namespace) -> None:
         runs = [{**r, "surface_tolerance": None} for r in json.loads(args.out.read_text())["runs"]
                 if r["factor"] == args.factors[0] and r["seed"] in args.seeds]
     done = {r["seed"] for r in runs}
+    out = args.out.with_name("adaptive_surface.json")
+    if out.exists():  # earlier sampled runs of other tolerances
+        runs += [r for r in json.loads(out.read_text())["runs"]
+                 if r["surface_tolerance"] is not None and r["surface_tolerance"] not in args.surfaces]
+    tolerances = sorted({r["surface_tolerance"] for r in runs if r["surface_tolerance"] is not None}
+                        | set(args.surfaces))
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             path = Path(tmp) / f"pile{seed}.toml"
@@ -116,13 +122,12 @@ def surfaces(args: argparse.Namespace) -> None:
             for tol in ([] if seed in done else [None]) + list(args.surfaces):
                 runs.append({"seed": seed, **one(scene, args.factors[0], Path(tmp) / f"s{seed}_{tol}", tol)})
     per = {}
-    for tol in [None, *args.surfaces]:
+    for tol in [None, *tolerances]:
         rows = [r for r in runs if r["surface_tolerance"] == tol and r["status"] == "settled"]
         per["mesh" if tol is None else f"sampled {tol:g}"] = {
             "settled": len(rows), "height_mean": statistics.mean(r["height_max"] for r in rows) if rows else None,
             "height_range": [min(r["height_max"] for r in rows), max(r["height_max"] for r in rows)] if rows else None,
             "steps_mean": statistics.mean(r["steps"] for r in rows) if rows else None}
-    out = args.out.with_name("adaptive_surface.json")
     out.write_text(json.dumps({"safety": args.factors[0], "runs": runs, "surfaces": per,
                                "note": "mesh rows from adaptive_dt.json (same code and factor)"}, indent=2))
     print(json.dumps(per, indent=1))
