@@ -229,6 +229,8 @@ class RigidModel:
         Damping ratio of each contact pair by name.
     laws, wall_laws : LawTable, dict
         The calibrated contact laws of grain-type pairs and of (wall, type) pairs.
+    adaptive : AdaptiveStep or None
+        With ``time.adaptive``: the force callback that sets each next step.
     """
 
     system: GrainSystem
