@@ -153,6 +153,7 @@ class Model:
     walls: WallSet | None
     ts: TimeStep
     stepper: CoupledStepper
+    adaptive: None = None  # the peridynamic step is fixed (rigid runs: an AdaptiveStep with time.adaptive)
 
     @property
     def engine(self) -> CoupledStepper:

@@ -16,7 +16,8 @@ Time step: :func:`perifem.contact.timestep.rigid_contact_time_step` for every pa
 meshes and every (wall, type): pair stiffness Kn V_a V_b of the largest nodal volumes, the most
 simultaneous springs :func:`max_partners`, the effective mass 1/m + (r x n)^2/I at the farthest
 boundary node of each free body (fixed grains and walls: infinite mass), with the node dashpot;
-times ``time.safety_factor``. A user ``time.dt`` above the limit is refused unless
+times ``time.safety_factor``; with ``time.adaptive`` the step follows the grains' contacts
+instead (:mod:`perifem.solver.adaptive_step`). A user ``time.dt`` above the limit is refused unless
 ``time.force_dt``. Force-controlled lids move after each step's force evaluation. The bound is a
 worst case (all the springs at the farthest node of both grains; the node dashpots bring it to
 0.6 of the undamped limit): in a settled pile of 12 crosses the largest linearized contact
@@ -50,11 +51,13 @@ from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import AnalyticWall, WallSet
 from perifem.rigid import RigidBody, RigidSystem, matrix_to_quaternion
 from perifem.rigid.body import body_from_mesh
+from perifem.solver.adaptive_step import AdaptiveStep
 from perifem.solver.bodies import fixed_types
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.calibration import contact_laws, named_zetas
 from perifem.solver.engine import ReactionSums, body_sums
 from perifem.solver.model_choice import expected_impact_speed
+from perifem.solver.rigid_surface import SampledSurfaces
 from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
                                       rigid_time_step)
 
@@ -129,7 +132,7 @@ class RigidEngine:
     non_finite = "rigid-body state"
 
     def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm, laws: LawTable,
-                 wall_laws: dict) -> None:
+                 wall_laws: dict, surfaces: SampledSurfaces | None = None) -> None:
         cloud = system.cloud
         self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
         dim = self.dim
@@ -151,14 +154,16 @@ class RigidEngine:
         velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
         fixed = np.array([grains[t].fixed for t in types], bool)
         self.node_index = np.flatnonzero(cloud.boundary)
-        self.node_body = np.searchsorted(self.grain, cloud.grain[self.node_index])
-        nb = self.node_body
+        nb = np.searchsorted(self.grain, cloud.grain[self.node_index])
         node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
+        vol, gid = cloud.volume[self.node_index], cloud.global_index[self.node_index]
+        if surfaces is not None:  # contact.surface = "sampled"
+            nb, node_ref, vol, gid = surfaces.nodes(self.grain, cloud.n_global)
+        self.node_body = nb
         self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
                                  gravity=scene.loads.gravity, dt=dt, fixed=fixed)
-        vol = cloud.volume[self.node_index]
-        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, cloud.grain[self.node_index], types[nb],
-                                  cloud.global_index[self.node_index], np.ones(len(nb), bool))
+        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb], gid,
+                                  np.ones(len(nb), bool))
         # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
         self.all_body = np.searchsorted(self.grain, cloud.grain)
         self.arm0 = cloud.x - position[self.all_body]
@@ -189,7 +194,7 @@ class RigidEngine:
         """One step of the bodies, then of the walls; the reactions are summed."""
         self.rigid.step()
         if self.walls is not None:
-            self.walls.advance(self.dt)
+            self.walls.advance(self.rigid.last_dt)
         self.reactions.add(self.forces.reactions, self._local_body_forces() if self.n_bodies else None)
 
     def _local_body_forces(self) -> np.ndarray:
@@ -282,6 +287,8 @@ class RigidModel:
         The calibrated contact laws of grain-type pairs and of (wall, type) pairs.
     n_bonds : int
         Zero (the peridynamic model's bond count).
+    adaptive : AdaptiveStep or None
+        With ``time.adaptive``: the force callback that sets each next step.
     """
 
     system: GrainSystem
@@ -291,6 +298,7 @@ class RigidModel:
     laws: LawTable
     wall_laws: dict
     n_bonds: int = 0
+    adaptive: AdaptiveStep | None = None
 
 
 def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> RigidModel:
@@ -318,5 +326,11 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     check_run_length(scene, ts.dt, max_steps)
     dt = ts.dt
     log(f"dt = {dt:.4g} s ({ts.source}; rigid contact limit {limit:.4g} s)")
-    engine = RigidEngine(scene, system, dt, comm, laws, wall_laws)
-    return RigidModel(system, engine, ts, v_admissible, laws, wall_laws)
+    surfaces = SampledSurfaces(scene, system, laws) if scene.contact.surface == "sampled" else None
+    engine = RigidEngine(scene, system, dt, comm, laws, wall_laws, surfaces)
+    adaptive = AdaptiveStep(scene, engine.rigid, engine.forces, rc) if scene.time.adaptive else None
+    if adaptive is not None:
+        engine.rigid.set_force_fn(adaptive)
+        log(f"time.adaptive: dt re-estimated at each contact-list rebuild, first {engine.rigid.dt:.4g} s "
+            f"(safety {adaptive.safety:g}, static cap {adaptive.cap:.4g} s)")
+    return RigidModel(system, engine, ts, v_admissible, laws, wall_laws, adaptive=adaptive)

@@ -35,6 +35,7 @@ from perifem.contact.law import damping_mode, laws_from_scene
 from perifem.io.xdmf import FieldSeries
 from perifem.pd.history import EnergyHistory
 from perifem.scene.load import load_scene
+from perifem.solver.adaptive_step import fixed_step_summary
 from perifem.solver.bodies import fixed_grains, fixed_types, with_mesh_bodies
 from perifem.solver.calibration import contact_laws, named_zetas
 from perifem.solver.checkpoint import CHECKPOINT, RunRecord, StopSignal, read_checkpoint, write_checkpoint
@@ -82,6 +83,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         log(line)
     if choice.all_rigid:
         model = build_rigid(scene, comm, log, max_steps)
+    elif scene.time.adaptive:
+        raise ValueError("time.adaptive = true is for all-rigid runs; this one is not: " + "; ".join(choice.reasons))
     else:
         if zeta_of is None:
             def laws_of(sc, system):
@@ -92,7 +95,12 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         model = build_model(scene, comm, laws_of, log, max_steps)
     system, ts, engine = model.system, model.ts, model.engine
     cloud, dim = system.cloud, system.cloud.dim
-    n_steps = run_length(scene.time, ts.dt, max_steps)
+    adaptive = model.adaptive
+    if adaptive is not None and resume:
+        raise ValueError("--resume: a run with time.adaptive = true cannot resume yet (its step controller is not "
+                         "in the checkpoint); run it again, or without time.adaptive")
+    n_steps = run_length(scene.time, ts.dt, max_steps) if adaptive is None else adaptive.step_budget(max_steps,
+                                                                                                     scene.time)
     every = max(1, scene.output.every)
     out = Path(out)
     if comm.rank == 0:
@@ -148,7 +156,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                 engine.step()
             except FloatingPointError:
                 raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1]) from None
-            if k % every == 0 or k == n_steps:
+            last = k == n_steps or (adaptive is not None and adaptive.finished())
+            if k % every == 0 or last:
                 if not engine.finite():
                     raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1])
                 ke, contacts = output()
@@ -160,7 +169,9 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             signum = stop.requested(comm)
             if signum:
                 break
-            if checkpoint_every and k % checkpoint_every == 0 and k < n_steps:
+            if last:
+                break
+            if checkpoint_every and k % checkpoint_every == 0:
                 checkpoint()
         checkpoint()
     if signum:
@@ -185,6 +196,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "grains": n_free, "fixed_bodies": system.n_grains - n_free, "nodes": cloud.n_global, "bonds": model.n_bonds,
         "steps": engine.step_count,
         "dt": ts.dt, "dt_limit": ts.limit, "dt_limit_source": ts.source,
+        **(adaptive.summary() if adaptive is not None else fixed_step_summary(ts.dt)),
         "seconds": seconds0 + time.perf_counter() - start, "simulated_time": engine.time,
         "kinetic_energy_initial": history.rows[0][2], "kinetic_energy_final": engine.kinetic_energy(),
         "elastic_energy_final": engine.elastic_energy(), "momentum_initial": p0.tolist(),
