@@ -29,14 +29,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+from mpi_child import machine, rerun  # beside this script
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from mpi_child import machine, rerun  # noqa: E402
 
 SCENE = HERE.parents[0] / "scenes" / "paper_crosses_400.toml"
 REFERENCE = HERE.parents[0] / "results" / "paper_scene_rigid" / "summary.json"

@@ -1,3 +1,4 @@
+# %% [markdown]
 # # Adaptive rigid time step (`time.adaptive`): speed, settled height and the safety factor
 #
 # The pile of `rigid_dt_stability.py` (12 stiff hooked crosses, 1 mm, g = 5000 m/s^2, e = 0.5,
@@ -14,21 +15,23 @@
 # writes `experiments/results/rigid_vs_pd/adaptive_dt.json`; the second form compares the mesh's
 # boundary nodes with sampled contact surfaces (`contact.surface = "sampled"`) at the adaptive
 # step and writes `adaptive_surface.json`.
+
+# %%
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from mpi4py import MPI
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_rigid_vs_pd import scene_text  # noqa: E402  (the benchmark's grains)
+from perifem.scene.load import load_scene
+from perifem.solver.run import run_scene
+from perifem.studies.stiff_crosses import scene_text  # the rigid-vs-PD benchmark's grains
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd" / "adaptive_dt.json"
 KEYS = ("steps", "settled", "simulated_time", "height_max", "height_change", "packing_fraction",
@@ -38,8 +41,6 @@ KEYS = ("steps", "settled", "simulated_time", "height_max", "height_change", "pa
 def one(scene, factor: float | None, work: Path, tolerance: float | None = None) -> dict:
     """Run the pile with the fixed step (``factor`` None) or adaptive at ``factor``, on the mesh's
     boundary nodes or (``tolerance``) the sampled contact surface."""
-    from perifem.solver.run import run_scene
-
     t = dataclasses.replace(scene.time, adaptive=factor is not None, adaptive_safety=factor or 0.5)
     c = dataclasses.replace(scene.contact, surface="mesh" if tolerance is None else "sampled",
                             surface_tolerance=tolerance or 0.1)
@@ -55,9 +56,11 @@ def one(scene, factor: float | None, work: Path, tolerance: float | None = None)
     return row
 
 
-def main() -> None:
-    from perifem.scene.load import load_scene
+# %% [markdown]
+# ## Fixed step against the adaptive step at each safety factor, over the seeds
 
+# %%
+def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--factors", type=float, nargs="+", default=[0.5, 0.7, 0.9])
@@ -99,10 +102,12 @@ def main() -> None:
     print(json.dumps(per, indent=1))
 
 
+# %% [markdown]
+# ## The mesh's boundary nodes against sampled contact surfaces, at the adaptive step
+
+# %%
 def surfaces(args: argparse.Namespace) -> None:
     """Settled heights on the mesh's boundary nodes and on sampled contact surfaces, over the seeds."""
-    from perifem.scene.load import load_scene
-
     runs = []
     if args.out.exists():  # the mesh's boundary nodes at this factor: the runs of adaptive_dt.json
         runs = [{**r, "surface_tolerance": None} for r in json.loads(args.out.read_text())["runs"]
@@ -133,5 +138,6 @@ def surfaces(args: argparse.Namespace) -> None:
     print(json.dumps(per, indent=1))
 
 
+# %%
 if __name__ == "__main__":
     main()
