@@ -161,7 +161,8 @@ def test_sweep_parallel_equals_serial():
     if comm.Get_rank() == 0:
         serial = json.dumps(_sweep()["rows"])
         assert json.dumps(parallel["rows"]) == serial and json.dumps(balanced["rows"]) == serial
-        assert balanced["group_of_value"] == [1, 1, 0]
+        # the heavy value alone on one rank: 2 ranks [1, 1, 0]; one rank holds every value
+        assert balanced["group_of_value"] == ([1, 1, 0] if comm.size == 2 else [0] * 3)
     else:
         assert parallel is None and balanced is None
 
