@@ -26,9 +26,9 @@ def test_overrides_are_typed_by_the_schema():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("time.dtt=1", "-o 'time.dtt=1': unknown key 'time.dtt' (did you mean 'time.dt'? valid: dt, force_dt, "),
+    ("time.dtt=1", "-o 'time.dtt=1': unknown key 'time.dtt' (did you mean 'time.dt'? valid: adaptive, adaptive_safety, dt, force_dt, "),
     ("grains[2].size=1", "-o 'grains[2].size=1': give an index grains[i] below 2 (the scene has 2 [[grains]]"),
-    ("time=1", "-o 'time=1': time is a section: give one of its keys (dt, force_dt, max_steps,"),
+    ("time=1", "-o 'time=1': time is a section: give one of its keys (adaptive, adaptive_safety, dt, force_dt,"),
     ("time.dt", "-o 'time.dt': expected key.path=value"),
     ("time.dt=fast", "time.dt = 'fast' has the wrong type: expected a number (s)"),
     ("time.steps=0", "time.steps = 0"),
