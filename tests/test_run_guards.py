@@ -24,8 +24,12 @@ def _time(scene, **changes):
     return dataclasses.replace(scene, time=dataclasses.replace(scene.time, **changes))
 
 
-def _cube_scene(tmp_path: Path, Kn: float, **time) -> object:
-    """One rigid branched cube resting in a box, its placement CSV with spaces after the commas."""
+def _cube_scene(tmp_path: Path, Kn: float, contact: dict | None = None, **time) -> object:
+    """One rigid branched cube resting in a box, its placement CSV with spaces after the commas.
+
+    Tsuji's damping ratio (``zeta_from = "formula"``) unless ``contact`` says otherwise: the
+    calibration collision of two cubes at the expected impact speed needs a stiffer contact."""
+    contact = {"zeta_from": "formula", **(contact or {})}
     (tmp_path / "cube.csv").write_text("x, y, z, qw, qx, qy, qz\n0.002, 0.002, 0.0021, 1, 0, 0, 0\n")
     return validate({
         "packing": {"dim": 3, "container": [0, 0, 0, 0.004, 0.004, 0.005]},
@@ -34,7 +38,7 @@ def _cube_scene(tmp_path: Path, Kn: float, **time) -> object:
         "grains": [{"name": "cube", "family": "branched_cube", "size": 1.5e-3, "mesh_size": 7e-4,
                     "material": "m", "placement": "cube.csv"}],
         "walls": [{"kind": "box", "name": "box"}],
-        "contact": {"Kn": Kn, "friction": 0.0},
+        "contact": {"Kn": Kn, "friction": 0.0, **contact},
         "time": {"t_end": 4e-3, **time}, "output": {"every": 5},
     }, source="cube", base_dir=tmp_path)
 
@@ -107,3 +111,19 @@ def test_calibration_that_cannot_reach_its_restitution_raises():
         calibrate_zeta(0.5, disk, law, 1.0, max_steps=2000)
     sound = PairLaw(kn_from_materials(2e9, 2e9, g.horizon), 0.95 * g.mesh_size, 0.0, 0.0)  # still calibrates
     assert calibrate_zeta(0.5, disk, sound, 1.0)[1] == pytest.approx(0.5, rel=0.01)
+
+
+def test_a_calibration_collision_passing_through_is_refused_or_warned(tmp_path, capsys):
+    """Kn = 1e18 holds the resting cube's weight but not two cubes meeting at the expected impact
+    speed (free fall over the box, 0.31 m/s): in the calibration collision the cubes pass through
+    each other, which stops it at once with the numbers (``time.force_dt``: warned, Tsuji's ratio
+    kept)."""
+    calibrated = {"zeta_from": "calibrated"}
+    with pytest.raises(ValueError, match=r"two-grain collision at 0.3132 m/s: the grains passed through each "
+                                         r"other \(contact too soft, Kn = 1e\+18, Rc = 0.000665 m\): raise contact.Kn"):
+        run_scene(_cube_scene(tmp_path, 1e18, calibrated), tmp_path / "out", quiet=True, comm=MPI.COMM_SELF)
+    forced = run_scene(_cube_scene(tmp_path, 1e18, calibrated, dt=1e-5, force_dt=True), tmp_path / "forced",
+                       max_steps=1, comm=MPI.COMM_SELF)
+    assert "the damping calibration failed" in capsys.readouterr().err
+    zeta = forced["contact_zeta"]["cube-box"]
+    assert zeta == pytest.approx(-math.log(0.9) / math.sqrt(math.pi**2 + math.log(0.9) ** 2), rel=1e-12)  # e = 0.9

@@ -30,6 +30,10 @@ __all__ = ["Collision", "rigid_contact_nodes", "two_grain_collision", "restituti
            "tsuji_restitution"]
 
 
+#: A calibration collision still in contact after this many estimated contact durations has sunk in.
+STUCK_FACTOR = 50
+
+
 def tsuji_restitution(zeta: float) -> float:
     """Restitution of a linear spring-dashpot of damping ratio zeta < 1: exp(-pi zeta / sqrt(1 - zeta^2))."""
     return math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta)) if zeta < 1 else 0.0
@@ -83,7 +87,9 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
     Grain 0 moves along +x at speed/2, grain 1 (turned by pi + ``angle`` about z) along -x (2D or
     3D templates); they start with their extreme nodes 1.05 Rc apart. The step resolves the estimated contact duration
     pi sqrt(m_eff / (P k)) (P from :func:`max_partners`) by ``steps_per_contact`` steps. A collision
-    that has not ended after ``max_steps`` raises ``ValueError``.
+    that has not ended after ``max_steps``, is still in contact :data:`STUCK_FACTOR` times the
+    estimated duration after the first touch, or whose grains passed through each other (a contact
+    too soft) raises ``ValueError``.
     """
     body, dim = template.body, template.body.dim
     reach = float((template.points[:, 0] - body.centroid[0]).max())
@@ -113,14 +119,22 @@ def two_grain_collision(template, law: PairLaw, speed: float, steps_per_contact:
 
     system.set_force_fn(force)
     p0, e0 = system.momentum(), system.kinetic_energy()
-    started, contact_steps = False, 0
+    started, contact_steps, since_contact = False, 0, 0
     for _ in range(max_steps):
         system.step()
+        since_contact += started
         if record["active"]:
             started = True
             contact_steps += 1
+            if since_contact > STUCK_FACTOR * steps_per_contact:
+                raise ValueError(f"two-grain collision at {speed:.4g} m/s: still in contact {STUCK_FACTOR} "
+                                 f"times its estimated duration after the first touch {duration:.4g} s (the grains sink into each other: "
+                                 f"contact too soft, Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m): raise contact.Kn")
         elif started and system.v[0, 0] < system.v[1, 0]:
             break
+        if system.x[0, 0] >= system.x[1, 0]:
+            raise ValueError(f"two-grain collision at {speed:.4g} m/s: the grains passed through each other "
+                             f"(contact too soft, Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m): raise contact.Kn")
     else:
         raise ValueError(f"two-grain collision at {speed:.4g} m/s did not end in {max_steps} steps of {dt:.4g} s "
                          f"({'in contact' if started else 'no contact yet'}; Kn = {law.Kn:.4g}, Rc = {law.Rc:.4g} m, "

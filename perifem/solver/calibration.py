@@ -22,6 +22,9 @@ wall, their models and the contact's damping mode), never on which other bodies 
 * any other pair (peridynamic grains with node dashpots, PeriDEM's particle dashpots, rigid grains
   with centre dashpots): Tsuji's value.
 
+A calibration collision that cannot end (a contact too soft: the grains sink into each other)
+raises, naming the pair; with ``time.force_dt`` it is warned and the pair keeps Tsuji's value.
+
 Each calibration is cached in the process (per mesh, material, law, target, speed and step) and
 computed on rank 0; every rank gets the same table.
 """
@@ -134,7 +137,13 @@ def contact_laws(scene: Any, system: GrainSystem, comm: MPI.Comm, kinds: tuple[s
                 t = min(types, key=lambda u: rho[u] * first_ref[u].measure())
                 speed = max(expected_impact_speed(scene, u) or 1.0 for u in types)
                 law = laws.laws[key] if key[0] != "wall" else wall_laws[key[1:]]
-                zetas[key] = _rigid_zeta(first_ref[t], rho[t], law, spec.restitution, speed, sampled)
+                try:
+                    zetas[key] = _rigid_zeta(first_ref[t], rho[t], law, spec.restitution, speed, sampled)
+                except ValueError as err:
+                    if not scene.time.force_dt:
+                        raise
+                    log(f"warning: {_names(scene, key)}: the damping calibration failed ({err}); Tsuji's ratio "
+                        f"{law.zeta:.4g} kept (time.force_dt = true)")
             elif how[key] == "peridynamic collision":
                 t = next(u for u in types if kinds[u] == "peridynamic" and not grains[u].fixed)
                 speed = max(expected_impact_speed(scene, t), 1e-3)
