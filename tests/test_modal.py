@@ -325,18 +325,18 @@ def test_checkpoint_restore_continues_bit_for_bit(dim):
 
     a = make()
     a.step(200)
-    saved = a.state()
+    saved, t, steps = a.state(), a.t, a.steps
     a.step(200)
     b = make()
-    b.restore(saved)
+    b.restore(saved, t, steps)
     b.step(200)
     assert a.grain_energy()[1].min() > 0  # the contact made both grains ring
-    for name, value in a.state().items():
-        np.testing.assert_array_equal(value, b.state()[name], err_msg=name)
+    np.testing.assert_array_equal(a.state(), b.state())
+    assert (a.t, a.steps) == (b.t, b.steps)
     rigid, modal = a.grain_energy()
     assert rigid.sum() + modal.sum() == pytest.approx(a.energy(), rel=1e-14)
-    with pytest.raises(ValueError, match="q has shape"):
-        b.restore({**saved, "q": np.zeros((3, 4))})
+    with pytest.raises(ValueError, match="state rows of shape"):
+        b.restore(saved[:, :-1], t, steps)
 
 
 def test_time_step_bounds_the_grain_on_contact_springs():

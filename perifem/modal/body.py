@@ -48,10 +48,10 @@ import numpy as np
 
 from perifem.contact.timestep import damped_limit
 from perifem.modal.modes import ModeSet
-from perifem.rigid.body import body_from_nodes
+from perifem.rigid.body import RigidBody, body_from_nodes
 from perifem.rigid.integrator import RigidSystem
 
-__all__ = ["ModalSystem"]
+__all__ = ["ModalSystem", "contact_inverse_mass"]
 
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -62,6 +62,23 @@ def _principal_axes(inertia: np.ndarray) -> np.ndarray:
     if np.linalg.det(P) < 0:
         P[:, 2] *= -1
     return P
+
+
+def _inverse_mass(mass: np.ndarray, inertia_min: np.ndarray, arm: np.ndarray, phi2: np.ndarray) -> np.ndarray:
+    """Inverse effective mass (1/kg) of nodes at offsets ``arm`` (n, dim) from the centre of grains of
+    ``mass`` (kg) and smallest principal moment ``inertia_min`` (kg m^2) whose mode rows have the
+    squared norms ``phi2`` (1/kg): 1/M + |r|^2/I_min + sum_k |Phi_ik|^2."""
+    return 1.0 / mass + np.einsum("nd,nd->n", arm, arm) / inertia_min + phi2
+
+
+def contact_inverse_mass(modes: ModeSet, body: RigidBody) -> float:
+    """Largest inverse effective mass (1/kg) of a boundary node of a grain of ``modes`` and
+    ``body`` (its mass, centroid and inertia), the one of :meth:`ModalSystem.contact_time_step`."""
+    sel = modes.boundary
+    arm = modes.points[sel] - body.centroid
+    inertia = body.inertia if modes.dim == 2 else np.linalg.eigvalsh(body.inertia).min()
+    phi2 = (modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel] ** 2).sum(axis=(1, 2))
+    return float(_inverse_mass(np.full(len(arm), body.mass), np.full(len(arm), inertia), arm, phi2).max())
 
 
 class ModalSystem:
@@ -90,6 +107,9 @@ class ModalSystem:
         m/s^2.
     dt : float, optional
         Time step (s); default 0.8 times :meth:`modal_time_step`.
+    bodies : sequence of RigidBody, optional
+        Mass, centroid and inertia of each mode set's grain (e.g. the exact ones of its mesh,
+        :func:`perifem.rigid.body.body_from_mesh`); default: those of the lumped nodal masses.
 
     Attributes
     ----------
@@ -97,6 +117,8 @@ class ModalSystem:
         Modal amplitudes (m kg^1/2) and rates, zero-padded beyond each type's k.
     node_body : ndarray (n,)
         Grain of each contact node.
+    node_index : ndarray (n,)
+        Each contact node's index in its mode set's points.
     node_mass, node_volume : ndarray (n,)
         Lumped masses (kg) and volumes (m^dim) of the contact nodes.
     """
@@ -105,7 +127,7 @@ class ModalSystem:
                  orientation: np.ndarray, velocity: np.ndarray | None = None, omega: np.ndarray | None = None,
                  zeta: float | Sequence[np.ndarray] = 0.0, nodes: str = "boundary",
                  force_fn: ForceFn | None = None, gravity: Sequence[float] | None = None,
-                 dt: float | None = None) -> None:
+                 dt: float | None = None, bodies: Sequence[RigidBody] | None = None) -> None:
         if nodes not in ("boundary", "all"):
             raise ValueError(f"ModalSystem: nodes = {nodes!r} is not 'boundary' or 'all'")
         self.modes = list(modes)
@@ -116,7 +138,10 @@ class ModalSystem:
         if len(self.types) == 0 or self.types.min() < 0 or self.types.max() >= len(self.modes):
             raise ValueError(f"ModalSystem: types must be indices into the {len(self.modes)} mode sets")
         nb = len(self.types)
-        bodies = [body_from_nodes(m.points, m.volume, m.rho) for m in self.modes]
+        if bodies is None:
+            bodies = [body_from_nodes(m.points, m.volume, m.rho) for m in self.modes]
+        elif len(bodies) != len(self.modes):
+            raise ValueError(f"ModalSystem: {len(bodies)} bodies for {len(self.modes)} mode sets")
         empty = np.zeros((0, dim))
         self.rigid = RigidSystem([bodies[t] for t in self.types], np.zeros(0, np.int64), empty, position,
                                  orientation, velocity=velocity, omega=omega, gravity=gravity)
@@ -125,22 +150,23 @@ class ModalSystem:
         self.q, self.qdot = np.zeros((nb, k_max)), np.zeros((nb, k_max))
         self.omega_modes = np.zeros((nb, k_max))
         self.zeta = np.zeros((nb, k_max))
-        # per type: node offsets X and mode rows in the rigid integrator's body frame
-        frames = []
+        # per type: every node's offset X and mode rows in the rigid integrator's body frame
+        frames, self._mesh_frames = [], []
         for t, (m, b) in enumerate(zip(self.modes, bodies)):
             sel = m.boundary if nodes == "boundary" else np.ones(len(m.points), bool)
-            X = m.points[sel] - b.centroid
-            ph = m.phi.reshape(len(m.points), dim, m.k)[sel]
+            X_all = m.points - b.centroid
+            ph_all = m.phi.reshape(len(m.points), dim, m.k)
             if dim == 3:
                 P = _principal_axes(b.inertia)
-                X, ph = X @ P, np.einsum("de,ndk->nek", P, ph)
+                X_all, ph_all = X_all @ P, np.einsum("de,ndk->nek", P, ph_all)
             z = np.full(m.k, float(zeta)) if np.ndim(zeta) == 0 else np.asarray(zeta[t], float)
             if z.shape != (m.k,) or np.any(z < 0):
                 raise ValueError(f"ModalSystem: zeta of type {t} must be {m.k} values >= 0")
-            frames.append((sel, X, ph, z))
+            frames.append((sel, X_all[sel], ph_all[sel], z))
+            self._mesh_frames.append((X_all, np.ascontiguousarray(ph_all.reshape(len(m.points) * dim, m.k))))
         # nodes ordered by type, then grain: per type, one dense product maps amplitudes to nodes
         self._blocks = []
-        node_body, X, volume, mass, phi2 = [], [], [], [], []
+        node_body, node_index, X, volume, mass, phi2 = [], [], [], [], [], []
         first = 0
         for t, (sel, Xt, ph, z) in enumerate(frames):
             grains = np.flatnonzero(self.types == t)
@@ -148,14 +174,16 @@ class ModalSystem:
             self.omega_modes[grains, :m.k] = m.omega
             self.zeta[grains, :m.k] = z
             size = len(grains) * len(Xt)
-            self._blocks.append((grains, m.k, slice(first, first + size), np.ascontiguousarray(ph.reshape(-1, m.k))))
+            self._blocks.append((grains, m.k, slice(first, first + size),
+                                 np.ascontiguousarray(ph.reshape(len(Xt) * dim, m.k))))
             first += size
             node_body.append(np.repeat(grains, len(Xt)))
+            node_index.append(np.tile(np.flatnonzero(sel), len(grains)))
             X.append(np.tile(Xt, (len(grains), 1)))
             volume.append(np.tile(m.volume[sel], len(grains)))
             mass.append(np.tile(m.mass[sel], len(grains)))
             phi2.append(np.tile((ph**2).sum(axis=(1, 2)), len(grains)))
-        self.node_body = np.concatenate(node_body)
+        self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
         self._X = np.vstack(X)
         self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
@@ -175,12 +203,14 @@ class ModalSystem:
         """Number of contact nodes."""
         return len(self.node_body)
 
-    def _node_rotation(self) -> np.ndarray:
-        """(cos, sin) of each node's grain (2D, (2, n)), or its rotation matrix (3D, (n, 3, 3))."""
+    def _node_rotation(self, b: np.ndarray | None = None) -> np.ndarray:
+        """(cos, sin) of the grain ``b`` of each node (default: the contact nodes'; 2D, (2, n)), or
+        its rotation matrix (3D, (n, 3, 3))."""
+        b = self.node_body if b is None else b
         if self.dim == 2:
             theta = self.rigid.theta
-            return np.stack([np.cos(theta), np.sin(theta)])[:, self.node_body]
-        return self.rigid.rotation()[self.node_body]
+            return np.stack([np.cos(theta), np.sin(theta)])[:, b]
+        return self.rigid.rotation()[b]
 
     def _rotate(self, R: np.ndarray, a: np.ndarray, inverse: bool = False) -> np.ndarray:
         """R a (or R^T a) per node, a (n, dim)."""
@@ -196,14 +226,39 @@ class ModalSystem:
             out[nodes] = (amplitudes[grains, :k] @ ph.T).reshape(-1, self.dim)
         return out
 
-    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
-        b = self.node_body
-        R = self._node_rotation()
-        arm = self._rotate(R, self._X + self._modal_to_nodes(self.q))
+    def _placed(self, b: np.ndarray, X: np.ndarray, u: np.ndarray, udot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Space-frame positions and velocities of nodes of grains ``b`` with body-frame offsets
+        ``X``, elastic displacements ``u`` and their rates ``udot`` (n, dim each)."""
+        R = self._node_rotation(b)
+        arm = self._rotate(R, X + u)
         w = self.rigid.angular_velocity()[b]
         spin = np.column_stack([-w * arm[:, 1], w * arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
-        return self.rigid.x[b] + arm, self.rigid.v[b] + spin + self._rotate(R, self._modal_to_nodes(self.qdot))
+        return self.rigid.x[b] + arm, self.rigid.v[b] + spin + self._rotate(R, udot)
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
+        return self._placed(self.node_body, self._X, self._modal_to_nodes(self.q), self._modal_to_nodes(self.qdot))
+
+    def mesh_node_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every node of every grain (not only the contact nodes) on the deformed grains, for outputs.
+
+        Returns
+        -------
+        x, v : ndarray (m, dim)
+            Positions (m) and velocities (m/s), grain by grain (ascending), each grain's nodes in
+            the order of its mode set's points.
+        grain, node : ndarray (m,)
+            The grain of each row and its node index in the mode set's points.
+        """
+        parts = []
+        for g, t in enumerate(self.types):
+            X, ph = self._mesh_frames[t]
+            k = self.modes[t].k
+            parts.append((np.full(len(X), g), np.arange(len(X)), X, (ph @ self.q[g, :k]).reshape(-1, self.dim),
+                          (ph @ self.qdot[g, :k]).reshape(-1, self.dim)))
+        grain, node, X, u, udot = (np.concatenate(a) for a in zip(*parts))
+        x, v = self._placed(grain, X, u, udot)
+        return x, v, grain, node
 
     def _update_loads(self) -> None:
         """Loads of the current state: gravity, plus the nodal forces of ``force_fn`` when set."""
@@ -286,34 +341,26 @@ class ModalSystem:
         self._update_loads()
 
     # --- checkpoint ------------------------------------------------------------------------------
-    def state(self) -> dict[str, np.ndarray | float | int]:
-        """Copies of everything the stepping reads: time, step count, amplitudes and rates, and the
-        rigid state (2D: packed (x, y, angle) and velocities; 3D: centres, velocities, principal-frame
-        quaternions and body angular momenta)."""
-        rig = self.rigid
-        rigid = dict(pos=rig._pos, vel=rig._vel) if self.dim == 2 else dict(x=rig.x, v=rig.v, q=rig.q, pi=rig.pi)
-        return dict(t=self.t, steps=self.steps, q=self.q.copy(), qdot=self.qdot.copy(),
-                    **{f"rigid_{k}": np.array(a, copy=True) for k, a in rigid.items()})
+    def state(self) -> np.ndarray:
+        """Every float the next step reads, one row per grain (checkpoints): the rigid state with its
+        last loads (:meth:`RigidSystem.state`), then the amplitudes, their rates and the last modal
+        forces (k_max each). Time and step count are ``t`` and ``steps``."""
+        return np.hstack([self.rigid.state(), self.q, self.qdot, self._modal_force])
 
-    def restore(self, state: dict) -> None:
-        """Set the state saved by :meth:`state` (same grains) and re-evaluate the loads: the run then
+    def restore(self, rows: np.ndarray, t: float, steps: int) -> None:
+        """Set the rows of :meth:`state` (same grains), the time (s) and the step count, without
+        evaluating the forces (that would advance the friction history once more): the run then
         continues bit for bit."""
-        rig = self.rigid
-        names = ("pos", "vel") if self.dim == 2 else ("x", "v", "q", "pi")
-        for name in names:
-            target = getattr(rig, "_" + name if self.dim == 2 else name)
-            value = np.asarray(state[f"rigid_{name}"], float)
-            if value.shape != target.shape:
-                raise ValueError(f"ModalSystem.restore: rigid_{name} has shape {value.shape}, expected {target.shape}")
-            target[...] = value
-        for name in ("q", "qdot"):
-            value = np.asarray(state[name], float)
-            if value.shape != self.q.shape:
-                raise ValueError(f"ModalSystem.restore: {name} has shape {value.shape}, expected {self.q.shape}")
-            getattr(self, name)[...] = value
-        self.t, self.steps = float(state["t"]), int(state["steps"])
-        rig.t = self.t
-        self._update_loads()
+        rows = np.asarray(rows, float)
+        k = self.k_max
+        width = rows.shape[1] - 3 * k if rows.ndim == 2 else -1
+        if rows.shape[0] != len(self.types) or width != self.rigid.state().shape[1]:
+            raise ValueError(f"ModalSystem.restore: state rows of shape {rows.shape}, expected "
+                             f"({len(self.types)}, {self.rigid.state().shape[1] + 3 * k})")
+        self.rigid.set_state(rows[:, :width])
+        self.q[:], self.qdot[:], self._modal_force[:] = (rows[:, width + i * k:width + (i + 1) * k] for i in range(3))
+        self.t, self.steps = float(t), int(steps)
+        self.rigid.t = self.t
 
     # --- step limits -----------------------------------------------------------------------------
     def modal_time_step(self) -> float:
@@ -326,8 +373,7 @@ class ModalSystem:
         b = self.node_body
         rig = self.rigid
         inertia = rig.inertia if self.dim == 2 else rig.inertia.min(axis=1)
-        lever2 = np.einsum("nd,nd->n", self._X, self._X)
-        inv_m = 1.0 / rig.mass[b] + lever2 / inertia[b] + self._node_phi2
+        inv_m = _inverse_mass(rig.mass[b], inertia[b], self._X, self._node_phi2)
         return float(n_springs * k_pair * inv_m.max())
 
     def contact_time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
@@ -344,8 +390,8 @@ class ModalSystem:
         omega_max^2 + n k / m_eff; the step is the damped central-difference limit of that
         frequency with the larger of ``zeta`` and the modal damping ratios.
         """
-        w2 = float(self._w2.max()) + self._contact_omega2(k_pair, n_springs)
-        return damped_limit(math.sqrt(w2), max(float(zeta), float(self.zeta.max())))
+        w2 = float(self._w2.max(initial=0.0)) + self._contact_omega2(k_pair, n_springs)
+        return damped_limit(math.sqrt(w2), max(float(zeta), float(self.zeta.max(initial=0.0))))
 
     # --- invariants and diagnostics --------------------------------------------------------------
     def modal_energy(self) -> tuple[float, float]:
@@ -376,6 +422,6 @@ class ModalSystem:
         out = np.zeros(len(self.types))
         for t, m in enumerate(self.modes):
             sel = self.types == t
-            if sel.any():
+            if sel.any() and m.k:
                 out[sel] = np.abs(self.q[sel, :m.k] @ m.stretch_matrix.T).max(axis=1)
         return out

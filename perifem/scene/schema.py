@@ -237,13 +237,24 @@ def _standard_gravity(dim: int) -> tuple[float, ...]:
 PLACEMENT_COLUMNS: dict[int, tuple[str, ...]] = {2: ("x", "y", "theta"), 3: ("x", "y", "z", "qw", "qx", "qy", "qz")}
 PLACEMENT_OPTIONAL = ("size",)
 
-MODEL_KINDS = ("peridynamic", "rigid", "auto")
+MODEL_KINDS = ("peridynamic", "rigid", "modal", "auto")
 
 MODEL = Section(
     "model", "Which mechanics the grains get.", record="ModelSettings",
     keys=(Key("kind", "str", "peridynamic", choices=MODEL_KINDS,
-              doc="default grain model: peridynamic interior, rigid body, or `auto` (rigid when the "
-                  "expected strain is far below the critical stretch; the log says why)"),),
+              doc="default grain model: peridynamic interior, rigid body, `modal` (rigid body plus the lowest "
+                  "elastic modes of the grain type; every free type modal, no fixed types), or `auto` (rigid "
+                  "when the expected strain is far below the critical stretch; the log says why)"),
+          Key("modes", "int", None, NONNEGATIVE, default_text="8 unless mode_cutoff",
+              doc="modal grains: number of elastic modes kept per grain type (0: a rigid body)"),
+          Key("mode_cutoff", "float", None, POSITIVE, "rad/s",
+              doc="modal grains: keep every elastic mode of angular frequency up to this instead"),
+          Key("mode_method", "str", "pd", choices=("pd", "p1"),
+              doc="modal grains: modes of the peridynamic operator linearized about the reference (pmb "
+                  "materials) or of P1 elasticity on the grain mesh"),
+          Key("modal_damping", "float", 0.0, Interval(0.0, 1.0, False, True),
+              doc="modal grains: damping ratio of every elastic mode"),),
+    groups=(Group(("modes", "mode_cutoff"), "at most one"),),
 )
 
 PACKING = Section(

@@ -16,6 +16,8 @@ engine carry from one step to the next):
 * the friction history (:class:`~perifem.contact.law.PairHistory`) of the grain-grain contact per
   rank (a pair across two ranks is evaluated, and stored, on both), and of the walls keyed by
   (node, plane);
+* modal runs (:class:`~perifem.solver.modal_run.ModalEngine`): the same rows per grain followed by the
+  modal amplitudes, their rates and the last modal forces (:meth:`perifem.modal.ModalSystem.state`);
 * the rigid grains of a mixed scene, one row per grain (:meth:`~perifem.solver.rigid_nodes.RigidGrains.state`):
   centre, angle (2D) or unit quaternion (3D), centre velocity, angular velocity (2D) or body-frame
   angular momentum (3D), last force and torque;
@@ -51,6 +53,7 @@ from perifem.contact.law import PairHistory
 from perifem.pd.history import EnergyHistory
 from perifem.solver.engine import Engine
 from perifem.solver.report import BulkHistory, GrainHistory, SettleWatch, WallHistory
+from perifem.solver.modal_run import ModalEngine
 from perifem.solver.rigid_run import RigidEngine
 from perifem.solver.stepper import CoupledStepper, StepStats
 
@@ -58,7 +61,7 @@ __all__ = ["CHECKPOINT", "RunRecord", "StopSignal", "write_checkpoint", "read_ch
 
 CHECKPOINT = "checkpoint.h5"
 FORMAT = 2
-_MODELS = {"rigid": "rigid", "nodes": "peridynamic or mixed"}  # the engine attribute of a checkpoint
+_MODELS = {"rigid": "rigid", "modal": "modal", "nodes": "peridynamic or mixed"}  # the engine attribute of a checkpoint
 
 
 @dataclass
@@ -164,10 +167,25 @@ def _rigid_state(engine: RigidEngine) -> dict[str, np.ndarray]:
     return s
 
 
+def _modal_state(engine: ModalEngine) -> dict[str, np.ndarray]:
+    """Per-rank arrays of a modal engine: bodies and amplitudes by global grain id, friction histories."""
+    s = {"bodies/gid": engine.grain, "bodies/state": engine.modal.state()}
+    s.update(_pair_state(engine.forces.contact, engine.walls, engine.comm.rank, engine.dim))
+    return s
+
+
+def _engine_state(engine: Engine) -> dict[str, np.ndarray]:
+    """Per-rank arrays of any engine."""
+    if isinstance(engine, ModalEngine):
+        return _modal_state(engine)
+    return _rigid_state(engine) if isinstance(engine, RigidEngine) else _local_state(engine)
+
+
 def _shape(engine: Engine) -> dict:
     """What a checkpoint must match: the engine kind, node and bond-operator counts."""
-    if isinstance(engine, RigidEngine):
-        return {"engine": "rigid", "nodes": engine.cloud.n_global, "operators": 0}
+    if isinstance(engine, (RigidEngine, ModalEngine)):
+        return {"engine": "rigid" if isinstance(engine, RigidEngine) else "modal", "nodes": engine.cloud.n_global,
+                "operators": 0}
     return {"engine": "nodes", "nodes": engine.cloud.n_global, "operators": len(engine.operators)}
 
 
@@ -178,14 +196,13 @@ def write_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: 
     ----------
     path : path
         The ``.h5`` file (replaced if present).
-    engine : CoupledStepper or RigidEngine
+    engine : CoupledStepper, RigidEngine or ModalEngine
     record : RunRecord
     comm : MPI.Comm
     """
     import h5py
 
-    rigid = isinstance(engine, RigidEngine)
-    parts = comm.gather(_rigid_state(engine) if rigid else _local_state(engine), root=0)
+    parts = comm.gather(_engine_state(engine), root=0)
     reaction_sums = comm.gather(engine.reactions.total, root=0)  # per rank (bodies: this rank's part)
     pm = engine.penetration
     monitors = comm.gather([pm.worst_ratio, pm.worst_overlap, pm.worst_step, pm.violations], root=0)
@@ -304,6 +321,15 @@ def _restore_rigid(f, engine: RigidEngine, comm: MPI.Comm) -> None:
         engine.forces.reactions = engine.walls.reactions.copy()
 
 
+def _restore_modal(f, engine: ModalEngine, comm: MPI.Comm) -> None:
+    """A modal engine's state: bodies and amplitudes (their last loads included), friction, walls."""
+    rows = f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grain, "grains")]
+    engine.modal.restore(rows, float(f.attrs["time"]), int(f.attrs["step"]))
+    _restore_pairs(f, engine.forces.contact, engine.walls, engine.nodes.gid, comm, engine.dim)
+    if engine.walls is not None:
+        engine.forces.reactions = engine.walls.reactions.copy()
+
+
 def read_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: MPI.Comm) -> int:
     """Restore the engine (its bodies or nodes, operators, contact and walls) and ``record`` from
     ``path``.
@@ -318,7 +344,9 @@ def read_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: M
     if error:
         raise ValueError(error)
     with h5py.File(path, "r") as f:
-        if isinstance(engine, RigidEngine):
+        if isinstance(engine, ModalEngine):
+            _restore_modal(f, engine, comm)
+        elif isinstance(engine, RigidEngine):
             _restore_rigid(f, engine, comm)
         else:
             _restore_nodes(f, engine, comm)

@@ -1,6 +1,7 @@
 r"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model``.
 
-``peridynamic`` and ``rigid`` are taken as given. ``auto`` picks ``rigid`` when the grains of a
+``peridynamic``, ``rigid`` and ``modal`` are taken as given (``modal``: every grain type of the scene,
+none fixed; a scene mixing modal grains with other models is refused). ``auto`` picks ``rigid`` when the grains of a
 type cannot deform or break noticeably, judged from two strain estimates:
 
 * impact: :math:`\varepsilon_{imp} = v/c`, the largest expected approach speed over the bar wave
@@ -40,7 +41,7 @@ SMALL_STRAIN = 1e-3
 
 @dataclass(frozen=True)
 class ModelChoice:
-    """Per grain type: ``"peridynamic"`` or ``"rigid"``, and why (log lines)."""
+    """Per grain type: ``"peridynamic"``, ``"rigid"`` or ``"modal"``, and why (log lines)."""
 
     kinds: tuple[str, ...]
     reasons: tuple[str, ...]
@@ -49,6 +50,11 @@ class ModelChoice:
     def all_rigid(self) -> bool:
         """Whether every grain type is rigid."""
         return all(k == "rigid" for k in self.kinds)
+
+    @property
+    def all_modal(self) -> bool:
+        """Whether every grain type is modal (rigid body plus elastic modes)."""
+        return all(k == "modal" for k in self.kinds)
 
 
 def _fall_height(scene: Any) -> tuple[float, float]:
@@ -114,5 +120,8 @@ def choose_models(scene: Any) -> ModelChoice:
             kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
         kinds.append(kind)
         reasons.append(reason)
-    free = "rigid" if "rigid" in kinds else "peridynamic"
+    if "modal" in kinds and any(k not in ("modal", None) for k in kinds) or "modal" in kinds and None in kinds:
+        raise ValueError("grains: " + "; ".join(reasons) + ": modal grains run only in scenes where every grain "
+                         "type is modal and free (mixed modal scenes and fixed grain types are not supported yet)")
+    free = "rigid" if "rigid" in kinds else "modal" if "modal" in kinds else "peridynamic"
     return ModelChoice(tuple(free if k is None else k for k in kinds), tuple(reasons))

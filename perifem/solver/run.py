@@ -5,7 +5,8 @@ The run, in order, with every check before the first step:
 1. validate the scene (``-o key.path=value`` overrides first), choose the model of each grain type
    (:mod:`perifem.solver.model_choice`);
 2. build the model and its stepping engine (:mod:`perifem.solver.engine`): all-rigid scenes
-   :mod:`perifem.solver.rigid_run` (bodies over their contact nodes), the others
+   :mod:`perifem.solver.rigid_run` (bodies over their contact nodes), all-modal ones
+   :mod:`perifem.solver.modal_run` (bodies and elastic modes over their contact nodes), the others
    :mod:`perifem.solver.model` (grains, bond operators, contact, walls, time step), the contact
    laws coming from the calibration pre-pass (:mod:`perifem.solver.calibration`) once the run is
    known to fit ``time.max_steps``;
@@ -44,6 +45,7 @@ from perifem.solver.model_choice import choose_models
 from perifem.solver.packing_measures import packing_measures, write_final_placements
 from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallHistory, bulk_summary, heights,
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
+from perifem.solver.modal_run import build_modal
 from perifem.solver.rigid_run import build_rigid
 
 
@@ -64,11 +66,12 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     """Run a validated scene with its model(s); returns the summary (also in ``out/summary.json``).
 
     All-rigid scenes are stepped by :class:`~perifem.solver.rigid_run.RigidEngine`
-    (:func:`~perifem.solver.rigid_run.build_rigid`), the others by
+    (:func:`~perifem.solver.rigid_run.build_rigid`), all-modal ones by
+    :class:`~perifem.solver.modal_run.ModalEngine` (:func:`~perifem.solver.modal_run.build_modal`), the others by
     :class:`~perifem.solver.stepper.CoupledStepper` (:func:`~perifem.solver.model.build_model`);
     the loop, outputs, checkpoints and summary keys are the same. ``zeta_of`` maps a contact
     restitution to the damping ratio of every pair (calibration studies pass their own; the
-    rigid model always takes its calibration); default: the calibration pre-pass
+    rigid and modal models always take their calibration); default: the calibration pre-pass
     (:func:`perifem.solver.calibration.contact_laws`). ``out/checkpoint.h5`` is written every
     ``output.checkpoint_every`` steps, at the end and on SIGTERM/SIGINT (which end the run
     cleanly); ``resume`` continues from it (same rank count; :mod:`perifem.solver.checkpoint`).
@@ -82,6 +85,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         log(line)
     if choice.all_rigid:
         model = build_rigid(scene, comm, log, max_steps)
+    elif choice.all_modal:
+        model = build_modal(scene, comm, log, max_steps)
     else:
         if zeta_of is None:
             def laws_of(sc, system):
@@ -193,7 +198,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         **({f"{k}{'' if when == 'final' else '_initial'}": v for when, m in measures.items() for k, v in m.items()}
            if measures["final"] is not None else {}),
         "settled": watch.settled,
-        "model": "rigid" if choice.all_rigid else "mixed" if "rigid" in choice.kinds else "peridynamic",
+        "model": "rigid" if choice.all_rigid else "modal" if choice.all_modal else
+                 "mixed" if "rigid" in choice.kinds else "peridynamic",
         "model_reason": "; ".join(choice.reasons),
         "broken_bonds": engine.broken_bonds(),
         "max_grain_rigid_energy_final": engine.max_grain_rigid_energy(),

@@ -1,0 +1,373 @@
+r"""The modal model of ``perifem run``: each grain a rigid body plus the lowest elastic modes of its type.
+
+``[model] kind = "modal"`` (or ``model = "modal"`` on every grain type): the grains are
+:class:`perifem.modal.ModalSystem` bodies in their floating frame. The modes are those of each
+reference mesh (:func:`perifem.modal.grain_modes`, cached on disk): the PMB bond operator
+linearized about the reference (``model.mode_method = "pd"``, with the grain's horizon, the energy
+correction and the mesh's segment filter, as the peridynamic run builds its bonds) or P1
+elasticity on the same mesh (``"p1"``, with the material's Poisson's ratio, else the bond-based
+value). ``model.modes`` (default 8) or ``model.mode_cutoff`` (rad/s) chooses them; each mode is
+damped with the ratio ``model.modal_damping``. Zero modes leave the rigid body of
+:mod:`perifem.solver.rigid_run` with the same mass, centroid and inertia (those of the mesh).
+
+Contact: the boundary nodes of the :class:`~perifem.solver.build.GrainSystem` cloud, placed on
+the deformed grains (x = c + R (X + Phi q)), with the same :class:`ContactModel`, walls and
+:class:`~perifem.solver.rigid_run.RigidForces` callback as a rigid run; the contact laws come
+from the calibration pre-pass of rigid pairs (node damping calibrated to the restitution; the
+modes add their own loss on top). The modal forces are the contact forces projected on the modes.
+
+Time step: for every pair of reference meshes (and every wall and mesh), the stable step of the
+two grains on the contact springs together with their retained modes,
+:math:`2/\sqrt{\omega_{max}^2 + n k (1/m_a + 1/m_b)}` with the effective inverse mass of a
+contact node :math:`1/M + |r|^2/I_{min} + \sum_k|\Phi_{ik}|^2`
+(:func:`perifem.modal.body.contact_inverse_mass`; an upper bound of the coupled frequency,
+Weyl), damped by the larger of the modes' damping ratio and the node dashpots' ratio on that
+effective mass (as :func:`perifem.contact.timestep.rigid_contact_time_step`: without modes, the
+rigid grains' step); it is never above the stable step of the highest retained mode alone. Then the guards of
+:mod:`perifem.solver.time_step` (``time.safety_factor``, a given ``time.dt``, the travel bound,
+``time.max_steps``, the weight held).
+
+Not supported yet (refused before any work): modal grains mixed with other models in one scene,
+and fixed (kinematic) grain types or meshed walls beside modal grains.
+
+:class:`ModalEngine` is the run loop's :class:`~perifem.solver.engine.Engine`: outputs, summary
+keys, checkpoints (:mod:`perifem.solver.checkpoint`) and resume as for every model; XDMF of
+every mesh node on the deformed grains. Kinetic energy: rigid plus modal; "elastic": the modal
+strain energy plus the contact springs'.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from mpi4py import MPI
+from scipy.spatial import cKDTree
+
+from perifem.contact import ContactNodes, LawTable
+from perifem.contact.timestep import damped_limit, max_partners
+from perifem.mesh.assembly import RigidTransform
+from perifem.mesh.cells import boundary_mask, lumped_volumes
+from perifem.modal import ModalSystem, ModeSet, grain_modes
+from perifem.modal.body import contact_inverse_mass
+from perifem.pd.material import PMB, young_modulus
+from perifem.pd.segment import mesh_segment_filter
+from perifem.rigid import RigidBody, matrix_to_quaternion
+from perifem.rigid.body import body_from_mesh
+from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.calibration import contact_laws, named_zetas
+from perifem.solver.engine import ReactionSums
+from perifem.solver.model_choice import expected_impact_speed
+from perifem.solver.rigid_run import RigidForces
+from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
+                                      rigid_time_step)
+
+__all__ = ["DEFAULT_MODES", "ModalEngine", "ModalModel", "build_modal", "modal_time_step", "reference_modes"]
+
+#: Elastic modes per grain type when the scene gives neither ``model.modes`` nor ``model.mode_cutoff``.
+DEFAULT_MODES = 8
+
+
+def _no_modes(points: np.ndarray, cells: np.ndarray, rho: float, method: str) -> ModeSet:
+    """The mode set of a grain kept rigid (``model.modes = 0``)."""
+    n, dim = points.shape
+    return ModeSet(method, points, lumped_volumes(points, cells), float(rho), np.zeros(0), np.zeros((n * dim, 0)),
+                   np.zeros(0), np.zeros((0, 2), np.int64), boundary_mask(cells, n))
+
+
+def reference_modes(scene: Any, system: GrainSystem) -> list[ModeSet]:
+    """The retained modes of each reference mesh of ``system`` (serial; cached on disk).
+
+    Raises
+    ------
+    ValueError
+        Naming ``model.modes``, ``model.mode_cutoff`` or ``model.mode_method`` when the mesh has
+        fewer elastic modes, the cut-off is below the lowest mode, or a ``"pd"`` mode set is asked
+        of a material that is not PMB.
+    """
+    ms = scene.model
+    k = ms.modes if ms.modes is not None or ms.mode_cutoff is not None else DEFAULT_MODES
+    dim = scene.packing.dim
+    out = []
+    for ref, t in zip(system.references, system.reference_type):
+        g = scene.grains[int(t)]
+        m = scene.materials[g.material]
+        n = len(ref.points)
+        if k == 0:
+            out.append(_no_modes(ref.points, ref.cells, m.rho, ms.mode_method))
+            continue
+        most = n * dim - (3 if dim == 2 else 6) - 1
+        if k is not None and k > most:
+            raise ValueError(f"model.modes = {k} exceeds the {most} elastic modes the mesh of grains[{int(t)}] "
+                             f"{g.name!r} gives ({n} nodes); lower model.modes (or refine the mesh)")
+        if ms.mode_method == "pd" and m.model != "pmb":
+            raise ValueError(f"model.mode_method = 'pd' linearizes bond-based (pmb) materials; materials."
+                             f"{g.material}.model = {m.model!r}: set model.mode_method = 'p1'")
+        material = PMB(E=young_modulus(m, dim), rho=m.rho, delta=g.horizon, dim=dim, influence=m.influence)
+        seg = mesh_segment_filter([ref], [0], [RigidTransform(np.eye(dim), np.zeros(dim))])
+        try:
+            out.append(grain_modes(ref.points, ref.cells, material, ms.mode_method, k=k, cutoff=ms.mode_cutoff,
+                                   nu=m.nu, segment_filter=seg, segment_label="mesh"))
+        except ValueError as err:
+            key = "model.modes" if k is not None else "model.mode_cutoff"
+            raise ValueError(f"{key}: grains[{int(t)}] {g.name!r}: {err}") from None
+    return out
+
+
+def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodies: list[RigidBody], laws: LawTable,
+                    wall_laws: dict, zeta: float) -> tuple[float, float]:
+    """Stable step (s) of the modal grains on their contact springs (see the module docstring) and
+    that of the highest retained mode alone (inf without modes)."""
+    info = []
+    for r, ref in enumerate(system.references):
+        mask = modes[r].boundary
+        w_max = float(modes[r].omega.max(initial=0.0))
+        vmax = float(modes[r].volume[mask].max())
+        info.append((int(system.reference_type[r]), ref.points[mask], vmax, modes[r].rho * vmax, w_max**2,
+                     contact_inverse_mass(modes[r], bodies[r])))
+    w_top = math.sqrt(max(i[4] for i in info))
+    mode_limit = damped_limit(w_top, zeta)
+
+    def coupled(w2_modes: float, n: int, k_pair: float, inv_m: float, law_zeta: float, node_mass: float) -> float:
+        # the node dashpots act on the effective mass with the ratio zeta sqrt(n m_node / m_eff)
+        zeta_eff = law_zeta * math.sqrt(n * node_mass * inv_m)
+        return damped_limit(math.sqrt(w2_modes + n * k_pair * inv_m), max(zeta_eff, zeta))
+
+    limit = mode_limit
+    for ta, pa, va, ma, w2a, inv_a in info:
+        for tb, pb, vb, mb, w2b, inv_b in info:
+            law = laws.laws.get((min(ta, tb), max(ta, tb)))
+            partners = max(max_partners(pa, law.Rc), max_partners(pb, law.Rc))
+            limit = min(limit, coupled(max(w2a, w2b), partners, law.Kn * va * vb, inv_a + inv_b, law.zeta,
+                                       ma * mb / (ma + mb)))
+        for (w, t), law in wall_laws.items():
+            if t == ta:
+                limit = min(limit, coupled(w2a, max_partners(pa, law.Rc), law.Kn * va * va, inv_a, law.zeta, ma))
+    return limit, mode_limit
+
+
+class ModalEngine:
+    """The grains of this rank as modal bodies carrying the cloud's boundary nodes: the run loop's
+    engine of an all-modal scene (:class:`~perifem.solver.engine.Engine`).
+
+    Parameters
+    ----------
+    scene, system
+        The validated all-modal scene and its built grains.
+    modes, bodies : list
+        The :class:`ModeSet` and the rigid body (mass, centroid, inertia) of each reference mesh.
+    dt : float
+        Time step (s).
+    comm : MPI.Comm
+    laws, wall_laws : LawTable, dict
+        The contact laws of grain-type pairs and of (wall, type) pairs.
+
+    Attributes
+    ----------
+    modal : ModalSystem
+        Bodies in the order of ``grain`` (global grain ids owned here, sorted).
+    nodes : ContactNodes
+        The boundary nodes, in the order of ``modal``'s contact nodes.
+    forces : RigidForces
+        The force callback set on ``modal``.
+    """
+
+    non_finite = "modal grain state"
+
+    def __init__(self, scene: Any, system: GrainSystem, modes: list[ModeSet], bodies: list[RigidBody], dt: float,
+                 comm: MPI.Comm, laws: LawTable, wall_laws: dict) -> None:
+        cloud = system.cloud
+        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
+        dim = self.dim
+        self.grain = np.unique(cloud.grain)
+        if len(self.grain) == 0:
+            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
+        refs = system.grain_ref[self.grain]
+        types = system.grain_type[self.grain]
+        R = np.array([system.transforms[g].rotation for g in self.grain])
+        shift = np.array([system.transforms[g].translation for g in self.grain])
+        centroid = np.array([bodies[r].centroid for r in refs])
+        position = np.einsum("nij,nj->ni", R, centroid) + shift
+        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
+            np.array([matrix_to_quaternion(r) for r in R])
+        velocity = np.array([scene.grains[t].velocity for t in types], float).reshape(-1, dim)
+        self.modal = ModalSystem(modes, refs, position, orientation, velocity=velocity,
+                                 zeta=scene.model.modal_damping, gravity=scene.loads.gravity, dt=dt, bodies=bodies)
+        # each cloud node's reference node: the key (local body, reference node) -> cloud index
+        body = np.searchsorted(self.grain, cloud.grain)
+        ref_xy = np.einsum("nji,nj->ni", R[body], cloud.x - shift[body])
+        ref_node = np.empty(cloud.n, np.int64)
+        for r in np.unique(refs):
+            on = np.flatnonzero(refs[body] == r)
+            dist, ref_node[on] = cKDTree(modes[r].points).query(ref_xy[on])
+            if len(on) and dist.max() > 1e-9 * np.ptp(modes[r].points):
+                raise ValueError("ModalEngine: the cloud's nodes do not match the reference mesh nodes")
+        width = max(len(m.points) for m in modes)
+        key = body * width + ref_node
+        order = np.argsort(key)
+
+        def cloud_index(b: np.ndarray, node: np.ndarray) -> np.ndarray:
+            return order[np.searchsorted(key[order], b * width + node)]
+
+        idx = cloud_index(self.modal.node_body, self.modal.node_index)
+        if not np.array_equal(np.sort(idx), np.flatnonzero(cloud.boundary)):
+            raise ValueError("ModalEngine: the modes' boundary nodes are not the cloud's boundary nodes")
+        _, _, g_mesh, n_mesh = self.modal.mesh_node_state()
+        self._mesh_index = cloud_index(g_mesh, n_mesh)
+        vol = cloud.volume[idx]
+        rho = np.array([scene.materials[g.material].rho for g in scene.grains])[system.node_type[idx]]
+        self.nodes = ContactNodes(comm, vol, rho * vol, cloud.grain[idx], system.node_type[idx],
+                                  cloud.global_index[idx], np.ones(len(idx), bool))
+        self.forces = RigidForces(self.modal, self.nodes, laws, scene, wall_laws)
+        self.modal.set_force_fn(self.forces)
+        self.walls, self.dt, self.n_grains = self.forces.walls, float(dt), system.n_grains
+        self.reactions = ReactionSums(len(self.forces.reactions), 0, dim, comm)
+        self.penetration = self.forces.monitor
+
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return self.modal.t
+
+    @property
+    def step_count(self) -> int:
+        """Steps taken."""
+        return self.modal.steps
+
+    def step(self) -> None:
+        """One step of the grains, then of the walls; the wall reactions are summed."""
+        self.modal.step()
+        if self.walls is not None:
+            self.walls.advance(self.dt)
+        self.reactions.add(self.forces.reactions, None)
+
+    def node_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m) and velocities (m/s) of every owned mesh node on the deformed grains (n, dim)."""
+        xm, vm, _, _ = self.modal.mesh_node_state()
+        x, v = np.empty_like(xm), np.empty_like(vm)
+        x[self._mesh_index], v[self._mesh_index] = xm, vm
+        return x, v
+
+    def _sum(self, value: float) -> float:
+        return self.comm.allreduce(value, op=MPI.SUM)
+
+    def max_grain_rigid_energy(self) -> float:
+        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
+        return self.comm.allreduce(float(self.modal.grain_energy()[0].max()), op=MPI.MAX)
+
+    def kinetic_energy(self) -> float:
+        """Rigid-body plus modal kinetic energy over all ranks (J)."""
+        return self._sum(self.modal.rigid.kinetic_energy() + self.modal.modal_energy()[0])
+
+    def elastic_energy(self) -> float:
+        """Modal strain energy plus the contact and wall springs' at the last evaluation (J; collective)."""
+        return self._sum(self.modal.modal_energy()[1]) + self.forces.global_stats()[1]
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum over all ranks (kg m/s)."""
+        return self.comm.allreduce(self.modal.momentum(), op=MPI.SUM)
+
+    def finite(self) -> bool:
+        """Whether every body state and modal amplitude is finite on every rank."""
+        return bool(self.comm.allreduce(bool(np.isfinite(self.modal.state()).all()), op=MPI.LAND))
+
+    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
+        every rank (collective)."""
+        xv = np.zeros((2, self.n_grains, self.dim))
+        xv[0, self.grain], xv[1, self.grain] = self.modal.rigid.x, self.modal.rigid.v
+        xv = self.comm.allreduce(xv, op=MPI.SUM)
+        return xv[0], xv[1]
+
+    def contact_count(self) -> int:
+        """Active contact pairs at the last evaluation (collective)."""
+        return self.forces.global_stats()[0]
+
+    def mean_reactions(self) -> np.ndarray:
+        """Reactions (N) of the walls averaged over the steps since the last call (the current ones
+        if none); resets the sums (collective)."""
+        return self.reactions.mean(lambda: np.reshape(self.forces.reactions, (-1, self.dim)))
+
+    def damage(self) -> np.ndarray:
+        """Zeros: modal grains do not break."""
+        return np.zeros(self.cloud.n)
+
+    def broken_bonds(self) -> int:
+        """Zero: modal grains have no bonds."""
+        return 0
+
+
+@dataclass
+class ModalModel:
+    """A modal run ready to step (the attributes of :class:`~perifem.solver.rigid_run.RigidModel`).
+
+    Attributes
+    ----------
+    system : GrainSystem
+    engine : ModalEngine
+    ts : TimeStep
+        Time step and the modal stability limit (s).
+    v_admissible : float
+        Smallest admissible approach speed (m/s), of the rigid bodies.
+    laws, wall_laws : LawTable, dict
+    modes : list of ModeSet
+        Per reference mesh.
+    n_bonds : int
+        Zero.
+    """
+
+    system: GrainSystem
+    engine: ModalEngine
+    ts: TimeStep
+    v_admissible: float
+    laws: LawTable
+    wall_laws: dict
+    modes: list
+    n_bonds: int = 0
+
+
+def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str], None] | None = None,
+                max_steps: int | None = None) -> ModalModel:
+    """Build the modal model of a validated, all-modal scene: grains, modes (rank 0, cached,
+    broadcast), calibrated laws, time step (a run above ``time.max_steps`` or a contact too soft for
+    the weight is refused before the calibration), bodies and force callback."""
+    log = log or (lambda line: None)
+    system = build_grains(scene, comm)
+    cloud = system.cloud
+    result = None
+    if comm.rank == 0:
+        try:
+            result = reference_modes(scene, system)
+        except ValueError as err:
+            result = err
+    result = comm.bcast(result, root=0)
+    if isinstance(result, ValueError):
+        raise ValueError(str(result))
+    modes = result
+    rho = [scene.materials[scene.grains[int(t)].material].rho for t in system.reference_type]
+    bodies = [body_from_mesh(ref.points, ref.cells, r) for ref, r in zip(system.references, rho)]
+    zeta = scene.model.modal_damping
+    top = max(float(m.omega.max(initial=0.0)) for m in modes)
+    log(f"modal model: {system.n_grains} grains, {cloud.n_global} nodes, "
+        + ", ".join(f"{m.k}" for m in modes) + f" {scene.model.mode_method} modes per reference mesh "
+        f"(highest {top:.4g} rad/s, modal damping {zeta:g}) on {comm.size} rank(s)")
+    rc = check_before_calibration(scene, system, math.inf,
+                                  lambda laws, walls: modal_time_step(scene, system, modes, bodies, laws, walls,
+                                                                      zeta)[0], max_steps, log, "modal contact")
+    laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
+    zetas = named_zetas(scene, laws, wall_laws)
+    log("contact damping ratio per pair (calibrated on rigid pairs): "
+        + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
+    limit, mode_limit = modal_time_step(scene, system, modes, bodies, laws, wall_laws, zeta)
+    _, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
+    v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
+    if v_expected > v_admissible:
+        log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
+            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
+    ts = choose_time_step(scene, math.inf, limit, rc, "modal contact (modes and contact springs)")
+    check_run_length(scene, ts.dt, max_steps)
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {limit:.4g} s, highest mode alone "
+        f"{mode_limit:.4g} s)")
+    engine = ModalEngine(scene, system, modes, bodies, ts.dt, comm, laws, wall_laws)
+    return ModalModel(system, engine, ts, v_admissible, laws, wall_laws, modes)

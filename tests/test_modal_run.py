@@ -1,0 +1,165 @@
+"""perifem run with modal grains (rigid body + elastic modes): the same loop, outputs and checkpoints.
+
+Zero modes leave the rigid grains of the rigid engine (the same mass, centroid, inertia, contact
+nodes, laws and step), so a modal run with ``model.modes = 0`` must follow the rigid run to
+rounding. With modes, an oblique undamped collision conserves momentum to round-off and energy to
+the Verlet error, and the modes take energy out of the rebound (the restitution against full PD
+and rigid grains is measured by ``experiments/validation/modal_run_collision.py``). Resumed runs
+equal uninterrupted ones bit for bit (the checkpoint holds the amplitudes, rates and last modal
+forces). Bad mode settings are refused naming the scene key, before any work.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from conftest import VALIDATION, build_scene, scene_data
+from mpi4py import MPI
+
+from perifem.scene.load import SceneError
+from perifem.solver.checkpoint import CHECKPOINT
+from perifem.solver.modal_run import build_modal
+from perifem.solver.run import run_scene
+
+
+@pytest.fixture(autouse=True)
+def mode_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("PERIFEM_MODES_CACHE", str(tmp_path_factory.getbasetemp() / "modes"))
+
+
+def _scene(name: str, kind: str, **changes):
+    """A validation scene with every grain type of model ``kind`` and ``changes`` (dotted keys)."""
+    data = scene_data(VALIDATION / f"{name}.toml", {"model.kind": kind, "output.xdmf": False, "output.png": False})
+    for g in data["grains"]:
+        g["model"] = kind
+    return build_scene(scene_data(data, changes))
+
+
+def _oblique(kind: str, **changes):
+    """The rigid validation collision made oblique, with friction (the friction history is loaded)."""
+    return _scene("two_grain_collision", kind, **{"contact.friction": 0.5, "grains.0.velocity": [0.5, 0.3],
+                                                  "grains.1.velocity": [-0.5, -0.3], "output.every": 10,
+                                                  "time.steps": 300, **changes})
+
+
+def _rows(path: Path) -> np.ndarray:
+    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+# --- zero modes: the rigid engine ----------------------------------------------------------------
+def test_zero_modes_follow_the_rigid_engine(tmp_path):
+    rigid = run_scene(_oblique("rigid"), tmp_path / "rigid", quiet=True, comm=MPI.COMM_SELF)
+    modal = run_scene(_oblique("modal", **{"model.modes": 0}), tmp_path / "modal", quiet=True, comm=MPI.COMM_SELF)
+    assert modal["model"] == "modal" and rigid["model"] == "rigid"
+    assert modal.keys() == rigid.keys()
+    assert modal["dt"] == rigid["dt"] and modal["steps"] == rigid["steps"] == 300
+    assert modal["contact_zeta"] == rigid["contact_zeta"]
+    v_rigid, v_modal = np.array(rigid["grain_velocity_final"]), np.array(modal["grain_velocity_final"])
+    assert np.abs(v_rigid).min() > 0.05  # they collided with friction: both components changed
+    np.testing.assert_allclose(v_modal, v_rigid, rtol=1e-11, atol=1e-14)
+    for name in ("grains.csv", "energy.csv"):
+        np.testing.assert_allclose(_rows(tmp_path / "modal" / name), _rows(tmp_path / "rigid" / name), rtol=1e-9,
+                                   atol=1e-15, err_msg=name)
+
+
+def test_zero_modes_rest_on_the_floor_like_a_rigid_grain(tmp_path):
+    """A grain under gravity on a floor with friction: walls.csv holds the time-averaged reaction."""
+    changes = {"time.steps": 4000, "output.every": 500}
+    rigid = run_scene(_scene("resting_grain", "rigid", **changes), tmp_path / "rigid", quiet=True,
+                      comm=MPI.COMM_SELF)
+    modal = run_scene(_scene("resting_grain", "modal", **changes, **{"model.modes": 0}), tmp_path / "modal",
+                      quiet=True, comm=MPI.COMM_SELF)
+    weight = -rigid["wall_reactions"][0][1]
+    assert weight > 0
+    np.testing.assert_allclose(_rows(tmp_path / "modal" / "walls.csv"), _rows(tmp_path / "rigid" / "walls.csv"),
+                               rtol=1e-9, atol=1e-12 * weight)
+    np.testing.assert_allclose(modal["wall_reactions"], rigid["wall_reactions"], rtol=1e-9, atol=1e-12 * weight)
+
+
+# --- modes: conservation and deformed outputs ----------------------------------------------------
+def test_undamped_oblique_modal_collision_conserves_momentum_and_energy(tmp_path):
+    scene = _oblique("modal", **{"model.modes": 8, "contact.restitution": 1.0, "contact.friction": 0.0,
+                                 "time.steps": 1500})
+    s = run_scene(scene, tmp_path / "modal", quiet=True, comm=MPI.COMM_SELF)
+    rigid = run_scene(_oblique("rigid", **{"contact.restitution": 1.0, "contact.friction": 0.0}),
+                      tmp_path / "rigid", quiet=True, comm=MPI.COMM_SELF)
+    e0 = s["kinetic_energy_initial"]
+    mass_speed = 2.0 * e0 / np.hypot(0.5, 0.3)  # |p| of one grain
+    assert np.abs(s["momentum_final"]).max() < 1e-13 * mass_speed
+    energy = _rows(tmp_path / "modal" / "energy.csv")  # step, time, kinetic, elastic, ...
+    total = energy[:, 2] + energy[:, 3]
+    assert np.abs(total / e0 - 1.0).max() < 1e-2  # Verlet at the contact frequency
+    assert energy[-1, 3] > 1e-3 * e0  # the modes ring after the impact
+    v = np.array(s["grain_velocity_final"])
+    v_rigid = np.array(rigid["grain_velocity_final"])
+    assert v[1, 0] - v[0, 0] < v_rigid[1, 0] - v_rigid[0, 0]  # energy left in vibration: a lower rebound
+    assert s["dt"] < rigid["dt"]  # the contact node is lighter on a compliant grain
+
+
+def test_outputs_place_every_node_on_the_deformed_grain(tmp_path):
+    scene = _oblique("modal", **{"model.modes": 8})
+    engine = build_modal(scene, MPI.COMM_SELF).engine
+    while engine.contact_count() == 0 and engine.step_count < 2000:
+        engine.step()
+    for _ in range(20):
+        engine.step()
+    x, v = engine.node_state()
+    xc, vc = engine.modal.node_state()
+    idx = np.searchsorted(engine.cloud.global_index, engine.nodes.gid)
+    np.testing.assert_allclose(x[idx], xc, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(v[idx], vc, rtol=0, atol=1e-12)
+    q = engine.modal.q.copy()
+    assert np.abs(q).max() > 0  # in contact: deformed
+    engine.modal.q[:] = 0.0
+    x_rigid, _ = engine.node_state()  # the same frame, undeformed
+    engine.modal.q[:] = q
+    u = np.linalg.norm(x - x_rigid, axis=1)
+    interior = ~engine.cloud.boundary
+    assert u[interior].max() > 0.1 * u.max() > 0  # every node, interior ones too, moves with the modes
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+def _state(out: Path) -> dict:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        names = ("bodies/gid", "bodies/state", "contact/key", "contact/xi", "run/energy_rows", "run/reaction_sums")
+        return {n: f[n][...] for n in names} | {"step": int(f.attrs["step"]), "engine": str(f.attrs["engine"])}
+
+
+def test_modal_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
+    scene = _oblique("modal", **{"model.modes": 6, "model.modal_damping": 0.05, "time.steps": 700})
+    whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
+    run_scene(scene, tmp_path / "part", quiet=True, max_steps=410, comm=MPI.COMM_SELF)
+    half = _state(tmp_path / "part")
+    assert half["step"] == 410 and half["engine"] == "modal"
+    assert len(half["contact/key"]) > 0 and np.abs(half["contact/xi"]).max() > 0  # friction loaded
+    assert np.abs(half["bodies/state"][:, -18:]).max() > 0  # amplitudes, rates, modal forces set
+    s = run_scene(scene, tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+    assert s["resumed_from_step"] == 410 and s["steps"] == 700
+    a, b = _state(tmp_path / "whole"), _state(tmp_path / "part")
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name
+    for name in ("energy.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+    assert s["grain_velocity_final"] == whole["grain_velocity_final"]
+    with pytest.raises(ValueError, match="written by a modal run, the scene gives a rigid run"):
+        run_scene(_oblique("rigid"), tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+# --- refusals ------------------------------------------------------------------------------------
+def test_bad_mode_settings_are_refused_naming_the_key(tmp_path):
+    with pytest.raises(SceneError, match=r"model\.modes"):
+        _oblique("modal", **{"model.modes": -1})
+    with pytest.raises(SceneError, match="model.modes and model.mode_cutoff are mutually exclusive"):
+        _oblique("modal", **{"model.modes": 4, "model.mode_cutoff": 1e6})
+    with pytest.raises(ValueError, match=r"model\.modes = 100000 exceeds the \d+ elastic modes"):
+        run_scene(_oblique("modal", **{"model.modes": 100000}), tmp_path / "big", quiet=True, comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match=r"model\.mode_cutoff: .*below the lowest elastic frequency"):
+        run_scene(_oblique("modal", **{"model.mode_cutoff": 1.0}), tmp_path / "low", quiet=True, comm=MPI.COMM_SELF)
+    mixed = _oblique("modal", **{"grains.1.model": "rigid"})
+    with pytest.raises(ValueError, match="every grain type is modal"):
+        run_scene(mixed, tmp_path / "mixed", quiet=True, comm=MPI.COMM_SELF)
+    assert not any((tmp_path / d).exists() for d in ("big", "low", "mixed"))
