@@ -132,13 +132,16 @@ def _state(out: Path) -> dict:
 def test_modal_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     scene = _oblique("modal", **{"model.modes": 6, "model.modal_damping": 0.05, "time.steps": 700})
     whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
-    run_scene(scene, tmp_path / "part", quiet=True, max_steps=410, comm=MPI.COMM_SELF)
+    bulk = _rows(tmp_path / "whole" / "bulk.csv")  # step, time, heights, rigid energy, contacts
+    touching = bulk[bulk[:, -1] > 0, 0].astype(int)
+    stop = int(touching[len(touching) // 2])  # an output step amid the contact
+    run_scene(scene, tmp_path / "part", quiet=True, max_steps=stop, comm=MPI.COMM_SELF)
     half = _state(tmp_path / "part")
-    assert half["step"] == 410 and half["engine"] == "modal"
+    assert half["step"] == stop and half["engine"] == "modal"
     assert len(half["contact/key"]) > 0 and np.abs(half["contact/xi"]).max() > 0  # friction loaded
     assert np.abs(half["bodies/state"][:, -18:]).max() > 0  # amplitudes, rates, modal forces set
     s = run_scene(scene, tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
-    assert s["resumed_from_step"] == 410 and s["steps"] == 700
+    assert s["resumed_from_step"] == stop and s["steps"] == 700
     a, b = _state(tmp_path / "whole"), _state(tmp_path / "part")
     for name in a:
         assert np.array_equal(a[name], b[name]), name
@@ -163,3 +166,20 @@ def test_bad_mode_settings_are_refused_naming_the_key(tmp_path):
     with pytest.raises(ValueError, match="every grain type is modal"):
         run_scene(mixed, tmp_path / "mixed", quiet=True, comm=MPI.COMM_SELF)
     assert not any((tmp_path / d).exists() for d in ("big", "low", "mixed"))
+
+
+# --- MPI -----------------------------------------------------------------------------------------
+@pytest.mark.mpi
+def test_modal_run_serial_equals_two_ranks(tmp_path_factory):
+    """The oblique modal collision with one grain per rank: the modes are computed on rank 0 and
+    broadcast, contact crosses the ranks; velocities agree with the serial run to 1e-12 m/s."""
+    comm = MPI.COMM_WORLD
+    out = Path(comm.bcast(str(tmp_path_factory.mktemp("modal_mpi")) if comm.rank == 0 else None))
+    scene = _oblique("modal", **{"model.modes": 6, "time.steps": 700})
+    par = run_scene(scene, out / "par", quiet=True, comm=comm)
+    ser = run_scene(scene, out / f"serial{comm.rank}", quiet=True, comm=MPI.COMM_SELF)
+    assert par["provenance"]["ranks"] == comm.size
+    assert ser["grain_velocity_final"][0][0] < 0  # the collision is over
+    np.testing.assert_allclose(par["grain_velocity_final"], ser["grain_velocity_final"], rtol=0, atol=1e-12)
+    assert par["kinetic_energy_final"] == pytest.approx(ser["kinetic_energy_final"], rel=1e-12)
+    assert par["elastic_energy_final"] == pytest.approx(ser["elastic_energy_final"], rel=1e-9)

@@ -32,7 +32,7 @@ forces, half kick, the damping explicit in the first and implicit in the second 
 mode is then the central-difference scheme of a damped oscillator). Stable step:
 :math:`(2/\omega_k)(\sqrt{1+\zeta_k^2}-\zeta_k)` minimised over the retained modes
 (:meth:`ModalSystem.modal_time_step`); the contact limit with the effective mass of a contact
-node, :math:`1/m_{eff} = 1/M + |r|^2/I_{min} + \sum_k|\Phi_{ik}|^2`
+node, :math:`1/m_{eff} = 1/M + |r|^2/I_{min} + \max_{|n|=1}|\Phi_i^T n|^2`
 (:meth:`ModalSystem.contact_time_step`); and both together, :math:`2/\sqrt{\omega_{max}^2 +
 n k/m_{eff}}` (:meth:`ModalSystem.time_step`), a bound on the coupled grain-and-springs system.
 
@@ -64,10 +64,16 @@ def _principal_axes(inertia: np.ndarray) -> np.ndarray:
     return P
 
 
+def _modal_compliance(ph: np.ndarray) -> np.ndarray:
+    """Largest |Phi_i^T n|^2 over unit directions n (1/kg) of each node's mode rows ``ph`` (n, dim, k):
+    the top eigenvalue of sum_k Phi_ik Phi_ik^T (at most its trace, sum_k |Phi_ik|^2)."""
+    return np.linalg.eigvalsh(np.einsum("ndk,nek->nde", ph, ph))[:, -1] if ph.shape[2] else np.zeros(len(ph))
+
+
 def _inverse_mass(mass: np.ndarray, inertia_min: np.ndarray, arm: np.ndarray, phi2: np.ndarray) -> np.ndarray:
     """Inverse effective mass (1/kg) of nodes at offsets ``arm`` (n, dim) from the centre of grains of
     ``mass`` (kg) and smallest principal moment ``inertia_min`` (kg m^2) whose mode rows have the
-    squared norms ``phi2`` (1/kg): 1/M + |r|^2/I_min + sum_k |Phi_ik|^2."""
+    modal compliance ``phi2`` (1/kg, :func:`_modal_compliance`): 1/M + |r|^2/I_min + max_n |Phi_i^T n|^2."""
     return 1.0 / mass + np.einsum("nd,nd->n", arm, arm) / inertia_min + phi2
 
 
@@ -77,7 +83,7 @@ def contact_inverse_mass(modes: ModeSet, body: RigidBody) -> float:
     sel = modes.boundary
     arm = modes.points[sel] - body.centroid
     inertia = body.inertia if modes.dim == 2 else np.linalg.eigvalsh(body.inertia).min()
-    phi2 = (modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel] ** 2).sum(axis=(1, 2))
+    phi2 = _modal_compliance(modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel])
     return float(_inverse_mass(np.full(len(arm), body.mass), np.full(len(arm), inertia), arm, phi2).max())
 
 
@@ -182,7 +188,7 @@ class ModalSystem:
             X.append(np.tile(Xt, (len(grains), 1)))
             volume.append(np.tile(m.volume[sel], len(grains)))
             mass.append(np.tile(m.mass[sel], len(grains)))
-            phi2.append(np.tile((ph**2).sum(axis=(1, 2)), len(grains)))
+            phi2.append(np.tile(_modal_compliance(ph), len(grains)))
         self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
         self._X = np.vstack(X)
@@ -296,7 +302,7 @@ class ModalSystem:
                 rig.torque[:, d] = np.bincount(b, weights=tn[:, d], minlength=nb)
         f_body = self._rotate(self._node_rotation(), f, inverse=True)
         for grains, k, nodes, ph in self._blocks:
-            self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), -1) @ ph
+            self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), ph.shape[0]) @ ph
 
     # --- stepping --------------------------------------------------------------------------------
     def kick(self, h: float, implicit_damping: bool) -> None:
@@ -369,7 +375,7 @@ class ModalSystem:
         return min((damped_limit(float(a), float(b)) for a, b in zip(w[w > 0], z[w > 0])), default=np.inf)
 
     def _contact_omega2(self, k_pair: float, n_springs: int) -> float:
-        """Largest n k / m_eff over the contact nodes (1/s^2), 1/m_eff = 1/M + |r|^2/I_min + sum_k |Phi_ik|^2."""
+        """Largest n k / m_eff over the contact nodes (1/s^2), 1/m_eff = 1/M + |r|^2/I_min + max_n |Phi_i^T n|^2."""
         b = self.node_body
         rig = self.rigid
         inertia = rig.inertia if self.dim == 2 else rig.inertia.min(axis=1)

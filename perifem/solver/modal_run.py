@@ -19,7 +19,7 @@ modes add their own loss on top). The modal forces are the contact forces projec
 Time step: for every pair of reference meshes (and every wall and mesh), the stable step of the
 two grains on the contact springs together with their retained modes,
 :math:`2/\sqrt{\omega_{max}^2 + n k (1/m_a + 1/m_b)}` with the effective inverse mass of a
-contact node :math:`1/M + |r|^2/I_{min} + \sum_k|\Phi_{ik}|^2`
+contact node :math:`1/M + |r|^2/I_{min} + \max_{|n|=1}|\Phi_i^T n|^2`
 (:func:`perifem.modal.body.contact_inverse_mass`; an upper bound of the coupled frequency,
 Weyl), damped by the larger of the modes' damping ratio and the node dashpots' ratio on that
 effective mass (as :func:`perifem.contact.timestep.rigid_contact_time_step`: without modes, the

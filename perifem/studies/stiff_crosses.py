@@ -26,7 +26,7 @@ seed = {seed}
 height = {height}
 [model]
 kind = "{kind}"
-[materials.stiff]
+{modal}[materials.stiff]
 rho = 1200.0
 K = {K}
 [[grains]]
@@ -60,13 +60,13 @@ png = false
 
 
 def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height: float, t_end: float, tol: float,
-               every: int, K: float = 2.0e9) -> str:
+               every: int, K: float = 2.0e9, modes: int = 8, modal_damping: float = 0.0) -> str:
     """The scene (TOML text) for one grain model and mesh size.
 
     Parameters
     ----------
-    kind : {"rigid", "peridynamic"}
-        ``[model] kind``.
+    kind : {"rigid", "peridynamic", "modal"}
+        ``[model] kind`` (modal grains get the rigid grains' contact damping).
     h : float
         Mesh size (m).
     grains, seed : int
@@ -81,10 +81,13 @@ def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height
         Output interval (steps).
     K : float
         Bulk modulus (Pa).
+    modes, modal_damping : int, float
+        ``model.modes`` and ``model.modal_damping`` of modal grains.
     """
-    if kind not in ("rigid", "peridynamic"):
-        raise ValueError(f"[model] kind = {kind!r}: expected 'rigid' or 'peridynamic'")
+    if kind not in ("rigid", "peridynamic", "modal"):
+        raise ValueError(f"[model] kind = {kind!r}: expected 'rigid', 'peridynamic' or 'modal'")
+    bodies = kind != "peridynamic"  # rigid and modal grains: node dashpots calibrated on rigid pairs
     return _SCENE.format(kind=kind, h=h, grains=grains, seed=seed, width=width, height=height, t_end=t_end, tol=tol,
                          every=every, K=K, gravity=-GRAVITY, window=SETTLE_WINDOW,
-                         damping="node" if kind == "rigid" else "centre",
-                         zeta_from="calibrated" if kind == "rigid" else "formula")
+                         modal=f"modes = {modes}\nmodal_damping = {modal_damping}\n" if kind == "modal" else "",
+                         damping="node" if bodies else "centre", zeta_from="calibrated" if bodies else "formula")
