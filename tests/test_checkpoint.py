@@ -11,7 +11,8 @@ set and order of active pairs, hence the forces, unchanged.
 Rigid runs (the same loop, :class:`RigidEngine`) are checked the same way, in 2D on the rigid
 oblique collision (friction loaded at the checkpoint) and in 3D on a ball landing and sliding on a
 floor with friction, stopped by SIGTERM between two outputs (so that the time-averaged wall
-reaction of the resumed interval adds steps of both legs).
+reaction of the resumed interval adds steps of both legs); the same ball as a peridynamic grain
+is stopped at an output and resumed.
 """
 from __future__ import annotations
 
@@ -201,11 +202,11 @@ def _rigid_scene(**output):
     return validate(data, source="oblique_rigid_disks.toml", base_dir=VALIDATION)
 
 
-def _sliding_ball(folder: Path):
-    """A meshed 3D ball thrown down and sideways onto a floor with friction (rigid)."""
+def _sliding_ball(folder: Path, kind: str = "rigid"):
+    """A meshed 3D ball thrown down and sideways onto a floor with friction (``[model] kind``)."""
     (folder / "ball.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n")
     data = {"packing": {"dim": 3, "container": [-0.002, -0.002, 0.0, 0.002, 0.002, 0.004]},
-            "model": {"kind": "rigid"}, "materials": {"m": {"rho": 1000.0, "E": 1.0e7, "nu": 0.25}},
+            "model": {"kind": kind}, "materials": {"m": {"rho": 1000.0, "E": 1.0e7, "nu": 0.25}},
             "grains": [{"name": "ball", "family": "sphere_pacman", "params": {"mouth": 0}, "size": 1.0e-3,
                         "mesh_size": 4.0e-4, "material": "m", "placement": "ball.csv",
                         "velocity": [0.05, 0.0, -0.2]}],
@@ -216,8 +217,11 @@ def _sliding_ball(folder: Path):
 
 
 def _rigid_state(out: Path) -> dict:
+    """The checkpoint's state of a rigid or (3D) peridynamic run: what it holds of bodies, nodes,
+    bonds, contact and wall histories, and the run's rows."""
     with h5py.File(out / CHECKPOINT, "r") as f:
-        names = [n for n in ("bodies/gid", "bodies/state", "contact/key", "contact/xi", "walls/key", "walls/xi",
+        names = [n for n in ("bodies/gid", "bodies/state", "nodes/x", "nodes/v", "nodes/a", "bonds0/mu",
+                             "contact/key", "contact/xi", "walls/key", "walls/xi", "walls/rel",
                              "run/energy_rows", "run/wall_rows", "run/reaction_sums") if n in f]
         return {n: f[n][...] for n in names} | {"step": int(f.attrs["step"])}
 
@@ -263,6 +267,24 @@ def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, m
         assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
     assert s["wall_reactions"] == whole["wall_reactions"] and s["penetration_ok"] == whole["penetration_ok"]
     assert s["deepest_penetration_ratio"] == whole["deepest_penetration_ratio"]
+
+
+def test_peridynamic_3d_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
+    """The sliding ball as a peridynamic grain (dt 0.7 us: it is on the floor from the first
+    steps), stopped at the output of step 240 (``max_steps``: a stop between outputs would add an
+    output row) with the floor's friction loaded."""
+    scene = _sliding_ball(tmp_path, "peridynamic")
+    whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
+    run_scene(scene, tmp_path / "part", quiet=True, max_steps=240, comm=MPI.COMM_SELF)
+    half = _rigid_state(tmp_path / "part")
+    assert half["step"] == 240 and "bodies/state" not in half and len(half["bonds0/mu"]) > 0
+    assert len(half["walls/key"]) > 0 and np.abs(half["walls/xi"]).max() > 0
+    s = run_scene(scene, tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+    assert s["model"] == "peridynamic" and s["resumed_from_step"] == 240 and s["steps"] == RIGID_N
+    _same(_rigid_state(tmp_path / "whole"), _rigid_state(tmp_path / "part"))
+    for name in ("energy.csv", "walls.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+    assert s["wall_reactions"] == whole["wall_reactions"] and s["momentum_final"] == whole["momentum_final"]
 
 
 def test_a_checkpoint_of_another_model_is_refused(reference, tmp_path):
