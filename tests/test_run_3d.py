@@ -117,12 +117,14 @@ def test_3d_summaries_have_the_keys_of_2d_ones(tmp_path):
     reported for the initial and the final packing."""
     (tmp_path / "ball.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n")
     rigid = _scene(tmp_path, RESTING)
-    pd = dataclasses.replace(rigid, model=dataclasses.replace(rigid.model, kind="peridynamic"))
+    pd = dataclasses.replace(rigid, model=dataclasses.replace(rigid.model, kind="peridynamic"),
+                             grains=tuple(dataclasses.replace(g, model="peridynamic") for g in rigid.grains))
     flat = load_scene(Path(__file__).resolve().parents[1] / "experiments" / "validation" / "two_grain_collision.toml")
     keys = {}
     for name, scene in (("rigid3d", rigid), ("pd3d", pd), ("rigid2d", flat)):
         s = run_scene(scene, tmp_path / name, quiet=True, max_steps=20, comm=MPI.COMM_SELF)
         keys[name] = set(s)
+        assert s["model"] == name[:-2].replace("pd", "peridynamic")
         assert s["steps"] == 20 and (tmp_path / name / "walls.csv").exists() == (name != "rigid2d")
     assert keys["rigid3d"] == keys["pd3d"]
     measures = keys["rigid3d"] ^ keys["rigid2d"]
