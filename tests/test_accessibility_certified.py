@@ -151,6 +151,7 @@ def test_sweep_rows_are_certified():
         assert row["i_lower"] <= row["inaccessibility"] <= row["i_upper"] and work["intervals"] >= 10
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_sweep_parallel_equals_serial():
     from mpi4py import MPI
@@ -209,6 +210,7 @@ def test_turned_bounds_keep_the_analytic_values():
         accessibility_certified(box(0, 0, 1, 1), turned=_turned("pacman", 1.0))
 
 
+@pytest.mark.slow
 def test_turned_bounds_agree_with_the_displacement_bound_and_are_tighter():
     kw = dict(resolution=64, max_intervals=30)
     tight = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, **kw)

@@ -82,6 +82,7 @@ def test_convex_solid_bracket_is_zero():
         assert r.extra["work"]["critical_rotations"] == 0  # every face is on the hull
 
 
+@pytest.mark.slow
 def test_shell_cavity_is_inaccessible(shell):
     # D = ball(1) minus ball(0.6): H \ D is the closed cavity, no copy (outer radius 1) enters it,
     # so I = |cavity| / |H| = 0.6^3 for the spheres, (|H| - |D|) / |H| for the meshed polyhedron.
@@ -97,6 +98,7 @@ def test_shell_cavity_is_inaccessible(shell):
     assert abs(exact_poly - 0.6**3) < 3e-3  # sagitta of the two meshed spheres
 
 
+@pytest.mark.slow
 def test_brackets_nested_under_refinement_and_symmetry(ell):
     runs = [certified_3d(ell, 0.1, width=0.0, max_cells=m, symmetry=None, chunk=2, aligned_spins=0)
             for m in (1, 17, 33)]
@@ -120,6 +122,7 @@ def test_brackets_nested_under_refinement_and_symmetry(ell):
         assert lo <= br[-1][1] and br[-1][0] <= hi
 
 
+@pytest.mark.slow
 def test_critical_rotations_and_voxel_refinement_nest(ell):
     # the same tree (17 cells) without and with the face-to-face samples, then with the band
     # refined 3x: the subset only grows, so I_upper falls and I_lower stays
@@ -138,6 +141,7 @@ def test_critical_rotations_and_voxel_refinement_nest(ell):
         assert r.extra["width"] == pytest.approx(r.extra["width_voxel"] + r.extra["width_rotation"])
 
 
+@pytest.mark.slow
 def test_sphere_pacman_bracket_contains_finer_estimates():
     from perifem.accessibility.fft3d import accessibility_3d
 
@@ -152,6 +156,7 @@ def test_sphere_pacman_bracket_contains_finer_estimates():
     assert lo <= fine.inaccessibility_bracket[1] and fine.inaccessibility_bracket[0] <= hi
 
 
+@pytest.mark.slow
 def test_cli_certified_json(capsys):
     from perifem.cli import main
 
@@ -168,6 +173,7 @@ def test_cli_certified_json(capsys):
     assert "--refine = 2" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_certified_serial_equals_mpi(ell):
     from mpi4py import MPI

@@ -160,6 +160,7 @@ def test_exact_and_fft_agree_within_fft_error(pacman60):
     assert a_lo <= ref.accessibility <= a_hi
 
 
+@pytest.mark.slow
 def test_symmetry_reduction_is_checked_and_consistent():
     cross = make("cross", hook=1.0)
     full = accessibility_fft(cross, pixel=0.04, rotations=4 * 12, symmetry=1, include_critical=False)

@@ -144,6 +144,7 @@ def _adaptive(scene, t_end: float, on: bool = True, safety: float = 0.35):
                                                                dt=None, steps=None, t_end=t_end))
 
 
+@pytest.mark.slow
 def test_collision_restitution_with_adaptive_equals_fixed(tmp_path):
     """Head-on disks: the same restitution within 4 % (the fixed-step restitution itself moves by
     3 % between dt = 3e-8 and 1e-7 s: how many steps the contact lasts), the step never above the
@@ -161,6 +162,7 @@ def test_collision_restitution_with_adaptive_equals_fixed(tmp_path):
     assert ad["steps"] < fixed["steps"] and ad["penetration_ok"]
 
 
+@pytest.mark.slow
 def test_resting_grain_rest_height_with_adaptive_equals_fixed(tmp_path):
     """The disk on the floor: the same weight balance and rest height as at the fixed step."""
     scene = load_scene(VALIDATION / "resting_grain.toml")

@@ -251,6 +251,7 @@ def test_rigid_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     assert s["momentum_final"] == whole["momentum_final"] and s["height_change"] == whole["height_change"]
 
 
+@pytest.mark.slow
 def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, monkeypatch):
     scene = _sliding_ball(tmp_path)
     whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
@@ -269,6 +270,7 @@ def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, m
     assert s["deepest_penetration_ratio"] == whole["deepest_penetration_ratio"]
 
 
+@pytest.mark.slow
 def test_peridynamic_3d_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     """The sliding ball as a peridynamic grain (dt 0.7 us: it is on the floor from the first
     steps), stopped at the output of step 240 (``max_steps``: a stop between outputs would add an

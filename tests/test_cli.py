@@ -48,6 +48,7 @@ def test_shapes_json_lists_ranges(capsys):
     assert data["cshape"]["params"][1]["range"] == "(0, 1)"
 
 
+@pytest.mark.slow
 def test_accessibility_json_keys_and_fft_bracket(capsys):
     assert main(["accessibility", "cross", "--set", "hook=1.0", "--method", "sampled", "--json"]) == 0
     exact = json.loads(capsys.readouterr().out)

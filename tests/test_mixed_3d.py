@@ -62,6 +62,7 @@ def test_a_3d_scene_mixing_rigid_and_peridynamic_types_is_chosen(tmp_path):
     assert choose_models(_scene(tmp_path)).kinds == ("rigid", "peridynamic")
 
 
+@pytest.mark.slow
 def test_perifem_run_of_a_mixed_3d_scene_writes_every_output(tmp_path):
     """``perifem run`` end to end: XDMF fields, summary.json with the 3D measures, the 3D
     pictures, final placements with unit quaternions."""
@@ -187,6 +188,7 @@ def _resumes_bit_for_bit(folder: Path, comm: MPI.Comm) -> None:
     comm.Barrier()
 
 
+@pytest.mark.slow
 def test_mixed_3d_run_resumes_bit_for_bit(tmp_path):
     _resumes_bit_for_bit(tmp_path, MPI.COMM_SELF)
 
@@ -218,6 +220,7 @@ PAIR = {
 }
 
 
+@pytest.mark.slow
 def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_path):
     """The rigid pair alone (the all-rigid runner) and with a soft peridynamic ball at rest far
     away (the mixed runner, rigid balls moving as bodies over their nodes), at the same dt: the same

@@ -35,6 +35,7 @@ def test_calibration_holds_at_another_speed():
     assert collision_restitution(scene, 0, zeta, 2.0) == pytest.approx(0.5, rel=0.05)
 
 
+@pytest.mark.slow
 def test_too_stiff_contact_is_refused_with_the_reason():
     base = load_scene(SCENE)
     stiff = dataclasses.replace(base, contact=dataclasses.replace(base.contact, Kn=None, kn_from="materials",
@@ -71,6 +72,7 @@ damping = "centre"
 """
 
 
+@pytest.mark.slow
 def test_restitution_lost_in_the_collision_itself_is_refused_with_the_reason(tmp_path):
     """Two peridynamic hooked crosses meeting head on rebound at e < 0.5 even undamped (the energy
     goes into vibration and spin): no damping ratio can give 0.5, and the calibration says so."""

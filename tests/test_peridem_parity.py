@@ -47,6 +47,7 @@ def test_recorded_compression_run_is_complete():
                                rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_compression_free_fall_is_peridem_step_for_step(tmp_path):
     """Before the first impact (step 500) the grains' kinetic energy and the packing height are
     PeriDEM's to rounding (its positions are written in single precision, 2e-9 m here): the same

@@ -97,6 +97,7 @@ def _ball_mass(scene) -> float:
     return body_from_mesh(ref.points, ref.cells, scene.materials["m"].rho).mass
 
 
+@pytest.mark.slow
 def test_a_resting_sphere_carries_its_weight(tmp_path):
     """A meshed ball released just above the contact band of an analytic floor: the floor's
     reaction, averaged over the second half of the run, is its weight within 2%."""
