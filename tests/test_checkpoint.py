@@ -5,8 +5,10 @@ with friction 0.5, so that the contact pair's tangential spring (the friction hi
 loaded at the checkpoint step. Resumed runs must equal the uninterrupted run bit for bit:
 every operation of a step is deterministic and the checkpoint holds every float the step reads
 (positions, velocities, accelerations, time, bond masks, friction histories), so there is no
-reason for even a last-bit difference; the Verlet list is rebuilt on resume, which leaves the
-set and order of active pairs, hence the forces, unchanged.
+reason for even a last-bit difference; the Verlet list is rebuilt on resume from its saved build
+positions, so later rebuilds come at the same steps (which the adaptive rigid step, re-estimated
+at every rebuild, needs: a pile of crosses with ``time.adaptive`` is stopped by SIGTERM between
+two outputs and resumed, serially and on 2 ranks).
 
 Rigid runs (the same loop, :class:`RigidEngine`) are checked the same way, in 2D on the rigid
 oblique collision (friction loaded at the checkpoint) and in 3D on a ball landing and sliding on a
@@ -26,13 +28,14 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from perifem.scene.load import validate
+from perifem.scene.load import load_scene, validate
 from perifem.solver.checkpoint import CHECKPOINT, StopSignal
 from perifem.solver.rigid_run import RigidEngine
 from perifem.solver.run import run_scene
 from perifem.solver.stepper import CoupledStepper
 
-VALIDATION = Path(__file__).resolve().parents[1] / "experiments" / "validation"
+ROOT = Path(__file__).resolve().parents[1]
+VALIDATION = ROOT / "experiments" / "validation"
 N = 2000  # the disks touch from about step 680 to 1320; the checkpoint at N/2 is in contact
 
 
@@ -316,4 +319,61 @@ def test_rigid_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory, monkey
         for other in (part, killed):
             _same(a, _rigid_state(other))
             assert (whole / "energy.csv").read_text() == (other / "energy.csv").read_text()
+    comm.barrier()
+
+
+ADAPTIVE_N = 1500  # 8 crosses falling onto each other and the box: a few contact-list rebuilds per 100 steps
+
+
+def _adaptive_pile():
+    """Eight rigid crosses settling in a box with ``time.adaptive``: the step follows the contacts,
+    re-estimated at every contact-list rebuild, so a resume must rebuild at the same steps."""
+    return load_scene(ROOT / "experiments" / "scenes" / "settle_small.toml",
+                      ["grains[0].count=8", "time.adaptive=true", "output.every=100", "output.png=false",
+                       "output.xdmf=false"])
+
+
+def _adaptive_state(out: Path) -> dict:
+    with h5py.File(out / CHECKPOINT, "r") as f:
+        return {n: f[n][...] for n in ("bodies/state", "contact/key", "contact/xi", "verlet/x", "verlet/builds",
+                                       "adaptive/state", "run/energy_rows")} | {"step": int(f.attrs["step"])}
+
+
+def test_adaptive_rigid_sigterm_then_resume_is_bit_for_bit(tmp_path, monkeypatch):
+    scene = _adaptive_pile()
+    whole = run_scene(scene, tmp_path / "whole", quiet=True, max_steps=ADAPTIVE_N, comm=MPI.COMM_SELF)
+    assert whole["dt_adaptive"] and whole["dt_min"] < whole["dt_max"] and whole["dt_estimates"] > 10
+    _signal_at(monkeypatch, 777)  # between outputs, mid-way between two estimates
+    s = run_scene(scene, tmp_path / "part", quiet=True, max_steps=ADAPTIVE_N, comm=MPI.COMM_SELF)
+    assert s["interrupted"] == "SIGTERM" and s["steps"] == 777
+    half = _adaptive_state(tmp_path / "part")
+    assert half["verlet/builds"].max() > 1 and np.abs(half["contact/xi"]).max() > 0
+    monkeypatch.undo()
+    s = run_scene(scene, tmp_path / "part", quiet=True, max_steps=ADAPTIVE_N, comm=MPI.COMM_SELF, resume=True)
+    assert s["resumed_from_step"] == 777 and s["steps"] == ADAPTIVE_N
+    _same(_adaptive_state(tmp_path / "whole"), _adaptive_state(tmp_path / "part"))
+    for name in ("energy.csv", "walls.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+    for key in ("dt_min", "dt_max", "dt_mean", "dt_estimates", "simulated_time", "momentum_final"):
+        assert s[key] == whole[key], key
+
+
+def test_an_adaptive_checkpoint_is_refused_by_a_fixed_step_run(tmp_path):
+    run_scene(_adaptive_pile(), tmp_path, quiet=True, max_steps=50, comm=MPI.COMM_SELF)
+    fixed = load_scene(ROOT / "experiments" / "scenes" / "settle_small.toml",
+                       ["grains[0].count=8", "output.png=false", "output.xdmf=false"])
+    with pytest.raises(ValueError, match="written by a run with time.adaptive = True, the scene has False"):
+        run_scene(fixed, tmp_path, quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+@pytest.mark.mpi
+def test_adaptive_rigid_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    whole, part = (_out(tmp_path_factory, comm, name) for name in ("adaptive_whole", "adaptive_part"))
+    run_scene(_adaptive_pile(), whole, quiet=True, max_steps=ADAPTIVE_N, comm=comm)
+    run_scene(_adaptive_pile(), part, quiet=True, max_steps=600, comm=comm)  # at an output: no extra row
+    run_scene(_adaptive_pile(), part, quiet=True, max_steps=ADAPTIVE_N, comm=comm, resume=True)
+    if comm.rank == 0:
+        _same(_adaptive_state(whole), _adaptive_state(part))
+        assert (whole / "energy.csv").read_text() == (part / "energy.csv").read_text()
     comm.barrier()

@@ -127,3 +127,12 @@ def test_a_calibration_collision_passing_through_is_refused_or_warned(tmp_path, 
     assert "the damping calibration failed" in capsys.readouterr().err
     zeta = forced["contact_zeta"]["cube-box"]
     assert zeta == pytest.approx(-math.log(0.9) / math.sqrt(math.pi**2 + math.log(0.9) ** 2), rel=1e-12)  # e = 0.9
+
+
+def test_progress_eta_counts_this_leg_and_the_end_time():
+    from perifem.solver.report import progress
+
+    # 100 steps of this leg (from step 900, a resume) in 10 s: 0.1 s a step, 1000 steps left
+    assert progress(1000, 2000, 1.0, 0.0, 0, 10.0, leg=(900, 0.9)).endswith("ETA 100 s")
+    # an adaptive run with a large step budget: 0.1 s simulated in 10 s, 0.5 s to t_end
+    assert progress(1000, 10**9, 1.0, 0.0, 0, 10.0, leg=(900, 0.9), t_end=1.5).endswith("ETA 50 s")

@@ -31,7 +31,9 @@ from mpi4py import MPI
 
 from perifem.contact import LawTable
 from perifem.scene.load import load_scene
-from perifem.solver.rigid_run import build_rigid, rigid_time_step
+from perifem.solver.body_engine import rigid_body_energy
+from perifem.solver.rigid_run import build_rigid
+from perifem.solver.time_step import rigid_time_step
 from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
@@ -111,7 +113,7 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
     status = "jitter"
     while r.t < t_max:
         r.step(100)
-        e = model.engine.grain_energy()
+        e = rigid_body_energy(r)
         if not np.all(np.isfinite(e)) or e.sum() > 1.0:
             status = "blow-up"
             break

@@ -120,7 +120,7 @@ class ContactModel:
         """Number of Verlet-list builds so far."""
         return self.verlet.builds
 
-    def _rebuild(self, xb: np.ndarray, vb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _rebuild(self, xb: np.ndarray, vb: np.ndarray, replay: bool = False) -> tuple[np.ndarray, np.ndarray]:
         dim = xb.shape[1]
         radius = self.verlet.radius
         ints_h, floats_h = self.halo.build(xb, self._ints[:, 1], self._ints,
@@ -132,7 +132,7 @@ class ContactModel:
         X = np.vstack([xb, floats_h[:, :dim]])
         V = np.vstack([vb, floats_h[:, dim:2 * dim]])
         need = np.arange(len(X)) < self.nb
-        pairs = self.verlet.build(X, self.c_grain, self.c_gid, need, x_ref=xb)
+        pairs = self.verlet.build(X, self.c_grain, self.c_gid, need, x_ref=xb, replay=replay)
         a, b = pairs[:, 0], pairs[:, 1]
         self.pa, self.pb = a, b
         self.plaw = self.laws.lookup(self.c_type[a], self.c_type[b])
@@ -169,6 +169,8 @@ class ContactModel:
         if rebuilt:
             X, V = self._rebuild(xb, vb)
         else:
+            if self.verlet.stale:  # restored: the saved list, from its build positions (collective)
+                self._rebuild(self.verlet.x_built, vb, replay=True)
             hx, hv = self.halo.update(xb, vb)
             X, V = (np.vstack([xb, hx]), np.vstack([vb, hv])) if len(hx) else (xb, vb)
         a, b = self.pa, self.pb

@@ -139,7 +139,7 @@ class VerletList:
         self.cutoff, self.skin = float(cutoff), float(skin)
         self.pairs = np.zeros((0, 2), dtype=np.int64)
         self.x_built: np.ndarray | None = None
-        self.builds = 0
+        self.builds, self.stale = 0, False
 
     @property
     def radius(self) -> float:
@@ -152,15 +152,21 @@ class VerletList:
             return np.inf
         return max_distance(x, self.x_built)
 
-    def invalidate(self) -> None:
-        """Force a rebuild at the next :meth:`max_displacement` check (e.g. after a restart)."""
-        self.x_built = None
+    def restore(self, x_built: np.ndarray, builds: int) -> None:
+        """Take the build positions (m) of the watched nodes and the build count of a saved list
+        (a checkpoint): :attr:`stale` until the owner rebuilds the pairs from ``x_built``
+        (:meth:`build` with ``replay=True``), which gives the saved list itself, so that the later
+        rebuilds happen at the same steps as in the run that saved it."""
+        self.x_built, self.builds, self.stale = np.array(x_built, float), int(builds), True
 
     def build(self, x: np.ndarray, grain: np.ndarray, gid: np.ndarray, need: np.ndarray | None = None,
-              x_ref: np.ndarray | None = None) -> np.ndarray:
+              x_ref: np.ndarray | None = None, replay: bool = False) -> np.ndarray:
         """Rebuild from positions ``x``; ``x_ref`` (default ``x``) are the positions whose
-        displacement is watched later (the owned nodes)."""
+        displacement is watched later (the owned nodes). ``replay``: rebuild a restored list
+        from its build positions, without counting a build."""
         self.pairs = candidate_pairs(x, grain, gid, self.radius, need)
-        self.x_built = (x if x_ref is None else x_ref).copy()
-        self.builds += 1
+        self.stale = False
+        if not replay:
+            self.x_built = (x if x_ref is None else x_ref).copy()
+            self.builds += 1
         return self.pairs

@@ -26,11 +26,13 @@ engine carry from one step to the next):
 * the energy and wall-reaction history rows, the settling watch, the penetration monitor of each
   rank, the initial heights and momentum, and the wall-clock seconds of the earlier legs.
 
-The Verlet list is not stored: a resume forces a rebuild at its first force evaluation. That
-does not change the trajectory: every valid list (no node moved more than skin/2 since its
-build) holds every pair within the contact radius, the active pairs are taken in the canonical
-(global id) order whatever the list, and contact forces depend only on the active pairs and the
-history. The test suite checks bit-for-bit equality of resumed and uninterrupted runs.
+The Verlet list is stored as its build positions and build count (per rank): a resume rebuilds
+the same list from them at its first force evaluation, so that the later rebuilds come at the
+same steps as in the uninterrupted run. The forces would not need it (every valid list holds
+every pair within the contact radius, the active pairs are taken in the canonical global-id
+order whatever the list), but the adaptive rigid step re-estimates at each rebuild
+(:mod:`perifem.solver.adaptive_step`, whose controller state is stored too). The test suite
+checks bit-for-bit equality of resumed and uninterrupted runs.
 
 Debian's h5py is serial: every rank's state is gathered to rank 0, which writes the file under a
 temporary name and renames it (``os.replace``), so a crash while writing leaves the previous
@@ -51,16 +53,15 @@ from mpi4py import MPI
 
 from perifem.contact.law import PairHistory
 from perifem.pd.history import EnergyHistory
+from perifem.solver.body_engine import BodyEngine
 from perifem.solver.engine import Engine
 from perifem.solver.report import BulkHistory, GrainHistory, SettleWatch, WallHistory
-from perifem.solver.modal_run import ModalEngine
-from perifem.solver.rigid_run import RigidEngine
 from perifem.solver.stepper import CoupledStepper, StepStats
 
 __all__ = ["CHECKPOINT", "RunRecord", "StopSignal", "write_checkpoint", "read_checkpoint"]
 
 CHECKPOINT = "checkpoint.h5"
-FORMAT = 2
+FORMAT = 3
 _MODELS = {"rigid": "rigid", "modal": "modal", "nodes": "peridynamic or mixed"}  # the engine attribute of a checkpoint
 
 
@@ -141,6 +142,10 @@ def _pair_state(contact, walls, rank: int, dim: int) -> dict[str, np.ndarray]:
     if h is not None:
         s.update({"contact/rank": np.full(len(h), rank, np.int64), "contact/key": h.keys,
                   "contact/xi": h.xi.reshape(-1, dim), "contact/rel": h.rel.reshape(-1, dim)})
+    verlet = contact.verlet if contact is not None else None
+    if verlet is not None and verlet.x_built is not None:  # the list's build positions and count
+        s.update({"verlet/rank": np.full(len(verlet.x_built), rank, np.int64), "verlet/x": verlet.x_built,
+                  "verlet/builds": np.full(len(verlet.x_built), verlet.builds, np.int64)})
     if walls is not None:
         w = walls.history
         s.update({"walls/key": w.keys, "walls/xi": w.xi.reshape(-1, dim), "walls/rel": w.rel.reshape(-1, dim)})
@@ -160,33 +165,26 @@ def _local_state(stepper: CoupledStepper) -> dict[str, np.ndarray]:
     return s
 
 
-def _rigid_state(engine: RigidEngine) -> dict[str, np.ndarray]:
-    """Per-rank arrays of a rigid engine: bodies by global grain id, friction histories."""
-    s = {"bodies/gid": engine.grain, "bodies/state": engine.rigid.state()}
-    s.update(_pair_state(engine.forces.contact, engine.walls, engine.comm.rank, engine.dim))
-    return s
-
-
-def _modal_state(engine: ModalEngine) -> dict[str, np.ndarray]:
-    """Per-rank arrays of a modal engine: bodies and amplitudes by global grain id, friction histories."""
-    s = {"bodies/gid": engine.grain, "bodies/state": engine.modal.state()}
+def _body_state(engine: BodyEngine) -> dict[str, np.ndarray]:
+    """Per-rank arrays of a rigid or modal engine: bodies by global grain id, friction histories."""
+    s = {"bodies/gid": engine.grain, "bodies/state": engine.bodies.state()}
+    if engine.adaptive is not None:  # one row per rank (the same on every rank)
+        s["adaptive/state"] = engine.adaptive.state()[None, :]
     s.update(_pair_state(engine.forces.contact, engine.walls, engine.comm.rank, engine.dim))
     return s
 
 
 def _engine_state(engine: Engine) -> dict[str, np.ndarray]:
     """Per-rank arrays of any engine."""
-    if isinstance(engine, ModalEngine):
-        return _modal_state(engine)
-    return _rigid_state(engine) if isinstance(engine, RigidEngine) else _local_state(engine)
+    return _body_state(engine) if isinstance(engine, BodyEngine) else _local_state(engine)
 
 
 def _shape(engine: Engine) -> dict:
     """What a checkpoint must match: the engine kind, node and bond-operator counts."""
-    if isinstance(engine, (RigidEngine, ModalEngine)):
-        return {"engine": "rigid" if isinstance(engine, RigidEngine) else "modal", "nodes": engine.cloud.n_global,
-                "operators": 0}
-    return {"engine": "nodes", "nodes": engine.cloud.n_global, "operators": len(engine.operators)}
+    if isinstance(engine, BodyEngine):
+        return {"engine": engine.kind, "nodes": engine.cloud.n_global, "operators": 0,
+                "adaptive": int(engine.adaptive is not None)}
+    return {"engine": "nodes", "nodes": engine.cloud.n_global, "operators": len(engine.operators), "adaptive": 0}
 
 
 def write_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: MPI.Comm) -> None:
@@ -196,7 +194,7 @@ def write_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: 
     ----------
     path : path
         The ``.h5`` file (replaced if present).
-    engine : CoupledStepper, RigidEngine or ModalEngine
+    engine : CoupledStepper or BodyEngine (rigid, modal)
     record : RunRecord
     comm : MPI.Comm
     """
@@ -262,6 +260,9 @@ def _check(path: Path, engine: Engine, comm: MPI.Comm) -> str | None:
         if int(a["nodes"]) != shape["nodes"] or int(a["operators"]) != shape["operators"]:
             return (f"--resume: {path} holds {int(a['nodes'])} nodes and {int(a['operators'])} bond operators, "
                     f"the scene gives {shape['nodes']} and {shape['operators']}: the scene changed")
+        if int(a["adaptive"]) != shape["adaptive"]:
+            return (f"--resume: {path} was written by a run with time.adaptive = {bool(a['adaptive'])}, the "
+                    f"scene has {bool(shape['adaptive'])}: the scene changed")
         if float(a["dt"]) != engine.dt:
             return f"--resume: {path} was written with dt = {float(a['dt']):.6g} s, this run has {engine.dt:.6g} s"
     return None
@@ -286,7 +287,8 @@ def _restore_pairs(f, contact, walls, node_gid: np.ndarray, comm: MPI.Comm, dim:
     if contact is not None:
         mine = f["contact/rank"][...] == comm.rank
         contact.history = _history(dim, *(f[f"contact/{n}"][...][mine] for n in ("key", "xi", "rel")))
-        contact.verlet.invalidate()
+        mine = f["verlet/rank"][...] == comm.rank
+        contact.verlet.restore(f["verlet/x"][...][mine], int(f["verlet/builds"][...].max(initial=0)))
     if walls is not None:
         keys = f["walls/key"][...]
         mine = np.isin(keys // max(len(walls.p0), 1), node_gid)
@@ -311,20 +313,12 @@ def _restore_nodes(f, stepper: CoupledStepper, comm: MPI.Comm) -> None:
         stepper.rigid.set_state(f["rigid/state"][...][_rows(f["rigid/gid"][...], stepper.rigid.gid, "rigid grains")])
 
 
-def _restore_rigid(f, engine: RigidEngine, comm: MPI.Comm) -> None:
-    """A rigid engine's state: bodies (their last loads included), friction, walls."""
-    r = engine.rigid
-    r.set_state(f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grain, "grains")])
-    r.t, r.steps = float(f.attrs["time"]), int(f.attrs["step"])
-    _restore_pairs(f, engine.forces.contact, engine.walls, engine.nodes.gid, comm, engine.dim)
-    if engine.walls is not None:
-        engine.forces.reactions = engine.walls.reactions.copy()
-
-
-def _restore_modal(f, engine: ModalEngine, comm: MPI.Comm) -> None:
-    """A modal engine's state: bodies and amplitudes (their last loads included), friction, walls."""
+def _restore_bodies(f, engine: BodyEngine, comm: MPI.Comm) -> None:
+    """A rigid or modal engine's state: bodies (their last loads included), friction, walls."""
     rows = f["bodies/state"][...][_rows(f["bodies/gid"][...], engine.grain, "grains")]
-    engine.modal.restore(rows, float(f.attrs["time"]), int(f.attrs["step"]))
+    engine.restore_bodies(rows, float(f.attrs["time"]), int(f.attrs["step"]))
+    if engine.adaptive is not None:
+        engine.adaptive.restore(f["adaptive/state"][comm.rank])
     _restore_pairs(f, engine.forces.contact, engine.walls, engine.nodes.gid, comm, engine.dim)
     if engine.walls is not None:
         engine.forces.reactions = engine.walls.reactions.copy()
@@ -344,10 +338,8 @@ def read_checkpoint(path: str | Path, engine: Engine, record: RunRecord, comm: M
     if error:
         raise ValueError(error)
     with h5py.File(path, "r") as f:
-        if isinstance(engine, ModalEngine):
-            _restore_modal(f, engine, comm)
-        elif isinstance(engine, RigidEngine):
-            _restore_rigid(f, engine, comm)
+        if isinstance(engine, BodyEngine):
+            _restore_bodies(f, engine, comm)
         else:
             _restore_nodes(f, engine, comm)
         run = f["run"]

@@ -12,7 +12,7 @@ damped with the ratio ``model.modal_damping``. Zero modes leave the rigid body o
 
 Contact: the boundary nodes of the :class:`~perifem.solver.build.GrainSystem` cloud, placed on
 the deformed grains (x = c + R (X + Phi q)), with the same :class:`ContactModel`, walls and
-:class:`~perifem.solver.rigid_run.RigidForces` callback as a rigid run; the contact laws come
+:class:`~perifem.solver.body_engine.BodyForces` callback as a rigid run; the contact laws come
 from the calibration pre-pass of rigid pairs (node damping calibrated to the restitution; the
 modes add their own loss on top). The modal forces are the contact forces projected on the modes.
 
@@ -38,7 +38,6 @@ strain energy plus the contact springs'.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -53,17 +52,12 @@ from perifem.modal import ModalSystem, ModeSet, grain_modes
 from perifem.modal.body import contact_inverse_mass
 from perifem.pd.material import PMB, young_modulus
 from perifem.pd.segment import mesh_segment_filter
-from perifem.rigid import RigidBody, matrix_to_quaternion
+from perifem.rigid import RigidBody
 from perifem.rigid.body import body_from_mesh
+from perifem.solver.body_engine import BodyEngine, BodyModel, calibrated_body_step
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.calibration import contact_laws, named_zetas
-from perifem.solver.engine import ReactionSums
-from perifem.solver.model_choice import expected_impact_speed
-from perifem.solver.rigid_run import RigidForces
-from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
-                                      rigid_time_step)
 
-__all__ = ["DEFAULT_MODES", "ModalEngine", "ModalModel", "build_modal", "modal_time_step", "reference_modes"]
+__all__ = ["DEFAULT_MODES", "ModalEngine", "build_modal", "modal_time_step", "reference_modes"]
 
 #: Elastic modes per grain type when the scene gives neither ``model.modes`` nor ``model.mode_cutoff``.
 DEFAULT_MODES = 8
@@ -147,9 +141,9 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
     return limit, mode_limit
 
 
-class ModalEngine:
+class ModalEngine(BodyEngine):
     """The grains of this rank as modal bodies carrying the cloud's boundary nodes: the run loop's
-    engine of an all-modal scene (:class:`~perifem.solver.engine.Engine`).
+    engine of an all-modal scene (:class:`~perifem.solver.body_engine.BodyEngine`).
 
     Parameters
     ----------
@@ -167,36 +161,23 @@ class ModalEngine:
     ----------
     modal : ModalSystem
         Bodies in the order of ``grain`` (global grain ids owned here, sorted).
-    nodes : ContactNodes
-        The boundary nodes, in the order of ``modal``'s contact nodes.
-    forces : RigidForces
-        The force callback set on ``modal``.
     """
 
+    kind = "modal"
     non_finite = "modal grain state"
 
     def __init__(self, scene: Any, system: GrainSystem, modes: list[ModeSet], bodies: list[RigidBody], dt: float,
                  comm: MPI.Comm, laws: LawTable, wall_laws: dict) -> None:
-        cloud = system.cloud
-        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
-        dim = self.dim
-        self.grain = np.unique(cloud.grain)
-        if len(self.grain) == 0:
-            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
+        super().__init__(scene, system, comm)
+        cloud = self.cloud
         refs = system.grain_ref[self.grain]
-        types = system.grain_type[self.grain]
-        R = np.array([system.transforms[g].rotation for g in self.grain])
-        shift = np.array([system.transforms[g].translation for g in self.grain])
-        centroid = np.array([bodies[r].centroid for r in refs])
-        position = np.einsum("nij,nj->ni", R, centroid) + shift
-        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
-            np.array([matrix_to_quaternion(r) for r in R])
-        velocity = np.array([scene.grains[t].velocity for t in types], float).reshape(-1, dim)
+        position, orientation, velocity = self.initial_poses(scene, np.array([bodies[r].centroid for r in refs]))
         self.modal = ModalSystem(modes, refs, position, orientation, velocity=velocity,
                                  zeta=scene.model.modal_damping, gravity=scene.loads.gravity, dt=dt, bodies=bodies)
+        self.frame = self.modal.rigid
         # each cloud node's reference node: the key (local body, reference node) -> cloud index
         body = np.searchsorted(self.grain, cloud.grain)
-        ref_xy = np.einsum("nji,nj->ni", R[body], cloud.x - shift[body])
+        ref_xy = np.einsum("nji,nj->ni", self.R[body], cloud.x - self.shift[body])
         ref_node = np.empty(cloud.n, np.int64)
         for r in np.unique(refs):
             on = np.flatnonzero(refs[body] == r)
@@ -217,30 +198,9 @@ class ModalEngine:
         self._mesh_index = cloud_index(g_mesh, n_mesh)
         vol = cloud.volume[idx]
         rho = np.array([scene.materials[g.material].rho for g in scene.grains])[system.node_type[idx]]
-        self.nodes = ContactNodes(comm, vol, rho * vol, cloud.grain[idx], system.node_type[idx],
-                                  cloud.global_index[idx], np.ones(len(idx), bool))
-        self.forces = RigidForces(self.modal, self.nodes, laws, scene, wall_laws)
-        self.modal.set_force_fn(self.forces)
-        self.walls, self.dt, self.n_grains = self.forces.walls, float(dt), system.n_grains
-        self.reactions = ReactionSums(len(self.forces.reactions), 0, dim, comm)
-        self.penetration = self.forces.monitor
-
-    @property
-    def time(self) -> float:
-        """Simulated time (s)."""
-        return self.modal.t
-
-    @property
-    def step_count(self) -> int:
-        """Steps taken."""
-        return self.modal.steps
-
-    def step(self) -> None:
-        """One step of the grains, then of the walls; the wall reactions are summed."""
-        self.modal.step()
-        if self.walls is not None:
-            self.walls.advance(self.dt)
-        self.reactions.add(self.forces.reactions, None)
+        self.attach(scene, self.modal, ContactNodes(comm, vol, rho * vol, cloud.grain[idx], system.node_type[idx],
+                                                    cloud.global_index[idx], np.ones(len(idx), bool)),
+                    laws, wall_laws)
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of every owned mesh node on the deformed grains (n, dim)."""
@@ -249,87 +209,18 @@ class ModalEngine:
         x[self._mesh_index], v[self._mesh_index] = xm, vm
         return x, v
 
-    def _sum(self, value: float) -> float:
-        return self.comm.allreduce(value, op=MPI.SUM)
+    def internal_energy(self) -> tuple[float, float]:
+        """Modal kinetic and strain energy (J) of this rank's grains."""
+        return self.modal.modal_energy()
 
-    def max_grain_rigid_energy(self) -> float:
-        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
-        return self.comm.allreduce(float(self.modal.grain_energy()[0].max()), op=MPI.MAX)
-
-    def kinetic_energy(self) -> float:
-        """Rigid-body plus modal kinetic energy over all ranks (J)."""
-        return self._sum(self.modal.rigid.kinetic_energy() + self.modal.modal_energy()[0])
-
-    def elastic_energy(self) -> float:
-        """Modal strain energy plus the contact and wall springs' at the last evaluation (J; collective)."""
-        return self._sum(self.modal.modal_energy()[1]) + self.forces.global_stats()[1]
-
-    def momentum(self) -> np.ndarray:
-        """Total linear momentum over all ranks (kg m/s)."""
-        return self.comm.allreduce(self.modal.momentum(), op=MPI.SUM)
-
-    def finite(self) -> bool:
-        """Whether every body state and modal amplitude is finite on every rank."""
-        return bool(self.comm.allreduce(bool(np.isfinite(self.modal.state()).all()), op=MPI.LAND))
-
-    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
-        every rank (collective)."""
-        xv = np.zeros((2, self.n_grains, self.dim))
-        xv[0, self.grain], xv[1, self.grain] = self.modal.rigid.x, self.modal.rigid.v
-        xv = self.comm.allreduce(xv, op=MPI.SUM)
-        return xv[0], xv[1]
-
-    def contact_count(self) -> int:
-        """Active contact pairs at the last evaluation (collective)."""
-        return self.forces.global_stats()[0]
-
-    def mean_reactions(self) -> np.ndarray:
-        """Reactions (N) of the walls averaged over the steps since the last call (the current ones
-        if none); resets the sums (collective)."""
-        return self.reactions.mean(lambda: np.reshape(self.forces.reactions, (-1, self.dim)))
-
-    def damage(self) -> np.ndarray:
-        """Zeros: modal grains do not break."""
-        return np.zeros(self.cloud.n)
-
-    def broken_bonds(self) -> int:
-        """Zero: modal grains have no bonds."""
-        return 0
-
-
-@dataclass
-class ModalModel:
-    """A modal run ready to step (the attributes of :class:`~perifem.solver.rigid_run.RigidModel`).
-
-    Attributes
-    ----------
-    system : GrainSystem
-    engine : ModalEngine
-    ts : TimeStep
-        Time step and the modal stability limit (s).
-    v_admissible : float
-        Smallest admissible approach speed (m/s), of the rigid bodies.
-    laws, wall_laws : LawTable, dict
-    modes : list of ModeSet
-        Per reference mesh.
-    n_bonds : int
-        Zero.
-    """
-
-    system: GrainSystem
-    engine: ModalEngine
-    ts: TimeStep
-    v_admissible: float
-    laws: LawTable
-    wall_laws: dict
-    modes: list
-    n_bonds: int = 0
-    adaptive: None = None  # the modal step is fixed
+    def restore_bodies(self, rows: np.ndarray, t: float, steps: int) -> None:
+        """Set the bodies' and amplitudes' checkpoint rows (:meth:`ModalSystem.state`), time (s) and
+        step count."""
+        self.modal.restore(rows, t, steps)
 
 
 def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str], None] | None = None,
-                max_steps: int | None = None) -> ModalModel:
+                max_steps: int | None = None) -> BodyModel:
     """Build the modal model of a validated, all-modal scene: grains, modes (rank 0, cached,
     broadcast), calibrated laws, time step (a run above ``time.max_steps`` or a contact too soft for
     the weight is refused before the calibration), bodies and force callback."""
@@ -353,22 +244,15 @@ def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str]
     log(f"modal model: {system.n_grains} grains, {cloud.n_global} nodes, "
         + ", ".join(f"{m.k}" for m in modes) + f" {scene.model.mode_method} modes per reference mesh "
         f"(highest {top:.4g} rad/s, modal damping {zeta:g}) on {comm.size} rank(s)")
-    rc = check_before_calibration(scene, system, math.inf,
-                                  lambda laws, walls: modal_time_step(scene, system, modes, bodies, laws, walls,
-                                                                      zeta)[0], max_steps, log, "modal contact")
-    laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
-    zetas = named_zetas(scene, laws, wall_laws)
-    log("contact damping ratio per pair (calibrated on rigid pairs): "
-        + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
-    limit, mode_limit = modal_time_step(scene, system, modes, bodies, laws, wall_laws, zeta)
-    _, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
-    v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
-    if v_expected > v_admissible:
-        log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
-            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
-    ts = choose_time_step(scene, math.inf, limit, rc, "modal contact (modes and contact springs)")
-    check_run_length(scene, ts.dt, max_steps)
-    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {limit:.4g} s, highest mode alone "
+
+    def limit_of(laws: LawTable, wall_laws: dict) -> float:
+        return modal_time_step(scene, system, modes, bodies, laws, wall_laws, zeta)[0]
+
+    laws, wall_laws, ts, v_admissible, _ = calibrated_body_step(
+        scene, system, comm, log, max_steps, limit_of, "modal contact (modes and contact springs)",
+        " (calibrated on rigid pairs)")
+    mode_limit = modal_time_step(scene, system, modes, bodies, laws, wall_laws, zeta)[1]
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {ts.contact:.4g} s, highest mode alone "
         f"{mode_limit:.4g} s)")
     engine = ModalEngine(scene, system, modes, bodies, ts.dt, comm, laws, wall_laws)
-    return ModalModel(system, engine, ts, v_admissible, laws, wall_laws, modes)
+    return BodyModel(system, engine, ts, v_admissible, laws, wall_laws, modes=modes)

@@ -106,10 +106,20 @@ class SettleWatch:
                 f"for {self.window:g} s)")
 
 
-def progress(step: int, n_steps: int, t: float, kinetic: float, contacts: float, elapsed: float) -> str:
-    """One progress line: step, simulated time, kinetic energy, contacts, ETA."""
-    return (f"step {step}/{n_steps} t = {t:.6g} s KE = {kinetic:.4g} J contacts = {contacts:g} "
-            f"ETA {elapsed / step * (n_steps - step):.0f} s")
+def progress(step: int, n_steps: int, t: float, kinetic: float, contacts: float, elapsed: float,
+             leg: tuple[int, float] = (0, 0.0), t_end: float = math.inf) -> str:
+    """One progress line: step, simulated time (s), kinetic energy (J), contacts, ETA (s).
+
+    ``elapsed`` (s) is the wall time since the step and simulated time ``leg`` this leg of the run
+    started from (a resumed run's checkpoint). The ETA is the sooner of the end by steps (at the
+    leg's mean cost per step) and by ``t_end`` (at its mean simulated time per wall second: an
+    adaptive step's run reaches ``t_end`` long before its step budget).
+    """
+    steps, simulated = step - leg[0], t - leg[1]
+    eta = elapsed / steps * (n_steps - step) if steps > 0 else math.inf
+    if simulated > 0 and math.isfinite(t_end):
+        eta = min(eta, elapsed / simulated * max(t_end - t, 0.0))
+    return f"step {step}/{n_steps} t = {t:.6g} s KE = {kinetic:.4g} J contacts = {contacts:g} ETA {eta:.0f} s"
 
 
 class WallHistory:

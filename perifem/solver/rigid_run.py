@@ -25,7 +25,7 @@ frequency is 3.4 times lower, and the pile settles at up to 8 times the default 
 the limit), never settles at 12 and blows up at 16 (``experiments/validation/rigid_dt_stability.py``).
 
 Cost per step: the bodies move their contact nodes only (the boundary nodes; interior mesh nodes
-are placed for outputs only), :class:`RigidForces` adds the grain contact and wall forces into
+are placed for outputs only), :class:`~perifem.solver.body_engine.BodyForces` adds the grain contact and wall forces into
 one buffer allocated once, and the bodies take the resultants (:class:`RigidSystem`). The
 contact statistics are not reduced over ranks per step (the Verlet rebuild test and the walls'
 reactions are the only per-step collectives); energies, contact counts, the settle test and the
@@ -39,75 +39,28 @@ output. The "elastic" energy is that of the contact springs (rigid grains store 
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from mpi4py import MPI
 
-from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
-from perifem.contact.timestep import PenetrationMonitor
-from perifem.contact.walls import AnalyticWall, WallSet
-from perifem.rigid import RigidBody, RigidSystem, matrix_to_quaternion
+from perifem.contact import ContactNodes, LawTable
+from perifem.rigid import RigidSystem
 from perifem.rigid.body import body_from_mesh
 from perifem.solver.adaptive_step import AdaptiveStep
-from perifem.solver.bodies import fixed_types
+from perifem.solver.body_engine import BodyEngine, BodyModel, calibrated_body_step
 from perifem.solver.build import GrainSystem, build_grains
-from perifem.solver.calibration import contact_laws, named_zetas
-from perifem.solver.engine import ReactionSums, body_sums
-from perifem.solver.model_choice import expected_impact_speed
 from perifem.solver.rigid_surface import SampledSurfaces
-from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
-                                      rigid_time_step)
+from perifem.solver.time_step import rigid_time_step
 
-__all__ = ["build_rigid", "RigidModel", "RigidEngine", "RigidForces"]
-
-class RigidForces:
-    """The nodal force callback of a rigid run: grain contact and walls added into one buffer.
-
-    The contact statistics of each evaluation stay local to the rank (no reduction per step):
-    :meth:`global_stats` reduces the last one at output time, ``monitor.reduced`` the
-    penetration record at the end. Walls reduce their reactions every evaluation (force-driven
-    lids need them). ``nodal`` holds the nodal forces of the last evaluation.
-    """
-
-    def __init__(self, rigid: RigidSystem, nodes: ContactNodes, laws: LawTable, scene: Any,
-                 wall_laws: dict) -> None:
-        self.rigid, self.comm = rigid, nodes.comm
-        self.contact = ContactModel(nodes, laws, reduce_stats=False)
-        self.walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws,
-                             len(scene.grains)) if scene.walls else None
-        self.monitor = PenetrationMonitor()
-        dim = rigid.dim
-        self.stats = ContactStats()
-        self.reactions = np.zeros((len(scene.walls), dim))
-        self.nodal = np.zeros((nodes.n, dim))
-
-    def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
-        f = self.nodal
-        f.fill(0.0)
-        self.stats = self.contact.forces(x, v, f)
-        self.monitor.update(self.stats, self.rigid.steps)
-        if self.walls is not None:
-            self.reactions = self.walls.forces(x, v, t, f)
-        return f
-
-    def global_stats(self) -> tuple[float, float]:
-        """Active pairs and the elastic energy of the contact and wall springs (J) of the last
-        evaluation, over all ranks (collective)."""
-        st = self.stats.reduce(self.comm)
-        return st.n_active, st.energy + (self.walls.energy if self.walls is not None else 0.0)
+__all__ = ["build_rigid", "RigidEngine"]
 
 
-class RigidEngine:
+class RigidEngine(BodyEngine):
     """The grains of this rank as rigid bodies carrying the cloud's boundary nodes: the run loop's
-    engine of an all-rigid scene (:class:`~perifem.solver.engine.Engine`).
+    engine of an all-rigid scene (:class:`~perifem.solver.body_engine.BodyEngine`).
 
-    A step is one :meth:`RigidSystem.step` (the contact nodes only), then the walls' motion; the
-    reactions of the walls and of the fixed grain types (the sums of the nodal forces on their
-    contact nodes) are added to :attr:`reactions`. Every mesh node is placed only when asked
-    (:meth:`node_state`, at outputs).
+    Every mesh node is placed only when asked (:meth:`node_state`, at outputs).
 
     Parameters
     ----------
@@ -118,87 +71,42 @@ class RigidEngine:
     comm : MPI.Comm
     laws, wall_laws : LawTable, dict
         The contact laws of grain-type pairs and of (wall, type) pairs.
+    surfaces : SampledSurfaces, optional
+        With ``contact.surface = "sampled"``: the contact nodes resampled on each boundary.
 
     Attributes
     ----------
     rigid : RigidSystem
         Bodies in the order of ``grain`` (global grain ids owned here, sorted).
-    nodes : ContactNodes
-        The boundary nodes (the rigid system's nodes).
-    forces : RigidForces
-        The force callback set on ``rigid``.
     """
 
+    kind = "rigid"
     non_finite = "rigid-body state"
 
     def __init__(self, scene: Any, system: GrainSystem, dt: float, comm: MPI.Comm, laws: LawTable,
                  wall_laws: dict, surfaces: SampledSurfaces | None = None) -> None:
-        cloud = system.cloud
-        self.cloud, self.comm, self.dim = cloud, comm, cloud.dim
-        dim = self.dim
-        self.grain = np.unique(cloud.grain)
-        if len(self.grain) == 0:
-            raise ValueError(f"rank {comm.rank} holds no grain: run with at most {system.n_grains} ranks")
-        grains = scene.grains
-        rho_t = np.array([scene.materials[g.material].rho for g in grains])
+        super().__init__(scene, system, comm)
+        cloud, types = self.cloud, self.types
+        rho_t = np.array([scene.materials[g.material].rho for g in scene.grains])
         ref_bodies = [body_from_mesh(ref.points, ref.cells, rho_t[t])
                       for ref, t in zip(system.references, system.reference_type)]
-        types = system.grain_type[self.grain]
-        bodies: list[RigidBody] = [ref_bodies[system.grain_ref[g]] for g in self.grain]
-        R = np.array([system.transforms[g].rotation for g in self.grain])
-        shift = np.array([system.transforms[g].translation for g in self.grain])
-        centroid = np.array([b.centroid for b in bodies])
-        position = np.einsum("nij,nj->ni", R, centroid) + shift
-        orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
-            np.array([matrix_to_quaternion(r) for r in R])
-        velocity = np.array([grains[t].velocity for t in types], float).reshape(-1, dim)
-        fixed = np.array([grains[t].fixed for t in types], bool)
-        self.node_index = np.flatnonzero(cloud.boundary)
-        nb = np.searchsorted(self.grain, cloud.grain[self.node_index])
-        node_ref = np.einsum("nji,nj->ni", R[nb], cloud.x[self.node_index] - shift[nb])
-        vol, gid = cloud.volume[self.node_index], cloud.global_index[self.node_index]
+        bodies = [ref_bodies[system.grain_ref[g]] for g in self.grain]
+        position, orientation, velocity = self.initial_poses(scene, np.array([b.centroid for b in bodies]))
+        fixed = np.array([scene.grains[t].fixed for t in types], bool)
+        node_index = np.flatnonzero(cloud.boundary)
+        nb = np.searchsorted(self.grain, cloud.grain[node_index])
+        node_ref = np.einsum("nji,nj->ni", self.R[nb], cloud.x[node_index] - self.shift[nb])
+        vol, gid = cloud.volume[node_index], cloud.global_index[node_index]
         if surfaces is not None:  # contact.surface = "sampled"
             nb, node_ref, vol, gid = surfaces.nodes(self.grain, cloud.n_global)
-        self.node_body = nb
-        self.rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
-                                 gravity=scene.loads.gravity, dt=dt, fixed=fixed)
-        self.nodes = ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb], gid,
-                                  np.ones(len(nb), bool))
+        self.rigid = self.frame = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
+                                              gravity=scene.loads.gravity, dt=dt, fixed=fixed)
+        self.attach(scene, self.rigid, ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb],
+                                                    gid, np.ones(len(nb), bool)), laws, wall_laws)
         # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
         self.all_body = np.searchsorted(self.grain, cloud.grain)
         self.arm0 = cloud.x - position[self.all_body]
         self.q0 = self.rigid.rotation()
-        self.forces = RigidForces(self.rigid, self.nodes, laws, scene, wall_laws)
-        self.rigid.set_force_fn(self.forces)
-        self.walls, self.dt, self.n_grains = self.forces.walls, float(dt), system.n_grains
-        kinematic = fixed_types(scene)  # the bodies of the wall reactions, by fixed type
-        body_of_type = np.full(len(grains), -1, np.int64)
-        body_of_type[kinematic] = np.arange(len(kinematic))
-        node_body = body_of_type[types[nb]]
-        self._body_nodes = np.flatnonzero(node_body >= 0)
-        self._body, self.n_bodies = node_body[self._body_nodes], len(kinematic)
-        self.reactions = ReactionSums(len(self.forces.reactions), self.n_bodies, dim, comm)
-        self.penetration = self.forces.monitor
-
-    @property
-    def time(self) -> float:
-        """Simulated time (s)."""
-        return self.rigid.t
-
-    @property
-    def step_count(self) -> int:
-        """Steps taken."""
-        return self.rigid.steps
-
-    def step(self) -> None:
-        """One step of the bodies, then of the walls; the reactions are summed."""
-        self.rigid.step()
-        if self.walls is not None:
-            self.walls.advance(self.rigid.last_dt)
-        self.reactions.add(self.forces.reactions, self._local_body_forces() if self.n_bodies else None)
-
-    def _local_body_forces(self) -> np.ndarray:
-        return body_sums(self._body, self.forces.nodal[self._body_nodes], self.n_bodies)
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of every owned mesh node (n, dim)."""
@@ -209,128 +117,33 @@ class RigidEngine:
         spin = w[:, None] * np.column_stack([-arm[:, 1], arm[:, 0]]) if self.dim == 2 else np.cross(w, arm)
         return s.x[b] + arm, s.v[b] + spin
 
-    def grain_energy(self) -> np.ndarray:
-        """Rigid-body kinetic energy (J) of each local grain."""
-        s = self.rigid
-        e = 0.5 * s.mass * (s.v**2).sum(axis=1)
-        if self.dim == 2:
-            return e + 0.5 * s.inertia * s.omega**2
-        return e + 0.5 * (s.pi**2 / s.inertia).sum(axis=1)
-
-    def max_grain_rigid_energy(self) -> float:
-        """Largest per-grain rigid-body kinetic energy over all ranks (J)."""
-        return self.comm.allreduce(float(self.grain_energy().max()), op=MPI.MAX)
-
-    def kinetic_energy(self) -> float:
-        """Total kinetic energy over all ranks (J)."""
-        return self.comm.allreduce(self.rigid.kinetic_energy(), op=MPI.SUM)
-
-    def momentum(self) -> np.ndarray:
-        """Total linear momentum over all ranks (kg m/s)."""
-        return self.comm.allreduce(self.rigid.momentum(), op=MPI.SUM)
-
-    def finite(self) -> bool:
-        """Whether every body state is finite on every rank."""
-        s = self.rigid
-        state = [s.x, s.v] + ([s.theta, s.omega] if self.dim == 2 else [s.q, s.pi])
-        return bool(self.comm.allreduce(all(np.isfinite(a).all() for a in state), op=MPI.LAND))
-
-    def grain_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Centre positions (m) and velocities (m/s), (n_grains, dim) each by global grain id, on
-        every rank (collective)."""
-        xv = np.zeros((2, self.n_grains, self.dim))
-        xv[0, self.grain], xv[1, self.grain] = self.rigid.x, self.rigid.v
-        xv = self.comm.allreduce(xv, op=MPI.SUM)
-        return xv[0], xv[1]
-
-    def elastic_energy(self) -> float:
-        """Energy of the contact and wall springs at the last evaluation (J; collective)."""
-        return self.forces.global_stats()[1]
-
-    def contact_count(self) -> int:
-        """Active contact pairs at the last evaluation (collective)."""
-        return self.forces.global_stats()[0]
-
-    def mean_reactions(self) -> np.ndarray:
-        """Reactions (N) of the walls, then of the fixed grain types, averaged over the steps since
-        the last call (the current ones if none); resets the sums (collective)."""
-        def current() -> np.ndarray:
-            bodies = self.comm.allreduce(self._local_body_forces(), op=MPI.SUM)
-            return np.vstack([np.reshape(self.forces.reactions, (-1, self.dim)), bodies])
-
-        return self.reactions.mean(current)
-
-    def damage(self) -> np.ndarray:
-        """Zeros: rigid grains do not break."""
-        return np.zeros(self.cloud.n)
-
-    def broken_bonds(self) -> int:
-        """Zero: rigid grains have no bonds."""
-        return 0
+    def restore_bodies(self, rows: np.ndarray, t: float, steps: int) -> None:
+        """Set the bodies' checkpoint rows (:meth:`RigidSystem.state`), time (s) and step count."""
+        self.rigid.set_state(rows)
+        self.rigid.t, self.rigid.steps = t, steps
 
 
-@dataclass
-class RigidModel:
-    """A rigid run ready to step.
-
-    Attributes
-    ----------
-    system : GrainSystem
-        The built grains (meshes, cloud).
-    engine : RigidEngine
-        The bodies of this rank and their force callback (``engine.forces``).
-    ts : TimeStep
-        Time step and the rigid contact stability limit (s).
-    v_admissible : float
-        Smallest admissible approach speed (m/s).
-    laws, wall_laws : LawTable, dict
-        The calibrated contact laws of grain-type pairs and of (wall, type) pairs.
-    n_bonds : int
-        Zero (the peridynamic model's bond count).
-    adaptive : AdaptiveStep or None
-        With ``time.adaptive``: the force callback that sets each next step.
-    """
-
-    system: GrainSystem
-    engine: RigidEngine
-    ts: TimeStep
-    v_admissible: float
-    laws: LawTable
-    wall_laws: dict
-    n_bonds: int = 0
-    adaptive: AdaptiveStep | None = None
-
-
-def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> RigidModel:
+def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> BodyModel:
     """Build the rigid model of a validated, all-rigid scene: grains, calibrated laws, time step
     (:mod:`perifem.solver.time_step`; a run above ``time.max_steps`` or a contact too soft for the
     weight is refused before the calibration), bodies and force callback."""
     log = log or (lambda line: None)
     system = build_grains(scene, comm)
     cloud = system.cloud
-    dim = cloud.dim
     log(f"rigid model: {system.n_grains} grains, {cloud.n_global} nodes "
         f"({comm.allreduce(int(cloud.boundary.sum()), op=MPI.SUM)} contact nodes) on {comm.size} rank(s)")
-    rc = check_before_calibration(scene, system, math.inf,
-                                  lambda laws, walls: rigid_time_step(scene, system, laws, walls)[0], max_steps, log,
-                                  "rigid contact")
-    laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
-    zetas = named_zetas(scene, laws, wall_laws)
-    log("contact damping ratio per pair: " + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
-    limit, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
-    v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
-    if v_expected > v_admissible:
-        log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
-            f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
-    ts = choose_time_step(scene, math.inf, limit, rc, "rigid contact")
-    check_run_length(scene, ts.dt, max_steps)
-    dt = ts.dt
-    log(f"dt = {dt:.4g} s ({ts.source}; rigid contact limit {limit:.4g} s)")
+
+    def limit_of(laws: LawTable, wall_laws: dict) -> float:
+        return rigid_time_step(scene, system, laws, wall_laws)[0]
+
+    laws, wall_laws, ts, v_admissible, rc = calibrated_body_step(scene, system, comm, log, max_steps, limit_of,
+                                                                 "rigid contact")
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; rigid contact limit {ts.contact:.4g} s)")
     surfaces = SampledSurfaces(scene, system, laws) if scene.contact.surface == "sampled" else None
-    engine = RigidEngine(scene, system, dt, comm, laws, wall_laws, surfaces)
-    adaptive = AdaptiveStep(scene, engine.rigid, engine.forces, rc) if scene.time.adaptive else None
-    if adaptive is not None:
+    engine = RigidEngine(scene, system, ts.dt, comm, laws, wall_laws, surfaces)
+    if scene.time.adaptive:
+        engine.adaptive = adaptive = AdaptiveStep(scene, engine.rigid, engine.forces, rc)
         engine.rigid.set_force_fn(adaptive)
         log(f"time.adaptive: dt re-estimated at each contact-list rebuild, first {engine.rigid.dt:.4g} s "
             f"(safety {adaptive.safety:g}, static cap {adaptive.cap:.4g} s)")
-    return RigidModel(system, engine, ts, v_admissible, laws, wall_laws, adaptive=adaptive)
+    return BodyModel(system, engine, ts, v_admissible, laws, wall_laws)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import time
 from pathlib import Path
@@ -101,9 +102,6 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     system, ts, engine = model.system, model.ts, model.engine
     cloud, dim = system.cloud, system.cloud.dim
     adaptive = model.adaptive
-    if adaptive is not None and resume:
-        raise ValueError("--resume: a run with time.adaptive = true cannot resume yet (its step controller is not "
-                         "in the checkpoint); run it again, or without time.adaptive")
     n_steps = run_length(scene.time, ts.dt, max_steps) if adaptive is None else adaptive.step_budget(max_steps,
                                                                                                      scene.time)
     every = max(1, scene.output.every)
@@ -149,6 +147,8 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         output()
         record.p0 = engine.momentum()
     p0, t0, seconds0 = record.p0, time.perf_counter(), record.seconds
+    leg = (engine.step_count, engine.time)  # where this leg starts (a resume: the checkpoint)
+    t_end = scene.time.t_end if scene.time.t_end is not None else math.inf
     checkpoint_every, signum = scene.output.checkpoint_every, 0
 
     def checkpoint() -> None:
@@ -167,7 +167,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                     raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1])
                 ke, contacts = output()
                 settled = watch.update(engine.time, lambda: bulk.rows[-1][4])
-                log(progress(k, n_steps, engine.time, ke, contacts, time.perf_counter() - t0))
+                log(progress(k, n_steps, engine.time, ke, contacts, time.perf_counter() - t0, leg, t_end))
                 if settled:
                     log(watch.message(engine.time))
                     break
