@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from perifem.rigid.body import body_from_mesh
 from perifem.scene.load import FrozenMap, load_scene
 from perifem.solver.model_choice import choose_models
 from perifem.solver.model import build_model
@@ -53,27 +54,37 @@ def test_rigid_disk_stays_rigid_and_momentum_is_kept(mixed):
 
 def test_spinning_rigid_grain_keeps_its_angular_momentum(mixed):
     """A rigid disk spinning in free flight (no contact): rigid-body energy and angular momentum
-    exactly as set, nodes on their circle, the nodal kinetic energy the body's."""
+    exactly as set, with the exact inertia of its mesh (the all-rigid runs' body); its nodes on
+    their circle, moving rigidly (their kinetic energy that of the lumped nodal inertia, 1.8% above
+    the mesh's at this h)."""
     model = build_model(mixed, MPI.COMM_SELF)
     st = model.stepper
     left = model.system.node_type == 0
-    c0 = st.rigid.c[0].copy()  # its centre of mass
+    body = st.rigid.bodies
+    ref = model.system.references[model.system.grain_ref[0]]
+    exact = body_from_mesh(ref.points, ref.cells, mixed.materials[mixed.grains[0].material].rho)
+    assert body.inertia[0] == pytest.approx(exact.inertia, rel=1e-14) and body.mass[0] == pytest.approx(exact.mass)
+    c0 = body.x[0].copy()  # its centre of mass
     w = 2000.0  # rad/s
     v = st.v.copy()
     r = st.x[left] - c0
     v[left] = [0.1, 0.0] + w * np.column_stack([-r[:, 1], r[:, 0]])
     v[~left] = [1.0, 0.0]  # the peridynamic disk flies away: no contact
     st.set_velocity(v)
+    assert body.omega[0] == pytest.approx(w, rel=1e-12)  # the rigid motion of the nodes, fitted
     e0 = st.grain_rigid_energy()[0]
+    assert e0 == pytest.approx(0.5 * exact.mass * 0.1**2 + 0.5 * exact.inertia * w**2, rel=1e-12)
     radius0 = np.linalg.norm(st.x[left] - c0, axis=1)
     for _ in range(500):
         st.step()
     assert st.grain_rigid_energy()[0] == pytest.approx(e0, rel=1e-12)
+    assert body.omega[0] == pytest.approx(w, rel=1e-12)
     nodal = 0.5 * np.einsum("n,nd,nd->", st.mass[left], st.v[left], st.v[left])
-    assert st.rigid.energy()[0] == pytest.approx(nodal, rel=1e-13)  # the body's energy is its nodes'
-    assert st.rigid.w[0] == pytest.approx(w, rel=1e-12)
-    assert np.linalg.norm(st.rigid.c[0] - c0 - [0.1 * st.time, 0.0]) < 1e-15
-    np.testing.assert_allclose(np.linalg.norm(st.x[left] - st.rigid.c[0], axis=1), radius0, atol=1e-15)
+    m, rr = st.mass[left], np.einsum("nd,nd->n", st.x[left] - body.x[0], st.x[left] - body.x[0])
+    assert nodal == pytest.approx(0.5 * m.sum() * 0.1**2 + 0.5 * (m * rr).sum() * w**2, rel=1e-12)
+    assert 1e-3 < abs((m * rr).sum() / exact.inertia - 1.0) < 0.05  # lumped nodal inertia: 1.8% above
+    assert np.linalg.norm(body.x[0] - c0 - [0.1 * st.time, 0.0]) < 1e-15
+    np.testing.assert_allclose(np.linalg.norm(st.x[left] - body.x[0], axis=1), radius0, atol=1e-15)
 
 
 @pytest.mark.slow

@@ -1,5 +1,5 @@
-"""Mixed 3D scenes: rigid grains beside peridynamic ones in one run (rigid bodies over their nodes,
-quaternion orientation, body-frame angular momentum, the nodes' exact inertia tensor)."""
+"""Mixed 3D scenes: rigid grains beside peridynamic ones in one run (the all-rigid runs' bodies over
+their nodes: quaternion orientation, body-frame angular momentum, the mesh's exact inertia tensor)."""
 from __future__ import annotations
 
 import json
@@ -13,7 +13,8 @@ from mpi4py import MPI
 from conftest import build_scene, scene_data, write_placement, write_scene
 from perifem.cli import main
 from perifem.mesh.rotations import quaternion_to_matrix
-from perifem.rigid import RigidSystem, body_from_nodes
+from perifem.rigid import RigidBody, RigidSystem
+from perifem.rigid.body import body_from_mesh
 from perifem.solver.checkpoint import CHECKPOINT
 from perifem.solver.model import build_model
 from perifem.solver.model_choice import choose_models
@@ -54,8 +55,10 @@ def _scene(folder: Path, changes: dict | None = None, comm: MPI.Comm = MPI.COMM_
 
 
 def _angular_momentum(st) -> np.ndarray:
-    """Total angular momentum about the origin of the free nodes (kg m^2/s)."""
-    return np.einsum("n,nd->d", st._free_mass, np.cross(st.x, st.v))
+    """Total angular momentum about the origin (kg m^2/s): the free peridynamic nodes' and the rigid
+    bodies' (exact inertia)."""
+    nodal = np.einsum("n,nd->d", st._node_ke_mass, np.cross(st.x, st.v))
+    return nodal + st.rigid.bodies.angular_momentum()
 
 
 def test_a_3d_scene_mixing_rigid_and_peridynamic_types_is_chosen(tmp_path):
@@ -86,8 +89,8 @@ def test_mixed_3d_collision_keeps_momentum_and_the_rigid_grain_whole(tmp_path):
     linear and angular momentum (about the origin; the normal contact forces are central, no
     friction) stay at their initial values to round-off: measured 1e-20 kg m/s and 3e-24 kg m^2/s
     against the scales |M V| ~ 3e-6 and |M V| R ~ 2e-9, i.e. ~4e-15 and ~2e-15 relative; the bound
-    is 1e-13 relative. The rigid grain keeps every node distance (to 1e-17 m); its nodal kinetic
-    energy is its rigid-body energy; it is set spinning about all three axes."""
+    is 1e-13 relative. The rigid grain keeps every node distance (to 1e-17 m); the stepper reports
+    its body's energy; it is set spinning about all three axes."""
     st = build_model(_scene(tmp_path), MPI.COMM_SELF).stepper
     rig = np.isin(st.cloud.grain, st.rigid.gid)
     x0 = st.x[rig].copy()
@@ -106,36 +109,38 @@ def test_mixed_3d_collision_keeps_momentum_and_the_rigid_grain_whole(tmp_path):
     d0 = np.linalg.norm(x0[:, None] - x0[None], axis=2)
     d1 = np.linalg.norm(st.x[rig][:, None] - st.x[rig][None], axis=2)
     assert np.abs(d1 - d0).max() < 1e-14 * 1e-3
-    nodal = 0.5 * np.einsum("n,nd,nd->", st.mass[rig], st.v[rig], st.v[rig])
-    assert nodal == pytest.approx(st.rigid.energy()[0], rel=1e-13)
-    assert st.grain_rigid_energy()[st.rigid.gid[0]] == pytest.approx(nodal, rel=1e-12)
-    assert np.all(np.abs(st.rigid.angular_velocity()[0]) > 1.0)  # rad/s: the offset impact turned it
-    assert st.rigid.V[0, 0] < 0 < st.grain_centres()[1][1, 0]  # they bounce apart
+    body = st.rigid.bodies
+    assert st.grain_rigid_energy()[st.rigid.gid[0]] == st.rigid.energy()[0] == body.kinetic_energy()
+    assert np.all(np.abs(body.angular_velocity()[0]) > 1.0)  # rad/s: the offset impact turned it
+    assert body.v[0, 0] < 0 < st.grain_centres()[1][1, 0]  # they bounce apart
 
 
 def test_free_rigid_grain_in_a_pd_run_follows_the_all_rigid_integrator(tmp_path):
     """A rigid pacman (three distinct moments) spinning about a general axis in free flight, the
-    peridynamic ball flying away: its nodes follow the all-rigid 3D integrator (RigidSystem with
-    the same nodes and the lumped mass properties of :func:`body_from_nodes`, the same tensor)
-    to rounding over 600 steps and 6 rad of rotation, with the same energy; the space angular
-    momentum stays as set."""
+    peridynamic ball flying away: its nodes follow the all-rigid 3D integrator (a RigidSystem of
+    the same nodes with the exact mass properties of the mesh, :func:`body_from_mesh`) to rounding
+    over 600 steps and 6 rad of rotation, with the same energy; the space angular momentum stays
+    as set."""
     scene = _scene(tmp_path, {"grains.0.velocity": [-0.1, 0.05, 0.0], "grains.1.velocity": [1.0, 0.0, 0.0]},
                    half_gap=1.5e-3)
-    st = build_model(scene, MPI.COMM_SELF).stepper
+    model = build_model(scene, MPI.COMM_SELF)
+    st = model.stepper
     rig = np.isin(st.cloud.grain, st.rigid.gid)
-    volume = st.cloud.volume[rig]
-    body = body_from_nodes(st.x[rig], volume, RHO)
+    ref = model.system.references[model.system.grain_ref[0]]
+    exact = body_from_mesh(ref.points, ref.cells, RHO)
+    body = RigidBody(exact.mass, st.rigid.bodies.x[0].copy(), exact.inertia)  # placed unturned
+    np.testing.assert_allclose(body.centroid, exact.centroid + model.system.transforms[0].translation, atol=1e-18)
     w = np.array([3000.0, -4000.0, 6000.0])  # rad/s
     V = np.array([-0.1, 0.05, 0.0])
     v = st.v.copy()
     v[rig] = V + np.cross(w, st.x[rig] - body.centroid)
     st.set_velocity(v)
-    moments = np.sort(st.rigid.inertia[0])
+    moments = np.sort(st.rigid.bodies.inertia[0])
     assert np.diff(moments).min() > 0.05 * moments.max()  # asymmetric: no near-degenerate axes
     reference = RigidSystem([body], np.zeros(int(rig.sum()), int), st.x[rig], body.centroid[None],
                             np.array([[1.0, 0, 0, 0]]), velocity=V[None], omega=w[None], dt=st.dt)
     e0 = st.rigid.energy()[0]
-    spin0 = _spin(st.rigid)
+    spin0 = _spin(st.rigid.bodies)
     steps = 600
     for _ in range(steps):
         st.step()
@@ -146,7 +151,7 @@ def test_free_rigid_grain_in_a_pd_run_follows_the_all_rigid_integrator(tmp_path)
     np.testing.assert_allclose(st.v[rig], v_ref, rtol=0, atol=1e-12 * np.linalg.norm(w) * 1e-3)
     assert st.rigid.energy()[0] == pytest.approx(reference.kinetic_energy(), rel=1e-12)
     assert st.rigid.energy()[0] == pytest.approx(e0, rel=1e-4)  # the splitting: O(dt^2), no drift (4e-6 here)
-    np.testing.assert_allclose(_spin(st.rigid), spin0, rtol=1e-13)
+    np.testing.assert_allclose(_spin(st.rigid.bodies), spin0, rtol=1e-13)
 
 
 def _spin(rigid) -> np.ndarray:
@@ -227,10 +232,8 @@ def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_p
     calibrated damping ratio of the pair, the calibration's target restitution 0.5 in the all-rigid
     run (the balls meet in the calibration's relative orientation, the right one turned by pi about
     z: on this coarse mesh, h = R/2, identity orientations give e = 0.42 with the same law) and the
-    same restitution to 1% in the mixed run. What is left is the mass model, not the contact: the
-    mixed runner's rigid grain has the inertia of its nodal masses, 17% above the mesh's exact
-    inertia that the all-rigid runner takes at this coarse h (O(h^2)), and the coarse sphere
-    meshes set the balls spinning (measured: 0.5034 against 0.5013)."""
+    same restitution in the mixed run to 1e-9: both runners step the same bodies (the mesh's exact
+    mass, centroid and inertia) with the same splitting."""
     write_placement(tmp_path / "left.csv", [[-1.3e-3, 0, 0, 1, 0, 0, 0]], HEADER)
     write_placement(tmp_path / "right.csv", [[1.3e-3, 0, 0, 0, 0, 0, 1]], HEADER)
     write_placement(tmp_path / "far.csv", [[0.0, 0.0, 4.0e-3, 1, 0, 0, 0]], HEADER)
@@ -244,5 +247,5 @@ def test_rigid_pair_keeps_its_restitution_beside_a_peridynamic_grain_in_3d(tmp_p
     v_mixed, v_alone = np.array(mixed["grain_velocity_final"]), np.array(alone["grain_velocity_final"])
     e_mixed, e_alone = (v[1, 0] - v[0, 0] for v in (v_mixed, v_alone))  # over the approach speed 1 m/s
     assert e_alone == pytest.approx(0.5, abs=0.01)  # the calibration target
-    assert e_mixed == pytest.approx(e_alone, rel=0.01)
+    assert e_mixed == pytest.approx(e_alone, rel=1e-9), (e_mixed, e_alone)
     assert np.abs(v_mixed[2]).max() < 1e-20  # the far ball was never touched

@@ -31,7 +31,7 @@ from mpi4py import MPI
 
 from perifem.contact import LawTable
 from perifem.scene.load import load_scene
-from perifem.solver.body_engine import rigid_body_energy
+from perifem.solver.rigid_nodes import rigid_body_energy
 from perifem.solver.rigid_run import build_rigid
 from perifem.solver.time_step import rigid_time_step
 from perifem.studies.stiff_crosses import scene_text

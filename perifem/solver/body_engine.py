@@ -27,16 +27,16 @@ from mpi4py import MPI
 from perifem.contact import ContactModel, ContactNodes, ContactStats, LawTable
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import AnalyticWall, WallSet
-from perifem.rigid import RigidSystem, matrix_to_quaternion
 from perifem.solver.bodies import fixed_types
 from perifem.solver.build import GrainSystem
 from perifem.solver.calibration import contact_laws, named_zetas
 from perifem.solver.engine import ReactionSums, body_sums
 from perifem.solver.model_choice import expected_impact_speed
+from perifem.solver.rigid_nodes import grain_poses, rigid_body_energy
 from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
                                       rigid_time_step)
 
-__all__ = ["BodyEngine", "BodyForces", "BodyModel", "calibrated_body_step", "rigid_body_energy"]
+__all__ = ["BodyEngine", "BodyForces", "BodyModel", "calibrated_body_step"]
 
 
 class BodyForces:
@@ -83,14 +83,6 @@ class BodyForces:
         return st.n_active, st.energy + (self.walls.energy if self.walls is not None else 0.0)
 
 
-def rigid_body_energy(frame: RigidSystem) -> np.ndarray:
-    """Rigid-body kinetic energy (J) of each body of ``frame``: translation plus rotation."""
-    e = 0.5 * frame.mass * (frame.v**2).sum(axis=1)
-    if frame.dim == 2:
-        return e + 0.5 * frame.inertia * frame.omega**2
-    return e + 0.5 * (frame.pi**2 / frame.inertia).sum(axis=1)
-
-
 class BodyEngine:
     """The grains of this rank as bodies carrying the cloud's boundary nodes (the run loop's
     :class:`~perifem.solver.engine.Engine` of all-rigid and all-modal scenes).
@@ -134,15 +126,13 @@ class BodyEngine:
         self.types = system.grain_type[self.grain]
         self.R = np.array([system.transforms[g].rotation for g in self.grain])
         self.shift = np.array([system.transforms[g].translation for g in self.grain])
+        self.system = system
 
     def initial_poses(self, scene: Any, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centres (m), orientations (2D angles, 3D unit quaternions) and centre velocities (m/s)
-        of the local grains at t = 0, from their reference centroids ``centroid`` (n, dim)."""
-        position = np.einsum("nij,nj->ni", self.R, centroid) + self.shift
-        orientation = np.arctan2(self.R[:, 1, 0], self.R[:, 0, 0]) if self.dim == 2 else \
-            np.array([matrix_to_quaternion(r) for r in self.R])
-        velocity = np.array([scene.grains[t].velocity for t in self.types], float).reshape(-1, self.dim)
-        return position, orientation, velocity
+        of the local grains at t = 0, from their reference centroids ``centroid`` (n, dim)
+        (:func:`perifem.solver.rigid_nodes.grain_poses`)."""
+        return grain_poses(scene, self.system, self.grain, centroid)
 
     def attach(self, scene: Any, bodies: Any, nodes: ContactNodes, laws: LawTable, wall_laws: dict) -> None:
         """Set the force callback on ``bodies`` over ``nodes`` and the reaction sums."""

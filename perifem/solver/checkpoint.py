@@ -18,9 +18,9 @@ engine carry from one step to the next):
   (node, plane);
 * modal runs (:class:`~perifem.solver.modal_run.ModalEngine`): the same rows per grain followed by the
   modal amplitudes, their rates and the last modal forces (:meth:`perifem.modal.ModalSystem.state`);
-* the rigid grains of a mixed scene, one row per grain (:meth:`~perifem.solver.rigid_nodes.RigidGrains.state`):
-  centre, angle (2D) or unit quaternion (3D), centre velocity, angular velocity (2D) or body-frame
-  angular momentum (3D), last force and torque;
+* the rigid grains of a mixed scene, one row per grain (:meth:`~perifem.solver.rigid_nodes.RigidNodes.state`,
+  the rows of a rigid run's bodies): centre, angle (2D) or unit quaternion (3D), centre velocity,
+  angular velocity (2D) or body-frame angular momentum (3D), last force and torque;
 * the walls' plane offsets, velocities and last reactions (force-driven lids), and the per-rank sums
   behind the time-averaged reactions of walls and kinematic bodies;
 * the energy and wall-reaction history rows, the settling watch, the penetration monitor of each

@@ -41,6 +41,7 @@ from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types, is_body
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import choose_models
+from perifem.solver.rigid_nodes import rigid_nodes
 from perifem.solver.stepper import CoupledStepper, stable_time_step
 from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
                                       rigid_time_step)
@@ -214,8 +215,8 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
-                             body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor,
-                             scheme=scene.time.scheme)
+                             body, providers, rigid_nodes(scene, system, rigid_type[system.grain_type]),
+                             scene.solver.runaway_factor, scheme=scene.time.scheme)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)

@@ -1,258 +1,195 @@
-r"""Rigid grains inside a peridynamic run (mixed scenes, 2D and 3D): nodes that move as one body.
+r"""Rigid grains as bodies: their exact mass properties, their poses, and the rigid grains of a
+peridynamic run (mixed scenes, 2D and 3D).
+
+:func:`mesh_bodies` and :func:`grain_poses` give the bodies of every engine that steps grains as
+bodies (:mod:`perifem.solver.body_engine`): the exact mass, centroid and inertia of each grain's
+reference mesh with its type's density, and the centre, orientation (2D angle, 3D unit
+quaternion) and velocity the grain's placement gives it.
 
 In a scene with rigid and peridynamic grain types, the rigid grains keep their nodes (contact
-happens node to node, as for every grain) but carry no bonds: after each force evaluation the
-nodal forces of a rigid grain are summed into its force F and torque T about its centre of mass
-(lever arms r = x - c), and the body is stepped with the same velocity-Verlet (leapfrog)
-splitting as the nodes, the splitting of the all-rigid integrator (:mod:`perifem.rigid.integrator`):
+happens node to node, as for every grain) but carry no bonds. :class:`RigidNodes` steps them as
+bodies of :class:`perifem.rigid.RigidSystem`, the all-rigid runs' integrator, whose contact nodes
+are all of the grain's nodes. The node stepper (:class:`~perifem.solver.stepper.CoupledStepper`)
+splits its step in RigidSystem's own order:
 
-    half kick   V += dt/2 (F/M + g),  spin += dt/2 T
-    drift       c += dt V,            orientation: exact rotation over dt
-    place       x = c + R r0,         v = V + w x (x - c)
+    half kick   :meth:`RigidNodes.kick` (the loads of the last evaluation and the weight)
+    drift       :meth:`RigidNodes.drift`, then :meth:`RigidNodes.place` (x = c + R r0, v = V + w x r)
+    forces      the stepper's nodal forces on the grain's nodes, summed into force and torque
+                (:meth:`RigidNodes.collect`)
+    half kick   and the nodes' velocities placed
 
-with M the sum of the nodal masses m and r0 the nodes' offsets from the centre in the body frame.
+so a free rigid grain in a mixed run follows the all-rigid run to rounding: the same bodies
+(exact inertia of the mesh), the same 2D rotation and 3D free-rotor splitting.
 
-* 2D: angle theta (R(theta) r0, r0 the offsets at the start), spin I w with
-  :math:`I = \sum m |r_0|^2`, constant, so the rotation theta += dt w is exact.
-* 3D: unit quaternion q of the principal frame, body-frame angular momentum :math:`\pi`, the exact
-  inertia tensor of the nodes :math:`J = \sum m (|r|^2 \mathbb 1 - r r^T)` with principal moments
-  :math:`I_k` and axes P (r0 = P^T r at the start, so R(q) = P then): the torque kicks
-  :math:`\pi += h Q^T T` and the drift is the free-rotor splitting
-  :math:`R_1(h/2) R_2(h/2) R_3(h) R_2(h/2) R_1(h/2)` of the all-rigid 3D bodies
-  (:func:`~perifem.rigid.integrator.body_torque_kick`, :func:`~perifem.rigid.integrator.free_rotor_drift`),
-  which conserves the space angular momentum :math:`Q\pi` exactly; w = Q (pi / I).
-
-Since :math:`\sum m r = 0` and the inertia is that of the nodes themselves, the nodal kinetic
-energy :math:`\frac12\sum m |V + w \times r|^2` of a rigid grain equals its rigid-body energy
-:meth:`RigidGrains.energy`, :math:`\frac12 M|V|^2 + \frac12 I w^2` (2D) or
-:math:`\frac12 M|V|^2 + \frac12\sum_k \pi_k^2/I_k` (3D), to rounding, and so do its momentum and
-angular momentum: every diagnostic of the stepper holds unchanged. Grains are whole per rank, so
-every body is stepped by the rank that owns it (a rank may own none).
+The mass is the mesh's, which is the sum of the nodal masses (lumped P1 volumes), and so is the
+centroid; the inertia is the mesh's, not the nodes' (a nodal sum misses each cell's own inertia:
+17% at h = R/2 in 3D, O(h^2)). So a rigid grain's momentum is its nodes' to rounding, but its
+kinetic energy and angular momentum are the body's: the stepper reports the body energy of its
+rigid grains (:meth:`RigidNodes.energy`). Grains are whole per rank, so every body is stepped by
+the rank that owns it (a rank may own none).
 """
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 
-from perifem.mesh.rotations import matrix_to_quaternion, quaternion_to_matrix
-from perifem.rigid.integrator import body_torque_kick, free_rotor_drift, principal_frames
+from perifem.mesh.rotations import matrix_to_quaternion
+from perifem.rigid import RigidBody, RigidSystem
+from perifem.rigid.body import body_from_mesh
+from perifem.solver.build import GrainSystem
 
-__all__ = ["RigidGrains", "PlanarRigidGrains", "SpatialRigidGrains", "rigid_grains"]
+__all__ = ["RigidNodes", "grain_poses", "mesh_bodies", "rigid_body_energy", "rigid_nodes"]
 
 
-class RigidGrains(ABC):
-    """The rigid grains of one rank, as bodies over their nodes (module docstring): the
-    translation and the bookkeeping shared by 2D and 3D; the rotation is the subclass's.
+def mesh_bodies(scene: Any, system: GrainSystem, grains: np.ndarray) -> list[RigidBody]:
+    """Exact mass (kg), centroid (m, reference frame) and inertia of each grain of ``grains``
+    (global ids) from its reference mesh and its type's density."""
+    rho = [scene.materials[scene.grains[int(t)].material].rho for t in system.reference_type]
+    ref_bodies = [body_from_mesh(ref.points, ref.cells, r) for ref, r in zip(system.references, rho)]
+    return [ref_bodies[system.grain_ref[g]] for g in grains]
+
+
+def grain_poses(scene: Any, system: GrainSystem, grains: np.ndarray,
+                centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (m), orientations (2D angles in rad, 3D unit quaternions) and centre velocities (m/s)
+    at t = 0 of the grains ``grains`` (global ids) whose reference centroids are ``centroid`` (n, dim)."""
+    dim = system.cloud.dim
+    R = np.array([system.transforms[g].rotation for g in grains]).reshape(-1, dim, dim)
+    shift = np.array([system.transforms[g].translation for g in grains]).reshape(-1, dim)
+    position = np.einsum("nij,nj->ni", R, np.asarray(centroid).reshape(-1, dim)) + shift
+    orientation = np.arctan2(R[:, 1, 0], R[:, 0, 0]) if dim == 2 else \
+        np.array([matrix_to_quaternion(r) for r in R]).reshape(-1, 4)
+    types = system.grain_type[grains]
+    velocity = np.array([scene.grains[t].velocity for t in types], float).reshape(-1, dim)
+    return position, orientation, velocity
+
+
+def rigid_body_energy(frame: RigidSystem) -> np.ndarray:
+    """Rigid-body kinetic energy (J) of each body of ``frame``: translation plus rotation."""
+    e = 0.5 * frame.mass * (frame.v**2).sum(axis=1)
+    if frame.dim == 2:
+        return e + 0.5 * frame.inertia * frame.omega**2
+    return e + 0.5 * (frame.pi**2 / frame.inertia).sum(axis=1)
+
+
+class RigidNodes:
+    """The rigid grains of one rank in a node stepper: a :class:`RigidSystem` whose contact nodes
+    are every node of its grains (module docstring).
 
     Parameters
     ----------
-    x, v : ndarray (n, dim)
-        Initial node positions (m) and velocities (m/s) of all owned nodes.
-    mass : ndarray (n,)
-        Nodal masses (kg; per unit thickness in 2D).
-    grain : ndarray (n,), int
-        Global grain id of every owned node.
-    rigid_grain : ndarray (n_grains,), bool
-        Which global grains are rigid.
-
-    Attributes
-    ----------
-    c, V, F : ndarray (n_rigid, dim)
-        Centres of mass (m), their velocities (m/s), the nodal force sums of the last evaluation (N).
+    bodies : RigidSystem or None
+        One body per rigid grain, its contact nodes in the order of ``nodes``; None on a rank that
+        owns no rigid grain of a scene that has some (every method then does nothing).
+    nodes : ndarray (n,), int
+        The stepper's indices of those nodes.
+    gid : ndarray (n_rigid,), int
+        Global grain id of each body.
+    dim : int
     """
 
-    #: names of the state arrays, in the order of :meth:`state` (subclasses)
-    fields: tuple[str, ...] = ()
-
-    def __init__(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, grain: np.ndarray,
-                 rigid_grain: np.ndarray) -> None:
-        self.dim = dim = x.shape[1]
-        self.nodes = np.flatnonzero(np.asarray(rigid_grain, bool)[grain])
-        self.gid, self.local = np.unique(grain[self.nodes], return_inverse=True)
-        self.m = m = mass[self.nodes]
-        self.M = np.bincount(self.local, weights=m, minlength=self.n)
-        xn, vn = x[self.nodes], v[self.nodes]
-        self.c = self._sum(m[:, None] * xn) / self.M[:, None]
-        self.r0 = xn - self.c[self.local]
-        self.V = self._sum(m[:, None] * vn) / self.M[:, None]
-        self.F = np.zeros((self.n, dim))
-        self._start_rotation(vn - self.V[self.local])
-        self.r = self._offsets()
+    def __init__(self, bodies: RigidSystem | None, nodes: np.ndarray, gid: np.ndarray, dim: int) -> None:
+        self.bodies, self.nodes, self.gid, self.dim = bodies, nodes, gid, dim
+        self._f = np.zeros((len(nodes), dim))
+        if bodies is not None:
+            bodies.set_force_fn(lambda x, v, t: self._f)  # the stepper's forces on the nodes
 
     @property
     def n(self) -> int:
         """Number of rigid grains on this rank."""
         return len(self.gid)
 
-    def _sum(self, values: np.ndarray) -> np.ndarray:
-        """Per-grain sums (n_rigid, k) of nodal values (n_nodes, k)."""
-        return np.stack([np.bincount(self.local, weights=values[:, d], minlength=self.n)
-                         for d in range(values.shape[1])], 1).reshape(self.n, values.shape[1])
-
     def collect(self, f: np.ndarray) -> None:
-        """Sum the nodal forces (N) of the last evaluation into body forces and torques."""
-        fn = f[self.nodes]
-        self.F = self._sum(fn)
-        self._collect_torque(fn)
+        """Sum the nodal forces (N) ``f`` of the last evaluation (all the stepper's nodes) into body
+        forces and torques (with the weight)."""
+        if self.bodies is None:
+            return
+        self._f[:] = f[self.nodes]
+        self.bodies._update_loads()
 
-    def kick(self, h: float, gravity: np.ndarray) -> None:
-        """Advance the body velocities by ``h`` seconds with the collected loads and gravity."""
-        self.V += h * (self.F / self.M[:, None] + gravity)
-        self._kick_spin(h)
+    def kick(self, h: float) -> None:
+        """Advance the body velocities by ``h`` seconds of the collected loads."""
+        if self.bodies is None:
+            return
+        self.bodies._kick(h)
 
-    def drift(self, dt: float) -> None:
-        """Advance centres and orientations by ``dt`` seconds."""
-        self.c += dt * self.V
-        self._rotate(dt)
-        self.r = self._offsets()
+    def drift(self, h: float) -> None:
+        """Advance centres and orientations by ``h`` seconds."""
+        if self.bodies is None:
+            return
+        self.bodies._drift(h)
 
     def place(self, x: np.ndarray, v: np.ndarray, positions: bool = True) -> None:
         """Write the rigid nodes' positions (optionally) and velocities into ``x``, ``v``."""
+        if self.bodies is None:
+            return
+        xn, vn = self.bodies.node_state()
         if positions:
-            x[self.nodes] = self.c[self.local] + self.r
-        v[self.nodes] = self.V[self.local] + self._spin_velocity()
+            x[self.nodes] = xn
+        v[self.nodes] = vn
+
+    def fit_velocity(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray) -> None:
+        """Set each body's centre velocity and spin to the rigid motion closest to the nodal
+        velocities ``v`` (m/s; mass-weighted least squares, exact for a rigid velocity field)."""
+        if self.bodies is None:
+            return
+        s = self.bodies
+        b, m = s.node_body, mass[self.nodes]
+        r, u = x[self.nodes] - s.x[b], v[self.nodes]
+        dim, n = s.dim, self.n
+
+        def sums(values: np.ndarray) -> np.ndarray:
+            return np.stack([np.bincount(b, weights=values[:, d], minlength=n) for d in range(values.shape[1])], 1)
+
+        M = np.bincount(b, weights=m, minlength=n)
+        s.v[:] = sums(m[:, None] * u) / M[:, None]
+        u = u - s.v[b]
+        if dim == 2:
+            J = np.bincount(b, weights=m * np.einsum("nd,nd->n", r, r), minlength=n)
+            s.omega[:] = np.bincount(b, weights=m * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]), minlength=n) / J
+        else:
+            rr = np.einsum("nd,nd->n", r, r)
+            J = sums(m[:, None] * (rr[:, None] * np.eye(3).reshape(1, 9)
+                                   - np.einsum("ni,nj->nij", r, r).reshape(-1, 9))).reshape(n, 3, 3)
+            w = np.linalg.solve(J, sums(m[:, None] * np.cross(r, u))[..., None])[..., 0]
+            s.pi[:] = s.inertia * np.einsum("nji,nj->ni", s.rotation(), w)
+        s._zero_spin_of_fixed()
+        s.v[s.fixed] = 0.0
 
     def energy(self) -> np.ndarray:
-        """Rigid-body kinetic energy (J) of each grain on this rank, (n_rigid,): translation plus
-        rotation (equal to the grain's nodal kinetic energy, module docstring)."""
-        return 0.5 * self.M * np.einsum("nd,nd->n", self.V, self.V) + self._spin_energy()
-
-    def _widths(self) -> list[int]:
-        return [1 if getattr(self, name).ndim == 1 else getattr(self, name).shape[1] for name in self.fields]
+        """Rigid-body kinetic energy (J) of each grain on this rank, (n_rigid,)."""
+        return rigid_body_energy(self.bodies) if self.bodies is not None else np.zeros(0)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(global grain ids, one row per grain: the arrays of :attr:`fields`, side by side) for
-        checkpoints."""
-        rows = np.column_stack([getattr(self, name) for name in self.fields])
-        return self.gid, rows.reshape(self.n, sum(self._widths()))
+        """(global grain ids, :meth:`RigidSystem.state` rows) for checkpoints."""
+        if self.bodies is None:
+            return self.gid, np.zeros((0, 9 if self.dim == 2 else 19))
+        return self.gid, self.bodies.state()
 
     def set_state(self, rows: np.ndarray) -> None:
-        """Restore :meth:`state` rows (same grain order)."""
-        widths = self._widths()
-        if rows.shape[1] != sum(widths):
-            raise ValueError(f"rigid grain state rows have {rows.shape[1]} columns, expected {sum(widths)}")
-        start = 0
-        for name, width in zip(self.fields, widths):
-            setattr(self, name, rows[:, start:start + width].reshape(getattr(self, name).shape).copy())
-            start += width
-        self.r = self._offsets()
-
-    # --- rotation (the subclass's) --------------------------------------------------------------
-    @abstractmethod
-    def _start_rotation(self, u: np.ndarray) -> None:
-        """Inertia and spin from the nodes' velocities ``u`` relative to their centre (m/s)."""
-
-    @abstractmethod
-    def _offsets(self) -> np.ndarray:
-        """The lever arms x - c (m) of the current orientation, (n_nodes, dim)."""
-
-    @abstractmethod
-    def _collect_torque(self, fn: np.ndarray) -> None:
-        """Torques about the centres of the nodal forces ``fn`` (N) at the arms :attr:`r`."""
-
-    @abstractmethod
-    def _kick_spin(self, h: float) -> None:
-        """Advance the spin by ``h`` seconds of the collected torques."""
-
-    @abstractmethod
-    def _rotate(self, dt: float) -> None:
-        """Advance the orientations by ``dt`` seconds of free rotation."""
-
-    @abstractmethod
-    def _spin_velocity(self) -> np.ndarray:
-        """w x r (m/s) at every node, (n_nodes, dim)."""
-
-    @abstractmethod
-    def _spin_energy(self) -> np.ndarray:
-        """Rotational kinetic energy (J) of each grain."""
+        """Restore :meth:`state` rows (same grain order), without evaluating the forces."""
+        if self.bodies is None:
+            return
+        self.bodies.set_state(rows)
 
 
-class PlanarRigidGrains(RigidGrains):
-    """2D rigid grains: angle ``theta`` (rad, from the start), angular velocity ``w`` (rad/s),
-    polar inertia ``I`` (kg m^2 per unit thickness), torque ``T`` (N m)."""
-
-    fields = ("c", "theta", "V", "w", "F", "T")
-
-    def _start_rotation(self, u: np.ndarray) -> None:
-        r0, m, n = self.r0, self.m, self.n
-        self.I = np.bincount(self.local, weights=m * np.einsum("nd,nd->n", r0, r0), minlength=n)
-        self.w = np.bincount(self.local, weights=m * (r0[:, 0] * u[:, 1] - r0[:, 1] * u[:, 0]),
-                             minlength=n) / np.where(self.I > 0, self.I, 1.0)
-        self.theta = np.zeros(n)
-        self.T = np.zeros(n)
-
-    def _offsets(self) -> np.ndarray:
-        th = self.theta[self.local]
-        cs, sn = np.cos(th), np.sin(th)
-        r0 = self.r0
-        return np.column_stack([cs * r0[:, 0] - sn * r0[:, 1], sn * r0[:, 0] + cs * r0[:, 1]])
-
-    def _collect_torque(self, fn: np.ndarray) -> None:
-        r = self.r
-        self.T = np.bincount(self.local, weights=r[:, 0] * fn[:, 1] - r[:, 1] * fn[:, 0], minlength=self.n)
-
-    def _kick_spin(self, h: float) -> None:
-        self.w += h * self.T / np.where(self.I > 0, self.I, np.inf)
-
-    def _rotate(self, dt: float) -> None:
-        self.theta += dt * self.w
-
-    def _spin_velocity(self) -> np.ndarray:
-        w, r = self.w[self.local], self.r
-        return np.column_stack([-w * r[:, 1], w * r[:, 0]])
-
-    def _spin_energy(self) -> np.ndarray:
-        return 0.5 * self.I * self.w**2
-
-
-class SpatialRigidGrains(RigidGrains):
-    """3D rigid grains: unit quaternion ``q`` (n, 4) of the principal frame, body-frame angular
-    momentum ``pi`` (kg m^2/s), principal moments ``inertia`` (kg m^2) of the nodal inertia
-    tensor, torque ``T`` (N m, space frame); ``r0`` are the offsets in the principal frame."""
-
-    fields = ("c", "q", "V", "pi", "F", "T")
-
-    def _start_rotation(self, u: np.ndarray) -> None:
-        r, m, n = self.r0, self.m, self.n
-        rr = np.einsum("nd,nd->n", r, r)
-        tensor = self._sum((m[:, None] * (rr[:, None] * np.eye(3).reshape(1, 9)
-                                          - np.einsum("ni,nj->nij", r, r).reshape(-1, 9)))).reshape(n, 3, 3)
-        self.inertia, axes = principal_frames(tensor)
-        self.r0 = np.einsum("nji,nj->ni", axes[self.local], r)  # offsets in the principal frame
-        self.q = np.array([matrix_to_quaternion(P) for P in axes]).reshape(n, 4)  # once per grain
-        angular = self._sum(m[:, None] * np.cross(r, u))
-        self.pi = np.einsum("nji,nj->ni", self._rotation(), angular)
-        self.T = np.zeros((n, 3))
-
-    def _rotation(self) -> np.ndarray:
-        return quaternion_to_matrix(self.q, normalise=False)
-
-    def angular_velocity(self) -> np.ndarray:
-        """Space-frame angular velocities (n_rigid, 3) in rad/s."""
-        return np.einsum("nij,nj->ni", self._rotation(), self.pi / self.inertia)
-
-    def _offsets(self) -> np.ndarray:
-        return np.einsum("nij,nj->ni", self._rotation()[self.local], self.r0)
-
-    def _collect_torque(self, fn: np.ndarray) -> None:
-        self.T = self._sum(np.cross(self.r, fn))
-
-    def _kick_spin(self, h: float) -> None:
-        body_torque_kick(self.q, self.pi, self.T, h)
-
-    def _rotate(self, dt: float) -> None:
-        self.q = free_rotor_drift(self.q, self.pi, self.inertia, dt)
-
-    def _spin_velocity(self) -> np.ndarray:
-        return np.cross(self.angular_velocity()[self.local], self.r)
-
-    def _spin_energy(self) -> np.ndarray:
-        return 0.5 * np.einsum("nk,nk->n", self.pi, self.pi / self.inertia)
-
-
-def rigid_grains(x: np.ndarray, v: np.ndarray, mass: np.ndarray, grain: np.ndarray,
-                 rigid_grain: np.ndarray) -> RigidGrains:
-    """The rigid grains of one rank for the dimension of ``x`` (see :class:`RigidGrains`)."""
-    cls = PlanarRigidGrains if x.shape[1] == 2 else SpatialRigidGrains
-    return cls(x, v, mass, grain, rigid_grain)
+def rigid_nodes(scene: Any, system: GrainSystem, rigid_grain: np.ndarray) -> RigidNodes | None:
+    """The rigid grains (``rigid_grain``: per global grain) of this rank over the cloud's nodes,
+    at rest in their placements (None when the scene has none)."""
+    if not np.any(rigid_grain):
+        return None
+    cloud = system.cloud
+    dim = cloud.dim
+    nodes = np.flatnonzero(np.asarray(rigid_grain, bool)[cloud.grain])
+    gid = np.unique(cloud.grain[nodes])
+    if len(gid) == 0:
+        return RigidNodes(None, nodes, gid, dim)
+    bodies = mesh_bodies(scene, system, gid)
+    position, orientation, _ = grain_poses(scene, system, gid, np.array([b.centroid for b in bodies]))
+    b = np.searchsorted(gid, cloud.grain[nodes])
+    R = np.array([system.transforms[g].rotation for g in gid])
+    shift = np.array([system.transforms[g].translation for g in gid])
+    node_ref = np.einsum("nji,nj->ni", R[b], cloud.x[nodes] - shift[b])
+    return RigidNodes(RigidSystem(bodies, b, node_ref, position, orientation, gravity=scene.loads.gravity),
+                      nodes, gid, dim)

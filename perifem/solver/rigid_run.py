@@ -46,10 +46,10 @@ from mpi4py import MPI
 
 from perifem.contact import ContactNodes, LawTable
 from perifem.rigid import RigidSystem
-from perifem.rigid.body import body_from_mesh
 from perifem.solver.adaptive_step import AdaptiveStep
 from perifem.solver.body_engine import BodyEngine, BodyModel, calibrated_body_step
 from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.rigid_nodes import mesh_bodies
 from perifem.solver.rigid_surface import SampledSurfaces
 from perifem.solver.time_step import rigid_time_step
 
@@ -88,9 +88,7 @@ class RigidEngine(BodyEngine):
         super().__init__(scene, system, comm)
         cloud, types = self.cloud, self.types
         rho_t = np.array([scene.materials[g.material].rho for g in scene.grains])
-        ref_bodies = [body_from_mesh(ref.points, ref.cells, rho_t[t])
-                      for ref, t in zip(system.references, system.reference_type)]
-        bodies = [ref_bodies[system.grain_ref[g]] for g in self.grain]
+        bodies = mesh_bodies(scene, system, self.grain)
         position, orientation, velocity = self.initial_poses(scene, np.array([b.centroid for b in bodies]))
         fixed = np.array([scene.grains[t].fixed for t in types], bool)
         node_index = np.flatnonzero(cloud.boundary)

@@ -42,7 +42,7 @@ from perifem.mesh.nodes import NodeCloud
 from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
 from perifem.solver.engine import ReactionSums, body_sums
-from perifem.solver.rigid_nodes import RigidGrains, rigid_grains
+from perifem.solver.rigid_nodes import RigidNodes
 
 
 @kernel_loader
@@ -87,8 +87,9 @@ class CoupledStepper:
         nodes): :meth:`body_reactions` sums the forces on each.
     providers : sequence, optional
         More forces after contact, each with ``forces(x, v, out)`` (e.g. PeriDEM's dashpots).
-    rigid : ndarray (n_grains,), bool, optional
-        Global grains that move as rigid bodies (:mod:`perifem.solver.rigid_nodes`).
+    rigid : RigidNodes, optional
+        The grains of this rank that move as rigid bodies over their nodes
+        (:func:`perifem.solver.rigid_nodes.rigid_nodes`).
     runaway_factor : float
         A node farther from its reference position than this times the extent of all grains
         stops the run (:meth:`finite`; ``[solver] runaway_factor``).
@@ -103,7 +104,7 @@ class CoupledStepper:
     def __init__(self, cloud: NodeCloud, mass: np.ndarray, operators: Sequence[BondOperator],
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
                  dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
-                 providers: Sequence = (), rigid: np.ndarray | None = None, runaway_factor: float = 1e6,
+                 providers: Sequence = (), rigid: RigidNodes | None = None, runaway_factor: float = 1e6,
                  scheme: str = "verlet") -> None:
         if scheme not in ("verlet", "central_difference"):
             raise ValueError(f"time.scheme = {scheme!r} is not 'verlet' or 'central_difference'")
@@ -134,19 +135,19 @@ class CoupledStepper:
         self.runaway_span = runaway_factor * max(hi - lo, np.finfo(float).tiny)
         _, self._local_grain = np.unique(cloud.grain, return_inverse=True)
         self._grain_mass = np.bincount(self._local_grain, weights=self.mass)
-        self._rigid_grain = None if rigid is None or not np.any(rigid) else np.asarray(rigid, bool)
-        self.rigid = self._bodies()
+        self.rigid = rigid
+        self._node_ke_mass = self._free_mass.copy()  # the rigid grains' energy is their bodies'
+        if rigid is not None:
+            self._node_ke_mass[rigid.nodes] = 0.0
         self._accelerations(self.v)
 
-    def _bodies(self) -> RigidGrains | None:
-        if self._rigid_grain is None:
-            return None
-        return rigid_grains(self.x, self.v, self.mass, self.cloud.grain, self._rigid_grain)
-
     def set_velocity(self, v: np.ndarray) -> None:
-        """Set nodal velocities (n, dim) in m/s (fixed nodes keep theirs from then on)."""
+        """Set nodal velocities (n, dim) in m/s (fixed nodes keep theirs from then on; a rigid
+        grain takes the rigid motion closest to its nodes' velocities)."""
         self.v[:] = v
-        self.rigid = self._bodies()
+        if self.rigid is not None:
+            self.rigid.fit_velocity(self.x, self.v, self.mass)
+            self.rigid.place(self.x, self.v, positions=False)
         self._accelerations(self.v)
 
     def _accelerations(self, v: np.ndarray) -> None:
@@ -194,7 +195,7 @@ class CoupledStepper:
             self.v += half * self.a
             self.x += self.dt * self.v
         if body is not None:
-            body.kick(half, self.gravity)
+            body.kick(half)
             body.drift(self.dt)
             body.place(self.x, self.v)
         self.time += self.dt
@@ -210,7 +211,7 @@ class CoupledStepper:
             else:
                 self.v += half * self.a
             if body is not None:
-                body.kick(half, self.gravity)
+                body.kick(half)
                 body.place(self.x, self.v, positions=False)
         self.penetration.update(self.stats.contact, self.step_count)
         self.reactions.add(self.stats.wall_reactions, self._local_body_forces() if self.n_bodies else None)
@@ -243,8 +244,10 @@ class CoupledStepper:
         return sum(op.n_broken for op in self.operators)
 
     def kinetic_energy(self) -> float:
-        """Total kinetic energy (J) of the free nodes over all ranks."""
-        return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self._free_mass, self.v, self.v)),
+        """Total kinetic energy (J) of the free nodes, the rigid grains' that of their bodies, over
+        all ranks."""
+        rigid = float(self.rigid.energy().sum()) if self.rigid is not None else 0.0
+        return self.comm.allreduce(0.5 * float(np.einsum("n,nd,nd->", self._node_ke_mass, self.v, self.v)) + rigid,
                                    op=MPI.SUM)
 
     def momentum(self) -> np.ndarray:
@@ -336,6 +339,8 @@ class CoupledStepper:
             omega = np.zeros_like(ang)
             omega[ok] = np.linalg.solve(tensor[ok], ang[ok][..., None])[..., 0]
             energy += 0.5 * np.einsum("gd,gd->g", ang, omega)
+        if self.rigid is not None:
+            energy[self.rigid.gid] = self.rigid.energy()
         return energy
 
     def max_grain_rigid_energy(self) -> float:
