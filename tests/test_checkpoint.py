@@ -196,8 +196,9 @@ def test_grain_history_survives_resume(tmp_path):
 RIGID_N = 300  # the rigid disks touch from step 100 to 118; the first leg stops at 110
 
 
-def _rigid_scene(**output):
+def _rigid_scene(model: dict | None = None, **output):
     data = tomllib.loads((VALIDATION / "two_grain_collision.toml").read_text())
+    data["model"].update(model or {})
     data["contact"]["friction"] = 0.5
     data["grains"][0]["velocity"] = [0.5, 0.3]
     data["grains"][1]["velocity"] = [-0.5, -0.3]
@@ -375,5 +376,32 @@ def test_adaptive_rigid_resume_on_two_ranks_equals_uninterrupted(tmp_path_factor
     run_scene(_adaptive_pile(), part, quiet=True, max_steps=ADAPTIVE_N, comm=comm, resume=True)
     if comm.rank == 0:
         _same(_adaptive_state(whole), _adaptive_state(part))
+        assert (whole / "energy.csv").read_text() == (part / "energy.csv").read_text()
+    comm.barrier()
+
+
+@pytest.mark.mpi
+def test_modal_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory):
+    """The oblique collision of the rigid disks as modal grains (4 modes each, one disk per rank;
+    the modes make the step shorter, so the checkpoint is taken at an output in the middle of the
+    contact of the uninterrupted run), friction and modes loaded: bodies and amplitudes bit for bit."""
+    comm = MPI.COMM_WORLD
+    modal, n = {"kind": "modal", "modes": 4}, 3000
+    whole, part = (_out(tmp_path_factory, comm, name) for name in ("modal_whole", "modal_part"))
+    run_scene(_rigid_scene(modal), whole, quiet=True, max_steps=n, comm=comm)
+    rows = np.loadtxt(whole / "bulk.csv", delimiter=",", skiprows=1)
+    header = (whole / "bulk.csv").read_text().splitlines()[0].split(",")
+    touching = rows[rows[:, header.index("contacts")] > 0, 0].astype(int)
+    assert len(touching) > 2 and touching[-1] < n
+    stop = int(touching[len(touching) // 2])
+    run_scene(_rigid_scene(modal), part, quiet=True, max_steps=stop, comm=comm)
+    if comm.rank == 0:
+        half = _rigid_state(part)
+        assert half["bodies/state"].shape[1] == 9 + 3 * 4 and np.abs(half["bodies/state"][:, 9:13]).max() > 0
+        assert np.abs(half["contact/xi"]).max() > 0
+    s = run_scene(_rigid_scene(modal), part, quiet=True, max_steps=n, comm=comm, resume=True)
+    assert s["model"] == "modal" and s["resumed_from_step"] == stop
+    if comm.rank == 0:
+        _same(_rigid_state(whole), _rigid_state(part))
         assert (whole / "energy.csv").read_text() == (part / "energy.csv").read_text()
     comm.barrier()
