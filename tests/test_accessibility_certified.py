@@ -27,8 +27,10 @@ import pytest
 import shapely
 from shapely.geometry import Polygon, box
 
-from perifem.accessibility.certified import (accessibility_certified, accessibility_certified_family, arc_bounds,
-                                             certified_json, mouth_turned_bounds)
+from perifem.accessibility.certified import (CertifiedGrain, _dilated, _eroded, accessibility_certified,
+                                             accessibility_certified_family, arc_bounds, auto_arc_segments,
+                                             certified_json, mouth_turned_bounds, offset_convex)
+from perifem.accessibility.minkowski import strictly_convex
 from perifem.accessibility.exact import accessibility
 from perifem.accessibility.result import JSON_KEYS
 from perifem.shapes import get_family
@@ -218,3 +220,46 @@ def test_turned_bounds_agree_with_the_displacement_bound_and_are_tighter():
     (a, b), (c, d) = tight.inaccessibility_bracket, loose.inaccessibility_bracket
     assert max(a, c) <= min(b, d)  # both certified: they overlap
     assert b - a < 0.5 * (d - c)
+
+
+def _l_shape() -> Polygon:
+    return Polygon([(-1, -1), (1, -1), (1, -0.4), (-0.3, -0.4), (-0.3, 1), (-1, 1)])
+
+
+@pytest.mark.parametrize("make", [slotted_square, _l_shape,
+                                  lambda: get_family("cross").make(get_family("cross").resolve({"hook": 1.5}))])
+def test_swept_and_kept_pieces_enclose_the_turning_polygon(make):
+    poly = make()
+    shape = CertifiedGrain(poly, poly, (poly.area,) * 2 + (poly.convex_hull.area,) * 2, 2 * math.pi).inner
+    grain = shape.dec.polygon  # the rotation-centre frame
+    for half in (0.05, 0.3):
+        kept, (swept, _) = _eroded(shape, half), _dilated(shape, half)
+        rm, rp = (np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]]) for t in (-half, half))
+        # the hull of the two end copies without the sagitta: what the same check must catch
+        chords = shapely.union_all([Polygon(strictly_convex(np.vstack([p @ rm.T, p @ rp.T])))
+                                    for p in shape.dec.pieces])
+        leak = 0.0
+        for theta in np.linspace(-half, half, 21):
+            turned = shapely.affinity.rotate(grain, theta, origin=(0, 0), use_radians=True)
+            assert kept.polygon.difference(turned).area < 1e-10   # E ⊆ R_theta D
+            assert turned.difference(swept.polygon).area < 1e-10  # R_theta D ⊆ B
+            leak = max(leak, turned.difference(chords).area)
+        assert leak > 1e-6
+        # tighter than the displacement disk alone (erosion and dilation by 2 r sin(half/2))
+        d = 2.0 * shape.radius * math.sin(half / 2)
+        disk = shapely.union_all([Polygon(offset_convex(p, di)) for p, di in zip(shape.dec.pieces, d)])
+        assert swept.polygon.area < disk.area
+        assert kept.polygon.area > grain.buffer(-d.max()).area
+
+
+def test_arc_resolution_follows_the_width():
+    fam = get_family("cshape")
+    c30 = fam.resolve({"mouth": math.radians(30)})
+    make = lambda n: fam.make(c30, resolution=n)  # noqa: E731
+    picks = [auto_arc_segments(make, w) for w in (4e-3, 1e-3, 2.5e-4)]
+    assert picks == sorted(picks) and picks[0] < picks[-1]
+    # the cavity wall's undecided band (10 sliver shares) fits in 1e-3 at 256 segments (not at 192)
+    assert picks[1] == 256
+    pacman = get_family("pacman")
+    p60 = pacman.resolve({"mouth": math.radians(60)})
+    assert auto_arc_segments(lambda n: pacman.make(p60, resolution=n), 1e-4) == 128  # arcs on the hull only

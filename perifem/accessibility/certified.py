@@ -15,7 +15,13 @@ Bounds per rotation interval
     theta in J (a *superset*); the exact covered sets at sampled rotations are *subsets*.
     The dilation of a convex piece is its mitre offset (it contains the rounded one); the
     erosion is GEOS's negative buffer with its radius enlarged so that the chords of its
-    rounded corners keep the full distance. The rotation centre is free (a rotation about
+    rounded corners keep the full distance. Both are tightened by the chords of the points'
+    arcs: a point's arc over J lies within its sagitta ``s(r) = r (1 − cos a)`` (second order
+    in a) of the chord between its end positions, so a convex piece P sweeps at most
+    ``hull(R_{c−a} P ∪ R_{c+a} P) ⊕ disk(s(r_P))`` (kept where smaller than its dilation), and
+    ``R_{c−a} P' ∩ R_{c+a} P'`` with ``P' = P ⊖ disk(s(r_P))`` lies in every turned copy (both
+    end pre-images of such a point lie in the convex P', hence its whole arc lies in P);
+    ``E_J`` is the union of these and the erosion. The rotation centre is free (a rotation about
     another point differs by a translation, which the free set absorbs): the centre of the
     grain's minimum bounding circle is used, so that r is small.
 
@@ -55,7 +61,9 @@ Curved grains
     ``T = hull(D_in) ∖ D_out``. With ``|D|`` and ``|H|`` bounded by the same construction at
     :data:`FINE_SEGMENTS` segments per turn, ``I = 1 − (|D| + |Acc ∩ H|)/|H|`` gives
     ``I_upper = 1 − (|D|_lo + |T| − |U|)/|H|_hi`` and ``I_lower = |L| / |H|_hi``. The arcs'
-    share of the width (area of ``(H ∖ D) ∖ T``) falls as the square of the arc resolution.
+    share of the width (area of ``(H ∖ D) ∖ T``) falls as the square of the arc resolution,
+    and so does the undecided band the bounds leave along a cavity wall; the default resolution
+    is the smallest that leaves room for the requested width (:func:`auto_arc_segments`).
     Supersets of wide intervals use the same bounds at coarser arcs (cheaper, still valid for
     the true grain) while their gap is small against the interval's displacement bound.
 
@@ -98,6 +106,13 @@ most this share of the interval's largest displacement bound."""
 """Mitre limit of the piece dilations (a bevel beyond the limit still contains the disk offset)."""
 COARSE_LEVELS = 3
 """Coarser arc resolutions offered to the supersets of curved grains (halving each time, >= 16)."""
+AUTO_SEGMENTS = (128, 192, 256, 384, 512, 768, 1024)
+"""Arc resolutions (segments per turn) the automatic choice picks from (:func:`auto_arc_segments`)."""
+CAVITY_BAND = 10.0
+"""The undecided band left by the arc bounds along a cavity wall, in units of the wall's sliver
+share ``|(D_out ∖ D_in) ∩ hull(D_in)| / |hull(D_out)|`` (measured: C-shape of mouth 30 deg,
+inner radius 0.75, stalls near 1.5e-3 at 128 segments, whose sliver share is 3.1e-4, i.e. about
+5 shares; this keeps the band below half the requested width)."""
 MOUTH_FAMILIES = ("pacman", "cshape")
 """Families made of arcs about the origin and the radial edges of one mouth sector (parameter
 ``mouth``), for which :func:`mouth_turned_bounds` holds."""
@@ -162,6 +177,33 @@ def arc_bounds(poly: Polygon, segments: int) -> tuple[Polygon, Polygon]:
         rings = [_push_arcs(xy, segments, bulge) for xy in _rings(poly)]
         out.append(validate_polygon(Polygon(rings[0], rings[1:])))
     return out[0], out[1]
+
+
+def auto_arc_segments(make: Callable[[int], Polygon], width: float) -> int:
+    """Arc resolution of a curved grain at which its arc bounds leave room for ``width``.
+
+    The arcs on the hull boundary cost nothing (their slivers are outside the target and |D|,
+    |H| are bounded at :data:`FINE_SEGMENTS`), but along a cavity wall the inner and outer
+    polygons leave an undecided band of about :data:`CAVITY_BAND` times the wall's sliver share
+    ``|(D_out ∖ D_in) ∩ hull(D_in)| / |hull(D_out)|`` (which falls as the square of the arc
+    resolution). The smallest resolution of :data:`AUTO_SEGMENTS` whose band is at most
+    ``width`` is returned (the largest one if none is). The bracket is certified at any
+    resolution; this only sets how narrow it can get.
+
+    Parameters
+    ----------
+    make : callable
+        ``make(segments) -> Polygon``, the curved grain (arcs about the origin).
+    width : float
+        Requested bracket width on I (absolute).
+    """
+    for n in AUTO_SEGMENTS:
+        inner, outer = arc_bounds(validate_polygon(make(n)), n)
+        share = robust(shapely.intersection, robust(shapely.difference, outer, inner),
+                       inner.convex_hull).area / outer.convex_hull.area
+        if CAVITY_BAND * share <= width:
+            return n
+    return AUTO_SEGMENTS[-1]
 
 
 def mouth_turned_bounds(make: Callable[[float, int], Polygon], mouth: float) -> TurnedBounds:
@@ -233,29 +275,58 @@ def offset_convex(xy: np.ndarray, dist: float) -> np.ndarray:
     return strictly_convex(np.asarray(g.exterior.coords)[:-1])
 
 
+def _rotations_pm(half: float) -> tuple[np.ndarray, np.ndarray]:
+    return _rotation(-half), _rotation(half)
+
+
 def _dilated(shape: _Shape, half: float) -> tuple[Decomposed, np.ndarray]:
-    """Union of the pieces of ``shape`` dilated by their displacement bound ``2 r sin(half/2)``
-    over a rotation interval of half-width ``half`` (decomposed), and the CCW hull of it."""
-    d = 2.0 * shape.radius * math.sin(half / 2.0)
-    parts = [offset_convex(p, di) for p, di in zip(shape.dec.pieces, d)]
+    """A polygon containing ``R_theta D`` for every ``|theta| <= half`` (decomposed), and its CCW hull.
+
+    Each convex piece P sweeps the hull of its two end copies ``R_{±half} P`` widened by the
+    sagitta ``r_P (1 − cos half)`` (a point's arc lies within its sagitta of its chord); the
+    swept piece is also bounded by the displacement disk ``P ⊕ disk(2 r_P sin(half/2))``, and
+    the smaller of the two (by area) is kept per piece."""
+    rm, rp = _rotations_pm(half)
+    sag = shape.radius * (1.0 - math.cos(half))
+    disk = 2.0 * shape.radius * math.sin(half / 2.0)
+    parts = []
+    for p, s, d in zip(shape.dec.pieces, sag, disk):
+        swept = offset_convex(strictly_convex(np.vstack([p @ rm.T, p @ rp.T])), s)
+        grown = offset_convex(p, d)
+        parts.append(swept if Polygon(swept).area <= Polygon(grown).area else grown)
     union = as_areal(robust(shapely.union_all, shapely.polygons(_padded(parts))))
     hull = shapely.orient_polygons(union.convex_hull)
     return Decomposed.build(union, parts, clean=False), np.asarray(hull.exterior.coords)[:-1]
 
 
 def _eroded(shape: _Shape, half: float, quad: int = 4) -> Decomposed | None:
-    """``D ⊖ disk(2 r_max sin(half/2))`` or a subset of it (None when empty), decomposed.
+    """A polygon inside ``R_theta D`` for every ``|theta| <= half`` (None when empty), decomposed.
 
-    GEOS rounds the erosion's arcs around reflex corners by chords with vertices on the
-    circle; the radius is enlarged by ``1/cos(pi/(4 quad))`` so that the chords keep the
-    full distance."""
-    d = 2.0 * float(shape.radius.max()) * math.sin(half / 2.0)
+    The union of two such sets: ``D ⊖ disk(2 r_max sin(half/2))`` (each point moves at most
+    that far), and per convex piece P the intersection of its end copies ``R_{±half}`` of
+    ``P ⊖ disk(r_P (1 − cos half))`` (a point whose two end pre-images lie in that convex set
+    has its whole arc of pre-images within the sagitta of their chord, hence in P). GEOS rounds
+    the erosion's arcs around reflex corners by chords with vertices on the circle; the radius
+    is enlarged by ``1/cos(pi/(4 quad))`` so that the chords keep the full distance."""
+    size = float(shape.radius.max())
+    d = 2.0 * size * math.sin(half / 2.0)
     e = shape.dec.polygon.buffer(-d / math.cos(math.pi / (4 * quad)), quad_segs=quad)
-    parts = [shapely.orient_polygons(p) for p in polygon_parts(e) if p.area > SLIVER * shape.radius.max() ** 2]
-    if not parts:
+    parts = [shapely.orient_polygons(p) for p in polygon_parts(e) if p.area > SLIVER * size ** 2]
+    rm, rp = _rotations_pm(half)
+    kept = []
+    for p, r in zip(shape.dec.pieces, shape.radius):
+        core = offset_convex(p, -r * (1.0 - math.cos(half)))
+        if len(core) >= 3:
+            both = shapely.intersection(Polygon(core @ rm.T), Polygon(core @ rp.T))
+            if isinstance(both, Polygon) and both.area > SLIVER * size ** 2:
+                kept.append(strictly_convex(np.asarray(shapely.orient_polygons(both).exterior.coords)[:-1]))
+    kept = [k for k in kept if len(k) >= 3]
+    if not parts and not kept:
         return None
-    pieces = [piece for p in parts for piece in convex_decomposition(p)]
-    return Decomposed.build(as_areal(parts), pieces)
+    pieces = [piece for q in parts for piece in convex_decomposition(q)] + kept
+    union = as_areal(robust(shapely.union_all, np.array([*parts, *shapely.polygons(_padded(kept))] if kept
+                                                         else parts, dtype=object), scale=size))
+    return Decomposed.build(union, pieces)
 
 
 @dataclass
@@ -513,7 +584,7 @@ def _bounds(make: Callable[[int], Polygon] | None, poly: Polygon, segments: int 
 
 
 def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry: int = 1, *,
-                            arc_segments: int = 128, width: float = DEFAULT_WIDTH,
+                            arc_segments: int | None = None, width: float = DEFAULT_WIDTH,
                             max_seconds: float = DEFAULT_SECONDS, max_intervals: int = DEFAULT_INTERVALS,
                             rotations: int = START_ROTATIONS, offset: float = 0.0,
                             pieces: Sequence[np.ndarray] | None = None,
@@ -528,8 +599,9 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
         for the true curved grain).
     symmetry : int
         Cyclic symmetry order about the origin (checked); 0 = continuous, 1 = none.
-    arc_segments : int
-        Arc segments per full turn of the polygons the geometry is computed on (curved grains).
+    arc_segments : int, optional
+        Arc segments per full turn of the polygons the geometry is computed on (curved grains);
+        default: :func:`auto_arc_segments` for the requested ``width``.
     width : float
         Requested width ``I_upper − I_lower`` (absolute).
     max_seconds, max_intervals : float, int
@@ -563,6 +635,8 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
     make = grain if callable(grain) else None
     if turned is not None and make is None:
         raise ValueError("turned: bounds on the turning grain need a curved grain given as make(segments)")
+    if make is not None and arc_segments is None:
+        arc_segments = auto_arc_segments(make, width)
     if make is not None and arc_segments < 3:
         raise ValueError(f"arc_segments = {arc_segments!r} must be >= 3")
     poly = validate_polygon(make(arc_segments) if make is not None else grain)
@@ -595,10 +669,11 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
     )
 
 
-def accessibility_certified_family(family: str, params: dict | None = None, resolution: int = 128,
+def accessibility_certified_family(family: str, params: dict | None = None, resolution: int | None = None,
                                    **kwargs) -> AccessibilityResult:
     """:func:`accessibility_certified` of a registered 2D family member (its symmetry, and its
-    true arcs for curved families; ``resolution``: arc segments per turn of the computation)."""
+    true arcs for curved families; ``resolution``: arc segments per turn of the computation,
+    default :func:`auto_arc_segments` for the requested width)."""
     from perifem.shapes import get_family
 
     fam = get_family(family)

@@ -41,20 +41,25 @@ def _one(args: argparse.Namespace) -> int:
     if fam.dim != 2:
         raise ValueError(f"family {args.target!r} is {fam.dim}D; `perifem accessibility` is 2D")
     params = parse_assignments(args.set)
-    res = args.resolution if fam.curved else None
+    res = _resolution(args) if fam.curved else None
     if args.method == "certified":
         from perifem.accessibility.certified import accessibility_certified_family
 
         r = accessibility_certified_family(args.target, params, resolution=args.resolution, offset=args.offset,
                                            **_certified_options(args))
     elif args.method == "sampled":
-        r = accessibility_family(args.target, params, resolution=args.resolution, rotations=_rotations(args),
+        r = accessibility_family(args.target, params, resolution=_resolution(args), rotations=_rotations(args),
                                  offset=args.offset, tol=args.tol, coverage=not args.no_coverage,
                                  arc_check=not args.no_arc_check)
     else:
         r = _on_grid(args, fam.make(params, resolution=res), res, fam.symmetry(fam.resolve(params)) or 1)
     _report(args, r, f"{args.target} {fam.resolve(params)}")
     return 0
+
+
+def _resolution(args: argparse.Namespace) -> int:
+    """Arc segments of the methods without an automatic choice (default 128)."""
+    return 128 if args.resolution is None else int(args.resolution)
 
 
 def _on_grid(args: argparse.Namespace, poly, res: int | None, symmetry: int):
@@ -169,7 +174,7 @@ def _sweep(args: argparse.Namespace) -> int:
             raise ValueError(f"--method {args.method}: 3D sweeps use the voxel FFT method (--method fft)")
         method, opts = "fft3d", options_3d(args)
     elif args.method == "baseline":
-        method, opts = "baseline", {"resolution": args.resolution}
+        method, opts = "baseline", {"resolution": _resolution(args)}
     elif args.method in (None, "certified"):
         method = "certified"
         opts = {"resolution": args.resolution, "offset": args.offset, **_limits(args)}
@@ -177,7 +182,7 @@ def _sweep(args: argparse.Namespace) -> int:
             opts["rotations"] = int(args.rotations)
     elif args.method == "sampled":
         method = "exact"
-        opts = {"resolution": args.resolution, "tol": args.tol, "coverage": not args.no_coverage,
+        opts = {"resolution": _resolution(args), "tol": args.tol, "coverage": not args.no_coverage,
                 "offset": args.offset, "arc_check": not args.no_arc_check,
                 "rotations": DEFAULT_ROTATIONS if args.rotations is None else int(args.rotations)}
     else:
@@ -236,7 +241,9 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
                    "default 36); exclusive with --step for one grain")
     p.add_argument("--step", dest="step_rot", default=None,
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
-    p.add_argument("--resolution", type=int, default=128, help="arc segments per full turn (default 128)")
+    p.add_argument("--resolution", type=int, default=None,
+                   help="arc segments per full turn (certified: default chosen so that the arcs leave room "
+                   "for --width, 128 to 1024; other methods: default 128)")
     p.add_argument("--offset", type=float, default=0.0, help="contact-effective shape D + disk(R) (nominal units)")
     p.add_argument("--method", choices=("certified", "sampled", "baseline", "fft"), default=None,
                    help="2D: certified (default: guaranteed bracket on I), sampled (exact at sampled "
