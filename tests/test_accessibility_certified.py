@@ -99,8 +99,8 @@ def test_corner_entering_a_slot_and_nesting():
 
 def test_symmetric_and_plain_descriptions_agree():
     sq = slotted_square()
-    k4 = accessibility_certified(sq, symmetry=4, max_intervals=9)   # the first level: 9 intervals
-    k1 = accessibility_certified(sq, symmetry=1, max_intervals=36)  # the same 9, four times over
+    k4 = accessibility_certified(sq, symmetry=4, max_intervals=9, rotations=36)   # the first level: 9 intervals
+    k1 = accessibility_certified(sq, symmetry=1, max_intervals=36, rotations=36)  # the same 9, four times over
     (a, b), (c, d) = k4.inaccessibility_bracket, k1.inaccessibility_bracket
     assert max(a, c) <= min(b, d)  # they overlap; on the same intervals they are the same bracket
     assert (a, b) == pytest.approx((c, d), abs=1e-6)

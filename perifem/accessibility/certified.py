@@ -95,7 +95,7 @@ DEFAULT_SECONDS = 120.0
 """Default wall-time limit of the refinement (s)."""
 DEFAULT_INTERVALS = 100_000
 """Default limit on the number of rotation intervals evaluated."""
-START_ROTATIONS = 36
+START_ROTATIONS = 12
 """Uniform interval ends per full turn before refinement (critical angles are added)."""
 FINE_SEGMENTS = 1 << 14
 """Arc segments per turn of the polygons that bound |D| and |H| of curved grains."""

@@ -238,7 +238,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="shape parameter (angles: rad or 60deg)")
     p.add_argument("--rotations", type=int, default=None,
                    help="uniform rotations per full turn (sampled: default 72; certified: starting intervals, "
-                   "default 36); exclusive with --step for one grain")
+                   "default 12); exclusive with --step for one grain")
     p.add_argument("--step", dest="step_rot", default=None,
                    help="rotation step for one grain (e.g. 2deg), or the parameter step of a sweep")
     p.add_argument("--resolution", type=int, default=None,
