@@ -263,3 +263,20 @@ def test_arc_resolution_follows_the_width():
     pacman = get_family("pacman")
     p60 = pacman.resolve({"mouth": math.radians(60)})
     assert auto_arc_segments(lambda n: pacman.make(p60, resolution=n), 1e-4) == 128  # arcs on the hull only
+
+
+def test_supersets_about_several_centres_hold_every_turned_copy():
+    cross = get_family("cross")
+    poly = cross.make(cross.resolve({"hook": 1.5}))
+    grain = CertifiedGrain(poly, poly, (poly.area,) * 2 + (poly.convex_hull.area,) * 2, math.pi / 2)
+    assert len(grain.centres) == 4  # the intersection is taken over them and the main centre
+    missed_by_short = 0.0
+    for lo, hi in [(0.0, 0.4), (0.55, 0.75), (1.2, 1.25)]:
+        sup = grain.superset(lo, hi, grain.target)
+        # an interval ending short of hi: the same check must find what it misses
+        short = grain.superset(lo, lo + 0.1 * (hi - lo), grain.target)
+        for theta in np.linspace(lo, hi, 7):
+            exact = grain.covered(theta, grain.target)
+            assert exact.difference(sup).area < 1e-9
+            missed_by_short = max(missed_by_short, exact.difference(short).area)
+    assert missed_by_short > 1e-4

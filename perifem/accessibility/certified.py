@@ -23,7 +23,11 @@ Bounds per rotation interval
     end pre-images of such a point lie in the convex P', hence its whole arc lies in P);
     ``E_J`` is the union of these and the erosion. The rotation centre is free (a rotation about
     another point differs by a translation, which the free set absorbs): the centre of the
-    grain's minimum bounding circle is used, so that r is small.
+    grain's minimum bounding circle is used, so that r is small. Every centre gives a valid
+    superset, so the superset of an interval is the intersection of those about that centre
+    and about :data:`SUPERSET_CENTRES` hull vertices spread over the hull: about a centre near
+    the part of the copy that reaches into a pocket, that part hardly moves (cross with hooks
+    1.56: 141 intervals to width 1e-3 instead of 1121, 4.3 times less CPU time).
 
 Turned copies of mouth families
     The displacement bound treats every point as free to move in any direction, although a
@@ -113,6 +117,9 @@ CAVITY_BAND = 10.0
 share ``|(D_out ∖ D_in) ∩ hull(D_in)| / |hull(D_out)|`` (measured: C-shape of mouth 30 deg,
 inner radius 0.75, stalls near 1.5e-3 at 128 segments, whose sliver share is 3.1e-4, i.e. about
 5 shares; this keeps the band below half the requested width)."""
+SUPERSET_CENTRES = 4
+"""Further rotation centres of the supersets (hull vertices spread over the hull), without
+turned bounds: the superset of an interval is the intersection of those about every centre."""
 MOUTH_FAMILIES = ("pacman", "cshape")
 """Families made of arcs about the origin and the radial edges of one mouth sector (parameter
 ``mouth``), for which :func:`mouth_turned_bounds` holds."""
@@ -245,6 +252,22 @@ class _Shape:
         hull = shapely.orient_polygons(dec.polygon.convex_hull)
         radius = np.array([np.hypot(*p.T).max() for p in dec.pieces])
         return cls(dec, np.asarray(hull.exterior.coords)[:-1], radius)
+
+    def shifted(self, point: np.ndarray) -> "_Shape":
+        """The same shape with ``point`` as the rotation centre (moved to the origin)."""
+        pieces = [p - point for p in self.dec.pieces]
+        dec = Decomposed.build(shapely.transform(self.dec.polygon, lambda xy: xy - point), pieces, clean=False)
+        return _Shape(dec, self.hull_xy - point, np.array([np.hypot(*p.T).max() for p in pieces]))
+
+
+def _spread(points: np.ndarray, n: int) -> np.ndarray:
+    """``n`` of ``points`` spread over them (farthest-point order from the first)."""
+    chosen = [0]
+    dist = np.hypot(*(points - points[0]).T)
+    while len(chosen) < min(n, len(points)):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.hypot(*(points - points[chosen[-1]]).T))
+    return points[chosen[:n]]
 
 
 def _rotation(theta: float) -> np.ndarray:
@@ -386,7 +409,8 @@ class CertifiedGrain:
         self.d_lo, self.d_hi, self.h_lo, self.h_hi = areas
         self.period = period
         self.critical = critical_angles(shift(inner), period) if period > 0 else np.zeros(0)
-        self._offsets: dict[tuple[int, float], tuple] = {}
+        self._offsets: dict[tuple[int, float, int], tuple] = {}
+        self.centres = _spread(self.inner.hull_xy, SUPERSET_CENTRES)
         # superset levels: (inner, outer, gap) coarsest first, then the computing polygons
         self.levels = [(_Shape.build(shift(a), None), _Shape.build(shift(b), None),
                         shapely.hausdorff_distance(a, b)) for a, b in coarse]
@@ -409,15 +433,20 @@ class CertifiedGrain:
         d_max = 2.0 * float(self.outer.radius.max()) * math.sin(half / 2.0)
         level = next(i for i, (_, _, gap) in enumerate(self.levels) if gap <= COARSE_SHARE * d_max or gap == 0.0)
         inner, outer, _ = self.levels[level]
-        if (level, half) not in self._offsets:
-            self._offsets[level, half] = self._turned_copies(level, half) if self.turned is not None \
-                else (_eroded(inner, half), _dilated(outer, half))
-        eroded, (dilated, dil_hull) = self._offsets[level, half]
-        if eroded is None:
-            return target
-        rot = _rotation(mid)
-        return covered_set(inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
-                           target, self.scale, 0.0)
+        rot, out = _rotation(mid), target
+        for j in range(1 if self.turned is not None else 1 + len(self.centres)):
+            if (level, half, j) not in self._offsets:
+                self._offsets[level, half, j] = self._turned_copies(level, half) if self.turned is not None else \
+                    (_eroded(inner.shifted(self.centres[j - 1]) if j else inner, half),
+                     _dilated(outer.shifted(self.centres[j - 1]) if j else outer, half))
+            eroded, (dilated, dil_hull) = self._offsets[level, half, j]
+            if eroded is not None:
+                sup = covered_set(inner.dec, eroded.rotated(mid + math.pi), dilated.rotated(mid), dil_hull @ rot.T,
+                                  out, self.scale, 0.0)
+                out = sup if out is target else as_areal(robust(shapely.intersection, out, sup, scale=self.scale))
+            if out.is_empty:
+                break
+        return out
 
     def _turned_copies(self, level: int, half: float) -> tuple[Decomposed | None, tuple[Decomposed, np.ndarray]]:
         """Collider and covering copy of a superset from :attr:`turned` (centre frame)."""
