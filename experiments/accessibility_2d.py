@@ -115,23 +115,22 @@ def figure2(rotations: int) -> list[dict]:
 # neighbouring arms touch at hook = 2 arm = 2, the end of the valid range). By default every
 # value is certified (`method="certified"`): the branch and bound runs until the bracket on I is
 # at most `width` wide (1e-3) or its time limit is hit, and the table keeps the bracket of every
-# value. The C-shape is computed on 256 arc segments a turn: at 128 the polygonal arcs alone
-# leave about 1.5e-3 of the width (a copy's polygonal rim cannot fill the corners of the
-# polygonal cavity wall). `--method sampled` gives the earlier sampled-rotation sweep.
+# value. The arc resolution is chosen from the width (`auto_arc_segments`): 256 segments a turn
+# for the C-shape (at 128 the polygonal arcs alone leave about 1.5e-3 of the width: a copy's
+# polygonal rim cannot fill the corners of the polygonal cavity wall), 128 for the pacman, whose
+# arcs lie on its hull. `--method sampled` gives the earlier sampled-rotation sweep.
 #
 # The values are split over MPI ranks under mpirun, balanced by expected cost: the row times of
 # the previous sweep of the same method when its JSON is present (`perifem.accessibility.sweep`).
 
 # %%
 SWEEPS = [("pacman", "mouth", 0.0, math.pi), ("cshape", "mouth", 0.0, math.pi), ("cross", "hook", 0.4, 1.99)]
-CERTIFIED_RESOLUTION = {"pacman": 128, "cshape": 256, "cross": 128}
-"""Arc segments per turn of the certified sweeps (the cross has no arcs)."""
 
 
 def sweep_options(family: str, method: str, width: float, max_seconds: float) -> dict:
     """Keyword arguments of :func:`perifem.accessibility.sweep.run_sweep` for one family."""
     if method == "certified":
-        return {"resolution": CERTIFIED_RESOLUTION[family], "width": width, "max_seconds": max_seconds}
+        return {"width": width, "max_seconds": max_seconds}  # arc resolution: chosen from the width
     return {"resolution": RES, "rotations": 36, "tol": 1e-3, "coverage": False}
 
 
@@ -168,8 +167,12 @@ def plot_figure3(results: dict[str, dict]) -> None:
 def sweep_summary(res: dict, width: float) -> dict:
     """Wall time, ranks and the widest bracket of one sweep."""
     widths = [r["i_upper"] - r["i_lower"] for r in res["rows"]]
-    return {"seconds": res["seconds"], "ranks": res["ranks"], "values": len(widths), "max_width": max(widths),
-            "within_width": sum(w <= width for w in widths), "row_seconds_max": max(res["row_seconds"])}
+    out = {"seconds": res["seconds"], "ranks": res["ranks"], "values": len(widths), "max_width": max(widths),
+           "within_width": sum(w <= width for w in widths), "row_seconds_max": max(res["row_seconds"])}
+    if "row_work" in res:  # certified: process CPU time summed over the values (a guide on a loaded machine)
+        out["cpu_seconds"] = sum(w["cpu_seconds"] for w in res["row_work"])
+        out["wider"] = [r["value"] for r, w in zip(res["rows"], widths) if w > width]
+    return out
 
 
 def figure3(n_values: int, comm, method: str = "certified", width: float = 1e-3,

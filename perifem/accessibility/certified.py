@@ -653,6 +653,7 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
         likewise; ``extra``: ``bracket``, ``estimate``, ``work``, ``history``, geometry.
     """
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     if not (width > 0 and math.isfinite(width)):
         raise ValueError(f"width = {width!r} must be finite and > 0")
     if not max_seconds > 0:
@@ -683,7 +684,7 @@ def accessibility_certified(grain: Polygon | Callable[[int], Polygon], symmetry:
     est = 0.5 * (lo + hi)
     d_lo, d_hi, h_lo, h_hi = areas
     a_lo, a_hi = max(0.0, 1.0 - d_hi / h_lo - hi), 1.0 - d_lo / h_hi - lo
-    work = dict(out["work"], seconds=time.perf_counter() - t0)
+    work = dict(out["work"], seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - cpu0)
     shift = lambda g: shapely.transform(g, lambda xy: xy + cg.centre)  # noqa: E731
     return AccessibilityResult(
         accessibility=0.5 * (a_lo + a_hi), inaccessibility=est, angular_coverage=float("nan"),
