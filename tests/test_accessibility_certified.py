@@ -280,3 +280,23 @@ def test_supersets_about_several_centres_hold_every_turned_copy():
             assert exact.difference(sup).area < 1e-9
             missed_by_short = max(missed_by_short, exact.difference(short).area)
     assert missed_by_short > 1e-4
+
+
+def test_cli_picks_the_arc_resolution_from_the_width(capsys):
+    from perifem.cli import main
+
+    assert main(["accessibility", "cshape", "--set", "mouth=90deg", "--max-seconds", "0.01", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["arc_segments"] == 256 and data["method"] == "certified"
+    assert main(["accessibility", "cshape", "--set", "mouth=90deg", "--width", "4e-3", "--max-seconds", "0.01",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["arc_segments"] == 128
+
+
+@pytest.mark.slow
+def test_default_resolution_reaches_the_width_on_the_c_shape():
+    r = accessibility_certified_family("cshape", {"mouth": math.radians(30)})
+    assert r.arc_segments == 256 and r.extra["bracket"]["width"] <= 1e-3
+    coarse = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, resolution=64, max_intervals=40)
+    (a, b), (c, d) = r.inaccessibility_bracket, coarse.inaccessibility_bracket
+    assert max(a, c) <= min(b, d)  # both certified for the true arcs: they overlap

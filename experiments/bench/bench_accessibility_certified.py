@@ -5,7 +5,7 @@ Run from the repository root::
     .venv/bin/python experiments/bench/bench_accessibility_certified.py [--seconds 60] [--quick]
     .venv/bin/python experiments/bench/bench_accessibility_certified.py --sweep 50   # + Figure 3 sweep, 2 ranks
 
-1. Pacman (mouth 60 deg), C-shape (mouth 30 deg, 256 arc segments a turn), cross (hook 1) and
+1. Pacman (mouth 60 deg), C-shape (mouth 30 deg), cross (hooks 1 and 1.5564) and
    a square with a slot in each side (w = h = 0.5, analytic I = w h - pi w^2/8): the certified
    bracket (I_lower, I_upper) after each branch-and-bound round, with its wall time, up to
    ``--seconds`` or the default width 1e-3; the process CPU time of the whole run beside it
@@ -42,9 +42,9 @@ from perifem.accessibility.certified import accessibility_certified, accessibili
 from perifem.accessibility.exact import accessibility, accessibility_family
 
 OUT = ROOT / "experiments" / "bench" / "results"
-CASES = [("pacman", {"mouth": math.radians(60)}, 128), ("cshape", {"mouth": math.radians(30)}, 256),
-         ("cross", {"hook": 1.0}, 128), ("slotted_square", {"w": 0.5, "h": 0.5}, None)]
-"""(family, parameters, arc segments per turn of the certified run)."""
+CASES = [("pacman", {"mouth": math.radians(60)}, None), ("cshape", {"mouth": math.radians(30)}, None),
+         ("cross", {"hook": 1.0}, None), ("cross", {"hook": 1.5564}, None), ("slotted_square", {"w": 0.5, "h": 0.5}, None)]
+"""(family, parameters, arc segments per turn of the certified run; None: chosen from the width)."""
 SWEEPS = [("pacman", "mouth", "0", "180deg"), ("cshape", "mouth", "0", "180deg"), ("cross", "hook", "0.4", "1.99")]
 
 
@@ -98,7 +98,7 @@ def bench_case(family: str, params: dict, seconds: float, resolution: int | None
     print(f"{family}: certified [{lo:.6f}, {hi:.6f}] width {hi - lo:.2e} in {c.seconds:.1f} s ({cpu:.1f} s CPU, "
           f"{c.extra['work']['intervals']} intervals, stopped by {c.extra['work']['stopped']}); sampled at equal "
           f"time: {equal['rotations']} rotations, error vs estimate {equal['error_vs_estimate']:.2e}", flush=True)
-    return {"family": family, "params": params, "exact": exact, "arc_segments": resolution,
+    return {"family": family, "params": params, "exact": exact, "arc_segments": c.arc_segments,
             "sampled_at_equal_time": equal,
             "certified": {"bracket": [lo, hi], "width": hi - lo, "seconds": c.seconds, "cpu_seconds": cpu,
                           "work": c.extra["work"],
