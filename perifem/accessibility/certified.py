@@ -52,7 +52,7 @@ Branch and bound
     start as a uniform grid over the symmetry period (cyclic symmetry of order k:
     ``[0, 2 pi/k)``) and are bisected, so all intervals
     of one level share their eroded and dilated copies (rotated per interval); the critical
-    angles of :mod:`.exact`, where extreme sliding configurations sit, are sampled exactly
+    angles of :mod:`.exact` (not with turned bounds), where extreme sliding configurations sit, are sampled exactly
     from the start (they tighten the subset; the supersets need no special angles).
 
 Curved grains
@@ -408,7 +408,9 @@ class CertifiedGrain:
         self.target = as_areal(robust(shapely.difference, hull_in, self.outer.dec.polygon, scale=self.scale))
         self.d_lo, self.d_hi, self.h_lo, self.h_hi = areas
         self.period = period
-        self.critical = critical_angles(shift(inner), period) if period > 0 else np.zeros(0)
+        # with turned bounds (arcs about the centre) the critical angles of the arc chords changed
+        # no bracket of the mouth families and cost 7-30% of the exact rotations: left out
+        self.critical = critical_angles(shift(inner), period) if period > 0 and turned is None else np.zeros(0)
         self._offsets: dict[tuple[int, float, int], tuple] = {}
         self.centres = _spread(self.inner.hull_xy, SUPERSET_CENTRES)
         # superset levels: (inner, outer, gap) coarsest first, then the computing polygons
