@@ -250,6 +250,10 @@ def test_swept_and_kept_pieces_enclose_the_turning_polygon(make):
         disk = shapely.union_all([Polygon(offset_convex(p, di)) for p, di in zip(shape.dec.pieces, d)])
         assert swept.polygon.area < disk.area
         assert kept.polygon.area > grain.buffer(-d.max()).area
+    # beyond a half-turn the chord of an arc no longer holds it within the sagitta: disks only
+    wide = _dilated(shape, 2.0)[0].polygon
+    for theta in np.linspace(-2.0, 2.0, 41):
+        assert shapely.affinity.rotate(grain, theta, origin=(0, 0), use_radians=True).difference(wide).area < 1e-10
 
 
 def test_arc_resolution_follows_the_width():

@@ -314,8 +314,11 @@ def _dilated(shape: _Shape, half: float) -> tuple[Decomposed, np.ndarray]:
     disk = 2.0 * shape.radius * math.sin(half / 2.0)
     parts = []
     for p, s, d in zip(shape.dec.pieces, sag, disk):
-        swept = offset_convex(strictly_convex(np.vstack([p @ rm.T, p @ rp.T])), s)
         grown = offset_convex(p, d)
+        if half > math.pi / 2:  # the sagitta bound holds for arcs up to a half-turn
+            parts.append(grown)
+            continue
+        swept = offset_convex(strictly_convex(np.vstack([p @ rm.T, p @ rp.T])), s)
         parts.append(swept if Polygon(swept).area <= Polygon(grown).area else grown)
     union = as_areal(robust(shapely.union_all, shapely.polygons(_padded(parts))))
     hull = shapely.orient_polygons(union.convex_hull)
@@ -337,7 +340,7 @@ def _eroded(shape: _Shape, half: float, quad: int = 4) -> Decomposed | None:
     parts = [shapely.orient_polygons(p) for p in polygon_parts(e) if p.area > SLIVER * size ** 2]
     rm, rp = _rotations_pm(half)
     kept = []
-    for p, r in zip(shape.dec.pieces, shape.radius):
+    for p, r in zip(shape.dec.pieces if half <= math.pi / 2 else [], shape.radius):  # sagitta: up to a half-turn
         core = offset_convex(p, -r * (1.0 - math.cos(half)))
         if len(core) >= 3:
             both = shapely.intersection(Polygon(core @ rm.T), Polygon(core @ rp.T))
