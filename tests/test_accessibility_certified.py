@@ -27,8 +27,10 @@ import pytest
 import shapely
 from shapely.geometry import Polygon, box
 
-from perifem.accessibility.certified import (accessibility_certified, accessibility_certified_family, arc_bounds,
-                                             certified_json, mouth_turned_bounds)
+from perifem.accessibility.certified import (CertifiedGrain, _dilated, _eroded, accessibility_certified,
+                                             accessibility_certified_family, arc_bounds, auto_arc_segments,
+                                             certified_json, mouth_turned_bounds, offset_convex)
+from perifem.accessibility.minkowski import strictly_convex
 from perifem.accessibility.exact import accessibility
 from perifem.accessibility.result import JSON_KEYS
 from perifem.shapes import get_family
@@ -97,8 +99,8 @@ def test_corner_entering_a_slot_and_nesting():
 
 def test_symmetric_and_plain_descriptions_agree():
     sq = slotted_square()
-    k4 = accessibility_certified(sq, symmetry=4, max_intervals=9)   # the first level: 9 intervals
-    k1 = accessibility_certified(sq, symmetry=1, max_intervals=36)  # the same 9, four times over
+    k4 = accessibility_certified(sq, symmetry=4, max_intervals=9, rotations=36)   # the first level: 9 intervals
+    k1 = accessibility_certified(sq, symmetry=1, max_intervals=36, rotations=36)  # the same 9, four times over
     (a, b), (c, d) = k4.inaccessibility_bracket, k1.inaccessibility_bracket
     assert max(a, c) <= min(b, d)  # they overlap; on the same intervals they are the same bracket
     assert (a, b) == pytest.approx((c, d), abs=1e-6)
@@ -218,3 +220,87 @@ def test_turned_bounds_agree_with_the_displacement_bound_and_are_tighter():
     (a, b), (c, d) = tight.inaccessibility_bracket, loose.inaccessibility_bracket
     assert max(a, c) <= min(b, d)  # both certified: they overlap
     assert b - a < 0.5 * (d - c)
+
+
+def _l_shape() -> Polygon:
+    return Polygon([(-1, -1), (1, -1), (1, -0.4), (-0.3, -0.4), (-0.3, 1), (-1, 1)])
+
+
+@pytest.mark.parametrize("make", [slotted_square, _l_shape,
+                                  lambda: get_family("cross").make(get_family("cross").resolve({"hook": 1.5}))])
+def test_swept_and_kept_pieces_enclose_the_turning_polygon(make):
+    poly = make()
+    shape = CertifiedGrain(poly, poly, (poly.area,) * 2 + (poly.convex_hull.area,) * 2, 2 * math.pi).inner
+    grain = shape.dec.polygon  # the rotation-centre frame
+    for half in (0.05, 0.3):
+        kept, (swept, _) = _eroded(shape, half), _dilated(shape, half)
+        rm, rp = (np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]]) for t in (-half, half))
+        # the hull of the two end copies without the sagitta: what the same check must catch
+        chords = shapely.union_all([Polygon(strictly_convex(np.vstack([p @ rm.T, p @ rp.T])))
+                                    for p in shape.dec.pieces])
+        leak = 0.0
+        for theta in np.linspace(-half, half, 21):
+            turned = shapely.affinity.rotate(grain, theta, origin=(0, 0), use_radians=True)
+            assert kept.polygon.difference(turned).area < 1e-10   # E ⊆ R_theta D
+            assert turned.difference(swept.polygon).area < 1e-10  # R_theta D ⊆ B
+            leak = max(leak, turned.difference(chords).area)
+        assert leak > 1e-6
+        # tighter than the displacement disk alone (erosion and dilation by 2 r sin(half/2))
+        d = 2.0 * shape.radius * math.sin(half / 2)
+        disk = shapely.union_all([Polygon(offset_convex(p, di)) for p, di in zip(shape.dec.pieces, d)])
+        assert swept.polygon.area < disk.area
+        assert kept.polygon.area > grain.buffer(-d.max()).area
+    # beyond a half-turn the chord of an arc no longer holds it within the sagitta: disks only
+    wide = _dilated(shape, 2.0)[0].polygon
+    for theta in np.linspace(-2.0, 2.0, 41):
+        assert shapely.affinity.rotate(grain, theta, origin=(0, 0), use_radians=True).difference(wide).area < 1e-10
+
+
+def test_arc_resolution_follows_the_width():
+    fam = get_family("cshape")
+    c30 = fam.resolve({"mouth": math.radians(30)})
+    make = lambda n: fam.make(c30, resolution=n)  # noqa: E731
+    picks = [auto_arc_segments(make, w) for w in (4e-3, 1e-3, 2.5e-4)]
+    assert picks == sorted(picks) and picks[0] < picks[-1]
+    # the cavity wall's undecided band (10 sliver shares) fits in 1e-3 at 256 segments (not at 192)
+    assert picks[1] == 256
+    pacman = get_family("pacman")
+    p60 = pacman.resolve({"mouth": math.radians(60)})
+    assert auto_arc_segments(lambda n: pacman.make(p60, resolution=n), 1e-4) == 128  # arcs on the hull only
+
+
+def test_supersets_about_several_centres_hold_every_turned_copy():
+    cross = get_family("cross")
+    poly = cross.make(cross.resolve({"hook": 1.5}))
+    grain = CertifiedGrain(poly, poly, (poly.area,) * 2 + (poly.convex_hull.area,) * 2, math.pi / 2)
+    assert len(grain.centres) == 4  # the intersection is taken over them and the main centre
+    missed_by_short = 0.0
+    for lo, hi in [(0.0, 0.4), (0.55, 0.75), (1.2, 1.25)]:
+        sup = grain.superset(lo, hi, grain.target)
+        # an interval ending short of hi: the same check must find what it misses
+        short = grain.superset(lo, lo + 0.1 * (hi - lo), grain.target)
+        for theta in np.linspace(lo, hi, 7):
+            exact = grain.covered(theta, grain.target)
+            assert exact.difference(sup).area < 1e-9
+            missed_by_short = max(missed_by_short, exact.difference(short).area)
+    assert missed_by_short > 1e-4
+
+
+def test_cli_picks_the_arc_resolution_from_the_width(capsys):
+    from perifem.cli import main
+
+    assert main(["accessibility", "cshape", "--set", "mouth=90deg", "--max-seconds", "0.01", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["arc_segments"] == 256 and data["method"] == "certified"
+    assert main(["accessibility", "cshape", "--set", "mouth=90deg", "--width", "4e-3", "--max-seconds", "0.01",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["arc_segments"] == 128
+
+
+@pytest.mark.slow
+def test_default_resolution_reaches_the_width_on_the_c_shape():
+    r = accessibility_certified_family("cshape", {"mouth": math.radians(30)})
+    assert r.arc_segments == 256 and r.extra["bracket"]["width"] <= 1e-3
+    coarse = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, resolution=64, max_intervals=40)
+    (a, b), (c, d) = r.inaccessibility_bracket, coarse.inaccessibility_bracket
+    assert max(a, c) <= min(b, d)  # both certified for the true arcs: they overlap
