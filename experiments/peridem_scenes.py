@@ -33,13 +33,20 @@ from perifem.studies import peridem_parity as pp  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results" / "peridem_parity"
 COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
-QUICK = {"twop_circ": 40000, "compression_large_set": 1000}
+QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000}
+#: PeriDEM's 3D deck stored with perifem (its meshes are made again from the .geo files).
+STORED = ROOT / "experiments" / "scenes" / "peridem"
 
 
 def decks_dir() -> Path:
     """PeriDEM's decks beside the repository, or ``$PERIFEM_PERIDEM_DECKS``."""
     env = os.environ.get("PERIFEM_PERIDEM_DECKS")
     return Path(env) if env else ROOT.parent / "shared" / "peer-scenes" / "peridem"
+
+
+def deck_folder(name: str) -> Path:
+    """The folder of deck ``name``: stored with perifem, else among PeriDEM's decks."""
+    return STORED / name if (STORED / name).is_dir() else decks_dir() / name
 
 
 # %% [markdown]
@@ -55,10 +62,15 @@ def decks_dir() -> Path:
 #   the top plate (recomputed from the node positions with PeriDEM's contact law: PeriDEM computes
 #   no force on a wall whose dofs are all fixed). Target: each within 2 % of PeriDEM's at every
 #   output.
+# * `twop_circ_3D`: the same in 3D, a sphere falls on a fixed sphere, without contact damping
+#   (`Damping_On: false`); its first 20,000 of 200,000 steps (6 ms: the fall, the first bounce and
+#   the flight after it; PeriDEM needs about an hour of one core for the whole deck). Observed
+#   and targets as for `twop_circ`, the sideways drift in the horizontal plane (x, z); there is
+#   no resting height to compare (the sphere does not come to rest in the deck's 60 ms).
 
 # %%
-def plot_twop(p: pp.Rows, q: pp.Rows, path: Path) -> None:
-    """Centre height and vertical velocity of the upper disk in both codes."""
+def plot_twop(p: pp.Rows, q: pp.Rows, path: Path, name: str = "twop_circ") -> None:
+    """Centre height and vertical velocity of the upper disk (sphere) in both codes."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for rows, label, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
         a1.plot(rows["time"] * 1e3, rows["y"] * 1e3, style, label=label)
@@ -67,7 +79,7 @@ def plot_twop(p: pp.Rows, q: pp.Rows, path: Path) -> None:
     a2.set_ylabel("v_y (m/s)")
     a2.set_xlabel("time (ms)")
     a1.legend(fontsize=8)
-    fig.suptitle("twop_circ: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.suptitle(f"{name}: the same deck in PeriDEM and perifem", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -100,19 +112,20 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
     (m), compression_large_set runs a second time from positions perturbed by that much and
     the two perifem runs are compared as well (``noise_floor``)."""
     plan = pp.PLAN[name]
-    deck = decks_dir() / name
+    deck = deck_folder(name)
+    twop = name.startswith("twop_circ")
     conv = pp.convert(deck, folder)
-    reduce = pp.twop_rows if name == "twop_circ" else (lambda s: pp.compression_rows(conv, s))
+    reduce = pp.twop_rows if twop else (lambda s: pp.compression_rows(conv, s))
     states, seconds, nodes = pp.perifem_states(conv, plan.every, steps)
     p = reduce(states)
     floor = None
-    if noise > 0 and name != "twop_circ":
+    if noise > 0 and not twop:
         floor = pp.compare_compression(reduce(pp.perifem_states(conv, plan.every, steps, noise)[0]), p)
     q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
-    if name == "twop_circ":
+    if twop:
         c = pp.compare_twop(p, q)
-        c["targets"] = pp.twop_targets(c, steps == plan.steps)
-        plot_twop(p, q, RESULTS / f"{name}.png")
+        c["targets"] = pp.twop_targets(c, steps == plan.steps and name == "twop_circ")
+        plot_twop(p, q, RESULTS / f"{name}.png", name)
     else:
         c = pp.compare_compression(p, q)
         if floor is not None:
@@ -135,10 +148,12 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
 def markdown(summary: dict) -> str:
     """The comparison as a short Markdown report."""
     lines = ["# perifem against PeriDEM on PeriDEM's decks (experiments/peridem_scenes.py)", ""]
-    if "twop_circ" in summary:
-        c = summary["twop_circ"]
+    for name in ("twop_circ", "twop_circ_3D"):
+        if name not in summary:
+            continue
+        c = summary[name]
         e = c["restitution_first"]
-        lines += [f"## twop_circ ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
+        lines += [f"## {name} ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
                   "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
                   f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % "
                   f"({100 * e['relative_difference']:.2f} %) | {c['targets']['restitution_within_2_percent']} |",

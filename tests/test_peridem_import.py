@@ -158,7 +158,7 @@ def test_meshes_are_peridem_shapes(file, family, params):
     exact = fam.exact_measure(fam.resolve(params)) * 1e-6
     h = np.median(mesh.edge_lengths())
     tol = 1e-10 if family != "circle" else (h / 1e-3) ** 2
-    assert abs(mesh.area() / exact - 1) < tol
+    assert abs(mesh.measure() / exact - 1) < tol
     poly = fam.make(params)
     from shapely.geometry import MultiPoint
     assert poly.buffer(1e-6).contains(MultiPoint(mesh.points / 1e-3))  # same orientation convention
@@ -168,7 +168,7 @@ def test_regenerated_mesh_matches_shipped(tmp_path):
     shipped = read_msh22(TWOP / "mesh_cir_1_0.msh")
     mesh = read_msh22(regenerate(TWOP / "mesh_cir_1_0.geo", tmp_path / "c.msh"))
     assert mesh.n_nodes == shipped.n_nodes == 123
-    assert mesh.area() == pytest.approx(shipped.area(), rel=1e-12)
+    assert mesh.measure() == pytest.approx(shipped.measure(), rel=1e-12)
 
 
 def test_cli_with_regenerated_meshes(tmp_path, capsys):
@@ -221,7 +221,7 @@ def _set(path: str, value):
     ("Contact.Zone_11.Epsilon", 1.5),                           # restitution out of range
     ("Material.Zone_1.Influence_Function.Type", 2),             # unknown influence function
     ("Material.Zone_1.Type", "PDPlastic"),                      # unsupported material model
-    ("Model.Dimension", 3),
+    ("Model.Dimension", 1),
     ("Force_BC.Magnetic", [0.0, 1.0, 0.0]),
     ("Displacement_BC.Set_1.Direction", [2]),                   # partial constraint of a grain
     ("IC.Constant_Velocity.Particle_List", [5]),                # no such particle

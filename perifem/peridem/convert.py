@@ -1,4 +1,4 @@
-"""Convert a PeriDEM 2D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
+"""Convert a PeriDEM 2D or 3D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
 
 :func:`import_peridem` reads the deck (:mod:`.yaml_input`), the meshes (:mod:`perifem.io.gmsh22`) and the
 placement file, builds the scene as a dict of the perifem schema, writes it as TOML next to one
@@ -20,6 +20,12 @@ How PeriDEM's scene maps:
   PeriDEM's particle-level law (``damping = "peridem"``, :mod:`perifem.contact.peridem_damping`)
   with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
   not move against each other's contact in perifem);
+- in 3D, a particle's orientation is a rotation about the z axis (``particle::ParticleTransform``
+  with axis (0, 0, 1), as ``DEMModel::createParticlesFromFile`` builds it), written as the
+  quaternion (cos(o/2), 0, 0, sin(o/2)); PeriDEM's ``sphere`` is perifem's ``sphere_pacman``
+  without a mouth (the ball). The container carries no force in PeriDEM; an axis along which it
+  has no extent (a 3D deck's ``cuboid`` of zero depth) becomes the particles' extent along it.
+  Meshed wall zones (``Is_Wall``) of a 3D deck are refused;
 - PeriDEM's ``dt = Final_Time / Time_Steps`` is kept (``force_dt = true``: the run reports its
   stability margin instead of refusing it), and its time scheme: ``central_difference``
   (``DEMModel::integrateCD``, symplectic Euler) as ``time.scheme = "central_difference"``,
@@ -36,12 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from perifem.io.gmsh22 import TriMesh, node_spacing, read_msh22, regenerate
+from perifem.io.gmsh22 import SimplexMesh, node_spacing, read_msh22, regenerate
 from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
 __all__ = ["Conversion", "import_peridem", "read_placement", "to_toml"]
 
-#: Tolerances of the check that a grain mesh is its zone's shape at the reference radius.
+#: Tolerances of the check that a grain mesh is its zone's shape at the reference radius
+#: (relative area or volume; centroid offset over the radius).
 AREA_TOLERANCE = 0.05
 CENTRE_TOLERANCE = 1e-3
 
@@ -60,11 +67,12 @@ class Conversion:
     out : Path
         The scene file.
     meshes : dict
-        Zone number -> TriMesh actually referenced.
+        Zone number -> SimplexMesh actually referenced.
     particle_ids : dict
         Grain-type or wall name -> PeriDEM particle ids, in placement-row order.
     placements : dict
-        Grain-type name -> array (n, 4) of x, y, theta, size.
+        Grain-type name -> rows of the placement CSV: (n, 4) x, y, theta, size in 2D;
+        (n, 8) x, y, z, qw, qx, qy, qz, size in 3D.
     zone_of : dict
         Grain-type or wall name -> PeriDEM zone number.
     """
@@ -170,10 +178,12 @@ def to_toml(doc: dict, comment: str = "") -> str:
 
 # --- placement file -----------------------------------------------------------------------------
 def read_placement(deck: PeriDEMInput) -> np.ndarray:
-    """PeriDEM's placement rows as an array (n, 5): zone (from 1), x, y, radius, orientation (rad).
+    """PeriDEM's placement rows as an array (n, 3 + dim): zone (from 1), x, y (, z) (m), radius
+    (m), orientation (rad).
 
     Column 0 of the file is the 0-based zone of the particle, then x, y, z, r and (for
-    ``loc_rad_orient``) the orientation; the file's row order is PeriDEM's particle numbering.
+    ``loc_rad_orient``) the orientation; the file's row order is PeriDEM's particle numbering
+    (``rw::reader::readParticleWithOrientCsvFile``). A 2D deck needs z = 0.
     """
     path = deck.placement_file
     ncol = 6 if deck.placement_format == "loc_rad_orient" else 5
@@ -200,10 +210,23 @@ def read_placement(deck: PeriDEMInput) -> np.ndarray:
     if bad.size:
         raise ValueError(f"{path}: particle {bad[0]} has zone index {a[bad[0], 0]:g}, not a particle zone "
                          f"(0-based, of {len(deck.zones)} zones)")
-    bad = np.flatnonzero((a[:, 3] != 0.0) | (a[:, 4] <= 0.0))
+    bad = np.flatnonzero(((a[:, 3] != 0.0) & (deck.dim == 2)) | (a[:, 4] <= 0.0))
     if bad.size:
-        raise ValueError(f"{path}: particle {bad[0]} needs z = 0 and a positive radius")
-    return np.column_stack([zone, a[:, 1], a[:, 2], a[:, 4], a[:, 5]])
+        raise ValueError(f"{path}: particle {bad[0]} needs a positive radius" + (" and z = 0" if deck.dim == 2 else ""))
+    return np.column_stack([zone, a[:, 1:1 + deck.dim], a[:, 4], a[:, 5]])
+
+
+def _radius(rows: np.ndarray) -> np.ndarray:
+    """The radius column of :func:`read_placement` rows (m)."""
+    return rows[:, -2]
+
+
+def _placement_rows(rows: np.ndarray, dim: int) -> np.ndarray:
+    """perifem placement rows of :func:`read_placement` rows: x, y, theta, size (2D), or x, y, z and
+    the quaternion (cos(o/2), 0, 0, sin(o/2)) of the turn o about z, then size (3D)."""
+    pos, orient = rows[:, 1:1 + dim], rows[:, -1]
+    turn = [orient] if dim == 2 else [np.cos(orient / 2), 0 * orient, 0 * orient, np.sin(orient / 2)]
+    return np.column_stack([pos, *turn, _radius(rows)])
 
 
 # --- particle states ----------------------------------------------------------------------------
@@ -222,14 +245,14 @@ def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
     n_grains = len(zone)
     n_all = n_grains + len(walls)
     constrained = np.array([z.all_dofs_constrained for z in deck.zones])
-    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, 2)), {w.index: {} for w in walls})
+    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, deck.dim)), {w.index: {} for w in walls})
     for s in deck.displacements:
         for p in s.particles:
             if p >= n_all:
                 raise PeriDEMInputError(f"{s.key}.Particle_List: particle {p} does not exist ({n_grains} "
                                         f"particles, then {len(walls)} wall(s))", f"{s.key}.Particle_List")
             if p < n_grains:
-                if s.directions != (0, 1) or s.velocity != 0.0:
+                if s.directions != tuple(range(deck.dim)) or s.velocity != 0.0:
                     raise PeriDEMInputError(f"{s.key}: particle {p} is a grain; only holding all its dofs at "
                                             "zero (a fixed particle) is supported", s.key)
                 st.fixed[p] = True
@@ -251,10 +274,10 @@ def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
     return st
 
 
-def _wall_motion(zone: ZoneSpec, rates: dict) -> tuple[bool, list[float] | None]:
+def _wall_motion(zone: ZoneSpec, rates: dict, dim: int) -> tuple[bool, list[float] | None]:
     """(fixed, velocity) of a wall body."""
-    if zone.all_dofs_constrained or sorted(rates) == [0, 1]:
-        return True, [float(rates.get(d, 0.0)) for d in range(2)]
+    if zone.all_dofs_constrained or sorted(rates) == list(range(dim)):
+        return True, [float(rates.get(d, 0.0)) for d in range(dim)]
     if rates:
         raise PeriDEMInputError(f"Displacement_BC: wall zone {zone.index} has only direction(s) "
                                 f"{[d + 1 for d in sorted(rates)]} prescribed; partly constrained bodies are "
@@ -263,28 +286,36 @@ def _wall_motion(zone: ZoneSpec, rates: dict) -> tuple[bool, list[float] | None]
 
 
 # --- meshes -------------------------------------------------------------------------------------
-def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, TriMesh]]:
+def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, SimplexMesh]]:
     out, cache = {}, {}
     for z in deck.zones:
         src = z.mesh_file
         if mesh_dir is not None:
             if src not in cache:
-                cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name)
+                cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name, deck.dim)
             src = cache[src]
-        out[z.index] = (src, read_msh22(src))
+        elif not src.is_file():
+            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: no such file {src} (mesh its .geo: regenerate "
+                                    "the meshes)", f"Mesh.Zone_{z.index}.File")
+        mesh = read_msh22(src)
+        if mesh.dim != deck.dim:
+            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: {src} is a {mesh.dim}D mesh in a {deck.dim}D scene",
+                                    f"Mesh.Zone_{z.index}.File")
+        out[z.index] = (src, mesh)
     return out
 
 
-def _check_grain_mesh(zone: ZoneSpec, mesh: TriMesh) -> None:
+def _check_grain_mesh(zone: ZoneSpec, mesh: SimplexMesh) -> None:
     from perifem.shapes import get_family
 
     family, params = zone.family()
     fam = get_family(family)
-    exact = fam.exact_measure(fam.resolve(params)) * zone.radius**2
+    exact = fam.exact_measure(fam.resolve(params)) * zone.radius**mesh.dim
     path = f"Mesh.Zone_{zone.index}.File"
-    if abs(mesh.area() / exact - 1.0) > AREA_TOLERANCE:
-        raise PeriDEMInputError(f"{path}: mesh area {mesh.area():.4g} m^2 is not that of a {zone.shape} of radius "
-                                f"{zone.radius:g} m ({exact:.4g} m^2)", path)
+    what, unit = ("area", "m^2") if mesh.dim == 2 else ("volume", "m^3")
+    if abs(mesh.measure() / exact - 1.0) > AREA_TOLERANCE:
+        raise PeriDEMInputError(f"{path}: mesh {what} {mesh.measure():.4g} {unit} is not that of a {zone.shape} of "
+                                f"radius {zone.radius:g} m ({exact:.4g} {unit})", path)
     if np.linalg.norm(mesh.centroid()) > CENTRE_TOLERANCE * zone.radius:
         raise PeriDEMInputError(f"{path}: mesh is not centred at its centroid ({mesh.centroid()} m)", path)
 
@@ -321,7 +352,7 @@ def smallest_mesh_size(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> fl
     """
     spacing = {k: node_spacing(m.points) for k, (_, m) in meshes.items()}
     zones = {z.index: z for z in deck.zones}
-    h = [spacing[int(zone)] * radius / zones[int(zone)].radius for zone, radius in zip(rows[:, 0], rows[:, 3])]
+    h = [spacing[int(zone)] * radius / zones[int(zone)].radius for zone, radius in zip(rows[:, 0], _radius(rows))]
     h += [spacing[z.index] for z in deck.zones if z.is_wall]
     return float(min(h))
 
@@ -381,12 +412,26 @@ def _grain_types(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict,
             })
             ids[name] = mine[[k == (fixed, vel) for k in keys]]
             zone_of[name] = z.index
-            placements[name] = rows[ids[name]][:, [1, 2, 4, 3]]
+            placements[name] = _placement_rows(rows[ids[name]], deck.dim)
     return grains, ids, placements, zone_of
 
 
+def _container(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> list[float]:
+    """The deck's container, with each axis of no extent replaced by the particles' extent (m)."""
+    dim = deck.dim
+    lo, hi = np.array(deck.container[:dim]), np.array(deck.container[dim:])
+    zones = {z.index: z for z in deck.zones}
+    reach = np.array([np.linalg.norm(meshes[int(z)][1].points, axis=1).max() * r / zones[int(z)].radius
+                      for z, r in zip(rows[:, 0], _radius(rows))])
+    pos = rows[:, 1:1 + dim]
+    flat = hi <= lo
+    lo[flat] = (pos - reach[:, None]).min(axis=0)[flat]
+    hi[flat] = (pos + reach[:, None]).max(axis=0)[flat]
+    return [float(v) for v in np.concatenate([lo, hi])]
+
+
 def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: bool = False) -> Conversion:
-    """Convert a PeriDEM 2D scene into a perifem scene file.
+    """Convert a PeriDEM 2D or 3D scene into a perifem scene file.
 
     Parameters
     ----------
@@ -418,6 +463,10 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     from perifem.scene.load import load_scene
 
     deck = read_input(input_yaml)
+    if deck.dim == 3 and any(z.is_wall for z in deck.zones):
+        k = next(z.index for z in deck.zones if z.is_wall)
+        raise PeriDEMInputError(f"Zone.Zone_{k}.Is_Wall: meshed wall bodies of 3D scenes are not supported",
+                                f"Zone.Zone_{k}.Is_Wall")
     out = Path(out)
     out_dir = out.parent
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -431,7 +480,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     grains, ids, placements, zone_of = _grain_types(deck, rows, st, meshes, h, out)
     walls = []
     for w, z in enumerate(z for z in deck.zones if z.is_wall):
-        fixed, vel = _wall_motion(z, st.wall_rates[z.index])
+        fixed, vel = _wall_motion(z, st.wall_rates[z.index], deck.dim)
         name = f"zone{z.index}_wall"
         walls.append({"kind": "mesh", "name": name, "mesh_file": _rel(meshes[z.index][0], out_dir),
                       "fixed": fixed, "material": f"zone{z.material.source}"}
@@ -450,7 +499,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     counts = conv.summary()
     scene: dict[str, Any] = {
         "description": f"PeriDEM scene {deck.path.parent.name}: {counts}",
-        "packing": {"dim": 2, "container": list(deck.container)},
+        "packing": {"dim": deck.dim, "container": _container(deck, rows, meshes)},
         "model": {"kind": "peridynamic"},
         "materials": materials,
         "grains": grains,
@@ -463,8 +512,9 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     if deck.output_interval is not None:
         scene["output"] = {"every": deck.output_interval}
 
+    header = "x,y,theta,size" if deck.dim == 2 else "x,y,z,qw,qx,qy,qz,size"
     for name, p in placements.items():
-        lines = ["x,y,theta,size"] + [",".join(repr(float(v)) for v in row) for row in p]
+        lines = [header] + [",".join(repr(float(v)) for v in row) for row in p]
         (out_dir / f"{out.stem}.{name}.csv").write_text("\n".join(lines) + "\n")
     conv.scene, conv.toml = scene, to_toml(scene, _header(deck, counts))
     out.write_text(conv.toml)

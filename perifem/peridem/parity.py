@@ -31,6 +31,8 @@ import numpy as np
 import yaml
 from scipy.spatial import cKDTree
 
+from perifem.io.gmsh22 import regenerate
+
 __all__ = ["NodeState", "critical_stretch", "prepare_deck", "peridem_binary", "run_peridem", "read_vtu",
            "peridem_states",
            "particle_centres", "bulk_observables", "bounces"]
@@ -82,7 +84,9 @@ def prepare_deck(deck_dir: str | Path, work: str | Path, steps: int | None = Non
 
     The physics is untouched. ``steps`` shortens the run to its first ``steps`` steps (same dt:
     ``Final_Time`` scaled with it); ``every`` sets ``Output_Interval``. Output goes uncompressed
-    to ``work/out/`` with the point data :data:`TAGS`. Returns the new ``input_0.yaml``.
+    to ``work/out/`` with the point data :data:`TAGS`. A mesh file of ``Mesh`` that the folder
+    lacks is meshed from its ``.geo`` (:func:`perifem.io.gmsh22.regenerate`). Returns the new
+    ``input_0.yaml``.
     """
     deck_dir, work = Path(deck_dir), Path(work)
     work.mkdir(parents=True, exist_ok=True)
@@ -91,6 +95,10 @@ def prepare_deck(deck_dir: str | Path, work: str | Path, steps: int | None = Non
             shutil.copy2(f, work / f.name)
     deck = yaml.safe_load((deck_dir / "input_0.yaml").read_text())
     model = deck["Model"]
+    for zone in deck.get("Mesh", {}).values():
+        mesh = work / str(zone["File"]).strip()
+        if not mesh.is_file():
+            regenerate(mesh.with_suffix(".geo"), mesh, int(model["Dimension"]))
     if steps is not None:
         if not 0 < steps <= int(model["Time_Steps"]):
             raise ValueError(f"steps = {steps} must lie in 1..Model.Time_Steps = {model['Time_Steps']}")

@@ -1,4 +1,4 @@
-"""Read a PeriDEM 2D input deck (``input_0.yaml``) into checked, resolved records.
+"""Read a PeriDEM 2D or 3D input deck (``input_0.yaml``) into checked, resolved records.
 
 Every key of the deck is either mapped (read into :class:`PeriDEMInput`), or known to carry no
 physics here (output, policy, neighbour-search settings, labels: collected and reported in one
@@ -33,9 +33,13 @@ DEFAULT_FRICTION_ON = True
 
 #: Whole sections without physical meaning here.
 IGNORED_SECTIONS = ("Output", "Policy", "Neighbor")
-#: PeriDEM particle-zone shapes of grains -> (perifem family, names of the parameters after the radius).
-GRAIN_SHAPES = {"circle": ("circle", ()), "triangle": ("triangle", ()), "hexagon": ("hexagon", ()),
-                "drum2d": ("drum", ("neck",))}
+#: PeriDEM particle-zone shapes of grains -> (perifem family, names of the parameters after the
+#: radius, fixed family parameters, dimension). PeriDEM's ``sphere`` is the ball: perifem's
+#: ``sphere_pacman`` without a mouth.
+GRAIN_SHAPES = {"circle": ("circle", (), {}, 2), "triangle": ("triangle", (), {}, 2), "hexagon": ("hexagon", (), {}, 2),
+                "drum2d": ("drum", ("neck",), {}, 2), "sphere": ("sphere_pacman", (), {"mouth": 0.0}, 3)}
+#: Container geometry of each dimension (``Container.Geometry.Type``).
+CONTAINERS = {2: "rectangle", 3: "cuboid"}
 MATERIAL_MODELS = {"PDState": "lps", "PDBond": "pmb"}
 INFLUENCE = {0: "constant", 1: "conical"}
 TIME_SCHEMES = ("central_difference", "velocity_verlet")
@@ -150,8 +154,8 @@ class ZoneSpec:
 
     def family(self) -> tuple[str, dict[str, float]]:
         """perifem shape family and parameters of a grain zone."""
-        name, extra = GRAIN_SHAPES[self.shape]
-        return name, {p: v / self.radius for p, v in zip(extra, self.parameters[1:])}
+        name, extra, fixed, _ = GRAIN_SHAPES[self.shape]
+        return name, {p: v / self.radius for p, v in zip(extra, self.parameters[1:])} | fixed
 
 
 @dataclass(frozen=True)
@@ -178,21 +182,23 @@ class DisplacementSet:
 
 @dataclass(frozen=True)
 class VelocitySet:
-    """``IC.Constant_Velocity``: initial velocity (m/s) of some particles."""
+    """``IC.Constant_Velocity``: initial velocity (m/s, ``dim`` components) of some particles."""
 
     key: str
-    velocity: tuple[float, float]
+    velocity: tuple[float, ...]
     particles: tuple[int, ...]
 
 
 @dataclass(frozen=True)
 class PeriDEMInput:
-    """A checked PeriDEM 2D deck.
+    """A checked PeriDEM 2D or 3D deck.
 
     Attributes
     ----------
     path : Path
         The YAML file; relative file names are resolved against its folder.
+    dim : {2, 3}
+        ``Model.Dimension``.
     final_time : float
         ``Model.Final_Time`` (s).
     time_steps : int
@@ -200,7 +206,7 @@ class PeriDEMInput:
     time_scheme : str
         ``Model.Discretization_Type.Time``.
     container : tuple of float
-        ``[xmin, ymin, xmax, ymax]`` (m).
+        ``[xmin, ymin, xmax, ymax]`` (2D) or ``[xmin, ymin, zmin, xmax, ymax, zmax]`` (3D), m.
     zones : tuple of ZoneSpec
         In zone order (zone k at position k - 1).
     contact : dict
@@ -208,7 +214,7 @@ class PeriDEMInput:
     placement_file : Path
     placement_format : str
     gravity : tuple of float
-        (m/s^2).
+        (m/s^2), ``dim`` components.
     velocities : tuple of VelocitySet
     displacements : tuple of DisplacementSet
     output_interval : int or None
@@ -218,15 +224,16 @@ class PeriDEMInput:
     """
 
     path: Path
+    dim: int
     final_time: float
     time_steps: int
     time_scheme: str
-    container: tuple[float, float, float, float]
+    container: tuple[float, ...]
     zones: tuple[ZoneSpec, ...]
     contact: dict
     placement_file: Path
     placement_format: str
-    gravity: tuple[float, float]
+    gravity: tuple[float, ...]
     velocities: tuple[VelocitySet, ...]
     displacements: tuple[DisplacementSet, ...]
     output_interval: int | None
@@ -369,20 +376,21 @@ def zone_pair(name: str, n_zones: int, path: str) -> tuple[int, int]:
     return splits[0]
 
 
-def _vector2(table: _Table, name: str) -> tuple[float, float]:
+def _vector(table: _Table, name: str, dim: int) -> tuple[float, ...]:
     v = table.get(name, "floats")
     path = table.key(name)
-    if len(v) not in (2, 3) or (len(v) == 3 and v[2] != 0.0):
+    if dim == 3 and len(v) != 3:
+        raise PeriDEMInputError(f"{path} = {list(v)} must have 3 components (3D scene)", path)
+    if dim == 2 and (len(v) not in (2, 3) or (len(v) == 3 and v[2] != 0.0)):
         raise PeriDEMInputError(f"{path} = {list(v)} must have 2 components, or 3 with z = 0 (2D scene)", path)
-    return (v[0], v[1])
+    return tuple(v[:dim])
 
 
-def _model(deck: _Table) -> tuple[float, int, str]:
+def _model(deck: _Table) -> tuple[int, float, int, str]:
     model = deck.get("Model", "table")
     dim = model.get("Dimension", "int")
-    if dim != 2:
-        raise PeriDEMInputError(f"Model.Dimension = {dim}: only 2D PeriDEM scenes can be imported",
-                                "Model.Dimension")
+    if dim not in (2, 3):
+        raise PeriDEMInputError(f"Model.Dimension = {dim}: PeriDEM scenes are 2D or 3D", "Model.Dimension")
     disc = model.get("Discretization_Type", "table")
     spatial = disc.get("Spatial", "str")
     if spatial != "finite_difference":
@@ -399,20 +407,23 @@ def _model(deck: _Table) -> tuple[float, int, str]:
     if steps < 1:
         raise PeriDEMInputError(f"Model.Time_Steps = {steps} must be >= 1", "Model.Time_Steps")
     model.done()
-    return final_time, steps, scheme
+    return dim, final_time, steps, scheme
 
 
-def _container(deck: _Table) -> tuple[float, float, float, float]:
+def _container(deck: _Table, dim: int) -> tuple[float, ...]:
+    """``Container.Geometry``: a rectangle (2D) or cuboid (3D) of 6 parameters, the corners
+    ``[xmin, ymin, zmin, xmax, ymax, zmax]`` (z ignored in 2D). PeriDEM keeps it but no force
+    uses it (``ParticleDeck::d_contGeomData``)."""
     container = deck.get("Container", "table")
     geom = container.get("Geometry", "table")
     kind = geom.get("Type", "str")
     p = geom.get("Parameters", "floats")
-    if kind != "rectangle" or len(p) != 6:
-        raise PeriDEMInputError(f"{geom.path}: only Type rectangle with 6 Parameters [xmin, ymin, z, xmax, ymax, z] "
-                                f"is supported (got {kind!r} with {len(p)})", geom.path)
+    if kind != CONTAINERS[dim] or len(p) != 6:
+        raise PeriDEMInputError(f"{geom.path}: a {dim}D scene supports only Type {CONTAINERS[dim]} with 6 Parameters "
+                                f"[xmin, ymin, zmin, xmax, ymax, zmax] (got {kind!r} with {len(p)})", geom.path)
     geom.done()
     container.done()
-    return (p[0], p[1], p[3], p[4])
+    return tuple(p[:dim]) + tuple(p[3:3 + dim])
 
 
 def _material(table: _Table, k: int) -> MaterialSpec | int:
@@ -482,7 +493,7 @@ def _contact_law(table: _Table, pair: tuple[int, int]) -> ContactSpec | tuple[in
     return spec
 
 
-def _zones(deck: _Table, base: Path) -> tuple[ZoneSpec, ...]:
+def _zones(deck: _Table, base: Path, dim: int) -> tuple[ZoneSpec, ...]:
     zone_t, part_t, mesh_t, mat_t = (deck.get(s, "table") for s in ("Zone", "Particle", "Mesh", "Material"))
     n = zone_t.get("Zones", "int")
     if n < 1:
@@ -502,9 +513,10 @@ def _zones(deck: _Table, base: Path) -> tuple[ZoneSpec, ...]:
         fixed = p.get("All_Dofs_Constrained", "bool", False)
         p.ignore("Create_Particle_Using_ParticleZone_GeomObject")
         if not is_wall:
-            if shape not in GRAIN_SHAPES:
-                raise PeriDEMInputError(f"{p.key('Type')} = {shape!r}: grain shapes supported are "
-                                        f"{', '.join(GRAIN_SHAPES)}", p.key("Type"))
+            shapes = [k for k, v in GRAIN_SHAPES.items() if v[3] == dim]
+            if shape not in shapes:
+                raise PeriDEMInputError(f"{p.key('Type')} = {shape!r}: {dim}D grain shapes supported are "
+                                        f"{', '.join(shapes)}", p.key("Type"))
             need = 1 + len(GRAIN_SHAPES[shape][1])
             if len(params) < need or params[0] <= 0:
                 raise PeriDEMInputError(f"{p.key('Parameters')} = {list(params)}: {shape} needs a positive radius "
@@ -513,8 +525,9 @@ def _zones(deck: _Table, base: Path) -> tuple[ZoneSpec, ...]:
         m = mesh_t.get(name, "table")
         mesh_file = base / m.get("File", "str")
         m.done()
-        if not mesh_file.is_file():
-            raise PeriDEMInputError(f"Mesh.{name}.File: no such file {mesh_file}", f"Mesh.{name}.File")
+        if not (mesh_file.is_file() or mesh_file.with_suffix(".geo").is_file()):
+            raise PeriDEMInputError(f"Mesh.{name}.File: no such file {mesh_file} (nor its .geo to mesh it from)",
+                                    f"Mesh.{name}.File")
         materials_raw[k] = _material(mat_t.get(name, "table"), k)
         rows.append((k, is_wall, shape, params, fixed, mesh_file))
     for t in (zone_t, part_t, mesh_t, mat_t):
@@ -546,7 +559,7 @@ def _particle_list(table: _Table) -> tuple[int, ...]:
     return ids
 
 
-def _displacements(deck: _Table) -> tuple[DisplacementSet, ...]:
+def _displacements(deck: _Table, dim: int) -> tuple[DisplacementSet, ...]:
     table = deck.get("Displacement_BC", "table", None)
     if table is None:
         return ()
@@ -554,9 +567,12 @@ def _displacements(deck: _Table) -> tuple[DisplacementSet, ...]:
     out = []
     for k in range(1, n + 1):
         s = table.get(f"Set_{k}", "table")
+        if s.has("Region"):  # PeriDEM: only the listed particles' nodes inside the region (inp::Input::setParticleDeck)
+            raise PeriDEMInputError(f"{s.key('Region')}: a displacement condition on the nodes of a region is not "
+                                    "supported (only whole particles, by Particle_List)", s.key("Region"))
         directions = s.get("Direction", "ints")
-        if not set(directions) <= {1, 2}:
-            raise PeriDEMInputError(f"{s.key('Direction')} = {list(directions)}: 2D directions are 1 and 2",
+        if not set(directions) <= set(range(1, dim + 1)):
+            raise PeriDEMInputError(f"{s.key('Direction')} = {list(directions)}: {dim}D directions are 1 to {dim}",
                                     s.key("Direction"))
         zero = s.get("Zero_Displacement", "bool", False)
         velocity = 0.0
@@ -589,14 +605,14 @@ def _displacements(deck: _Table) -> tuple[DisplacementSet, ...]:
     return tuple(out)
 
 
-def _velocities(deck: _Table) -> tuple[VelocitySet, ...]:
+def _velocities(deck: _Table, dim: int) -> tuple[VelocitySet, ...]:
     ic = deck.get("IC", "table", None)
     if ic is None:
         return ()
     out = []
     cv = ic.get("Constant_Velocity", "table", None)
     if cv is not None:
-        out.append(VelocitySet(cv.path, _vector2(cv, "Velocity_Vector"), _particle_list(cv)))
+        out.append(VelocitySet(cv.path, _vector(cv, "Velocity_Vector", dim), _particle_list(cv)))
         cv.done()
     ic.done()
     return tuple(out)
@@ -616,7 +632,7 @@ def _placement(deck: _Table, base: Path) -> tuple[Path, str]:
 
 
 def read_input(path: str | Path) -> PeriDEMInput:
-    """Read and check a PeriDEM 2D YAML deck.
+    """Read and check a PeriDEM 2D or 3D YAML deck.
 
     Parameters
     ----------
@@ -653,20 +669,20 @@ def read_input(path: str | Path) -> PeriDEMInput:
     if isinstance(data.get("Output"), dict) and "Output_Interval" in data["Output"]:
         output_interval = _integer(data["Output"]["Output_Interval"], "Output.Output_Interval")
         ignored.remove("Output.Output_Interval")
-    final_time, steps, scheme = _model(deck)
-    container = _container(deck)
-    zones = _zones(deck, path.parent)
+    dim, final_time, steps, scheme = _model(deck)
+    container = _container(deck, dim)
+    zones = _zones(deck, path.parent, dim)
     contact = _contacts(deck, len(zones))
     placement_file, placement_format = _placement(deck, path.parent)
     force = deck.get("Force_BC", "table", None)
-    gravity = (0.0, 0.0)
+    gravity = (0.0,) * dim
     if force is not None:
-        gravity = _vector2(force, "Gravity") if force.has("Gravity") else gravity
+        gravity = _vector(force, "Gravity", dim) if force.has("Gravity") else gravity
         force.done()
-    velocities, displacements = _velocities(deck), _displacements(deck)
+    velocities, displacements = _velocities(deck, dim), _displacements(deck, dim)
     deck.done()
     if ignored:
         warnings.warn(f"{path}: PeriDEM keys without physical meaning in perifem, not imported: "
                       + ", ".join(ignored), IgnoredKeysWarning, stacklevel=2)
-    return PeriDEMInput(path, final_time, steps, scheme, container, zones, contact, placement_file,
+    return PeriDEMInput(path, dim, final_time, steps, scheme, container, zones, contact, placement_file,
                         placement_format, gravity, velocities, displacements, output_interval, tuple(ignored))

@@ -18,6 +18,7 @@ prescribed). The body's mesh size, used by ``contact_radius_factor``, is its mea
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Any
 
 import numpy as np
@@ -36,10 +37,10 @@ def is_body(grain: Any) -> bool:
 
 
 def _mesh_scale(path: Any) -> tuple[float, float]:
-    """(half bounding-box diagonal, mean edge length) of a 2D Gmsh mesh (m)."""
-    tri = read_msh22(path)
-    p = tri.points
-    edges = np.concatenate([tri.triangles[:, [0, 1]], tri.triangles[:, [1, 2]], tri.triangles[:, [2, 0]]])
+    """(half bounding-box diagonal, mean edge length over the cells' edges) of a Gmsh mesh (m)."""
+    mesh = read_msh22(path)
+    p, k = mesh.points, mesh.cells.shape[1]
+    edges = np.concatenate([mesh.cells[:, [a, b]] for a, b in itertools.combinations(range(k), 2)])
     length = np.linalg.norm(p[edges[:, 0]] - p[edges[:, 1]], axis=1)
     return 0.5 * float(np.linalg.norm(p.max(0) - p.min(0))), float(length.mean())
 

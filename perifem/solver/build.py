@@ -97,9 +97,9 @@ def read_placement(path: Path, dim: int) -> tuple[np.ndarray, np.ndarray, np.nda
 def reference_mesh(grain: Any) -> ReferenceMesh:
     """Mesh one grain type of a scene (serial: call on one rank)."""
     if grain.mesh_file is not None:
-        tri = read_msh22(grain.mesh_file)
+        mesh = read_msh22(grain.mesh_file)
         ref = ReferenceMesh(grain.family, dict(grain.params), grain.size, grain.mesh_size,
-                            tri.points, tri.triangles, float("nan"), {"mesh_file": str(grain.mesh_file)})
+                            mesh.points, mesh.cells, float("nan"), {"mesh_file": str(grain.mesh_file)})
         ref.exact_measure = ref.measure()
         return ref
     if grain.shape_file is not None:

@@ -6,8 +6,8 @@ prepared by :func:`perifem.peridem.parity.prepare_deck`, or PeriDEM's figures re
 (:func:`read_csv`, :func:`recorded_csv`). Both codes' node states go through the same reductions
 (:mod:`perifem.peridem.parity`), so a difference is one of the physics:
 
-* ``twop_circ`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's volume-weighted
-  centre, its vertical velocity and bounces;
+* ``twop_circ`` and ``twop_circ_3D`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's
+  or sphere's volume-weighted centre, its vertical velocity and bounces;
 * ``compression_large_set`` (:func:`compression_rows`, :func:`compare_compression`): kinetic
   energy of the grains, packing height, the largest bond stretch over the critical one
   (PeriDEM's ``Damage_Z``) and the reaction on the top plate.
@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import yaml
 from mpi4py import MPI
 
 from perifem.peridem.convert import Conversion, import_peridem
@@ -47,15 +48,25 @@ class Plan:
     dt: float
 
 
-#: PeriDEM's example decks compared here, as shipped.
-PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6)}
+#: PeriDEM's example decks compared here: the 2D ones as shipped; of ``twop_circ_3D`` (200,000
+#: steps, about an hour of one core in PeriDEM) the first 20,000 steps, the fall, the first
+#: bounce and the flight after it.
+PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6),
+        "twop_circ_3D": Plan(100, 20000, 3e-7)}
+
+
+def _has_meshes(deck_dir: Path) -> bool:
+    """Whether the deck folder holds its ``.msh`` files (else only the ``.geo`` to mesh them from)."""
+    return any(deck_dir.glob("*.msh"))
 
 
 def convert(deck_dir: Path, folder: Path) -> Conversion:
-    """Import PeriDEM's deck folder ``deck_dir`` into ``folder/<deck name>/scene.toml``."""
+    """Import PeriDEM's deck folder ``deck_dir`` into ``folder/<deck name>/scene.toml`` (meshing
+    the ``.geo`` files when the folder has no ``.msh``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IgnoredKeysWarning)
-        return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml")
+        return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml",
+                              regenerate_meshes=not _has_meshes(deck_dir))
 
 
 def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
@@ -90,13 +101,14 @@ def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
 
 
 def twop_rows(states: list[NodeState]) -> Rows:
-    """Per output: time (s), the upper disk's centre ``x``, ``y`` (m), vertical velocity ``vy``
-    (m/s) and highest node ``y_max`` (m)."""
+    """Per output: time (s), the upper particle's centre ``x``, ``y`` (and ``z`` in 3D) (m),
+    vertical (y) velocity ``vy`` (m/s) and highest node ``y_max`` (m)."""
     rows = []
+    dim = states[0].x.shape[1]
     for s in states:
         xc, vc = particle_centres(s)
-        rows.append([s.time, xc[1, 0], xc[1, 1], vc[1, 1], s.x[s.particle == 1, 1].max()])
-    return dict(zip(("time", "x", "y", "vy", "y_max"), np.array(rows).T))
+        rows.append([s.time, *xc[1], vc[1, 1], s.x[s.particle == 1, 1].max()])
+    return dict(zip(("time", "x", "y", "z")[:dim + 1] + ("vy", "y_max"), np.array(rows).T))
 
 
 def compression_rows(conv: Conversion, states: list[NodeState]) -> Rows:
@@ -159,17 +171,27 @@ def peridem_rows(deck_dir: Path, binary: Path | None, commit: str, steps: int, f
         return {k: v[keep] for k, v in rows.items()}, None
     deck = prepare_deck(deck_dir, folder / f"peridem_{name}", steps=steps, every=plan.every)
     seconds = run_peridem(binary, deck, threads=1)
-    rows = reduce(peridem_states(deck.parent / "out", 2))
+    model = yaml.safe_load((deck_dir / "input_0.yaml").read_text())["Model"]
+    rows = reduce(peridem_states(deck.parent / "out", int(model["Dimension"])))
     if steps == plan.steps:
+        shipped = int(model["Time_Steps"])
+        length = "as shipped" if steps == shipped else f"its first {steps} of {shipped} steps"
         write_csv(recorded_csv(results, name, commit), rows,
-                  f"PeriDEM {commit}, deck {name} as shipped, one thread, output every {plan.every} steps")
+                  f"PeriDEM {commit}, deck {name} {length}, one thread, output every {plan.every} steps")
     return rows, seconds
 
 
+def _sideways(rows: Rows, n: int) -> np.ndarray:
+    """The first ``n`` horizontal positions (x, and z in 3D) of the upper particle, (n, 1 or 2) m."""
+    return np.column_stack([rows[k][:n] for k in ("x", "z") if k in rows])
+
+
 def compare_twop(p: Rows, q: Rows) -> dict:
-    """perifem ``p`` against PeriDEM ``q`` on twop_circ (same output times): first-bounce
-    restitution, final and largest height difference (mm), sideways drift (mm)."""
+    """perifem ``p`` against PeriDEM ``q`` on twop_circ or twop_circ_3D (same output times):
+    first-bounce restitution, final and largest height difference (mm), sideways drift (mm: the
+    largest horizontal distance from the start, x in 2D, (x, z) in 3D)."""
     n = min(len(p["time"]), len(q["time"]))
+    sp, sq = _sideways(p, n), _sideways(q, n)
     bp, bq = bounces(p["time"][:n], p["vy"][:n]), bounces(q["time"][:n], q["vy"][:n])
     e_p, e_q = (bp[0]["restitution"] if bp else float("nan")), (bq[0]["restitution"] if bq else float("nan"))
     return {"outputs": n, "time_end": float(p["time"][n - 1]),
@@ -178,9 +200,9 @@ def compare_twop(p: Rows, q: Rows) -> dict:
             "final_height_mm": {"perifem": 1e3 * p["y"][n - 1], "peridem": 1e3 * q["y"][n - 1],
                                 "difference": 1e3 * abs(p["y"][n - 1] - q["y"][n - 1])},
             "highest_node_final_mm": {"perifem": 1e3 * p["y_max"][n - 1], "peridem": 1e3 * q["y_max"][n - 1]},
-            "drift_mm": {"perifem": 1e3 * float(np.abs(p["x"][:n] - p["x"][0]).max()),
-                         "peridem": 1e3 * float(np.abs(q["x"][:n] - q["x"][0]).max())},
-            "drift_max_difference_mm": 1e3 * float(np.abs(p["x"][:n] - q["x"][:n]).max()),
+            "drift_mm": {"perifem": 1e3 * float(np.linalg.norm(sp - sp[0], axis=1).max()),
+                         "peridem": 1e3 * float(np.linalg.norm(sq - sq[0], axis=1).max())},
+            "drift_max_difference_mm": 1e3 * float(np.linalg.norm(sp - sq, axis=1).max()),
             "height_max_difference_mm": 1e3 * float(np.abs(p["y"][:n] - q["y"][:n]).max())}
 
 

@@ -1,0 +1,157 @@
+"""PeriDEM 3D decks: tetrahedral MSH 2.2 meshes read with their volume and node count, PeriDEM's
+``twop_circ_3D`` (stored in ``experiments/scenes/peridem``, meshes made again from its ``.geo``)
+imports as the scene PeriDEM builds, and 3D keys perifem cannot map are refused by their path."""
+from __future__ import annotations
+
+import math
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mpi4py import MPI
+
+from perifem.io.gmsh22 import read_msh22, regenerate
+from perifem.mesh.grain import gmsh_session
+from perifem.peridem import IgnoredKeysWarning, PeriDEMInputError, import_peridem
+from perifem.scene import load_scene
+from perifem.solver.bodies import with_mesh_bodies
+from perifem.solver.build import build_grains
+
+ROOT = Path(__file__).resolve().parents[1]
+DECK = ROOT / "experiments" / "scenes" / "peridem" / "twop_circ_3D"
+R = 1e-3  # sphere radius (m)
+
+
+def _import(deck: Path, out: Path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgnoredKeysWarning)
+        return import_peridem(deck / "input_0.yaml", out, regenerate_meshes=True)
+
+
+@pytest.fixture(scope="module")
+def twop3d(tmp_path_factory):
+    return _import(DECK, tmp_path_factory.mktemp("twop3d") / "scene.toml")
+
+
+def test_box_tetrahedra_have_the_box_volume(tmp_path):
+    """A meshed box: the tetrahedra fill it exactly, every node is kept, cells are positive."""
+    geo = tmp_path / "box.geo"
+    geo.write_text('SetFactory("OpenCASCADE");\nBox(1) = {-1e-3, -2e-3, 0, 2e-3, 3e-3, 1e-3};\n'
+                   "Mesh.CharacteristicLengthMax = 4e-4;\nPhysical Volume(1) = {1};\n")
+    mesh = read_msh22(regenerate(geo, tmp_path / "box.msh", dim=3))
+    assert mesh.dim == 3 and mesh.cells.shape[1] == 4
+    assert np.all(mesh.measures() > 0)
+    assert mesh.measure() == pytest.approx(6e-9, rel=1e-12)
+    np.testing.assert_allclose(mesh.centroid(), [0.0, -0.5e-3, 0.5e-3], atol=1e-15)
+    with gmsh_session() as gmsh:  # the node count of the file, read back by Gmsh itself
+        gmsh.open(str(tmp_path / "box.msh"))
+        n_gmsh = len(gmsh.model.mesh.getNodes()[0])
+        gmsh.clear()
+    assert mesh.n_nodes == n_gmsh
+    np.testing.assert_array_equal(mesh.points.min(0), [-1e-3, -2e-3, 0.0])
+
+
+def test_sphere_mesh_is_peridem_s(tmp_path):
+    """The regenerated sphere is PeriDEM's mesh (664 nodes, 2,667 tetrahedra); its volume is the
+    inscribed polyhedron's, below 4/3 pi r^3 by O(h^2) (h = 2e-4 m: 1.3 %)."""
+    mesh = read_msh22(regenerate(DECK / "mesh_sphere_1_0.geo", tmp_path / "s.msh", dim=3))
+    assert mesh.n_nodes == 664 and len(mesh.cells) == 2667
+    exact = 4.0 / 3.0 * math.pi * R**3
+    assert -0.02 < mesh.measure() / exact - 1 < 0
+    assert np.linalg.norm(mesh.points, axis=1).max() == pytest.approx(R, rel=1e-12)
+    assert np.linalg.norm(mesh.centroid()) < 1e-3 * R
+
+
+def test_triangles_with_z_are_refused(tmp_path):
+    """A triangle mesh off the plane is not a 2D mesh, and has no tetrahedra to be a 3D one."""
+    path = tmp_path / "t.msh"
+    path.write_text("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n3\n1 0 0 0\n2 1 0 0\n3 0 1 1\n$EndNodes\n"
+                    "$Elements\n1\n1 2 2 1 1 1 2 3\n$EndElements\n")
+    with pytest.raises(ValueError, match="z != 0"):
+        read_msh22(path)
+
+
+def test_twop3d_imports_as_peridem_builds_it(twop3d):
+    """Two spheres of radius 1 mm, PeriDEM's materials and contact, the lower one fixed, the upper
+    one falling with the deck's velocity and turned by pi/2 about z (PeriDEM's transform axis)."""
+    scene = load_scene(twop3d.out)
+    assert scene.packing.dim == 3 and twop3d.n_grains == 2 and twop3d.grain_nodes() == 2 * 664
+    lower, upper = scene.grains
+    assert (lower.name, upper.name) == ("zone1_sphere_fixed", "zone2_sphere_v1")
+    assert lower.fixed and not upper.fixed
+    assert lower.size == upper.size == R and lower.horizon == upper.horizon == 6e-4
+    assert upper.velocity == pytest.approx((0.0, -8.944272e-02, 0.0))
+    for g in scene.grains:
+        m = scene.materials[g.material]
+        assert (m.rho, m.K, m.G, m.Gc, m.model, m.convention) == (1200.0, 2.16e7, 1.296e7, 50.0, "lps", "peridem")
+    assert scene.loads.gravity == pytest.approx((0.0, -10.0, 0.0))
+    law = scene.contact.law(lower.name, upper.name)
+    h_min = min(np.sort(np.linalg.norm(m.points[:, None] - m.points[None], axis=2), axis=1)[:, 1].min()
+                for m in twop3d.meshes.values())
+    assert law.contact_radius == pytest.approx(0.95 * h_min, rel=1e-12)
+    assert law.Kn == 1.591549e24 and law.restitution == 1.0 and law.friction == 0.0
+    np.testing.assert_allclose(twop3d.placements[upper.name][0],
+                               [1e-3, 3.6e-3, 0.0, math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4), R],
+                               atol=1e-6)
+    # the deck's container has no depth (z from 0 to 0): its z extent becomes the spheres'
+    assert scene.packing.container == pytest.approx((0.0, 0.0, -R, 2e-3, 5e-3, R))
+    assert scene.time.dt == pytest.approx(3e-7) and scene.time.scheme == "central_difference"
+
+
+def test_twop3d_nodes_are_the_turned_meshes(twop3d):
+    """The built system: each sphere's nodes are its mesh turned about z and moved to its centre;
+    nodal volumes are PeriDEM's, a quarter of each adjacent tetrahedron (sum: the mesh volume)."""
+    system = build_grains(with_mesh_bodies(load_scene(twop3d.out)), MPI.COMM_SELF)
+    cloud = system.cloud
+    assert cloud.n_global == 1328 and system.n_grains == 2
+    ref = twop3d.meshes[2]
+    o = 1.570796  # the placement file's orientation (rad)
+    turn = np.array([[math.cos(o), -math.sin(o), 0.0], [math.sin(o), math.cos(o), 0.0], [0.0, 0.0, 1.0]])
+    upper = np.sort(cloud.x[cloud.grain == 1], axis=0)
+    np.testing.assert_allclose(upper, np.sort(ref.points @ turn.T + [1e-3, 3.6e-3, 0.0], axis=0), atol=1e-12)
+    quarter = np.bincount(ref.cells.ravel(), weights=np.repeat(ref.measures() / 4, 4), minlength=ref.n_nodes)
+    np.testing.assert_allclose(np.sort(cloud.volume[cloud.grain == 1]), np.sort(quarter), rtol=1e-10)
+    assert cloud.volume[cloud.grain == 1].sum() == pytest.approx(ref.measure(), rel=1e-12)
+
+
+def _edited(tmp_path: Path, edit) -> Path:
+    deck = tmp_path / "deck"
+    shutil.copytree(DECK, deck)
+    data = yaml.safe_load((deck / "input_0.yaml").read_text())
+    edit(data)
+    (deck / "input_0.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    return deck
+
+
+def _region(d: dict) -> None:
+    d["Displacement_BC"]["Set_1"]["Region"] = {"Geometry": {"Type": "cuboid", "Parameters": [0, 0, 0, 1, 1, 1]}}
+
+
+def _cuboid(d: dict) -> None:
+    d["Particle"]["Zone_2"] = {"Type": "cuboid", "Parameters": [-3e-3, -6e-4, -2e-3, 3e-3, 6e-4, 2e-3]}
+
+
+def _wall(d: dict) -> None:
+    d["Zone"]["Zone_1"]["Is_Wall"] = True
+    d["Particle"]["Zone_1"]["Is_Wall"] = True
+
+
+@pytest.mark.parametrize("edit,key", [
+    (_region, "Displacement_BC.Set_1.Region"),
+    (_cuboid, "Particle.Zone_2.Type"),
+    (lambda d: d["Particle"]["Zone_1"].update(Type="circle"), "Particle.Zone_1.Type"),
+    (lambda d: d["Force_BC"].update(Gravity=[0.0, -10.0]), "Force_BC.Gravity"),
+    (lambda d: d["Displacement_BC"]["Set_1"].update(Direction=[1, 4]), "Displacement_BC.Set_1.Direction"),
+    (lambda d: d["Container"]["Geometry"].update(Type="rectangle"), "Container.Geometry"),
+    (lambda d: d["Model"].update(Dimension=4), "Model.Dimension"),
+    (_wall, "Zone.Zone_1.Is_Wall"),
+])
+def test_unsupported_3d_keys_are_refused_by_path(tmp_path, edit, key):
+    """sphere_wall_impact's region-held nodes and cuboid particle, 2D shapes or vectors in a 3D
+    deck and 3D meshed walls stop the import with the key's path."""
+    with pytest.raises(PeriDEMInputError) as err:
+        _import(_edited(tmp_path, edit), tmp_path / "scene.toml")
+    assert err.value.key == key and key in str(err.value)
