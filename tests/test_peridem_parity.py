@@ -5,6 +5,8 @@ same deck prefix here; without it the figures recorded from PeriDEM's full runs
 (``experiments/results/peridem_parity/peridem_<commit>_<scene>.csv``) are used. The prefixes are
 short (the full comparisons are ``experiments/peridem_scenes.py``): twop_circ up to just after
 its first bounce, compression_large_set its first 2,500 steps (the first impacts on the floor).
+twop_circ_3D (stored in ``experiments/scenes/peridem``, so it needs no deck beside the repository)
+runs the recorded 20,000 steps: the fall, the first bounce and the flight after it.
 """
 from __future__ import annotations
 
@@ -81,3 +83,51 @@ def test_compression_first_impacts_match_peridem(tmp_path):
     c = _compression(tmp_path, 2500)
     for k in ("kinetic", "height", "damage_z", "plate_fy"):
         assert c[k]["max_relative_difference"] < 0.02, (k, c[k])
+
+
+# --- twop_circ_3D: PeriDEM's 3D deck stored with perifem (meshes made again from its .geo files) ---
+DECK_3D = ROOT / "experiments" / "scenes" / "peridem" / "twop_circ_3D"
+FALL_3D = 1000  # free fall: the first contact is at about 4.26 ms (14,200 steps)
+
+
+def test_recorded_twop3d_run_is_complete():
+    """The recorded PeriDEM run covers the planned 20,000 steps at every output interval."""
+    rows = pp.read_csv(pp.recorded_csv(RESULTS, "twop_circ_3D", COMMIT))
+    plan = pp.PLAN["twop_circ_3D"]
+    np.testing.assert_allclose(rows["time"], np.arange(plan.steps // plan.every + 1) * plan.every * plan.dt,
+                               rtol=1e-9, atol=1e-12)
+    assert set(rows) == {"time", "x", "y", "z", "vy", "y_max"}
+
+
+def test_twop3d_free_fall_is_peridem_step_for_step(tmp_path):
+    """Before contact the falling sphere is PeriDEM's to rounding: its centre height within 1e-10 m
+    (PeriDEM writes positions in single precision, 2e-10 m at y = 3.6 mm per node), its velocity
+    within 1e-13 m/s (written in double precision), from the first output after the start
+    (PeriDEM writes step 0 before it applies the initial velocity)."""
+    conv = pp.convert(DECK_3D, tmp_path)
+    states, _, _ = pp.perifem_states(conv, pp.PLAN["twop_circ_3D"].every, FALL_3D)
+    p = pp.twop_rows(states)
+    q = _peridem_rows(DECK_3D, FALL_3D, tmp_path, pp.twop_rows)
+    assert len(p["time"]) == len(q["time"]) == FALL_3D // 100 + 1
+    np.testing.assert_allclose(p["y"][1:], q["y"][1:], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(p["vy"][1:], q["vy"][1:], rtol=0, atol=1e-13)
+    assert p["vy"][-1] == pytest.approx(-8.944272e-02 - 10.0 * FALL_3D * 3e-7, rel=1e-12)  # v0 + g t
+
+
+@pytest.mark.slow
+def test_twop3d_first_bounce_matches_peridem(tmp_path):
+    """The fall, the first bounce and the flight after it (20,000 steps): the targets of twop_circ
+    (restitution within 2 %, centre height within 0.05 mm at every output, sideways (x, z) position
+    within 0.01 mm of PeriDEM's) hold, and far tighter: restitution within 1e-6, centre height and
+    sideways position within 1e-9 m at every output (measured: 3.4e-9, 1.1e-11 m, 2.8e-12 m)."""
+    steps = pp.PLAN["twop_circ_3D"].steps
+    conv = pp.convert(DECK_3D, tmp_path)
+    states, _, _ = pp.perifem_states(conv, pp.PLAN["twop_circ_3D"].every, steps)
+    p = pp.twop_rows(states)
+    q = _peridem_rows(DECK_3D, steps, tmp_path, pp.twop_rows)
+    c = pp.compare_twop(p, q)
+    assert c["outputs"] == steps // 100 + 1
+    assert len(c["bounces"]["peridem"]) == 1 and len(c["bounces"]["perifem"]) == 1
+    assert all(pp.twop_targets(c, full=False).values()), c
+    assert c["restitution_first"]["relative_difference"] < 1e-6, c["restitution_first"]
+    assert c["height_max_difference_mm"] < 1e-6 and c["drift_max_difference_mm"] < 1e-6

@@ -21,8 +21,12 @@ PeriDEM in the same run, one thread, on the same deck: two runs of 200 and 1,200
 only at their start and end), whose difference is PeriDEM's time for 1,000 steps without its
 set-up; the ratio to perifem's first 1,000 steps, serial, is reported (``speedup_vs_peridem``).
 
-Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2] [--peridem PATH] [--scene
-TOML --legs A B --settle-time T]`` (``make bench-peridem``)
+``--deck FOLDER`` times another PeriDEM deck the same way, e.g. the 3D ``twop_circ_3D`` stored with
+perifem (``experiments/scenes/peridem/twop_circ_3D``: its meshes are made again from the ``.geo``
+files, for perifem and for PeriDEM), written to ``results/peridem_<deck>.json``.
+
+Usage: ``python experiments/bench/bench_peridem.py [--out PATH] [--ranks 2] [--peridem PATH] [--deck FOLDER]
+[--scene TOML --legs A B --settle-time T]`` (``make bench-peridem``)
 """
 from __future__ import annotations
 
@@ -46,9 +50,9 @@ LEGS = (1000, 4000)  # steps timed: the first 1,000, then the next 3,000 up to 4
 PERIDEM_NODE_STEPS = 4.0e5  # PeriDEM on one core of this kind of machine
 
 
-def bench_scene(folder: Path, scene: Path | None):
-    """The perifem scene ``scene``, or PeriDEM's deck converted into ``folder`` (rank 0), loaded on
-    every rank."""
+def bench_scene(folder: Path, scene: Path | None, deck: Path = SCENE):
+    """The perifem scene ``scene``, or PeriDEM's deck ``deck`` (its ``input_0.yaml``) converted into
+    ``folder`` (rank 0; meshed from its ``.geo`` files when it has no ``.msh``), loaded on every rank."""
     from perifem.peridem.convert import import_peridem
     from perifem.scene.load import load_scene
 
@@ -56,7 +60,7 @@ def bench_scene(folder: Path, scene: Path | None):
     if scene is not None:
         return load_scene(scene)
     if comm.rank == 0:
-        import_peridem(SCENE, folder / "scene.toml")
+        import_peridem(deck, folder / "scene.toml", regenerate_meshes=not any(deck.parent.glob("*.msh")))
     comm.barrier()
     return load_scene(folder / "scene.toml")
 
@@ -65,7 +69,7 @@ def _slowest(seconds: float) -> float:
     return MPI.COMM_WORLD.allreduce(seconds, op=MPI.MAX)
 
 
-def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) -> dict:
+def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS, deck: Path = SCENE) -> dict:
     """Build the model, step to each of ``leg_ends``, time the split; one dict (rank 0's view)."""
     from perifem.contact.law import damping_mode
     from perifem.solver.bodies import with_mesh_bodies
@@ -75,7 +79,7 @@ def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) ->
 
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
-    scene = with_mesh_bodies(bench_scene(folder, scene_path))
+    scene = with_mesh_bodies(bench_scene(folder, scene_path, deck))
     kinds = choose_models(scene).kinds  # the contact laws of perifem run (its calibration pre-pass)
     model = build_model(scene, comm, lambda sc, system: contact_laws(sc, system, comm, kinds, damping_mode(sc)))
     setup = _slowest(time.perf_counter() - t0)
@@ -110,14 +114,14 @@ def run(folder: Path, scene_path: Path | None = None, leg_ends: tuple = LEGS) ->
             "simulated_time": st.time}
 
 
-def time_peridem(binary: Path, folder: Path, short: int = 200, long: int = 1200) -> dict:
+def time_peridem(binary: Path, folder: Path, short: int = 200, long: int = 1200, deck: Path = SCENE) -> dict:
     """PeriDEM's seconds for ``long - short`` steps of the deck (difference of two runs, one thread)."""
     from perifem.peridem.parity import prepare_deck, run_peridem
 
     seconds = {}
     for steps in (short, long):
-        deck = prepare_deck(SCENE.parent, folder / f"peridem_{steps}", steps=steps, every=steps)
-        seconds[steps] = run_peridem(binary, deck, threads=1)
+        deck_copy = prepare_deck(deck.parent, folder / f"peridem_{steps}", steps=steps, every=steps)
+        seconds[steps] = run_peridem(binary, deck_copy, threads=1)
     sec = seconds[long] - seconds[short]
     return {"binary": str(binary), "threads": 1, "runs_seconds": {str(k): v for k, v in seconds.items()},
             "steps": long - short, "seconds": sec, "steps_per_second": (long - short) / sec}
@@ -125,7 +129,9 @@ def time_peridem(binary: Path, folder: Path, short: int = 200, long: int = 1200)
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--out", type=Path, help="JSON report (default results/peridem.json, or "
+                        "results/peridem_<deck>.json with --deck)")
+    parser.add_argument("--deck", type=Path, help="folder of another PeriDEM deck (default: compression_large_set)")
     parser.add_argument("--ranks", type=int, default=2, help="ranks of the parallel re-run (0: skip)")
     parser.add_argument("--scene", type=Path, help="a perifem scene instead of PeriDEM's deck")
     parser.add_argument("--legs", type=int, nargs="+", default=list(LEGS), help="step counts timed (increasing)")
@@ -133,10 +139,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peridem", type=Path, help="PeriDEM executable or build folder: time it side by side")
     parser.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    deck = SCENE if args.deck is None else args.deck.resolve() / "input_0.yaml"
+    out = args.out or (OUT if args.deck is None else OUT.with_name(f"peridem_{deck.parent.name}.json"))
     comm = MPI.COMM_WORLD
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(comm.bcast(tmp if comm.rank == 0 else None))
-        res = run(folder, args.scene, tuple(args.legs))
+        res = run(folder, args.scene, tuple(args.legs), deck)
     if args.settle_time:
         res["settle_time"] = args.settle_time
         res["steps_to_settle"] = math.ceil(args.settle_time / res["dt"])
@@ -153,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     peridem = None
     if args.peridem is not None and args.scene is None:
         with tempfile.TemporaryDirectory() as tmp:
-            peridem = time_peridem(args.peridem, Path(tmp))
+            peridem = time_peridem(args.peridem, Path(tmp), deck=deck)
         first = res["legs"][0]
         peridem["perifem_steps_per_second_first_leg"] = first["steps_per_second"]
         peridem["speedup_vs_peridem"] = first["steps_per_second"] / peridem["steps_per_second"]
@@ -161,11 +169,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{first['steps_per_second']:.2f} steps/s (1 rank): {peridem['speedup_vs_peridem']:.1f}x", flush=True)
     if args.ranks > 1:
         child_args = [] if args.scene is None else ["--scene", str(args.scene), "--legs", *map(str, args.legs)]
+        if args.deck is not None:
+            child_args += ["--deck", str(args.deck), "--legs", *map(str, args.legs)]
         if args.settle_time:
             child_args += ["--settle-time", repr(args.settle_time)]
         results.append(rerun(__file__, args.ranks, child_args))
-    scene = os.path.relpath(SCENE, ROOT) if args.scene is None else args.scene.resolve().relative_to(ROOT)
-    report = {"benchmark": "peridem" if args.scene is None else args.scene.stem, "scene": str(scene),
+    scene = os.path.relpath(deck, ROOT) if args.scene is None else args.scene.resolve().relative_to(ROOT)
+    name = "peridem" if args.deck is None else f"peridem_{deck.parent.name}"
+    report = {"benchmark": name if args.scene is None else args.scene.stem, "scene": str(scene),
               "peridem_node_steps_per_second_one_core": PERIDEM_NODE_STEPS,
               "machine": machine(),
               "notes": "steps from the scene's start at its own dt; node-steps count all nodes (walls "
@@ -173,9 +184,9 @@ def main(argv: list[str] | None = None) -> int:
               "cases": results}
     if peridem is not None:
         report["peridem_side_by_side"] = peridem
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"bench-peridem: wrote {args.out}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"bench-peridem: wrote {out}")
     return 0
 
 
