@@ -18,7 +18,7 @@ export PERIDEM
 PERIDEM_ARG := $(if $(PERIDEM),--peridem $(PERIDEM))
 
 .PHONY: setup demo test test-fast test-serial test-mpi docs docs-tables shapes-figure bench-pd bench-contact bench-accessibility \
-	bench-accessibility-certified bench-accessibility-certified-3d bench-peridem bench-paper-scene peridem-scenes
+	bench-accessibility-certified bench-accessibility-certified-3d bench-peridem bench-peridem-3d bench-paper-scene peridem-scenes
 
 setup:
 	@bash tools/setup.sh
@@ -60,6 +60,10 @@ bench-accessibility-certified-3d: setup
 
 bench-peridem: setup
 	$(PY) experiments/bench/bench_peridem.py $(PERIDEM_ARG)
+
+bench-peridem-3d: setup
+	$(PY) experiments/bench/bench_peridem.py --deck experiments/scenes/peridem/twop_circ_3D --legs 1000 4000 \
+		--ranks 0 $(PERIDEM_ARG)
 
 bench-paper-scene: setup
 	$(PY) experiments/bench/bench_peridem.py --scene experiments/scenes/paper_crosses_400.toml --legs 200 600 \

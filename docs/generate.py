@@ -244,7 +244,20 @@ def peridem_scenes() -> str:
              f"{co[name]['max_relative_difference']:.3g}"] for name in ("kinetic", "height", "damage_z", "plate_fy")]
     second = _table([f"compression_large_set to t = {co['time_end'] * 1e3:.1f} ms", "perifem (end)",
                      "PeriDEM (end)", "largest relative difference"], rows)
-    return (f"PeriDEM: {tw['peridem']}; {co['peridem']}.\n\n{first}\n\n{second}")
+    out = f"PeriDEM: {tw['peridem']}; {co['peridem']}.\n\n{first}\n\n{second}"
+    if "twop_circ_3D" in data:
+        t3 = data["twop_circ_3D"]
+        r, h, d = t3["restitution_first"], t3["final_height_mm"], t3["drift_mm"]
+        rows = [["first-bounce restitution", f"{r['perifem']:.6f}", f"{r['peridem']:.6f}",
+                 f"{r['relative_difference']:.2g} (relative)"],
+                [f"centre height at {t3['time_end'] * 1e3:.1f} ms (mm)", f"{h['perifem']:.6f}", f"{h['peridem']:.6f}",
+                 f"{h['difference']:.2g} mm"],
+                ["sideways (x, z) drift (mm)", f"{d['perifem']:.6f}", f"{d['peridem']:.6f}",
+                 f"{t3['drift_max_difference_mm']:.2g} mm (largest over the run)"],
+                ["centre height, largest difference over the run (mm)", "", "", f"{t3['height_max_difference_mm']:.2g} mm"]]
+        out += "\n\n" + _table([f"twop_circ_3D, first {t3['steps']:,} steps ({t3['peridem']})", "perifem", "PeriDEM",
+                                 "difference"], rows)
+    return out
 
 
 # -- tables from experiments/bench/results ---------------------------------------------------------
@@ -337,8 +350,22 @@ def bench_accessibility_3d() -> str:
 
 
 def bench_peridem() -> str:
-    data = _load(BENCH / "peridem.json")
+    return _bench_peridem("peridem.json")
+
+
+def bench_peridem_3d() -> str:
+    return _bench_peridem("peridem_twop_circ_3D.json", measured=True)
+
+
+def _bench_peridem(name: str, measured: bool = False) -> str:
+    """The table of one bench_peridem report; ``measured``: against PeriDEM's rate timed in the same
+    run (node-steps/s of its side-by-side steps) instead of the nominal one-core rate."""
+    data = _load(BENCH / name)
     ref = data["peridem_node_steps_per_second_one_core"]
+    note = f"PeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine."
+    if measured:
+        ref = data["peridem_side_by_side"]["steps_per_second"] * data["cases"][0]["nodes"]
+        note = f"PeriDEM, timed in the same run: {ref:.2g} node-steps/s (one thread)."
     rows = []
     for c in data["cases"]:
         sp = c["split_seconds_per_step"]
@@ -352,7 +379,18 @@ def bench_peridem() -> str:
                     f"steps {legs[1]['from_step']}-{legs[1]['from_step'] + legs[1]['steps']}: node-steps/s/core",
                     f"all {data['cases'][0]['steps']}: steps/s", "node-steps/s/core", "x PeriDEM (1 core)",
                     "s/step (bonds / contact / rest)"], rows)
-            + f"\n\nPeriDEM: about {ref:.2g} node-steps/s on one core of this kind of machine. {_load_note(data)}")
+            + f"\n\n{note} {_load_note(data)}"
+            + _side_by_side(data))
+
+
+def _side_by_side(data: dict) -> str:
+    """PeriDEM timed in the same benchmark run, when it was."""
+    s = data.get("peridem_side_by_side")
+    if s is None:
+        return ""
+    return (f" Timed in the same run (`--peridem`), one thread, {s['steps']:,} steps: PeriDEM "
+            f"{s['steps_per_second']:.3g} steps/s, perifem {s['perifem_steps_per_second_first_leg']:.3g} steps/s "
+            f"(1 rank), {s['speedup_vs_peridem']:.1f}x.")
 
 
 def _paper_scene(name: str) -> str:
@@ -417,7 +455,7 @@ BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
     resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
-    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_paper_scene,
+    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_peridem_3d, bench_paper_scene,
     bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
 
 

@@ -156,14 +156,14 @@ def markdown(summary: dict) -> str:
         lines += [f"## {name} ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
                   "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
                   f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % "
-                  f"({100 * e['relative_difference']:.2f} %) | {c['targets']['restitution_within_2_percent']} |",
+                  f"({100 * e['relative_difference']:.2g} %) | {c['targets']['restitution_within_2_percent']} |",
                   f"| final centre height (mm) | {c['final_height_mm']['perifem']:.4f} | "
                   f"{c['final_height_mm']['peridem']:.4f} | within 0.02 mm | "
                   f"{c['targets'].get('rest_height_within_0.02_mm', 'n/a (prefix)')} |",
                   f"| sideways drift (mm) | {c['drift_mm']['perifem']:.4f} | {c['drift_mm']['peridem']:.4f} | "
-                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.4f}) | "
+                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.2g}) | "
                   f"{c['targets']['drift_matches_peridem_within_0.01_mm']} |",
-                  f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.4f} | | < 0.05 mm | "
+                  f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.2g} | | < 0.05 mm | "
                   f"{c['targets']['height_within_0.05_mm_every_output']} |", ""]
     if "compression_large_set" in summary:
         c = summary["compression_large_set"]
@@ -196,6 +196,11 @@ def markdown(summary: dict) -> str:
 #   1e-12 m differs from itself by up to 20 % in it by 17.5 ms (`--noise`): a maximum over one
 #   node pair of the impact that peaks at that instant does not survive rounding-level changes,
 #   so its 2 % target cannot be met by a code that is not PeriDEM bit for bit.
+# * `twop_circ_3D` (its first 20,000 steps, recorded) meets the three targets of a prefix with
+#   PeriDEM's own numbers: first-bounce restitution 0.99759 in both (relative difference 3.4e-9),
+#   centre heights within 1.1e-11 m and sideways (x, z) positions within 2.8e-12 m of PeriDEM's at
+#   every output (PeriDEM writes positions in single precision); both spheres drift 0.0040 mm
+#   sideways in the bounce. Without contact damping the sphere loses only 0.24 % of its speed.
 # * The velocity Verlet that perifem used before (positions half a kick behind PeriDEM's
 #   symplectic Euler) put the largest stretch 13.5 % off within 5,000 steps; with PeriDEM's
 #   scheme (`time.scheme = "central_difference"`) it is 4.1 % there.

@@ -1,4 +1,4 @@
-"""``perifem import-peridem INPUT.yaml --out SCENE.toml``: convert a PeriDEM 2D scene."""
+"""``perifem import-peridem INPUT.yaml --out SCENE.toml``: convert a PeriDEM 2D or 3D scene."""
 from __future__ import annotations
 
 import argparse
@@ -26,7 +26,7 @@ def _import(args: argparse.Namespace) -> int:
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``perifem import-peridem``."""
     p = subparsers.add_parser(
-        "import-peridem", help="convert a PeriDEM 2D scene (YAML, .msh, CSV) into a scene file",
+        "import-peridem", help="convert a PeriDEM 2D or 3D scene (YAML, .msh, CSV) into a scene file",
         description="Convert PeriDEM's input_0.yaml with its meshes and particle placement into a perifem "
                     "TOML scene (placement CSVs are written next to it) and validate it. A physics key "
                     "that cannot be mapped is an error naming its path; keys without physical meaning "
