@@ -1,6 +1,7 @@
 """PeriDEM 3D decks: tetrahedral MSH 2.2 meshes read with their volume and node count, PeriDEM's
-``twop_circ_3D`` (stored in ``experiments/scenes/peridem``, meshes made again from its ``.geo``)
-imports as the scene PeriDEM builds, and 3D keys perifem cannot map are refused by their path."""
+``twop_circ_3D`` and ``sphere_wall_impact`` (stored in ``experiments/scenes/peridem``, meshes made
+again from their ``.geo``) import as the scenes PeriDEM builds (the beam a deformable body held in
+two boxes), and 3D keys perifem cannot map are refused by their path."""
 from __future__ import annotations
 
 import math
@@ -19,9 +20,13 @@ from perifem.peridem import IgnoredKeysWarning, PeriDEMInputError, import_peride
 from perifem.scene import load_scene
 from perifem.solver.bodies import with_mesh_bodies
 from perifem.solver.build import build_grains
+from perifem.solver.model import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 DECK = ROOT / "experiments" / "scenes" / "peridem" / "twop_circ_3D"
+DECK_IMPACT = ROOT / "experiments" / "scenes" / "peridem" / "sphere_wall_impact"
+#: sphere_wall_impact's Displacement_BC regions: the beam's nodes held in them (m).
+CLAMPS = [(-2e-3, -1.2e-3, -2e-3, -1.4e-3, 0.0, 2e-3), (1.4e-3, -1.2e-3, -2e-3, 2e-3, 0.0, 2e-3)]
 R = 1e-3  # sphere radius (m)
 
 
@@ -34,6 +39,11 @@ def _import(deck: Path, out: Path):
 @pytest.fixture(scope="module")
 def twop3d(tmp_path_factory):
     return _import(DECK, tmp_path_factory.mktemp("twop3d") / "scene.toml")
+
+
+@pytest.fixture(scope="module")
+def impact(tmp_path_factory):
+    return _import(DECK_IMPACT, tmp_path_factory.mktemp("impact") / "scene.toml")
 
 
 def test_box_tetrahedra_have_the_box_volume(tmp_path):
@@ -130,7 +140,7 @@ def _region(d: dict) -> None:
     d["Displacement_BC"]["Set_1"]["Region"] = {"Geometry": {"Type": "cuboid", "Parameters": [0, 0, 0, 1, 1, 1]}}
 
 
-def _cuboid(d: dict) -> None:
+def _cuboid(d: dict) -> None:  # the falling particle made a deformable body: no initial velocity for those
     d["Particle"]["Zone_2"] = {"Type": "cuboid", "Parameters": [-3e-3, -6e-4, -2e-3, 3e-3, 6e-4, 2e-3]}
 
 
@@ -141,7 +151,8 @@ def _wall(d: dict) -> None:
 
 @pytest.mark.parametrize("edit,key", [
     (_region, "Displacement_BC.Set_1.Region"),
-    (_cuboid, "Particle.Zone_2.Type"),
+    (_cuboid, "IC.Constant_Velocity.Particle_List"),
+    (lambda d: d["Particle"]["Zone_2"].update(Type="ellipsoid"), "Particle.Zone_2.Type"),
     (lambda d: d["Particle"]["Zone_1"].update(Type="circle"), "Particle.Zone_1.Type"),
     (lambda d: d["Force_BC"].update(Gravity=[0.0, -10.0]), "Force_BC.Gravity"),
     (lambda d: d["Displacement_BC"]["Set_1"].update(Direction=[1, 4]), "Displacement_BC.Set_1.Direction"),
@@ -150,8 +161,74 @@ def _wall(d: dict) -> None:
     (_wall, "Zone.Zone_1.Is_Wall"),
 ])
 def test_unsupported_3d_keys_are_refused_by_path(tmp_path, edit, key):
-    """sphere_wall_impact's region-held nodes and cuboid particle, 2D shapes or vectors in a 3D
-    deck and 3D meshed walls stop the import with the key's path."""
+    """Held regions of a grain, initial velocities of deformable bodies, 3D particle types other than
+    sphere and cuboid, 2D shapes or vectors in a 3D deck and 3D meshed walls stop the import with
+    the key's path."""
     with pytest.raises(PeriDEMInputError) as err:
         _import(_edited(tmp_path, edit), tmp_path / "scene.toml")
     assert err.value.key == key and key in str(err.value)
+
+
+def test_beam_mesh_has_the_box_volume(tmp_path):
+    """sphere_wall_impact's beam: PeriDEM's 3,906 nodes and 17,259 tetrahedra (the file's boundary
+    triangles and lines skipped), the 6 x 1.2 x 4 mm box exactly."""
+    mesh = read_msh22(regenerate(DECK_IMPACT / "mesh_cuboid_0.geo", tmp_path / "c.msh", dim=3))
+    assert mesh.n_nodes == 3906 and len(mesh.cells) == 17259
+    assert mesh.measure() == pytest.approx(6e-3 * 1.2e-3 * 4e-3, rel=1e-12)
+
+
+def test_impact_imports_as_peridem_builds_it(impact):
+    """A falling stiff sphere and a soft beam: the beam (a cuboid particle) is a free meshed body at
+    PeriDEM's place (site (0, -0.6, 0) mm, scale 1), with its zone's material and horizon and the
+    deck's two regions as held boxes; the sphere-beam contact is Contact.Zone_12."""
+    scene = load_scene(impact.out)
+    (sphere,), (beam,) = scene.grains, scene.walls
+    assert (sphere.name, beam.name) == ("zone1_sphere_v1", "zone2_cuboid")
+    assert sphere.velocity == pytest.approx((0.0, -2.0, 0.0)) and not sphere.fixed and sphere.size == R
+    assert beam.kind == "mesh" and not beam.fixed and beam.horizon == 6e-4
+    assert beam.held == pytest.approx(CLAMPS)
+    assert scene.materials[sphere.material].K == 2.16e9 and scene.materials[beam.material].K == 2.16e7
+    ref = impact.meshes[2]
+    np.testing.assert_array_equal(impact.bodies[beam.name].points, ref.points + [0.0, -6e-4, 0.0])
+    assert read_msh22(beam.mesh_file).n_nodes == 3906
+    law = scene.contact.law(sphere.name, beam.name)
+    assert law.Kn == 3.151583e24 and law.restitution == 1.0
+    assert law.contact_radius == pytest.approx(0.95 * min(_spacing(m.points) for m in impact.meshes.values()),
+                                               rel=1e-12)
+    assert scene.packing.container == pytest.approx((-2e-3, -1.2e-3, -2e-3, 2e-3, 3e-3, 2e-3))
+
+
+def _spacing(points: np.ndarray) -> float:
+    """Smallest distance between two points (m), by brute force."""
+    from scipy.spatial.distance import pdist
+
+    return float(pdist(points).min())
+
+
+@pytest.mark.slow
+def test_held_beam_nodes_stay_while_the_rest_falls(impact):
+    """Built and stepped 200 steps (1.6 us): the beam's nodes in the clamps (counted here from the
+    placed mesh) have not moved; nodes farther from the clamps than an elastic wave runs in that
+    time (sqrt((K + 4G/3)/rho) t = 0.29 mm) fall freely, v = g t, to 0.1 % (the explicit scheme
+    carries a weak forerunner of the clamps' pull a horizon per step: 2.5e-4 of g t here); the
+    sphere falls freely to rounding."""
+    scene = with_mesh_bodies(load_scene(impact.out))
+    model = build_model(scene, MPI.COMM_SELF)
+    st, cloud = model.stepper, model.system.cloud
+    beam = cloud.grain == 1
+    x0 = st.x.copy()
+    pts = impact.bodies["zone2_cuboid"].points
+    inside = np.zeros(len(pts), bool)
+    for box in CLAMPS:
+        inside |= np.all((pts >= np.array(box[:3]) - 1e-12) & (pts <= np.array(box[3:]) + 1e-12), axis=1)
+    assert st.fixed[beam].sum() == inside.sum() > 0
+    assert not st.fixed[~beam].any()
+    steps = 200
+    for _ in range(steps):
+        st.step()
+    t = steps * st.dt
+    np.testing.assert_array_equal(st.x[st.fixed], x0[st.fixed])
+    far = beam & (np.abs(x0[:, 0]) < 0.8e-3) & (x0[:, 1] < -0.3e-3)  # 0.6 mm from the clamps, below the sphere's reach
+    assert far.sum() > 100
+    np.testing.assert_allclose(st.v[far, 1], -10.0 * t, rtol=1e-3)
+    np.testing.assert_allclose(st.v[~beam, 1], -2.0 - 10.0 * t, rtol=1e-10)  # 200 kicks of rounding

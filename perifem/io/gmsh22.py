@@ -18,7 +18,7 @@ import numpy as np
 
 from perifem.mesh.grain import gmsh_session
 
-__all__ = ["SimplexMesh", "node_spacing", "read_msh22", "regenerate"]
+__all__ = ["SimplexMesh", "node_spacing", "read_msh22", "regenerate", "write_msh22"]
 
 #: Gmsh element types -> number of nodes: point, line, triangle, tetrahedron.
 _NODES = {15: 1, 1: 2, 2: 3, 4: 4}
@@ -164,6 +164,21 @@ def read_msh22(path: str | Path) -> SimplexMesh:
     flip = mesh.measures() < 0
     conn[flip] = conn[flip][:, [1, 0] + list(range(2, dim + 1))]
     return SimplexMesh(mesh.points, conn)
+
+
+def write_msh22(mesh: SimplexMesh, path: str | Path) -> Path:
+    """Write ``mesh`` as MSH 2.2 ASCII: its nodes (tags from 1, file order) and its cells
+    (triangles or tetrahedra, physical and elementary tag 1), which :func:`read_msh22` reads back."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    xyz = np.zeros((mesh.n_nodes, 3))
+    xyz[:, :mesh.dim] = mesh.points
+    nodes = [f"{i + 1} {x!r} {y!r} {z!r}" for i, (x, y, z) in enumerate(xyz.tolist())]
+    etype = _SIMPLEX[mesh.dim]
+    cells = [f"{i + 1} {etype} 2 1 1 " + " ".join(str(c + 1) for c in row) for i, row in enumerate(mesh.cells.tolist())]
+    path.write_text("\n".join(["$MeshFormat", "2.2 0 8", "$EndMeshFormat", "$Nodes", str(mesh.n_nodes), *nodes,
+                               "$EndNodes", "$Elements", str(len(cells)), *cells, "$EndElements"]) + "\n")
+    return path
 
 
 def regenerate(geo: str | Path, out: str | Path, dim: int = 2) -> Path:

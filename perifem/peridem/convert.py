@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from perifem.io.gmsh22 import SimplexMesh, node_spacing, read_msh22, regenerate
-from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
+from perifem.io.gmsh22 import SimplexMesh, node_spacing, read_msh22, regenerate, write_msh22
+from perifem.peridem.yaml_input import BODY_SHAPES, PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
 __all__ = ["Conversion", "import_peridem", "read_placement", "to_toml"]
 
@@ -75,6 +75,8 @@ class Conversion:
         (n, 8) x, y, z, qw, qx, qy, qz, size in 3D.
     zone_of : dict
         Grain-type or wall name -> PeriDEM zone number.
+    bodies : dict
+        Name -> placed SimplexMesh of each deformable body (a ``cuboid`` particle).
     """
 
     deck: PeriDEMInput
@@ -85,6 +87,7 @@ class Conversion:
     particle_ids: dict = field(default_factory=dict)
     placements: dict = field(default_factory=dict)
     zone_of: dict = field(default_factory=dict)
+    bodies: dict = field(default_factory=dict)
 
     @property
     def n_grains(self) -> int:
@@ -102,8 +105,11 @@ class Conversion:
     def summary(self) -> str:
         """One line of counts: grains, walls, nodes, zones."""
         n, w = self.grain_nodes(), self.wall_nodes()
+        b = sum(m.n_nodes for m in self.bodies.values())
         walls = sum(z.is_wall for z in self.deck.zones)
-        return (f"{self.n_grains} grains ({n} nodes) and {walls} meshed wall(s) ({w} nodes): {n + w} nodes "
+        bodies = f", {len(self.bodies)} deformable bod{'y' if len(self.bodies) == 1 else 'ies'} ({b} nodes)" \
+            if self.bodies else ""
+        return (f"{self.n_grains} grains ({n} nodes){bodies} and {walls} meshed wall(s) ({w} nodes): {n + b + w} nodes "
                 f"in {len(self.deck.zones)} zones")
 
 
@@ -232,30 +238,42 @@ def _placement_rows(rows: np.ndarray, dim: int) -> np.ndarray:
 # --- particle states ----------------------------------------------------------------------------
 @dataclass
 class _State:
-    """Per-particle prescriptions: fixed grains, initial velocities, wall dof rates."""
+    """Per-particle prescriptions: fixed particles, initial velocities, held boxes of deformable
+    bodies (particle id -> boxes), wall dof rates."""
 
     fixed: np.ndarray
     velocity: np.ndarray
+    held: dict = field(default_factory=dict)
     wall_rates: dict = field(default_factory=dict)
 
 
 def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
-    """Prescriptions of the grains (zone numbers ``zone``, in particle order) and wall bodies."""
+    """Prescriptions of the placed particles (zone numbers ``zone``, in particle order: grains and
+    deformable bodies) and wall bodies."""
     walls = [z for z in deck.zones if z.is_wall]
     n_grains = len(zone)
     n_all = n_grains + len(walls)
     constrained = np.array([z.all_dofs_constrained for z in deck.zones])
-    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, deck.dim)), {w.index: {} for w in walls})
+    body = np.array([z.is_body for z in deck.zones])[zone.astype(int) - 1]
+    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, deck.dim)), {},
+                {w.index: {} for w in walls})
     for s in deck.displacements:
         for p in s.particles:
             if p >= n_all:
                 raise PeriDEMInputError(f"{s.key}.Particle_List: particle {p} does not exist ({n_grains} "
                                         f"particles, then {len(walls)} wall(s))", f"{s.key}.Particle_List")
+            if s.region is not None and not (p < n_grains and body[p]):
+                raise PeriDEMInputError(f"{s.key}.Region: particle {p} is not a deformable body "
+                                        f"({', '.join(BODY_SHAPES)}); holding the nodes of a region is supported "
+                                        "on those only", f"{s.key}.Region")
             if p < n_grains:
                 if s.directions != tuple(range(deck.dim)) or s.velocity != 0.0:
-                    raise PeriDEMInputError(f"{s.key}: particle {p} is a grain; only holding all its dofs at "
-                                            "zero (a fixed particle) is supported", s.key)
-                st.fixed[p] = True
+                    raise PeriDEMInputError(f"{s.key}: particle {p}: only holding all its dofs (or all dofs of "
+                                            "its nodes in a region) at zero is supported", s.key)
+                if s.region is None:
+                    st.fixed[p] = True
+                else:
+                    st.held.setdefault(p, []).append(list(s.region))
                 continue
             rates = st.wall_rates[walls[p - n_grains].index]
             for d in s.directions:
@@ -265,9 +283,9 @@ def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
                 rates[d] = s.velocity
     for v in deck.velocities:
         for p in v.particles:
-            if p >= n_grains:
+            if p >= n_grains or (body[p] and any(v.velocity)):
                 raise PeriDEMInputError(f"{v.key}.Particle_List: particle {p} is not a grain (initial velocities "
-                                        "of walls are not supported)", f"{v.key}.Particle_List")
+                                        "of walls and deformable bodies are not supported)", f"{v.key}.Particle_List")
             if st.fixed[p] and any(v.velocity):
                 raise PeriDEMInputError(f"{v.key}: particle {p} is fixed by Displacement_BC", v.key)
             st.velocity[p] = v.velocity
@@ -351,10 +369,57 @@ def smallest_mesh_size(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> fl
     particles, walls included; every ``Contact_Radius_Factor`` multiplies this one value).
     """
     spacing = {k: node_spacing(m.points) for k, (_, m) in meshes.items()}
-    zones = {z.index: z for z in deck.zones}
-    h = [spacing[int(zone)] * radius / zones[int(zone)].radius for zone, radius in zip(rows[:, 0], _radius(rows))]
+    h = [spacing[int(zone)] * k for zone, k in zip(rows[:, 0], _scales(deck, rows))]
     h += [spacing[z.index] for z in deck.zones if z.is_wall]
     return float(min(h))
+
+
+def _scales(deck: PeriDEMInput, rows: np.ndarray) -> np.ndarray:
+    """PeriDEM's scale of each placed particle's mesh (``DEMModel::createGeometryAtSite``): its
+    radius over the zone's reference radius for a grain; for a ``cuboid`` body, the placed cuboid's
+    xmin over the reference's, ``(x - r/2) / xmin_ref`` (PeriDEM's own expression: 1 for a
+    reference centred at the origin placed at x = 0 with ``r`` its x length, as in
+    ``sphere_wall_impact``)."""
+    zones = {z.index: z for z in deck.zones}
+    out = []
+    for p, (zone, x, r) in enumerate(zip(rows[:, 0], rows[:, 1], _radius(rows))):
+        z = zones[int(zone)]
+        k = (x - 0.5 * r) / z.parameters[0] if z.is_body else r / z.radius
+        if not (math.isfinite(k) and k > 0):
+            raise PeriDEMInputError(f"Particle_Generation.From_File: particle {p} of zone {z.index} ({z.shape}) gets "
+                                    f"PeriDEM's mesh scale {k:g}, not a positive number", "Particle_Generation.From_File")
+        out.append(k)
+    return np.array(out)
+
+
+def _turn(orient: float, dim: int) -> np.ndarray:
+    """Rotation matrix of the turn ``orient`` (rad) about z (PeriDEM's ``util::rotate`` about (0, 0, 1))."""
+    c, s = math.cos(orient), math.sin(orient)
+    r = np.eye(dim)
+    r[:2, :2] = [[c, -s], [s, c]]
+    return r
+
+
+def _body_walls(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict, folder: Path, out_dir: Path):
+    """``[[walls]]`` entries of the deformable bodies: each particle's mesh placed as PeriDEM places
+    it (site + scale x turned reference node), written to ``folder``; with its placed mesh, particle
+    id and zone."""
+    entries, placed, ids, zone_of = [], {}, {}, {}
+    scales = _scales(deck, rows)
+    for z in (z for z in deck.zones if z.is_body):
+        mine = np.flatnonzero(rows[:, 0] == z.index)
+        for p in mine:
+            name = f"zone{z.index}_{z.shape}" + (f"_{p}" if len(mine) > 1 else "")
+            ref = meshes[z.index][1]
+            pts = rows[p, 1:1 + deck.dim] + scales[p] * ref.points @ _turn(rows[p, -1], deck.dim).T
+            placed[name] = SimplexMesh(pts, ref.cells)
+            path = write_msh22(placed[name], folder / f"{name}.msh")
+            m = z.material
+            entries.append({"kind": "mesh", "name": name, "mesh_file": _rel(path, out_dir), "fixed": bool(st.fixed[p]),
+                            "material": f"zone{m.source}", "horizon": m.horizon}
+                           | ({"held": st.held[p]} if p in st.held else {}))
+            ids[name], zone_of[name] = np.array([p]), z.index
+    return entries, placed, ids, zone_of
 
 
 def _law(deck: PeriDEMInput, za: int, zb: int, h_min: float, where: str) -> dict:
@@ -394,7 +459,7 @@ def _grain_types(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict,
     grains, ids, placements, zone_of, velocities = [], {}, {}, {}, []
     for z in deck.zones:
         mine = np.flatnonzero(rows[:, 0] == z.index)
-        if z.is_wall or not mine.size:
+        if z.is_wall or z.is_body or not mine.size:
             continue
         _check_grain_mesh(z, meshes[z.index][1])
         keys = [(bool(st.fixed[p]), tuple(float(c) for c in st.velocity[p])) for p in mine]
@@ -420,9 +485,8 @@ def _container(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> list[float
     """The deck's container, with each axis of no extent replaced by the particles' extent (m)."""
     dim = deck.dim
     lo, hi = np.array(deck.container[:dim]), np.array(deck.container[dim:])
-    zones = {z.index: z for z in deck.zones}
-    reach = np.array([np.linalg.norm(meshes[int(z)][1].points, axis=1).max() * r / zones[int(z)].radius
-                      for z, r in zip(rows[:, 0], _radius(rows))])
+    reach = np.array([np.linalg.norm(meshes[int(z)][1].points, axis=1).max() * k
+                      for z, k in zip(rows[:, 0], _scales(deck, rows))])
     pos = rows[:, 1:1 + dim]
     flat = hi <= lo
     lo[flat] = (pos - reach[:, None]).min(axis=0)[flat]
@@ -478,7 +542,9 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
 
     materials = {f"zone{z.material.source}": _material_table(z) for z in deck.zones}
     grains, ids, placements, zone_of = _grain_types(deck, rows, st, meshes, h, out)
-    walls = []
+    walls, bodies, body_ids, body_zone = _body_walls(deck, rows, st, meshes, out_dir / f"{out.stem}_bodies", out_dir)
+    ids |= body_ids
+    zone_of |= body_zone
     for w, z in enumerate(z for z in deck.zones if z.is_wall):
         fixed, vel = _wall_motion(z, st.wall_rates[z.index], deck.dim)
         name = f"zone{z.index}_wall"
@@ -489,13 +555,13 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
 
     pairs = []
     names = [g["name"] for g in grains]
-    for i, a in enumerate(names):
+    for i, a in enumerate(names):  # deformable bodies are walls of the scene: they meet grains only
         for b in names[i:] + [w["name"] for w in walls]:
             pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h_min, f"{a} and {b}")})
     contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
     contact["pairs"] = pairs
 
-    conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of)
+    conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of, bodies)
     counts = conv.summary()
     scene: dict[str, Any] = {
         "description": f"PeriDEM scene {deck.path.parent.name}: {counts}",

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PeriDEMInputError", "IgnoredKeysWarning", "MaterialSpec", "ContactSpec", "ZoneSpec",
+__all__ = ["BODY_SHAPES", "PeriDEMInputError", "IgnoredKeysWarning", "MaterialSpec", "ContactSpec", "ZoneSpec",
            "DisplacementSet", "VelocitySet", "PeriDEMInput", "read_input", "zone_pair",
            "DEFAULT_DAMPING_ON", "DEFAULT_FRICTION_ON"]
 
@@ -38,6 +38,9 @@ IGNORED_SECTIONS = ("Output", "Policy", "Neighbor")
 #: ``sphere_pacman`` without a mouth.
 GRAIN_SHAPES = {"circle": ("circle", (), {}, 2), "triangle": ("triangle", (), {}, 2), "hexagon": ("hexagon", (), {}, 2),
                 "drum2d": ("drum", ("neck",), {}, 2), "sphere": ("sphere_pacman", (), {"mouth": 0.0}, 3)}
+#: PeriDEM particle-zone shapes (not walls) imported as deformable meshed bodies -> dimension:
+#: a ``cuboid`` particle (``sphere_wall_impact``'s beam) is its mesh, placed as PeriDEM places it.
+BODY_SHAPES = {"cuboid": 3}
 #: Container geometry of each dimension (``Container.Geometry.Type``).
 CONTAINERS = {2: "rectangle", 3: "cuboid"}
 MATERIAL_MODELS = {"PDState": "lps", "PDBond": "pmb"}
@@ -152,6 +155,11 @@ class ZoneSpec:
         """Reference radius of a grain zone (m)."""
         return self.parameters[0]
 
+    @property
+    def is_body(self) -> bool:
+        """Whether the zone's particles are deformable meshed bodies (:data:`BODY_SHAPES`)."""
+        return not self.is_wall and self.shape in BODY_SHAPES
+
     def family(self) -> tuple[str, dict[str, float]]:
         """perifem shape family and parameters of a grain zone."""
         name, extra, fixed, _ = GRAIN_SHAPES[self.shape]
@@ -172,12 +180,16 @@ class DisplacementSet:
         Axes (0-based).
     velocity : float
         Prescribed displacement rate (m/s) along each direction; 0 = held fixed.
+    region : tuple of float, optional
+        ``Region.Geometry``: only the particles' nodes in this box ``[xmin, ymin, zmin, xmax, ymax,
+        zmax]`` (m; at their reference positions); None: all their nodes.
     """
 
     key: str
     particles: tuple[int, ...]
     directions: tuple[int, ...]
     velocity: float
+    region: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -513,12 +525,16 @@ def _zones(deck: _Table, base: Path, dim: int) -> tuple[ZoneSpec, ...]:
         fixed = p.get("All_Dofs_Constrained", "bool", False)
         p.ignore("Create_Particle_Using_ParticleZone_GeomObject")
         if not is_wall:
-            shapes = [k for k, v in GRAIN_SHAPES.items() if v[3] == dim]
-            if shape not in shapes:
+            shapes = [k for k, v in GRAIN_SHAPES.items() if v[3] == dim] + [k for k, d in BODY_SHAPES.items() if d == dim]
+            if shape in BODY_SHAPES and BODY_SHAPES[shape] == dim:
+                if len(params) != 6 or not all(params[i + 3] > params[i] for i in range(3)):
+                    raise PeriDEMInputError(f"{p.key('Parameters')} = {list(params)}: a {shape} needs 6 parameters "
+                                            "[xmin, ymin, zmin, xmax, ymax, zmax] of positive extent", p.key("Parameters"))
+            elif shape not in shapes:
                 raise PeriDEMInputError(f"{p.key('Type')} = {shape!r}: {dim}D grain shapes supported are "
                                         f"{', '.join(shapes)}", p.key("Type"))
-            need = 1 + len(GRAIN_SHAPES[shape][1])
-            if len(params) < need or params[0] <= 0:
+            need = 1 + len(GRAIN_SHAPES[shape][1]) if shape in GRAIN_SHAPES else 0
+            if need and (len(params) < need or params[0] <= 0):
                 raise PeriDEMInputError(f"{p.key('Parameters')} = {list(params)}: {shape} needs a positive radius "
                                         f"first and {need} leading parameters", p.key("Parameters"))
         p.done()
@@ -559,6 +575,25 @@ def _particle_list(table: _Table) -> tuple[int, ...]:
     return ids
 
 
+def _region(s: _Table, dim: int) -> tuple[float, ...]:
+    """``Set_k.Region.Geometry``: a cuboid (3D) of 6 parameters, the box ``[xmin, ..., zmax]`` (m).
+    With ``Particle_List``, PeriDEM holds the listed particles' nodes whose reference positions lie
+    in it (``loading::ParticleULoading::setFixity``, selection ``region_with_include_list`` of
+    ``inp::Input::setParticleDeck``)."""
+    region = s.get("Region", "table")
+    geom = region.get("Geometry", "table")
+    kind, p = geom.get("Type", "str"), geom.get("Parameters", "floats")
+    if dim != 3 or kind != "cuboid" or len(p) != 6 or not all(p[i + 3] > p[i] for i in range(3)):
+        raise PeriDEMInputError(f"{geom.path}: a region must be a cuboid of 6 parameters [xmin, ymin, zmin, xmax, ymax, "
+                                f"zmax] of positive extent in a 3D scene (got {kind!r} with {list(p)})", geom.path)
+    geom.done()
+    region.done()
+    if not s.has("Particle_List"):
+        raise PeriDEMInputError(f"{s.key('Region')}: a region without Particle_List (every particle's nodes in it) "
+                                "is not supported", s.key("Region"))
+    return p
+
+
 def _displacements(deck: _Table, dim: int) -> tuple[DisplacementSet, ...]:
     table = deck.get("Displacement_BC", "table", None)
     if table is None:
@@ -567,9 +602,7 @@ def _displacements(deck: _Table, dim: int) -> tuple[DisplacementSet, ...]:
     out = []
     for k in range(1, n + 1):
         s = table.get(f"Set_{k}", "table")
-        if s.has("Region"):  # PeriDEM: only the listed particles' nodes inside the region (inp::Input::setParticleDeck)
-            raise PeriDEMInputError(f"{s.key('Region')}: a displacement condition on the nodes of a region is not "
-                                    "supported (only whole particles, by Particle_List)", s.key("Region"))
+        region = _region(s, dim) if s.has("Region") else None
         directions = s.get("Direction", "ints")
         if not set(directions) <= set(range(1, dim + 1)):
             raise PeriDEMInputError(f"{s.key('Direction')} = {list(directions)}: {dim}D directions are 1 to {dim}",
@@ -598,7 +631,7 @@ def _displacements(deck: _Table, dim: int) -> tuple[DisplacementSet, ...]:
             sf.ignore("Parameters")
             sf.done()
         out.append(DisplacementSet(s.path, _particle_list(s), tuple(sorted(d - 1 for d in set(directions))),
-                                   velocity))
+                                   velocity, region))
         s.done()
     table.used.update(f"Set_{k}" for k in range(1, n + 1))
     table.done()

@@ -90,6 +90,7 @@ class FrozenMap(Mapping):
 # --- generated dataclasses ----------------------------------------------------------------------
 _ANNOTATIONS = {"float": "float | None", "int": "int | None", "bool": "bool", "str": "str | None",
                 "path": "Path | None", "vector": "tuple[float, ...] | None", "names": "tuple[str, ...]",
+                "boxes": "tuple[tuple[float, ...], ...]",
                 "table": "FrozenMap"}
 _CHILD_ANNOTATIONS = {"table": "{}", "array": "tuple[{}, ...]", "named": "FrozenMap[str, {}]"}
 
@@ -251,6 +252,16 @@ def _check_value(raw: Any, key: Key, path: str, ctx: _Context) -> Any:
                 raise SceneError(f"{path} = {raw!r} must be finite", path)
             return tuple(float(v) for v in raw)
         return tuple(raw)
+    if t == "boxes":
+        n = 2 * ctx.dim
+        if not isinstance(raw, list) or not all(isinstance(b, list) and all(_is_number(v) for v in b) for b in raw):
+            raise _wrong_type(path, raw, f"a list of boxes of {n} numbers", key.unit)
+        for i, box in enumerate(raw):
+            if len(box) != n or not all(math.isfinite(v) for v in box):
+                raise SceneError(f"{path}[{i}] = {box!r} must be {n} finite numbers (2 x packing.dim = {ctx.dim})",
+                                 f"{path}[{i}]")
+            _check_box(tuple(box), f"{path}[{i}]")
+        return tuple(tuple(float(v) for v in box) for box in raw)
     if t == "table":
         if not isinstance(raw, dict):
             raise _wrong_type(path, raw, "a table")

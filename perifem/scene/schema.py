@@ -67,6 +67,7 @@ TYPES = {
     "path": "path (string, relative to the scene file)",
     "vector": "list of numbers",
     "names": "list of names",
+    "boxes": "list of boxes, each [xmin, ymin, (zmin,) xmax, ymax, (zmax)]",
     "table": "table",
 }
 
@@ -338,6 +339,9 @@ GRAINS = Section(
         Key("fixed", "bool", False,
             doc="kinematic grains: every node keeps the type's `velocity` (zero: held at rest) whatever the "
                 "forces; no bonds, left out of the bulk measures, reaction in walls.csv (PeriDEM's fixed particles)"),
+        Key("held", "boxes", (), unit="m", default_text="none",
+            doc="boxes (scene frame, at the start) whose nodes of these grains keep the type's `velocity` while "
+                "the rest deforms (PeriDEM's `Displacement_BC` on a `Region`)"),
     ),
     groups=(Group(("family", "shape_file"), "exactly one"), Group(("shape_file", "mesh_file"), "at most one"),
             Group(("mesh_size", "horizon"), "exactly one"), Group(("count", "placement"), "exactly one")),
@@ -356,10 +360,17 @@ WALLS = Section(
         Key("bounds", "vector", None, unit="m", length="2dim", kinds=("box",), default_text="packing.container",
             doc="box holding the grains inside, like packing.container"),
         Key("mesh_file", "path", REQUIRED, kinds=("mesh",),
-            doc="Gmsh mesh (MSH 2.2, 2D) of the body in metres, where it lies (no placement)"),
+            doc="Gmsh mesh (MSH 2.2: triangles in 2D, tetrahedra in 3D) of the body in metres, where it lies "
+                "(no placement)"),
         Key("fixed", "bool", True, kinds=("mesh",),
             doc="all dofs prescribed (at rest, or moving with `velocity`); false = a free body that needs `material`"),
         Key("material", "str", None, kinds=("mesh",), doc="material of a free meshed body"),
+        Key("horizon", "float", None, POSITIVE, "m", kinds=("mesh",),
+            default_text="mean edge length x the first grain type's horizon_factor",
+            doc="peridynamic horizon of a free meshed body"),
+        Key("held", "boxes", (), unit="m", kinds=("mesh",), default_text="none",
+            doc="boxes whose nodes of a free meshed body are held at rest (PeriDEM's `Displacement_BC` on a "
+                "`Region`)"),
         Key("velocity", "vector", None, unit="m/s", length="dim", default_text="zero unless `force` is given",
             doc="prescribed velocity (a moving lid)"),
         Key("force", "vector", None, unit="N", length="dim", kinds=("plane",),

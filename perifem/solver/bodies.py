@@ -10,10 +10,12 @@ to it unchanged):
   prescribed ``velocity`` (zero: at rest) whatever the forces; it carries no bonds, it is not a
   grain for the bulk measures (heights, packing fraction, settling) and the force the grains
   exert on it is recorded as its reaction (``walls.csv``);
-* ``fixed = false``: a free peridynamic body of the wall's ``material``.
+* ``fixed = false``: a free peridynamic body of the wall's ``material``; the nodes inside its
+  ``held`` boxes keep their velocity (zero) while the rest deforms (:func:`held_nodes`).
 
 Two kinematic bodies never touch each other (their contact is skipped: both motions are
-prescribed). The body's mesh size, used by ``contact_radius_factor``, is its mean edge length.
+prescribed). The body's mesh size, used by ``contact_radius_factor``, is its mean edge length; its horizon is
+``horizon`` when the wall gives one, else that size times the first grain type's ``horizon_factor``.
 """
 from __future__ import annotations
 
@@ -25,10 +27,14 @@ import numpy as np
 
 from perifem.io.gmsh22 import read_msh22
 
-__all__ = ["MESH_BODY", "body_contact_grain", "fixed_grains", "fixed_types", "is_body", "with_mesh_bodies"]
+__all__ = ["HELD_TOLERANCE", "MESH_BODY", "body_contact_grain", "fixed_grains", "fixed_types", "held_nodes", "is_body",
+           "with_mesh_bodies"]
 
 #: Family name of a grain type made from a meshed wall (placed as meshed, not a shape family).
 MESH_BODY = "mesh"
+#: A node within this distance (m) outside a ``held`` box is inside it (PeriDEM's
+#: ``util::isPointInsideCuboid`` widens its boxes by 1e-12 m).
+HELD_TOLERANCE = 1e-12
 
 
 def is_body(grain: Any) -> bool:
@@ -57,8 +63,6 @@ def with_mesh_bodies(scene: Any) -> Any:
     bodies = [(i, w) for i, w in enumerate(scene.walls) if w.kind == "mesh"]
     if not bodies:
         return scene
-    if scene.packing.dim != 2:
-        raise ValueError("walls: meshed wall bodies (kind = 'mesh') are read from 2D Gmsh meshes only")
     template = scene.grains[0]
     types = list(scene.grains)
     for i, w in bodies:
@@ -66,12 +70,26 @@ def with_mesh_bodies(scene: Any) -> Any:
         material = w.material if w.material is not None else template.material
         types.append(dataclasses.replace(
             template, name=w.name, family=MESH_BODY, shape_file=None, params={}, size=size, mesh_size=h,
-            horizon=h * template.horizon_factor, horizon_factor=template.horizon_factor,
+            horizon=h * template.horizon_factor if w.horizon is None else w.horizon,
+            horizon_factor=template.horizon_factor if w.horizon is None else w.horizon / h,
             mesh_file=w.mesh_file, material=material, model="peridynamic", count=1, placement=None,
             velocity=tuple(w.velocity) if w.velocity is not None else (0.0,) * scene.packing.dim,
-            fixed=bool(w.fixed)))
+            fixed=bool(w.fixed), held=w.held))
     walls = tuple(w for w in scene.walls if w.kind != "mesh")
     return dataclasses.replace(scene, grains=tuple(types), walls=walls)
+
+
+def held_nodes(scene: Any, node_type: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Whether each node (grain type ``node_type``, start position ``x`` in m) lies in one of its
+    grain type's ``held`` boxes (closed, widened by :data:`HELD_TOLERANCE`)."""
+    held = np.zeros(len(node_type), bool)
+    dim = scene.packing.dim
+    for t, g in enumerate(scene.grains):
+        mine = node_type == t
+        for box in g.held:
+            lo, hi = np.asarray(box[:dim]) - HELD_TOLERANCE, np.asarray(box[dim:]) + HELD_TOLERANCE
+            held |= mine & np.all((x >= lo) & (x <= hi), axis=1)
+    return held
 
 
 def body_contact_grain(grain: np.ndarray, fixed_grain: np.ndarray) -> np.ndarray:

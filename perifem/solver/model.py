@@ -38,7 +38,7 @@ from perifem.pd.lps import LPS, StateOperator
 from perifem.pd.material import PMB, bulk_modulus, shear_modulus, young_modulus
 from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
-from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types, is_body
+from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types, held_nodes, is_body
 from perifem.solver.build import GrainSystem, build_grains
 from perifem.solver.model_choice import choose_models
 from perifem.solver.stepper import CoupledStepper, stable_time_step
@@ -213,7 +213,8 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     mass = grain_rho[cloud.grain] * cloud.volume
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
-    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, fixed_grain[cloud.grain],
+    kinematic_node = fixed_grain[cloud.grain] | held_nodes(scene, system.grain_type[cloud.grain], cloud.x)
+    stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, kinematic_node,
                              body, providers, rigid_type[system.grain_type], scene.solver.runaway_factor,
                              scheme=scene.time.scheme)
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)

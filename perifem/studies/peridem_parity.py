@@ -8,6 +8,9 @@ prepared by :func:`perifem.peridem.parity.prepare_deck`, or PeriDEM's figures re
 
 * ``twop_circ`` and ``twop_circ_3D`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's
   or sphere's volume-weighted centre, its vertical velocity and bounces;
+* ``sphere_wall_impact`` (:func:`impact_rows`, :func:`compare_impact`): the sphere's centre, its
+  vertical velocity and bounce, as for ``twop_circ``, and the clamped beam's centre height and
+  lowest node (its sag and dent);
 * ``compression_large_set`` (:func:`compression_rows`, :func:`compare_compression`): kinetic
   energy of the grains, packing height, the largest bond stretch over the critical one
   (PeriDEM's ``Damage_Z``) and the reaction on the top plate.
@@ -33,8 +36,9 @@ from perifem.scene.load import load_scene
 from perifem.solver.bodies import with_mesh_bodies
 from perifem.solver.run import build_model
 
-__all__ = ["PLAN", "Plan", "compare_compression", "compare_twop", "compression_rows", "convert", "peridem_rows",
-           "perifem_states", "read_csv", "recorded_csv", "twop_rows", "twop_targets", "write_csv"]
+__all__ = ["PLAN", "Plan", "compare_compression", "compare_impact", "compare_twop", "compression_rows", "convert",
+           "impact_rows", "peridem_rows", "perifem_states", "read_csv", "recorded_csv", "twop_rows", "twop_targets",
+           "write_csv"]
 
 Rows = dict[str, np.ndarray]
 
@@ -50,9 +54,10 @@ class Plan:
 
 #: PeriDEM's example decks compared here: the 2D ones as shipped; of ``twop_circ_3D`` (200,000
 #: steps, about an hour of one core in PeriDEM) the first 20,000 steps, the fall, the first
-#: bounce and the flight after it.
+#: bounce and the flight after it; of ``sphere_wall_impact`` (100,000 steps) the first 20,000
+#: (0.16 ms: the approach and the impact on the beam).
 PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6),
-        "twop_circ_3D": Plan(100, 20000, 3e-7)}
+        "twop_circ_3D": Plan(100, 20000, 3e-7), "sphere_wall_impact": Plan(500, 20000, 8e-9)}
 
 
 def _has_meshes(deck_dir: Path) -> bool:
@@ -100,15 +105,25 @@ def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
     return states, seconds, st.cloud.n_global
 
 
-def twop_rows(states: list[NodeState]) -> Rows:
-    """Per output: time (s), the upper particle's centre ``x``, ``y`` (and ``z`` in 3D) (m),
-    vertical (y) velocity ``vy`` (m/s) and highest node ``y_max`` (m)."""
+def twop_rows(states: list[NodeState], particle: int = 1) -> Rows:
+    """Per output: time (s), the falling particle's (twop_circ's upper one, ``particle``) centre
+    ``x``, ``y`` (and ``z`` in 3D) (m), vertical (y) velocity ``vy`` (m/s) and highest node
+    ``y_max`` (m)."""
     rows = []
     dim = states[0].x.shape[1]
     for s in states:
         xc, vc = particle_centres(s)
-        rows.append([s.time, *xc[1], vc[1, 1], s.x[s.particle == 1, 1].max()])
+        rows.append([s.time, *xc[particle], vc[particle, 1], s.x[s.particle == particle, 1].max()])
     return dict(zip(("time", "x", "y", "z")[:dim + 1] + ("vy", "y_max"), np.array(rows).T))
+
+
+def impact_rows(states: list[NodeState]) -> Rows:
+    """Per output of sphere_wall_impact: the sphere's (particle 0) :func:`twop_rows` and the beam's
+    (particle 1) centre height ``beam_y`` and lowest node ``beam_y_min`` (m)."""
+    rows = twop_rows(states, particle=0)
+    rows["beam_y"] = np.array([particle_centres(s)[0][1, 1] for s in states])
+    rows["beam_y_min"] = np.array([s.x[s.particle == 1, 1].min() for s in states])
+    return rows
 
 
 def compression_rows(conv: Conversion, states: list[NodeState]) -> Rows:
@@ -216,6 +231,18 @@ def twop_targets(c: dict, full: bool) -> dict[str, bool]:
     if full:
         t["rest_height_within_0.02_mm"] = c["final_height_mm"]["difference"] < 0.02
     return {k: bool(v) for k, v in t.items()}
+
+
+def compare_impact(p: Rows, q: Rows) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on sphere_wall_impact: :func:`compare_twop` of the sphere,
+    and the largest differences (mm) of the beam's centre height and lowest node over the outputs
+    from the first after the start (PeriDEM writes step 0 before its initial conditions)."""
+    c = compare_twop(p, q)
+    n = c["outputs"]
+    for k in ("beam_y", "beam_y_min"):
+        c[f"{k}_max_difference_mm"] = 1e3 * float(np.abs(p[k][1:n] - q[k][1:n]).max())
+        c[f"{k}_final_mm"] = {"perifem": 1e3 * float(p[k][n - 1]), "peridem": 1e3 * float(q[k][n - 1])}
+    return c
 
 
 def compare_compression(p: Rows, q: Rows) -> dict:
