@@ -232,3 +232,22 @@ def test_held_beam_nodes_stay_while_the_rest_falls(impact):
     assert far.sum() > 100
     np.testing.assert_allclose(st.v[far, 1], -10.0 * t, rtol=1e-3)
     np.testing.assert_allclose(st.v[~beam, 1], -2.0 - 10.0 * t, rtol=1e-10)  # 200 kicks of rounding
+
+
+@pytest.mark.parametrize("held,message", [([[0.0, 0.0, 0.0, 1.0, 1.0]], "6 finite numbers"),
+                                          ([[0.0, 0.0, 0.0, 1.0, -1.0, 1.0]], "positive extent"),
+                                          ([1.0, 2.0], "list of boxes")])
+def test_bad_held_box_names_its_key(impact, tmp_path, held, message):
+    """A held box of the wrong length, of no extent, or not a list of boxes fails validation by key."""
+    import tomllib
+
+    from perifem.peridem.convert import to_toml
+    from perifem.scene.load import SceneError
+
+    data = tomllib.loads(impact.out.read_text())
+    data["walls"][0]["held"] = held
+    path = impact.out.parent / "bad_held.toml"
+    path.write_text(to_toml(data))
+    with pytest.raises(SceneError, match=message) as err:
+        load_scene(path)
+    assert err.value.key.startswith("walls[0].held")
