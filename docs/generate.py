@@ -257,6 +257,19 @@ def peridem_scenes() -> str:
                 ["centre height, largest difference over the run (mm)", "", "", f"{t3['height_max_difference_mm']:.2g} mm"]]
         out += "\n\n" + _table([f"twop_circ_3D, first {t3['steps']:,} steps ({t3['peridem']})", "perifem", "PeriDEM",
                                  "difference"], rows)
+    if "sphere_wall_impact" in data:
+        im = data["sphere_wall_impact"]
+        h, bm = im["final_height_mm"], im["beam_y_min_final_mm"]
+        rows = [[f"sphere centre height at {im['time_end'] * 1e6:.0f} us (mm)", f"{h['perifem']:.6f}", f"{h['peridem']:.6f}",
+                 f"{h['difference']:.2g} mm"],
+                ["sphere centre height, largest difference over the run (mm)", "", "",
+                 f"{im['height_max_difference_mm']:.2g} mm"],
+                [f"beam's lowest node at {im['time_end'] * 1e6:.0f} us (mm)", f"{bm['perifem']:.6f}", f"{bm['peridem']:.6f}",
+                 f"{im['beam_y_min_max_difference_mm']:.2g} mm (largest over the run)"],
+                ["beam centre height, largest difference over the run (mm)", "", "",
+                 f"{im['beam_y_max_difference_mm']:.2g} mm"]]
+        out += "\n\n" + _table([f"sphere_wall_impact, first {im['steps']:,} steps ({im['peridem']})", "perifem",
+                                 "PeriDEM", "difference"], rows)
     return out
 
 

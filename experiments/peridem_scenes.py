@@ -33,7 +33,7 @@ from perifem.studies import peridem_parity as pp  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results" / "peridem_parity"
 COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
-QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000}
+QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000, "sphere_wall_impact": 10000}
 #: PeriDEM's 3D deck stored with perifem (its meshes are made again from the .geo files).
 STORED = ROOT / "experiments" / "scenes" / "peridem"
 
@@ -84,6 +84,21 @@ def plot_twop(p: pp.Rows, q: pp.Rows, path: Path, name: str = "twop_circ") -> No
     plt.close(fig)
 
 
+def plot_impact(p: pp.Rows, q: pp.Rows, path: Path) -> None:
+    """Sphere centre height, its vertical velocity and the beam's lowest node in both codes."""
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    labels = {"y": "sphere centre height (mm)", "vy": "sphere v_y (m/s)", "beam_y_min": "beam's lowest node (mm)"}
+    for ax, (k, label) in zip(axes, labels.items()):
+        for rows, name, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
+            ax.plot(rows["time"] * 1e6, rows[k] * (1.0 if k == "vy" else 1e3), style, label=name)
+        ax.set_ylabel(label, fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (us)")
+    fig.suptitle("sphere_wall_impact: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_compression(p: pp.Rows, q: pp.Rows, path: Path) -> None:
     """The four observables of compression_large_set in both codes."""
     fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
@@ -113,19 +128,23 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
     the two perifem runs are compared as well (``noise_floor``)."""
     plan = pp.PLAN[name]
     deck = deck_folder(name)
-    twop = name.startswith("twop_circ")
+    twop, impact = name.startswith("twop_circ"), name == "sphere_wall_impact"
     conv = pp.convert(deck, folder)
-    reduce = pp.twop_rows if twop else (lambda s: pp.compression_rows(conv, s))
+    reduce = pp.twop_rows if twop else pp.impact_rows if impact else (lambda s: pp.compression_rows(conv, s))
     states, seconds, nodes = pp.perifem_states(conv, plan.every, steps)
     p = reduce(states)
     floor = None
-    if noise > 0 and not twop:
+    if noise > 0 and name == "compression_large_set":
         floor = pp.compare_compression(reduce(pp.perifem_states(conv, plan.every, steps, noise)[0]), p)
     q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
     if twop:
         c = pp.compare_twop(p, q)
         c["targets"] = pp.twop_targets(c, steps == plan.steps and name == "twop_circ")
         plot_twop(p, q, RESULTS / f"{name}.png", name)
+    elif impact:
+        c = pp.compare_impact(p, q)
+        c["targets"] = pp.impact_targets(c)
+        plot_impact(p, q, RESULTS / f"{name}.png")
     else:
         c = pp.compare_compression(p, q)
         if floor is not None:
@@ -165,6 +184,26 @@ def markdown(summary: dict) -> str:
                   f"{c['targets']['drift_matches_peridem_within_0.01_mm']} |",
                   f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.2g} | | < 0.05 mm | "
                   f"{c['targets']['height_within_0.05_mm_every_output']} |", ""]
+    if "sphere_wall_impact" in summary:
+        c = summary["sphere_wall_impact"]
+        t = c["targets"]
+        e = c["restitution_first"]
+        lines += [f"## sphere_wall_impact ({c['steps']} steps, {c['outputs']} outputs to t = {c['time_end']:.4g} s; "
+                  f"PeriDEM {c['peridem']})", "",
+                  "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
+                  f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % | "
+                  f"{t.get('restitution_within_2_percent', 'n/a (no bounce)')} |",
+                  f"| sphere centre height at the end (mm) | {c['final_height_mm']['perifem']:.4f} | "
+                  f"{c['final_height_mm']['peridem']:.4f} | | |",
+                  f"| sphere centre height, largest difference (mm) | {c['height_max_difference_mm']:.2g} | | < 0.05 mm | "
+                  f"{t['height_within_0.05_mm_every_output']} |",
+                  f"| sideways drift (mm) | {c['drift_mm']['perifem']:.4f} | {c['drift_mm']['peridem']:.4f} | "
+                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.2g}) | "
+                  f"{t['drift_matches_peridem_within_0.01_mm']} |",
+                  f"| beam's lowest node at the end (mm) | {c['beam_y_min_final_mm']['perifem']:.4f} | "
+                  f"{c['beam_y_min_final_mm']['peridem']:.4f} | within 0.01 mm "
+                  f"({c['beam_y_min_max_difference_mm']:.2g}) | {t['beam_lowest_node_within_0.01_mm_every_output']} |",
+                  ""]
     if "compression_large_set" in summary:
         c = summary["compression_large_set"]
         lines += [f"## compression_large_set ({c['steps']} steps, {c['outputs']} outputs to t = {c['time_end']:.4g} s; "

@@ -131,3 +131,35 @@ def test_twop3d_first_bounce_matches_peridem(tmp_path):
     assert all(pp.twop_targets(c, full=False).values()), c
     assert c["restitution_first"]["relative_difference"] < 1e-6, c["restitution_first"]
     assert c["height_max_difference_mm"] < 1e-6 and c["drift_max_difference_mm"] < 1e-6
+
+
+# --- sphere_wall_impact: PeriDEM's other 3D deck, a stiff sphere on a soft beam held in two boxes ---
+DECK_IMPACT = ROOT / "experiments" / "scenes" / "peridem" / "sphere_wall_impact"
+IMPACT_STEPS = 12000  # contact from about 50 us (6,250 steps); 12,000 steps = 96 us
+
+
+def test_recorded_impact_run_is_complete():
+    """The recorded PeriDEM run covers the planned steps at every output interval."""
+    rows = pp.read_csv(pp.recorded_csv(RESULTS, "sphere_wall_impact", COMMIT))
+    plan = pp.PLAN["sphere_wall_impact"]
+    np.testing.assert_allclose(rows["time"], np.arange(plan.steps // plan.every + 1) * plan.every * plan.dt,
+                               rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_impact_on_the_held_beam_matches_peridem(tmp_path):
+    """The approach and the first 46 us of the impact: sphere centre height, sideways position and
+    the beam's lowest node (its dent and sag) within the targets (0.05, 0.01, 0.01 mm) and far
+    tighter, within 1e-8 m of PeriDEM's at every output (its positions are written in single
+    precision)."""
+    conv = pp.convert(DECK_IMPACT, tmp_path)
+    states, _, _ = pp.perifem_states(conv, pp.PLAN["sphere_wall_impact"].every, IMPACT_STEPS)
+    p = pp.impact_rows(states)
+    q = _peridem_rows(DECK_IMPACT, IMPACT_STEPS, tmp_path, pp.impact_rows)
+    c = pp.compare_impact(p, q)
+    assert c["outputs"] == IMPACT_STEPS // 500 + 1
+    assert all(pp.impact_targets(c).values()), c
+    assert p["vy"][-1] > p["vy"][12] + 0.01  # the beam has slowed the sphere by then
+    for k in ("height_max_difference_mm", "drift_max_difference_mm", "beam_y_min_max_difference_mm",
+              "beam_y_max_difference_mm"):
+        assert c[k] < 1e-5, (k, c[k])

@@ -386,8 +386,9 @@ def _scales(deck: PeriDEMInput, rows: np.ndarray) -> np.ndarray:
         z = zones[int(zone)]
         k = (x - 0.5 * r) / z.parameters[0] if z.is_body else r / z.radius
         if not (math.isfinite(k) and k > 0):
-            raise PeriDEMInputError(f"Particle_Generation.From_File: particle {p} of zone {z.index} ({z.shape}) gets "
-                                    f"PeriDEM's mesh scale {k:g}, not a positive number", "Particle_Generation.From_File")
+            raise PeriDEMInputError(f"Particle_Generation.From_File: particle {p} of zone {z.index} ({z.shape}) "
+                                    f"gets PeriDEM's mesh scale {k:g}, not a positive number",
+                                    "Particle_Generation.From_File")
         out.append(k)
     return np.array(out)
 

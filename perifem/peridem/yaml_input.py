@@ -525,11 +525,13 @@ def _zones(deck: _Table, base: Path, dim: int) -> tuple[ZoneSpec, ...]:
         fixed = p.get("All_Dofs_Constrained", "bool", False)
         p.ignore("Create_Particle_Using_ParticleZone_GeomObject")
         if not is_wall:
-            shapes = [k for k, v in GRAIN_SHAPES.items() if v[3] == dim] + [k for k, d in BODY_SHAPES.items() if d == dim]
+            shapes = [k for k, v in GRAIN_SHAPES.items() if v[3] == dim]
+            shapes += [k for k, d in BODY_SHAPES.items() if d == dim]
             if shape in BODY_SHAPES and BODY_SHAPES[shape] == dim:
                 if len(params) != 6 or not all(params[i + 3] > params[i] for i in range(3)):
                     raise PeriDEMInputError(f"{p.key('Parameters')} = {list(params)}: a {shape} needs 6 parameters "
-                                            "[xmin, ymin, zmin, xmax, ymax, zmax] of positive extent", p.key("Parameters"))
+                                            "[xmin, ymin, zmin, xmax, ymax, zmax] of positive extent",
+                                            p.key("Parameters"))
             elif shape not in shapes:
                 raise PeriDEMInputError(f"{p.key('Type')} = {shape!r}: {dim}D grain shapes supported are "
                                         f"{', '.join(shapes)}", p.key("Type"))
@@ -584,8 +586,8 @@ def _region(s: _Table, dim: int) -> tuple[float, ...]:
     geom = region.get("Geometry", "table")
     kind, p = geom.get("Type", "str"), geom.get("Parameters", "floats")
     if dim != 3 or kind != "cuboid" or len(p) != 6 or not all(p[i + 3] > p[i] for i in range(3)):
-        raise PeriDEMInputError(f"{geom.path}: a region must be a cuboid of 6 parameters [xmin, ymin, zmin, xmax, ymax, "
-                                f"zmax] of positive extent in a 3D scene (got {kind!r} with {list(p)})", geom.path)
+        raise PeriDEMInputError(f"{geom.path}: a region must be a cuboid of 6 parameters [xmin, ymin, zmin, xmax, "
+                                f"ymax, zmax] of positive extent in a 3D scene (got {kind!r} with {list(p)})", geom.path)
     geom.done()
     region.done()
     if not s.has("Particle_List"):

@@ -37,8 +37,8 @@ from perifem.solver.bodies import with_mesh_bodies
 from perifem.solver.run import build_model
 
 __all__ = ["PLAN", "Plan", "compare_compression", "compare_impact", "compare_twop", "compression_rows", "convert",
-           "impact_rows", "peridem_rows", "perifem_states", "read_csv", "recorded_csv", "twop_rows", "twop_targets",
-           "write_csv"]
+           "impact_rows", "impact_targets", "peridem_rows", "perifem_states", "read_csv", "recorded_csv", "twop_rows",
+           "twop_targets", "write_csv"]
 
 Rows = dict[str, np.ndarray]
 
@@ -243,6 +243,17 @@ def compare_impact(p: Rows, q: Rows) -> dict:
         c[f"{k}_max_difference_mm"] = 1e3 * float(np.abs(p[k][1:n] - q[k][1:n]).max())
         c[f"{k}_final_mm"] = {"perifem": 1e3 * float(p[k][n - 1]), "peridem": 1e3 * float(q[k][n - 1])}
     return c
+
+
+def impact_targets(c: dict) -> dict[str, bool]:
+    """The sphere_wall_impact targets met by comparison ``c``: twop_circ's for the sphere (its
+    restitution only when both spheres bounce), and the beam's lowest node within 0.01 mm of
+    PeriDEM's at every output."""
+    t = twop_targets(c, full=False)
+    if not (c["bounces"]["perifem"] and c["bounces"]["peridem"]):
+        t.pop("restitution_within_2_percent")
+    t["beam_lowest_node_within_0.01_mm_every_output"] = bool(c["beam_y_min_max_difference_mm"] < 0.01)
+    return t
 
 
 def compare_compression(p: Rows, q: Rows) -> dict:
