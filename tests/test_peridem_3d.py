@@ -251,3 +251,12 @@ def test_bad_held_box_names_its_key(impact, tmp_path, held, message):
     with pytest.raises(SceneError, match=message) as err:
         load_scene(path)
     assert err.value.key.startswith("walls[0].held")
+
+
+def test_missing_mesh_asks_for_regeneration(tmp_path):
+    """A stored deck has only the .geo files: importing it without regenerating names the key."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IgnoredKeysWarning)
+        with pytest.raises(PeriDEMInputError, match="--regenerate-meshes") as err:
+            import_peridem(DECK / "input_0.yaml", tmp_path / "scene.toml")
+    assert err.value.key == "Mesh.Zone_1.File"

@@ -313,8 +313,8 @@ def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, 
                 cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name, deck.dim)
             src = cache[src]
         elif not src.is_file():
-            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: no such file {src} (mesh its .geo: regenerate "
-                                    "the meshes)", f"Mesh.Zone_{z.index}.File")
+            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: no such file {src}; its .geo is there: import "
+                                    "with --regenerate-meshes (regenerate_meshes=True)", f"Mesh.Zone_{z.index}.File")
         mesh = read_msh22(src)
         if mesh.dim != deck.dim:
             raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: {src} is a {mesh.dim}D mesh in a {deck.dim}D scene",
