@@ -62,6 +62,11 @@ def deck_folder(name: str) -> Path:
 #   the top plate (recomputed from the node positions with PeriDEM's contact law: PeriDEM computes
 #   no force on a wall whose dofs are all fixed). Target: each within 2 % of PeriDEM's at every
 #   output.
+# * `sphere_wall_impact`: a stiff sphere falls at 2 m/s onto a soft beam whose nodes in two boxes
+#   are held (PeriDEM's `Displacement_BC` regions); its first 20,000 of 100,000 steps (0.16 ms, the
+#   approach and the impact). Observed: the sphere as in `twop_circ` and the beam's centre height
+#   and lowest node; targets: centre height within 0.05 mm, sideways position within 0.01 mm, the
+#   beam's lowest node within 0.01 mm at every output (the restitution once both spheres bounce).
 # * `twop_circ_3D`: the same in 3D, a sphere falls on a fixed sphere, without contact damping
 #   (`Damping_On: false`); its first 20,000 of 200,000 steps (6 ms: the fall, the first bounce and
 #   the flight after it; PeriDEM needs about an hour of one core for the whole deck). Observed
@@ -240,6 +245,11 @@ def markdown(summary: dict) -> str:
 #   centre heights within 1.1e-11 m and sideways (x, z) positions within 2.8e-12 m of PeriDEM's at
 #   every output (PeriDEM writes positions in single precision); both spheres drift 0.0040 mm
 #   sideways in the bounce. Without contact damping the sphere loses only 0.24 % of its speed.
+# * `sphere_wall_impact` (its first 20,000 of 100,000 steps, 0.16 ms, recorded) meets its targets;
+#   up to 144 us the sphere's centre is PeriDEM's within 3.6e-12 m and the beam's lowest node within
+#   1.5e-9 m. From 148 us nodes inside the beam come within the contact radius of the pressing
+#   sphere, which PeriDEM's all-node contact feels and perifem's surface-node contact does not: by
+#   160 us PeriDEM's sphere is 0.26 % slower (1.8868 against 1.8917 m/s), 2.1e-8 m higher.
 # * The velocity Verlet that perifem used before (positions half a kick behind PeriDEM's
 #   symplectic Euler) put the largest stretch 13.5 % off within 5,000 steps; with PeriDEM's
 #   scheme (`time.scheme = "central_difference"`) it is 4.1 % there.
