@@ -260,3 +260,29 @@ def test_missing_mesh_asks_for_regeneration(tmp_path):
         with pytest.raises(PeriDEMInputError, match="--regenerate-meshes") as err:
             import_peridem(DECK / "input_0.yaml", tmp_path / "scene.toml")
     assert err.value.key == "Mesh.Zone_1.File"
+
+
+@pytest.mark.mpi
+def test_held_beam_runs_alike_on_every_rank_count(tmp_path_factory):
+    """sphere_wall_impact on COMM_WORLD (``mpirun -n 2``) against a serial run in the same test:
+    the same held nodes, and the same kinetic energy after 300 steps (gravity and the sphere's
+    fall; to rounding)."""
+    comm = MPI.COMM_WORLD
+    base = Path(comm.bcast(str(tmp_path_factory.mktemp("impact_mpi")) if comm.rank == 0 else None))
+    if comm.rank == 0:
+        _import(DECK_IMPACT, base / "scene.toml")
+    comm.barrier()
+    scene = with_mesh_bodies(load_scene(base / "scene.toml"))
+
+    def run(c: MPI.Comm) -> tuple[int, float]:
+        st = build_model(scene, c).stepper
+        held = c.allreduce(int(st.fixed.sum()))
+        for _ in range(300):
+            st.step()
+        return held, st.kinetic_energy()
+
+    held, energy = run(comm)
+    if comm.rank == 0:
+        held_serial, energy_serial = run(MPI.COMM_SELF)
+        assert held == held_serial > 0
+        assert energy == pytest.approx(energy_serial, rel=1e-12)
