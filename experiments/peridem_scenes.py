@@ -69,9 +69,9 @@ def deck_folder(name: str) -> Path:
 #   beam's lowest node within 0.01 mm at every output (the restitution once both spheres bounce).
 # * `twop_circ_3D`: the same in 3D, a sphere falls on a fixed sphere, without contact damping
 #   (`Damping_On: false`); its first 20,000 of 200,000 steps (6 ms: the fall, the first bounce and
-#   the flight after it; PeriDEM needs about an hour of one core for the whole deck). Observed
+#   the flight after it; PeriDEM needs one to two hours of one core for the whole deck). Observed
 #   and targets as for `twop_circ`, the sideways drift in the horizontal plane (x, z); there is
-#   no resting height to compare (the sphere does not come to rest in the deck's 60 ms).
+#   no resting height to compare (without contact damping the sphere bounces on).
 
 # %%
 def plot_twop(p: pp.Rows, q: pp.Rows, path: Path, name: str = "twop_circ") -> None:

@@ -53,7 +53,7 @@ class Plan:
 
 
 #: PeriDEM's example decks compared here: the 2D ones as shipped; of ``twop_circ_3D`` (200,000
-#: steps, about an hour of one core in PeriDEM) the first 20,000 steps, the fall, the first
+#: steps, one to two hours of one core in PeriDEM) the first 20,000 steps, the fall, the first
 #: bounce and the flight after it; of ``sphere_wall_impact`` (100,000 steps) the first 20,000
 #: (0.16 ms: the approach and the impact on the beam).
 PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6),
