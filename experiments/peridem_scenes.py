@@ -33,13 +33,20 @@ from perifem.studies import peridem_parity as pp  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results" / "peridem_parity"
 COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
-QUICK = {"twop_circ": 40000, "compression_large_set": 1000}
+QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000, "sphere_wall_impact": 10000}
+#: PeriDEM's 3D deck stored with perifem (its meshes are made again from the .geo files).
+STORED = ROOT / "experiments" / "scenes" / "peridem"
 
 
 def decks_dir() -> Path:
     """PeriDEM's decks beside the repository, or ``$PERIFEM_PERIDEM_DECKS``."""
     env = os.environ.get("PERIFEM_PERIDEM_DECKS")
     return Path(env) if env else ROOT.parent / "shared" / "peer-scenes" / "peridem"
+
+
+def deck_folder(name: str) -> Path:
+    """The folder of deck ``name``: stored with perifem, else among PeriDEM's decks."""
+    return STORED / name if (STORED / name).is_dir() else decks_dir() / name
 
 
 # %% [markdown]
@@ -55,10 +62,20 @@ def decks_dir() -> Path:
 #   the top plate (recomputed from the node positions with PeriDEM's contact law: PeriDEM computes
 #   no force on a wall whose dofs are all fixed). Target: each within 2 % of PeriDEM's at every
 #   output.
+# * `sphere_wall_impact`: a stiff sphere falls at 2 m/s onto a soft beam whose nodes in two boxes
+#   are held (PeriDEM's `Displacement_BC` regions); its first 20,000 of 100,000 steps (0.16 ms, the
+#   approach and the impact). Observed: the sphere as in `twop_circ` and the beam's centre height
+#   and lowest node; targets: centre height within 0.05 mm, sideways position within 0.01 mm, the
+#   beam's lowest node within 0.01 mm at every output (the restitution once both spheres bounce).
+# * `twop_circ_3D`: the same in 3D, a sphere falls on a fixed sphere, without contact damping
+#   (`Damping_On: false`); its first 20,000 of 200,000 steps (6 ms: the fall, the first bounce and
+#   the flight after it; PeriDEM needs one to two hours of one core for the whole deck). Observed
+#   and targets as for `twop_circ`, the sideways drift in the horizontal plane (x, z); there is
+#   no resting height to compare (without contact damping the sphere bounces on).
 
 # %%
-def plot_twop(p: pp.Rows, q: pp.Rows, path: Path) -> None:
-    """Centre height and vertical velocity of the upper disk in both codes."""
+def plot_twop(p: pp.Rows, q: pp.Rows, path: Path, name: str = "twop_circ") -> None:
+    """Centre height and vertical velocity of the upper disk (sphere) in both codes."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for rows, label, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
         a1.plot(rows["time"] * 1e3, rows["y"] * 1e3, style, label=label)
@@ -67,7 +84,22 @@ def plot_twop(p: pp.Rows, q: pp.Rows, path: Path) -> None:
     a2.set_ylabel("v_y (m/s)")
     a2.set_xlabel("time (ms)")
     a1.legend(fontsize=8)
-    fig.suptitle("twop_circ: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.suptitle(f"{name}: the same deck in PeriDEM and perifem", fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_impact(p: pp.Rows, q: pp.Rows, path: Path) -> None:
+    """Sphere centre height, its vertical velocity and the beam's lowest node in both codes."""
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    labels = {"y": "sphere centre height (mm)", "vy": "sphere v_y (m/s)", "beam_y_min": "beam's lowest node (mm)"}
+    for ax, (k, label) in zip(axes, labels.items()):
+        for rows, name, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
+            ax.plot(rows["time"] * 1e6, rows[k] * (1.0 if k == "vy" else 1e3), style, label=name)
+        ax.set_ylabel(label, fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (us)")
+    fig.suptitle("sphere_wall_impact: the same deck in PeriDEM and perifem", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -100,19 +132,24 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
     (m), compression_large_set runs a second time from positions perturbed by that much and
     the two perifem runs are compared as well (``noise_floor``)."""
     plan = pp.PLAN[name]
-    deck = decks_dir() / name
+    deck = deck_folder(name)
+    twop, impact = name.startswith("twop_circ"), name == "sphere_wall_impact"
     conv = pp.convert(deck, folder)
-    reduce = pp.twop_rows if name == "twop_circ" else (lambda s: pp.compression_rows(conv, s))
+    reduce = pp.twop_rows if twop else pp.impact_rows if impact else (lambda s: pp.compression_rows(conv, s))
     states, seconds, nodes = pp.perifem_states(conv, plan.every, steps)
     p = reduce(states)
     floor = None
-    if noise > 0 and name != "twop_circ":
+    if noise > 0 and name == "compression_large_set":
         floor = pp.compare_compression(reduce(pp.perifem_states(conv, plan.every, steps, noise)[0]), p)
     q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
-    if name == "twop_circ":
+    if twop:
         c = pp.compare_twop(p, q)
-        c["targets"] = pp.twop_targets(c, steps == plan.steps)
-        plot_twop(p, q, RESULTS / f"{name}.png")
+        c["targets"] = pp.twop_targets(c, steps == plan.steps and name == "twop_circ")
+        plot_twop(p, q, RESULTS / f"{name}.png", name)
+    elif impact:
+        c = pp.compare_impact(p, q)
+        c["targets"] = pp.impact_targets(c)
+        plot_impact(p, q, RESULTS / f"{name}.png")
     else:
         c = pp.compare_compression(p, q)
         if floor is not None:
@@ -135,21 +172,43 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
 def markdown(summary: dict) -> str:
     """The comparison as a short Markdown report."""
     lines = ["# perifem against PeriDEM on PeriDEM's decks (experiments/peridem_scenes.py)", ""]
-    if "twop_circ" in summary:
-        c = summary["twop_circ"]
+    for name in ("twop_circ", "twop_circ_3D"):
+        if name not in summary:
+            continue
+        c = summary[name]
         e = c["restitution_first"]
-        lines += [f"## twop_circ ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
+        lines += [f"## {name} ({c['steps']} steps, {c['outputs']} outputs; PeriDEM {c['peridem']})", "",
                   "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
                   f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % "
-                  f"({100 * e['relative_difference']:.2f} %) | {c['targets']['restitution_within_2_percent']} |",
+                  f"({100 * e['relative_difference']:.2g} %) | {c['targets']['restitution_within_2_percent']} |",
                   f"| final centre height (mm) | {c['final_height_mm']['perifem']:.4f} | "
                   f"{c['final_height_mm']['peridem']:.4f} | within 0.02 mm | "
                   f"{c['targets'].get('rest_height_within_0.02_mm', 'n/a (prefix)')} |",
                   f"| sideways drift (mm) | {c['drift_mm']['perifem']:.4f} | {c['drift_mm']['peridem']:.4f} | "
-                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.4f}) | "
+                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.2g}) | "
                   f"{c['targets']['drift_matches_peridem_within_0.01_mm']} |",
-                  f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.4f} | | < 0.05 mm | "
+                  f"| centre height, largest difference (mm) | {c['height_max_difference_mm']:.2g} | | < 0.05 mm | "
                   f"{c['targets']['height_within_0.05_mm_every_output']} |", ""]
+    if "sphere_wall_impact" in summary:
+        c = summary["sphere_wall_impact"]
+        t = c["targets"]
+        e = c["restitution_first"]
+        lines += [f"## sphere_wall_impact ({c['steps']} steps, {c['outputs']} outputs to t = {c['time_end']:.4g} s; "
+                  f"PeriDEM {c['peridem']})", "",
+                  "| measure | perifem | PeriDEM | target | met |", "|---|---|---|---|---|",
+                  f"| first-bounce restitution | {e['perifem']:.4f} | {e['peridem']:.4f} | within 2 % | "
+                  f"{t.get('restitution_within_2_percent', 'n/a (no bounce)')} |",
+                  f"| sphere centre height at the end (mm) | {c['final_height_mm']['perifem']:.4f} | "
+                  f"{c['final_height_mm']['peridem']:.4f} | | |",
+                  f"| sphere centre height, largest difference (mm) | {c['height_max_difference_mm']:.2g} | | < 0.05 mm | "
+                  f"{t['height_within_0.05_mm_every_output']} |",
+                  f"| sideways drift (mm) | {c['drift_mm']['perifem']:.4f} | {c['drift_mm']['peridem']:.4f} | "
+                  f"differs by < 0.01 mm ({c['drift_max_difference_mm']:.2g}) | "
+                  f"{t['drift_matches_peridem_within_0.01_mm']} |",
+                  f"| beam's lowest node at the end (mm) | {c['beam_y_min_final_mm']['perifem']:.4f} | "
+                  f"{c['beam_y_min_final_mm']['peridem']:.4f} | within 0.01 mm "
+                  f"({c['beam_y_min_max_difference_mm']:.2g}) | {t['beam_lowest_node_within_0.01_mm_every_output']} |",
+                  ""]
     if "compression_large_set" in summary:
         c = summary["compression_large_set"]
         lines += [f"## compression_large_set ({c['steps']} steps, {c['outputs']} outputs to t = {c['time_end']:.4g} s; "
@@ -181,6 +240,16 @@ def markdown(summary: dict) -> str:
 #   1e-12 m differs from itself by up to 20 % in it by 17.5 ms (`--noise`): a maximum over one
 #   node pair of the impact that peaks at that instant does not survive rounding-level changes,
 #   so its 2 % target cannot be met by a code that is not PeriDEM bit for bit.
+# * `twop_circ_3D` (its first 20,000 steps, recorded) meets the three targets of a prefix with
+#   PeriDEM's own numbers: first-bounce restitution 0.99759 in both (relative difference 3.4e-9),
+#   centre heights within 1.1e-11 m and sideways (x, z) positions within 2.8e-12 m of PeriDEM's at
+#   every output (PeriDEM writes positions in single precision); both spheres drift 0.0040 mm
+#   sideways in the bounce. Without contact damping the sphere loses only 0.24 % of its speed.
+# * `sphere_wall_impact` (its first 20,000 of 100,000 steps, 0.16 ms, recorded) meets its targets;
+#   up to 144 us the sphere's centre is PeriDEM's within 3.6e-12 m and the beam's lowest node within
+#   1.5e-9 m. From 148 us nodes inside the beam come within the contact radius of the pressing
+#   sphere, which PeriDEM's all-node contact feels and perifem's surface-node contact does not: by
+#   160 us PeriDEM's sphere is 0.26 % slower (1.8868 against 1.8917 m/s), 2.1e-8 m higher.
 # * The velocity Verlet that perifem used before (positions half a kick behind PeriDEM's
 #   symplectic Euler) put the largest stretch 13.5 % off within 5,000 steps; with PeriDEM's
 #   scheme (`time.scheme = "central_difference"`) it is 4.1 % there.

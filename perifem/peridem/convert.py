@@ -1,4 +1,4 @@
-"""Convert a PeriDEM 2D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
+"""Convert a PeriDEM 2D or 3D scene (YAML deck, MSH 2.2 meshes, placement CSV) into a perifem scene.
 
 :func:`import_peridem` reads the deck (:mod:`.yaml_input`), the meshes (:mod:`perifem.io.gmsh22`) and the
 placement file, builds the scene as a dict of the perifem schema, writes it as TOML next to one
@@ -20,6 +20,12 @@ How PeriDEM's scene maps:
   PeriDEM's particle-level law (``damping = "peridem"``, :mod:`perifem.contact.peridem_damping`)
   with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
   not move against each other's contact in perifem);
+- in 3D, a particle's orientation is a rotation about the z axis (``particle::ParticleTransform``
+  with axis (0, 0, 1), as ``DEMModel::createParticlesFromFile`` builds it), written as the
+  quaternion (cos(o/2), 0, 0, sin(o/2)); PeriDEM's ``sphere`` is perifem's ``sphere_pacman``
+  without a mouth (the ball). The container carries no force in PeriDEM; an axis along which it
+  has no extent (a 3D deck's ``cuboid`` of zero depth) becomes the particles' extent along it.
+  Meshed wall zones (``Is_Wall``) of a 3D deck are refused;
 - PeriDEM's ``dt = Final_Time / Time_Steps`` is kept (``force_dt = true``: the run reports its
   stability margin instead of refusing it), and its time scheme: ``central_difference``
   (``DEMModel::integrateCD``, symplectic Euler) as ``time.scheme = "central_difference"``,
@@ -36,12 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from perifem.io.gmsh22 import TriMesh, node_spacing, read_msh22, regenerate
-from perifem.peridem.yaml_input import PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
+from perifem.io.gmsh22 import SimplexMesh, node_spacing, read_msh22, regenerate, write_msh22
+from perifem.peridem.yaml_input import BODY_SHAPES, PeriDEMInput, PeriDEMInputError, ZoneSpec, read_input
 
 __all__ = ["Conversion", "import_peridem", "read_placement", "to_toml"]
 
-#: Tolerances of the check that a grain mesh is its zone's shape at the reference radius.
+#: Tolerances of the check that a grain mesh is its zone's shape at the reference radius
+#: (relative area or volume; centroid offset over the radius).
 AREA_TOLERANCE = 0.05
 CENTRE_TOLERANCE = 1e-3
 
@@ -60,13 +67,16 @@ class Conversion:
     out : Path
         The scene file.
     meshes : dict
-        Zone number -> TriMesh actually referenced.
+        Zone number -> SimplexMesh actually referenced.
     particle_ids : dict
         Grain-type or wall name -> PeriDEM particle ids, in placement-row order.
     placements : dict
-        Grain-type name -> array (n, 4) of x, y, theta, size.
+        Grain-type name -> rows of the placement CSV: (n, 4) x, y, theta, size in 2D;
+        (n, 8) x, y, z, qw, qx, qy, qz, size in 3D.
     zone_of : dict
         Grain-type or wall name -> PeriDEM zone number.
+    bodies : dict
+        Name -> placed SimplexMesh of each deformable body (a ``cuboid`` particle).
     """
 
     deck: PeriDEMInput
@@ -77,6 +87,7 @@ class Conversion:
     particle_ids: dict = field(default_factory=dict)
     placements: dict = field(default_factory=dict)
     zone_of: dict = field(default_factory=dict)
+    bodies: dict = field(default_factory=dict)
 
     @property
     def n_grains(self) -> int:
@@ -94,8 +105,11 @@ class Conversion:
     def summary(self) -> str:
         """One line of counts: grains, walls, nodes, zones."""
         n, w = self.grain_nodes(), self.wall_nodes()
+        b = sum(m.n_nodes for m in self.bodies.values())
         walls = sum(z.is_wall for z in self.deck.zones)
-        return (f"{self.n_grains} grains ({n} nodes) and {walls} meshed wall(s) ({w} nodes): {n + w} nodes "
+        bodies = f", {len(self.bodies)} deformable bod{'y' if len(self.bodies) == 1 else 'ies'} ({b} nodes)" \
+            if self.bodies else ""
+        return (f"{self.n_grains} grains ({n} nodes){bodies} and {walls} meshed wall(s) ({w} nodes): {n + b + w} nodes "
                 f"in {len(self.deck.zones)} zones")
 
 
@@ -170,10 +184,12 @@ def to_toml(doc: dict, comment: str = "") -> str:
 
 # --- placement file -----------------------------------------------------------------------------
 def read_placement(deck: PeriDEMInput) -> np.ndarray:
-    """PeriDEM's placement rows as an array (n, 5): zone (from 1), x, y, radius, orientation (rad).
+    """PeriDEM's placement rows as an array (n, 3 + dim): zone (from 1), x, y (, z) (m), radius
+    (m), orientation (rad).
 
     Column 0 of the file is the 0-based zone of the particle, then x, y, z, r and (for
-    ``loc_rad_orient``) the orientation; the file's row order is PeriDEM's particle numbering.
+    ``loc_rad_orient``) the orientation; the file's row order is PeriDEM's particle numbering
+    (``rw::reader::readParticleWithOrientCsvFile``). A 2D deck needs z = 0.
     """
     path = deck.placement_file
     ncol = 6 if deck.placement_format == "loc_rad_orient" else 5
@@ -200,39 +216,64 @@ def read_placement(deck: PeriDEMInput) -> np.ndarray:
     if bad.size:
         raise ValueError(f"{path}: particle {bad[0]} has zone index {a[bad[0], 0]:g}, not a particle zone "
                          f"(0-based, of {len(deck.zones)} zones)")
-    bad = np.flatnonzero((a[:, 3] != 0.0) | (a[:, 4] <= 0.0))
+    bad = np.flatnonzero(((a[:, 3] != 0.0) & (deck.dim == 2)) | (a[:, 4] <= 0.0))
     if bad.size:
-        raise ValueError(f"{path}: particle {bad[0]} needs z = 0 and a positive radius")
-    return np.column_stack([zone, a[:, 1], a[:, 2], a[:, 4], a[:, 5]])
+        raise ValueError(f"{path}: particle {bad[0]} needs a positive radius" + (" and z = 0" if deck.dim == 2 else ""))
+    return np.column_stack([zone, a[:, 1:1 + deck.dim], a[:, 4], a[:, 5]])
+
+
+def _radius(rows: np.ndarray) -> np.ndarray:
+    """The radius column of :func:`read_placement` rows (m)."""
+    return rows[:, -2]
+
+
+def _placement_rows(rows: np.ndarray, dim: int) -> np.ndarray:
+    """perifem placement rows of :func:`read_placement` rows: x, y, theta, size (2D), or x, y, z and
+    the quaternion (cos(o/2), 0, 0, sin(o/2)) of the turn o about z, then size (3D)."""
+    pos, orient = rows[:, 1:1 + dim], rows[:, -1]
+    turn = [orient] if dim == 2 else [np.cos(orient / 2), 0 * orient, 0 * orient, np.sin(orient / 2)]
+    return np.column_stack([pos, *turn, _radius(rows)])
 
 
 # --- particle states ----------------------------------------------------------------------------
 @dataclass
 class _State:
-    """Per-particle prescriptions: fixed grains, initial velocities, wall dof rates."""
+    """Per-particle prescriptions: fixed particles, initial velocities, held boxes of deformable
+    bodies (particle id -> boxes), wall dof rates."""
 
     fixed: np.ndarray
     velocity: np.ndarray
+    held: dict = field(default_factory=dict)
     wall_rates: dict = field(default_factory=dict)
 
 
 def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
-    """Prescriptions of the grains (zone numbers ``zone``, in particle order) and wall bodies."""
+    """Prescriptions of the placed particles (zone numbers ``zone``, in particle order: grains and
+    deformable bodies) and wall bodies."""
     walls = [z for z in deck.zones if z.is_wall]
     n_grains = len(zone)
     n_all = n_grains + len(walls)
     constrained = np.array([z.all_dofs_constrained for z in deck.zones])
-    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, 2)), {w.index: {} for w in walls})
+    body = np.array([z.is_body for z in deck.zones])[zone.astype(int) - 1]
+    st = _State(constrained[zone.astype(int) - 1], np.zeros((n_grains, deck.dim)), {},
+                {w.index: {} for w in walls})
     for s in deck.displacements:
         for p in s.particles:
             if p >= n_all:
                 raise PeriDEMInputError(f"{s.key}.Particle_List: particle {p} does not exist ({n_grains} "
                                         f"particles, then {len(walls)} wall(s))", f"{s.key}.Particle_List")
+            if s.region is not None and not (p < n_grains and body[p]):
+                raise PeriDEMInputError(f"{s.key}.Region: particle {p} is not a deformable body "
+                                        f"({', '.join(BODY_SHAPES)}); holding the nodes of a region is supported "
+                                        "on those only", f"{s.key}.Region")
             if p < n_grains:
-                if s.directions != (0, 1) or s.velocity != 0.0:
-                    raise PeriDEMInputError(f"{s.key}: particle {p} is a grain; only holding all its dofs at "
-                                            "zero (a fixed particle) is supported", s.key)
-                st.fixed[p] = True
+                if s.directions != tuple(range(deck.dim)) or s.velocity != 0.0:
+                    raise PeriDEMInputError(f"{s.key}: particle {p}: only holding all its dofs (or all dofs of "
+                                            "its nodes in a region) at zero is supported", s.key)
+                if s.region is None:
+                    st.fixed[p] = True
+                else:
+                    st.held.setdefault(p, []).append(list(s.region))
                 continue
             rates = st.wall_rates[walls[p - n_grains].index]
             for d in s.directions:
@@ -242,19 +283,19 @@ def _states(deck: PeriDEMInput, zone: np.ndarray) -> _State:
                 rates[d] = s.velocity
     for v in deck.velocities:
         for p in v.particles:
-            if p >= n_grains:
+            if p >= n_grains or (body[p] and any(v.velocity)):
                 raise PeriDEMInputError(f"{v.key}.Particle_List: particle {p} is not a grain (initial velocities "
-                                        "of walls are not supported)", f"{v.key}.Particle_List")
+                                        "of walls and deformable bodies are not supported)", f"{v.key}.Particle_List")
             if st.fixed[p] and any(v.velocity):
                 raise PeriDEMInputError(f"{v.key}: particle {p} is fixed by Displacement_BC", v.key)
             st.velocity[p] = v.velocity
     return st
 
 
-def _wall_motion(zone: ZoneSpec, rates: dict) -> tuple[bool, list[float] | None]:
+def _wall_motion(zone: ZoneSpec, rates: dict, dim: int) -> tuple[bool, list[float] | None]:
     """(fixed, velocity) of a wall body."""
-    if zone.all_dofs_constrained or sorted(rates) == [0, 1]:
-        return True, [float(rates.get(d, 0.0)) for d in range(2)]
+    if zone.all_dofs_constrained or sorted(rates) == list(range(dim)):
+        return True, [float(rates.get(d, 0.0)) for d in range(dim)]
     if rates:
         raise PeriDEMInputError(f"Displacement_BC: wall zone {zone.index} has only direction(s) "
                                 f"{[d + 1 for d in sorted(rates)]} prescribed; partly constrained bodies are "
@@ -263,28 +304,36 @@ def _wall_motion(zone: ZoneSpec, rates: dict) -> tuple[bool, list[float] | None]
 
 
 # --- meshes -------------------------------------------------------------------------------------
-def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, TriMesh]]:
+def _meshes(deck: PeriDEMInput, mesh_dir: Path | None) -> dict[int, tuple[Path, SimplexMesh]]:
     out, cache = {}, {}
     for z in deck.zones:
         src = z.mesh_file
         if mesh_dir is not None:
             if src not in cache:
-                cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name)
+                cache[src] = regenerate(src.with_suffix(".geo"), mesh_dir / src.name, deck.dim)
             src = cache[src]
-        out[z.index] = (src, read_msh22(src))
+        elif not src.is_file():
+            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: no such file {src}; its .geo is there: import "
+                                    "with --regenerate-meshes (regenerate_meshes=True)", f"Mesh.Zone_{z.index}.File")
+        mesh = read_msh22(src)
+        if mesh.dim != deck.dim:
+            raise PeriDEMInputError(f"Mesh.Zone_{z.index}.File: {src} is a {mesh.dim}D mesh in a {deck.dim}D scene",
+                                    f"Mesh.Zone_{z.index}.File")
+        out[z.index] = (src, mesh)
     return out
 
 
-def _check_grain_mesh(zone: ZoneSpec, mesh: TriMesh) -> None:
+def _check_grain_mesh(zone: ZoneSpec, mesh: SimplexMesh) -> None:
     from perifem.shapes import get_family
 
     family, params = zone.family()
     fam = get_family(family)
-    exact = fam.exact_measure(fam.resolve(params)) * zone.radius**2
+    exact = fam.exact_measure(fam.resolve(params)) * zone.radius**mesh.dim
     path = f"Mesh.Zone_{zone.index}.File"
-    if abs(mesh.area() / exact - 1.0) > AREA_TOLERANCE:
-        raise PeriDEMInputError(f"{path}: mesh area {mesh.area():.4g} m^2 is not that of a {zone.shape} of radius "
-                                f"{zone.radius:g} m ({exact:.4g} m^2)", path)
+    what, unit = ("area", "m^2") if mesh.dim == 2 else ("volume", "m^3")
+    if abs(mesh.measure() / exact - 1.0) > AREA_TOLERANCE:
+        raise PeriDEMInputError(f"{path}: mesh {what} {mesh.measure():.4g} {unit} is not that of a {zone.shape} of "
+                                f"radius {zone.radius:g} m ({exact:.4g} {unit})", path)
     if np.linalg.norm(mesh.centroid()) > CENTRE_TOLERANCE * zone.radius:
         raise PeriDEMInputError(f"{path}: mesh is not centred at its centroid ({mesh.centroid()} m)", path)
 
@@ -320,10 +369,58 @@ def smallest_mesh_size(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> fl
     particles, walls included; every ``Contact_Radius_Factor`` multiplies this one value).
     """
     spacing = {k: node_spacing(m.points) for k, (_, m) in meshes.items()}
-    zones = {z.index: z for z in deck.zones}
-    h = [spacing[int(zone)] * radius / zones[int(zone)].radius for zone, radius in zip(rows[:, 0], rows[:, 3])]
+    h = [spacing[int(zone)] * k for zone, k in zip(rows[:, 0], _scales(deck, rows))]
     h += [spacing[z.index] for z in deck.zones if z.is_wall]
     return float(min(h))
+
+
+def _scales(deck: PeriDEMInput, rows: np.ndarray) -> np.ndarray:
+    """PeriDEM's scale of each placed particle's mesh (``DEMModel::createGeometryAtSite``): its
+    radius over the zone's reference radius for a grain; for a ``cuboid`` body, the placed cuboid's
+    xmin over the reference's, ``(x - r/2) / xmin_ref`` (PeriDEM's own expression: 1 for a
+    reference centred at the origin placed at x = 0 with ``r`` its x length, as in
+    ``sphere_wall_impact``)."""
+    zones = {z.index: z for z in deck.zones}
+    out = []
+    for p, (zone, x, r) in enumerate(zip(rows[:, 0], rows[:, 1], _radius(rows))):
+        z = zones[int(zone)]
+        k = (x - 0.5 * r) / z.parameters[0] if z.is_body else r / z.radius
+        if not (math.isfinite(k) and k > 0):
+            raise PeriDEMInputError(f"Particle_Generation.From_File: particle {p} of zone {z.index} ({z.shape}) "
+                                    f"gets PeriDEM's mesh scale {k:g}, not a positive number",
+                                    "Particle_Generation.From_File")
+        out.append(k)
+    return np.array(out)
+
+
+def _turn(orient: float, dim: int) -> np.ndarray:
+    """Rotation matrix of the turn ``orient`` (rad) about z (PeriDEM's ``util::rotate`` about (0, 0, 1))."""
+    c, s = math.cos(orient), math.sin(orient)
+    r = np.eye(dim)
+    r[:2, :2] = [[c, -s], [s, c]]
+    return r
+
+
+def _body_walls(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict, folder: Path, out_dir: Path):
+    """``[[walls]]`` entries of the deformable bodies: each particle's mesh placed as PeriDEM places
+    it (site + scale x turned reference node), written to ``folder``; with its placed mesh, particle
+    id and zone."""
+    entries, placed, ids, zone_of = [], {}, {}, {}
+    scales = _scales(deck, rows)
+    for z in (z for z in deck.zones if z.is_body):
+        mine = np.flatnonzero(rows[:, 0] == z.index)
+        for p in mine:
+            name = f"zone{z.index}_{z.shape}" + (f"_{p}" if len(mine) > 1 else "")
+            ref = meshes[z.index][1]
+            pts = rows[p, 1:1 + deck.dim] + scales[p] * ref.points @ _turn(rows[p, -1], deck.dim).T
+            placed[name] = SimplexMesh(pts, ref.cells)
+            path = write_msh22(placed[name], folder / f"{name}.msh")
+            m = z.material
+            entries.append({"kind": "mesh", "name": name, "mesh_file": _rel(path, out_dir), "fixed": bool(st.fixed[p]),
+                            "material": f"zone{m.source}", "horizon": m.horizon}
+                           | ({"held": st.held[p]} if p in st.held else {}))
+            ids[name], zone_of[name] = np.array([p]), z.index
+    return entries, placed, ids, zone_of
 
 
 def _law(deck: PeriDEMInput, za: int, zb: int, h_min: float, where: str) -> dict:
@@ -363,7 +460,7 @@ def _grain_types(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict,
     grains, ids, placements, zone_of, velocities = [], {}, {}, {}, []
     for z in deck.zones:
         mine = np.flatnonzero(rows[:, 0] == z.index)
-        if z.is_wall or not mine.size:
+        if z.is_wall or z.is_body or not mine.size:
             continue
         _check_grain_mesh(z, meshes[z.index][1])
         keys = [(bool(st.fixed[p]), tuple(float(c) for c in st.velocity[p])) for p in mine]
@@ -381,12 +478,25 @@ def _grain_types(deck: PeriDEMInput, rows: np.ndarray, st: _State, meshes: dict,
             })
             ids[name] = mine[[k == (fixed, vel) for k in keys]]
             zone_of[name] = z.index
-            placements[name] = rows[ids[name]][:, [1, 2, 4, 3]]
+            placements[name] = _placement_rows(rows[ids[name]], deck.dim)
     return grains, ids, placements, zone_of
 
 
+def _container(deck: PeriDEMInput, rows: np.ndarray, meshes: dict) -> list[float]:
+    """The deck's container, with each axis of no extent replaced by the particles' extent (m)."""
+    dim = deck.dim
+    lo, hi = np.array(deck.container[:dim]), np.array(deck.container[dim:])
+    reach = np.array([np.linalg.norm(meshes[int(z)][1].points, axis=1).max() * k
+                      for z, k in zip(rows[:, 0], _scales(deck, rows))])
+    pos = rows[:, 1:1 + dim]
+    flat = hi <= lo
+    lo[flat] = (pos - reach[:, None]).min(axis=0)[flat]
+    hi[flat] = (pos + reach[:, None]).max(axis=0)[flat]
+    return [float(v) for v in np.concatenate([lo, hi])]
+
+
 def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: bool = False) -> Conversion:
-    """Convert a PeriDEM 2D scene into a perifem scene file.
+    """Convert a PeriDEM 2D or 3D scene into a perifem scene file.
 
     Parameters
     ----------
@@ -418,6 +528,10 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     from perifem.scene.load import load_scene
 
     deck = read_input(input_yaml)
+    if deck.dim == 3 and any(z.is_wall for z in deck.zones):
+        k = next(z.index for z in deck.zones if z.is_wall)
+        raise PeriDEMInputError(f"Zone.Zone_{k}.Is_Wall: meshed wall bodies of 3D scenes are not supported",
+                                f"Zone.Zone_{k}.Is_Wall")
     out = Path(out)
     out_dir = out.parent
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -429,9 +543,11 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
 
     materials = {f"zone{z.material.source}": _material_table(z) for z in deck.zones}
     grains, ids, placements, zone_of = _grain_types(deck, rows, st, meshes, h, out)
-    walls = []
+    walls, bodies, body_ids, body_zone = _body_walls(deck, rows, st, meshes, out_dir / f"{out.stem}_bodies", out_dir)
+    ids |= body_ids
+    zone_of |= body_zone
     for w, z in enumerate(z for z in deck.zones if z.is_wall):
-        fixed, vel = _wall_motion(z, st.wall_rates[z.index])
+        fixed, vel = _wall_motion(z, st.wall_rates[z.index], deck.dim)
         name = f"zone{z.index}_wall"
         walls.append({"kind": "mesh", "name": name, "mesh_file": _rel(meshes[z.index][0], out_dir),
                       "fixed": fixed, "material": f"zone{z.material.source}"}
@@ -440,17 +556,17 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
 
     pairs = []
     names = [g["name"] for g in grains]
-    for i, a in enumerate(names):
+    for i, a in enumerate(names):  # deformable bodies are walls of the scene: they meet grains only
         for b in names[i:] + [w["name"] for w in walls]:
             pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h_min, f"{a} and {b}")})
     contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
     contact["pairs"] = pairs
 
-    conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of)
+    conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of, bodies)
     counts = conv.summary()
     scene: dict[str, Any] = {
         "description": f"PeriDEM scene {deck.path.parent.name}: {counts}",
-        "packing": {"dim": 2, "container": list(deck.container)},
+        "packing": {"dim": deck.dim, "container": _container(deck, rows, meshes)},
         "model": {"kind": "peridynamic"},
         "materials": materials,
         "grains": grains,
@@ -463,8 +579,9 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
     if deck.output_interval is not None:
         scene["output"] = {"every": deck.output_interval}
 
+    header = "x,y,theta,size" if deck.dim == 2 else "x,y,z,qw,qx,qy,qz,size"
     for name, p in placements.items():
-        lines = ["x,y,theta,size"] + [",".join(repr(float(v)) for v in row) for row in p]
+        lines = [header] + [",".join(repr(float(v)) for v in row) for row in p]
         (out_dir / f"{out.stem}.{name}.csv").write_text("\n".join(lines) + "\n")
     conv.scene, conv.toml = scene, to_toml(scene, _header(deck, counts))
     out.write_text(conv.toml)

@@ -6,8 +6,11 @@ prepared by :func:`perifem.peridem.parity.prepare_deck`, or PeriDEM's figures re
 (:func:`read_csv`, :func:`recorded_csv`). Both codes' node states go through the same reductions
 (:mod:`perifem.peridem.parity`), so a difference is one of the physics:
 
-* ``twop_circ`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's volume-weighted
-  centre, its vertical velocity and bounces;
+* ``twop_circ`` and ``twop_circ_3D`` (:func:`twop_rows`, :func:`compare_twop`): the upper disk's
+  or sphere's volume-weighted centre, its vertical velocity and bounces;
+* ``sphere_wall_impact`` (:func:`impact_rows`, :func:`compare_impact`): the sphere's centre, its
+  vertical velocity and bounce, as for ``twop_circ``, and the clamped beam's centre height and
+  lowest node (its sag and dent);
 * ``compression_large_set`` (:func:`compression_rows`, :func:`compare_compression`): kinetic
   energy of the grains, packing height, the largest bond stretch over the critical one
   (PeriDEM's ``Damage_Z``) and the reaction on the top plate.
@@ -22,6 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import yaml
 from mpi4py import MPI
 
 from perifem.peridem.convert import Conversion, import_peridem
@@ -32,8 +36,9 @@ from perifem.scene.load import load_scene
 from perifem.solver.bodies import with_mesh_bodies
 from perifem.solver.run import build_model
 
-__all__ = ["PLAN", "Plan", "compare_compression", "compare_twop", "compression_rows", "convert", "peridem_rows",
-           "perifem_states", "read_csv", "recorded_csv", "twop_rows", "twop_targets", "write_csv"]
+__all__ = ["PLAN", "Plan", "compare_compression", "compare_impact", "compare_twop", "compression_rows", "convert",
+           "impact_rows", "impact_targets", "peridem_rows", "perifem_states", "read_csv", "recorded_csv", "twop_rows",
+           "twop_targets", "write_csv"]
 
 Rows = dict[str, np.ndarray]
 
@@ -47,15 +52,26 @@ class Plan:
     dt: float
 
 
-#: PeriDEM's example decks compared here, as shipped.
-PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6)}
+#: PeriDEM's example decks compared here: the 2D ones as shipped; of ``twop_circ_3D`` (200,000
+#: steps, one to two hours of one core in PeriDEM) the first 20,000 steps, the fall, the first
+#: bounce and the flight after it; of ``sphere_wall_impact`` (100,000 steps) the first 20,000
+#: (0.16 ms: the approach and the impact on the beam).
+PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6),
+        "twop_circ_3D": Plan(100, 20000, 3e-7), "sphere_wall_impact": Plan(500, 20000, 8e-9)}
+
+
+def _has_meshes(deck_dir: Path) -> bool:
+    """Whether the deck folder holds its ``.msh`` files (else only the ``.geo`` to mesh them from)."""
+    return any(deck_dir.glob("*.msh"))
 
 
 def convert(deck_dir: Path, folder: Path) -> Conversion:
-    """Import PeriDEM's deck folder ``deck_dir`` into ``folder/<deck name>/scene.toml``."""
+    """Import PeriDEM's deck folder ``deck_dir`` into ``folder/<deck name>/scene.toml`` (meshing
+    the ``.geo`` files when the folder has no ``.msh``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IgnoredKeysWarning)
-        return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml")
+        return import_peridem(deck_dir / "input_0.yaml", folder / deck_dir.name / "scene.toml",
+                              regenerate_meshes=not _has_meshes(deck_dir))
 
 
 def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
@@ -89,14 +105,25 @@ def perifem_states(conv: Conversion, every: int, steps: int, noise: float = 0.0,
     return states, seconds, st.cloud.n_global
 
 
-def twop_rows(states: list[NodeState]) -> Rows:
-    """Per output: time (s), the upper disk's centre ``x``, ``y`` (m), vertical velocity ``vy``
-    (m/s) and highest node ``y_max`` (m)."""
+def twop_rows(states: list[NodeState], particle: int = 1) -> Rows:
+    """Per output: time (s), the falling particle's (twop_circ's upper one, ``particle``) centre
+    ``x``, ``y`` (and ``z`` in 3D) (m), vertical (y) velocity ``vy`` (m/s) and highest node
+    ``y_max`` (m)."""
     rows = []
+    dim = states[0].x.shape[1]
     for s in states:
         xc, vc = particle_centres(s)
-        rows.append([s.time, xc[1, 0], xc[1, 1], vc[1, 1], s.x[s.particle == 1, 1].max()])
-    return dict(zip(("time", "x", "y", "vy", "y_max"), np.array(rows).T))
+        rows.append([s.time, *xc[particle], vc[particle, 1], s.x[s.particle == particle, 1].max()])
+    return dict(zip(("time", "x", "y", "z")[:dim + 1] + ("vy", "y_max"), np.array(rows).T))
+
+
+def impact_rows(states: list[NodeState]) -> Rows:
+    """Per output of sphere_wall_impact: the sphere's (particle 0) :func:`twop_rows` and the beam's
+    (particle 1) centre height ``beam_y`` and lowest node ``beam_y_min`` (m)."""
+    rows = twop_rows(states, particle=0)
+    rows["beam_y"] = np.array([particle_centres(s)[0][1, 1] for s in states])
+    rows["beam_y_min"] = np.array([s.x[s.particle == 1, 1].min() for s in states])
+    return rows
 
 
 def compression_rows(conv: Conversion, states: list[NodeState]) -> Rows:
@@ -159,17 +186,27 @@ def peridem_rows(deck_dir: Path, binary: Path | None, commit: str, steps: int, f
         return {k: v[keep] for k, v in rows.items()}, None
     deck = prepare_deck(deck_dir, folder / f"peridem_{name}", steps=steps, every=plan.every)
     seconds = run_peridem(binary, deck, threads=1)
-    rows = reduce(peridem_states(deck.parent / "out", 2))
+    model = yaml.safe_load((deck_dir / "input_0.yaml").read_text())["Model"]
+    rows = reduce(peridem_states(deck.parent / "out", int(model["Dimension"])))
     if steps == plan.steps:
+        shipped = int(model["Time_Steps"])
+        length = "as shipped" if steps == shipped else f"its first {steps} of {shipped} steps"
         write_csv(recorded_csv(results, name, commit), rows,
-                  f"PeriDEM {commit}, deck {name} as shipped, one thread, output every {plan.every} steps")
+                  f"PeriDEM {commit}, deck {name} {length}, one thread, output every {plan.every} steps")
     return rows, seconds
 
 
+def _sideways(rows: Rows, n: int) -> np.ndarray:
+    """The first ``n`` horizontal positions (x, and z in 3D) of the upper particle, (n, 1 or 2) m."""
+    return np.column_stack([rows[k][:n] for k in ("x", "z") if k in rows])
+
+
 def compare_twop(p: Rows, q: Rows) -> dict:
-    """perifem ``p`` against PeriDEM ``q`` on twop_circ (same output times): first-bounce
-    restitution, final and largest height difference (mm), sideways drift (mm)."""
+    """perifem ``p`` against PeriDEM ``q`` on twop_circ or twop_circ_3D (same output times):
+    first-bounce restitution, final and largest height difference (mm), sideways drift (mm: the
+    largest horizontal distance from the start, x in 2D, (x, z) in 3D)."""
     n = min(len(p["time"]), len(q["time"]))
+    sp, sq = _sideways(p, n), _sideways(q, n)
     bp, bq = bounces(p["time"][:n], p["vy"][:n]), bounces(q["time"][:n], q["vy"][:n])
     e_p, e_q = (bp[0]["restitution"] if bp else float("nan")), (bq[0]["restitution"] if bq else float("nan"))
     return {"outputs": n, "time_end": float(p["time"][n - 1]),
@@ -178,9 +215,9 @@ def compare_twop(p: Rows, q: Rows) -> dict:
             "final_height_mm": {"perifem": 1e3 * p["y"][n - 1], "peridem": 1e3 * q["y"][n - 1],
                                 "difference": 1e3 * abs(p["y"][n - 1] - q["y"][n - 1])},
             "highest_node_final_mm": {"perifem": 1e3 * p["y_max"][n - 1], "peridem": 1e3 * q["y_max"][n - 1]},
-            "drift_mm": {"perifem": 1e3 * float(np.abs(p["x"][:n] - p["x"][0]).max()),
-                         "peridem": 1e3 * float(np.abs(q["x"][:n] - q["x"][0]).max())},
-            "drift_max_difference_mm": 1e3 * float(np.abs(p["x"][:n] - q["x"][:n]).max()),
+            "drift_mm": {"perifem": 1e3 * float(np.linalg.norm(sp - sp[0], axis=1).max()),
+                         "peridem": 1e3 * float(np.linalg.norm(sq - sq[0], axis=1).max())},
+            "drift_max_difference_mm": 1e3 * float(np.linalg.norm(sp - sq, axis=1).max()),
             "height_max_difference_mm": 1e3 * float(np.abs(p["y"][:n] - q["y"][:n]).max())}
 
 
@@ -194,6 +231,29 @@ def twop_targets(c: dict, full: bool) -> dict[str, bool]:
     if full:
         t["rest_height_within_0.02_mm"] = c["final_height_mm"]["difference"] < 0.02
     return {k: bool(v) for k, v in t.items()}
+
+
+def compare_impact(p: Rows, q: Rows) -> dict:
+    """perifem ``p`` against PeriDEM ``q`` on sphere_wall_impact: :func:`compare_twop` of the sphere,
+    and the largest differences (mm) of the beam's centre height and lowest node over the outputs
+    from the first after the start (PeriDEM writes step 0 before its initial conditions)."""
+    c = compare_twop(p, q)
+    n = c["outputs"]
+    for k in ("beam_y", "beam_y_min"):
+        c[f"{k}_max_difference_mm"] = 1e3 * float(np.abs(p[k][1:n] - q[k][1:n]).max())
+        c[f"{k}_final_mm"] = {"perifem": 1e3 * float(p[k][n - 1]), "peridem": 1e3 * float(q[k][n - 1])}
+    return c
+
+
+def impact_targets(c: dict) -> dict[str, bool]:
+    """The sphere_wall_impact targets met by comparison ``c``: twop_circ's for the sphere (its
+    restitution only when both spheres bounce), and the beam's lowest node within 0.01 mm of
+    PeriDEM's at every output."""
+    t = twop_targets(c, full=False)
+    if not (c["bounces"]["perifem"] and c["bounces"]["peridem"]):
+        t.pop("restitution_within_2_percent")
+    t["beam_lowest_node_within_0.01_mm_every_output"] = bool(c["beam_y_min_max_difference_mm"] < 0.01)
+    return t
 
 
 def compare_compression(p: Rows, q: Rows) -> dict:
