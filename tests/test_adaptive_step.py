@@ -13,7 +13,7 @@ import pytest
 from conftest import VALIDATION, build_scene, scene_data
 from mpi4py import MPI
 
-from perifem.rigid.critical_step import ContactEnds, critical_step, inverse_effective_mass
+from perifem.rigid.critical_step import ContactEnds, critical_step, inverse_effective_mass, normal_inverse_mass
 from perifem.scene.load import SceneError, load_scene
 from perifem.solver.run import run_scene
 from perifem.solver.time_step import choose_time_step
@@ -120,6 +120,74 @@ def test_bound_in_3d_is_never_below_the_exact_frequency():
         assert omega.max() >= exact * (1 - 1e-12)
         if len(parts) == 1:  # one spring on a wall: exact
             assert omega.max() == pytest.approx(exact, rel=1e-12)
+
+
+def _random_pile(rng, dim: int):
+    """Random bodies and springs k n n^T + kappa k (1 - n n^T) (kappa 0 or 2/7) at random levers:
+    the assembled exact omega, and the isotropic and per-normal ends of :class:`ContactEnds`."""
+    nd = 3 * dim - 3
+    n = int(rng.integers(1, 7))
+    mass = rng.uniform(0.5, 2.0, n)
+    inertia = rng.uniform(0.05, 0.5, n if dim == 2 else (n, 3))
+    g = (lambda r: _g(r)) if dim == 2 else (lambda r: np.hstack([np.eye(3), -_cross(r)]))
+    K = np.zeros((nd * n, nd * n))
+    iso, per_normal = [], []
+    for _ in range(int(rng.integers(1, 12))):
+        a, b = int(rng.integers(0, n)), int(rng.integers(-1, n))
+        b = -1 if a == b else b
+        ra, rb = rng.normal(size=dim) * 0.5, rng.normal(size=dim) * 0.5
+        k, kappa = rng.uniform(1, 100), (0.0 if rng.random() < 0.3 else 2.0 / 7.0)
+        nrm = rng.normal(size=dim)
+        nrm /= np.linalg.norm(nrm)
+        J = np.zeros((dim, nd * n))
+        J[:, nd * a:nd * a + nd] = g(ra)
+        if b >= 0:
+            J[:, nd * b:nd * b + nd] = -g(rb)
+        K += J.T @ (k * np.outer(nrm, nrm) + kappa * k * (np.eye(dim) - np.outer(nrm, nrm))) @ J
+        ends = [(a, ra), (b, rb)] if b >= 0 else [(a, ra)]
+        w_iso = [inverse_effective_mass(mass[[i]], inertia[[i]], r[None]) for i, r in ends] + [np.zeros(1)]
+        w_n = [normal_inverse_mass(mass[[i]], inertia[[i]], r[None], nrm[None]) for i, r in ends] + [np.zeros(1)]
+        for e, (i, r) in enumerate(ends):
+            other = 1 - e if b >= 0 else 1
+            iso.append(ContactEnds(np.array([i]), r[None], np.array([k * max(1.0, kappa)]), np.zeros(1),
+                                   w_iso[e], w_iso[other]))
+            per_normal.append(ContactEnds(np.array([i]), r[None], np.array([k]), np.zeros(1), w_n[e], w_n[other],
+                                          nrm[None], np.array([kappa])))
+    s = 1.0 / np.sqrt(np.column_stack([mass] * dim + [inertia]).ravel())
+    exact = math.sqrt(np.linalg.eigvalsh(s[:, None] * K * s[None, :]).max())
+    return mass, inertia, exact, ContactEnds.concatenate(iso), ContactEnds.concatenate(per_normal)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_per_normal_bound_is_never_below_the_exact_frequency_and_tighter(dim):
+    """Springs along their own normals (rank-1 n n^T plus the tangential kappa part): the bound is
+    never below the assembled largest frequency and closer to it than the isotropic bound."""
+    rng = np.random.default_rng(11 + dim)
+    iso, normal = [], []
+    for _ in range(100):
+        mass, inertia, exact, ends_iso, ends_n = _random_pile(rng, dim)
+        iso.append(critical_step(mass, inertia, ends_iso)[1].max() / exact)
+        normal.append(critical_step(mass, inertia, ends_n)[1].max() / exact)
+    assert min(iso) >= 1.0 - 1e-12 and min(normal) >= 1.0 - 1e-12
+    assert np.median(normal) < 1.1 < 1.2 < np.median(iso)
+
+
+def test_one_frictionless_pair_along_its_normal_is_exact_for_any_levers():
+    """A rank-1 spring k n n^T between two bodies: omega^2 = k (w_a + w_b) with the inverse
+    effective masses along n, whatever the levers."""
+    rng = np.random.default_rng(3)
+    for dim in (2, 3):
+        mass = np.array([2.0, 3.0])
+        inertia = np.array([0.5, 0.7]) if dim == 2 else rng.uniform(0.1, 0.5, (2, 3))
+        ra, rb, nrm = rng.normal(size=dim), rng.normal(size=dim), rng.normal(size=dim)
+        nrm /= np.linalg.norm(nrm)
+        wa = normal_inverse_mass(mass[[0]], inertia[[0]], ra[None], nrm[None])
+        wb = normal_inverse_mass(mass[[1]], inertia[[1]], rb[None], nrm[None])
+        ends = ContactEnds.concatenate([
+            ContactEnds(np.array([0]), ra[None], np.array([40.0]), np.zeros(1), wa, wb, nrm[None], np.zeros(1)),
+            ContactEnds(np.array([1]), rb[None], np.array([40.0]), np.zeros(1), wb, wa, nrm[None], np.zeros(1))])
+        _, omega = critical_step(mass, inertia, ends)
+        assert omega == pytest.approx([math.sqrt(40.0 * (wa[0] + wb[0]))] * 2, rel=1e-12)
 
 
 def test_damping_lowers_the_step_as_the_damped_oscillator():

@@ -69,20 +69,19 @@ def window(args: argparse.Namespace, adaptive: bool, steps: int, seed: int) -> d
     comm.Barrier()
     start = time.perf_counter()
     model = build_rigid(_scene(args, adaptive, seed), comm)
-    r, walls = model.grains.rigid, model.forces.walls
+    engine = model.engine
+    r = engine.rigid
     comm.Barrier()
     setup = time.perf_counter() - start
     start = time.perf_counter()
     for _ in range(steps):
-        r.step()
-        if walls is not None:
-            walls.advance(r.last_dt)
+        engine.step()
     comm.Barrier()
     loop = time.perf_counter() - start
     out = {"seed": seed, "steps": steps, "simulated_time": r.t, "setup_seconds": setup, "loop_seconds": loop,
-           "dt": model.dt, "dt_limit": model.limit, "steps_per_wall_second": steps / loop,
+           "dt": model.ts.dt, "dt_limit": model.ts.limit, "steps_per_wall_second": steps / loop,
            "simulated_per_wall_second": r.t / loop, "settled": False,
-           "kinetic_energy": model.grains.kinetic_energy(), "finite": model.grains.finite()}
+           "kinetic_energy": engine.kinetic_energy(), "finite": engine.finite()}
     if model.adaptive is not None:
         out.update({k: v for k, v in model.adaptive.summary().items() if k.startswith("dt_")})
     if comm.rank == 0:

@@ -39,12 +39,27 @@ The central-difference limit of a damped oscillator,
 decreases in both :math:`\omega` and :math:`\gamma`, so the two bounds give a step below the
 critical one of every mode (for springs that do not switch on or off within the step: the
 safety factor covers that).
+
+Per-pair normals (the tighter bound). A contact pair's spring is not isotropic: the normal spring
+*k* acts along the pair's unit normal *n*, the tangential one :math:`\kappa k` across it,
+:math:`S = k\,n n^T + \kappa k\,(\mathbb 1 - n n^T)` (the geometric term of a compressed central
+spring, :math:`-k\,\delta/r\,(\mathbb 1 - n n^T)`, is negative semidefinite and left out: the
+stiffness stays bounded from above). With the row :math:`J = n^T G(r)` (2D
+:math:`(n_x, n_y, r_x n_y - r_y n_x)`, 3D :math:`(n, r\times n)`) an end's block is
+:math:`k\,J^T J + \kappa k\,(G^T G - J^T J)`, and the split weights are the inverse effective
+masses along the normal, :math:`w_n = J M^{-1} J^T = 1/m + (r\times n)^T I^{-1} (r\times n)`
+(exact; the inequality holds for any :math:`s > 0`, so the tangential part takes the same
+split). A frictionless pair (:math:`\kappa = 0`) is a rank-1 spring, and the bound of one pair is
+then exact for any levers; a grain with several contacts sums rank-1 terms along their own
+normals instead of isotropic ones. The dashpot tensor is
+:math:`c\,n n^T + \sqrt\kappa\, c\,(\mathbb 1 - n n^T)` in the same way. Normals and levers are
+those of the state the bound is made in.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ContactEnds", "critical_step", "inverse_effective_mass"]
+__all__ = ["ContactEnds", "critical_step", "inverse_effective_mass", "normal_inverse_mass"]
 
 
 def inverse_effective_mass(mass: np.ndarray, inertia: np.ndarray, lever: np.ndarray,
@@ -67,6 +82,23 @@ def inverse_effective_mass(mass: np.ndarray, inertia: np.ndarray, lever: np.ndar
     return np.where(fixed, 0.0, w) if fixed is not None else w
 
 
+def _normal_row(lever: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """J = n^T G(r) (e, 3) in 2D, (e, 6) in 3D: the normal displacement per body dof."""
+    if lever.shape[1] == 2:
+        return np.column_stack([normal, lever[:, 0] * normal[:, 1] - lever[:, 1] * normal[:, 0]])
+    return np.hstack([normal, np.cross(lever, normal)])
+
+
+def normal_inverse_mass(mass: np.ndarray, inertia: np.ndarray, lever: np.ndarray, normal: np.ndarray,
+                        fixed: np.ndarray | None = None) -> np.ndarray:
+    """Inverse effective mass along a direction, w_n = 1/m + (r x n)^T I^-1 (r x n) (1/kg; exact):
+    the arguments of :func:`inverse_effective_mass` and the unit directions ``normal`` (n, dim),
+    with ``lever`` in the body's principal frame (2D: any body frame)."""
+    turn = _normal_row(lever, normal)[:, lever.shape[1]:]
+    w = 1.0 / mass + np.einsum("nd,nd->n", turn, turn / np.reshape(inertia, (len(mass), -1)))
+    return np.where(fixed, 0.0, w) if fixed is not None else w
+
+
 class ContactEnds:
     """The springs of one side of each contact: the body they act on and where.
 
@@ -77,42 +109,66 @@ class ContactEnds:
     lever : ndarray (e, dim)
         Lever arm of the end in the body's principal frame (2D: any body frame) (m).
     stiffness, damping : ndarray (e,)
-        Bounds k' (N/m) and c' (N s/m) of the spring and dashpot tensors of the end's contact.
+        Without ``normal``: bounds k' (N/m) and c' (N s/m) of the spring and dashpot tensors of the
+        end's contact. With ``normal``: the normal spring k and dashpot c.
     w_self, w_other : ndarray (e,)
         Inverse effective masses (1/kg) of the end's body and of the other side at the contact
-        (0 for a wall or a fixed body).
+        (0 for a wall or a fixed body): bounds (:func:`inverse_effective_mass`) without
+        ``normal``, along the normal (:func:`normal_inverse_mass`) with it.
+    normal : ndarray (e, dim), optional
+        Unit normal of the contact in the end's body frame (the frame of ``lever``): the spring
+        is k n n^T + kappa k (1 - n n^T) (module docstring).
+    tangential : ndarray (e,), optional
+        kappa, tangential over normal stiffness (0 without friction); with ``normal`` only.
     """
 
     def __init__(self, body: np.ndarray, lever: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
-                 w_self: np.ndarray, w_other: np.ndarray) -> None:
+                 w_self: np.ndarray, w_other: np.ndarray, normal: np.ndarray | None = None,
+                 tangential: np.ndarray | None = None) -> None:
         free = w_self > 0  # ends on fixed bodies carry no dof
         share = (w_self[free] + w_other[free]) / w_self[free]
         self.body, self.lever = np.asarray(body)[free], np.asarray(lever, float)[free]
-        self.k, self.c = stiffness[free] * share, damping[free] * share
+        k, c = stiffness[free] * share, damping[free] * share
+        if normal is None:  # isotropic: the whole of k', c' on G^T G
+            self.k_iso, self.c_iso = k, c
+            self.row, self.k_row, self.c_row = None, np.zeros(len(k)), np.zeros(len(k))
+            return
+        kappa = np.zeros(len(k)) if tangential is None else np.asarray(tangential, float)[free]
+        root = np.sqrt(kappa)
+        self.k_iso, self.c_iso = kappa * k, root * c
+        self.row = _normal_row(self.lever, np.asarray(normal, float)[free])
+        self.k_row, self.c_row = (1.0 - kappa) * k, (1.0 - root) * c
 
     @staticmethod
     def concatenate(parts: list["ContactEnds"]) -> "ContactEnds":
         """All ends of ``parts`` in one set."""
         out = ContactEnds.__new__(ContactEnds)
-        out.body = np.concatenate([p.body for p in parts])
-        out.lever = np.concatenate([p.lever for p in parts])
-        out.k = np.concatenate([p.k for p in parts])
-        out.c = np.concatenate([p.c for p in parts])
+        for f in ("body", "lever", "k_iso", "c_iso", "k_row", "c_row"):
+            setattr(out, f, np.concatenate([getattr(p, f) for p in parts]))
+        rows = [p.row if p.row is not None else np.zeros((len(p.body), 3 * p.lever.shape[1] - 3))
+                for p in parts]
+        out.row = np.concatenate(rows) if any(p.row is not None for p in parts) else None
         return out
+
+
+def _body_sums(body: np.ndarray, cols: np.ndarray, nb: int) -> np.ndarray:
+    """Per-body sums (nb, m) of the rows of ``cols`` (e, m)."""
+    m = cols.shape[1]
+    idx = body[:, None] * m + np.arange(m)[None, :]
+    return np.bincount(idx.ravel(), weights=cols.ravel(), minlength=nb * m).reshape(nb, m)
 
 
 def _largest_eigenvalues(mass: np.ndarray, inertia: np.ndarray, ends: ContactEnds) -> np.ndarray:
     """Per body (rows) and for the spring and the dashpot weights (columns): lambda_max(M^-1/2 A M^-1/2),
-    A = sum over the body's ends of weight G^T G (1/s^2 for the springs, 1/s for the dashpots)."""
+    A = sum over the body's ends of weight G^T G plus the normal weight J^T J (1/s^2 for the springs,
+    1/s for the dashpots)."""
     nb, dim = len(mass), ends.lever.shape[1]
     r = ends.lever
     iu = np.triu_indices(dim)
     feats = [r[:, d] for d in range(dim)] + [r[:, d] * r[:, e] for d, e in zip(*iu)]  # r, r r^T (upper)
-    cols = [w * f for w in (ends.k, ends.c) for f in [1.0, *feats]]
-    m = len(cols)
-    idx = ends.body[:, None] * m + np.arange(m)[None, :]
-    sums = np.bincount(idx.ravel(), weights=np.column_stack(cols).ravel(), minlength=nb * m)
-    sums = sums.reshape(2 * nb, m // 2)  # rows: (body, springs), (body, dashpots)
+    cols = [w * f for w in (ends.k_iso, ends.c_iso) for f in [1.0, *feats]]
+    sums = _body_sums(ends.body, np.column_stack(cols), nb)
+    sums = sums.reshape(2 * nb, len(cols) // 2)  # rows: (body, springs), (body, dashpots)
     k0, k1 = sums[:, 0], sums[:, 1:1 + dim]
     k2 = np.zeros((2 * nb, dim, dim))
     k2[:, iu[0], iu[1]] = sums[:, 1 + dim:]
@@ -135,6 +191,15 @@ def _largest_eigenvalues(mass: np.ndarray, inertia: np.ndarray, ends: ContactEnd
         A[:, 3:, :3] = cross
         A[:, 3:, 3:] = np.trace(k2, axis1=1, axis2=2)[:, None, None] * np.eye(3) - k2
         scale = 1.0 / np.sqrt(np.column_stack([mass, mass, mass, inertia]))
+    if ends.row is not None:  # the normal parts: sum of weight J^T J (upper triangle)
+        J = ends.row
+        ju = np.triu_indices(J.shape[1])
+        outer = J[:, ju[0]] * J[:, ju[1]]
+        rows = _body_sums(ends.body, np.hstack([ends.k_row[:, None] * outer, ends.c_row[:, None] * outer]), nb)
+        rows = rows.reshape(2 * nb, -1)
+        A[:, ju[0], ju[1]] += rows
+        off = ju[0] != ju[1]
+        A[:, ju[1][off], ju[0][off]] += rows[:, off]
     scale = np.repeat(scale, 2, axis=0)
     A *= scale[:, :, None] * scale[:, None, :]
     return np.linalg.eigvalsh(A)[:, -1].reshape(nb, 2)

@@ -176,6 +176,7 @@ class RigidSystem:
             self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q, normalise=False), w_space)
             self.v = np.zeros((nb, dim))
             self.force, self.torque = np.zeros((nb, dim)), np.zeros((nb, 3))
+            self._xn3, self._vn3 = np.zeros((n, 3)), np.zeros((n, 3))  # node buffers of the kernel
             self._mass_divisor = np.where(self.fixed, np.inf, self.mass)[:, None]
             self._free = (~self.fixed).astype(float)[:, None]
         if velocity is not None:
@@ -246,14 +247,26 @@ class RigidSystem:
         np.multiply(g[2], self._arm, out=self._vn)  # omega x arm = i omega arm
         np.add(g[3], self._vn, out=self._vn)
 
+    def _move_nodes_3d(self) -> tuple[np.ndarray, np.ndarray]:
+        """Node positions and velocities (n, 3) of the current state (3D; the kernel writes them into
+        buffers allocated once, the numpy path returns new arrays)."""
+        R = self.rotation()
+        w = np.einsum("nij,nj->ni", R, self.pi / self.inertia)  # angular_velocity() without a second R
+        kernels = _kernels()
+        if kernels is not None:
+            kernels.move_nodes_3d(self.x, self.v, R, w, self.node_body, self.r_body, self._xn3, self._vn3)
+            return self._xn3, self._vn3
+        b = self.node_body
+        arm = np.einsum("nij,nj->ni", R[b], self.r_body)
+        return self.x[b] + arm, self.v[b] + np.cross(w[b], arm)
+
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of the contact nodes, (n, dim) each (new arrays)."""
         if self.dim == 2:
             self._move_nodes_2d()
             return self._xn.view(float).reshape(-1, 2).copy(), self._vn.view(float).reshape(-1, 2).copy()
-        b = self.node_body
-        arm = np.einsum("nij,nj->ni", self.rotation()[b], self.r_body)
-        return self.x[b] + arm, self.v[b] + np.cross(self.angular_velocity()[b], arm)
+        xn, vn = self._move_nodes_3d()
+        return xn.copy(), vn.copy()
 
     def _update_loads(self) -> None:
         """Body forces (gravity plus the node forces) and torques of the current state."""
@@ -279,8 +292,13 @@ class RigidSystem:
                    out=self.force)
             self.torque[:] = np.bincount(self.node_body, weights=moment.imag, minlength=nb)
         else:
-            xn, vn = self.node_state()
+            xn, vn = self._move_nodes_3d()
             f = self.force_fn(xn, vn, self.t)
+            kernels = _kernels()
+            if kernels is not None:
+                kernels.loads_3d(xn, np.ascontiguousarray(f, dtype=float), self.x, self.node_body, weight,
+                                 self.force, self.torque)
+                return
             arm = xn - self.x[self.node_body]
             self.force[:] = weight
             for k in range(dim):  # spatial dimension only

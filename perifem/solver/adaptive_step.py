@@ -12,9 +12,13 @@ moved a quarter of the contact radius (half the Verlet skin); the safety factor 
 The reach grows with the step: the step from the springs within reach at the static cap is safe
 (fewer springs are within its own, shorter reach); it is doubled (up to the cap) while the
 springs within the reach of the doubled step allow it.
-Each end of a pair weighs its spring :math:`k = K_n V_a V_b` (N/m) with the inverse effective
-masses :math:`w = 1/m + |r|^2/I` (1/kg) of the two grains at the two nodes (the node of another
-rank's grain gets its *w* through the contact halo at each rebuild). A settled pile has few
+Each pair is a spring along its normal (the unit vector between its two nodes now; a wall's
+normal for a node near a wall), :math:`k = K_n V_a V_b` (N/m), with the tangential spring
+:math:`\kappa k` across it when the pair has friction, and each end weighs it with the inverse
+effective masses of the two grains along that normal, :math:`w_n = 1/m + (r\times n)^T I^{-1}
+(r\times n)` (1/kg; the per-pair form of :mod:`perifem.rigid.critical_step`; the node of another
+rank's grain brings its mass, lever and inverse inertia through the contact halo at each
+estimate). A settled pile has few
 active springs against many candidates (a pile of 12 crosses: 22 of 126), so taking every
 candidate would bound the step 3 times lower. The step is
 
@@ -41,7 +45,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.rigid import RigidSystem
-from perifem.rigid.critical_step import ContactEnds, critical_step, inverse_effective_mass
+from perifem.rigid.critical_step import ContactEnds, critical_step
 from perifem.solver.time_step import choose_time_step
 
 __all__ = ["AdaptiveStep", "ESTIMATE_EVERY"]
@@ -72,11 +76,9 @@ class AdaptiveStep:
         self.t_end = scene.time.t_end if scene.time.t_end is not None else math.inf
         self.cap = choose_time_step(scene, math.inf, math.inf, rc).dt
         s = rigid
-        nb = s.node_body
-        if forces.contact.nb != len(nb):
+        if forces.contact.nb != len(s.node_body):
             raise ValueError("AdaptiveStep: the contact nodes must be the rigid system's nodes")
         self.g = float(np.linalg.norm(s.gravity))
-        self.w = inverse_effective_mass(s.mass[nb], s.inertia[nb], s.r_body, s.fixed[nb])
         self.estimate, self.limit = self.cap, math.inf
         self.estimates, self._builds, self._steps, self._estimated = 0, -1, s.steps, s.steps
         self.dt_min, self.dt_max, self.limit_min, self.limit_max = math.inf, 0.0, math.inf, 0.0
@@ -89,7 +91,6 @@ class AdaptiveStep:
         rebuilt = c.builds != self._builds  # the same on every rank (a collective decision), as the step count
         if rebuilt:
             self._builds = c.builds
-            self.w_all = np.concatenate([self.w, c.halo.update(self.w[:, None])[0][:, 0]])  # collective
         if rebuilt or s.steps - self._estimated >= ESTIMATE_EVERY:
             self._estimate(x, v, t)
         left = self.t_end - t
@@ -110,10 +111,48 @@ class AdaptiveStep:
         horizon = 2.0 * ESTIMATE_EVERY * dt
         return horizon, self.g * horizon**2
 
+    def _mobility(self, x: np.ndarray) -> np.ndarray:
+        """Per owned node and its halo copies: 1/m (1/kg), the space-frame lever (m) and the
+        space-frame inverse inertia (1/(kg m^2); 2D one column, 3D 9), zeros on fixed bodies
+        (collective: the halo exchange)."""
+        s, c = self.rigid, self.forces.contact
+        nb = s.node_body
+        free = (~s.fixed).astype(float)
+        if s.dim == 2:
+            inv_inertia = (free / s.inertia)[:, None]
+        else:
+            Q = s.rotation()
+            inv_inertia = np.einsum("bij,bj,bkj->bik", Q, free[:, None] / s.inertia, Q).reshape(-1, 9)
+        rows = np.column_stack([(free / s.mass)[nb], x - s.x[nb], inv_inertia[nb]])
+        halo = c.halo.update(rows)[0]
+        return np.vstack([rows, halo]) if len(halo) else rows
+
+    @staticmethod
+    def _along(mob: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """Inverse effective masses (1/kg) along the unit ``normal`` (e, dim) at the nodes of the
+        ``mob`` rows (e, :meth:`_mobility` columns): 1/m + (r x n)^T I^-1 (r x n)."""
+        dim = normal.shape[1]
+        arm = mob[:, 1:1 + dim]
+        if dim == 2:
+            turn = arm[:, 0] * normal[:, 1] - arm[:, 1] * normal[:, 0]
+            return mob[:, 0] + mob[:, 3] * turn**2
+        turn = np.cross(arm, normal)
+        return mob[:, 0] + np.einsum("ei,eij,ej->e", turn, mob[:, 4:].reshape(-1, 3, 3), turn)
+
+    def _to_body(self, body: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """Space-frame directions (e, dim) turned into the (principal) frames of ``body``."""
+        s = self.rigid
+        if s.dim == 2:
+            c, sn = np.cos(s.theta[body]), np.sin(s.theta[body])
+            return np.column_stack([c * normal[:, 0] + sn * normal[:, 1], -sn * normal[:, 0] + c * normal[:, 1]])
+        return np.einsum("eji,ej->ei", s.rotation()[body], normal)
+
     def _springs(self, x: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
-        """Every spring end within reach at the cap: its body, lever, k', c', w of both sides, gap and
-        approach speed (module docstring)."""
-        c, s, w = self.forces.contact, self.rigid, self.w
+        """Every spring end within reach at the cap: its body, lever and normal (body frame), normal
+        k (N/m) and c (N s/m), kappa (tangential over normal stiffness, 0 without friction), the
+        inverse effective masses of both sides along the normal, gap and approach speed (module
+        docstring)."""
+        c, s = self.forces.contact, self.rigid
         nb = s.node_body
         horizon, fall = self._reach(self.cap)
         a, b = c.pa, c.pb
@@ -124,16 +163,19 @@ class AdaptiveStep:
         gap = r - c.plaw["Rc"]
         near = np.flatnonzero(gap < horizon * closing + fall)
         a, b, gap, closing = a[near], b[near], gap[near], closing[near]
+        normal = d[near] / np.maximum(r[near], 1e-300)[:, None]
         law = {f: c.plaw[f][near] for f in ("mu", "kt_ratio", "zeta")}
-        kt = np.where(law["mu"] > 0, np.maximum(1.0, law["kt_ratio"]), 1.0)
-        k = c.pk[near] * kt
-        damp = 2.0 * law["zeta"] * np.sqrt(c.pk[near] * c.pm[near] * kt)
+        kappa = np.where(law["mu"] > 0, law["kt_ratio"], 0.0)
+        k = c.pk[near]
+        damp = 2.0 * law["zeta"] * np.sqrt(k * c.pm[near])
+        mob = self._mobility(x)  # collective
+        wa, wb = self._along(mob[a], normal), self._along(mob[b], normal)
         parts = []
-        for me, other in ((a, b), (b, a)):
+        for me, w_me, w_other in ((a, wa, wb), (b, wb, wa)):
             own = me < c.nb
-            i, j = me[own], other[own]
-            parts.append((nb[i], s.r_body[i], k[own], damp[own], self.w_all[i], self.w_all[j], gap[own],
-                          closing[own]))
+            i = me[own]
+            parts.append((nb[i], s.r_body[i], self._to_body(nb[i], normal[own]), k[own], damp[own], kappa[own],
+                          w_me[own], w_other[own], gap[own], closing[own]))
         walls = self.forces.walls
         if walls is not None and len(walls.walls):
             gt = c.nodes.gtype[c.bidx]
@@ -144,12 +186,12 @@ class AdaptiveStep:
             node, plane = np.nonzero(gap_w < horizon * speed + fall)
             wall = walls.plane_wall[plane]
             kw = walls.table["Kn"][wall, gt[node]] * c.nodes.volume[c.bidx][node] ** 2
-            ktw = np.where(walls.table["mu"][wall, gt[node]] > 0,
-                           np.maximum(1.0, walls.table["kt_ratio"][wall, gt[node]]), 1.0)
-            dw = 2.0 * walls.table["zeta"][wall, gt[node]] * np.sqrt(kw * c.nodes.mass[c.bidx][node] * ktw)
-            parts.append((nb[node], s.r_body[node], kw * ktw, dw, w[node], np.zeros(len(node)), gap_w[node, plane],
-                          speed[node, plane]))
-        names = ("body", "lever", "k", "c", "w_self", "w_other", "gap", "closing")
+            kappa_w = np.where(walls.table["mu"][wall, gt[node]] > 0, walls.table["kt_ratio"][wall, gt[node]], 0.0)
+            dw = 2.0 * walls.table["zeta"][wall, gt[node]] * np.sqrt(kw * c.nodes.mass[c.bidx][node])
+            n_w = walls.normal[plane]
+            parts.append((nb[node], s.r_body[node], self._to_body(nb[node], n_w), kw, dw, kappa_w,
+                          self._along(mob[node], n_w), np.zeros(len(node)), gap_w[node, plane], speed[node, plane]))
+        names = ("body", "lever", "normal", "k", "c", "kappa", "w_self", "w_other", "gap", "closing")
         return {f: np.concatenate([p[i] for p in parts]) for i, f in enumerate(names)}
 
     def _estimate(self, x: np.ndarray, v: np.ndarray, t: float) -> None:
@@ -160,8 +202,8 @@ class AdaptiveStep:
         def limit_at(dt: float) -> float:  # the critical step of the springs within reach at step dt
             horizon, fall = self._reach(dt)
             m = springs["gap"] < horizon * springs["closing"] + fall
-            ends = ContactEnds(springs["body"][m], springs["lever"][m], springs["k"][m], springs["c"][m],
-                               springs["w_self"][m], springs["w_other"][m])
+            ends = ContactEnds(*(springs[f][m] for f in ("body", "lever", "k", "c", "w_self", "w_other", "normal",
+                                                          "kappa")))
             limit, _ = critical_step(s.mass, s.inertia, ends)
             local = float(limit.min()) if len(limit) else math.inf
             return self.comm.allreduce(local, op=MPI.MIN) if self.comm.size > 1 else local
