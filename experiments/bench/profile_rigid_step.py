@@ -2,11 +2,11 @@
 
 Cases (``--cases``):
 
-* ``paper``: the paper scene (``experiments/scenes/paper_crosses_400.toml``, 400 hooked crosses)
-  with rigid grains, as :mod:`bench_rigid_adaptive` takes it (``contact.zeta_from = "calibrated"``;
-  ``--adaptive`` for ``time.adaptive``), ``--warm`` steps run first, then more up to ``--warm-time`` simulated seconds (the fall, to
-  reach a pile with contacts),
-  then ``--steps`` steps under cProfile on every rank;
+* ``paper``: the paper scene (``experiments/scenes/paper_crosses_400.toml``, 400 hooked
+  crosses) with rigid grains, as :mod:`bench_rigid_adaptive` takes it
+  (``contact.zeta_from = "calibrated"``; ``--adaptive`` for ``time.adaptive``): ``--warm`` steps
+  run first, then more up to ``--warm-time`` simulated seconds (the fall, to reach a pile with
+  contacts), then ``--steps`` steps under cProfile on every rank;
 * ``cubes``: the 200 branched cubes of :mod:`bench_3d`'s settle (serial or on the ranks), the same
   warm-up and profiled steps.
 
@@ -94,12 +94,12 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
         engine.step()
     comm.Barrier()
     prof = cProfile.Profile()
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     prof.enable()
     for _ in range(args.steps):
         engine.step()
     prof.disable()
-    wall = time.perf_counter() - wall
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     comm.Barrier()
     stats = pstats.Stats(prof).stats
 
@@ -108,7 +108,8 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
 
     c = engine.forces.contact
     out = {"case": case, "rank": comm.rank, "ranks": comm.size, "adaptive": args.adaptive,
-           "warm_steps": args.warm, "warm_time": args.warm_time, "steps_before": engine.step_count - args.steps, "steps": args.steps, "wall_s": wall, "contact_nodes": len(engine.node_body),
+           "warm_steps": args.warm, "warm_time": args.warm_time, "steps_before": engine.step_count - args.steps,
+           "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "contact_nodes": len(engine.node_body),
            "candidates": len(c.pa), "active_pairs": len(c.last_active[0]), "verlet_builds": c.builds,
            "simulated_time": engine.time, "dt_last": engine.rigid.last_dt,
            "parts_cumulative_s": {k: cum(*v) for k, v in PARTS.items()},
@@ -143,13 +144,14 @@ def main() -> None:
         return
     result = {"machine_before": machine(), "runs": []}
     for ranks in args.ranks:
-        result["runs"] += rerun(__file__, ranks, ["--cases", *args.cases, "--steps", str(args.steps),
-                                                  "--warm", str(args.warm), "--warm-time", str(args.warm_time)] + (["--adaptive"] if args.adaptive else []))
+        flags = ["--cases", *args.cases, "--steps", str(args.steps), "--warm", str(args.warm),
+                 "--warm-time", str(args.warm_time)] + (["--adaptive"] if args.adaptive else [])
+        result["runs"] += rerun(__file__, ranks, flags)
     result["machine_after"] = machine()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     for r in result["runs"]:
-        print(r["case"], r["ranks"], r["rank"], f"{r['wall_s']:.2f}s", r["active_pairs"],
+        print(r["case"], r["ranks"], r["rank"], f"{r['wall_s']:.2f}s wall {r['cpu_s']:.2f}s cpu", r["active_pairs"],
               {k: round(v, 3) for k, v in r["parts_cumulative_s"].items()})
 
 

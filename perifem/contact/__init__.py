@@ -114,6 +114,8 @@ class ContactModel:
         self.key_base = int(self.comm.allreduce(local_max, op=MPI.MAX))
         self._ints = np.column_stack([nodes.gid[self.bidx], nodes.grain[self.bidx], nodes.gtype[self.bidx]])
         self._vm = np.column_stack([nodes.volume[self.bidx], nodes.mass[self.bidx]])
+        self._scratch: tuple[np.ndarray, np.ndarray] | None = None  # zero sums and counts of the kernel
+        self._halo_rows: tuple[np.ndarray, np.ndarray] | None = None  # owned + halo positions, velocities
 
     @property
     def builds(self) -> int:
@@ -143,6 +145,17 @@ class ContactModel:
         self.n_candidates = self._count(slice(None))
         return X, V
 
+    def _with_halo(self, xb: np.ndarray, vb: np.ndarray, hx: np.ndarray, hv: np.ndarray) -> tuple[np.ndarray,
+                                                                                                np.ndarray]:
+        """Owned then halo rows of the positions and velocities, in buffers kept between steps
+        (the values of ``np.vstack``; valid until the next evaluation)."""
+        n, dim = len(xb) + len(hx), xb.shape[1]
+        if self._halo_rows is None or self._halo_rows[0].shape != (n, dim):
+            self._halo_rows = (np.empty((n, dim)), np.empty((n, dim)))
+        X, V = self._halo_rows
+        X[:len(xb)], X[len(xb):], V[:len(xb)], V[len(xb):] = xb, hx, vb, hv
+        return X, V
+
     def _count(self, which: np.ndarray) -> float:
         """Pairs counted once over all ranks: a pair with a halo node weighs 1/2 on each rank."""
         w = float(self.pweight[which].sum())
@@ -170,7 +183,7 @@ class ContactModel:
             X, V = self._rebuild(xb, vb)
         else:
             hx, hv = self.halo.update(xb, vb)
-            X, V = (np.vstack([xb, hx]), np.vstack([vb, hv])) if len(hx) else (xb, vb)
+            X, V = self._with_halo(xb, vb, hx, hv) if len(hx) else (xb, vb)
         a, b = self.pa, self.pb
         kernel = grain_kernel() if self.damping == "node" else None
         if kernel is not None:
@@ -223,16 +236,19 @@ class ContactModel:
                          stats: ContactStats) -> ContactStats:
         """:meth:`forces` by the compiled pass (node damping; the same forces as the numpy path)."""
         h, law = self.history, self.plaw
-        acc, keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, energy = kernel(
+        dim = X.shape[1]
+        if self._scratch is None or self._scratch[0].shape != (self.nb, dim):
+            self._scratch = (np.zeros((self.nb, dim)), np.zeros(self.nb, np.int64))
+        sums = out if every else np.zeros((self.nb, dim))  # the kernel adds at the touched nodes only
+        keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, energy = kernel(
             np.ascontiguousarray(X), np.ascontiguousarray(V), self.pa, self.pb, law["Rc"], law["zeta"], law["mu"],
-            law["kt_ratio"], self.pk, self.pm, self.pkey, self.pweight, self.nb, h.keys, h.xi, h.rel)
+            law["kt_ratio"], self.pk, self.pm, self.pkey, self.pweight, self.nb, h.keys, h.xi, h.rel, sums,
+            *self._scratch)
         self.history.store(keys, xi, rel)
         self.last_active = (self.pa[act], self.pb[act], X, V)
         if len(act):
-            if every:
-                out += acc
-            else:
-                out[self.bidx] += acc
+            if not every:
+                out[self.bidx] += sums
             serial = self.comm.size == 1
             stats.n_active = int(round(w_act)) if serial else w_act
             stats.n_sliding = int(round(w_slide)) if serial else w_slide

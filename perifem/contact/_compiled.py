@@ -156,42 +156,58 @@ def walls(xb, v, bidx, node, plane, wall, keys, normal, P, Rc, zeta, mu, kt_rati
 
 
 @_JIT
-def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel):
+def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel, out, acc, partners):
+    """The grain-pair pass; adds the nodal sums into ``out`` (nb, dim) at the touched nodes only.
+    ``acc`` (nb, dim) and ``partners`` (nb,) are zero scratch arrays, left zero on return."""
     dim = X.shape[1]
     m = pa.shape[0]
-    d = np.empty((m, dim))
     r = np.empty(m)
     for p in range(m):
-        acc = 0.0
+        acc2 = 0.0
         for c in range(dim):
-            d[p, c] = X[pb[p], c] - X[pa[p], c]
-            acc += d[p, c] * d[p, c]
-        r[p] = np.sqrt(acc)
+            dc = X[pb[p], c] - X[pa[p], c]
+            acc2 += dc * dc
+        r[p] = np.sqrt(acc2)
     act = _below(r, Rc)
     keys, scalars, vectors, row = _gather(act, r, pkey, pk, pm, Rc, zeta, mu, kt_ratio, h_keys, dim)
     for i in range(act.shape[0]):
         p = act[i]
         inv = max(r[p], 1e-300)
         for c in range(dim):
-            vectors[0, i, c] = d[p, c] / inv
-            vectors[1, i, c] = -d[p, c]
+            dc = X[pb[p], c] - X[pa[p], c]
+            vectors[0, i, c] = dc / inv
+            vectors[1, i, c] = -dc
             vectors[4, i, c] = V[pa[p], c] - V[pb[p], c]
     force, xi, energy, sliding = _evaluate(scalars, vectors, row, h_xi, h_rel)
-    acc = np.zeros((nb, dim))
-    partners = np.zeros(nb, np.int64)
     n_act = act.shape[0]
+    touched = np.empty(2 * n_act, np.int64)
+    n_touched = 0
     for i in range(n_act):  # the a-sides, then the b-sides (the order of a bincount over [a, b])
         a = pa[act[i]]
         if a < nb:
+            if partners[a] == 0:
+                touched[n_touched] = a
+                n_touched += 1
             partners[a] += 1
             for c in range(dim):
                 acc[a, c] += force[i, c]
     for i in range(n_act):
         b = pb[act[i]]
         if b < nb:
+            if partners[b] == 0:
+                touched[n_touched] = b
+                n_touched += 1
             partners[b] += 1
             for c in range(dim):
                 acc[b, c] += -force[i, c]
+    most = 0
+    for j in range(n_touched):  # out += acc where acc is not zero; the scratch back to zero
+        t = touched[j]
+        for c in range(dim):
+            out[t, c] += acc[t, c]
+            acc[t, c] = 0.0
+        most = max(most, partners[t])
+        partners[t] = 0
     w_act, w_slide, total = 0.0, 0.0, 0.0
     ratio, overlap = np.inf, -np.inf
     for i in range(n_act):
@@ -201,17 +217,43 @@ def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_ke
         total += energy[i] * w
         ratio = min(ratio, scalars[0, i] / scalars[3, i])
         overlap = max(overlap, scalars[3, i] - scalars[0, i])
-    most = partners.max() if nb else 0
-    return acc, keys, xi, vectors[1].copy(), act, w_act, w_slide, ratio, overlap, most, total
+    return keys, xi, vectors[1].copy(), act, w_act, w_slide, ratio, overlap, most, total
+
+
+@_JIT
+def _max_rows2(a, b, dim):
+    """Largest |a_i - b_i|^2 over rows of ``dim`` (2 or 3) columns: four running maxima over
+    consecutive rows (independent chains the CPU overlaps), squares summed in axis order."""
+    n = a.shape[0]
+    m = np.zeros(4)
+    i = 0
+    while i + 4 <= n:
+        for k in range(4):
+            j = i + k
+            d = (a[j, 0] - b[j, 0]) ** 2 + (a[j, 1] - b[j, 1]) ** 2
+            if dim == 3:
+                d += (a[j, 2] - b[j, 2]) ** 2
+            m[k] = d if d > m[k] else m[k]
+        i += 4
+    for j in range(i, n):
+        d = (a[j, 0] - b[j, 0]) ** 2 + (a[j, 1] - b[j, 1]) ** 2
+        if dim == 3:
+            d += (a[j, 2] - b[j, 2]) ** 2
+        m[0] = d if d > m[0] else m[0]
+    return max(max(m[0], m[1]), max(m[2], m[3]))
 
 
 @_JIT
 def max_distance(a, b):
-    """Largest row distance |a_i - b_i| (0 for no rows)."""
+    """Largest row distance |a_i - b_i| (0 for no rows): the maximum of the same squares in any
+    order, so the same value as one running maximum."""
+    dim = a.shape[1]
+    if dim == 2 or dim == 3:
+        return np.sqrt(_max_rows2(a, b, dim))
     best = 0.0
     for i in range(a.shape[0]):
         acc = 0.0
-        for d in range(a.shape[1]):
+        for d in range(dim):
             acc += (a[i, d] - b[i, d]) ** 2
         best = max(best, acc)
     return np.sqrt(best)

@@ -165,8 +165,8 @@ class WallSet:
     def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
         """Add wall forces (N) on the owned nodes to ``out``; return the reactions (n_walls, dim).
 
-        Collective (one allreduce of the reactions). Also sets ``max_overlap`` (m) and ``energy``
-        (J, global).
+        Collective (one gather of the reactions, energy and overlap). Also sets ``max_overlap`` (m)
+        and ``energy`` (J, global).
         """
         dim = x.shape[1]
         nw = len(self.walls)
@@ -208,11 +208,16 @@ class WallSet:
         return self._reduced(react, overlap, float(res.energy.sum()))
 
     def _reduced(self, react: np.ndarray, overlap: float, energy: float) -> np.ndarray:
-        """Sum the reactions and energy and take the largest overlap over ranks; keep and return."""
+        """Sum the reactions and energy and take the largest overlap over ranks (one collective: every
+        rank's values gathered and summed in rank order); keep and return."""
         if self.comm.size > 1:
-            self.comm.Allreduce(MPI.IN_PLACE, react, op=MPI.SUM)
-            overlap = self.comm.allreduce(overlap, op=MPI.MAX)
-            energy = self.comm.allreduce(energy, op=MPI.SUM)
+            mine = np.concatenate([react.ravel(), [energy, overlap]])
+            every = np.empty((self.comm.size, len(mine)))
+            self.comm.Allgather(mine, every)
+            react = every[0, :-2].reshape(react.shape).copy()
+            for row in every[1:]:  # rank order: the same sums on every rank
+                react += row[:-2].reshape(react.shape)
+            energy, overlap = float(every[:, -2].sum()), float(every[:, -1].max())
         self.reactions, self.max_overlap, self.energy = react, overlap, energy
         return react
 

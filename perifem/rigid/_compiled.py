@@ -17,13 +17,17 @@ def move_nodes_2d(pos, vel, node_body, r, xn, vn):
     c, s = np.empty(nb), np.empty(nb)
     for b in range(nb):
         c[b], s[b] = np.cos(pos[b, 2]), np.sin(pos[b, 2])
-    for i in range(node_body.shape[0]):
+    n = node_body.shape[0]
+    i = 0
+    while i < n:  # a run of nodes of one body: its values loaded once
         b = node_body[i]
-        ax = c[b] * r[i, 0] - s[b] * r[i, 1]
-        ay = c[b] * r[i, 1] + s[b] * r[i, 0]
-        xn[i, 0], xn[i, 1] = pos[b, 0] + ax, pos[b, 1] + ay
-        w = vel[b, 2]
-        vn[i, 0], vn[i, 1] = vel[b, 0] + (0.0 * ax - w * ay), vel[b, 1] + (0.0 * ay + w * ax)
+        cb, sb, px, py, vx, vy, w = c[b], s[b], pos[b, 0], pos[b, 1], vel[b, 0], vel[b, 1], vel[b, 2]
+        while i < n and node_body[i] == b:
+            ax = cb * r[i, 0] - sb * r[i, 1]
+            ay = cb * r[i, 1] + sb * r[i, 0]
+            xn[i, 0], xn[i, 1] = px + ax, py + ay
+            vn[i, 0], vn[i, 1] = vx + (0.0 * ax - w * ay), vy + (0.0 * ay + w * ax)
+            i += 1
 
 
 @_JIT
@@ -31,12 +35,19 @@ def loads_2d(xn, f, pos, node_body, weight, load):
     """Body loads ``load`` (N, 3: fx, fy, torque) from the node forces ``f`` at ``xn`` plus ``weight``."""
     nb = load.shape[0]
     acc = np.zeros((nb, 3))
-    for i in range(node_body.shape[0]):
+    n = node_body.shape[0]
+    i = 0
+    while i < n:  # a run of nodes of one body: its sums in registers, the same additions in order
         b = node_body[i]
-        lx, ly = xn[i, 0] - pos[b, 0], xn[i, 1] - pos[b, 1]
-        acc[b, 0] += f[i, 0]
-        acc[b, 1] += f[i, 1]
-        acc[b, 2] += lx * f[i, 1] + (-ly) * f[i, 0]
+        sx, sy, st = acc[b, 0], acc[b, 1], acc[b, 2]
+        px, py = pos[b, 0], pos[b, 1]
+        while i < n and node_body[i] == b:
+            lx, ly = xn[i, 0] - px, xn[i, 1] - py
+            sx += f[i, 0]
+            sy += f[i, 1]
+            st += lx * f[i, 1] + (-ly) * f[i, 0]
+            i += 1
+        acc[b, 0], acc[b, 1], acc[b, 2] = sx, sy, st
     for b in range(nb):
         load[b, 0], load[b, 1], load[b, 2] = weight[b, 0] + acc[b, 0], weight[b, 1] + acc[b, 1], acc[b, 2]
 
@@ -48,15 +59,23 @@ def move_nodes_3d(x, v, R, w, node_body, r, xn, vn):
     body (principal) frame: arm = R r, xn = x + arm, vn = v + w x arm. The three terms of R r
     are summed as numpy's ``einsum("nij,nj->ni")`` sums them, (0 + 2) + 1 (the numpy path's order;
     ``tests/test_rigid_kernels.py`` checks it bit for bit)."""
-    for i in range(node_body.shape[0]):
+    n = node_body.shape[0]
+    i = 0
+    while i < n:  # a run of nodes of one body: its values loaded once
         b = node_body[i]
-        a0 = (R[b, 0, 0] * r[i, 0] + R[b, 0, 2] * r[i, 2]) + R[b, 0, 1] * r[i, 1]
-        a1 = (R[b, 1, 0] * r[i, 0] + R[b, 1, 2] * r[i, 2]) + R[b, 1, 1] * r[i, 1]
-        a2 = (R[b, 2, 0] * r[i, 0] + R[b, 2, 2] * r[i, 2]) + R[b, 2, 1] * r[i, 1]
-        xn[i, 0], xn[i, 1], xn[i, 2] = x[b, 0] + a0, x[b, 1] + a1, x[b, 2] + a2
-        vn[i, 0] = v[b, 0] + (w[b, 1] * a2 - w[b, 2] * a1)
-        vn[i, 1] = v[b, 1] + (w[b, 2] * a0 - w[b, 0] * a2)
-        vn[i, 2] = v[b, 2] + (w[b, 0] * a1 - w[b, 1] * a0)
+        r00, r01, r02, r10, r11, r12 = R[b, 0, 0], R[b, 0, 1], R[b, 0, 2], R[b, 1, 0], R[b, 1, 1], R[b, 1, 2]
+        r20, r21, r22 = R[b, 2, 0], R[b, 2, 1], R[b, 2, 2]
+        x0, x1, x2, v0, v1, v2 = x[b, 0], x[b, 1], x[b, 2], v[b, 0], v[b, 1], v[b, 2]
+        w0, w1, w2 = w[b, 0], w[b, 1], w[b, 2]
+        while i < n and node_body[i] == b:
+            a0 = (r00 * r[i, 0] + r02 * r[i, 2]) + r01 * r[i, 1]
+            a1 = (r10 * r[i, 0] + r12 * r[i, 2]) + r11 * r[i, 1]
+            a2 = (r20 * r[i, 0] + r22 * r[i, 2]) + r21 * r[i, 1]
+            xn[i, 0], xn[i, 1], xn[i, 2] = x0 + a0, x1 + a1, x2 + a2
+            vn[i, 0] = v0 + (w1 * a2 - w2 * a1)
+            vn[i, 1] = v1 + (w2 * a0 - w0 * a2)
+            vn[i, 2] = v2 + (w0 * a1 - w1 * a0)
+            i += 1
 
 
 @_JIT
@@ -65,15 +84,22 @@ def loads_3d(xn, f, x, node_body, weight, force, torque):
     arm x f with the arm xn - x, summed over the nodes in order."""
     nb = force.shape[0]
     acc = np.zeros((nb, 6))
-    for i in range(node_body.shape[0]):
+    n = node_body.shape[0]
+    i = 0
+    while i < n:  # a run of nodes of one body: its sums in registers, the same additions in order
         b = node_body[i]
-        l0, l1, l2 = xn[i, 0] - x[b, 0], xn[i, 1] - x[b, 1], xn[i, 2] - x[b, 2]
-        acc[b, 0] += f[i, 0]
-        acc[b, 1] += f[i, 1]
-        acc[b, 2] += f[i, 2]
-        acc[b, 3] += l1 * f[i, 2] - l2 * f[i, 1]
-        acc[b, 4] += l2 * f[i, 0] - l0 * f[i, 2]
-        acc[b, 5] += l0 * f[i, 1] - l1 * f[i, 0]
+        s0, s1, s2, s3, s4, s5 = acc[b, 0], acc[b, 1], acc[b, 2], acc[b, 3], acc[b, 4], acc[b, 5]
+        x0, x1, x2 = x[b, 0], x[b, 1], x[b, 2]
+        while i < n and node_body[i] == b:
+            l0, l1, l2 = xn[i, 0] - x0, xn[i, 1] - x1, xn[i, 2] - x2
+            s0 += f[i, 0]
+            s1 += f[i, 1]
+            s2 += f[i, 2]
+            s3 += l1 * f[i, 2] - l2 * f[i, 1]
+            s4 += l2 * f[i, 0] - l0 * f[i, 2]
+            s5 += l0 * f[i, 1] - l1 * f[i, 0]
+            i += 1
+        acc[b, 0], acc[b, 1], acc[b, 2], acc[b, 3], acc[b, 4], acc[b, 5] = s0, s1, s2, s3, s4, s5
     for b in range(nb):
         for d in range(3):
             force[b, d] = weight[b, d] + acc[b, d]
