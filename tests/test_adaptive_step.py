@@ -152,7 +152,7 @@ def _random_pile(rng, dim: int):
             iso.append(ContactEnds(np.array([i]), r[None], np.array([k * max(1.0, kappa)]), np.zeros(1),
                                    w_iso[e], w_iso[other]))
             per_normal.append(ContactEnds(np.array([i]), r[None], np.array([k]), np.zeros(1), w_n[e], w_n[other],
-                                          nrm[None], np.array([kappa])))
+                                          nrm[None], np.array([kappa]), (w_iso[e], w_iso[other])))
     s = 1.0 / np.sqrt(np.column_stack([mass] * dim + [inertia]).ravel())
     exact = math.sqrt(np.linalg.eigvalsh(s[:, None] * K * s[None, :]).max())
     return mass, inertia, exact, ContactEnds.concatenate(iso), ContactEnds.concatenate(per_normal)
@@ -161,15 +161,18 @@ def _random_pile(rng, dim: int):
 @pytest.mark.parametrize("dim", [2, 3])
 def test_per_normal_bound_is_never_below_the_exact_frequency_and_tighter(dim):
     """Springs along their own normals (rank-1 n n^T plus the tangential kappa part): the bound is
-    never below the assembled largest frequency and closer to it than the isotropic bound."""
+    never below the assembled largest frequency, on these piles never above the isotropic bound,
+    and much closer to the exact frequency."""
     rng = np.random.default_rng(11 + dim)
     iso, normal = [], []
     for _ in range(100):
         mass, inertia, exact, ends_iso, ends_n = _random_pile(rng, dim)
         iso.append(critical_step(mass, inertia, ends_iso)[1].max() / exact)
         normal.append(critical_step(mass, inertia, ends_n)[1].max() / exact)
-    assert min(iso) >= 1.0 - 1e-12 and min(normal) >= 1.0 - 1e-12
-    assert np.median(normal) < 1.1 < 1.2 < np.median(iso)
+    iso, normal = np.array(iso), np.array(normal)
+    assert iso.min() >= 1.0 - 1e-12 and normal.min() >= 1.0 - 1e-12
+    assert np.all(normal <= iso * (1 + 1e-12))
+    assert np.median(normal) < 1.1 < 1.2 < np.median(iso) and normal.max() < 1.35 < 2.0 < iso.max()
 
 
 def test_one_frictionless_pair_along_its_normal_is_exact_for_any_levers():

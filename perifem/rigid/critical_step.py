@@ -44,16 +44,19 @@ Per-pair normals (the tighter bound). A contact pair's spring is not isotropic: 
 *k* acts along the pair's unit normal *n*, the tangential one :math:`\kappa k` across it,
 :math:`S = k\,n n^T + \kappa k\,(\mathbb 1 - n n^T)` (the geometric term of a compressed central
 spring, :math:`-k\,\delta/r\,(\mathbb 1 - n n^T)`, is negative semidefinite and left out: the
-stiffness stays bounded from above). With the row :math:`J = n^T G(r)` (2D
-:math:`(n_x, n_y, r_x n_y - r_y n_x)`, 3D :math:`(n, r\times n)`) an end's block is
-:math:`k\,J^T J + \kappa k\,(G^T G - J^T J)`, and the split weights are the inverse effective
-masses along the normal, :math:`w_n = J M^{-1} J^T = 1/m + (r\times n)^T I^{-1} (r\times n)`
-(exact; the inequality holds for any :math:`s > 0`, so the tangential part takes the same
-split). A frictionless pair (:math:`\kappa = 0`) is a rank-1 spring, and the bound of one pair is
-then exact for any levers; a grain with several contacts sums rank-1 terms along their own
-normals instead of isotropic ones. The dashpot tensor is
-:math:`c\,n n^T + \sqrt\kappa\, c\,(\mathbb 1 - n n^T)` in the same way. Normals and levers are
-those of the state the bound is made in.
+stiffness stays bounded from above). Write :math:`S = S_n + S_t` with
+:math:`S_n = (1-\kappa)^+ k\,n n^T` and :math:`S_t = \kappa k\,\mathbb 1` (equal to *S* for
+:math:`\kappa \le 1`, above it otherwise); the splitting inequality holds for each part with its
+own *s*. The normal part, with the row :math:`J = n^T G(r)` (2D
+:math:`(n_x, n_y, r_x n_y - r_y n_x)`, 3D :math:`(n, r\times n)`), gives the end the block
+:math:`(1-\kappa)^+ k\,\frac{w_{n,a} + w_{n,b}}{w_{n,a}}\,J^T J` with the inverse effective masses
+along the normal, :math:`w_n = J M^{-1} J^T = 1/m + (r\times n)^T I^{-1} (r\times n)` (exact, not
+bounded); the tangential part the isotropic block above with :math:`\kappa k` and the bounds *w*.
+A frictionless pair (:math:`\kappa = 0`) is a rank-1 spring, and the bound of one pair is then
+exact for any levers; a grain with several contacts sums rank-1 terms along their own normals
+instead of isotropic ones. The dashpot tensor is :math:`c\,n n^T + \sqrt\kappa\, c\,(\mathbb 1 -
+n n^T)`, split in the same way with :math:`\sqrt\kappa`. Normals and levers are those of the
+state the bound is made in.
 """
 from __future__ import annotations
 
@@ -117,27 +120,40 @@ class ContactEnds:
         ``normal``, along the normal (:func:`normal_inverse_mass`) with it.
     normal : ndarray (e, dim), optional
         Unit normal of the contact in the end's body frame (the frame of ``lever``): the spring
-        is k n n^T + kappa k (1 - n n^T) (module docstring).
+        is k n n^T + kappa k (1 - n n^T) (module docstring), ``w_self`` and ``w_other`` are along
+        the normal.
     tangential : ndarray (e,), optional
         kappa, tangential over normal stiffness (0 without friction); with ``normal`` only.
+    w_tangential : tuple of two ndarray (e,), optional
+        The bounds (:func:`inverse_effective_mass`) of the end's body and of the other side, the
+        split of the tangential part; needed where ``tangential`` > 0.
     """
 
     def __init__(self, body: np.ndarray, lever: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
                  w_self: np.ndarray, w_other: np.ndarray, normal: np.ndarray | None = None,
-                 tangential: np.ndarray | None = None) -> None:
+                 tangential: np.ndarray | None = None,
+                 w_tangential: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         free = w_self > 0  # ends on fixed bodies carry no dof
-        share = (w_self[free] + w_other[free]) / w_self[free]
         self.body, self.lever = np.asarray(body)[free], np.asarray(lever, float)[free]
-        k, c = stiffness[free] * share, damping[free] * share
+        k, c = np.asarray(stiffness, float)[free], np.asarray(damping, float)[free]
+        share = (w_self[free] + w_other[free]) / w_self[free]
         if normal is None:  # isotropic: the whole of k', c' on G^T G
-            self.k_iso, self.c_iso = k, c
+            self.k_iso, self.c_iso = k * share, c * share
             self.row, self.k_row, self.c_row = None, np.zeros(len(k)), np.zeros(len(k))
             return
         kappa = np.zeros(len(k)) if tangential is None else np.asarray(tangential, float)[free]
         root = np.sqrt(kappa)
-        self.k_iso, self.c_iso = kappa * k, root * c
+        if w_tangential is None:
+            if np.any(kappa > 0):
+                raise ValueError("ContactEnds: w_tangential is needed for ends with tangential > 0")
+            share_t = np.zeros(len(k))
+        else:
+            ws, wo = (np.asarray(w, float)[free] for w in w_tangential)
+            share_t = np.where(kappa > 0, (ws + wo) / np.where(ws > 0, ws, 1.0), 0.0)
+        self.k_iso, self.c_iso = kappa * k * share_t, root * c * share_t
         self.row = _normal_row(self.lever, np.asarray(normal, float)[free])
-        self.k_row, self.c_row = (1.0 - kappa) * k, (1.0 - root) * c
+        self.k_row = np.maximum(1.0 - kappa, 0.0) * k * share
+        self.c_row = np.maximum(1.0 - root, 0.0) * c * share
 
     @staticmethod
     def concatenate(parts: list["ContactEnds"]) -> "ContactEnds":

@@ -14,11 +14,11 @@ The reach grows with the step: the step from the springs within reach at the sta
 springs within the reach of the doubled step allow it.
 Each pair is a spring along its normal (the unit vector between its two nodes now; a wall's
 normal for a node near a wall), :math:`k = K_n V_a V_b` (N/m), with the tangential spring
-:math:`\kappa k` across it when the pair has friction, and each end weighs it with the inverse
-effective masses of the two grains along that normal, :math:`w_n = 1/m + (r\times n)^T I^{-1}
-(r\times n)` (1/kg; the per-pair form of :mod:`perifem.rigid.critical_step`; the node of another
-rank's grain brings its mass, lever and inverse inertia through the contact halo at each
-estimate). A settled pile has few
+:math:`\kappa k` across it when the pair has friction; each end weighs the normal part with the
+inverse effective masses of the two grains along that normal, :math:`w_n = 1/m + (r\times n)^T
+I^{-1} (r\times n)` (1/kg), the tangential part with their bounds :math:`1/m + |r|^2/I_{min}`
+(the per-pair form of :mod:`perifem.rigid.critical_step`; the node of another rank's grain brings
+its mass, lever and inverse inertia through the contact halo at each estimate). A settled pile has few
 active springs against many candidates (a pile of 12 crosses: 22 of 126), so taking every
 candidate would bound the step 3 times lower. The step is
 
@@ -45,7 +45,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.rigid import RigidSystem
-from perifem.rigid.critical_step import ContactEnds, critical_step
+from perifem.rigid.critical_step import ContactEnds, critical_step, inverse_effective_mass
 from perifem.solver.time_step import choose_time_step
 
 __all__ = ["AdaptiveStep", "ESTIMATE_EVERY"]
@@ -112,9 +112,9 @@ class AdaptiveStep:
         return horizon, self.g * horizon**2
 
     def _mobility(self, x: np.ndarray) -> np.ndarray:
-        """Per owned node and its halo copies: 1/m (1/kg), the space-frame lever (m) and the
-        space-frame inverse inertia (1/(kg m^2); 2D one column, 3D 9), zeros on fixed bodies
-        (collective: the halo exchange)."""
+        """Per owned node and its halo copies: 1/m (1/kg), the space-frame lever (m), the
+        space-frame inverse inertia (1/(kg m^2); 2D one column, 3D 9) and the bound
+        1/m + |r|^2/I_min (1/kg), zeros on fixed bodies (collective: the halo exchange)."""
         s, c = self.rigid, self.forces.contact
         nb = s.node_body
         free = (~s.fixed).astype(float)
@@ -123,7 +123,8 @@ class AdaptiveStep:
         else:
             Q = s.rotation()
             inv_inertia = np.einsum("bij,bj,bkj->bik", Q, free[:, None] / s.inertia, Q).reshape(-1, 9)
-        rows = np.column_stack([(free / s.mass)[nb], x - s.x[nb], inv_inertia[nb]])
+        bound = inverse_effective_mass(s.mass[nb], s.inertia[nb], s.r_body, s.fixed[nb])
+        rows = np.column_stack([(free / s.mass)[nb], x - s.x[nb], inv_inertia[nb], bound])
         halo = c.halo.update(rows)[0]
         return np.vstack([rows, halo]) if len(halo) else rows
 
@@ -137,7 +138,7 @@ class AdaptiveStep:
             turn = arm[:, 0] * normal[:, 1] - arm[:, 1] * normal[:, 0]
             return mob[:, 0] + mob[:, 3] * turn**2
         turn = np.cross(arm, normal)
-        return mob[:, 0] + np.einsum("ei,eij,ej->e", turn, mob[:, 4:].reshape(-1, 3, 3), turn)
+        return mob[:, 0] + np.einsum("ei,eij,ej->e", turn, mob[:, 4:13].reshape(-1, 3, 3), turn)
 
     def _to_body(self, body: np.ndarray, normal: np.ndarray) -> np.ndarray:
         """Space-frame directions (e, dim) turned into the (principal) frames of ``body``."""
@@ -150,8 +151,8 @@ class AdaptiveStep:
     def _springs(self, x: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
         """Every spring end within reach at the cap: its body, lever and normal (body frame), normal
         k (N/m) and c (N s/m), kappa (tangential over normal stiffness, 0 without friction), the
-        inverse effective masses of both sides along the normal, gap and approach speed (module
-        docstring)."""
+        inverse effective masses of both sides along the normal and their bounds (the tangential
+        split), gap and approach speed (module docstring)."""
         c, s = self.forces.contact, self.rigid
         nb = s.node_body
         horizon, fall = self._reach(self.cap)
@@ -171,11 +172,12 @@ class AdaptiveStep:
         mob = self._mobility(x)  # collective
         wa, wb = self._along(mob[a], normal), self._along(mob[b], normal)
         parts = []
-        for me, w_me, w_other in ((a, wa, wb), (b, wb, wa)):
+        for me, other, w_me, w_other in ((a, b, wa, wb), (b, a, wb, wa)):
             own = me < c.nb
             i = me[own]
             parts.append((nb[i], s.r_body[i], self._to_body(nb[i], normal[own]), k[own], damp[own], kappa[own],
-                          w_me[own], w_other[own], gap[own], closing[own]))
+                          w_me[own], w_other[own], mob[i, -1], mob[other[own], -1], gap[own],
+                          closing[own]))
         walls = self.forces.walls
         if walls is not None and len(walls.walls):
             gt = c.nodes.gtype[c.bidx]
@@ -190,8 +192,10 @@ class AdaptiveStep:
             dw = 2.0 * walls.table["zeta"][wall, gt[node]] * np.sqrt(kw * c.nodes.mass[c.bidx][node])
             n_w = walls.normal[plane]
             parts.append((nb[node], s.r_body[node], self._to_body(nb[node], n_w), kw, dw, kappa_w,
-                          self._along(mob[node], n_w), np.zeros(len(node)), gap_w[node, plane], speed[node, plane]))
-        names = ("body", "lever", "normal", "k", "c", "kappa", "w_self", "w_other", "gap", "closing")
+                          self._along(mob[node], n_w), np.zeros(len(node)), mob[node, -1], np.zeros(len(node)),
+                          gap_w[node, plane], speed[node, plane]))
+        names = ("body", "lever", "normal", "k", "c", "kappa", "w_self", "w_other", "wt_self", "wt_other", "gap",
+                 "closing")
         return {f: np.concatenate([p[i] for p in parts]) for i, f in enumerate(names)}
 
     def _estimate(self, x: np.ndarray, v: np.ndarray, t: float) -> None:
@@ -203,7 +207,7 @@ class AdaptiveStep:
             horizon, fall = self._reach(dt)
             m = springs["gap"] < horizon * springs["closing"] + fall
             ends = ContactEnds(*(springs[f][m] for f in ("body", "lever", "k", "c", "w_self", "w_other", "normal",
-                                                          "kappa")))
+                                                          "kappa")), (springs["wt_self"][m], springs["wt_other"][m]))
             limit, _ = critical_step(s.mass, s.inertia, ends)
             local = float(limit.min()) if len(limit) else math.inf
             return self.comm.allreduce(local, op=MPI.MIN) if self.comm.size > 1 else local
