@@ -1,7 +1,9 @@
-"""numba loops of the 2D rigid step (imported only when numba is; see :mod:`perifem.rigid.integrator`).
+"""numba loops of the rigid step (imported only when numba is; see :mod:`perifem.rigid.integrator`):
+node placement and load sums in 2D and 3D, the 3D free-rotor drift.
 
-The same floating-point operations as the complex-number numpy path, in the same order, so both
-give the same node states and body loads; module-level for numba's disk cache.
+The same floating-point operations as the numpy path, in the same order, so both give the same
+node states, body loads and orientations (``tests/test_rigid_kernels.py``: the same trajectory
+bit for bit); module-level for numba's disk cache.
 """
 import numba
 import numpy as np
@@ -104,3 +106,31 @@ def loads_3d(xn, f, x, node_body, weight, force, torque):
         for d in range(3):
             force[b, d] = weight[b, d] + acc[b, d]
             torque[b, d] = acc[b, 3 + d]
+
+
+@_JIT
+def free_rotor_drift(q, pi, moments, h):
+    """The five exact rotations R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2) of
+    :func:`perifem.rigid.integrator.free_rotor_drift` in place on ``q`` (N, 4) and ``pi`` (N, 3), before the normalisation: per part the numpy path's
+    operations in its order (the Hamilton product with the zero components of the axis
+    quaternion included, its dot product summed in axis order)."""
+    dq = np.zeros(4)
+    for b in range(q.shape[0]):
+        for part in range(5):
+            k = 1 if part == 1 or part == 3 else (2 if part == 2 else 0)
+            step = h if part == 2 else 0.5 * h
+            phi = step * pi[b, k] / moments[b, k]
+            c, s = np.cos(phi), np.sin(phi)
+            i, j = (k + 1) % 3, (k + 2) % 3
+            pi_i, pi_j = pi[b, i], pi[b, j]
+            pi[b, i] = c * pi_i + s * pi_j
+            pi[b, j] = -s * pi_i + c * pi_j
+            dq[:] = 0.0
+            dq[0] = np.cos(0.5 * phi)
+            dq[1 + k] = np.sin(0.5 * phi)
+            pw, p1, p2, p3 = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
+            q1, q2, q3 = dq[1], dq[2], dq[3]
+            q[b, 0] = pw * dq[0] - ((p1 * q1 + p2 * q2) + p3 * q3)
+            q[b, 1] = (pw * q1 + dq[0] * p1) + (p2 * q3 - p3 * q2)
+            q[b, 2] = (pw * q2 + dq[0] * p2) + (p3 * q1 - p1 * q3)
+            q[b, 3] = (pw * q3 + dq[0] * p3) + (p1 * q2 - p2 * q1)

@@ -21,6 +21,9 @@ Cost per step (2D): the body state lives in packed (N, 3) arrays (x, y, angle), 
 drift is one array operation; the contact nodes are moved with complex arithmetic, a rotation
 being one complex product per node (the same floating-point operations as the 2x2 matrix
 product), into buffers allocated once. ``force_fn`` gets those buffers and must not keep them.
+In 3D too the nodes go into buffers allocated once. With numba the node placement, the load sums
+and the 3D free-rotor drift are compiled loops (:mod:`perifem.rigid._compiled`; the same
+trajectory bit for bit).
 """
 from __future__ import annotations
 
@@ -90,8 +93,13 @@ def free_rotor_drift(q: np.ndarray, pi: np.ndarray, moments: np.ndarray, h: floa
     ndarray (n, 4)
         The new orientations, normalised.
     """
-    for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
-        q = _rotate_axis(q, pi, moments, k, frac * h)
+    kernels = _kernels()
+    if kernels is not None and pi.flags.c_contiguous:
+        q = np.array(q, float, order="C")
+        kernels.free_rotor_drift(q, pi, np.ascontiguousarray(moments, float), float(h))
+    else:
+        for k, frac in ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5)):
+            q = _rotate_axis(q, pi, moments, k, frac * h)
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
