@@ -82,7 +82,6 @@ class AdaptiveStep:
         self.estimate, self.limit = self.cap, math.inf
         self.estimates, self._builds, self._steps, self._estimated = 0, -1, s.steps, s.steps
         self.dt_min, self.dt_max, self.limit_min, self.limit_max = math.inf, 0.0, math.inf, 0.0
-        self.w_all: np.ndarray | None = None  # w of the owned and halo contact nodes
 
     _STATE = ("estimate", "limit", "estimates", "_builds", "_steps", "_estimated", "dt_min", "dt_max", "limit_min",
               "limit_max")
@@ -97,7 +96,6 @@ class AdaptiveStep:
         self.rigid.dt = float(row[0])
         for name, value in zip(self._STATE, row[1:]):
             setattr(self, name, int(value) if name in ("estimates", "_builds", "_steps", "_estimated") else float(value))
-        self.w_all = None
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         f = self.forces(x, v, t)
@@ -105,7 +103,7 @@ class AdaptiveStep:
         if s.steps > self._steps:  # a step of s.dt was just taken
             self.dt_min, self.dt_max, self._steps = min(self.dt_min, s.dt), max(self.dt_max, s.dt), s.steps
         rebuilt = c.builds != self._builds  # the same on every rank (a collective decision), as the step count
-        if rebuilt or self.w_all is None:
+        if rebuilt:
             self._builds = c.builds
         if rebuilt or s.steps - self._estimated >= ESTIMATE_EVERY:
             self._estimate(x, v, t)
