@@ -10,7 +10,7 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from perifem.mesh.nodes import NodeCloud
-from perifem.modal.body import ModalSystem
+from perifem.modal.body import MAX_PHASE, ModalSystem, contact_inverse_mass, contact_step, oscillator_flow
 from perifem.modal.eigen import rigid_modes
 from perifem.modal.modes import ModeSet, grain_modes, solve_modes
 from perifem.modal.stiffness import p1_stiffness, pd_stiffness
@@ -210,24 +210,19 @@ def modal_disk(dim: int, k: int = 6) -> ModeSet:
     return grain_modes(points, cells, mat, "pd", k=k, use_cache=False)
 
 
-def shadow_energy(s: ModalSystem) -> float:
-    """The quadratic invariant of velocity Verlet for each undamped mode, plus the rigid energy."""
-    w2 = s.omega_modes**2
-    return s.rigid.kinetic_energy() + 0.5 * float((s.qdot**2 + w2 * (1 - 0.25 * w2 * s.dt**2) * s.q**2).sum())
-
-
 @pytest.mark.parametrize("dim", [2, 3])
 def test_free_flight_conserves_energy_and_momentum(dim):
     modes = modal_disk(dim)
     ori = np.array([0.3]) if dim == 2 else np.array([[0.9, 0.1, 0.3, 0.2]])
     spin = np.array([2e3]) if dim == 2 else np.array([[1e3, 2e3, -5e2]])
+    # a step of 3 rad of the highest mode: free modes are exact at any step
     s = ModalSystem([modes], [0], np.zeros((1, dim)), ori, velocity=np.full((1, dim), 0.1), omega=spin,
-                    nodes="all")
+                    nodes="all", dt=3.0 / modes.omega.max())
     s.set_amplitudes(q=np.full((1, modes.k), 1e-9), qdot=np.full((1, modes.k), 1e-4))
     m = s.node_mass
     kin, ela = s.modal_energy()
     assert kin > 0 and ela > 0
-    e0, p0, l0 = shadow_energy(s), s.momentum().copy(), np.copy(s.angular_momentum())
+    e0, p0, l0 = s.energy(), s.momentum().copy(), np.copy(s.angular_momentum())
     for _ in range(40):
         s.step(10)
         x, v = s.node_state()
@@ -235,23 +230,30 @@ def test_free_flight_conserves_energy_and_momentum(dim):
         np.testing.assert_allclose((m[:, None] * x).sum(axis=0) / m.sum(), s.rigid.x[0], rtol=0, atol=1e-15)
         np.testing.assert_allclose((m[:, None] * v).sum(axis=0), p0, rtol=1e-12, atol=1e-18)
     tol = 1e-12 if dim == 2 else 1e-8  # 3D: the rotor splitting keeps the energy to O(dt^2)
-    assert shadow_energy(s) == pytest.approx(e0, rel=tol)
+    assert s.energy() == pytest.approx(e0, rel=tol)
     np.testing.assert_allclose(s.angular_momentum(), l0, rtol=1e-12, atol=1e-20)
 
 
-def test_modal_damping_decays_at_the_modal_rate():
+@pytest.mark.parametrize("zeta", [0.05, 1.0, 3.0])
+def test_free_damped_modes_follow_the_exact_solution(zeta):
+    """Under-, critically and over-damped: each mode is its exact damped oscillation, at a step of
+    0.5 to 2.2 rad (central differences: unstable beyond 2 rad, damped or not)."""
     modes = modal_disk(2, k=3)
-    zeta = 0.05
-    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1), zeta=zeta)
-    s.dt = 0.02 * s.modal_time_step()
-    s.set_amplitudes(q=np.array([[1e-9, 0.0, 0.0]]))
-    w = modes.omega[0]
-    t_end = 4 * 2 * np.pi / w
-    e0 = sum(s.modal_energy())
-    s.step(int(t_end / s.dt))
-    # energy envelope of a damped oscillator: exp(-2 zeta w t), averaged over the phase
-    ratio = sum(s.modal_energy()) / e0
-    assert ratio == pytest.approx(np.exp(-2 * zeta * w * s.t), rel=0.15)
+    w = modes.omega
+    dt = 2.2 / w[-1]
+    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1), zeta=zeta, dt=dt)
+    q0 = np.array([1e-9, -2e-9, 3e-9])
+    s.set_amplitudes(q=q0[None, :])
+    s.step(37)
+    t = 37 * dt
+    if zeta == 1.0:  # repeated root: q = (q0 + q0 w t) e^{-w t}
+        exact = (q0 + q0 * w * t) * np.exp(-w * t)
+    else:  # q = (l2 e^{l1 t} - l1 e^{l2 t}) / (l2 - l1) q0, l1,2 the roots of l^2 + 2 zeta w l + w^2
+        lam = np.array([np.roots([1.0, 2 * zeta * x, x * x]) for x in w])
+        l1, l2 = lam[:, 0], lam[:, 1]
+        exact = ((l2 * np.exp(l1 * t) - l1 * np.exp(l2 * t)) / (l2 - l1) * q0).real
+    np.testing.assert_allclose(s.q[0], exact, rtol=1e-9, atol=1e-12 * np.abs(q0).max())
+    assert s.rigid.kinetic_energy() == 0.0  # the modes carry no momentum
 
 
 def pair_spring(k: float, rc: float, store: dict):
@@ -284,11 +286,11 @@ def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
     rc = 0.6e-3 / 4
     position = np.array([[0.0, 0.0], [2e-3 + 1.5 * rc, 0.2e-3]])
     s = ModalSystem(modes, [0, len(modes) - 1], position, np.array([0.0, 0.4]),
-                    velocity=np.array([[0.2, 0.0], [-0.2, 0.0]]))
+                    velocity=np.array([[0.2, 0.0], [-0.2, 0.0]]), dt=1e-9)
     store["body"] = s.node_body
     kp = 5e6
     s.set_force_fn(pair_spring(kp, rc, store))
-    s.dt = 0.5 * min(s.modal_time_step(), s.contact_time_step(kp, 4))
+    s.dt = 0.5 * s.contact_time_step(kp, 4)
     p0, l0 = s.momentum().copy(), s.angular_momentum()
     e0 = s.energy() + store["energy"]
     peak = 0.0
@@ -317,10 +319,11 @@ def test_checkpoint_restore_continues_bit_for_bit(dim):
     velocity[:, 0] = [0.2, -0.2]
 
     def make() -> ModalSystem:
-        s = ModalSystem([modes], [0, 0], position, ori, velocity=velocity, zeta=0.02, gravity=[0.0, -9.81, 0.0][:dim])
+        s = ModalSystem([modes], [0, 0], position, ori, velocity=velocity, zeta=0.02, gravity=[0.0, -9.81, 0.0][:dim],
+                        dt=1e-9)
         store["body"] = s.node_body
         s.set_force_fn(pair_spring(5e6, rc, store))
-        s.dt = 0.5 * s.modal_time_step()
+        s.dt = 0.5 * s.contact_time_step(5e6, 4)
         return s
 
     a = make()
@@ -339,23 +342,40 @@ def test_checkpoint_restore_continues_bit_for_bit(dim):
         b.restore(saved[:, :-1], t, steps)
 
 
-def test_time_step_bounds_the_grain_on_contact_springs():
-    # a grain held by an isotropic spring k at one boundary node: the coupled stiffness in the
-    # mass-normalized coordinates (centre, angle, amplitudes) is diag(0, 0, 0, w^2) + k J^T J
-    modes = modal_disk(2, k=6)
-    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1))
-    body = s.rigid
-    X = modes.points - (modes.mass[:, None] * modes.points).sum(axis=0) / modes.mass.sum()
-    ph = modes.phi.reshape(len(modes.points), 2, modes.k)
+def _step_map(s: ModalSystem, node: int, k_pair: float, h: float) -> np.ndarray:
+    """The linearized step map of a 2D grain held by an isotropic spring ``k_pair`` (N/m) at one
+    contact node, in the mass-normalized coordinates (centre, angle, amplitudes) and their rates."""
+    s.dt = h
+    modes, body = s.modes[0], s.rigid
+    X = s._X[node]
+    ph = modes.phi.reshape(len(modes.points), 2, modes.k)[s.node_index[node]]
     scale = np.concatenate([np.full(2, body.mass[0] ** -0.5), [body.inertia[0] ** -0.5], np.ones(modes.k)])
-    for k_pair in (1e5, 1e7, 1e9):
-        lam_max = 0.0
-        for i in np.flatnonzero(modes.boundary):
-            J = np.hstack([np.eye(2), [[-X[i, 1]], [X[i, 0]]], ph[i]]) * scale
-            Kg = np.diag(np.concatenate([np.zeros(3), modes.omega**2])) + k_pair * J.T @ J
-            lam_max = max(lam_max, np.linalg.eigvalsh(Kg).max())
-        sharp = 2.0 / np.sqrt(lam_max)
-        bound = s.time_step(k_pair, 1)
-        assert bound <= sharp * (1 + 1e-12)
-        assert bound > 0.5 * sharp  # and not far below it
-        assert bound <= min(s.modal_time_step(), s.contact_time_step(k_pair, 1))
+    J = np.hstack([np.eye(2), [[-X[1]], [X[0]]], ph]) * scale
+    n = 3 + modes.k
+    a, b, c, d = oscillator_flow(np.concatenate([np.zeros(3), modes.omega]), np.zeros(n), h)
+    free = np.block([[np.diag(a), np.diag(b)], [np.diag(c), np.diag(d)]])
+    kick = np.eye(2 * n)
+    kick[n:, :n] = -0.5 * h * k_pair * (J.T @ J)
+    return kick @ free @ kick
+
+
+@pytest.mark.parametrize("k_pair", [1e8, 1e9, 1e10])
+def test_contact_step_is_the_stability_limit_of_the_grain_on_contact_springs(k_pair):
+    """The spectral radius of the step map is 1 (bounded) at every step up to the contact bound
+    and above 1 (growth) just beyond: springs whose bound turns the highest mode by 3 rad (near
+    the impulse method's resonance at pi), 1.9 rad and 0.7 rad (the full modal compliance)."""
+    modes = modal_disk(2, k=8)
+    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1), dt=1e-9)
+    bound = contact_step(k_pair, lambda h: contact_inverse_mass(modes, s._bodies[0], h))
+    rigid = 2.0 / np.sqrt(k_pair * (1 / s.rigid.mass[0] + (s._X**2).sum(axis=1).max() / s.rigid.inertia[0]))
+    full = 2.0 / np.sqrt(k_pair * contact_inverse_mass(modes, s._bodies[0]))
+    assert bound <= min(rigid, full) * (1 + 1e-12) and bound * modes.omega.max() < np.pi
+
+    def radius(h):
+        return max(np.abs(np.linalg.eigvals(_step_map(s, i, k_pair, h))).max() for i in range(s.n))
+
+    for f in np.linspace(0.05, 1.0, 12):
+        assert radius(f * bound) < 1 + 1e-6, f  # 1 up to the rounding of the free rotation's Jordan block
+    assert radius(1.05 * bound) > 1.05
+    # the system's step: that bound, or the step that turns the highest mode by MAX_PHASE
+    assert s.contact_time_step(k_pair, 1) == pytest.approx(min(bound, MAX_PHASE / modes.omega.max()), rel=1e-12)

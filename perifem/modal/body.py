@@ -26,15 +26,36 @@ contact forces :math:`f_i` (space frame) on the deformed nodes, the equations of
 the generalized forces of the contact potential in the coordinates (c, R, q): an undamped grain
 with conservative contacts conserves the sum of these energies and the contact energy.
 
-Stepping: the kick/drift split of :class:`perifem.rigid.integrator.RigidSystem` for (c, R) (velocity
-Verlet; 3D: the Dullweber-Leimkuhler-McLachlan rotor splitting), and for q: half kick, drift,
-forces, half kick, the damping explicit in the first and implicit in the second half kick (each
-mode is then the central-difference scheme of a damped oscillator). Stable step:
-:math:`(2/\omega_k)(\sqrt{1+\zeta_k^2}-\zeta_k)` minimised over the retained modes
-(:meth:`ModalSystem.modal_time_step`); the contact limit with the effective mass of a contact
-node, :math:`1/m_{eff} = 1/M + |r|^2/I_{min} + \max_{|n|=1}|\Phi_i^T n|^2`
-(:meth:`ModalSystem.contact_time_step`); and both together, :math:`2/\sqrt{\omega_{max}^2 +
-n k/m_{eff}}` (:meth:`ModalSystem.time_step`), a bound on the coupled grain-and-springs system.
+Stepping
+--------
+A splitting into the free motion and the contact kicks (the impulse method): half kick of
+(c, R) and of :math:`\dot q` by the loads, the free drift over the step (velocity Verlet of
+:class:`perifem.rigid.integrator.RigidSystem` for (c, R); 3D: the Dullweber-Leimkuhler-McLachlan
+rotor splitting) together with the *exact* propagator of each damped modal oscillator
+(:func:`oscillator_flow`), the loads, half kick. Free modes are exact at any step, and the
+modal damping sets no limit.
+
+Stable step. Per degree of freedom *j* (rigid or modal, mass-normalized) the free map is
+:math:`q' = a_j q + b_j \dot q`, :math:`\dot q' = c_j q + a_j \dot q` (rigid: :math:`a = 1,
+b = h`; undamped mode: :math:`a = \cos\xi_j`, :math:`b = \sin\xi_j/\omega_j`,
+:math:`\xi_j = h\omega_j`), so the undamped scheme on contact springs of stiffness matrix
+:math:`K \ge 0` is the two-step recursion :math:`q_{n+1} + q_{n-1} = (2a - hbK)q_n`. Where
+every :math:`b_j > 0` (:math:`\xi_j < \pi`) this is the symmetric pencil
+:math:`B^{-1}(q_{n+1} + q_{n-1}) = (2aB^{-1} - hK)q_n`: stable iff
+:math:`h^2\lambda_{max}(C^{1/2}KC^{1/2}) \le 4`, with the compliance weights
+:math:`c_j = 2b_j/(h(1+a_j))`: 1 for the rigid motion, :math:`2\tan(\xi/2)/\xi` for a mode
+(:func:`mode_weight`: 1.09 at :math:`\xi = 1`, 1.56 at 2, unbounded at :math:`\pi`, where the
+impulse method resonates). For one contact node the largest eigenvalue is at most
+:math:`n k` times the effective inverse mass
+
+.. math:: \frac1M + \frac{|r|^2}{I_{min}} + \max_{|n|=1} \sum_k c_k\,(\Phi_{ik}^T n)^2,
+
+and :math:`h^2` times it increases with *h*: the step is the largest *h* with
+:math:`h^2 n k / m_{eff}(h) \le 4` (:func:`contact_step`), no mode turning more than
+``MAX_PHASE`` per step (:meth:`ModalSystem.contact_time_step`): a bound on the contact springs
+with the modes' compliance, not on the mode frequencies themselves (a run keeps only the modes
+that this step resolves, :func:`perifem.solver.modal_run.modal_time_step`). It is checked
+against the spectral radius of the linearized step map in the tests.
 
 Strain: :meth:`ModalSystem.max_strain` gives each grain's largest linearized stretch of its strain
 pairs (bonds or mesh edges) from its amplitudes, to compare with the critical stretch.
@@ -51,7 +72,7 @@ from perifem.modal.modes import ModeSet
 from perifem.rigid.body import RigidBody, body_from_nodes
 from perifem.rigid.integrator import RigidSystem
 
-__all__ = ["ModalSystem", "contact_inverse_mass"]
+__all__ = ["ModalSystem", "contact_inverse_mass", "contact_step", "mode_weight", "oscillator_flow", "MAX_PHASE"]
 
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -64,27 +85,92 @@ def _principal_axes(inertia: np.ndarray) -> np.ndarray:
     return P
 
 
-def _modal_compliance(ph: np.ndarray) -> np.ndarray:
-    """Largest |Phi_i^T n|^2 over unit directions n (1/kg) of each node's mode rows ``ph`` (n, dim, k):
-    the top eigenvalue of sum_k Phi_ik Phi_ik^T (at most its trace, sum_k |Phi_ik|^2)."""
-    return np.linalg.eigvalsh(np.einsum("ndk,nek->nde", ph, ph))[:, -1] if ph.shape[2] else np.zeros(len(ph))
+#: Largest phase (rad) a retained mode turns per step: the response of a mode to the contact kicks
+#: is that of a smooth force to within c - 1 = 9 % (:func:`mode_weight`).
+MAX_PHASE = 1.0
 
 
-def _inverse_mass(mass: np.ndarray, inertia_min: np.ndarray, arm: np.ndarray, phi2: np.ndarray) -> np.ndarray:
-    """Inverse effective mass (1/kg) of nodes at offsets ``arm`` (n, dim) from the centre of grains of
-    ``mass`` (kg) and smallest principal moment ``inertia_min`` (kg m^2) whose mode rows have the
-    modal compliance ``phi2`` (1/kg, :func:`_modal_compliance`): 1/M + |r|^2/I_min + max_n |Phi_i^T n|^2."""
-    return 1.0 / mass + np.einsum("nd,nd->n", arm, arm) / inertia_min + phi2
+def mode_weight(omega: np.ndarray, h: float) -> np.ndarray:
+    """Compliance weights c = 2 tan(xi/2) / xi (xi = h omega) of modes ``omega`` (rad/s) on contacts
+    stepped with ``h`` (s) (see the module docstring): 1 for ``h = 0``, inf from xi = pi."""
+    xi = h * np.asarray(omega, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(xi > 0, 2.0 * np.tan(0.5 * xi) / xi, 1.0)
+    return np.where(xi < np.pi, c, np.inf)
 
 
-def contact_inverse_mass(modes: ModeSet, body: RigidBody) -> float:
-    """Largest inverse effective mass (1/kg) of a boundary node of a grain of ``modes`` and
-    ``body`` (its mass, centroid and inertia), the one of :meth:`ModalSystem.contact_time_step`."""
+def _modal_compliance(ph: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Largest sum_k weight_k (Phi_ik^T n)^2 over unit directions n (1/kg) of each node's mode rows
+    ``ph`` (n, dim, k): the top eigenvalue of sum_k weight_k Phi_ik Phi_ik^T."""
+    if not ph.shape[2]:
+        return np.zeros(len(ph))
+    return np.linalg.eigvalsh(np.einsum("ndk,k,nek->nde", ph, weight, ph))[:, -1]
+
+
+def contact_inverse_mass(modes: ModeSet, body: RigidBody, h: float = 0.0) -> float:
+    """Largest inverse effective mass (1/kg) of a boundary node of a grain of ``modes`` and ``body``
+    (its mass, centroid and inertia) on a contact stepped with ``h`` (s):
+    1/M + |r|^2/I_min + max_n sum_k c_k (Phi_ik^T n)^2 with the weights c_k of :func:`mode_weight`
+    (``h = 0``: every mode's compliance once). ``h^2`` times it increases with ``h``."""
     sel = modes.boundary
     arm = modes.points[sel] - body.centroid
     inertia = body.inertia if modes.dim == 2 else np.linalg.eigvalsh(body.inertia).min()
-    phi2 = _modal_compliance(modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel])
-    return float(_inverse_mass(np.full(len(arm), body.mass), np.full(len(arm), inertia), arm, phi2).max())
+    ph = modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel]
+    phi2 = _modal_compliance(ph, mode_weight(modes.omega, h))
+    return float((1.0 / body.mass + np.einsum("nd,nd->n", arm, arm) / inertia + phi2).max())
+
+
+def contact_step(stiffness: float, inverse_mass: Callable[[float], float], zeta: float = 0.0,
+                 h_max: float = math.inf) -> float:
+    """Largest step h <= ``h_max`` (s) with h sqrt(stiffness inverse_mass(h)) <= 2 (sqrt(1 + zeta^2) - zeta).
+
+    Parameters
+    ----------
+    stiffness : float
+        n k: the springs on one contact node (N/m).
+    inverse_mass : callable
+        ``inverse_mass(h)`` (1/kg), with h^2 inverse_mass(h) increasing (:func:`contact_inverse_mass`
+        or a sum of two), at least that of the rigid grain.
+    zeta : float
+        Damping ratio of the springs' dashpots.
+    h_max : float
+        Largest step asked (s), e.g. ``MAX_PHASE`` over the highest mode.
+    """
+    target = 2.0 * (math.sqrt(1.0 + zeta * zeta) - zeta)
+
+    def stable(h: float) -> bool:
+        return h * math.sqrt(stiffness * inverse_mass(h)) <= target
+
+    hi = min(h_max, damped_limit(math.sqrt(stiffness * inverse_mass(0.0)), zeta))  # c >= 1: an upper bound
+    if not math.isfinite(hi) or inverse_mass(hi) <= inverse_mass(0.0) or stable(hi):
+        return hi  # without modes: the rigid grain's step as such
+    lo = 0.0
+    for _ in range(200):  # bisection: stable at lo, not at hi
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+        if hi - lo <= 1e-13 * hi:
+            break
+    return lo
+
+
+def oscillator_flow(omega: np.ndarray, zeta: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
+    """Exact propagator over ``h`` (s) of the damped oscillators q'' + 2 zeta omega q' + omega^2 q = 0.
+
+    Returns (a, b, c, d), arrays of the shape of ``omega`` (rad/s) and ``zeta``:
+    q(h) = a q + b q', q'(h) = c q + d q'. Under-, critically and over-damped alike (from the
+    exponentials of the two roots, whose real parts are never positive); omega = 0: a free drift.
+    """
+    omega, zeta = np.broadcast_arrays(np.asarray(omega, float), np.asarray(zeta, float))
+    decay = zeta * omega
+    s = omega * np.sqrt((zeta * zeta - 1.0).astype(complex))  # the roots are -decay +- s
+    ep, em = np.exp((s - decay) * h), np.exp((-s - decay) * h)
+    ech = 0.5 * (ep + em)  # exp(-decay h) cosh(s h)
+    small = np.abs(s * h) < 1e-4
+    safe = np.where(small, 1.0, s)
+    esh = np.where(small, np.exp(-decay * h) * h * (1.0 + (s * h) ** 2 / 6.0), 0.5 * (ep - em) / safe)  # e sinh(sh)/s
+    a, b = (ech + decay * esh).real, esh.real
+    c, d = (-omega * omega * esh).real, (ech - decay * esh).real
+    return a, b, c, d
 
 
 class ModalSystem:
@@ -111,8 +197,9 @@ class ModalSystem:
         work arrays (copy what must be kept).
     gravity : array-like (dim,), optional
         m/s^2.
-    dt : float, optional
-        Time step (s); default 0.8 times :meth:`modal_time_step`.
+    dt : float
+        Time step (s), e.g. a fraction of :meth:`contact_time_step` (required; any step is stable
+        for the modes themselves).
     bodies : sequence of RigidBody, optional
         Mass, centroid and inertia of each mode set's grain (e.g. the exact ones of its mesh,
         :func:`perifem.rigid.body.body_from_mesh`); default: those of the lumped nodal masses.
@@ -172,7 +259,7 @@ class ModalSystem:
             self._mesh_frames.append((X_all, np.ascontiguousarray(ph_all.reshape(len(m.points) * dim, m.k))))
         # nodes ordered by type, then grain: per type, one dense product maps amplitudes to nodes
         self._blocks = []
-        node_body, node_index, X, volume, mass, phi2 = [], [], [], [], [], []
+        node_body, node_index, X, volume, mass = [], [], [], [], []
         first = 0
         for t, (sel, Xt, ph, z) in enumerate(frames):
             grains = np.flatnonzero(self.types == t)
@@ -188,20 +275,32 @@ class ModalSystem:
             X.append(np.tile(Xt, (len(grains), 1)))
             volume.append(np.tile(m.volume[sel], len(grains)))
             mass.append(np.tile(m.mass[sel], len(grains)))
-            phi2.append(np.tile(_modal_compliance(ph), len(grains)))
         self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
         self._X = np.vstack(X)
         self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
-        self._node_phi2 = np.concatenate(phi2)
+        self._bodies = list(bodies)
         self._w2 = self.omega_modes**2
         self.force_fn = force_fn
         self.t, self.steps = 0.0, 0
-        self.dt = 0.8 * self.modal_time_step() if dt is None else float(dt)
-        if not self.dt > 0:
-            raise ValueError(f"ModalSystem: dt = {self.dt} must be > 0")
+        if dt is None:
+            raise ValueError("ModalSystem: dt is required (e.g. a fraction of contact_time_step)")
+        self.dt = dt
         self._modal_force = np.zeros((nb, k_max))
         self._update_loads()
+
+    @property
+    def dt(self) -> float:
+        """Time step (s); setting it recomputes the modal propagators."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        value = float(value)
+        if not value > 0:
+            raise ValueError(f"ModalSystem: dt = {value} must be > 0")
+        self._dt = value
+        self._flow = oscillator_flow(self.omega_modes, self.zeta, value)
 
     # --- kinematics ------------------------------------------------------------------------------
     @property
@@ -305,31 +404,28 @@ class ModalSystem:
             self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), ph.shape[0]) @ ph
 
     # --- stepping --------------------------------------------------------------------------------
-    def kick(self, h: float, implicit_damping: bool) -> None:
-        """Kick of the velocities over ``h`` (s) by the current loads."""
+    def kick(self, h: float) -> None:
+        """Kick of the rigid velocities and the modal rates over ``h`` (s) by the current loads."""
         self.rigid._kick(h)
-        acc = self._modal_force - self._w2 * self.q
-        if implicit_damping:
-            self.qdot[:] = (self.qdot + h * acc) / (1.0 + 2.0 * h * self.zeta * self.omega_modes)
-        else:
-            self.qdot += h * (acc - 2.0 * self.zeta * self.omega_modes * self.qdot)
+        self.qdot += h * self._modal_force
 
-    def drift(self, h: float) -> None:
-        """Drift of the positions, orientations and amplitudes over ``h`` (s)."""
-        self.rigid._drift(h)
-        self.q += h * self.qdot
+    def drift(self) -> None:
+        """Free motion over ``dt``: the rigid drift and the exact damped flow of every mode."""
+        self.rigid._drift(self._dt)
+        a, b, c, d = self._flow
+        self.q[:], self.qdot[:] = a * self.q + b * self.qdot, c * self.q + d * self.qdot
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` steps of ``dt``."""
-        h = self.dt
+        """Advance ``n`` steps of ``dt``: half kick, drift, loads, half kick."""
+        h = self._dt
         for _ in range(n):
-            self.kick(0.5 * h, implicit_damping=False)
-            self.drift(h)
+            self.kick(0.5 * h)
+            self.drift()
             self.t += h
             self.rigid.t = self.t
             self.steps += 1
             self._update_loads()
-            self.kick(0.5 * h, implicit_damping=True)
+            self.kick(0.5 * h)
 
     def set_force_fn(self, force_fn: ForceFn | None) -> None:
         """Set the nodal force callback and re-evaluate the loads."""
@@ -368,36 +464,16 @@ class ModalSystem:
         self.t, self.steps = float(t), int(steps)
         self.rigid.t = self.t
 
-    # --- step limits -----------------------------------------------------------------------------
-    def modal_time_step(self) -> float:
-        """Stable step of the retained modes (s), min over modes of (2/w)(sqrt(1+zeta^2) - zeta)."""
-        w, z = self.omega_modes.ravel(), self.zeta.ravel()
-        return min((damped_limit(float(a), float(b)) for a, b in zip(w[w > 0], z[w > 0])), default=np.inf)
-
-    def _contact_omega2(self, k_pair: float, n_springs: int) -> float:
-        """Largest n k / m_eff over the contact nodes (1/s^2), 1/m_eff = 1/M + |r|^2/I_min + max_n |Phi_i^T n|^2."""
-        b = self.node_body
-        rig = self.rigid
-        inertia = rig.inertia if self.dim == 2 else rig.inertia.min(axis=1)
-        inv_m = _inverse_mass(rig.mass[b], inertia[b], self._X, self._node_phi2)
-        return float(n_springs * k_pair * inv_m.max())
-
+    # --- step limit ------------------------------------------------------------------------------
     def contact_time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
         """Stable step (s) of ``n_springs`` node springs of stiffness ``k_pair`` (N/m) on one contact
-        node of a grain against a fixed wall, alone: omega^2 = n k / m_eff (the largest over nodes);
-        ``zeta``: the pair damping ratio on m_eff."""
-        return damped_limit(math.sqrt(self._contact_omega2(k_pair, n_springs)), zeta)
-
-    def time_step(self, k_pair: float, n_springs: int, zeta: float = 0.0) -> float:
-        """Stable step (s) of the retained modes and the contact springs together (undamped bound).
-
-        The stiffness of the grain in its mass-normalized coordinates is the modal diagonal plus the
-        contact springs, so (Weyl) its largest eigenvalue is at most
-        omega_max^2 + n k / m_eff; the step is the damped central-difference limit of that
-        frequency with the larger of ``zeta`` and the modal damping ratios.
-        """
-        w2 = float(self._w2.max(initial=0.0)) + self._contact_omega2(k_pair, n_springs)
-        return damped_limit(math.sqrt(w2), max(float(zeta), float(self.zeta.max(initial=0.0))))
+        node of a grain against a fixed wall, its highest mode turning at most ``MAX_PHASE`` per
+        step: :func:`contact_step` with the node's effective inverse mass
+        (:func:`contact_inverse_mass`), the smallest over the grain types; ``zeta``: the pair
+        damping ratio."""
+        return min(contact_step(n_springs * k_pair, lambda h, m=m, b=b: contact_inverse_mass(m, b, h), zeta,
+                                MAX_PHASE / m.omega.max(initial=0.0) if m.k else math.inf)
+                   for m, b in zip(self.modes, self._bodies))
 
     # --- invariants and diagnostics --------------------------------------------------------------
     def modal_energy(self) -> tuple[float, float]:

@@ -18,6 +18,8 @@ filter's label and k or the cut-off.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import json
 import os
@@ -92,6 +94,14 @@ class ModeSet:
     def mass(self) -> np.ndarray:
         """Nodal masses rho V (kg)."""
         return self.rho * self.volume
+
+    def lowest(self, k: int) -> "ModeSet":
+        """The mode set of the ``k`` lowest modes (0 <= k <= :attr:`k`)."""
+        if not 0 <= k <= self.k:
+            raise ValueError(f"ModeSet.lowest: k = {k} is not in [0, {self.k}]")
+        if k == self.k:
+            return self
+        return dataclasses.replace(self, omega=self.omega[:k], phi=self.phi[:, :k], _stretch=None)
 
     @property
     def stretch_matrix(self) -> np.ndarray:

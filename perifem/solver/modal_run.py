@@ -16,16 +16,20 @@ the deformed grains (x = c + R (X + Phi q)), with the same :class:`ContactModel`
 from the calibration pre-pass of rigid pairs (node damping calibrated to the restitution; the
 modes add their own loss on top). The modal forces are the contact forces projected on the modes.
 
-Time step: for every pair of reference meshes (and every wall and mesh), the stable step of the
-two grains on the contact springs together with their retained modes,
-:math:`2/\sqrt{\omega_{max}^2 + n k (1/m_a + 1/m_b)}` with the effective inverse mass of a
-contact node :math:`1/M + |r|^2/I_{min} + \max_{|n|=1}|\Phi_i^T n|^2`
-(:func:`perifem.modal.body.contact_inverse_mass`; an upper bound of the coupled frequency,
-Weyl), damped by the larger of the modes' damping ratio and the node dashpots' ratio on that
-effective mass (as :func:`perifem.contact.timestep.rigid_contact_time_step`: without modes, the
-rigid grains' step); it is never above the stable step of the highest retained mode alone. Then the guards of
-:mod:`perifem.solver.time_step` (``time.safety_factor``, a given ``time.dt``, the travel bound,
-``time.max_steps``, the weight held).
+Time step: the modes are stepped by their exact damped propagators and seen by the contacts
+averaged over the step (:class:`perifem.modal.ModalSystem`), so no mode bounds the step; for
+every pair of reference meshes (and every wall and mesh) it is the stable step of the contact
+springs on the effective inverse mass of a contact node of each grain,
+:math:`h^2 n k (1/m_a + 1/m_b) \le 4` with
+:math:`1/m = 1/M + |r|^2/I_{min} + \max_{|n|=1}\sum_k \min(1, (2/h\omega_k)^2)(\Phi_{ik}^T n)^2`
+(:func:`perifem.modal.body.contact_inverse_mass`, solved for h by
+:func:`perifem.modal.body.contact_step`): the rigid grains' bound plus the compliance of the
+modes the step resolves, damped by the node dashpots' ratio on that effective mass (as
+:func:`perifem.contact.timestep.rigid_contact_time_step`: without modes, the rigid grains' step).
+Then the guards of :mod:`perifem.solver.time_step` (``time.safety_factor``, a given ``time.dt``,
+the travel bound, ``time.max_steps``, the weight held). Modes far above :math:`2/h` are averaged
+out of the contacts: a ``model.mode_cutoff`` (or ``model.modes``) reaching above it adds cost
+(one column per mode) but little response.
 
 Not supported yet (refused before any work): modal grains mixed with other models in one scene,
 and fixed (kinematic) grain types or meshed walls beside modal grains.
@@ -37,6 +41,7 @@ strain energy plus the contact springs'.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -46,11 +51,11 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from perifem.contact import ContactNodes, LawTable
-from perifem.contact.timestep import damped_limit, max_partners
+from perifem.contact.timestep import max_partners
 from perifem.mesh.assembly import RigidTransform
 from perifem.mesh.cells import boundary_mask, lumped_volumes
 from perifem.modal import ModalSystem, ModeSet, grain_modes
-from perifem.modal.body import contact_inverse_mass
+from perifem.modal.body import MAX_PHASE, contact_inverse_mass, contact_step
 from perifem.pd.material import PMB, young_modulus
 from perifem.pd.segment import mesh_segment_filter
 from perifem.rigid import RigidBody, matrix_to_quaternion
@@ -116,35 +121,47 @@ def reference_modes(scene: Any, system: GrainSystem) -> list[ModeSet]:
 
 
 def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodies: list[RigidBody], laws: LawTable,
-                    wall_laws: dict, zeta: float) -> tuple[float, float]:
-    """Stable step (s) of the modal grains on their contact springs (see the module docstring) and
-    that of the highest retained mode alone (inf without modes)."""
+                    wall_laws: dict) -> tuple[float, list[int]]:
+    """Stable step (s) of the modal grains on their contact springs (see the module docstring), and
+    how many of each reference mesh's modes it resolves.
+
+    The modes are kept from the lowest up, all meshes together, while the contact step with them
+    kept (which their compliance lowers) still turns the highest kept one by at most
+    ``MAX_PHASE``: the faster ones are left out (rigid at the scale of the step)."""
     info = []
     for r, ref in enumerate(system.references):
         mask = modes[r].boundary
-        w_max = float(modes[r].omega.max(initial=0.0))
         vmax = float(modes[r].volume[mask].max())
-        info.append((int(system.reference_type[r]), ref.points[mask], vmax, modes[r].rho * vmax, w_max**2,
-                     contact_inverse_mass(modes[r], bodies[r])))
-    w_top = math.sqrt(max(i[4] for i in info))
-    mode_limit = damped_limit(w_top, zeta)
+        info.append((int(system.reference_type[r]), ref.points[mask], vmax, modes[r].rho * vmax))
 
-    def coupled(w2_modes: float, n: int, k_pair: float, inv_m: float, law_zeta: float, node_mass: float) -> float:
-        # the node dashpots act on the effective mass with the ratio zeta sqrt(n m_node / m_eff)
-        zeta_eff = law_zeta * math.sqrt(n * node_mass * inv_m)
-        return damped_limit(math.sqrt(w2_modes + n * k_pair * inv_m), max(zeta_eff, zeta))
+    def limit_with(cut: float) -> tuple[float, list[int]]:
+        kept = [int(np.searchsorted(m.omega, cut, side="right")) for m in modes]
+        inverse = [functools.partial(contact_inverse_mass, m.lowest(j), b) for m, j, b in zip(modes, kept, bodies)]
 
-    limit = mode_limit
-    for ta, pa, va, ma, w2a, inv_a in info:
-        for tb, pb, vb, mb, w2b, inv_b in info:
-            law = laws.laws.get((min(ta, tb), max(ta, tb)))
-            partners = max(max_partners(pa, law.Rc), max_partners(pb, law.Rc))
-            limit = min(limit, coupled(max(w2a, w2b), partners, law.Kn * va * vb, inv_a + inv_b, law.zeta,
-                                       ma * mb / (ma + mb)))
-        for (w, t), law in wall_laws.items():
-            if t == ta:
-                limit = min(limit, coupled(w2a, max_partners(pa, law.Rc), law.Kn * va * va, inv_a, law.zeta, ma))
-    return limit, mode_limit
+        def coupled(n: int, k_pair: float, inv_m: Callable[[float], float], law_zeta: float, node_mass: float) -> float:
+            # the node dashpots act on the effective mass with the ratio zeta sqrt(n m_node / m_eff)
+            zeta_eff = law_zeta * math.sqrt(n * node_mass * inv_m(0.0))
+            return contact_step(n * k_pair, inv_m, zeta_eff)
+
+        limit = math.inf
+        for (ta, pa, va, ma), inv_a in zip(info, inverse):
+            for (tb, pb, vb, mb), inv_b in zip(info, inverse):
+                law = laws.laws.get((min(ta, tb), max(ta, tb)))
+                partners = max(max_partners(pa, law.Rc), max_partners(pb, law.Rc))
+                limit = min(limit, coupled(partners, law.Kn * va * vb, lambda h, a=inv_a, b=inv_b: a(h) + b(h),
+                                           law.zeta, ma * mb / (ma + mb)))
+            for (w, t), law in wall_laws.items():
+                if t == ta:
+                    limit = min(limit, coupled(max_partners(pa, law.Rc), law.Kn * va * va, inv_a, law.zeta, ma))
+        return limit, kept
+
+    cuts = np.unique(np.concatenate([[0.0]] + [m.omega for m in modes]))
+    lo, hi = 0, len(cuts) - 1  # the largest cut whose step resolves it (monotone: bisection)
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        limit, _ = limit_with(cuts[mid])
+        lo, hi = (mid, hi) if limit * cuts[mid] <= MAX_PHASE * (1 + 1e-12) else (lo, mid - 1)
+    return limit_with(cuts[lo])
 
 
 class ModalEngine:
@@ -354,21 +371,24 @@ def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str]
         + ", ".join(f"{m.k}" for m in modes) + f" {scene.model.mode_method} modes per reference mesh "
         f"(highest {top:.4g} rad/s, modal damping {zeta:g}) on {comm.size} rank(s)")
     rc = check_before_calibration(scene, system, math.inf,
-                                  lambda laws, walls: modal_time_step(scene, system, modes, bodies, laws, walls,
-                                                                      zeta)[0], max_steps, log, "modal contact")
+                                  lambda laws, walls: modal_time_step(scene, system, modes, bodies, laws, walls)[0],
+                                  max_steps, log, "modal contact")
     laws, wall_laws = contact_laws(scene, system, comm, ("rigid",) * len(scene.grains), "node", log)
     zetas = named_zetas(scene, laws, wall_laws)
     log("contact damping ratio per pair (calibrated on rigid pairs): "
         + ", ".join(f"{k} {z:.4g}" for k, z in zetas.items()))
-    limit, mode_limit = modal_time_step(scene, system, modes, bodies, laws, wall_laws, zeta)
+    limit, kept = modal_time_step(scene, system, modes, bodies, laws, wall_laws)
+    if kept != [m.k for m in modes]:
+        log(f"modes resolved by the contact step (at most {MAX_PHASE:g} rad per step): " + ", ".join(
+            f"{j} of {m.k}" for m, j in zip(modes, kept)) + " per reference mesh; the faster ones are left out")
+        modes = [m.lowest(j) for m, j in zip(modes, kept)]
     _, v_admissible = rigid_time_step(scene, system, laws, wall_laws)
     v_expected = max(expected_impact_speed(scene, t) for t in range(len(scene.grains)))
     if v_expected > v_admissible:
         log(f"warning: expected impact speed {v_expected:.3g} m/s exceeds what contact stops within Rc/2 "
             f"({v_admissible:.3g} m/s): raise Kn or lower the speed")
-    ts = choose_time_step(scene, math.inf, limit, rc, "modal contact (modes and contact springs)")
+    ts = choose_time_step(scene, math.inf, limit, rc, "modal contact (contact springs on the effective mass)")
     check_run_length(scene, ts.dt, max_steps)
-    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {limit:.4g} s, highest mode alone "
-        f"{mode_limit:.4g} s)")
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {limit:.4g} s)")
     engine = ModalEngine(scene, system, modes, bodies, ts.dt, comm, laws, wall_laws)
     return ModalModel(system, engine, ts, v_admissible, laws, wall_laws, modes)
