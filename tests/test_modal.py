@@ -9,6 +9,7 @@ import pytest
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
+from perifem.compiled import configure
 from perifem.mesh.nodes import NodeCloud
 from perifem.modal.body import MAX_PHASE, ModalSystem, contact_inverse_mass, contact_step, oscillator_flow
 from perifem.modal.eigen import rigid_modes
@@ -305,6 +306,33 @@ def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
     kin, ela = s.modal_energy()
     assert kin + ela > 1e-7 * e0  # the impact excited the modes (a soft, slow contact: a little)
     assert np.all(s.max_strain() > 0)
+
+
+def test_compiled_and_numpy_steps_agree():
+    """The 2D numba loops (node states, loads, modal forces) against the numpy path: a collision of
+    two grains of two types (k = 6 and 3, zero-padded) with rotation, to rounding."""
+    points, cells = disk_mesh(1e-3, 3)
+    modes = [modal_disk(2, k=6), grain_modes(points, cells, pmb(2, 1e-3 / 3), "pd", k=3, use_cache=False)]
+    rc = 0.6e-3 / 4
+    states = []
+    for kernel in ("numpy", "numba"):
+        configure(kernel)
+        store = {"energy": 0.0}
+        s = ModalSystem(modes, [0, 1], np.array([[0.0, 0.0], [2e-3 + 0.5 * rc, 0.2e-3]]), np.array([0.0, 0.4]),
+                        velocity=np.array([[0.2, 0.0], [-0.2, 0.0]]), omega=np.array([300.0, -200.0]), dt=1e-9,
+                        gravity=[0.0, -9.81])
+        store["body"] = s.node_body
+        s.set_force_fn(pair_spring(5e6, rc, store))
+        s.dt = 0.5 * s.contact_time_step(5e6, 4)
+        peak = 0.0
+        for _ in range(30):
+            s.step(10)
+            peak = max(peak, store["energy"])
+        assert np.abs(s.q).max() > 0 and peak > 0  # they touched: deformed
+        states.append((s.state(), *s.node_state()))
+    configure(None)
+    for a, b in zip(*states):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.abs(a).max())
 
 
 @pytest.mark.parametrize("dim", [2, 3])

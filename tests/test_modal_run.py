@@ -23,6 +23,7 @@ from mpi4py import MPI
 from perifem.scene.load import SceneError
 from perifem.solver.checkpoint import CHECKPOINT
 from perifem.solver.modal_run import build_modal
+from perifem.solver.model_choice import choose_models
 from perifem.solver.run import run_scene
 
 
@@ -150,6 +151,29 @@ def test_modal_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     assert s["grain_velocity_final"] == whole["grain_velocity_final"]
     with pytest.raises(ValueError, match="written by a modal run, the scene gives a rigid run"):
         run_scene(_oblique("rigid"), tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+# --- auto ----------------------------------------------------------------------------------------
+def _auto_pair(**changes):
+    """The head-on collision (1 m/s) with both types ``auto`` and softer grains (K = 2e8 Pa: strain
+    v/c = 2.1e-3, between the small-strain and linear bounds of a material without Gc)."""
+    return _scene("two_grain_collision", "auto", **{"materials.stiff.K": 2.0e8, **changes})
+
+
+def test_auto_chooses_modal_grains_for_elastic_strains_and_keeps_the_scene_runnable(tmp_path):
+    both = choose_models(_auto_pair())
+    assert both.kinds == ("modal", "modal") and both.all_modal
+    assert all("auto -> modal" in r and "between" in r for r in both.reasons)
+    # a stiffer second type alone would be rigid: it becomes modal beside the modal one
+    hard = choose_models(_auto_pair(**{"materials.hard.rho": 1200.0, "materials.hard.K": 2.0e10,
+                                       "grains.1.material": "hard"}))
+    assert hard.kinds == ("modal", "modal") and "auto -> rigid" in hard.reasons[1]
+    assert "as another type's grains are modal" in hard.reasons[1]
+    # beside a type given rigid, the scene cannot run modal grains: peridynamic
+    given = choose_models(_auto_pair(**{"grains.1.model": "rigid"}))
+    assert given.kinds == ("peridynamic", "rigid") and "cannot run modal grains" in given.reasons[0]
+    s = run_scene(_auto_pair(**{"time.steps": 20}), tmp_path / "auto", quiet=True, comm=MPI.COMM_SELF)
+    assert s["model"] == "modal" and "auto -> modal" in s["model_reason"]
 
 
 # --- refusals ------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from mpi4py import MPI
 
 from perifem.cli import main
 from perifem.scene.load import load_scene
-from perifem.solver.model_choice import SMALL_STRAIN, choose_models
+from perifem.solver.model_choice import LINEAR_STRAIN, SMALL_STRAIN, choose_models
 from perifem.solver.rigid_run import build_rigid
 from perifem.solver.run import run_scene
 
@@ -188,8 +188,12 @@ def test_auto_chooses_from_the_expected_strain(tmp_path):
     # impact strain: free fall over H = 4 mm at g = 9.81: v = 0.28 m/s over c = sqrt(E/rho) = 1491 m/s
     assert "0.28 m/s / 1491 m/s" in stiff.reasons[0]
     assert choose_models(_settling(Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 7.5e-4
-    assert choose_models(_settling(gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)  # 6.3 m/s
-    soft = choose_models(_settling(K=2.0e6))  # c = 47 m/s: strain 6e-3
+    # 2.8 m/s: 1.9e-3 between 0.1 s0 = 7.5e-4 and 0.5 s0 = 3.8e-3; 6.3 m/s: 4.2e-3
+    assert choose_models(_settling(gravity=-1000.0, Gc=135.0)).kinds == ("modal",)
+    assert choose_models(_settling(gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)
+    elastic = choose_models(_settling(K=2.0e6))  # c = 47 m/s: strain 6e-3, below the linear bound
+    assert elastic.kinds == ("modal",) and elastic.all_modal and f"{LINEAR_STRAIN:g}" in elastic.reasons[0]
+    soft = choose_models(_settling(K=2.0e5))  # c = 15 m/s: strain 1.9e-2
     assert soft.kinds == ("peridynamic",) and "not below" in soft.reasons[0]
 
 
@@ -197,7 +201,7 @@ def test_auto_reason_lands_in_the_summary(tmp_path):
     scene = _settling()
     s = run_scene(scene, tmp_path / "rigid", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
     assert s["model"] == "rigid" and "auto -> rigid" in s["model_reason"]
-    soft = _settling(K=2.0e6)
+    soft = _settling(K=2.0e5)
     s = run_scene(soft, tmp_path / "pd", quiet=True, max_steps=20, comm=MPI.COMM_SELF)
     assert s["model"] == "peridynamic" and "auto -> peridynamic" in s["model_reason"]
 

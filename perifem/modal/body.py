@@ -63,10 +63,11 @@ pairs (bonds or mesh edges) from its amplitudes, to compare with the critical st
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from perifem.compiled import kernel_loader, optional_kernels
 from perifem.contact.timestep import damped_limit
 from perifem.modal.modes import ModeSet
 from perifem.rigid.body import RigidBody, body_from_nodes
@@ -88,6 +89,13 @@ def _principal_axes(inertia: np.ndarray) -> np.ndarray:
 #: Largest phase (rad) a retained mode turns per step: the response of a mode to the contact kicks
 #: is that of a smooth force to within c - 1 = 9 % (:func:`mode_weight`).
 MAX_PHASE = 1.0
+
+
+@kernel_loader
+def _kernels() -> Any:
+    """The numba loops of the 2D step (:mod:`perifem.modal._compiled`), or None when numba is not
+    importable or the numpy kernel is chosen (``[solver] kernel``, else ``PERIFEM_MODAL_KERNEL``)."""
+    return optional_kernels("perifem.modal._compiled", "PERIFEM_MODAL_KERNEL")
 
 
 def mode_weight(omega: np.ndarray, h: float) -> np.ndarray:
@@ -278,6 +286,9 @@ class ModalSystem:
         self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
         self._X = np.vstack(X)
+        self._node_phi = np.zeros((len(self._X), dim, k_max))  # each node's mode rows, zero-padded to k_max
+        for grains, k, nodes, ph in self._blocks:
+            self._node_phi[nodes, :, :k] = np.tile(ph.reshape(-1, dim, k), (len(grains), 1, 1))
         self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
         self._bodies = list(bodies)
         self._w2 = self.omega_modes**2
@@ -342,6 +353,12 @@ class ModalSystem:
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
+        kernels = _kernels() if self.dim == 2 else None
+        if kernels is not None:
+            x, v = np.empty((self.n, 2)), np.empty((self.n, 2))
+            kernels.place_nodes_2d(self.rigid._pos, self.rigid._vel, self.q, self.qdot, self.node_body, self._X,
+                                   self._node_phi, x, v)
+            return x, v
         return self._placed(self.node_body, self._X, self._modal_to_nodes(self.q), self._modal_to_nodes(self.qdot))
 
     def mesh_node_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -388,6 +405,12 @@ class ModalSystem:
         if f is None:
             rig.torque[:] = 0.0
             self._modal_force[:] = 0.0
+            return
+        kernels = _kernels() if dim == 2 else None
+        if kernels is not None:
+            weight = rig._load[:, :2].copy()
+            kernels.loads_2d(x, np.ascontiguousarray(f), rig._pos, self.node_body, self._node_phi, weight, rig._load,
+                             self._modal_force)
             return
         b = self.node_body
         arm = x - rig.x[b]

@@ -1,8 +1,11 @@
 r"""Which mechanics each grain type gets: ``[model] kind`` / ``grains.model``.
 
 ``peridynamic``, ``rigid`` and ``modal`` are taken as given (``modal``: every grain type of the scene,
-none fixed; a scene mixing modal grains with other models is refused). ``auto`` picks ``rigid`` when the grains of a
-type cannot deform or break noticeably, judged from two strain estimates:
+none fixed; a scene mixing modal grains with other models is refused). ``auto`` picks ``rigid``
+when the grains of a type cannot deform noticeably, ``modal`` (a rigid body plus its lowest
+elastic modes, :mod:`perifem.solver.modal_run`) when they deform elastically but cannot break,
+and ``peridynamic`` when they may break or strain beyond the linear range, judged from two
+strain estimates:
 
 * impact: :math:`\varepsilon_{imp} = v/c`, the largest expected approach speed over the bar wave
   speed :math:`c = \sqrt{E/\rho}` (the strain behind the front of a bar hitting a rigid wall at
@@ -13,10 +16,18 @@ type cannot deform or break noticeably, judged from two strain estimates:
   bottom.
 
 The larger of the two is compared with the critical stretch :math:`s_0` of the type's PMB
-material (from Gc and the horizon): rigid when it is below
-``RIGID_FRACTION`` times :math:`s_0`. A material without Gc (bonds never break) is compared with
-the small-strain bound ``SMALL_STRAIN`` instead, and the reason says so. The reasons are log lines
-naming the numbers; ``summary.json`` carries them as ``model_reason``.
+material (from Gc and the horizon): rigid below ``RIGID_FRACTION`` times :math:`s_0`, modal
+below ``MODAL_FRACTION`` times :math:`s_0` (a margin for the stress concentrations the estimates
+miss), peridynamic above. A material without Gc (bonds never break) is compared with the
+small-strain bound ``SMALL_STRAIN`` (rigid below) and the linear bound ``LINEAR_STRAIN`` (modal
+below: the modes are those of the linearized grain) instead, and the reason says so.
+
+Modal grains run only in scenes where every grain type is modal and free: when a type's choice is
+modal, the other ``auto`` types chosen rigid become modal too (modes that barely ring cost little),
+and when the scene cannot run modal grains (a type given or chosen peridynamic or rigid by
+name, or a fixed type) the modal choices become peridynamic (the model that covers deformation
+beside any other), each reason saying so. The reasons are log lines naming the numbers;
+``summary.json`` carries them as ``model_reason``.
 
 Mixed scenes (rigid and peridynamic types in one run) are run by the peridynamic runner, the
 rigid grains moving as bodies over their nodes (:mod:`perifem.solver.rigid_nodes`), in 2D and 3D.
@@ -31,12 +42,17 @@ import numpy as np
 
 from perifem.pd.material import PMB, young_modulus
 
-__all__ = ["ModelChoice", "choose_models", "expected_impact_speed", "RIGID_FRACTION", "SMALL_STRAIN"]
+__all__ = ["ModelChoice", "choose_models", "expected_impact_speed", "LINEAR_STRAIN", "MODAL_FRACTION",
+           "RIGID_FRACTION", "SMALL_STRAIN"]
 
 #: ``auto`` takes rigid when the expected strain is below this fraction of the critical stretch.
 RIGID_FRACTION = 0.1
-#: Strain bound for materials that never break (no Gc).
+#: ``auto`` takes modal (elastic, unbroken grains) below this fraction of the critical stretch.
+MODAL_FRACTION = 0.5
+#: Rigid strain bound for materials that never break (no Gc).
 SMALL_STRAIN = 1e-3
+#: Modal strain bound for materials that never break (no Gc): the linear range of the modes.
+LINEAR_STRAIN = 1e-2
 
 
 @dataclass(frozen=True)
@@ -94,21 +110,42 @@ def _auto(scene: Any, t: int) -> tuple[str, str]:
     static = m.rho * g_abs * height / E
     strain = max(impact, static)
     if gc is None:
-        bound, what = SMALL_STRAIN, f"the small-strain bound {SMALL_STRAIN:g} (no Gc: bonds never break)"
+        rigid, modal = SMALL_STRAIN, LINEAR_STRAIN
+        what = (f"the small-strain bound {SMALL_STRAIN:g} and the linear bound {LINEAR_STRAIN:g} "
+                "(no Gc: bonds never break)")
     else:
-        bound = RIGID_FRACTION * pmb.s0
-        what = f"{RIGID_FRACTION:g} s0 = {bound:.3g} (critical stretch s0 = {pmb.s0:.3g} from Gc = {gc:g} J/m^2)"
-    kind = "rigid" if strain < bound else "peridynamic"
+        rigid, modal = RIGID_FRACTION * pmb.s0, MODAL_FRACTION * pmb.s0
+        what = (f"{RIGID_FRACTION:g} s0 = {rigid:.3g} and {MODAL_FRACTION:g} s0 = {modal:.3g} (critical stretch "
+                f"s0 = {pmb.s0:.3g} from Gc = {gc:g} J/m^2)")
+    kind = "rigid" if strain < rigid else "modal" if strain < modal else "peridynamic"
+    where = {"rigid": "below both of", "modal": "between", "peridynamic": "not below either of"}[kind]
     reason = (f"grains[{t}] {g.name!r}: model auto -> {kind}: impact strain v/c = {v:.3g} m/s / "
               f"{pmb.wave_speed:.4g} m/s = {impact:.3g}, static strain rho g H / E = {static:.3g} "
-              f"(g = {g_abs:g} m/s^2, H = {height:g} m); the larger, {strain:.3g}, is "
-              f"{'below' if strain < bound else 'not below'} {what}")
+              f"(g = {g_abs:g} m/s^2, H = {height:g} m); the larger, {strain:.3g}, is {where} {what}")
     return kind, reason
+
+
+def _settle_modal(kinds: list, reasons: list, auto: list) -> None:
+    """Make the ``auto`` choices of a scene with modal choices runnable (see the module docstring)."""
+    if not any(kinds[t] == "modal" for t in auto):
+        return
+    others = [k for t, k in enumerate(kinds) if t not in auto or k == "peridynamic"]
+    if any(k != "modal" for k in others):  # a given or chosen non-modal type, or a fixed one (None)
+        for t in auto:
+            if kinds[t] == "modal":
+                kinds[t] = "peridynamic"
+                reasons[t] += ("; the scene cannot run modal grains (a fixed, peridynamic or given rigid "
+                               "grain type beside them): peridynamic")
+        return
+    for t in auto:
+        if kinds[t] == "rigid":
+            kinds[t] = "modal"
+            reasons[t] += "; modal, as another type's grains are modal (modal grains run only among modal grains)"
 
 
 def choose_models(scene: Any) -> ModelChoice:
     """The model of each grain type of ``scene`` (see the module docstring)."""
-    kinds, reasons = [], []
+    kinds, reasons, auto = [], [], []
     for t, g in enumerate(scene.grains):
         if g.fixed and any(g.velocity) and g.model == "peridynamic":  # the runner that moves kinematic grains
             kind, reason = "peridynamic", f"grains[{t}] {g.name!r}: fixed, moving, model peridynamic (no bonds)"
@@ -116,10 +153,12 @@ def choose_models(scene: Any) -> ModelChoice:
             kind, reason = None, f"grains[{t}] {g.name!r}: fixed (moves as prescribed; no mechanics of its own)"
         elif g.model == "auto":
             kind, reason = _auto(scene, t)
+            auto.append(t)
         else:
             kind, reason = g.model, f"grains[{t}] {g.name!r}: model {g.model} (given)"
         kinds.append(kind)
         reasons.append(reason)
+    _settle_modal(kinds, reasons, auto)
     if "modal" in kinds and any(k not in ("modal", None) for k in kinds) or "modal" in kinds and None in kinds:
         raise ValueError("grains: " + "; ".join(reasons) + ": modal grains run only in scenes where every grain "
                          "type is modal and free (mixed modal scenes and fixed grain types are not supported yet)")
