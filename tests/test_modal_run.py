@@ -101,6 +101,35 @@ def test_undamped_oblique_modal_collision_conserves_momentum_and_energy(tmp_path
     assert s["dt"] < rigid["dt"]  # the contact node is lighter on a compliant grain
 
 
+@pytest.mark.slow
+def test_mass_scaled_modes_keep_the_static_deformation_at_a_larger_step(tmp_path):
+    """A grain resting on the floor (gravity, friction, damped modes): with the modal masses times
+    25 the contact step is larger and the grain settles to the same deformation (the modes'
+    static compliance is kept); the undamped oblique collision still conserves momentum and the
+    (scaled) energy."""
+    settled = {}
+    for mu in (1.0, 25.0):
+        scene = _scene("resting_grain", "modal", **{"model.modes": 4, "model.modal_damping": 0.5,
+                                                    "model.mode_mass_scale": mu, "time.dt": ..., "time.steps": 6000})
+        model = build_modal(scene, MPI.COMM_SELF)
+        engine = model.engine
+        t_end = 6000 * 1.0e-7
+        while engine.time < t_end:
+            engine.step()
+        settled[mu] = (model.ts.dt, engine.modal.q.copy(), engine.modal.qdot.copy())
+    (dt1, q1, v1), (dt25, q25, v25) = settled[1.0], settled[25.0]
+    assert dt25 > 1.5 * dt1
+    assert np.abs(q1).max() > 0
+    np.testing.assert_allclose(q25, q1, rtol=0, atol=1e-3 * np.abs(q1).max())  # the same static deformation
+    s = run_scene(_oblique("modal", **{"model.modes": 8, "model.mode_mass_scale": 25.0, "contact.restitution": 1.0,
+                                       "contact.friction": 0.0, "time.steps": 800}), tmp_path / "mu", quiet=True,
+                  comm=MPI.COMM_SELF)
+    energy = _rows(tmp_path / "mu" / "energy.csv")
+    total = energy[:, 2] + energy[:, 3]
+    assert np.abs(total / s["kinetic_energy_initial"] - 1.0).max() < 1e-2
+    assert np.abs(s["momentum_final"]).max() < 1e-13 * 2.0 * s["kinetic_energy_initial"] / np.hypot(0.5, 0.3)
+
+
 def test_outputs_place_every_node_on_the_deformed_grain(tmp_path):
     scene = _oblique("modal", **{"model.modes": 8})
     engine = build_modal(scene, MPI.COMM_SELF).engine

@@ -115,16 +115,17 @@ def _modal_compliance(ph: np.ndarray, weight: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(np.einsum("ndk,k,nek->nde", ph, weight, ph))[:, -1]
 
 
-def contact_inverse_mass(modes: ModeSet, body: RigidBody, h: float = 0.0) -> float:
+def contact_inverse_mass(modes: ModeSet, body: RigidBody, h: float = 0.0, mass_scale: float = 1.0) -> float:
     """Largest inverse effective mass (1/kg) of a boundary node of a grain of ``modes`` and ``body``
     (its mass, centroid and inertia) on a contact stepped with ``h`` (s):
-    1/M + |r|^2/I_min + max_n sum_k c_k (Phi_ik^T n)^2 with the weights c_k of :func:`mode_weight`
+    1/M + |r|^2/I_min + max_n sum_k (c_k / mu) (Phi_ik^T n)^2 with the weights c_k of
+    :func:`mode_weight` at the frequencies omega_k / sqrt(mu) of the modal masses ``mass_scale`` = mu
     (``h = 0``: every mode's compliance once). ``h^2`` times it increases with ``h``."""
     sel = modes.boundary
     arm = modes.points[sel] - body.centroid
     inertia = body.inertia if modes.dim == 2 else np.linalg.eigvalsh(body.inertia).min()
     ph = modes.phi.reshape(len(modes.points), modes.dim, modes.k)[sel]
-    phi2 = _modal_compliance(ph, mode_weight(modes.omega, h))
+    phi2 = _modal_compliance(ph, mode_weight(modes.omega / math.sqrt(mass_scale), h) / mass_scale)
     return float((1.0 / body.mass + np.einsum("nd,nd->n", arm, arm) / inertia + phi2).max())
 
 
@@ -211,6 +212,10 @@ class ModalSystem:
     bodies : sequence of RigidBody, optional
         Mass, centroid and inertia of each mode set's grain (e.g. the exact ones of its mesh,
         :func:`perifem.rigid.body.body_from_mesh`); default: those of the lumped nodal masses.
+    mass_scale : float
+        mu >= 1: every modal mass times mu, mu qdd + 2 zeta sqrt(mu) omega qd + omega^2 q = force
+        (frequencies omega / sqrt(mu), damping ratios and static compliance kept; modal kinetic
+        energy mu qdot^2 / 2). 1: the grain's own modes.
 
     Attributes
     ----------
@@ -228,9 +233,13 @@ class ModalSystem:
                  orientation: np.ndarray, velocity: np.ndarray | None = None, omega: np.ndarray | None = None,
                  zeta: float | Sequence[np.ndarray] = 0.0, nodes: str = "boundary",
                  force_fn: ForceFn | None = None, gravity: Sequence[float] | None = None,
-                 dt: float | None = None, bodies: Sequence[RigidBody] | None = None) -> None:
+                 dt: float | None = None, bodies: Sequence[RigidBody] | None = None,
+                 mass_scale: float = 1.0) -> None:
         if nodes not in ("boundary", "all"):
             raise ValueError(f"ModalSystem: nodes = {nodes!r} is not 'boundary' or 'all'")
+        if not mass_scale >= 1.0:
+            raise ValueError(f"ModalSystem: mass_scale = {mass_scale} must be >= 1")
+        self.mass_scale = float(mass_scale)
         self.modes = list(modes)
         self.types = np.asarray(types, dtype=np.int64)
         self.dim = dim = self.modes[0].dim
@@ -286,9 +295,8 @@ class ModalSystem:
         self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
         self._X = np.vstack(X)
-        self._node_phi = np.zeros((len(self._X), dim, k_max))  # each node's mode rows, zero-padded to k_max
-        for grains, k, nodes, ph in self._blocks:
-            self._node_phi[nodes, :, :k] = np.tile(ph.reshape(-1, dim, k), (len(grains), 1, 1))
+        self._xn, self._vn = np.empty((len(self._X), dim)), np.empty((len(self._X), dim))  # contact state buffers
+        self._work = np.empty((3, len(self._X), dim))  # elastic displacements, rates, body-frame forces
         self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
         self._bodies = list(bodies)
         self._w2 = self.omega_modes**2
@@ -311,7 +319,7 @@ class ModalSystem:
         if not value > 0:
             raise ValueError(f"ModalSystem: dt = {value} must be > 0")
         self._dt = value
-        self._flow = oscillator_flow(self.omega_modes, self.zeta, value)
+        self._flow = oscillator_flow(self.omega_modes / math.sqrt(self.mass_scale), self.zeta, value)
 
     # --- kinematics ------------------------------------------------------------------------------
     @property
@@ -335,9 +343,9 @@ class ModalSystem:
             return np.column_stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]])
         return np.einsum("nji,nj->ni" if inverse else "nij,nj->ni", R, a)
 
-    def _modal_to_nodes(self, amplitudes: np.ndarray) -> np.ndarray:
-        """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max)."""
-        out = np.empty((self.n, self.dim))
+    def _modal_to_nodes(self, amplitudes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max) (into ``out``)."""
+        out = np.empty((self.n, self.dim)) if out is None else out
         for grains, k, nodes, ph in self._blocks:
             out[nodes] = (amplitudes[grains, :k] @ ph.T).reshape(-1, self.dim)
         return out
@@ -352,14 +360,18 @@ class ModalSystem:
         return self.rigid.x[b] + arm, self.rigid.v[b] + spin + self._rotate(R, udot)
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim)."""
+        """Positions (m) and velocities (m/s) of the contact nodes on the deformed grains, (n, dim) (new arrays)."""
+        x, v = self._contact_state()
+        return x.copy(), v.copy()
+
+    def _contact_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`node_state` in work arrays (2D with the numba loops: buffers overwritten each call)."""
         kernels = _kernels() if self.dim == 2 else None
-        if kernels is not None:
-            x, v = np.empty((self.n, 2)), np.empty((self.n, 2))
-            kernels.place_nodes_2d(self.rigid._pos, self.rigid._vel, self.q, self.qdot, self.node_body, self._X,
-                                   self._node_phi, x, v)
-            return x, v
-        return self._placed(self.node_body, self._X, self._modal_to_nodes(self.q), self._modal_to_nodes(self.qdot))
+        if kernels is None:
+            return self._placed(self.node_body, self._X, self._modal_to_nodes(self.q), self._modal_to_nodes(self.qdot))
+        u, udot = self._modal_to_nodes(self.q, self._work[0]), self._modal_to_nodes(self.qdot, self._work[1])
+        kernels.place_nodes_2d(self.rigid._pos, self.rigid._vel, self.node_body, self._X, u, udot, self._xn, self._vn)
+        return self._xn, self._vn
 
     def mesh_node_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Every node of every grain (not only the contact nodes) on the deformed grains, for outputs.
@@ -387,7 +399,7 @@ class ModalSystem:
         if self.force_fn is None:
             self.collect_forces(None, None)
             return
-        x, v = self.node_state()
+        x, v = self._contact_state()
         self.collect_forces(np.asarray(self.force_fn(x, v, self.t), dtype=float).reshape(-1, self.dim), x)
 
     def collect_forces(self, f: np.ndarray | None, x: np.ndarray | None) -> None:
@@ -400,7 +412,7 @@ class ModalSystem:
         x : ndarray (n, dim) or None
             The contact node positions these forces act at (:meth:`node_state` of the current state).
         """
-        rig, nb, dim = self.rigid, len(self.types), self.dim
+        rig, dim = self.rigid, self.dim
         rig.force[:] = rig.mass[:, None] * rig.gravity[None, :]
         if f is None:
             rig.torque[:] = 0.0
@@ -408,10 +420,18 @@ class ModalSystem:
             return
         kernels = _kernels() if dim == 2 else None
         if kernels is not None:
-            weight = rig._load[:, :2].copy()
-            kernels.loads_2d(x, np.ascontiguousarray(f), rig._pos, self.node_body, self._node_phi, weight, rig._load,
-                             self._modal_force)
-            return
+            f_body = self._work[2]
+            kernels.loads_2d(x, np.ascontiguousarray(f), rig._pos, self.node_body, rig._load[:, :2].copy(), rig._load,
+                             f_body)
+        else:
+            self._loads(f, x)
+            f_body = self._rotate(self._node_rotation(), f, inverse=True)
+        for grains, k, nodes, ph in self._blocks:
+            self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), ph.shape[0]) @ ph
+
+    def _loads(self, f: np.ndarray, x: np.ndarray) -> None:
+        """Rigid forces (gravity set) and torques of nodal forces ``f`` at ``x`` (numpy path)."""
+        rig, nb, dim = self.rigid, len(self.types), self.dim
         b = self.node_body
         arm = x - rig.x[b]
         for d in range(dim):
@@ -422,15 +442,12 @@ class ModalSystem:
             tn = np.cross(arm, f)
             for d in range(3):
                 rig.torque[:, d] = np.bincount(b, weights=tn[:, d], minlength=nb)
-        f_body = self._rotate(self._node_rotation(), f, inverse=True)
-        for grains, k, nodes, ph in self._blocks:
-            self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), ph.shape[0]) @ ph
 
     # --- stepping --------------------------------------------------------------------------------
     def kick(self, h: float) -> None:
         """Kick of the rigid velocities and the modal rates over ``h`` (s) by the current loads."""
         self.rigid._kick(h)
-        self.qdot += h * self._modal_force
+        self.qdot += (h / self.mass_scale) * self._modal_force
 
     def drift(self) -> None:
         """Free motion over ``dt``: the rigid drift and the exact damped flow of every mode."""
@@ -494,21 +511,22 @@ class ModalSystem:
         step: :func:`contact_step` with the node's effective inverse mass
         (:func:`contact_inverse_mass`), the smallest over the grain types; ``zeta``: the pair
         damping ratio."""
-        return min(contact_step(n_springs * k_pair, lambda h, m=m, b=b: contact_inverse_mass(m, b, h), zeta,
-                                MAX_PHASE / m.omega.max(initial=0.0) if m.k else math.inf)
+        mu = self.mass_scale
+        return min(contact_step(n_springs * k_pair, lambda h, m=m, b=b: contact_inverse_mass(m, b, h, mu), zeta,
+                                MAX_PHASE * math.sqrt(mu) / m.omega.max() if m.k else math.inf)
                    for m, b in zip(self.modes, self._bodies))
 
     # --- invariants and diagnostics --------------------------------------------------------------
     def modal_energy(self) -> tuple[float, float]:
-        """(kinetic, elastic) energy of the modes (J): sum qdot^2/2, sum w^2 q^2/2."""
-        return 0.5 * float((self.qdot**2).sum()), 0.5 * float((self._w2 * self.q**2).sum())
+        """(kinetic, elastic) energy of the modes (J): sum mu qdot^2/2, sum w^2 q^2/2."""
+        return 0.5 * self.mass_scale * float((self.qdot**2).sum()), 0.5 * float((self._w2 * self.q**2).sum())
 
     def grain_energy(self) -> tuple[np.ndarray, np.ndarray]:
         """Per grain (N,): rigid-body kinetic energy, and modal (kinetic + elastic) energy (J)."""
         rig = self.rigid
         rigid = 0.5 * rig.mass * (rig.v**2).sum(axis=1)
         rigid += 0.5 * rig.inertia * rig.omega**2 if self.dim == 2 else 0.5 * (rig.pi**2 / rig.inertia).sum(axis=1)
-        return rigid, 0.5 * (self.qdot**2 + self._w2 * self.q**2).sum(axis=1)
+        return rigid, 0.5 * (self.mass_scale * self.qdot**2 + self._w2 * self.q**2).sum(axis=1)
 
     def energy(self) -> float:
         """Rigid kinetic plus modal kinetic and elastic energy (J); gravity and contact excluded."""

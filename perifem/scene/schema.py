@@ -253,7 +253,11 @@ MODEL = Section(
               doc="modal grains: modes of the peridynamic operator linearized about the reference (pmb "
                   "materials) or of P1 elasticity on the grain mesh"),
           Key("modal_damping", "float", 0.0, Interval(0.0, 1.0, False, True),
-              doc="modal grains: damping ratio of every elastic mode"),),
+              doc="modal grains: damping ratio of every elastic mode"),
+          Key("mode_mass_scale", "float", 1.0, Interval(1.0, math.inf, False, True),
+              doc="modal grains: the modal masses times this: the modes ring slower by its square root, "
+                  "their static compliance kept, and lighten the contact nodes less (a larger step for "
+                  "settling; 1: the grain's own dynamics)"),),
     groups=(Group(("modes", "mode_cutoff"), "at most one"),),
 )
 

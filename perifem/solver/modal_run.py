@@ -134,9 +134,12 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
         vmax = float(modes[r].volume[mask].max())
         info.append((int(system.reference_type[r]), ref.points[mask], vmax, modes[r].rho * vmax))
 
+    mu = scene.model.mode_mass_scale
+
     def limit_with(cut: float) -> tuple[float, list[int]]:
         kept = [int(np.searchsorted(m.omega, cut, side="right")) for m in modes]
-        inverse = [functools.partial(contact_inverse_mass, m.lowest(j), b) for m, j, b in zip(modes, kept, bodies)]
+        inverse = [functools.partial(contact_inverse_mass, m.lowest(j), b, mass_scale=mu)
+                   for m, j, b in zip(modes, kept, bodies)]
 
         def coupled(n: int, k_pair: float, inv_m: Callable[[float], float], law_zeta: float, node_mass: float) -> float:
             # the node dashpots act on the effective mass with the ratio zeta sqrt(n m_node / m_eff)
@@ -160,7 +163,7 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
     while lo < hi:
         mid = (lo + hi + 1) // 2
         limit, _ = limit_with(cuts[mid])
-        lo, hi = (mid, hi) if limit * cuts[mid] <= MAX_PHASE * (1 + 1e-12) else (lo, mid - 1)
+        lo, hi = (mid, hi) if limit * cuts[mid] <= MAX_PHASE * math.sqrt(mu) * (1 + 1e-12) else (lo, mid - 1)
     return limit_with(cuts[lo])
 
 
@@ -210,7 +213,8 @@ class ModalEngine:
             np.array([matrix_to_quaternion(r) for r in R])
         velocity = np.array([scene.grains[t].velocity for t in types], float).reshape(-1, dim)
         self.modal = ModalSystem(modes, refs, position, orientation, velocity=velocity,
-                                 zeta=scene.model.modal_damping, gravity=scene.loads.gravity, dt=dt, bodies=bodies)
+                                 zeta=scene.model.modal_damping, gravity=scene.loads.gravity, dt=dt, bodies=bodies,
+                                 mass_scale=scene.model.mode_mass_scale)
         # each cloud node's reference node: the key (local body, reference node) -> cloud index
         body = np.searchsorted(self.grain, cloud.grain)
         ref_xy = np.einsum("nji,nj->ni", R[body], cloud.x - shift[body])
