@@ -187,10 +187,11 @@ def test_auto_chooses_from_the_expected_strain(tmp_path):
     assert "no Gc" in stiff.reasons[0] and f"{SMALL_STRAIN:g}" in stiff.reasons[0]
     # impact strain: free fall over H = 4 mm at g = 9.81: v = 0.28 m/s over c = sqrt(E/rho) = 1491 m/s
     assert "0.28 m/s / 1491 m/s" in stiff.reasons[0]
-    assert choose_models(_settling(Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 7.5e-4
-    # 2.8 m/s: 1.9e-3 between 0.1 s0 = 7.5e-4 and 0.5 s0 = 3.8e-3; 6.3 m/s: 4.2e-3
+    assert choose_models(_settling(Gc=135.0)).kinds == ("rigid",)  # 1.9e-4 < 0.1 s0 = 9.4e-4
+    # s0 = 9.4e-3: 2.8 m/s (g = 1000) and 6.3 m/s (5000): 1.9e-3 and 4.2e-3 below 0.5 s0; 12.6 m/s: 8.5e-3
     assert choose_models(_settling(gravity=-1000.0, Gc=135.0)).kinds == ("modal",)
-    assert choose_models(_settling(gravity=-5000.0, Gc=135.0)).kinds == ("peridynamic",)
+    assert choose_models(_settling(gravity=-5000.0, Gc=135.0)).kinds == ("modal",)
+    assert choose_models(_settling(gravity=-20000.0, Gc=135.0)).kinds == ("peridynamic",)
     elastic = choose_models(_settling(K=2.0e6))  # c = 47 m/s: strain 6e-3, below the linear bound
     assert elastic.kinds == ("modal",) and elastic.all_modal and f"{LINEAR_STRAIN:g}" in elastic.reasons[0]
     soft = choose_models(_settling(K=2.0e5))  # c = 15 m/s: strain 1.9e-2

@@ -17,8 +17,9 @@ shared):
   scene), ``--paper-steps`` timed steps each from the scene's start (``--paper-pd-steps`` for
   peridynamic grains, 0 to leave them out). Its time to settle is projected as the committed
   rigid settle's simulated time (``experiments/results/paper_scene_rigid/summary.json``, 44 ms)
-  over each leg's simulated seconds per wall second, against the 10-minute target. The early fall
-  has few contacts and is the cheapest part of a run: the projections are lower bounds.
+  over each leg's simulated seconds per wall second, and as that settle's wall time (487 s on 2
+  ranks) over each leg's speed relative to the rigid leg, against the 10-minute target. The early
+  fall has few contacts and is the cheapest part of a run: the projections are lower bounds.
 
 Usage: ``python experiments/bench/bench_modal.py [--grains 24] [--modes 4 8] [--mass-scale 30]
 [--steps N] [--pd-steps N] [--ranks 2] [--paper-modes 4 8] [--paper-steps N] [--paper-pd-steps N]
@@ -161,15 +162,21 @@ def child(args: argparse.Namespace) -> None:
 
 def project(rows: list[dict], ranks: int) -> dict:
     """Each paper-scene leg's projected settle wall time: the committed rigid settle's simulated
-    time over the leg's simulated seconds per wall second."""
+    time over the leg's simulated seconds per wall second (this machine, as loaded now), and the
+    committed rigid settle's wall time times the leg's speed ratio to the rigid leg (the machine
+    as it was for that run)."""
     ref = json.loads(PAPER_RIGID.read_text())
+    rigid = next(r for r in rows if r["model"] == "rigid")
     for r in rows:
         r["projected_settle_seconds"] = ref["simulated_time"] / r["simulated_seconds_per_second"]
-        r["within_target"] = r["projected_settle_seconds"] <= TARGET_SECONDS
+        r["speed_over_rigid"] = r["simulated_seconds_per_second"] / rigid["simulated_seconds_per_second"]
+        r["projected_settle_seconds_as_reference"] = ref["seconds"] / r["speed_over_rigid"]
+        r["within_target"] = r["projected_settle_seconds_as_reference"] <= TARGET_SECONDS
     return {"scene": str(PAPER.relative_to(HERE.parents[1])), "ranks": ranks, "rows": with_pd_ratios(rows),
-            "settle_simulated_time": ref["simulated_time"], "settle_reference": str(PAPER_RIGID.relative_to(
-                HERE.parents[1])), "target_seconds": TARGET_SECONDS,
-            "note": "early fall (few contacts): projections are lower bounds"}
+            "settle_simulated_time": ref["simulated_time"], "settle_reference_seconds": ref["seconds"],
+            "settle_reference": str(PAPER_RIGID.relative_to(HERE.parents[1])), "target_seconds": TARGET_SECONDS,
+            "note": "early fall (few contacts): projections are lower bounds; the reference settle ran on 2 "
+                    "ranks of this machine less loaded"}
 
 
 def main() -> None:
@@ -206,7 +213,8 @@ def main() -> None:
             paper = project(rerun(__file__, args.ranks, forwarded), args.ranks)
             for r in paper["rows"]:
                 print(f"  {r['model']} {r.get('modes', '')} x{r.get('mass_scale', '')}: projected settle "
-                      f"{r['projected_settle_seconds']:.0f} s (target {TARGET_SECONDS:.0f} s)", flush=True)
+                      f"{r['projected_settle_seconds']:.0f} s here, {r['projected_settle_seconds_as_reference']:.0f} s "
+                      f"as the reference rigid settle (target {TARGET_SECONDS:.0f} s)", flush=True)
     result = {"bench": "modal vs rigid vs peridynamic grains: stiff-crosses pile and the paper's scene",
               "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "child"},
               "pile": rows, "paper_scene": paper,

@@ -33,7 +33,9 @@ A splitting into the free motion and the contact kicks (the impulse method): hal
 :class:`perifem.rigid.integrator.RigidSystem` for (c, R); 3D: the Dullweber-Leimkuhler-McLachlan
 rotor splitting) together with the *exact* propagator of each damped modal oscillator
 (:func:`oscillator_flow`), the loads, half kick. Free modes are exact at any step, and the
-modal damping sets no limit.
+modal damping sets no limit. With ``mass_scale`` = mu every modal mass is mu (the rates kicked by
+force / mu, the modes ringing at omega / sqrt(mu), static compliance kept, modal kinetic energy
+mu qdot^2 / 2); in the bound below a mode then weighs c_k / mu at the frequency omega_k / sqrt(mu).
 
 Stable step. Per degree of freedom *j* (rigid or modal, mass-normalized) the free map is
 :math:`q' = a_j q + b_j \dot q`, :math:`\dot q' = c_j q + a_j \dot q` (rigid: :math:`a = 1,

@@ -7,7 +7,8 @@ linearized about the reference (``model.mode_method = "pd"``, with the grain's h
 correction and the mesh's segment filter, as the peridynamic run builds its bonds) or P1
 elasticity on the same mesh (``"p1"``, with the material's Poisson's ratio, else the bond-based
 value). ``model.modes`` (default 8) or ``model.mode_cutoff`` (rad/s) chooses them; each mode is
-damped with the ratio ``model.modal_damping``. Zero modes leave the rigid body of
+damped with the ratio ``model.modal_damping``; ``model.mode_mass_scale`` multiplies the modal
+masses (slower modes, the same static compliance: a larger step for settling). Zero modes leave the rigid body of
 :mod:`perifem.solver.rigid_run` with the same mass, centroid and inertia (those of the mesh).
 
 Contact: the boundary nodes of the :class:`~perifem.solver.build.GrainSystem` cloud, placed on
@@ -16,20 +17,21 @@ the deformed grains (x = c + R (X + Phi q)), with the same :class:`ContactModel`
 from the calibration pre-pass of rigid pairs (node damping calibrated to the restitution; the
 modes add their own loss on top). The modal forces are the contact forces projected on the modes.
 
-Time step: the modes are stepped by their exact damped propagators and seen by the contacts
-averaged over the step (:class:`perifem.modal.ModalSystem`), so no mode bounds the step; for
-every pair of reference meshes (and every wall and mesh) it is the stable step of the contact
-springs on the effective inverse mass of a contact node of each grain,
-:math:`h^2 n k (1/m_a + 1/m_b) \le 4` with
-:math:`1/m = 1/M + |r|^2/I_{min} + \max_{|n|=1}\sum_k \min(1, (2/h\omega_k)^2)(\Phi_{ik}^T n)^2`
+Time step: the modes are stepped by their exact damped propagators between the contact kicks
+(:class:`perifem.modal.ModalSystem`), so no mode frequency bounds the step; for every pair of
+reference meshes (and every wall and mesh) it is the stable step of the contact springs on the
+effective inverse mass of a contact node of each grain, :math:`h^2 n k (1/m_a + 1/m_b) \le 4` with
+:math:`1/m = 1/M + |r|^2/I_{min} + \max_{|n|=1}\sum_k (c_k/\mu)(\Phi_{ik}^T n)^2`,
+:math:`c_k = 2\tan(\xi_k/2)/\xi_k`, :math:`\xi_k = h\omega_k/\sqrt\mu`
 (:func:`perifem.modal.body.contact_inverse_mass`, solved for h by
-:func:`perifem.modal.body.contact_step`): the rigid grains' bound plus the compliance of the
-modes the step resolves, damped by the node dashpots' ratio on that effective mass (as
+:func:`perifem.modal.body.contact_step`; :math:`\mu` = ``model.mode_mass_scale``), damped by the
+node dashpots' ratio on that effective mass (as
 :func:`perifem.contact.timestep.rigid_contact_time_step`: without modes, the rigid grains' step).
-Then the guards of :mod:`perifem.solver.time_step` (``time.safety_factor``, a given ``time.dt``,
-the travel bound, ``time.max_steps``, the weight held). Modes far above :math:`2/h` are averaged
-out of the contacts: a ``model.mode_cutoff`` (or ``model.modes``) reaching above it adds cost
-(one column per mode) but little response.
+The run keeps the modes this step resolves, :math:`\xi_k \le` ``MAX_PHASE`` (1 rad), the slowest
+first with the step recomputed for each (:func:`modal_time_step`; the log says when modes are
+left out): a ``model.modes`` or ``model.mode_cutoff`` reaching above is cut there. Then the
+guards of :mod:`perifem.solver.time_step` (``time.safety_factor``, a given ``time.dt``, the
+travel bound, ``time.max_steps``, the weight held).
 
 Not supported yet (refused before any work): modal grains mixed with other models in one scene,
 and fixed (kinematic) grain types or meshed walls beside modal grains.
