@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import os
 import tempfile
@@ -89,6 +90,8 @@ def timed(kind: str, scene, steps: int, comm, label: dict) -> dict:
            "contacts_final": engine.contact_count()}
     if kind == "modal":
         out["modes_kept"] = [m.k for m in model.modes]
+    del engine, model  # freed here, at the same point on every rank (PETSc objects free collectively)
+    gc.collect()
     if comm.rank == 0:
         print(f"  {kind} {label}: dt = {dt:.3g} s, {rate:.1f} steps/s, {rate * dt:.3g} simulated s per s "
               f"({out['contacts_final']} contacts)", flush=True)

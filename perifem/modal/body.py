@@ -348,8 +348,8 @@ class ModalSystem:
     def _modal_to_nodes(self, amplitudes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max) (into ``out``)."""
         out = np.empty((self.n, self.dim)) if out is None else out
-        for grains, k, nodes, ph in self._blocks:
-            out[nodes] = (amplitudes[grains, :k] @ ph.T).reshape(-1, self.dim)
+        for grains, k, nodes, ph in self._blocks:  # in place: the block of a type's nodes is contiguous
+            np.matmul(amplitudes[grains, :k], ph.T, out=out[nodes].reshape(len(grains), -1))
         return out
 
     def _placed(self, b: np.ndarray, X: np.ndarray, u: np.ndarray, udot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
