@@ -22,6 +22,7 @@ from mpi4py import MPI
 
 from perifem.scene.load import SceneError
 from perifem.solver.checkpoint import CHECKPOINT
+from perifem.modal.body import MAX_PHASE
 from perifem.solver.modal_run import build_modal
 from perifem.solver.model_choice import choose_models
 from perifem.solver.run import run_scene
@@ -203,6 +204,22 @@ def test_auto_chooses_modal_grains_for_elastic_strains_and_keeps_the_scene_runna
     assert given.kinds == ("peridynamic", "rigid") and "cannot run modal grains" in given.reasons[0]
     s = run_scene(_auto_pair(**{"time.steps": 20}), tmp_path / "auto", quiet=True, comm=MPI.COMM_SELF)
     assert s["model"] == "modal" and "auto -> modal" in s["model_reason"]
+
+
+def test_the_run_keeps_the_modes_its_contact_step_resolves():
+    """Soft contact (Kn = 2e23, the materials' 3.5e25): even the slowest mode turns more than
+    MAX_PHASE per contact step, so the grains are left rigid (the rigid engine's step), and the log
+    says so; at the materials' stiffness every one of the 32 modes is resolved."""
+    lines = []
+    soft = build_modal(_oblique("modal", **{"model.modes": 32, "contact.kn_from": ..., "contact.Kn": 2e23}),
+                       MPI.COMM_SELF, log=lines.append)
+    rigid = build_modal(_oblique("modal", **{"model.modes": 0, "contact.kn_from": ..., "contact.Kn": 2e23}),
+                        MPI.COMM_SELF)
+    assert [m.k for m in soft.modes] == [0, 0] and soft.ts.dt == rigid.ts.dt
+    assert any("0 of 32, 0 of 32 per reference mesh; the faster ones are left out" in line for line in lines)
+    stiff = build_modal(_oblique("modal", **{"model.modes": 32}), MPI.COMM_SELF)
+    assert [m.k for m in stiff.modes] == [32, 32]
+    assert stiff.ts.limit * max(m.omega.max() for m in stiff.modes) <= MAX_PHASE
 
 
 # --- refusals ------------------------------------------------------------------------------------

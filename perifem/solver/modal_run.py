@@ -129,7 +129,8 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
 
     The modes are kept from the lowest up, all meshes together, while the contact step with them
     kept (which their compliance lowers) still turns the highest kept one by at most
-    ``MAX_PHASE``: the faster ones are left out (rigid at the scale of the step)."""
+    ``MAX_PHASE``: from the first that it does not resolve on, they are left out (rigid at the scale
+    of the step; a slowest mode faster than the step leaves rigid grains)."""
     info = []
     for r, ref in enumerate(system.references):
         mask = modes[r].boundary
@@ -160,13 +161,13 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
                     limit = min(limit, coupled(max_partners(pa, law.Rc), law.Kn * va * va, inv_a, law.zeta, ma))
         return limit, kept
 
-    cuts = np.unique(np.concatenate([[0.0]] + [m.omega for m in modes]))
-    lo, hi = 0, len(cuts) - 1  # the largest cut whose step resolves it (monotone: bisection)
-    while lo < hi:
-        mid = (lo + hi + 1) // 2
-        limit, _ = limit_with(cuts[mid])
-        lo, hi = (mid, hi) if limit * cuts[mid] <= MAX_PHASE * math.sqrt(mu) * (1 + 1e-12) else (lo, mid - 1)
-    return limit_with(cuts[lo])
+    best = limit_with(0.0)
+    for cut in np.unique(np.concatenate([m.omega for m in modes])):  # the slowest first, while resolved
+        limit, kept = limit_with(cut)
+        if limit * cut > MAX_PHASE * math.sqrt(mu) * (1 + 1e-12):
+            break
+        best = limit, kept
+    return best
 
 
 class ModalEngine:
