@@ -23,7 +23,7 @@ shared):
 
 Usage: ``python experiments/bench/bench_modal.py [--grains 24] [--modes 4 8] [--mass-scale 30]
 [--steps N] [--pd-steps N] [--ranks 2] [--paper-modes 4 8] [--paper-steps N] [--paper-pd-steps N]
-[--out PATH]``; writes ``results/modal.json``.
+[--out PATH]``; ``--steps 0`` or ``--paper-steps 0`` leaves a part out; writes ``results/modal.json``.
 """
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ import dataclasses
 import gc
 import json
 import os
+import sys
 import tempfile
 import time
 import tomllib
@@ -68,7 +69,10 @@ def build(kind: str, scene, comm) -> object:
 
 
 def timed(kind: str, scene, steps: int, comm, label: dict) -> dict:
-    """Build the model, take ``WARM`` steps, then time ``steps`` steps of its engine."""
+    """Build the model, take ``WARM`` steps, then time ``steps`` steps of its engine (wall time, and
+    the CPU time of the busiest rank)."""
+    from mpi4py import MPI
+
     comm.Barrier()
     start = time.perf_counter()
     model = build(kind, scene, comm)
@@ -78,14 +82,16 @@ def timed(kind: str, scene, steps: int, comm, label: dict) -> dict:
     for _ in range(WARM):
         engine.step()
     comm.Barrier()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
         engine.step()
+    cpu = comm.allreduce(time.process_time() - cpu, op=MPI.MAX)
     comm.Barrier()
     rate = steps / (time.perf_counter() - start)
     dt = model.ts.dt
     out = {"model": kind, **label, "dt": dt, "dt_limit_source": model.ts.source, "steps_per_second": rate,
-           "simulated_seconds_per_second": rate * dt, "nodes": model.system.cloud.n_global,
+           "simulated_seconds_per_second": rate * dt, "cpu_seconds_per_step": cpu / steps,
+           "nodes": model.system.cloud.n_global,
            "grains": model.system.n_grains, "setup_seconds": setup, "steps": steps,
            "contacts_final": engine.contact_count()}
     if kind == "modal":
@@ -161,20 +167,28 @@ def child(args: argparse.Namespace) -> None:
         rows.append(timed("peridynamic", paper_scene("peridynamic"), args.paper_pd_steps, comm, {}))
     if comm.rank == 0:
         Path(args.child).write_text(json.dumps(rows))
+    comm.Barrier()
+    sys.stdout.flush()
+    MPI.Finalize()
+    os._exit(0)  # the rows are out: skip the interpreter's teardown, where freeing the peridynamic
+    #              leg's parallel PETSc objects in a different order on each rank can hang
 
 
 def project(rows: list[dict], ranks: int) -> dict:
     """Each paper-scene leg's projected settle wall time: the committed rigid settle's simulated
-    time over the leg's simulated seconds per wall second (this machine, as loaded now), and the
-    committed rigid settle's wall time times the leg's speed ratio to the rigid leg (the machine
-    as it was for that run)."""
+    time over the leg's simulated seconds per wall second (this machine, as loaded now); and the
+    committed rigid settle's wall time (the machine as it was for that run) times the leg's cost
+    per simulated second relative to the rigid leg, in wall time and in CPU time (steadier on a
+    shared machine; the target is judged on it)."""
     ref = json.loads(PAPER_RIGID.read_text())
     rigid = next(r for r in rows if r["model"] == "rigid")
     for r in rows:
         r["projected_settle_seconds"] = ref["simulated_time"] / r["simulated_seconds_per_second"]
         r["speed_over_rigid"] = r["simulated_seconds_per_second"] / rigid["simulated_seconds_per_second"]
+        r["cpu_cost_over_rigid"] = r["cpu_seconds_per_step"] / rigid["cpu_seconds_per_step"] * rigid["dt"] / r["dt"]
         r["projected_settle_seconds_as_reference"] = ref["seconds"] / r["speed_over_rigid"]
-        r["within_target"] = r["projected_settle_seconds_as_reference"] <= TARGET_SECONDS
+        r["projected_settle_seconds_cpu_as_reference"] = ref["seconds"] * r["cpu_cost_over_rigid"]
+        r["within_target"] = r["projected_settle_seconds_cpu_as_reference"] <= TARGET_SECONDS
     return {"scene": str(PAPER.relative_to(HERE.parents[1])), "ranks": ranks, "rows": with_pd_ratios(rows),
             "settle_simulated_time": ref["simulated_time"], "settle_reference_seconds": ref["seconds"],
             "settle_reference": str(PAPER_RIGID.relative_to(HERE.parents[1])), "target_seconds": TARGET_SECONDS,
@@ -206,8 +220,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         os.environ.setdefault("PERIFEM_MODES_CACHE", str(work / "modes"))
-        print("stiff-crosses pile, serial:", flush=True)
-        rows = pile(args, work)
+        rows = None
+        if args.steps:
+            print("stiff-crosses pile, serial:", flush=True)
+            rows = pile(args, work)
         paper = None
         if args.paper_steps:
             print(f"paper scene, {args.ranks} ranks:", flush=True)
@@ -216,8 +232,10 @@ def main() -> None:
             paper = project(rerun(__file__, args.ranks, forwarded), args.ranks)
             for r in paper["rows"]:
                 print(f"  {r['model']} {r.get('modes', '')} x{r.get('mass_scale', '')}: projected settle "
-                      f"{r['projected_settle_seconds']:.0f} s here, {r['projected_settle_seconds_as_reference']:.0f} s "
-                      f"as the reference rigid settle (target {TARGET_SECONDS:.0f} s)", flush=True)
+                      f"{r['projected_settle_seconds']:.0f} s here; as the reference rigid settle "
+                      f"{r['projected_settle_seconds_as_reference']:.0f} s (wall), "
+                      f"{r['projected_settle_seconds_cpu_as_reference']:.0f} s (CPU) (target {TARGET_SECONDS:.0f} s)",
+                      flush=True)
     result = {"bench": "modal vs rigid vs peridynamic grains: stiff-crosses pile and the paper's scene",
               "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "child"},
               "pile": rows, "paper_scene": paper,
