@@ -308,6 +308,18 @@ def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
     assert np.all(s.max_strain() > 0)
 
 
+def test_a_mode_set_without_grains_is_left_out():
+    """A rank may hold no grain of a type: the system steps the grains of the other type alone."""
+    modes = modal_disk(2, k=4)
+    for kernel in ("numpy", "numba"):
+        configure(kernel)
+        s = ModalSystem([modal_disk(2, k=3), modes], [1], np.zeros((1, 2)), np.zeros(1), dt=1e-8,
+                        force_fn=lambda x, v, t: np.full_like(x, 1e-3))
+        s.step(5)
+        assert s.n == int(modes.boundary.sum()) and np.abs(s.q[0, :4]).max() > 0
+    configure(None)
+
+
 def test_compiled_and_numpy_steps_agree():
     """The 2D numba loops (node states, loads, modal forces) against the numpy path: a collision of
     two grains of two types (k = 6 and 3, zero-padded) with rotation, to rounding."""

@@ -286,8 +286,9 @@ class ModalSystem:
             self.omega_modes[grains, :m.k] = m.omega
             self.zeta[grains, :m.k] = z
             size = len(grains) * len(Xt)
-            self._blocks.append((grains, m.k, slice(first, first + size),
-                                 np.ascontiguousarray(ph.reshape(len(Xt) * dim, m.k))))
+            if size:  # a type without grains here (a rank may hold none of it) has no block
+                self._blocks.append((grains, m.k, slice(first, first + size),
+                                     np.ascontiguousarray(ph.reshape(len(Xt) * dim, m.k))))
             first += size
             node_body.append(np.repeat(grains, len(Xt)))
             node_index.append(np.tile(np.flatnonzero(sel), len(grains)))
