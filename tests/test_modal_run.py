@@ -22,7 +22,9 @@ from mpi4py import MPI
 
 from perifem.scene.load import SceneError
 from perifem.solver.checkpoint import CHECKPOINT
+from perifem.modal.body import MAX_PHASE
 from perifem.solver.modal_run import build_modal
+from perifem.solver.model_choice import choose_models
 from perifem.solver.run import run_scene
 
 
@@ -100,6 +102,35 @@ def test_undamped_oblique_modal_collision_conserves_momentum_and_energy(tmp_path
     assert s["dt"] < rigid["dt"]  # the contact node is lighter on a compliant grain
 
 
+@pytest.mark.slow
+def test_mass_scaled_modes_keep_the_static_deformation_at_a_larger_step(tmp_path):
+    """A grain resting on the floor (gravity, friction, damped modes): with the modal masses times
+    25 the contact step is larger and the grain settles to the same deformation (the modes'
+    static compliance is kept); the undamped oblique collision still conserves momentum and the
+    (scaled) energy."""
+    settled = {}
+    for mu in (1.0, 25.0):
+        scene = _scene("resting_grain", "modal", **{"model.modes": 4, "model.modal_damping": 0.5,
+                                                    "model.mode_mass_scale": mu, "time.dt": ..., "time.steps": 6000})
+        model = build_modal(scene, MPI.COMM_SELF)
+        engine = model.engine
+        t_end = 6000 * 1.0e-7
+        while engine.time < t_end:
+            engine.step()
+        settled[mu] = (model.ts.dt, engine.modal.q.copy(), engine.modal.qdot.copy())
+    (dt1, q1, v1), (dt25, q25, v25) = settled[1.0], settled[25.0]
+    assert dt25 > 1.5 * dt1
+    assert np.abs(q1).max() > 0
+    np.testing.assert_allclose(q25, q1, rtol=0, atol=1e-3 * np.abs(q1).max())  # the same static deformation
+    s = run_scene(_oblique("modal", **{"model.modes": 8, "model.mode_mass_scale": 25.0, "contact.restitution": 1.0,
+                                       "contact.friction": 0.0, "time.steps": 800}), tmp_path / "mu", quiet=True,
+                  comm=MPI.COMM_SELF)
+    energy = _rows(tmp_path / "mu" / "energy.csv")
+    total = energy[:, 2] + energy[:, 3]
+    assert np.abs(total / s["kinetic_energy_initial"] - 1.0).max() < 1e-2
+    assert np.abs(s["momentum_final"]).max() < 1e-13 * 2.0 * s["kinetic_energy_initial"] / np.hypot(0.5, 0.3)
+
+
 def test_outputs_place_every_node_on_the_deformed_grain(tmp_path):
     scene = _oblique("modal", **{"model.modes": 8})
     engine = build_modal(scene, MPI.COMM_SELF).engine
@@ -150,6 +181,45 @@ def test_modal_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     assert s["grain_velocity_final"] == whole["grain_velocity_final"]
     with pytest.raises(ValueError, match="written by a modal run, the scene gives a rigid run"):
         run_scene(_oblique("rigid"), tmp_path / "part", quiet=True, comm=MPI.COMM_SELF, resume=True)
+
+
+# --- auto ----------------------------------------------------------------------------------------
+def _auto_pair(**changes):
+    """The head-on collision (1 m/s) with both types ``auto`` and softer grains (K = 2e8 Pa: strain
+    v/c = 2.1e-3, between the small-strain and linear bounds of a material without Gc)."""
+    return _scene("two_grain_collision", "auto", **{"materials.stiff.K": 2.0e8, **changes})
+
+
+def test_auto_chooses_modal_grains_for_elastic_strains_and_keeps_the_scene_runnable(tmp_path):
+    both = choose_models(_auto_pair())
+    assert both.kinds == ("modal", "modal") and both.all_modal
+    assert all("auto -> modal" in r and "between" in r for r in both.reasons)
+    # a stiffer second type alone would be rigid: it becomes modal beside the modal one
+    hard = choose_models(_auto_pair(**{"materials.hard.rho": 1200.0, "materials.hard.K": 2.0e10,
+                                       "grains.1.material": "hard"}))
+    assert hard.kinds == ("modal", "modal") and "auto -> rigid" in hard.reasons[1]
+    assert "as another type's grains are modal" in hard.reasons[1]
+    # beside a type given rigid, the scene cannot run modal grains: peridynamic
+    given = choose_models(_auto_pair(**{"grains.1.model": "rigid"}))
+    assert given.kinds == ("peridynamic", "rigid") and "cannot run modal grains" in given.reasons[0]
+    s = run_scene(_auto_pair(**{"time.steps": 20}), tmp_path / "auto", quiet=True, comm=MPI.COMM_SELF)
+    assert s["model"] == "modal" and "auto -> modal" in s["model_reason"]
+
+
+def test_the_run_keeps_the_modes_its_contact_step_resolves():
+    """Soft contact (Kn = 2e23, the materials' 3.5e25): even the slowest mode turns more than
+    MAX_PHASE per contact step, so the grains are left rigid (the rigid engine's step), and the log
+    says so; at the materials' stiffness every one of the 32 modes is resolved."""
+    lines = []
+    soft = build_modal(_oblique("modal", **{"model.modes": 32, "contact.kn_from": ..., "contact.Kn": 2e23}),
+                       MPI.COMM_SELF, log=lines.append)
+    rigid = build_modal(_oblique("modal", **{"model.modes": 0, "contact.kn_from": ..., "contact.Kn": 2e23}),
+                        MPI.COMM_SELF)
+    assert [m.k for m in soft.modes] == [0, 0] and soft.ts.dt == rigid.ts.dt
+    assert any("0 of 32, 0 of 32 per reference mesh; the faster ones are left out" in line for line in lines)
+    stiff = build_modal(_oblique("modal", **{"model.modes": 32}), MPI.COMM_SELF)
+    assert [m.k for m in stiff.modes] == [32, 32]
+    assert stiff.ts.limit * max(m.omega.max() for m in stiff.modes) <= MAX_PHASE
 
 
 # --- refusals ------------------------------------------------------------------------------------
