@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 
 from perifem.compiled import configure
 from perifem.mesh.nodes import NodeCloud
-from perifem.modal.body import MAX_PHASE, ModalSystem, contact_inverse_mass, contact_step, oscillator_flow
+from perifem.modal.body import MAX_PHASE, ModalSystem, contact_inverse_mass, contact_step, spring_step_map
 from perifem.modal.eigen import rigid_modes
 from perifem.modal.modes import ModeSet, grain_modes, solve_modes
 from perifem.modal.stiffness import p1_stiffness, pd_stiffness
@@ -382,23 +382,6 @@ def test_checkpoint_restore_continues_bit_for_bit(dim):
         b.restore(saved[:, :-1], t, steps)
 
 
-def _step_map(s: ModalSystem, node: int, k_pair: float, h: float) -> np.ndarray:
-    """The linearized step map of a 2D grain held by an isotropic spring ``k_pair`` (N/m) at one
-    contact node, in the mass-normalized coordinates (centre, angle, amplitudes) and their rates."""
-    s.dt = h
-    modes, body = s.modes[0], s.rigid
-    X = s._X[node]
-    ph = modes.phi.reshape(len(modes.points), 2, modes.k)[s.node_index[node]]
-    scale = np.concatenate([np.full(2, body.mass[0] ** -0.5), [body.inertia[0] ** -0.5], np.ones(modes.k)])
-    J = np.hstack([np.eye(2), [[-X[1]], [X[0]]], ph]) * scale
-    n = 3 + modes.k
-    a, b, c, d = oscillator_flow(np.concatenate([np.zeros(3), modes.omega]), np.zeros(n), h)
-    free = np.block([[np.diag(a), np.diag(b)], [np.diag(c), np.diag(d)]])
-    kick = np.eye(2 * n)
-    kick[n:, :n] = -0.5 * h * k_pair * (J.T @ J)
-    return kick @ free @ kick
-
-
 @pytest.mark.parametrize("k_pair", [1e8, 1e9, 1e10])
 def test_contact_step_is_the_stability_limit_of_the_grain_on_contact_springs(k_pair):
     """The spectral radius of the step map is 1 (bounded) at every step up to the contact bound
@@ -412,7 +395,7 @@ def test_contact_step_is_the_stability_limit_of_the_grain_on_contact_springs(k_p
     assert bound <= min(rigid, full) * (1 + 1e-12) and bound * modes.omega.max() < np.pi
 
     def radius(h):
-        return max(np.abs(np.linalg.eigvals(_step_map(s, i, k_pair, h))).max() for i in range(s.n))
+        return max(np.abs(np.linalg.eigvals(spring_step_map(s, i, k_pair, h))).max() for i in range(s.n))
 
     for f in np.linspace(0.05, 1.0, 12):
         assert radius(f * bound) < 1 + 1e-6, f  # 1 up to the rounding of the free rotation's Jordan block

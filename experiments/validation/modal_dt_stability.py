@@ -31,7 +31,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.modal import ModalSystem, grain_modes
-from perifem.modal.body import contact_inverse_mass, contact_step, oscillator_flow
+from perifem.modal.body import contact_inverse_mass, contact_step, spring_step_map
 from perifem.pd.material import PMB
 from perifem.scene.load import validate
 from perifem.solver.modal_run import build_modal
@@ -54,22 +54,6 @@ def disk(radius: float = 1e-3, rings: int = 4) -> tuple[np.ndarray, np.ndarray]:
     return points, Delaunay(points).simplices
 
 
-def step_map(s: ModalSystem, node: int, k_pair: float, h: float) -> np.ndarray:
-    """Linearized step map of the grain held by an isotropic spring at one contact node
-    (mass-normalized centre, angle and amplitudes, and their rates)."""
-    modes, body = s.modes[0], s.rigid
-    X = s._X[node]
-    ph = modes.phi.reshape(len(modes.points), 2, modes.k)[s.node_index[node]]
-    scale = np.concatenate([np.full(2, body.mass[0] ** -0.5), [body.inertia[0] ** -0.5], np.ones(modes.k)])
-    J = np.hstack([np.eye(2), [[-X[1]], [X[0]]], ph]) * scale
-    n = 3 + modes.k
-    a, b, c, d = oscillator_flow(np.concatenate([np.zeros(3), modes.omega]), np.zeros(n), h)
-    free = np.block([[np.diag(a), np.diag(b)], [np.diag(c), np.diag(d)]])
-    kick = np.eye(2 * n)
-    kick[n:, :n] = -0.5 * h * k_pair * (J.T @ J)
-    return kick @ free @ kick
-
-
 def spring_rows() -> list[dict]:
     points, cells = disk()
     modes = grain_modes(points, cells, PMB(E=1e9, rho=1e3, delta=3e-3 / 4, dim=2), "pd", k=8, use_cache=False)
@@ -77,7 +61,8 @@ def spring_rows() -> list[dict]:
     rows = []
     for k_pair in (1e8, 1e9, 1e10):
         bound = contact_step(k_pair, lambda h: contact_inverse_mass(modes, s._bodies[0], h))
-        radius = {f: max(np.abs(np.linalg.eigvals(step_map(s, i, k_pair, f * bound))).max() for i in range(s.n))
+        radius = {f: max(np.abs(np.linalg.eigvals(spring_step_map(s, i, k_pair, f * bound))).max()
+                         for i in range(s.n))
                   for f in (1.0, 1.05, 1.5)}
         rows.append({"k_pair": k_pair, "bound": bound, "h_omega_max": bound * modes.omega.max(),
                      "radius": {str(f): r for f, r in radius.items()}})

@@ -75,7 +75,8 @@ from perifem.modal.modes import ModeSet
 from perifem.rigid.body import RigidBody, body_from_nodes
 from perifem.rigid.integrator import RigidSystem
 
-__all__ = ["ModalSystem", "contact_inverse_mass", "contact_step", "mode_weight", "oscillator_flow", "MAX_PHASE"]
+__all__ = ["ModalSystem", "contact_inverse_mass", "contact_step", "mode_weight", "oscillator_flow", "spring_step_map",
+           "MAX_PHASE"]
 
 ForceFn = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -551,3 +552,21 @@ class ModalSystem:
             if sel.any() and m.k:
                 out[sel] = np.abs(self.q[sel, :m.k] @ m.stretch_matrix.T).max(axis=1)
         return out
+
+
+def spring_step_map(s: ModalSystem, node: int, k_pair: float, h: float) -> np.ndarray:
+    """The linearized step map (2 n, 2 n) of the first grain of a 2D :class:`ModalSystem` held by an
+    isotropic spring ``k_pair`` (N/m) at contact node ``node``, over a step ``h`` (s), in the
+    mass-normalized coordinates (centre, angle, amplitudes) and their rates: its spectral radius is
+    1 where the scheme is stable (a check of :func:`contact_step`)."""
+    modes, body = s.modes[0], s.rigid
+    X = s._X[node]
+    ph = modes.phi.reshape(len(modes.points), 2, modes.k)[s.node_index[node]]
+    scale = np.concatenate([np.full(2, body.mass[0] ** -0.5), [body.inertia[0] ** -0.5], np.ones(modes.k)])
+    J = np.hstack([np.eye(2), [[-X[1]], [X[0]]], ph]) * scale
+    n = 3 + modes.k
+    a, b, c, d = oscillator_flow(np.concatenate([np.zeros(3), modes.omega]), np.zeros(n), h)
+    free = np.block([[np.diag(a), np.diag(b)], [np.diag(c), np.diag(d)]])
+    kick = np.eye(2 * n)
+    kick[n:, :n] = -0.5 * h * k_pair * (J.T @ J)
+    return kick @ free @ kick
