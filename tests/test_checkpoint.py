@@ -405,3 +405,50 @@ def test_modal_resume_on_two_ranks_equals_uninterrupted(tmp_path_factory):
         _same(_rigid_state(whole), _rigid_state(part))
         assert (whole / "energy.csv").read_text() == (part / "energy.csv").read_text()
     comm.barrier()
+
+
+def _two_balls(folder: Path, kinds: tuple[str, str], comm: MPI.Comm):
+    """Two meshed 3D balls sliding on a floor with friction (their lowest nodes just within the
+    contact radius, 0.475 mm) towards each other, one grain type each (``kinds``: their models), so
+    that each of 2 ranks holds one."""
+    if comm.rank == 0:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "a.csv").write_text("x,y,z,qw,qx,qy,qz\n-0.0011,0,0.00147,1,0,0,0\n")
+        (folder / "b.csv").write_text("x,y,z,qw,qx,qy,qz\n0.0011,0.0002,0.00147,1,0,0,0\n")
+    comm.barrier()
+    ball = {"family": "sphere_pacman", "params": {"mouth": 0}, "size": 1.0e-3, "mesh_size": 5.0e-4, "material": "m"}
+    data = {"packing": {"dim": 3, "container": [-0.004, -0.003, 0.0, 0.004, 0.003, 0.004]},
+            "model": {"kind": "peridynamic", "modes": 4},
+            "materials": {"m": {"rho": 1000.0, "E": 1.0e7, "nu": 0.25}},
+            "grains": [dict(ball, name="a", placement="a.csv", velocity=[0.2, 0.0, 0.0], model=kinds[0]),
+                       dict(ball, name="b", placement="b.csv", velocity=[-0.2, 0.0, 0.0], model=kinds[1])],
+            "walls": [{"kind": "plane", "name": "floor", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}],
+            "contact": {"restitution": 0.5, "friction": 0.5},
+            "time": {"steps": 240}, "output": {"every": 20, "xdmf": False, "png": False}}
+    return validate(data, source="two_balls.toml", base_dir=folder)
+
+
+@pytest.mark.slow
+@pytest.mark.mpi
+@pytest.mark.parametrize("kinds", [("rigid", "rigid"), ("peridynamic", "peridynamic"), ("modal", "modal"),
+                                   ("rigid", "peridynamic")], ids=["rigid", "peridynamic", "modal", "mixed"])
+def test_every_3d_model_resumes_bit_for_bit_on_two_ranks(tmp_path_factory, kinds):
+    """Each model in 3D, one ball per rank, stopped at an output with the balls sliding on the floor
+    (its friction history loaded) and resumed: the checkpointed state of the uninterrupted run, bit
+    for bit."""
+    comm = MPI.COMM_WORLD
+    folder = _out(tmp_path_factory, comm, "balls_" + "_".join(kinds))
+    scene = _two_balls(folder, kinds, comm)
+    whole = run_scene(scene, folder / "whole", quiet=True, comm=comm)
+    run_scene(scene, folder / "part", quiet=True, max_steps=120, comm=comm)
+    s = run_scene(scene, folder / "part", quiet=True, comm=comm, resume=True)
+    assert s["model"] == whole["model"] == {"rigid": "rigid", "peridynamic": "peridynamic", "modal": "modal"}.get(
+        kinds[1] if kinds[0] == kinds[1] else "", "mixed")
+    assert s["resumed_from_step"] == 120 and s["steps"] == whole["steps"] == 240
+    if comm.rank == 0:
+        half = _rigid_state(folder / "part")
+        assert len(half["walls/key"]) > 0 and np.abs(half["walls/xi"]).max() > 0
+        _same(_rigid_state(folder / "whole"), _rigid_state(folder / "part"))
+        for name in ("energy.csv", "walls.csv", "grains.csv", "bulk.csv"):
+            assert (folder / "whole" / name).read_text() == (folder / "part" / name).read_text(), name
+    comm.barrier()
