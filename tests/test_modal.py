@@ -402,3 +402,13 @@ def test_contact_step_is_the_stability_limit_of_the_grain_on_contact_springs(k_p
     assert radius(1.05 * bound) > 1.05
     # the system's step: that bound, or the step that turns the highest mode by MAX_PHASE
     assert s.contact_time_step(k_pair, 1) == pytest.approx(min(bound, MAX_PHASE / modes.omega.max()), rel=1e-12)
+
+
+def test_a_step_turning_a_mode_by_pi_has_no_inverse_mass_bound():
+    """At h omega >= pi a mode's compliance weight is infinite: the contact node's inverse mass is
+    inf (the step search then shortens h), never a failed eigenvalue problem."""
+    modes = modal_disk(2, k=8)
+    s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1), dt=1e-9)
+    finite = contact_inverse_mass(modes, s._bodies[0], 0.5 * np.pi / modes.omega.max())
+    assert np.isfinite(finite) and finite > contact_inverse_mass(modes, s._bodies[0], 0.0)
+    assert contact_inverse_mass(modes, s._bodies[0], 1.01 * np.pi / modes.omega.max()) == np.inf

@@ -115,6 +115,8 @@ def _modal_compliance(ph: np.ndarray, weight: np.ndarray) -> np.ndarray:
     ``ph`` (n, dim, k): the top eigenvalue of sum_k weight_k Phi_ik Phi_ik^T."""
     if not ph.shape[2]:
         return np.zeros(len(ph))
+    if not np.all(np.isfinite(weight)):  # a mode turned by pi or more per step: no bound
+        return np.full(len(ph), np.inf)
     return np.linalg.eigvalsh(np.einsum("ndk,k,nek->nde", ph, weight, ph))[:, -1]
 
 
