@@ -208,3 +208,26 @@ def test_3d_pile_on_two_ranks_agrees_with_serial_within_the_seed_spread(tmp_path
             assert par[key] == serial[1][key], key
         else:
             assert abs(par[key] - serial[1][key]) <= spread, (key, par[key], values)
+
+
+@pytest.mark.slow
+def test_heights_and_solid_fraction_are_measured_against_gravity(tmp_path):
+    """The resting-ball scene turned by -90 deg about x (gravity along -y, floor normal +y, as in
+    PeriDEM's 3D decks) reports the heights and packing fraction of the upright scene: heights are
+    taken along gravity, not along the last axis (which would give the ball's z extent, 1 mm)."""
+    (tmp_path / "ball.csv").write_text("x,y,z,qw,qx,qy,qz\n0,0,0.0014,1,0,0,0\n")
+    upright = run_scene(_scene(tmp_path, RESTING), tmp_path / "z", quiet=True, max_steps=100, comm=MPI.COMM_SELF)
+    turned_dir = tmp_path / "turned"
+    turned_dir.mkdir()
+    s = np.sqrt(0.5)
+    (turned_dir / "ball.csv").write_text(f"x,y,z,qw,qx,qy,qz\n0,0.0014,0,{s!r},{-s!r},0,0\n")
+    text = (RESTING.replace("container = [-0.002, -0.002, 0.0, 0.002, 0.002, 0.004]",
+                            "container = [-0.002, 0.0, -0.002, 0.002, 0.004, 0.002]")
+            .replace("normal = [0.0, 0.0, 1.0]", "normal = [0.0, 1.0, 0.0]")
+            .replace("[[walls]]", "[loads]\ngravity = [0.0, -9.81, 0.0]\n[[walls]]"))
+    turned = run_scene(_scene(turned_dir, text), turned_dir / "y", quiet=True, max_steps=100, comm=MPI.COMM_SELF)
+    assert upright["height_max_initial"] == pytest.approx(2.4e-3, rel=1e-3)  # centre 1.4 mm, radius 1 mm
+    for key in ("height_max", "height_p95", "height_max_initial", "packing_fraction"):
+        assert turned[key] == pytest.approx(upright[key], rel=1e-9), key
+    spread = 3 * (upright["solid_fraction_error"] + turned["solid_fraction_error"])
+    assert abs(turned["solid_fraction"] - upright["solid_fraction"]) <= spread

@@ -9,9 +9,9 @@ The grains' tetrahedral reference meshes are placed at the rigid poses fitted to
 * hull-overlap pairs (the paper's Definition 3, 3D convex hulls; grains overlapping by more than
   the tolerance, 1% of the smaller grain, are excluded);
 * the solid fraction in the measurement region: the container's horizontal extent, from its
-  floor up to the 95th-percentile height of the grains' boundary nodes (the loose top layer left
-  out), with its standard error (``solid_fraction``, ``solid_fraction_error``,
-  ``solid_fraction_region``).
+  floor up (along the scene's vertical, :mod:`perifem.solver.vertical`) to the 95th-percentile
+  height of the grains' boundary nodes (the loose top layer left out), with its standard error
+  (``solid_fraction``, ``solid_fraction_error``, ``solid_fraction_region``).
 
 Fixed grains and meshed bodies are left out.
 """
@@ -26,6 +26,7 @@ from perifem.measures.fraction3d import solid_fraction
 from perifem.measures.hull3d import entangled_pairs_3d
 from perifem.mesh.surface_3d import Placed, Solid
 from perifem.solver.bodies import fixed_grains
+from perifem.solver.vertical import Vertical
 
 __all__ = ["measures_3d"]
 
@@ -48,9 +49,10 @@ def measures_3d(scene: Any, system: Any, ids: np.ndarray, rot: np.ndarray, shift
            "hull_overlap_fraction": tangle.fraction,
            "overlapping_pairs": int(len(tangle.overlapping))}
     if grains:
-        top = float(np.percentile(np.concatenate([g.surface[:, 2] for g in grains]), 95))
-        region = (*box[:3], box[3], box[4], min(top, box[5]))
-        if top > box[2]:
+        vertical = Vertical.of(scene.loads.gravity, box)
+        top = float(np.percentile(np.concatenate([vertical.height(g.surface) for g in grains]), 95))
+        region = vertical.region(box, top)
+        if top > 0.0:
             phi, err = solid_fraction(grains, region, seed=scene.packing.seed)
             out.update(solid_fraction=phi, solid_fraction_error=err, solid_fraction_region=list(region))
     return {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in out.items()}  # JSON null

@@ -9,19 +9,22 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.io.pictures3d import picture_3d
+from perifem.solver.vertical import Vertical
 
 
-def heights(x: np.ndarray, volume: np.ndarray, floor: float, comm: MPI.Comm) -> tuple[float, float]:
-    """Maximum node height and the volume-weighted 95th percentile height (m) above ``floor``.
+def heights(x: np.ndarray, volume: np.ndarray, vertical: Vertical, comm: MPI.Comm) -> tuple[float, float]:
+    """Maximum node height and the volume-weighted 95th percentile height (m) above the floor.
 
     Parameters
     ----------
     x : ndarray (n, dim)
-        Node positions of this rank (m); the height is the last coordinate.
+        Node positions of this rank (m).
     volume : ndarray (n,)
         Nodal volumes (weights).
+    vertical : Vertical
+        The scene's vertical axis and floor (:mod:`perifem.solver.vertical`).
     """
-    zs = comm.gather(x[:, -1] - floor, root=0)
+    zs = comm.gather(vertical.height(x), root=0)
     ws = comm.gather(volume, root=0)
     out = None
     if comm.rank == 0:
@@ -156,13 +159,12 @@ def bulk_summary(scene: Any, x: np.ndarray, volume: np.ndarray, initial: tuple[f
     The packing fraction is the grain volume over the container's horizontal extent times the
     maximum node height above the floor (one grain on top changes it; the bulk-window fraction and
     the height it gives are ``packing_fraction_window`` and ``height_window`` of
-    :func:`perifem.measures.summary.pile_measures`).
+    :func:`perifem.measures.summary.pile_measures`). Heights are along the scene's vertical
+    (:class:`~perifem.solver.vertical.Vertical`: against gravity).
     """
-    dim = x.shape[1]
-    box = scene.packing.container
-    floor = box[dim - 1]
-    final = heights(x, volume, floor, comm)
-    width = float(np.prod([box[dim + d] - box[d] for d in range(dim - 1)]))
+    vertical = Vertical.of_scene(scene)
+    final = heights(x, volume, vertical, comm)
+    width = vertical.horizontal_extent(scene.packing.container)
     total = comm.allreduce(float(volume.sum()), op=MPI.SUM)
     return {"height_max": final[0], "height_p95": final[1], "height_max_initial": initial[0],
             "height_p95_initial": initial[1], "height_change": initial[0] - final[0],

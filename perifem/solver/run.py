@@ -49,6 +49,7 @@ from perifem.solver.report import (BulkHistory, GrainHistory, SettleWatch, WallH
                                    non_finite_error, progress, provenance, run_length, run_logger, snapshot)
 from perifem.solver.modal_run import build_modal
 from perifem.solver.rigid_run import build_rigid
+from perifem.solver.vertical import Vertical
 
 
 def run_scene(scene: Any, out: Path, quiet: bool = False, max_steps: int | None = None,
@@ -108,7 +109,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     out = Path(out)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-    floor = scene.packing.container[dim - 1]
+    vertical = Vertical.of_scene(scene)
     history = EnergyHistory()
     wall_history = WallHistory([w.name for w in scene.walls] + [scene.grains[t].name for t in fixed_types(scene)], dim)
     free = ~fixed_grains(scene, system.grain_type)[cloud.grain]  # fixed grains: not part of the packing
@@ -121,7 +122,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     if resume:
         log(f"resumed from {out / CHECKPOINT} at step {k0} (t = {engine.time:.6g} s)")
     else:
-        record.h0 = heights(x[free], cloud.volume[free], floor, comm)
+        record.h0 = heights(x[free], cloud.volume[free], vertical, comm)
     h0 = record.h0
     if scene.output.png and not resume:
         snapshot(out / "initial.png", x, cloud.grain, "initial", comm)
@@ -139,7 +140,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             wall_history.record(engine.step_count, engine.time, engine.mean_reactions())
         if grain_history.active:
             grain_history.record(engine.step_count, engine.time, *engine.grain_centres())
-        bulk.record(engine.step_count, engine.time, heights(x[free], cloud.volume[free], floor, comm),
+        bulk.record(engine.step_count, engine.time, heights(x[free], cloud.volume[free], vertical, comm),
                     engine.max_grain_rigid_energy(), contacts)
         return ke, contacts
 
