@@ -104,12 +104,15 @@ def plot_impact(p: pp.Rows, q: pp.Rows, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_compression(p: pp.Rows, q: pp.Rows, path: Path) -> None:
-    """The four observables of compression_large_set in both codes."""
-    fig, axes = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
+def plot_compression(p: pp.Rows, q: pp.Rows, ensemble: list[pp.Rows], path: Path) -> None:
+    """The five observables of compression_large_set in both codes, with perifem's perturbed runs
+    (thin grey lines)."""
+    fig, axes = plt.subplots(5, 1, figsize=(7, 11), sharex=True)
     labels = {"kinetic": "kinetic energy (J/m)", "height": "packing height (m)", "damage_z": "max |s| / s0",
-              "plate_fy": "top-plate reaction (N/m)"}
+              "damage_mean": "mean |s| / s0 (nodes)", "plate_fy": "top-plate reaction (N/m)"}
     for ax, (k, label) in zip(axes, labels.items()):
+        for e in ensemble:
+            ax.plot(e["time"] * 1e3, e[k], "-", color="0.7", lw=0.7)
         for rows, name, style in ((q, "PeriDEM", "k-"), (p, "perifem", "C1--")):
             ax.plot(rows["time"] * 1e3, rows[k], style, label=name)
         ax.set_ylabel(label, fontsize=8)
@@ -127,10 +130,11 @@ def plot_compression(p: pp.Rows, q: pp.Rows, path: Path) -> None:
 # serially and both are reduced by the same functions, then compared output by output.
 
 # %%
-def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path, noise: float) -> dict:
+def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path, noise: float,
+          noise_runs: int) -> dict:
     """Run and compare one scene for ``steps`` steps; the comparison as a dict. With ``noise``
-    (m), compression_large_set runs a second time from positions perturbed by that much and
-    the two perifem runs are compared as well (``noise_floor``)."""
+    (m), compression_large_set runs ``noise_runs`` more times from positions perturbed by that
+    much (seeds 1, 2, ...): the spread of perifem's own runs (``pp.compare_compression``)."""
     plan = pp.PLAN[name]
     deck = deck_folder(name)
     twop, impact = name.startswith("twop_circ"), name == "sphere_wall_impact"
@@ -138,9 +142,8 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
     reduce = pp.twop_rows if twop else pp.impact_rows if impact else (lambda s: pp.compression_rows(conv, s))
     states, seconds, nodes = pp.perifem_states(conv, plan.every, steps)
     p = reduce(states)
-    floor = None
-    if noise > 0 and name == "compression_large_set":
-        floor = pp.compare_compression(reduce(pp.perifem_states(conv, plan.every, steps, noise)[0]), p)
+    ensemble = [reduce(pp.perifem_states(conv, plan.every, steps, noise, seed)[0])
+                for seed in range(1, noise_runs + 1)] if noise > 0 and name == "compression_large_set" else []
     q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
     if twop:
         c = pp.compare_twop(p, q)
@@ -151,10 +154,9 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
         c["targets"] = pp.impact_targets(c)
         plot_impact(p, q, RESULTS / f"{name}.png")
     else:
-        c = pp.compare_compression(p, q)
-        if floor is not None:
-            c["noise_floor"] = {"noise_m": noise, **floor}
-        plot_compression(p, q, RESULTS / f"{name}.png")
+        c = pp.compare_compression(p, q, ensemble)
+        c["noise_m"] = noise
+        plot_compression(p, q, ensemble, RESULTS / f"{name}.png")
     c.update({"steps": steps, "nodes": nodes, "perifem_step_seconds": seconds,
               "peridem": "run here" if binary is not None else
               f"recorded ({pp.recorded_csv(RESULTS, name, commit).name})"})
@@ -215,15 +217,18 @@ def markdown(summary: dict) -> str:
                   f"PeriDEM {c['peridem']})", "",
                   "| measure | perifem (end) | PeriDEM (end) | largest relative difference | within 2 % |",
                   "|---|---|---|---|---|"]
-        floor = c.get("noise_floor")
-        if floor is not None:
-            lines[-2] += (f" perifem against itself from positions moved by {floor['noise_m']:.3g} m "
-                          f"(to t = {floor['time_end']:.4g} s) |")
-            lines[-1] += "---|"
-        for k in ("kinetic", "height", "damage_z", "plate_fy"):
+        runs = c.get("ensemble_runs", 0)
+        if runs:
+            lines[-2] += (f" perifem against itself, {runs} runs from positions moved by {c['noise_m']:.3g} m "
+                          "(largest relative difference) | PeriDEM within 2 % or the 99 % prediction interval of "
+                          "perifem's runs at every output (outputs outside) |")
+            lines[-1] += "---|---|"
+        for k in pp.COMPRESSION_KEYS:
             lines.append(f"| {k} | {c[k]['perifem_final']:.6g} | {c[k]['peridem_final']:.6g} | "
                          f"{c[k]['max_relative_difference']:.3g} | {c['targets'][f'{k}_within_2_percent']} |"
-                         + (f" {floor[k]['max_relative_difference']:.3g} |" if floor is not None else ""))
+                         + (f" {c[k]['spread_max_relative_difference']:.3g} | "
+                            f"{c['targets'][f'{k}_within_2_percent_or_spread']} ({c[k]['outputs_outside']}) |"
+                            if runs else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -268,7 +273,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="the first 40,000 and 1,000 steps only")
     parser.add_argument("--scenes", nargs="+", default=list(pp.PLAN), choices=list(pp.PLAN))
     parser.add_argument("--noise", type=float, default=1e-12,
-                        help="start displacement (m) of compression_large_set's noise-floor run (0: none)")
+                        help="start displacement (m) of compression_large_set's perturbed runs (0: none)")
+    parser.add_argument("--noise-runs", type=int, default=5,
+                        help="number of compression_large_set's perturbed runs (seeds 1, 2, ...)")
     args = parser.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     suffix = "_quick" if args.quick else ""
@@ -277,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             steps = QUICK[name] if args.quick else pp.PLAN[name].steps
-            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp), args.noise)
+            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp), args.noise, args.noise_runs)
             print(name, json.dumps(summary[name]["targets"]), flush=True)
     (RESULTS / f"summary{suffix}.json").write_text(json.dumps(summary, indent=2) + "\n")
     (RESULTS / f"summary{suffix}.md").write_text(markdown(summary))

@@ -81,7 +81,7 @@ def test_twop_first_bounce_and_trajectory_match_peridem(tmp_path):
 @pytest.mark.slow
 def test_compression_first_impacts_match_peridem(tmp_path):
     c = _compression(tmp_path, 2500)
-    for k in ("kinetic", "height", "damage_z", "plate_fy"):
+    for k in pp.COMPRESSION_KEYS:
         assert c[k]["max_relative_difference"] < 0.02, (k, c[k])
 
 
@@ -135,7 +135,8 @@ def test_twop3d_first_bounce_matches_peridem(tmp_path):
 
 # --- sphere_wall_impact: PeriDEM's other 3D deck, a stiff sphere on a soft beam held in two boxes ---
 DECK_IMPACT = ROOT / "experiments" / "scenes" / "peridem" / "sphere_wall_impact"
-IMPACT_STEPS = 12000  # contact from about 50 us (6,250 steps); 12,000 steps = 96 us
+IMPACT_STEPS = 20000  # contact from about 50 us (6,250 steps); from 148 us (18,500 steps) nodes inside
+# the beam come within the contact radius of sphere nodes: 20,000 steps = 160 us
 
 
 def test_recorded_impact_run_is_complete():
@@ -148,10 +149,12 @@ def test_recorded_impact_run_is_complete():
 
 @pytest.mark.slow
 def test_impact_on_the_held_beam_matches_peridem(tmp_path):
-    """The approach and the first 46 us of the impact: sphere centre height, sideways position and
+    """The approach and the first 110 us of the impact: sphere centre height, sideways position and
     the beam's lowest node (its dent and sag) within the targets (0.05, 0.01, 0.01 mm) and far
     tighter, within 1e-8 m of PeriDEM's at every output (its positions are written in single
-    precision)."""
+    precision); the sphere's centre and sideways position within 1e-10 m also after 148 us, when
+    interior beam nodes come into contact (surface-node contact parts from PeriDEM there by 2e-8 m:
+    the scene's ``contact.surface = "all_nodes"`` is PeriDEM's all-node contact search)."""
     conv = pp.convert(DECK_IMPACT, tmp_path)
     states, _, _ = pp.perifem_states(conv, pp.PLAN["sphere_wall_impact"].every, IMPACT_STEPS)
     p = pp.impact_rows(states)
@@ -163,3 +166,4 @@ def test_impact_on_the_held_beam_matches_peridem(tmp_path):
     for k in ("height_max_difference_mm", "drift_max_difference_mm", "beam_y_min_max_difference_mm",
               "beam_y_max_difference_mm"):
         assert c[k] < 1e-5, (k, c[k])
+    assert c["height_max_difference_mm"] < 1e-7 and c["drift_max_difference_mm"] < 1e-7, c

@@ -126,6 +126,7 @@ BAD = [
     ("stop.settle_window", ..., ["stop.settle_window is required with stop.settle_tolerance"]),
     ("time.steps", 10, ["time.t_end and time.steps are mutually exclusive"]),
     ("time.force_dt", True, ["time.force_dt = true needs time.dt"]),
+    ("contact.surface", "all_nodes", ['contact.surface = "all_nodes" is for peridynamic grains']),  # one type is auto
     ("materials.soft.G", 1e7, ["materials.soft.nu and materials.soft.G are mutually exclusive"]),
     ("materials.soft.nu", ..., ["materials.soft.model = 'lps' needs a second elastic constant"]),
     ("grains", {"name": "x"}, ["grains must be an array of tables: write [[grains]]"]),

@@ -19,7 +19,9 @@ How PeriDEM's scene maps:
   ``Damping_On = false`` is restitution 1 and ``Friction_On = false`` is friction 0; damping is
   PeriDEM's particle-level law (``damping = "peridem"``, :mod:`perifem.contact.peridem_damping`)
   with ``Beta_n_Factor`` as ``damping_factor``. Contact between two walls is dropped (walls do
-  not move against each other's contact in perifem);
+  not move against each other's contact in perifem); every node of a particle, interior ones
+  too, is a contact candidate (``contact.surface = "all_nodes"``), as in PeriDEM's contact
+  neighbour search (``DEMModel::updateContactNeighborlist`` searches all nodes);
 - in 3D, a particle's orientation is a rotation about the z axis (``particle::ParticleTransform``
   with axis (0, 0, 1), as ``DEMModel::createParticlesFromFile`` builds it), written as the
   quaternion (cos(o/2), 0, 0, sin(o/2)); PeriDEM's ``sphere`` is perifem's ``sphere_pacman``
@@ -560,6 +562,7 @@ def import_peridem(input_yaml: str | Path, out: str | Path, regenerate_meshes: b
         for b in names[i:] + [w["name"] for w in walls]:
             pairs.append({"between": [a, b], **_law(deck, zone_of[a], zone_of[b], h_min, f"{a} and {b}")})
     contact = {k: v for k, v in pairs[0].items() if k != "between"} if pairs else {}
+    contact["surface"] = "all_nodes"  # PeriDEM searches contact partners among all nodes
     contact["pairs"] = pairs
 
     conv = Conversion(deck, {}, "", out, {k: m for k, (_, m) in meshes.items()}, ids, placements, zone_of, bodies)

@@ -10,7 +10,8 @@ post-processing:
 * :func:`particle_centres` - volume-weighted centre and mean velocity of each particle;
 * :func:`bulk_observables` - kinetic energy of the particles (J/m in 2D), packing height (highest
   particle node, m), the largest bond stretch over PeriDEM's critical stretch (PeriDEM's
-  ``Damage_Z``, recomputed from the positions) and the reaction on a wall body recomputed from
+  ``Damage_Z``, recomputed from the positions: :func:`node_damage_ratio`) and its mean over the
+  nodes, and the reaction on a wall body recomputed from
   the node positions with PeriDEM's node-to-node contact law (PeriDEM writes no wall reaction
   for a wall with all dofs fixed: it computes no force on such a body).
 """
@@ -35,7 +36,7 @@ from perifem.io.gmsh22 import regenerate
 
 __all__ = ["NodeState", "critical_stretch", "prepare_deck", "peridem_binary", "run_peridem", "read_vtu",
            "peridem_states",
-           "particle_centres", "bulk_observables", "bounces"]
+           "particle_centres", "node_damage_ratio", "bulk_observables", "bounces"]
 
 _VTK_TYPES = {"Float64": "<f8", "Float32": "<f4", "Int64": "<i8", "Int32": "<i4", "UInt64": "<u8",
               "UInt32": "<u4", "UInt8": "<u1", "Int8": "<i1", "UInt16": "<u2", "Int16": "<i2"}
@@ -220,16 +221,26 @@ def critical_stretch(K: float, G: float, Gc: float, horizon: float) -> float:
     return float(np.sqrt(Gc / ((3.0 * G + 0.75**4 * (K - 5.0 * G / 3.0)) * horizon)))
 
 
-def _bond_ratio(state: NodeState, grains: np.ndarray, horizon: float, s0: float) -> float:
-    """max |s| / s0 over the reference bonds (|xi| <= horizon) within each grain."""
+def node_damage_ratio(state: NodeState, grains: np.ndarray, horizon: float, s0: float) -> tuple[np.ndarray, np.ndarray]:
+    """PeriDEM's ``Damage_Z`` of every node of particles ``grains``: max |s| / s0 over its
+    reference bonds (|xi| <= horizon) within its particle, and the nodes' volumes (m^dim).
+
+    With ``state.damage_z`` (PeriDEM's own, computed in double precision) that is returned;
+    otherwise it is recomputed from the reference and current positions.
+    """
     pick = np.isin(state.particle, grains)
+    if state.damage_z is not None:
+        return state.damage_z[pick], state.volume[pick]
     xr, x, p = state.x_ref[pick], state.x[pick], state.particle[pick]
+    z = np.zeros(len(xr))
     i, j = cKDTree(xr).query_pairs(horizon, output_type="ndarray").T
     same = p[i] == p[j]
     i, j = i[same], j[same]
     r0 = np.linalg.norm(xr[j] - xr[i], axis=1)
-    s = np.linalg.norm(x[j] - x[i], axis=1) / r0 - 1.0
-    return float(np.abs(s).max() / s0) if len(s) else 0.0
+    ratio = np.abs(np.linalg.norm(x[j] - x[i], axis=1) / r0 - 1.0) / s0
+    np.maximum.at(z, i, ratio)
+    np.maximum.at(z, j, ratio)
+    return z, state.volume[pick]
 
 
 def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate: int, kn: np.ndarray, rc: float,
@@ -255,9 +266,11 @@ def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate
     -------
     dict
         ``kinetic`` (J, per unit thickness in 2D), ``height`` (m, highest particle node),
-        ``damage_z`` (largest |bond stretch| / s0 over bonds shorter than the horizon;
-        ``state.damage_z`` when given) and ``plate_fy`` (N: the force the particles
-        exert on the plate, second coordinate; Kn (Rc - r) V_i V_j along the node pair).
+        ``damage_z`` (largest |bond stretch| / s0 over bonds shorter than the horizon:
+        the largest :func:`node_damage_ratio`), ``damage_mean`` (its volume-weighted mean over
+        the particles' nodes: a bulk measure of the strain the impacts leave, where ``damage_z``
+        is the one node pair at the peak) and ``plate_fy`` (N: the force the particles exert on
+        the plate, second coordinate; Kn (Rc - r) V_i V_j along the node pair).
     """
     grain = ~np.isin(state.particle, walls)
     m = rho[state.particle] * state.volume
@@ -270,11 +283,9 @@ def bulk_observables(state: NodeState, rho: np.ndarray, walls: np.ndarray, plate
     dy = state.x[b, 1] - state.x[a, 1]
     pair = kn[state.particle[a]] * (rc - r) * state.volume[a] * state.volume[b]
     fy = float((pair * dy / np.maximum(r, 1e-300)).sum())
-    if state.damage_z is not None:
-        damage = float(state.damage_z[grain].max())
-    else:
-        damage = _bond_ratio(state, np.setdiff1d(np.unique(state.particle), walls), horizon, s0)
-    return {"time": state.time, "kinetic": kinetic, "height": height, "damage_z": damage, "plate_fy": fy}
+    z, vol = node_damage_ratio(state, np.setdiff1d(np.unique(state.particle), walls), horizon, s0)
+    return {"time": state.time, "kinetic": kinetic, "height": height, "damage_z": float(z.max()) if len(z) else 0.0,
+            "damage_mean": float(z @ vol / vol.sum()) if len(z) else 0.0, "plate_fy": fy}
 
 
 def bounces(t: np.ndarray, v: np.ndarray) -> list[dict]:

@@ -562,6 +562,9 @@ def _build(data: Mapping[str, Any], source: str, base_dir: Path) -> Any:
     if v["contact"]["surface"] == "sampled" and not time["adaptive"]:
         raise SceneError('contact.surface = "sampled" needs time.adaptive = true (the static rigid step counts '
                          "the mesh's boundary nodes)", "contact.surface")
+    if v["contact"]["surface"] == "all_nodes" and any(g.model != "peridynamic" for g in grains):
+        raise SceneError('contact.surface = "all_nodes" is for peridynamic grains: set [model] kind = '
+                         '"peridynamic" for every grain type', "contact.surface")
     if time["adaptive"] and any(g.model == "peridynamic" for g in grains):
         raise SceneError("time.adaptive = true is for rigid runs: every grain type must be rigid", "time.adaptive")
     output = dict(v["output"])

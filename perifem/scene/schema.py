@@ -454,9 +454,11 @@ CONTACT = Section(
             doc="restitution -> damping ratio: a numerical two-grain collision (rigid pairs with node "
                 "damping, 2D and 3D; 2D peridynamic pairs with centre damping), or the linear "
                 "spring-dashpot formula -ln e / sqrt(pi^2 + ln^2 e) (PeriDEM's)"),
-        Key("surface", "str", "mesh", choices=("mesh", "sampled"),
-            doc="contact nodes of rigid grains: the mesh's boundary nodes, or the boundary resampled at a "
-                "spacing set by the contact radius and surface_tolerance (needs time.adaptive)"),
+        Key("surface", "str", "mesh", choices=("mesh", "sampled", "all_nodes"),
+            doc="contact nodes: the mesh's boundary nodes; for rigid grains the boundary resampled at a "
+                "spacing set by the contact radius and surface_tolerance (needs time.adaptive); for "
+                "peridynamic grains every mesh node, interior ones too, as PeriDEM's contact search "
+                "(imported PeriDEM scenes)"),
         Key("surface_tolerance", "float", 0.1, UNIT_OPEN,
             doc="with surface = \"sampled\": largest relative error of the force of a flat contact at a gap of "
                 "half the contact radius, which sets the sample spacing"),),

@@ -107,8 +107,8 @@ def contact_time_limit(scene: Any, system: GrainSystem, laws: Any, wall_laws: di
     for t, ref in refs.items():
         vol = lumped_volumes(ref.points, ref.cells)
         vmax[t] = float(vol.max())
-        mask = boundary_mask(ref.cells, len(ref.points))
-        partners[t] = ref.points[mask]
+        every_node = scene.contact.surface == "all_nodes"
+        partners[t] = ref.points if every_node else ref.points[boundary_mask(ref.cells, len(ref.points))]
     rho = {t: scene.materials[g.material].rho for t, g in enumerate(scene.grains)}
     for (a, b), law in laws.laws.items():
         if a in refs and b in refs and not {a, b} <= rigid:
@@ -184,6 +184,8 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     n_bonds = sum(op.bonds.n_global for op in ops)
     grain_rho = np.array([scene.materials[scene.grains[t].material].rho for t in system.grain_type])
     nodes = ContactNodes.from_cloud(cloud, grain_rho, system.grain_type)
+    if scene.contact.surface == "all_nodes":  # interior nodes are contact candidates too (PeriDEM's search)
+        nodes = dataclasses.replace(nodes, boundary=np.ones(cloud.n, bool))
     mode = damping_mode(scene)
     rc = check_before_calibration(scene, system, stable_time_step(ops, math.inf)[0],
                                   lambda laws, walls: contact_time_limit(scene, system, laws, walls, rigid_type),

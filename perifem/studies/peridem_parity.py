@@ -27,6 +27,7 @@ from typing import Callable
 import numpy as np
 import yaml
 from mpi4py import MPI
+from scipy.stats import t as student_t
 
 from perifem.peridem.convert import Conversion, import_peridem
 from perifem.peridem.parity import (NodeState, bounces, bulk_observables, critical_stretch, particle_centres,
@@ -36,7 +37,7 @@ from perifem.scene.load import load_scene
 from perifem.solver.bodies import with_mesh_bodies
 from perifem.solver.run import build_model
 
-__all__ = ["PLAN", "Plan", "compare_compression", "compare_impact", "compare_twop", "compression_rows", "convert",
+__all__ = ["COMPRESSION_KEYS", "PLAN", "Plan", "compare_compression", "compare_impact", "compare_twop", "compression_rows", "convert",
            "impact_rows", "impact_targets", "peridem_rows", "perifem_states", "read_csv", "recorded_csv", "twop_rows",
            "twop_targets", "write_csv"]
 
@@ -256,15 +257,29 @@ def impact_targets(c: dict) -> dict[str, bool]:
     return t
 
 
-def compare_compression(p: Rows, q: Rows) -> dict:
+COMPRESSION_KEYS = ("kinetic", "height", "damage_z", "damage_mean", "plate_fy")
+
+
+def compare_compression(p: Rows, q: Rows, ensemble: list[Rows] = ()) -> dict:
     """perifem ``p`` against PeriDEM ``q`` on compression_large_set, output by output from the
     first output after the start (PeriDEM writes its step 0 before applying its initial
     conditions). A difference is relative to PeriDEM's value, or to a thousandth of its largest
     value over the run where that is larger (a quantity that is zero, as the damage before the
-    first impact, has no relative error)."""
-    n = min(len(p["time"]), len(q["time"]))
-    out: dict = {"outputs": n, "time_end": float(p["time"][n - 1])}
-    for k in ("kinetic", "height", "damage_z", "plate_fy"):
+    first impact, has no relative error).
+
+    ``ensemble``: perifem runs of the same deck from positions moved by a rounding-level amount
+    (:func:`perifem_states` ``noise``). The impacts make the pile chaotic: from the first impacts on,
+    such runs part from ``p`` by as much as a different code may. At each output the ensemble
+    (``p`` and these runs, n in all) gives a 99 % prediction interval for one more run of the same
+    physics, mean +- t_{0.995, n-1} s sqrt(1 + 1/n) (s the sample standard deviation); PeriDEM
+    meets the target of a quantity at an output when it is within 2 % of ``p`` or inside that
+    interval (``{key}_within_2_percent_or_spread``). Also reported: the largest relative difference
+    of an ensemble run from ``p`` (``spread_max_relative_difference``).
+    """
+    n = min([len(p["time"]), len(q["time"])] + [len(e["time"]) for e in ensemble])
+    out: dict = {"outputs": n, "time_end": float(p["time"][n - 1]), "ensemble_runs": len(ensemble)}
+    targets = {}
+    for k in COMPRESSION_KEYS:
         a, b = p[k][1:n], q[k][1:n]
         scale = np.maximum(np.abs(b), 1e-3 * np.abs(b).max()) if len(b) else b
         rel = np.divide(np.abs(a - b), scale, out=np.zeros_like(b), where=scale > 0)
@@ -272,6 +287,15 @@ def compare_compression(p: Rows, q: Rows) -> dict:
         out[k] = {"max_relative_difference": float(rel.max()) if len(rel) else 0.0,
                   "at_time": float(p["time"][1 + worst]) if len(rel) else 0.0,
                   "perifem_final": float(p[k][n - 1]), "peridem_final": float(q[k][n - 1])}
-    out["targets"] = {f"{k}_within_2_percent": bool(out[k]["max_relative_difference"] < 0.02)
-                      for k in ("kinetic", "height", "damage_z", "plate_fy")}
+        targets[f"{k}_within_2_percent"] = bool(out[k]["max_relative_difference"] < 0.02)
+        if ensemble:
+            runs = np.array([a] + [e[k][1:n] for e in ensemble])
+            spread = np.abs(runs[1:] - a).max(axis=0)
+            half = student_t.ppf(0.995, len(runs) - 1) * runs.std(axis=0, ddof=1) * np.sqrt(1 + 1 / len(runs))
+            inside = (rel < 0.02) | (np.abs(b - runs.mean(axis=0)) <= half)
+            out[k].update(spread_max_relative_difference=float(np.max(np.divide(
+                              spread, scale, out=np.zeros_like(b), where=scale > 0))) if len(b) else 0.0,
+                          outputs_outside=int(np.count_nonzero(~inside)))
+            targets[f"{k}_within_2_percent_or_spread"] = bool(inside.all())
+    out["targets"] = targets
     return out
