@@ -239,22 +239,25 @@ def markdown(summary: dict) -> str:
 #   3.118 mm against 3.109 mm, centre heights within 0.0097 mm, sideways positions within
 #   0.0059 mm of PeriDEM's.
 # * `compression_large_set`: the node positions are PeriDEM's (to its single-precision output)
-#   until the first impacts on the floor; kinetic energy within 0.81 % and packing height within
+#   until the first impacts on the floor; kinetic energy within 0.36 % and packing height within
 #   5e-8 at every output of the 10,000 steps; the top plate reaches no grain in either code. The
-#   largest bond stretch differs by up to 37 %, but perifem started from positions moved by
-#   1e-12 m differs from itself by up to 20 % in it by 17.5 ms (`--noise`): a maximum over one
-#   node pair of the impact that peaks at that instant does not survive rounding-level changes,
-#   so its 2 % target cannot be met by a code that is not PeriDEM bit for bit.
+#   largest bond stretch (`damage_z`) differs by up to 33 % and its mean over the nodes
+#   (`damage_mean`) by up to 5.5 %, but five perifem runs started from positions moved by 1e-12 m
+#   differ from the unperturbed one by up to 45 % and 5.9 %: once grains hit each other the pile is
+#   chaotic, and a 2 % bound at every output is out of reach of a code that is not PeriDEM bit for
+#   bit. PeriDEM's values lie inside the 99 % prediction interval of perifem's six runs at every
+#   output, for every observable.
 # * `twop_circ_3D` (its first 20,000 steps, recorded) meets the three targets of a prefix with
 #   PeriDEM's own numbers: first-bounce restitution 0.99759 in both (relative difference 3.4e-9),
 #   centre heights within 1.1e-11 m and sideways (x, z) positions within 2.8e-12 m of PeriDEM's at
 #   every output (PeriDEM writes positions in single precision); both spheres drift 0.0040 mm
 #   sideways in the bounce. Without contact damping the sphere loses only 0.24 % of its speed.
-# * `sphere_wall_impact` (its first 20,000 of 100,000 steps, 0.16 ms, recorded) meets its targets;
-#   up to 144 us the sphere's centre is PeriDEM's within 3.6e-12 m and the beam's lowest node within
-#   1.5e-9 m. From 148 us nodes inside the beam come within the contact radius of the pressing
-#   sphere, which PeriDEM's all-node contact feels and perifem's surface-node contact does not: by
-#   160 us PeriDEM's sphere is 0.26 % slower (1.8868 against 1.8917 m/s), 2.1e-8 m higher.
+# * `sphere_wall_impact` (its first 20,000 of 100,000 steps, 0.16 ms, recorded) meets its targets:
+#   the sphere's centre is PeriDEM's within 3.6e-12 m over the whole prefix and the beam's lowest
+#   node within 1.5e-9 m. From 148 us nodes inside the beam come within the contact radius of the
+#   pressing sphere: with contact among surface nodes only (perifem's default) the codes part
+#   there by 2e-8 m; the imported scene's `contact.surface = "all_nodes"` is PeriDEM's all-node
+#   contact search.
 # * The velocity Verlet that perifem used before (positions half a kick behind PeriDEM's
 #   symplectic Euler) put the largest stretch 13.5 % off within 5,000 steps; with PeriDEM's
 #   scheme (`time.scheme = "central_difference"`) it is 4.1 % there.
