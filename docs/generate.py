@@ -241,7 +241,8 @@ def peridem_scenes() -> str:
             ["centre height, largest difference over the run (mm)", "", "", f"{tw['height_max_difference_mm']:.4f} mm"]]
     first = _table(["twop_circ", "perifem", "PeriDEM", "difference"], rows)
     rows = [[name, f"{co[name]['perifem_final']:.6g}", f"{co[name]['peridem_final']:.6g}",
-             f"{co[name]['max_relative_difference']:.3g}"] for name in ("kinetic", "height", "damage_z", "damage_mean", "plate_fy")]
+             f"{co[name]['max_relative_difference']:.3g}"]
+            for name in ("kinetic", "height", "damage_z", "damage_mean", "plate_fy")]
     second = _table([f"compression_large_set to t = {co['time_end'] * 1e3:.1f} ms", "perifem (end)",
                      "PeriDEM (end)", "largest relative difference"], rows)
     out = f"PeriDEM: {tw['peridem']}; {co['peridem']}.\n\n{first}\n\n{second}"
