@@ -188,3 +188,43 @@ def test_certified_serial_equals_mpi(ell):
     assert np.array_equal(ref.extra["undecided"], par.extra["undecided"])
     assert np.array_equal(ref.extra["refined_fraction"], par.extra["refined_fraction"])
     assert ref.extra["work"]["by_level"] == par.extra["work"]["by_level"]
+
+
+@pytest.mark.slow
+def test_exact_free_test_nests_and_lowers_the_upper_end():
+    # the same samples without and with the exact test on the two half balls: the subset only grows,
+    # so I_upper falls (here by more than the 3x finer voxels do) and I_lower stays
+    from perifem.accessibility.pieces import family_pieces
+
+    surf = family_surface("sphere_pacman", {"mouth": "60deg"}, MESH)
+    P = family_pieces("sphere_pacman", {"mouth": "60deg"})
+    kw = dict(width=0.0, max_cells=17, aligned_spins=8)
+    base = certified_3d(surf, 0.15, pieces=None, **kw)
+    exact = certified_3d(surf, 0.15, pieces=P, **kw)
+    fine = certified_3d(surf, 0.15, pieces=None, refine=3, **kw)
+    both = certified_3d(surf, 0.15, pieces=P, refine=3, **kw)
+    (l0, h0), (l1, h1), (l2, h2), (l3, h3) = (r.inaccessibility_bracket for r in (base, exact, fine, both))
+    assert l0 == l1 == l2 == l3 and h1 <= h0 and h3 < min(h1, h2) - 0.01
+    assert np.all(exact.extra["accessible_lower"] >= base.extra["accessible_lower"])
+    w = both.extra["work"]
+    assert w["exact_pieces"] == 2 and 0 < w["exact_margin"] < 1e-6 and 0 < w["exact_free"] < w["exact_candidates"]
+    assert base.extra["work"]["exact_candidates"] == 0
+    with pytest.raises(ValueError, match="pieces"):
+        certified_3d(surf, 0.15, pieces="exact", **kw)
+
+
+@pytest.mark.slow
+@pytest.mark.mpi
+def test_exact_free_test_serial_equals_mpi():
+    from mpi4py import MPI
+
+    from perifem.accessibility.pieces import family_pieces
+
+    surf = family_surface("sphere_pacman", {"mouth": "60deg"}, 0.15)
+    kw = dict(voxel_size=0.15, width=0.0, max_cells=17, aligned_spins=8, refine=3, refine_rotations=6,
+              pieces=family_pieces("sphere_pacman", {"mouth": "60deg"}))
+    ref = certified_3d(surf, comm=MPI.COMM_SELF, **kw)
+    par = certified_3d(surf, comm=MPI.COMM_WORLD, **kw)
+    assert ref.inaccessibility_bracket == par.inaccessibility_bracket
+    assert np.array_equal(ref.extra["refined_fraction"], par.extra["refined_fraction"])
+    assert ref.extra["work"]["exact_free"] == par.extra["work"]["exact_free"] > 0

@@ -2,11 +2,12 @@
 
 Sphere pacman, mouth 60 degrees. In one run (run it on 2 MPI ranks):
 
-1. the certified branch and bound for each ``--runs`` entry ``h:refine:spins:seconds`` (coarse
-   voxel, odd voxel refinement of the undecided band, face-to-face spins, wall seconds of branch
-   and bound before the refinement): the bracket after every chunk of cells and after the
-   refinement (width against wall and CPU time), and the final width split into its voxel part
-   and rotation part;
+1. the certified branch and bound for each ``--runs`` entry ``h:refine:spins:seconds[:exact]``
+   (coarse voxel, odd voxel refinement of the undecided band, face-to-face spins, wall seconds of
+   branch and bound before the refinement, 1/0: with/without the exact free test on the
+   pacman's two half balls, :mod:`perifem.accessibility.pieces`; default 1): the bracket after
+   every chunk of cells and after the refinement (width against wall and CPU time), and the final
+   width split into its voxel part and rotation part;
 2. beside it, the voxel FFT method with sampled rotations (:func:`.fft3d.accessibility_3d`) at
    ``(voxel size, nested Hopf level)`` pairs of comparable cost: its certified bracket (lower end
    0 unless the covering radius is small) and its sampled bracket (rotations as sampled, not a
@@ -35,6 +36,7 @@ from pathlib import Path
 from perifem.accessibility.certified3d import certified_3d
 from perifem.accessibility.cli3d import summary
 from perifem.accessibility.fft3d import accessibility_3d
+from perifem.accessibility.pieces import family_pieces
 from perifem.accessibility.voxel import family_surface
 
 OUT = Path(__file__).parent / "results" / "accessibility_certified3d.json"
@@ -65,12 +67,13 @@ def reference(comm) -> dict:
 
 
 def certified_run(surf, spec: str, comm) -> dict:
-    h, refine, spins, budget = (float(x) for x in spec.split(":"))
-    r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm, refine=int(refine), aligned_spins=int(spins))
+    h, refine, spins, budget, exact = (float(x) for x in (spec + ":1").split(":")[:5])
+    r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm, refine=int(refine), aligned_spins=int(spins),
+                     pieces=family_pieces("sphere_pacman", PARAMS) if exact else None)
     s = summary(r)
     lo, hi = r.inaccessibility_bracket
     return {"voxel_size": h, "refine": int(refine), "fine_voxel_size": h / int(refine), "aligned_spins": int(spins),
-            "budget_seconds": budget, "bracket": [lo, hi], "width": hi - lo,
+            "budget_seconds": budget, "exact_test": bool(exact), "bracket": [lo, hi], "width": hi - lo,
             "width_voxel": s["width_voxel"], "width_rotation": s["width_rotation"], "estimate": r.inaccessibility,
             "seconds": r.seconds, "cpu_seconds_all_ranks": s["work"]["cpu_seconds_all_ranks"],
             "work": {k: v for k, v in s["work"].items() if k != "trace"},
@@ -99,7 +102,8 @@ def plot(res: dict, path: Path) -> None:
     for run in res["certified"]:
         t = [p["seconds"] for p in run["trace"]]
         ax.semilogx(t, [p["i_upper"] - p["i_lower"] for p in run["trace"]], ".-",
-                    label=f"certified, h={run['voxel_size']:g}, refine {run['refine']}, spins {run['aligned_spins']}")
+                    label=f"certified, h={run['voxel_size']:g}, refine {run['refine']}, spins {run['aligned_spins']}"
+                          + (", exact test" if run.get("exact_test") else ""))
     for run in res["fft_sampled"]:
         ax.semilogx([run["seconds"]], [run["certified_width"]], "s", label=f"FFT certified, h={run['voxel_size']:g} L{run['level']}")
         ax.semilogx([run["seconds"]], [run["sampled_width"]], "o", mfc="none",

@@ -75,6 +75,28 @@ whole fine window: the free test of a copy involves the whole copy, and a sparse
 band points against the free copies costs more than the window's FFT wherever the band is most
 of the hull (the sphere pacman's mouth at every affordable ``h``).
 
+Exact free test near contact
+----------------------------
+The outer-set free test rejects every lattice translation whose copy comes within about a voxel
+of the grain, so the subsets stop short of the walls they slide along. With ``pieces`` (convex
+pieces whose union contains the mesh, :mod:`.pieces`; the sphere pacman's two half balls), each
+translation the outer test rejects, that the interior test does not prove overlapping
+(``D_pt ⋆ K_in < 1/2``) and whose inner set meets the target (``H \ D``, or the undecided band
+on the fine lattice), is tested exactly: a separating plane for every pair of pieces proves the
+copy free. The certified free translations join the outer test's before the inner cover, so the
+subset is still a subset of ``Acc`` (of the mesh: the grown pieces contain it, checked), it only
+grows (nested brackets), and the voxel loss at contact is the inner cover's alone. Only ``L``
+(and the refined fractions) change: the supersets, ``V0`` and ``I_lower`` do not use it.
+
+What is certified
+-----------------
+``I_lower <= I <= I_upper`` for the meshed polyhedron (whose volume is within the sagitta of the
+analytic solid's), with the documented quadrature: the voxel volume fractions of the boundary
+voxels of ``H`` and ``D`` inside the decided sets are midpoint sums of ``fine^3`` points (second
+order, cancelling), the totals ``|H|``, ``|D|`` are exact. Every other step (subsets, supersets,
+rotation slack, the exact free test) is a proof up to floating-point round-off, guarded by
+margins.
+
 Width split
 -----------
 The width is reported as a **voxel part**, the undecided weight in ``V0`` (voxels in the voxel
@@ -104,6 +126,7 @@ from scipy.spatial.transform import Rotation
 
 from perifem.accessibility import rotations as rot
 from perifem.accessibility.fft3d import Correlator, grain_symmetry, volumes
+from perifem.accessibility.pieces import ConvexPieces, pieces_for
 from perifem.accessibility.result import AccessibilityResult
 from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, SurfaceMesh, VoxelGrid, as_surface
 
@@ -186,15 +209,40 @@ class _Tree:
         return (self.count > 0) & ~self.L
 
 
+def exact_free(free: np.ndarray, free_pt: np.ndarray, misses: np.ndarray, pieces: ConvexPieces | None,
+               R: np.ndarray, h: float, stats: dict | None = None) -> np.ndarray:
+    """The voxel free indicator ``free`` (padded ``N^3``, lattice side ``h``) with the translations
+    it rejects, but that are not certainly overlapping (``free_pt``: ``D_pt ⋆ K_in < 1/2``) and
+    whose inner set meets the target voxels (``misses``: ``T ⋆ K_in < 1/2``, where they do not),
+    set free where :meth:`.pieces.ConvexPieces.free` certifies the copy ``h k + R D`` free.
+
+    ``stats`` (optional) accumulates ``exact_candidates`` and ``exact_free``.
+    """
+    if pieces is None:
+        return free
+    cand = np.nonzero(((free < 0.5) & (free_pt > 0.5) & (misses < 0.5)).ravel())[0]
+    N = free.shape[0]
+    k = np.column_stack(np.unravel_index(cand, free.shape))
+    ok = pieces.free(R, h * np.where(k < N // 2, k, k - N))
+    out = free.copy()
+    out.ravel()[cand[ok]] = 1.0
+    if stats is not None:
+        stats["exact_candidates"] = stats.get("exact_candidates", 0) + int(cand.size)
+        stats["exact_free"] = stats.get("exact_free", 0) + int(ok.sum())
+    return out
+
+
 def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np.ndarray], band: np.ndarray,
-                  comm=None, *, fine: int = 2, surface_tol: float = 0.25, workers: int | None = None) -> np.ndarray:
+                  comm=None, *, fine: int = 2, surface_tol: float = 0.25, workers: int | None = None,
+                  pieces: ConvexPieces | None = None, stats: dict | None = None) -> np.ndarray:
     """Fraction of each band voxel's free weight covered by certified subsets on a grid ``m`` times finer.
 
     The fine lattice (side ``h / m``, ``m`` odd, centred at the origin) splits each coarse voxel
     of ``grid`` into exactly ``m^3`` fine ones; its window holds the grain plus one coarse voxel
     (the copies' extent), not the coarse superset margin. Per rotation ``R`` (exact; dealt over the
-    ranks of ``comm``, OR-reduced): free translations by the outer test, covered by the inner set
-    (:mod:`.fft3d`'s lower cover), a subset of the accessible set.
+    ranks of ``comm``, OR-reduced): free translations by the outer test (and, with ``pieces``, the
+    exact test of :func:`exact_free`), covered by the inner set (:mod:`.fft3d`'s lower cover), a
+    subset of the accessible set.
 
     Parameters
     ----------
@@ -206,6 +254,10 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     rotations : list of ndarray (3, 3)
     band : bool ndarray (n, n, n)
         Coarse voxels to refine (the undecided ones).
+    pieces : ConvexPieces, optional
+        Convex pieces containing the grain (exact free test near contact).
+    stats : dict, optional
+        Accumulates the exact test's counts on this rank.
 
     Returns
     -------
@@ -219,13 +271,22 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     fgrid = VoxelGrid(hf, m * K + (m - 1) // 2)
     solid = Solid(surf, hf, reach=hf / 2 * (1 + 1e-9), fine=fine, surface_tol=surface_tol)
     corr = Correlator(fgrid.n, workers)
-    D_out = corr.spectrum(solid.rasters(fgrid, None, {"out": ("outer", hf / 2)})["out"])
+    obst = solid.rasters(fgrid, None, {"out": ("outer", hf / 2), "pt": ("inner", solid.lookup_radius)})
+    D_hat = {k: corr.spectrum(v) for k, v in obst.items() if pieces is not None or k == "out"}
+    sl = (slice(M - K, M + K + 1),) * 3  # the coarse voxels of the fine window
+    if pieces is not None:  # target of the exact test: the fine voxels of the band
+        D_hat["band"] = corr.spectrum(np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2))
     w_D, w_H, _, _ = volumes(solid, fgrid)
     cover = np.zeros((fgrid.n,) * 3, dtype=bool)
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
     for R in rotations[rank::size]:
         k = solid.rasters(fgrid, R, {"out": ("outer", hf / 2), "in": ("inner", hf / 2)})
-        cover |= corr.cover(corr.free(D_out, corr.spectrum(k["out"])), corr.spectrum(k["in"]))
+        K_in = corr.spectrum(k["in"])
+        free = corr.free(D_hat["out"], corr.spectrum(k["out"]))
+        if pieces is not None:
+            free = exact_free(free, corr.free(D_hat["pt"], K_in), corr.free(D_hat["band"], K_in), pieces, R, hf,
+                              stats)
+        cover |= corr.cover(free, K_in)
     if size > 1:
         from mpi4py import MPI
 
@@ -235,7 +296,6 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     total = free_f.reshape(blocks).sum(axis=(1, 3, 5))
     inside = (free_f * cover).reshape(blocks).sum(axis=(1, 3, 5))
     phi = np.zeros((n,) * 3)
-    sl = (slice(M - K, M + K + 1),) * 3
     phi[sl] = np.divide(inside, total, out=np.zeros_like(total), where=total > 0)
     return np.where(band, phi, 0.0)
 
@@ -246,7 +306,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                  mesh_size: float = DEFAULT_MESH_SIZE, fine: int = 2, surface_tol: float = 0.25,
                  max_slack: float = 0.2, start_level: int = 2, chunk: int = 8,
                  aligned_spins: int = 8, refine: int = 1, refine_rotations: int | None = None,
-                 workers: int | None = None) -> AccessibilityResult:
+                 pieces: Any = "auto", workers: int | None = None) -> AccessibilityResult:
     """Certified bracket of the inaccessibility of a 3D grain by branch and bound over SO(3) cells.
 
     Parameters
@@ -285,6 +345,11 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     refine_rotations : int, optional
         Most exact samples recomputed on the fine lattice (critical rotations first, then the
         identity, then productive cell centres in evaluation order; None: all).
+    pieces : "auto", None or ConvexPieces
+        Convex pieces containing the grain for the exact free test of the subsets (module
+        docstring; :func:`.pieces.pieces_for`): "auto" uses a family's analytic pieces
+        (:func:`.pieces.family_pieces`) when ``mesh_or_family`` is a family name, None the voxel
+        test alone. Pieces are grown to contain the mesh and checked (ValueError otherwise).
     workers : int, optional
         ``scipy.fft`` threads.
 
@@ -317,6 +382,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         raise ValueError(f"aligned_spins = {aligned_spins!r} and refine_rotations = {refine_rotations!r} must be >= 0")
     surf = as_surface(mesh_or_family, params, mesh_size)
     rho = surf.rho
+    pieces = pieces_for(pieces, surf, mesh_or_family, params)
     continuous, group = grain_symmetry(surf, mesh_or_family, params, symmetry, h)
     if isinstance(continuous, tuple):
         group = rot.cyclic_group(AXIAL_ORDER, continuous[1])
@@ -330,6 +396,8 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     D_hat = {k: corr.spectrum(v) for k, v in obst.items()}
     w_D, w_H, V_D, V_H = volumes(solid, grid)
     free_w = (w_H - w_D) * grid.voxel_volume / V_H
+    if pieces is not None:  # target of the exact test: the voxels of H \ D
+        D_hat["region"] = corr.spectrum(free_w > 0)
     tree = _Tree(free_w, free_w > 0)
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
     exact = [np.eye(3)]  # exact samples: the identity, then the critical rotations
@@ -339,6 +407,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     work = {"cells_evaluated": 0, "supersets": 0, "by_level": {}, "dropped_ball": 0, "dropped_symmetry": 0,
             "chunks": 0, "critical_rotations": len(exact) - 1, "trace": []}
     productive: list[np.ndarray] = []  # centre rotations whose subset reached the region
+    exact_stats: dict[str, int] = {}  # exact free test counts on this rank
 
     def matrix(level: int | None, ijk) -> np.ndarray:
         """Rotation of a cell centre, or exact sample ``ijk`` (``level`` None)."""
@@ -358,8 +427,12 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                          up=("outer", partial(_threshold, a=h, slope=slope, rho=rho)))
         k = solid.rasters(grid, R, specs)
         K_in = corr.spectrum(k["in"])
-        lo = corr.cover(corr.free(D_hat["out"], corr.spectrum(k["out"])), K_in).ravel()
-        up0 = corr.cover(corr.free(D_hat["pt"], K_in), corr.spectrum(k["up0"])).ravel()
+        free_pt = corr.free(D_hat["pt"], K_in)
+        free = corr.free(D_hat["out"], corr.spectrum(k["out"]))
+        if pieces is not None:
+            free = exact_free(free, free_pt, corr.free(D_hat["region"], K_in), pieces, R, h, exact_stats)
+        lo = corr.cover(free, K_in).ravel()
+        up0 = corr.cover(free_pt, corr.spectrum(k["up0"])).ravel()
         if not sup:
             return lo, up0, parent
         up = up0 if slope == 0 else corr.cover(corr.free(D_hat["pt"], corr.spectrum(k["pt"])),
@@ -438,7 +511,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         band = tree.undecided()
         if todo and band.any():
             phi = band_fraction(surf, grid, int(refine), todo, band.reshape((n,) * 3), comm, fine=fine,
-                                surface_tol=surface_tol, workers=workers).ravel()
+                                surface_tol=surface_tol, workers=workers, pieces=pieces, stats=exact_stats).ravel()
         fine_h = h / int(refine)
         work["refined_rotations"] = len(todo)
         lo_, hi_ = bracket()
@@ -448,11 +521,15 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     w_total = I_hi - I_lo
     w_vox = min(w_total, float((tree.free_w * (1.0 - phi))[und & tree.V0].sum()))
     cpu = time.process_time() - c0
+    counts = [exact_stats.get(k, 0) for k in ("exact_candidates", "exact_free")]
     if size > 1:
         from mpi4py import MPI
 
         cpu = comm.allreduce(cpu, op=MPI.SUM)
-    work.update(open_leaves=len(tree.heap), closed_leaves=tree.closed,
+        counts = [comm.allreduce(c, op=MPI.SUM) for c in counts]
+    work.update(exact_pieces=0 if pieces is None else len(pieces), exact_margin=None if pieces is None else pieces.margin,
+                exact_candidates=counts[0], exact_free=counts[1],
+                open_leaves=len(tree.heap), closed_leaves=tree.closed,
                 cpu_seconds_all_ranks=cpu, ranks=size,
                 grid_size=n, fft_size=corr.N, fine_voxel_size=fine_h, finest_level=max((int(k) for k in work["by_level"] if k.isdigit()),
                                                                default=None))

@@ -4,7 +4,7 @@
 ``perifem accessibility FAMILY --dim 3 --voxel-size H [--set k=v ...] [--json]`` (or ``--mesh FILE``
 instead of FAMILY: the user's closed surface, :func:`perifem.shapes.user.read_surface`);
 with ``--method certified --width W [--max-cells N] [--max-seconds S] [--aligned-spins N]
-[--refine M]``, the certified bracket;
+[--refine M] [--exact-test auto|none]``, the certified bracket;
 :func:`options_3d` is shared with ``perifem accessibility sweep --dim 3`` (:mod:`.sweep`).
 
 XDMF output (:func:`write_xdmf`)
@@ -52,6 +52,8 @@ def add_3d_options(parser: argparse.ArgumentParser) -> None:
                    help="spins of the face-to-face critical rotations per pair of planar faces (0: none)")
     c.add_argument("--refine", type=int, default=1,
                    help="odd voxel refinement factor of the undecided band (1: none)")
+    c.add_argument("--exact-test", choices=("auto", "none"), default="auto",
+                   help="exact free test near contact on the family's convex pieces (auto: where known)")
 
 
 def options_3d(args: argparse.Namespace) -> dict[str, Any]:
@@ -81,7 +83,8 @@ def options_certified(args: argparse.Namespace) -> dict[str, Any]:
     return {"voxel_size": args.voxel_size, "width": width, "max_cells": args.max_cells,
             "max_seconds": args.max_seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
             "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine,
-            "aligned_spins": args.aligned_spins, "refine": args.refine}
+            "aligned_spins": args.aligned_spins, "refine": args.refine,
+            "pieces": "auto" if getattr(args, "exact_test", "auto") == "auto" else None}
 
 
 def run_3d(args: argparse.Namespace) -> int:
