@@ -362,6 +362,36 @@ def bench_accessibility_3d() -> str:
     return "\n\n".join(out)
 
 
+def bench_accessibility_certified3d() -> str:
+    """The certified 3D bracket's runs (bench_accessibility_certified3d.py), the main JSON and any
+    second invocation ``accessibility_certified3d_*.json`` beside it."""
+    files = [BENCH / "accessibility_certified3d.json"] + sorted(BENCH.glob("accessibility_certified3d_*.json"))
+    rows, notes = [], []
+    for k, path in enumerate(files, 1):
+        data = _load(path)
+        load = 0.5 * (data["reference_before"]["load_factor"] + data["reference_after"]["load_factor"])
+        notes.append(f"run {k} (`{path.name}`): {data['ranks']} ranks, load average "
+                     f"{data['load_average_before'][0]:.1f} -> {data['load_average_after'][0]:.1f}, load factor "
+                     f"{load:.1f}")
+        for r in data["certified"]:
+            w = r["work"]
+            tree = sum(v for key, v in w["by_level"].items() if key.isdigit())
+            fine = "—" if r["refine"] == 1 else f"{r['fine_voxel_size']:.4f}"
+            rows.append([k, "certified", r["voxel_size"], fine, "yes" if r.get("exact_test") else "no",
+                         f"{r['aligned_spins']} ({w['critical_rotations']})", tree, w.get("refined_rotations", "—"),
+                         f"{r['seconds']:.0f}", f"{r['seconds'] / load:.0f}", f"{r['cpu_seconds_all_ranks']:.0f}",
+                         _br(r["bracket"]), f"{r['width']:.4f} ({r['width_voxel']:.4f} + {r['width_rotation']:.4f})"])
+        for r in data["fft_sampled"]:
+            rows.append([k, "voxel FFT", r["voxel_size"], "—", "no", "—", f"{r['rotations']} rotations", "—",
+                         f"{r['seconds']:.0f}", f"{r['seconds'] / load:.0f}", f"{r['cpu_seconds_all_ranks']:.0f}",
+                         _br(r["certified_bracket"]), f"{r['certified_width']:.4f}"])
+    head = ["run", "method", "h", "fine h", "exact test", "spins (critical rotations)", "tree cells",
+            "refined rotations", "wall s", "projected s", "CPU s (all ranks)", "bracket", "width (voxel + rotation)"]
+    return _table(head, rows) + "\n\n" + "; ".join(notes) + (
+        ". Projected s = wall s over the load factor (a fixed FFT workload's wall over CPU seconds, "
+        "before and after).")
+
+
 def bench_peridem() -> str:
     return _bench_peridem("peridem.json")
 
@@ -468,8 +498,8 @@ BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
     resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
-    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_peridem_3d, bench_paper_scene,
-    bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
+    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_accessibility_certified3d,
+    bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
 
 
 # -- pages ----------------------------------------------------------------------------------------

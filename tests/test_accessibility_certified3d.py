@@ -204,7 +204,8 @@ def test_exact_free_test_nests_and_lowers_the_upper_end():
     fine = certified_3d(surf, 0.15, pieces=None, refine=3, **kw)
     both = certified_3d(surf, 0.15, pieces=P, refine=3, **kw)
     (l0, h0), (l1, h1), (l2, h2), (l3, h3) = (r.inaccessibility_bracket for r in (base, exact, fine, both))
-    assert l0 == l1 == l2 == l3 and h1 <= h0 and h3 < min(h1, h2) - 0.01
+    assert [l1, l2, l3] == pytest.approx([l0] * 3, abs=1e-12)  # the same set, summed in another order
+    assert h1 <= h0 and h3 < min(h1, h2) - 0.01
     assert np.all(exact.extra["accessible_lower"] >= base.extra["accessible_lower"])
     w = both.extra["work"]
     assert w["exact_pieces"] == 2 and 0 < w["exact_margin"] < 1e-6 and 0 < w["exact_free"] < w["exact_candidates"]

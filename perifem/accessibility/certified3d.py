@@ -85,8 +85,8 @@ translation the outer test rejects, that the interior test does not prove overla
 on the fine lattice), is tested exactly: a separating plane for every pair of pieces proves the
 copy free. The certified free translations join the outer test's before the inner cover, so the
 subset is still a subset of ``Acc`` (of the mesh: the grown pieces contain it, checked), it only
-grows (nested brackets), and the voxel loss at contact is the inner cover's alone. Only ``L``
-(and the refined fractions) change: the supersets, ``V0`` and ``I_lower`` do not use it.
+grows (nested brackets), and the voxel loss at contact is the inner cover's alone. The supersets
+and ``V0`` do not use it (``I_lower`` moves only through the order in which leaves are refined).
 
 What is certified
 -----------------
