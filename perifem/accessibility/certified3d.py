@@ -527,8 +527,8 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
 
         cpu = comm.allreduce(cpu, op=MPI.SUM)
         counts = [comm.allreduce(c, op=MPI.SUM) for c in counts]
-    work.update(exact_pieces=0 if pieces is None else len(pieces), exact_margin=None if pieces is None else pieces.margin,
-                exact_candidates=counts[0], exact_free=counts[1],
+    work.update(exact_pieces=0 if pieces is None else len(pieces),
+                exact_margin=None if pieces is None else pieces.margin, exact_candidates=counts[0], exact_free=counts[1],
                 open_leaves=len(tree.heap), closed_leaves=tree.closed,
                 cpu_seconds_all_ranks=cpu, ranks=size,
                 grid_size=n, fft_size=corr.N, fine_voxel_size=fine_h, finest_level=max((int(k) for k in work["by_level"] if k.isdigit()),
