@@ -63,7 +63,7 @@ import shapely.affinity
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from perifem.accessibility.minkowski import (Decomposed, as_areal, convex_sum, minkowski_sum,
+from perifem.accessibility.minkowski import (Decomposed, as_areal, convex_sum, minkowski_free,
                                              minkowski_sum_free, polygon_parts, robust)
 from perifem.accessibility.result import AccessibilityResult
 
@@ -203,8 +203,7 @@ def covered_set(obstacle: Decomposed, reflected: Decomposed, mover: Decomposed, 
     g_xy = convex_sum(t_xy, -mover_hull)
     g_xy = g_xy[np.any(np.abs(g_xy - np.roll(g_xy, 1, axis=0)) > 1e-12 * scale, axis=1)]
     clip = Polygon(g_xy)
-    collide = minkowski_sum(obstacle, reflected, region=clip)
-    free = as_areal(robust(shapely.difference, clip, collide, scale=scale))
+    free = minkowski_free(obstacle, reflected, clip)
     if channel > 0:
         free = open_free_set(free, channel)
     if free.is_empty:

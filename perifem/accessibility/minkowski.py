@@ -43,6 +43,10 @@ from shapely.geometry.base import BaseGeometry
 
 SNAP_STEPS = (1e-12, 1e-9)
 """Relative ``grid_size`` values tried after a GEOS TopologyException (times the geometry scale)."""
+FILLS_MANY = 4
+"""Fill translates of :func:`minkowski_sum` when the second operand has many pieces."""
+MANY_PIECES = 32
+"""Piece count of the second operand above which :func:`minkowski_sum` uses :data:`FILLS_MANY` fills."""
 
 
 def robust(op: Callable[..., BaseGeometry], *geoms, scale: float = 1.0) -> BaseGeometry:
@@ -441,45 +445,72 @@ def _rotate_geom(geom: BaseGeometry, rot: np.ndarray) -> BaseGeometry:
     return shapely.transform(geom, lambda xy: xy @ rot.T)
 
 
+def _probe_points(parts: np.ndarray, scale: float) -> np.ndarray:
+    """One interior point per polygon of ``parts``, far from its boundary where it is not a sliver.
+
+    ``point_on_surface`` first; where GEOS returns a boundary point (thin components), the
+    incentre of the triangle of largest inradius of a constrained Delaunay triangulation (a
+    disk of that radius lies in the polygon). Slivers below 1e-9 scale^2 (the size of the
+    dropped channels) keep the first probe.
+    """
+    area = shapely.area(parts)
+    pos = shapely.point_on_surface(parts)
+    pts = shapely.get_coordinates(pos)
+    big = np.flatnonzero((area > 1e-9 * scale**2) & (shapely.distance(pos, shapely.boundary(parts)) < 1e-9 * scale))
+    if len(big):
+        tris, owner = shapely.get_parts(shapely.constrained_delaunay_triangles(parts[big]), return_index=True)
+        xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(-1, 4, 2)[:, :3]
+        side = np.hypot(*(np.roll(xy, -1, axis=1) - xy).transpose(2, 0, 1))  # side k: vertex k to k+1
+        opposite = np.roll(side, -1, axis=1)                                  # side opposite vertex k
+        perimeter = side.sum(axis=1)
+        inradius = 2.0 * shapely.area(tris) / np.where(perimeter > 0, perimeter, 1.0)
+        centre = np.einsum("tk,tkj->tj", opposite, xy) / np.where(perimeter > 0, perimeter, 1.0)[:, None]
+        order = np.lexsort((-inradius, owner))
+        first = order[np.concatenate([[True], np.diff(owner[order]) > 0])]
+        pts[big[owner[first]]] = centre[first]
+    return pts
+
+
+def _components(region: BaseGeometry, shell: BaseGeometry, obstacle: BaseGeometry, mover: BaseGeometry,
+                scale: float) -> tuple[list[Polygon], np.ndarray]:
+    """Components of ``region ∖ shell`` and whether each lies in ``obstacle ⊕ mover``
+    (:func:`classify_components`)."""
+    rest = polygon_parts(robust(shapely.difference, region, shell, scale=scale))
+    if not rest:
+        return rest, np.zeros(0, bool)
+    pts = _probe_points(np.array(rest, dtype=object), scale)
+    reflected = _rotate_geom(mover, -np.eye(2))
+    probes = translated_copies(reflected, pts)
+    shapely.prepare(obstacle)
+    return rest, shapely.intersects(obstacle, probes)
+
+
 def classify_components(region: BaseGeometry, shell: BaseGeometry, obstacle: BaseGeometry,
                         mover: BaseGeometry, scale: float) -> BaseGeometry:
     """Part of ``region`` in ``obstacle ⊕ mover``, given a shell ``U`` ⊆ sum with ∂(sum) ∩ region ⊆ U.
 
     Each component K of ``region ∖ U`` is inside the sum iff ``p − mover`` meets ``obstacle``
-    for one interior point p of K. Returns ``(U ∩ region) ∪ (inside components)``.
+    for one interior point p of K (:func:`_probe_points`). Returns ``(U ∩ region) ∪ (inside
+    components)``.
     """
-    rest = polygon_parts(robust(shapely.difference, region, shell, scale=scale))
+    rest, hit = _components(region, shell, obstacle, mover, scale)
     inside_u = robust(shapely.intersection, region, shell, scale=scale)
     if not rest:
         return as_areal(inside_u)
-    rest_arr = np.array(rest, dtype=object)
-    # probe at point_on_surface; where GEOS returns a boundary point (thin components), use the
-    # centre of the largest inscribed circle instead, which is far from ∂K and hence from
-    # ∂(sum). Slivers below 1e-9 scale^2 (the size of the dropped channels) keep the first probe.
-    area = shapely.area(rest_arr)
-    pos = shapely.point_on_surface(rest_arr)
-    pts = shapely.get_coordinates(pos)
-    big = (area > 1e-9 * scale**2) & (shapely.distance(pos, shapely.boundary(rest_arr)) < 1e-9 * scale)
-    if big.any():
-        tol = np.maximum(1e-3 * np.sqrt(area[big]), 1e-9 * scale)
-        mic = shapely.maximum_inscribed_circle(rest_arr[big], tol)
-        pts[big] = shapely.get_coordinates(shapely.get_point(mic, 0))
-    reflected = _rotate_geom(mover, -np.eye(2))
-    probes = translated_copies(reflected, pts)
-    shapely.prepare(obstacle)
-    hit = shapely.intersects(obstacle, probes)
     keep = [inside_u] + [r for r, h in zip(rest, hit) if h]
     return as_areal(robust(shapely.union_all, np.array(keep, dtype=object), scale=scale))
 
 
 def convolution(ba: Boundary, bb: Boundary, region: BaseGeometry | None,
-                a_edges: np.ndarray | None = None, a_vertices: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                a_edges: np.ndarray | None = None, a_vertices: np.ndarray | None = None,
+                interior: BaseGeometry | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Reduced-convolution segments of A and B that meet ``region``.
 
     Returns index arrays ``(edge_a, vertex_b, vertex_a, edge_b)``: segments ``e_A + v_B`` for
     convex vertices v_B whose normal cone holds the outward normal of e_A, and ``v_A + e_B``
     likewise. ``a_edges`` / ``a_vertices`` restrict the edges and convex vertices of A used.
+    Segments in the interior of ``interior`` (a set known to lie inside A ⊕ B) are left out:
+    they are not on the boundary of the sum.
     """
     ea_all = np.arange(len(ba.start)) if a_edges is None else a_edges
     va_all = np.flatnonzero(ba.convex) if a_vertices is None else a_vertices
@@ -490,11 +521,17 @@ def convolution(ba: Boundary, bb: Boundary, region: BaseGeometry | None,
     m = cone_contains(ba.normal[ba.prev][va_all], ba.normal[va_all], bb.normal)
     i, j = np.nonzero(m)
     vertex_a, edge_b = va_all[i], j
-    if region is not None:
-        shapely.prepare(region)
+    if region is not None or interior is not None:
         seg1 = np.stack([ba.start[edge_a], ba.end[edge_a]], axis=1) + bb.start[vertex_b][:, None]
         seg2 = np.stack([bb.start[edge_b], bb.end[edge_b]], axis=1) + ba.start[vertex_a][:, None]
-        hit = shapely.intersects(region, shapely.linestrings(np.concatenate([seg1, seg2])))
+        segs = shapely.linestrings(np.concatenate([seg1, seg2]))
+        hit = np.ones(len(segs), bool)
+        if region is not None:
+            shapely.prepare(region)
+            hit &= shapely.intersects(region, segs)
+        if interior is not None and not interior.is_empty:
+            shapely.prepare(interior)
+            hit[hit] &= ~shapely.contains_properly(interior, segs[hit])
         k = len(seg1)
         edge_a, vertex_b = edge_a[hit[:k]], vertex_b[hit[:k]]
         vertex_a, edge_b = vertex_a[hit[k:]], edge_b[hit[k:]]
@@ -502,11 +539,14 @@ def convolution(ba: Boundary, bb: Boundary, region: BaseGeometry | None,
 
 
 def minkowski_sum(a: Decomposed, b: Decomposed, region: BaseGeometry | None = None,
-                  n_fill: int = 2) -> BaseGeometry:
+                  n_fill: int | None = None) -> BaseGeometry:
     """Exact ``(A ⊕ B) ∩ region`` for two decomposed polygons (reduced convolution, see module doc).
 
     Only convolution segments that meet ``region`` are covered (∂(A ⊕ B) ∩ region lies on
-    them), by the sums of the convex pieces that hold their edge and vertex.
+    them), by the sums of the convex pieces that hold their edge and vertex. The fill
+    translates ``A + c`` are unioned first; segments in their interior are not on ∂(A ⊕ B) and
+    get no piece sum (two C-shapes of 235 pieces each: 1468 pair sums, half of them a dense
+    star of thin strips around the origin of the sum, which the fills cover).
 
     Parameters
     ----------
@@ -514,23 +554,41 @@ def minkowski_sum(a: Decomposed, b: Decomposed, region: BaseGeometry | None = No
         The operands (holes allowed).
     region : geometry, optional
         Clip region; default: the bounding box of the sum.
-    n_fill : int
-        Number of translates ``A + c`` (c = centroids of B's largest pieces) used as fill.
+    n_fill : int, optional
+        Number of translates ``A + c`` (c = centroids of B's largest pieces) used as fill;
+        default :data:`FILLS_MANY` when B has more than :data:`MANY_PIECES` pieces, else 2.
     """
+    region, shell, scale = _sum_shell(a, b, region, n_fill)
+    return classify_components(region, shell, a.polygon, b.polygon, scale)
+
+
+def minkowski_free(a: Decomposed, b: Decomposed, region: BaseGeometry, n_fill: int | None = None) -> BaseGeometry:
+    """``region ∖ (A ⊕ B)``, exact: the components of ``region ∖ U`` outside the sum
+    (:func:`minkowski_sum`, without forming the sum itself)."""
+    region, shell, scale = _sum_shell(a, b, region, n_fill)
+    rest, hit = _components(region, shell, a.polygon, b.polygon, scale)
+    return as_areal([r for r, h in zip(rest, hit) if not h])
+
+
+def _sum_shell(a: Decomposed, b: Decomposed, region: BaseGeometry | None,
+               n_fill: int | None) -> tuple[BaseGeometry, BaseGeometry, float]:
+    """``(region, U, scale)`` of :func:`minkowski_sum`: ``U ⊆ A ⊕ B`` holds ∂(A ⊕ B) ∩ region."""
     ba, bb = a.boundary, b.boundary
     scale = float(max(np.ptp(ba.start, axis=0).max(), np.ptp(bb.start, axis=0).max()))
     if region is None:
         lo = ba.start.min(0) + bb.start.min(0)
         hi = ba.start.max(0) + bb.start.max(0)
         region = shapely.box(*lo, *hi)
-    edge_a, vertex_b, vertex_a, edge_b = convolution(ba, bb, region)
+    if n_fill is None:
+        n_fill = FILLS_MANY if len(b.pieces) > MANY_PIECES else 2
+    big = np.argsort(-b.piece_area)[:n_fill]
+    fill = robust(shapely.union_all, np.concatenate([shifted_parts(a.polygon, b.pieces[i].mean(0)) for i in big]),
+                  scale=scale)
+    edge_a, vertex_b, vertex_a, edge_b = convolution(ba, bb, region, interior=fill)
     pairs = np.unique(np.vstack([np.column_stack([a.edge_piece[edge_a], b.vertex_piece[vertex_b]]),
                                  np.column_stack([a.vertex_piece[vertex_a], b.edge_piece[edge_b]])]), axis=0)
     sums = sum_polygons(a.padded[pairs[:, 0]], b.padded[pairs[:, 1]])
-    big = np.argsort(-b.piece_area)[:n_fill]
-    fills = [shifted_parts(a.polygon, b.pieces[i].mean(0)) for i in big]
-    shell = robust(shapely.union_all, np.concatenate([sums, *fills]), scale=scale)
-    return classify_components(region, shell, a.polygon, b.polygon, scale)
+    return region, robust(shapely.union_all, np.concatenate([sums, [fill]]), scale=scale), scale
 
 
 def minkowski_sum_free(free: BaseGeometry, b: Decomposed, region: BaseGeometry,
