@@ -46,7 +46,10 @@ SNAP_STEPS = (1e-12, 1e-9)
 FILLS_MANY = 4
 """Fill translates of :func:`minkowski_sum` when the second operand has many pieces."""
 MANY_PIECES = 32
-"""Piece count of the second operand above which :func:`minkowski_sum` uses :data:`FILLS_MANY` fills."""
+"""Piece count of the second operand above which :func:`minkowski_sum` uses :data:`FILLS_MANY` fills
+(and of a polygon above which :meth:`Decomposed.build` gives it a core)."""
+CORE_DEPTH = 0.01
+"""Depth of a polygon's core (:func:`polygon_core`) below its boundary, relative to its size."""
 
 
 def robust(op: Callable[..., BaseGeometry], *geoms, scale: float = 1.0) -> BaseGeometry:
@@ -285,16 +288,25 @@ def pieces_containing(pieces: Sequence[np.ndarray], points: np.ndarray, tol: flo
 
     Returns
     -------
-    ndarray (m,) of int, ``-1`` where no piece contains the query.
+    ndarray (m,) of int, the lowest such index, ``-1`` where no piece contains the query.
     """
     best = np.full(len(points), -1)
-    for idx, xy in enumerate(pieces):
-        d = np.roll(xy, -1, axis=0) - xy
-        nrm = np.column_stack([d[:, 1], -d[:, 0]])
-        nrm /= np.hypot(nrm[:, 0], nrm[:, 1])[:, None]
-        off = np.einsum("ij,ij->i", nrm, xy)
-        inside = (np.einsum("mpj,kj->mpk", points, nrm) - off <= tol).all(axis=(1, 2))
-        best[(best < 0) & inside] = idx
+    if len(points) == 0 or len(pieces) == 0:
+        return best
+    pad = _padded(pieces)
+    d = np.roll(pad, -1, axis=1) - pad
+    length = np.hypot(d[..., 0], d[..., 1])
+    nrm = np.stack([d[..., 1], -d[..., 0]], axis=-1) / np.where(length > 0, length, 1.0)[..., None]
+    off = np.einsum("kij,kij->ki", nrm, pad)
+    # candidates: pieces whose bounding box (widened by tol) holds the query's bounding box
+    tree = shapely.STRtree(shapely.polygons(pad))
+    lo, hi = points.min(axis=1) - tol, points.max(axis=1) + tol
+    q, k = tree.query(shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]))
+    inside = (np.einsum("cpj,cij->cpi", points[q], nrm[k]) - off[k][:, None] <= tol).all(axis=(1, 2))
+    q, k = q[inside], k[inside]
+    order = np.lexsort((k, q))
+    first = order[np.concatenate([[True], np.diff(q[order]) > 0])] if len(order) else order
+    best[q[first]] = k[first]
     return best
 
 
@@ -410,6 +422,7 @@ class Decomposed:
 
     padded: np.ndarray
     piece_area: np.ndarray
+    core: "Decomposed | None" = None
 
     @classmethod
     def build(cls, polygon: Polygon, pieces: Sequence[np.ndarray] | None = None,
@@ -417,7 +430,9 @@ class Decomposed:
         """Decompose ``polygon`` (or use the given convex ``pieces``) and map edges to pieces.
 
         ``clean = False``: the given pieces are already strictly convex, CCW and of positive
-        area (:func:`strictly_convex` is skipped).
+        area (:func:`strictly_convex` is skipped). A polygon of more than :data:`MANY_PIECES`
+        pieces also gets its :attr:`core` (:func:`polygon_core`) when that has at most half as
+        many pieces.
         """
         raw = pieces if pieces is not None else convex_decomposition(polygon)
         if clean or pieces is None:
@@ -430,7 +445,13 @@ class Decomposed:
         if (ep < 0).any() or (vp < 0).any():
             raise ValueError("convex pieces do not cover the polygon boundary")
         area = shapely.area(shapely.polygons(_padded(pieces)))
-        return cls(polygon, pieces, bd, ep, vp, _padded(pieces), area)
+        core = None
+        if len(pieces) > MANY_PIECES:
+            inner = polygon_core(polygon, CORE_DEPTH * float(np.ptp(bd.start, axis=0).max()))
+            if not inner.is_empty:
+                core = cls.build(inner)
+                core = core if 2 * len(core.pieces) <= len(pieces) else None
+        return cls(polygon, pieces, bd, ep, vp, _padded(pieces), area, core)
 
     def rotated(self, angle: float) -> "Decomposed":
         """The same decomposition rotated by ``angle`` (rad) about the origin."""
@@ -438,7 +459,17 @@ class Decomposed:
         rot = np.array([[c, -s], [s, c]])
         return Decomposed(_rotate_geom(self.polygon, rot), [p @ rot.T for p in self.pieces],
                           self.boundary.rotated(rot), self.edge_piece, self.vertex_piece,
-                          self.padded @ rot.T, self.piece_area)
+                          self.padded @ rot.T, self.piece_area, None if self.core is None else self.core.rotated(angle))
+
+
+def polygon_core(polygon: BaseGeometry, depth: float) -> BaseGeometry:
+    """A polygon of few vertices inside ``polygon``: its erosion by ``depth`` simplified within
+    ``0.9 depth`` (topology kept). Every point of the result is within 0.9 depth of the erosion,
+    hence inside the polygon; empty when the erosion is."""
+    eroded = polygon.buffer(-depth, quad_segs=2)
+    if eroded.is_empty:
+        return Polygon()
+    return as_areal(shapely.simplify(eroded, 0.9 * depth, preserve_topology=True))
 
 
 def _rotate_geom(geom: BaseGeometry, rot: np.ndarray) -> BaseGeometry:
@@ -581,9 +612,12 @@ def _sum_shell(a: Decomposed, b: Decomposed, region: BaseGeometry | None,
         region = shapely.box(*lo, *hi)
     if n_fill is None:
         n_fill = FILLS_MANY if len(b.pieces) > MANY_PIECES else 2
-    big = np.argsort(-b.piece_area)[:n_fill]
-    fill = robust(shapely.union_all, np.concatenate([shifted_parts(a.polygon, b.pieces[i].mean(0)) for i in big]),
-                  scale=scale)
+    if a.core is not None and b.core is not None:
+        fill = minkowski_sum(a.core, b.core, region)  # inside A ⊕ B: the cores lie in A and B
+    else:
+        big = np.argsort(-b.piece_area)[:n_fill]
+        fill = robust(shapely.union_all, np.concatenate([shifted_parts(a.polygon, b.pieces[i].mean(0))
+                                                         for i in big]), scale=scale)
     edge_a, vertex_b, vertex_a, edge_b = convolution(ba, bb, region, interior=fill)
     pairs = np.unique(np.vstack([np.column_stack([a.edge_piece[edge_a], b.vertex_piece[vertex_b]]),
                                  np.column_stack([a.vertex_piece[vertex_a], b.edge_piece[edge_b]])]), axis=0)
@@ -608,17 +642,11 @@ def minkowski_sum_free(free: BaseGeometry, b: Decomposed, region: BaseGeometry,
     e_keep = np.ones(len(bf.start), bool) if skip_edge is None else ~skip_edge(0.5 * (bf.start + bf.end))
     v_keep = bf.convex & (np.ones(len(bf.start), bool) if skip_edge is None else ~skip_edge(bf.start))
     edge_f, vertex_b, vertex_f, edge_b = convolution(bf, bb, region, np.flatnonzero(e_keep), np.flatnonzero(v_keep))
-    geoms = []
     pe = np.unique(np.column_stack([edge_f, b.vertex_piece[vertex_b]]), axis=0)
-    for j in np.unique(pe[:, 1]):
-        e = pe[pe[:, 1] == j, 0]
-        seg = np.stack([bf.start[e], bf.end[e]], axis=1)
-        geoms.append(sum_polygons(seg, np.broadcast_to(b.pieces[j], (len(e), *b.pieces[j].shape))))
+    seg = np.stack([bf.start[pe[:, 0]], bf.end[pe[:, 0]]], axis=1)
     pv = np.unique(np.column_stack([vertex_f, b.edge_piece[edge_b]]), axis=0)
-    for j in np.unique(pv[:, 1]):
-        v = pv[pv[:, 1] == j, 0]
-        geoms.append(shapely.polygons(bf.start[v][:, None] + b.pieces[j][None]))
+    moved = shapely.polygons(bf.start[pv[:, 0]][:, None] + b.padded[pv[:, 1]])  # padding: repeated points
     big = int(np.argmax(b.piece_area))
-    geoms.append(shifted_parts(free, b.pieces[big].mean(0)))
+    geoms = [sum_polygons(seg, b.padded[pe[:, 1]]), moved, shifted_parts(free, b.pieces[big].mean(0))]
     shell = robust(shapely.union_all, np.concatenate(geoms), scale=scale)
     return classify_components(region, shell, free, b.polygon, scale)
