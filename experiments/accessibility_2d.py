@@ -52,6 +52,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import shapely  # noqa: E402
 
 from perifem.accessibility.baseline import accessibility_baseline  # noqa: E402
+from perifem.accessibility.certified import accessibility_certified_family  # noqa: E402
 from perifem.accessibility.exact import Grain, accessibility, accessibility_family  # noqa: E402
 from perifem.accessibility.minkowski import as_areal, polygon_parts  # noqa: E402
 from perifem.accessibility.sweep import previous_costs, run_sweep, write_sweep  # noqa: E402
@@ -75,7 +76,10 @@ def draw(ax, geom: shapely.Geometry, **kw) -> None:
 #
 # Grey: Acc ∩ H; blue: the grain; white inside the hull outline: the inaccessible region.
 # C-shapes (inner radius 0.75) at mouth 20, 30, 40, 60 degrees; pacmen at 20, 40, 60, 90;
-# crosses (arm 1, width 0.25) at hook 1/3, 3/4, 1, 1.5. Every number carries its bracket.
+# crosses (arm 1, width 0.25) at hook 1/3, 3/4, 1, 1.5. Every number carries its bracket: by
+# default the certified one (the same branch and bound as Figure 3, to `--width`), where grey is
+# what sampled rotations are shown to cover, white what no rotation covers, and orange the
+# undecided band left between them; `--method sampled` draws the sampled-rotation result.
 
 # %%
 FIG2 = [("cshape", "mouth", [20 * DEG, 30 * DEG, 40 * DEG, 60 * DEG]),
@@ -83,25 +87,47 @@ FIG2 = [("cshape", "mouth", [20 * DEG, 30 * DEG, 40 * DEG, 60 * DEG]),
         ("cross", "hook", [1 / 3, 3 / 4, 1.0, 1.5])]
 
 
-def figure2(rotations: int) -> list[dict]:
+def _figure2_case(family: str, param: str, v: float, rotations: int, method: str, width: float,
+                  max_seconds: float) -> tuple[dict, shapely.Geometry, shapely.Geometry, shapely.Geometry]:
+    """One Figure 2 panel: its table row, the grain, the accessible set in the hull and the
+    undecided band (empty for the sampled method)."""
+    if method == "certified":
+        c0 = time.process_time()
+        r = accessibility_certified_family(family, {param: v}, width=width, max_seconds=max_seconds)
+        grain = r.extra["polygon"]
+        hull = grain.convex_hull
+        upper, lower = r.inaccessible, r.extra["inaccessible_lower"]
+        accessible = hull.difference(shapely.union_all([grain, upper]))
+        band = upper.difference(lower)
+        row = {"A_bracket": r.extra["bracket"]["accessibility"], "cpu_seconds": time.process_time() - c0,
+               "arc_segments": r.arc_segments}
+    else:
+        r = accessibility_family(family, {param: v}, resolution=RES, rotations=rotations, coverage=False)
+        grain, accessible, band = r.extra["polygon"], r.accessible, shapely.Polygon()
+        row = {"rotations": r.rotations}
+    row = {"family": family, param: v, "method": method, "A": r.accessibility, "I": r.inaccessibility,
+           "bracket": list(r.inaccessibility_bracket), "seconds": r.seconds, **row}
+    return row, grain, accessible, band
+
+
+def figure2(rotations: int, method: str = "certified", width: float = 1e-3, max_seconds: float = 60.0) -> list[dict]:
     fig, axes = plt.subplots(3, 4, figsize=(11, 8.4))
     rows = []
     for i, (family, param, values) in enumerate(FIG2):
         for j, v in enumerate(values):
-            r = accessibility_family(family, {param: v}, resolution=RES, rotations=rotations, coverage=False)
-            grain = r.extra["polygon"]
+            row, grain, accessible, band = _figure2_case(family, param, v, rotations, method, width, max_seconds)
             ax = axes[i, j]
             ax.plot(*grain.convex_hull.exterior.xy, color="k", lw=0.8)
-            draw(ax, r.accessible, color="0.7", lw=0)
+            draw(ax, accessible, color="0.7", lw=0)
+            draw(ax, band, color="tab:orange", lw=0)
             draw(ax, grain, color="tab:blue", lw=0)
-            lo, hi = r.inaccessibility_bracket
+            lo, hi = row["bracket"]
             label = f"{v / DEG:.0f}°" if param == "mouth" else f"{v:.3g}"
-            ax.set_title(f"{family} {param}={label}\nA={r.accessibility:.3f}  I={r.inaccessibility:.4f}\n"
+            ax.set_title(f"{family} {param}={label}\nA={row['A']:.3f}  I={row['I']:.4f}\n"
                          f"I ∈ [{lo:.4f}, {hi:.4f}]", fontsize=8)
             ax.set_aspect("equal")
             ax.axis("off")
-            rows.append({"family": family, param: v, "A": r.accessibility, "I": r.inaccessibility,
-                         "bracket": [lo, hi], "rotations": r.rotations, "seconds": r.seconds})
+            rows.append(row)
     fig.tight_layout()
     fig.savefig(OUT / "figure2_accessible_area.png", dpi=130)
     plt.close(fig)
@@ -392,8 +418,8 @@ def main() -> None:
     ap.add_argument("--sweep-only", action="store_true", help="only the Figure 3 sweeps")
     ap.add_argument("--values", type=int, default=None, help="values per sweep (default 46, quick 12)")
     ap.add_argument("--method", choices=("certified", "sampled"), default="certified",
-                    help="Figure 3 method (default: certified brackets)")
-    ap.add_argument("--width", type=float, default=1e-3, help="certified bracket width per value (absolute in I)")
+                    help="Figure 2 and 3 method (default: certified brackets)")
+    ap.add_argument("--width", type=float, default=1e-3, help="certified bracket width per value (absolute in I; Figures 2 and 3)")
     ap.add_argument("--max-seconds", type=float, default=60.0, help="certified time limit per value (s)")
     ap.add_argument("--out", default=str(OUT), help="output folder")
     args = ap.parse_args()
@@ -416,7 +442,8 @@ def main() -> None:
     if args.sweep_only:
         (OUT / "figure3_summary.json").write_text(json.dumps(sweep_info, indent=1, default=float))
         return
-    summary["figure2"] = figure2(36 if args.quick else 72)
+    summary["figure2"] = figure2(36 if args.quick else 72, "certified" if args.method == "certified" else "sampled",
+                                 args.width, args.max_seconds)
     figure45(12 if args.quick else 36)
     summary["coverage"] = coverage_figure(24 if args.quick else 72)
     summary["table2"] = table2()
@@ -428,11 +455,12 @@ def main() -> None:
     for r in summary["table2"]:
         lines.append(f"| {r['hook']} | {r['I_exact']:.4f} [{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] | "
                      f"{r['I_baseline_replica']:.4f} | {r['I_paper']} |")
-    lines += ["", "| figure 2 case | A | I [bracket] |", "|---|---|---|"]
+    lines += ["", "| figure 2 case | method | A [bracket] | I [bracket] |", "|---|---|---|---|"]
     for r in summary["figure2"]:
         key = "mouth" if "mouth" in r else "hook"
         val = f"{r[key] / DEG:.0f}°" if key == "mouth" else f"{r[key]:.3g}"
-        lines.append(f"| {r['family']} {key}={val} | {r['A']:.4f} | {r['I']:.4f} "
+        a_br = f" [{r['A_bracket'][0]:.4f}, {r['A_bracket'][1]:.4f}]" if "A_bracket" in r else ""
+        lines.append(f"| {r['family']} {key}={val} | {r['method']} | {r['A']:.4f}{a_br} | {r['I']:.4f} "
                      f"[{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] |")
     lines += ["", "| jump | analytic | located (bisection) | sampling |", "|---|---|---|---|"]
     for r in summary["discontinuities"]:
