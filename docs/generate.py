@@ -81,9 +81,16 @@ def accessibility_2d_figure2() -> str:
     def shape(r: dict) -> str:
         return f"{r['family']} hook={r['hook']:.3g}" if "hook" in r else f"{r['family']} mouth={_deg(r['mouth'])}"
 
-    return _table(["shape", "A", "I [bracket]", "rotations", "s"],
-                  [[shape(r), f"{r['A']:.4f}", f"{r['I']:.4f} {_br(r['bracket'])}", r["rotations"],
-                    f"{r['seconds']:.1f}"] for r in data["figure2"]])
+    def a_value(r: dict) -> str:
+        return f"{r['A']:.4f}" + (f" {_br(r['A_bracket'])}" if "A_bracket" in r else "")
+
+    def work(r: dict) -> str:  # certified: arc segments and CPU s; sampled: rotations and wall s
+        if "cpu_seconds" in r:
+            return f"certified, {r['arc_segments'] or '-'} arc segments, {r['cpu_seconds']:.1f} s CPU"
+        return f"sampled, {r['rotations']} rotations, {r['seconds']:.1f} s"
+
+    return _table(["shape", "A [bracket]", "I [bracket]", "method, cost"],
+                  [[shape(r), a_value(r), f"{r['I']:.4f} {_br(r['bracket'])}", work(r)] for r in data["figure2"]])
 
 
 def accessibility_2d_jumps() -> str:

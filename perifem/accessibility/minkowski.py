@@ -10,11 +10,20 @@ contact a + b where A and the reflected copy touch, so it lies on a segment ``e_
 edge of A and a *convex* vertex of B whose normal cone contains the edge's outward normal) or
 ``v_A + e_B``. We cover each such segment by a convex set that is contained in the sum (the sum
 of the convex pieces holding the edge and the vertex, or ``segment ⊕ piece`` when A has no
-decomposition), add a few translates ``A + b`` as interior fill, and take one
-:func:`shapely.union_all`. The union U satisfies U ⊆ A ⊕ B and ∂(A ⊕ B) ⊆ U, so every connected
-component of (region ∖ U) lies entirely inside or entirely outside the sum; one point test per
-component (does ``p − B`` meet A?) classifies it. Only O(n + m) convex sums are built, the
-result is exact up to floating point, and no arrangement code is needed beyond GEOS.
+decomposition), add an interior fill K ⊆ A ⊕ B, and take one :func:`shapely.union_all`. The union
+U satisfies U ⊆ A ⊕ B and ∂(A ⊕ B) ⊆ U, so every connected component of (region ∖ U) lies
+entirely inside or entirely outside the sum; one point test per component (does ``p − B`` meet
+A?) classifies it. Only O(n + m) convex sums are built, the result is exact up to floating
+point, and no arrangement code is needed beyond GEOS.
+
+The fill also prunes: a segment in the interior of K is not on ∂(A ⊕ B) and gets no convex
+sum (U still holds the boundary; what it leaves out lies in K). Most segments are such: two
+C-shapes of 235 pieces each trace 1 500-3 500 segments in the clip region of a rotation, of
+which 3 to 25 are on the boundary, half of them in a dense star of thin strips around the
+origin whose union was two thirds of the cost. K is the sum of the operands' *cores* when both
+have many pieces (:func:`polygon_core`: eroded by 1% of the size and simplified, about 15
+segments a turn for the C-shape; their own sum is computed the same way and is exact, and
+K ⊆ A ⊕ B since the cores lie in A and B), else a few translates ``A + b``.
 
 Convex pieces of a grain are computed once: :func:`shapely.constrained_delaunay_triangles`
 followed by a greedy Hertel-Mehlhorn merge (remove a diagonal whenever both of its end vertices
@@ -412,6 +421,9 @@ class Decomposed:
         The pieces stacked, padded by repeating each piece's last vertex.
     piece_area : ndarray (k,)
         Piece areas.
+    core : Decomposed or None
+        A polygon of far fewer pieces inside this one (:func:`polygon_core`), decomposed; its
+        sums with other cores fill :func:`minkowski_sum`.
     """
 
     polygon: Polygon
