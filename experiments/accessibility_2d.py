@@ -11,7 +11,8 @@
 # The study also draws the angular-coverage field and locates the discontinuities of I as a
 # parameter varies (the paper's empty Section 3).
 #
-# Run from the repository root (`--quick` for a smoke run, `--sweep-only` for Figure 3 alone):
+# Run from the repository root (`--quick` for a smoke run, `--sweep-only` for Figure 3 alone,
+# `--figure2-only` for Figure 2 alone, keeping the rest of `summary.json`):
 #
 #     .venv/bin/python experiments/accessibility_2d.py
 #     mpirun -n 2 .venv/bin/python experiments/accessibility_2d.py   # the sweeps split over ranks
@@ -421,6 +422,8 @@ def main() -> None:
                     help="Figure 2 and 3 method (default: certified brackets)")
     ap.add_argument("--width", type=float, default=1e-3, help="certified bracket width per value (absolute in I; Figures 2 and 3)")
     ap.add_argument("--max-seconds", type=float, default=60.0, help="certified time limit per value (s)")
+    ap.add_argument("--figure2-only", action="store_true",
+                    help="only Figure 2; the other entries of summary.json (and summary.md) are kept")
     ap.add_argument("--out", default=str(OUT), help="output folder")
     args = ap.parse_args()
     OUT = Path(args.out)
@@ -434,6 +437,17 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     n_values = args.values or (12 if args.quick else 46)
+    if args.figure2_only:
+        if rank == 0:
+            summary = json.loads((OUT / "summary.json").read_text())
+            summary["figure3_sweeps"] = {f: sweep_summary(json.loads((OUT / f"{f}_{p}.json").read_text()), args.width)
+                                         for f, p, _, _ in SWEEPS}  # the sweeps written last
+            (OUT / "figure3_summary.json").write_text(json.dumps(summary["figure3_sweeps"], indent=1, default=float))
+            summary["figure2"] = figure2(36 if args.quick else 72, "certified" if args.method == "certified"
+                                         else "sampled", args.width, args.max_seconds)
+            (OUT / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+            write_summary_md(summary)
+        return
     sweep_info = figure3(n_values, comm, "certified" if args.method == "certified" else "exact", args.width,
                          args.max_seconds)
     if rank != 0:
@@ -451,6 +465,12 @@ def main() -> None:
     discontinuity_figure()
     summary["seconds"] = time.perf_counter() - t0
     (OUT / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    (OUT / "figure3_summary.json").write_text(json.dumps(sweep_info, indent=1, default=float))
+    write_summary_md(summary)
+
+
+def write_summary_md(summary: dict) -> None:
+    """``summary.md``: Table 2, the Figure 2 cases and the located jumps, from ``summary.json``."""
     lines = ["| hook | I exact [bracket] | I Algorithm 1 replica | I paper (Table 2) |", "|---|---|---|---|"]
     for r in summary["table2"]:
         lines.append(f"| {r['hook']} | {r['I_exact']:.4f} [{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] | "

@@ -352,7 +352,15 @@ def _eroded(shape: _Shape, half: float, quad: int = 4) -> Decomposed | None:
     pieces = [piece for q in parts for piece in convex_decomposition(q)] + kept
     union = as_areal(robust(shapely.union_all, np.array([*parts, *shapely.polygons(_padded(kept))] if kept
                                                          else parts, dtype=object), scale=size))
-    return Decomposed.build(union, pieces)
+    try:
+        return Decomposed.build(union, pieces)
+    except ValueError:
+        # intervals of ~1e-8 rad (bisected around an exact sliding fit, e.g. the cross at hook
+        # 2 (arm - width)) leave slivers of that width along the union's edges whose nearly
+        # collinear vertices the pieces drop: the erosion alone (a subset, still valid) is used
+        if not parts:
+            return None
+        return Decomposed.build(as_areal(robust(shapely.union_all, np.array(parts, dtype=object), scale=size)))
 
 
 @dataclass
