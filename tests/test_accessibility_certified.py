@@ -304,3 +304,14 @@ def test_default_resolution_reaches_the_width_on_the_c_shape():
     coarse = accessibility_certified_family("cshape", {"mouth": math.radians(30)}, resolution=64, max_intervals=40)
     (a, b), (c, d) = r.inaccessibility_bracket, coarse.inaccessibility_bracket
     assert max(a, c) <= min(b, d)  # both certified for the true arcs: they overlap
+
+
+@pytest.mark.slow
+def test_cross_at_the_exact_sliding_fit_is_certified():
+    # hook = 2 (arm - width): an arm slides exactly between two caps, and the intervals around
+    # that rotation are bisected to ~1e-8 rad, where the eroded copy's pieces missed an edge of
+    # their union (ValueError before); the sampled I at any rotations is at least the true I
+    r = accessibility_certified_family("cross", {"hook": 1.5}, max_seconds=1e4)
+    lo, hi = r.inaccessibility_bracket
+    sampled = accessibility(get_family("cross").make({"hook": 1.5}), rotations=72, symmetry=4, coverage=False)
+    assert hi - lo <= 1e-3 and lo <= sampled.inaccessibility
