@@ -282,7 +282,6 @@ class ModalSystem:
         # nodes ordered by type, then grain: per type, one dense product maps amplitudes to nodes
         self._blocks = []
         node_body, node_index, X, volume, mass = [], [], [], [], []
-        rows, node_row, node_k = [], [], []  # the 2D loops' mode rows: one table row per node of a type
         first = 0
         for t, (sel, Xt, ph, z) in enumerate(frames):
             grains = np.flatnonzero(self.types == t)
@@ -294,10 +293,6 @@ class ModalSystem:
                 self._blocks.append((grains, m.k, slice(first, first + size),
                                      np.ascontiguousarray(ph.reshape(len(Xt) * dim, m.k))))
             first += size
-            node_row.append(np.tile(sum(len(r) for r in rows) + np.arange(len(Xt)), len(grains)))
-            node_k.append(np.full(size, m.k, np.int64))
-            rows.append(np.zeros((len(Xt), dim, k_max)))
-            rows[-1][:, :, :m.k] = ph
             node_body.append(np.repeat(grains, len(Xt)))
             node_index.append(np.tile(np.flatnonzero(sel), len(grains)))
             X.append(np.tile(Xt, (len(grains), 1)))
@@ -305,10 +300,9 @@ class ModalSystem:
             mass.append(np.tile(m.mass[sel], len(grains)))
         self.node_body, self.node_index = np.concatenate(node_body), np.concatenate(node_index)
         self.node_type = self.types[self.node_body]
-        self._mode_rows = np.ascontiguousarray(np.concatenate(rows))
-        self._node_row, self._node_k = np.concatenate(node_row), np.concatenate(node_k)
         self._X = np.vstack(X)
         self._xn, self._vn = np.empty((len(self._X), dim)), np.empty((len(self._X), dim))  # contact state buffers
+        self._work = np.empty((3, len(self._X), dim))  # elastic displacements, rates, body-frame forces
         self.node_volume, self.node_mass = np.concatenate(volume), np.concatenate(mass)
         self._bodies = list(bodies)
         self._w2 = self.omega_modes**2
@@ -355,9 +349,9 @@ class ModalSystem:
             return np.column_stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]])
         return np.einsum("nji,nj->ni" if inverse else "nij,nj->ni", R, a)
 
-    def _modal_to_nodes(self, amplitudes: np.ndarray) -> np.ndarray:
-        """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max) (numpy path)."""
-        out = np.empty((self.n, self.dim))
+    def _modal_to_nodes(self, amplitudes: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Body-frame nodal displacements (n, dim) of modal amplitudes (N, k_max) (into ``out``)."""
+        out = np.empty((self.n, self.dim)) if out is None else out
         for grains, k, nodes, ph in self._blocks:  # in place: the block of a type's nodes is contiguous
             np.matmul(amplitudes[grains, :k], ph.T, out=out[nodes].reshape(len(grains), -1))
         return out
@@ -381,8 +375,8 @@ class ModalSystem:
         kernels = _kernels() if self.dim == 2 else None
         if kernels is None:
             return self._placed(self.node_body, self._X, self._modal_to_nodes(self.q), self._modal_to_nodes(self.qdot))
-        kernels.place_nodes_2d(self.rigid._pos, self.rigid._vel, self.node_body, self._node_row, self._node_k,
-                               self._mode_rows, self.q, self.qdot, self._X, self._xn, self._vn)
+        u, udot = self._modal_to_nodes(self.q, self._work[0]), self._modal_to_nodes(self.qdot, self._work[1])
+        kernels.place_nodes_2d(self.rigid._pos, self.rigid._vel, self.node_body, self._X, u, udot, self._xn, self._vn)
         return self._xn, self._vn
 
     def mesh_node_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -432,11 +426,12 @@ class ModalSystem:
             return
         kernels = _kernels() if dim == 2 else None
         if kernels is not None:
-            kernels.loads_2d(x, np.ascontiguousarray(f), rig._pos, self.node_body, self._node_row, self._node_k,
-                             self._mode_rows, rig._load[:, :2].copy(), rig._load, self._modal_force)
-            return
-        self._loads(f, x)
-        f_body = self._rotate(self._node_rotation(), f, inverse=True)
+            f_body = self._work[2]
+            kernels.loads_2d(x, np.ascontiguousarray(f), rig._pos, self.node_body, rig._load[:, :2].copy(), rig._load,
+                             f_body)
+        else:
+            self._loads(f, x)
+            f_body = self._rotate(self._node_rotation(), f, inverse=True)
         for grains, k, nodes, ph in self._blocks:
             self._modal_force[grains, :k] = f_body[nodes].reshape(len(grains), ph.shape[0]) @ ph
 
