@@ -4,7 +4,8 @@ more code versions side by side.
 The state is a checkpoint of a modal run of the paper scene (``experiments/scenes/paper_crosses_400.toml``
 with ``--set`` overrides, by default those of its modal settle: k = 4 modes, modal masses times 30,
 contact damping calibrated on rigid pairs): ``--checkpoint DIR`` holds the ``checkpoint.h5`` of
-``perifem run ... --out DIR`` (written on the rank count it is read on; it is only read). Each code
+``perifem run ... --out DIR`` (written on the rank count it is read on; it is only read); without
+it, the scene's start (the fall, no contacts yet). Each code
 version (``--code`` repository roots, put first on ``PYTHONPATH``; default this checkout) builds the
 model as ``perifem run`` does, restores the checkpoint, runs ``--warm`` steps, then ``--steps``
 steps under cProfile with the process CPU clock as its timer on every rank.
@@ -14,7 +15,7 @@ the profiled steps, the CPU seconds spent inside MPI calls (on a shared machine 
 the other spins there: that share is load, not work) and the own CPU seconds of the 25 costliest
 functions. Compare versions by the CPU seconds per step outside MPI (``work_cpu_ms``).
 
-Usage: ``python experiments/bench/profile_modal_step.py --checkpoint DIR [--ranks 2] [--code ROOT ...]
+Usage: ``python experiments/bench/profile_modal_step.py [--checkpoint DIR] [--ranks 2] [--code ROOT ...]
 [--steps 300] [--warm 20] [--set KEY=VALUE ...] [--out PATH]``; writes
 ``results/profile_modal_step.json``.
 """
@@ -61,7 +62,8 @@ def profile(args: argparse.Namespace) -> dict:
     record = RunRecord(EnergyHistory(), WallHistory([w.name for w in scene.walls], 2),
                        SettleWatch(scene.stop.settle_tolerance, scene.stop.settle_window),
                        GrainHistory(model.system.n_grains, 2, scene.solver.grain_history_limit), BulkHistory())
-    read_checkpoint(Path(args.checkpoint) / CHECKPOINT, engine, record, comm)
+    if args.checkpoint is not None:
+        read_checkpoint(Path(args.checkpoint) / CHECKPOINT, engine, record, comm)
     for _ in range(args.warm):
         engine.step()
     contact = engine.forces.contact
@@ -98,7 +100,7 @@ def child(args: argparse.Namespace) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="folder of a modal run's checkpoint.h5")
+    p.add_argument("--checkpoint", type=Path, default=None, help="folder of a modal run's checkpoint.h5")
     p.add_argument("--ranks", type=int, default=2)
     p.add_argument("--code", type=Path, nargs="+", default=[HERE.parents[1]], help="repository roots")
     p.add_argument("--steps", type=int, default=300)
@@ -110,15 +112,16 @@ def main() -> None:
     if args.child:
         child(args)
         return
-    result = {"checkpoint": str(args.checkpoint), "overrides": args.set, "machine_before": machine(), "runs": []}
+    result = {"checkpoint": args.checkpoint and str(args.checkpoint), "overrides": args.set, "machine_before": machine(), "runs": []}
     for root in args.code:
         env = dict(os.environ, PYTHONPATH=str(root.resolve()), OMPI_ALLOW_RUN_AS_ROOT="1",
                    OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "child.json"
             subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(args.ranks), sys.executable,
-                            __file__, "--checkpoint", str(args.checkpoint), "--steps", str(args.steps), "--warm",
-                            str(args.warm), "--set", *args.set, "--child", str(out)], env=env, check=True)
+                            __file__, *(["--checkpoint", str(args.checkpoint)] if args.checkpoint else []),
+                            "--steps", str(args.steps), "--warm", str(args.warm), "--set", *args.set,
+                            "--child", str(out)], env=env, check=True)
             rows = json.loads(out.read_text())
         for r in rows:
             r["root"] = str(root)
