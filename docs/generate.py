@@ -167,7 +167,7 @@ def stiff_crosses() -> str:
     rows.append(["wall time (s, all seeds)"] + [f"{data['summary'][m]['seconds']:.0f}" for m in models])
     notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
              f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
-             for m, d in data["rigid_vs_pd"].items()]
+             for m, d in data.get("vs_pd", data.get("rigid_vs_pd", {})).items()]  # the key before modal grains
     return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
 
 

@@ -11,6 +11,7 @@ forces). Bad mode settings are refused naming the scene key, before any work.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from mpi4py import MPI
 from perifem.scene.load import SceneError
 from perifem.solver.checkpoint import CHECKPOINT
 from perifem.modal.body import MAX_PHASE
-from perifem.solver.modal_run import build_modal
+from perifem.solver.modal_run import build_modal, reference_modes
 from perifem.solver.model_choice import choose_models
 from perifem.solver.run import run_scene
 
@@ -129,6 +130,64 @@ def test_mass_scaled_modes_keep_the_static_deformation_at_a_larger_step(tmp_path
     total = energy[:, 2] + energy[:, 3]
     assert np.abs(total / s["kinetic_energy_initial"] - 1.0).max() < 1e-2
     assert np.abs(s["momentum_final"]).max() < 1e-13 * 2.0 * s["kinetic_energy_initial"] / np.hypot(0.5, 0.3)
+
+
+def _settled_modal(scene, t_end: float):
+    """A modal model of ``scene`` stepped to ``t_end`` (s)."""
+    model = build_modal(scene, MPI.COMM_SELF)
+    while model.engine.time < t_end:
+        model.engine.step()
+    return model
+
+
+def _all_modes(scene, model):
+    """Every elastic mode of the grain's mesh but the highest, as ``reference_modes`` gives them."""
+    most = len(model.system.references[0].points) * 2 - 3 - 1
+    return reference_modes(scene_with(scene, modes=most), model.system)
+
+
+def scene_with(scene, **model):
+    return dataclasses.replace(scene, model=dataclasses.replace(scene.model, **model))
+
+
+def test_a_resting_modal_grain_holds_the_static_energy_of_its_modes_and_misses_the_rest(tmp_path):
+    """A grain resting on the floor with damped modes settles to the static solution of its 8
+    modes under its contact forces, sum (phi^T f)^2 / (2 w^2), to 1e-3; the same forces on more modes
+    of the same mesh give more energy, and on all of them several times more: a point contact
+    loads the fast local modes that a truncated set leaves out (its residual flexibility)."""
+    scene = _scene("resting_grain", "modal", **{"model.modes": 8, "model.modal_damping": 0.5, "time.dt": ...,
+                                                "time.steps": 6000})
+    model = _settled_modal(scene, 6.0e-4)
+    modal, f = model.engine.modal, model.engine.forces.nodal
+    kinetic, strain = modal.modal_energy()
+    assert strain > 0 and kinetic < 1e-6 * strain
+    weight = 5000.0 * modal.rigid.mass[0]  # N/m
+    assert f[:, 1].sum() == pytest.approx(weight, rel=1e-3)  # the floor carries the weight
+    assert strain == pytest.approx(modal.static_energy(f).sum(), rel=1e-3)
+    more = modal.static_energy(f, reference_modes(scene_with(scene, modes=32), model.system)).sum()
+    full = modal.static_energy(f, _all_modes(scene, model)).sum()
+    assert strain < more < full and full > 3.0 * strain
+
+
+@pytest.mark.slow
+def test_a_resting_pd_disk_holds_the_static_energy_of_all_its_modes(tmp_path):
+    """A soft disk (E = 1e7 Pa, g = 1000 m/s^2, strains ~1e-4) resting on the floor: the full PD
+    run, still ringing, holds on average (mean sqrt(U))^2 over its second half the static strain
+    energy of the complete linearized operator under the contact load of the modal grain, within
+    10%; 8 modes hold less than a fifth of it. Each model has its contact damping (PD: grain centres)."""
+    soft = {"materials.stiff.K": 7.5e6, "loads.gravity": [0.0, -1000.0], "time.steps": ..., "time.t_end": 1.0e-2}
+    pd = _scene("resting_grain", "peridynamic", **soft, **{"contact.damping": "centre", "contact.zeta_from": "formula",
+                                                           "output.every": 50})
+    run_scene(pd, tmp_path / "pd", quiet=True, comm=MPI.COMM_SELF)
+    energy = _rows(tmp_path / "pd" / "energy.csv")  # step, time, kinetic, elastic (the bonds), ...
+    tail = energy[energy[:, 1] >= 0.5 * energy[-1, 1], 3]
+    u_pd = np.sqrt(tail).mean() ** 2
+    scene = _scene("resting_grain", "modal", **soft, **{"model.modes": 8, "model.modal_damping": 0.5})
+    model = _settled_modal(scene, 2.0e-3)
+    modal, f = model.engine.modal, model.engine.forces.nodal
+    full = modal.static_energy(f, _all_modes(scene, model)).sum()
+    assert full == pytest.approx(u_pd, rel=0.1)
+    assert modal.modal_energy()[1] < 0.2 * u_pd
 
 
 def test_outputs_place_every_node_on_the_deformed_grain(tmp_path):

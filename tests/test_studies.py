@@ -77,12 +77,14 @@ def test_aggregate_is_mean_and_sample_deviation_over_seeds():
                                                       ("peridynamic", "centre", "formula"),
                                                       ("modal", "node", "calibrated")])
 def test_stiff_crosses_scene_per_model(kind, damping, zeta_from, tmp_path):
-    text = scene_text(kind, 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-7, 200, modes=5, modal_damping=0.1)
+    text = scene_text(kind, 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-7, 200, modes=5, modal_damping=0.1,
+                      mode_mass_scale=30.0)
     scene = build_scene(tomllib.loads(text), base_dir=tmp_path)
     assert scene.model.kind == kind
     assert (scene.contact.damping, scene.contact.zeta_from) == (damping, zeta_from)
     assert scene.grains[0].count == 6 and scene.loads.gravity[1] == -5000.0
-    assert (scene.model.modes, scene.model.modal_damping) == ((5, 0.1) if kind == "modal" else (None, 0.0))
+    assert (scene.model.modes, scene.model.modal_damping, scene.model.mode_mass_scale) == (
+        (5, 0.1, 30.0) if kind == "modal" else (None, 0.0, 1.0))
 
 
 def test_stiff_crosses_scene_refuses_an_unknown_model():

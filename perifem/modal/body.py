@@ -527,6 +527,44 @@ class ModalSystem:
         """(kinetic, elastic) energy of the modes (J): sum mu qdot^2/2, sum w^2 q^2/2."""
         return 0.5 * self.mass_scale * float((self.qdot**2).sum()), 0.5 * float((self._w2 * self.q**2).sum())
 
+    def static_energy(self, f: np.ndarray, modes: Sequence[ModeSet] | None = None) -> np.ndarray:
+        """Per grain (N,): strain energy (J) of the static solution of a mode set under nodal forces.
+
+        At rest under space-frame forces ``f`` on the contact nodes, each mode balances its load,
+        w_k^2 q_k = phi_k^T R^T f (uniform gravity and the rigid-body acceleration load no mode: the
+        modes are mass-orthogonal to the rigid ones), with strain energy
+        sum_k (phi_k^T R^T f)^2 / (2 w_k^2). With the retained modes (the default) this is the
+        energy a settled grain must reach; with more modes of the same meshes, the gap is the
+        static compliance the retained ones miss (residual flexibility).
+
+        Parameters
+        ----------
+        f : ndarray (n, dim)
+            Forces on the contact nodes (N; N/m in 2D), in the order of :meth:`node_state`.
+        modes : sequence of ModeSet, optional
+            Per grain type, modes of the same reference mesh (default: the retained ones).
+        """
+        modes = self.modes if modes is None else list(modes)
+        dim = self.dim
+        if len(modes) != len(self.modes) or any(not np.array_equal(m.points, r.points) for m, r in zip(modes, self.modes)):
+            raise ValueError("ModalSystem.static_energy: modes must be one set per grain type, on the same meshes")
+        f_body = self._rotate(self._node_rotation(), np.asarray(f, float).reshape(self.n, dim), inverse=True)
+        out = np.zeros(len(self.types))
+        for t, m in enumerate(modes):
+            grains = np.flatnonzero(self.types == t)
+            on = self.types[self.node_body] == t
+            if not len(grains) or not m.k:
+                continue
+            fb = f_body[on]
+            if dim == 3:  # back from the principal axes to the mesh frame of the modes
+                fb = fb @ _principal_axes(self._bodies[t].inertia).T
+            load = np.zeros((len(grains), len(m.points) * dim))
+            rows = np.searchsorted(grains, self.node_body[on])
+            for d in range(dim):
+                np.add.at(load, (rows, self.node_index[on] * dim + d), fb[:, d])
+            out[grains] = 0.5 * ((load @ m.phi) ** 2 / m.omega**2).sum(axis=1)
+        return out
+
     def grain_energy(self) -> tuple[np.ndarray, np.ndarray]:
         """Per grain (N,): rigid-body kinetic energy, and modal (kinetic + elastic) energy (J)."""
         rig = self.rigid

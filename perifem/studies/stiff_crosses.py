@@ -60,7 +60,8 @@ png = false
 
 
 def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height: float, t_end: float, tol: float,
-               every: int, K: float = 2.0e9, modes: int = 8, modal_damping: float = 0.0) -> str:
+               every: int, K: float = 2.0e9, modes: int = 8, modal_damping: float = 0.0,
+               mode_mass_scale: float = 1.0) -> str:
     """The scene (TOML text) for one grain model and mesh size.
 
     Parameters
@@ -81,13 +82,14 @@ def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height
         Output interval (steps).
     K : float
         Bulk modulus (Pa).
-    modes, modal_damping : int, float
-        ``model.modes`` and ``model.modal_damping`` of modal grains.
+    modes, modal_damping, mode_mass_scale : int, float, float
+        ``model.modes``, ``model.modal_damping`` and ``model.mode_mass_scale`` of modal grains.
     """
     if kind not in ("rigid", "peridynamic", "modal"):
         raise ValueError(f"[model] kind = {kind!r}: expected 'rigid', 'peridynamic' or 'modal'")
     bodies = kind != "peridynamic"  # rigid and modal grains: node dashpots calibrated on rigid pairs
     return _SCENE.format(kind=kind, h=h, grains=grains, seed=seed, width=width, height=height, t_end=t_end, tol=tol,
                          every=every, K=K, gravity=-GRAVITY, window=SETTLE_WINDOW,
-                         modal=f"modes = {modes}\nmodal_damping = {modal_damping}\n" if kind == "modal" else "",
+                         modal=(f"modes = {modes}\nmodal_damping = {modal_damping}\nmode_mass_scale = {mode_mass_scale}\n"
+                                if kind == "modal" else ""),
                          damping="node" if bodies else "centre", zeta_from="calibrated" if bodies else "formula")
