@@ -171,6 +171,25 @@ def stiff_crosses() -> str:
     return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
 
 
+def resting_energy() -> str:
+    data = _load(RESULTS / "modal_run" / "resting_energy.json")
+    ks = sorted({r["k"] for case in data["cases"].values() for r in case["modal"]})
+    rows = []
+    for disks, case in data["cases"].items():
+        pd = case["peridynamic"]["energy"]
+        for method in sorted({r["method"] for r in case["modal"]}, reverse=True):
+            by_k = {r["k"]: r for r in case["modal"] if r["method"] == method}
+            rows.append([disks, f"{pd:.3g}", method] + [
+                f"{by_k[k]['energy'] / pd:.3f} ({by_k[k]['static_all_modes'] / pd:.2f})" if k in by_k else "-"
+                for k in ks])
+    est = data["estimate"]
+    return (_table(["disks", "full PD strain energy (J/m)", "modes"] + [f"k = {k}" for k in ks], rows)
+            + f"\n\nCells: modal strain energy / full PD (in brackets: the static energy of all the mesh's modes "
+              f"under the modal grain's settled contact forces, / full PD). Order of magnitude: strain "
+              f"{est['strain']:.2g}, pi R^2 (rho g R)^2 / (2E) = {est['energy_scale']:.2g} J/m, W^2 / (pi E) = "
+              f"{est['line_load_energy']:.2g} J/m.")
+
+
 def resolution_study() -> str:
     data = _load(RESULTS / "resolution_study" / "summary.json")
     base = data["rows"][0]["height_change"]
@@ -467,9 +486,9 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
-    resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
-    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_peridem_3d, bench_paper_scene,
-    bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
+    resting_energy, resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes,
+    bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem,
+    bench_peridem_3d, bench_paper_scene, bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
 
 
 # -- pages ----------------------------------------------------------------------------------------

@@ -3,16 +3,28 @@
 #
 # Soft disks (R = 1 mm, h = R/5, E = 1e7 Pa, rho = 1200 kg/m^3, g = 1000 m/s^2: static strains
 # rho g R / E ~ 1e-4) resting on a floor: one disk under its own weight, and a vertical stack of
-# three (the bottom one carries its neighbours' weight; side walls 2 Rc clear of the disks keep
-# the unstable column upright and carry nothing while it stands). Each scene runs as full PD
-# (`[model] kind = "peridynamic"`) and as modal grains (`kind = "modal"`, k = 2, 4, 8, 16, 32
-# modes of the linearized PD operator and of P1 elasticity), undamped grains, contact damping
-# for restitution 0.3 (PD: on the grain centres, modal: node pairs), friction 0.5. The measure is the grains' strain energy only (PD:
-# the bond energy; modal: sum w^2 q^2 / 2; neither holds the contact springs) in the second half of
-# the run. The grains keep ringing (the PD grain bounces on its own contact compliance, which the
-# grain-centre dashpots damp over ~10 ms), so the static energy is estimated as the squared time
-# mean of sqrt(U), unbiased by a vibration about the static state (`settled_mean`); the plain time
-# mean is given beside it.
+# three (the bottom one carries its neighbours' weight; side walls 2 Rc clear of the disks would
+# catch a toppling column). The single disk runs as full PD (`[model] kind = "peridynamic"`),
+# both scenes as modal grains (`kind = "modal"`, k = 2, 4, 8, 16, 32 modes of the linearized PD
+# operator and of P1 elasticity). Contact damping for restitution 0.3 (PD: on the grain centres,
+# modal: node pairs), friction 0.5; the PD bonds are undamped, the modes have damping ratio 0.3
+# (undamped, the modal stack was still bouncing after 3 ms; the static state does not depend on
+# it). The measure is the grains' strain energy only (PD: the bond energy; modal:
+# sum w^2 q^2 / 2; neither holds the contact springs) in the second half of the run (10 ms PD,
+# 6 ms modal). The PD grain keeps ringing (it bounces on its own contact compliance, which the
+# grain-centre dashpots damp over ~10 ms), so the static energy is estimated as the squared
+# time mean of sqrt(U), unbiased by a vibration about the static state (`settled_mean`); the
+# plain time mean is given beside it.
+#
+# The stack is not run as full PD: there its three undamped grains keep bouncing with ~50 times
+# the single disk's strain energy (the grain-centre dashpots hardly damp it), the column buckles
+# from ~3 ms and the run blows up at 9.8 ms (runaway positions, the energy growing from 2e-4 to
+# 5 J/m). Its modal grains are compared with the static energy of all their modes instead.
+#
+# Beside each modal run: the static energy of its retained modes under its last contact forces
+# (`ModalSystem.static_energy`: what the settled grain must hold) and that of all the mesh's
+# modes under the same forces (the full linearized grain: the gap to the retained modes is the
+# static compliance they miss, the residual flexibility).
 #
 #     OMP_NUM_THREADS=1 .venv/bin/python experiments/validation/modal_resting_energy.py
 #
@@ -50,7 +62,8 @@ CONTACT_DAMPING = {"peridynamic": {"damping": "centre", "zeta_from": "formula"},
                    "modal": {"damping": "node", "zeta_from": "calibrated"}}
 
 
-def scene(kind: str, disks: int, work: Path, modes: int = 0, method: str = "pd", t_end: float = 1e-2):
+def scene(kind: str, disks: int, work: Path, modes: int = 0, method: str = "pd", t_end: float = 1e-2,
+          modal_damping: float = 0.0):
     """The validated scene: ``disks`` disks stacked on the floor (lowest node Rc above it, gaps Rc)."""
     work.mkdir(parents=True, exist_ok=True)
     ys = R + RC + np.arange(disks) * (2.0 * R + RC)
@@ -59,7 +72,8 @@ def scene(kind: str, disks: int, work: Path, modes: int = 0, method: str = "pd",
     side = R + 2.0 * RC
     data = {
         "packing": {"dim": 2, "container": [-side, 0.0, side, ys[-1] + 2.0 * R]},
-        "model": {"kind": kind, **({"modes": modes, "mode_method": method} if kind == "modal" else {})},
+        "model": {"kind": kind, **({"modes": modes, "mode_method": method, "modal_damping": modal_damping}
+                                   if kind == "modal" else {})},
         "materials": {"soft": {"rho": RHO, "E": E}},
         "grains": [{"name": "disk", "family": "circle", "size": R, "mesh_size": H, "material": "soft",
                     "placement": "stack.csv"}],
@@ -152,36 +166,45 @@ def settled_mean(h: dict) -> dict:
 # %%
 def main() -> None:
     p = argparse.ArgumentParser(description="strain energy of resting disks: modal grains against full PD")
-    p.add_argument("--t-end", type=float, default=1e-2, help="simulated time (s)")
+    p.add_argument("--t-end", type=float, default=1e-2, help="simulated time of the PD runs (s)")
+    p.add_argument("--t-end-modal", type=float, default=6e-3, help="simulated time of the modal runs (s)")
     p.add_argument("--ks", type=int, nargs="+", default=list(KS))
+    p.add_argument("--modal-damping", type=float, default=0.3,
+                   help="model.modal_damping of the modal runs (the static state does not depend on it)")
     p.add_argument("--methods", nargs="+", default=["pd", "p1"])
     p.add_argument("--disks", type=int, nargs="+", default=[1, 3])
+    p.add_argument("--pd-disks", type=int, nargs="*", default=[1],
+                   help="the scenes also run as full PD (the 3-disk PD column topples and blows up, see above)")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     weight = RHO * G * math.pi * R**2
     scale = math.pi * R**2 * (RHO * G * R) ** 2 / (2.0 * E)
     result = {"scene": {"R": R, "h": H, "E": E, "rho": RHO, "g": G, "Rc": RC, "t_end": args.t_end,
+                        "t_end_modal": args.t_end_modal, "modal_damping": args.modal_damping,
                         "estimator": "(time mean of sqrt(U))^2 over the second half of the run"},
-              "estimate": {"strain": RHO * G * R / E, "energy_scale": scale, "line_load_energy": weight**2 / (math.pi * E)},
+              "estimate": {"strain": RHO * G * R / E, "energy_scale": scale,
+                           "line_load_energy": weight**2 / (math.pi * E)},
               "cases": {}}
     histories = {}
     with tempfile.TemporaryDirectory() as tmp:
         for disks in args.disks:
             case = {"peridynamic": None, "modal": []}
-            h = strain_energy_history(scene("peridynamic", disks, Path(tmp) / f"pd{disks}", t_end=args.t_end))
-            case["peridynamic"] = settled_mean(h)
-            histories[(disks, "pd", 0)] = h
-            print(disks, "pd", case["peridynamic"]["energy"], f"{h['cpu_seconds']:.0f} s CPU", flush=True)
+            if disks in args.pd_disks:
+                h = strain_energy_history(scene("peridynamic", disks, Path(tmp) / f"pd{disks}", t_end=args.t_end))
+                case["peridynamic"] = settled_mean(h)
+                histories[(disks, "pd", 0)] = h
+                print(disks, "pd", case["peridynamic"]["energy"], f"{h['cpu_seconds']:.0f} s CPU", flush=True)
             for method in args.methods:
                 for k in args.ks:
                     h = strain_energy_history(scene("modal", disks, Path(tmp) / f"m{disks}{method}{k}", k, method,
-                                                    args.t_end))
+                                                    args.t_end_modal, args.modal_damping))
                     r = {"method": method, "k": k, **settled_mean(h)}
-                    r["error"] = r["energy"] / case["peridynamic"]["energy"] - 1.0
+                    pd = case["peridynamic"]
+                    r["error"] = None if pd is None else r["energy"] / pd["energy"] - 1.0
                     case["modal"].append(r)
                     histories[(disks, method, k)] = h
-                    print(disks, method, k, r["energy"], f"{r['error']:+.3f}", f"{h['cpu_seconds']:.0f} s CPU",
-                          flush=True)
+                    print(disks, method, k, r["energy"], r["error"], r["static_all_modes"],
+                          f"{h['cpu_seconds']:.0f} s CPU", flush=True)
             result["cases"][str(disks)] = case
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "resting_energy.json").write_text(json.dumps(result, indent=2))
@@ -192,21 +215,30 @@ def main() -> None:
 def write_md(result: dict, path: Path) -> None:
     """The table: energies (J/m) and relative errors against full PD, per scene, method and k."""
     est = result["estimate"]
+    sc = result["scene"]
     lines = [f"Strain energy of resting disks (R = {R * 1e3:g} mm, h = R/5, E = {E:g} Pa, rho = {RHO:g}, "
-             f"g = {G:g} m/s^2), static estimate (mean sqrt U)^2 over the second half of t = {result['scene']['t_end'] * 1e3:g} ms. "
-             f"Order of magnitude: "
-             f"strain {est['strain']:.2g}, energy scale pi R^2 (rho g R)^2/(2E) = {est['energy_scale']:.3g} J/m, "
-             f"line load W^2/(pi E) = {est['line_load_energy']:.3g} J/m.", ""]
+             f"g = {G:g} m/s^2), static estimate (mean sqrt U)^2 over the second half of t = {sc['t_end'] * 1e3:g} ms "
+             f"(PD), {sc['t_end_modal'] * 1e3:g} ms (modal). Order of magnitude: strain {est['strain']:.2g}, "
+             f"energy scale pi R^2 (rho g R)^2/(2E) = {est['energy_scale']:.3g} J/m, line load W^2/(pi E) = "
+             f"{est['line_load_energy']:.3g} J/m.", ""]
+    head = ["method", "k", "energy (J/m)", "time mean (J/m)", "std over window", "energy / PD - 1",
+            "static, retained modes (J/m)", "static, all modes (J/m)", "dt (ns)", "CPU (s)"]
     for disks, case in result["cases"].items():
         pd = case["peridynamic"]
-        lines += [f"{disks} disk(s): full PD {pd['energy']:.4g} J/m (std over the window {pd['energy_std']:.2g}, "
-                  f"time mean {pd['energy_mean']:.4g}, first/last quarter of the window "
-                  f"{pd['energy_first_quarter']:.4g}/{pd['energy_last_quarter']:.4g}, "
-                  f"dt {pd['dt'] * 1e9:.0f} ns, {pd['cpu_seconds']:.0f} s CPU)", "",
-                  "| method | k | energy (J/m) | time mean (J/m) | std over window | energy / PD - 1 | static, retained modes "
-                  "(J/m) | static, all modes (J/m) | dt (ns) | CPU (s) |", "|---|---|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['method']} | {r['k']} | {r['energy']:.4g} | {r['energy_mean']:.4g} | {r['energy_std']:.2g} | {r['error']:+.3f} | "
-                  f"{r['static_retained']:.4g} | {r['static_all_modes']:.4g} | {r['dt'] * 1e9:.0f} | {r['cpu_seconds']:.0f} |" for r in case["modal"]]
+        if pd is None:
+            lines += [f"{disks} disk(s): no full PD run", ""]
+        else:
+            lines += [f"{disks} disk(s): full PD {pd['energy']:.4g} J/m (std over the window {pd['energy_std']:.2g}, "
+                      f"time mean {pd['energy_mean']:.4g}, first/last quarter of the window "
+                      f"{pd['energy_first_quarter']:.4g}/{pd['energy_last_quarter']:.4g}, "
+                      f"dt {pd['dt'] * 1e9:.0f} ns, {pd['cpu_seconds']:.0f} s CPU)", ""]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in case["modal"]:
+            cells = [r["method"], r["k"], f"{r['energy']:.4g}", f"{r['energy_mean']:.4g}", f"{r['energy_std']:.2g}",
+                     "-" if r["error"] is None else f"{r['error']:+.3f}", f"{r['static_retained']:.4g}",
+                     f"{r['static_all_modes']:.4g}",
+                     f"{r['dt'] * 1e9:.0f}", f"{r['cpu_seconds']:.0f}"]
+            lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         lines.append("")
     path.write_text("\n".join(lines))
     print("\n".join(lines))
@@ -222,7 +254,8 @@ def plot(result: dict, histories: dict, path: Path) -> None:
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
     for (disks, method, k), h in histories.items():
         if method == "pd" and (k == 0 or k in (4, 32)):
-            a.plot(h["t"] * 1e3, h["strain"], lw=0.8, label=f"{disks} disk(s), " + ("full PD" if k == 0 else f"k = {k}"))
+            label = f"{disks} disk(s), " + ("full PD" if k == 0 else f"k = {k}")
+            a.plot(h["t"] * 1e3, h["strain"], lw=0.8, label=label)
     a.set_xlabel("t (ms)")
     a.set_ylabel("strain energy (J/m)")
     a.set_yscale("log")
@@ -230,12 +263,16 @@ def plot(result: dict, histories: dict, path: Path) -> None:
     for disks, case in result["cases"].items():
         for method, marker in (("pd", "o"), ("p1", "s")):
             rs = [r for r in case["modal"] if r["method"] == method]
-            b.plot([r["k"] for r in rs], [r["energy"] / case["peridynamic"]["energy"] for r in rs], marker + "-",
+            b.plot([r["k"] for r in rs], [r["energy"] / r["static_all_modes"] for r in rs], marker + "-",
                    label=f"{disks} disk(s), {method} modes")
+        if case["peridynamic"] is not None:
+            rs = [r for r in case["modal"] if r["method"] == "pd"]
+            b.plot([r["k"] for r in rs], [r["energy"] / case["peridynamic"]["energy"] for r in rs], "k^:",
+                   label=f"{disks} disk(s), pd modes / full PD run")
     b.axhline(1.0, color="k", lw=0.8)
     b.set_xscale("log", base=2)
     b.set_xlabel("modes k")
-    b.set_ylabel("modal / full PD strain energy")
+    b.set_ylabel("modal strain energy / static energy of all modes")
     b.legend(fontsize=7)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
