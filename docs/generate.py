@@ -176,16 +176,19 @@ def resting_energy() -> str:
     ks = sorted({r["k"] for case in data["cases"].values() for r in case["modal"]})
     rows = []
     for disks, case in data["cases"].items():
-        pd = case["peridynamic"]["energy"]
+        pd = case["peridynamic"]["energy"] if case["peridynamic"] is not None else None
         for method in sorted({r["method"] for r in case["modal"]}, reverse=True):
             by_k = {r["k"]: r for r in case["modal"] if r["method"] == method}
-            rows.append([disks, f"{pd:.3g}", method] + [
-                f"{by_k[k]['energy'] / pd:.3f} ({by_k[k]['static_all_modes'] / pd:.2f})" if k in by_k else "-"
-                for k in ks])
+            cells = [("-" if pd is None else f"{by_k[k]['energy'] / pd:.3f}")
+                     + f" ({by_k[k]['energy'] / by_k[k]['static_all_modes']:.3f})"
+                     + ("" if abs(by_k[k]["static_retained"] / by_k[k]["energy"] - 1.0) <= 0.1 else " *")
+                     if k in by_k else "-" for k in ks]
+            rows.append([disks, "-" if pd is None else f"{pd:.3g}", method] + cells)
     est = data["estimate"]
     return (_table(["disks", "full PD strain energy (J/m)", "modes"] + [f"k = {k}" for k in ks], rows)
-            + f"\n\nCells: modal strain energy / full PD (in brackets: the static energy of all the mesh's modes "
-              f"under the modal grain's settled contact forces, / full PD). Order of magnitude: strain "
+            + "\n\nCells: modal strain energy / full PD (in brackets: / the static energy of all the mesh's modes "
+              "under the modal grain's last contact forces); *: not settled, the strain energy and the static energy "
+              "of the retained modes under those forces differ by more than 10%. Order of magnitude: strain "
               f"{est['strain']:.2g}, pi R^2 (rho g R)^2 / (2E) = {est['energy_scale']:.2g} J/m, W^2 / (pi E) = "
               f"{est['line_load_energy']:.2g} J/m.")
 
