@@ -271,6 +271,7 @@ def plot(result: dict, histories: dict, path: Path) -> None:
                    label=f"{disks} disk(s), pd modes / full PD run")
     b.axhline(1.0, color="k", lw=0.8)
     b.set_xscale("log", base=2)
+    b.set_yscale("log")
     b.set_xlabel("modes k")
     b.set_ylabel("modal strain energy / static energy of all modes")
     b.legend(fontsize=7)
