@@ -174,8 +174,30 @@ def stiff_crosses() -> str:
     rows.append(["wall time (s, all seeds)"] + [f"{data['summary'][m]['seconds']:.0f}" for m in models])
     notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
              f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
-             for m, d in data["rigid_vs_pd"].items()]
+             for m, d in data.get("vs_pd", data.get("rigid_vs_pd", {})).items()]  # the key before modal grains
     return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
+
+
+def resting_energy() -> str:
+    data = _load(RESULTS / "modal_run" / "resting_energy.json")
+    ks = sorted({r["k"] for case in data["cases"].values() for r in case["modal"]})
+    rows = []
+    for disks, case in data["cases"].items():
+        pd = case["peridynamic"]["energy"] if case["peridynamic"] is not None else None
+        for method in sorted({r["method"] for r in case["modal"]}, reverse=True):
+            by_k = {r["k"]: r for r in case["modal"] if r["method"] == method}
+            cells = [("-" if pd is None else f"{by_k[k]['energy'] / pd:.3f}")
+                     + f" ({by_k[k]['energy'] / by_k[k]['static_all_modes']:.3f})"
+                     + ("" if abs(by_k[k]["static_retained"] / by_k[k]["energy"] - 1.0) <= 0.1 else " *")
+                     if k in by_k else "-" for k in ks]
+            rows.append([disks, "-" if pd is None else f"{pd:.3g}", method] + cells)
+    est = data["estimate"]
+    return (_table(["disks", "full PD strain energy (J/m)", "modes"] + [f"k = {k}" for k in ks], rows)
+            + "\n\nCells: modal strain energy / full PD (in brackets: / the static energy of all the mesh's modes "
+              "under the modal grain's last contact forces); *: not settled, the strain energy and the static energy "
+              "of the retained modes under those forces differ by more than 10%. Order of magnitude: strain "
+              f"{est['strain']:.2g}, pi R^2 (rho g R)^2 / (2E) = {est['energy_scale']:.2g} J/m, W^2 / (pi E) = "
+              f"{est['line_load_energy']:.2g} J/m.")
 
 
 def resolution_study() -> str:
@@ -505,9 +527,10 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
-    resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
-    bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_accessibility_certified3d,
-    bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
+    resting_energy, resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes,
+    bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
+    bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
+    bench_rigid_vs_pd, scene_reference)}
 
 
 # -- pages ----------------------------------------------------------------------------------------
