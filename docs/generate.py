@@ -212,6 +212,33 @@ def _run_summary(s: dict) -> list[list]:
             ["settled", str(s["settled"]).lower()]]
 
 
+def settling_3d() -> str:
+    data = _load(RESULTS / "settling_3d" / "summary.json")
+
+    def cell(st: dict | None, key: str, scale: float = 1.0, fmt: str = ".2f") -> str:
+        s = st and st[key]
+        if not s or not s["n"]:
+            return "-"
+        return f"{s['mean'] * scale:{fmt}}" + (f" ± {s['se'] * scale:{fmt}}" if s["n"] > 1 else " (n=1)")
+
+    rows = []
+    for e in data["shapes"]:
+        for group in ("settled", "unsettled"):
+            st = e[group]
+            if st is None:
+                continue
+            rows.append([e["shape"], _br(e["I_bracket"], ".3f") + (" (unrefined)" if e["bracket_fallback"] else ""),
+                         f"{st['height_change']['n']}/{e['runs']} {group}", cell(st, "height_change", 1e3),
+                         cell(st, "solid_fraction", fmt=".4f"), cell(st, "coordination_number"),
+                         cell(st, "coordination_number_no_rattlers"), cell(st, "entangled_pairs_per_grain", fmt=".3f"),
+                         cell(st, "column_height_ratio", fmt=".3f")])
+    return (_table(["shape", "certified I", "runs", "height change (mm)", "solid fraction", "coordination",
+                    "coordination without rattlers", "entangled pairs / grain", "column height kept"], rows)
+            + f"\n\n{data['grains']} rigid grains per run, {data['seeds']} seeds, t_end "
+              f"{' then '.join(f'{t:g}' for t in data['t_end'])} s; mean ± standard error of the mean over the "
+              f"settled runs, the unsettled runs in their own row.")
+
+
 def paper_scene_rigid() -> str:
     return _table(["quantity", "value"], _run_summary(_load(RESULTS / "paper_scene_rigid" / "summary.json")))
 
@@ -467,7 +494,7 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
-    resolution_study, settling_study, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
+    resolution_study, settling_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run, peridem_scenes, bench_pd, bench_contact,
     bench_force_overlap, bench_accessibility, bench_accessibility_3d, bench_peridem, bench_peridem_3d, bench_paper_scene,
     bench_paper_scene_before, bench_rigid_vs_pd, scene_reference)}
 
