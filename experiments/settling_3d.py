@@ -200,8 +200,9 @@ def _leg_done(summary_path: Path, texts: list[str]) -> int | None:
     return texts.index(text) if text in texts else None
 
 
-def run_one(folder: Path, texts: list[str]) -> dict:
-    """Run, continue or reuse one run through its legs (scene texts by t_end); its record."""
+def run_one(folder: Path, texts: list[str], run: bool = True) -> dict:
+    """Run, continue or reuse one run through its legs (scene texts by t_end); its record (``run``
+    False: the record of the folder as it is, nothing run; the folder must hold a finished leg)."""
     folder.mkdir(parents=True, exist_ok=True)
     out, scene_path, log_path = folder / "out", folder / "scene.toml", folder / "study.json"
     log = json.loads(log_path.read_text()) if log_path.exists() else []
@@ -214,11 +215,13 @@ def run_one(folder: Path, texts: list[str]) -> dict:
         log_path.write_text(json.dumps(log, indent=2))
         return s
 
+    if leg is None and not run:
+        raise ValueError(f"{folder}: no finished run of this scene (run the study without --part report)")
     if leg is None:
         leg, s = 0, go(0, False)
     else:
         s = json.loads((out / "summary.json").read_text())
-    while s.get("interrupted") or (not s["settled"] and leg + 1 < len(texts)):
+    while run and (s.get("interrupted") or (not s["settled"] and leg + 1 < len(texts))):
         leg += 0 if s.get("interrupted") else 1
         s = go(leg, True)
     ran = [e for e in log if e["leg"] <= leg]
@@ -261,8 +264,9 @@ def summarize(runs: list[dict], acc: dict) -> list[dict]:
     out = []
     for label in dict.fromkeys(r["shape"] for r in runs):
         mine = [r for r in runs if r["shape"] == label]
-        entry = {"shape": label, "I_bracket": acc[label]["bracket"], "I_estimate": acc[label]["estimate"],
-                 "bracket_fallback": acc[label]["fallback"], "runs": len(mine),
+        b = acc.get(label)  # None: no bracket computed yet
+        entry = {"shape": label, "I_bracket": b and b["bracket"], "I_estimate": b and b["estimate"],
+                 "bracket_fallback": bool(b and b["fallback"]), "runs": len(mine),
                  "settled_runs": sum(r["settled"] for r in mine)}
         for group, keep in (("settled", True), ("unsettled", False)):
             sel = [r for r in mine if bool(r["settled"]) is keep]
@@ -280,21 +284,23 @@ def _cell(st: dict, key: str) -> str:
     return f"{s['mean']:.4g} ± {s['se']:.2g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}]"
 
 
-def table(summary: list[dict], grains: int, seeds: int) -> str:
-    """The Markdown table, one row per shape and group (settled, unsettled)."""
+def table(summary: list[dict], grains: int, seeds: int, missing: list[str]) -> str:
+    """The Markdown table, one row per shape and group (settled, unsettled), and the runs missing."""
     head = ["shape", "I bracket", "runs", *MEASURES]
     lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
     for e in summary:
-        lo, hi = e["I_bracket"]
+        br = ("-" if e["I_bracket"] is None else "[{:.4f}, {:.4f}]".format(*e["I_bracket"])
+              + (" (unrefined)" if e["bracket_fallback"] else ""))
         for group in ("settled", "unsettled"):
             if e[group] is None:
                 continue
             n = e[group][MEASURES[0]]["n"]
-            lines.append(f"| {e['shape']} | [{lo:.4f}, {hi:.4f}]{' (unrefined)' if e['bracket_fallback'] else ''} "
+            lines.append(f"| {e['shape']} | {br} "
                          f"| {n}/{e['runs']} {group} | " + " | ".join(_cell(e[group], k) for k in MEASURES) + " |")
     return (f"{grains} grains per run, {seeds} seeds; per shape the settled runs' mean ± standard error "
             f"[95 % bootstrap interval of the mean], the unsettled runs in their own row (not pooled); "
-            f"I bracket: certified 3D inaccessibility\n\n" + "\n".join(lines) + "\n")
+            f"I bracket: certified 3D inaccessibility\n\n" + "\n".join(lines) + "\n"
+            + (f"\nNot run yet: {', '.join(missing)}\n" if missing else ""))
 
 
 def plot(summary: list[dict], runs: list[dict], out: Path) -> list[Path]:
@@ -309,7 +315,7 @@ def plot(summary: list[dict], runs: list[dict], out: Path) -> list[Path]:
     paths = []
     for key in MEASURES:
         fig, ax = plt.subplots(figsize=(6.4, 4.4))
-        for e in summary:
+        for e in (e for e in summary if e["I_bracket"] is not None):
             lo, hi = e["I_bracket"]
             x, fam = (lo + hi) / 2, next(r["family"] for r in runs if r["shape"] == e["shape"])
             for group, face in (("settled", colours[fam]), ("unsettled", "none")):
@@ -374,17 +380,19 @@ def main() -> int:
         acc = brackets(shape_list, OUT / "brackets.json")
     if args.part == "brackets":
         return 0
-    acc = json.loads((OUT / "brackets.json").read_text()) if args.part != "all" else acc
-    runs = []
+    if args.part != "all":
+        acc = json.loads((OUT / "brackets.json").read_text()) if (OUT / "brackets.json").exists() else {}
+    runs, missing = [], []
     for family, params in shape_list:
         label = shape_label(family, params)
         for seed in range(1, seeds + 1):
             texts = [scene_toml(family, params, grains, seed, width, args.mesh_size, t, legs[0] / 5) for t in legs]
             folder = WORK / f"{label}_n{grains}" / f"seed{seed}"
             if args.part == "report" and _leg_done(folder / "out" / "summary.json", texts) is None:
+                missing.append(f"{label} seed {seed}")
                 continue
             runs.append({"shape": label, "family": family, "params": params, "seed": seed,
-                         **run_one(folder, texts)})
+                         **run_one(folder, texts, run=args.part != "report")})
             print(json.dumps({k: runs[-1][k] for k in ("shape", "seed", "settled", "simulated_time", "seconds")}),
                   flush=True)
     (OUT / f"runs{suffix}.json").write_text(json.dumps(runs, indent=2))
@@ -392,8 +400,8 @@ def main() -> int:
         return 0
     summary = summarize(runs, acc)
     (OUT / f"summary{suffix}.json").write_text(json.dumps(
-        {"grains": grains, "seeds": seeds, "t_end": list(legs), "shapes": summary}, indent=2))
-    text = table(summary, grains, seeds)
+        {"grains": grains, "seeds": seeds, "t_end": list(legs), "shapes": summary, "missing": missing}, indent=2))
+    text = table(summary, grains, seeds, missing)
     (OUT / f"table{suffix}.md").write_text(text)
     if not args.quick:
         plot(summary, runs, OUT)
