@@ -28,6 +28,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -80,8 +82,9 @@ def shape_label(family: str, params: dict) -> str:
 # (`perifem accessibility --dim 3 FAMILY --method certified`: branch and bound over SO(3) cells on
 # voxels of side 0.1 nominal units, the undecided band refined 3 times, 8 spins per pair of planar
 # faces, target width 0.01, 120 s of branch and bound). One shape may cost at most
-# `BRACKET_TIMEOUT` seconds; past it the bracket is computed again without the band refinement
-# (a wider bracket, recorded as such). The brackets are cached in `brackets.json` with the options
+# `BRACKET_CPU` CPU seconds (a limit on the child process, so that it does not depend on the
+# machine's load); past it the bracket is computed again without the band refinement (a wider
+# bracket, recorded as such). The brackets are cached in `brackets.json` with the options
 # that made them. The bracket is of the nominal shape; contact keeps surfaces about a contact radius
 # apart, which the bracket does not account for.
 
@@ -91,7 +94,12 @@ BRACKET_OPTIONS = ("--method", "certified", "--voxel-size", "0.1", "--refine", "
                    "--width", "0.01", "--max-seconds", "120")
 BRACKET_FALLBACK = ("--method", "certified", "--voxel-size", "0.1", "--refine", "1", "--aligned-spins", "8",
                     "--width", "0.01", "--max-seconds", "120")
-BRACKET_TIMEOUT = 300.0  # s per shape, wall
+BRACKET_CPU = 240  # CPU seconds per shape and option set
+
+
+def _cpu_cap() -> None:
+    """In the bracket's child process: SIGXCPU past ``BRACKET_CPU`` CPU seconds."""
+    resource.setrlimit(resource.RLIMIT_CPU, (BRACKET_CPU, BRACKET_CPU + 10))
 
 
 def certified_bracket(family: str, params: dict) -> dict:
@@ -101,17 +109,21 @@ def certified_bracket(family: str, params: dict) -> dict:
     for options in (BRACKET_OPTIONS, BRACKET_FALLBACK):
         cmd = [sys.executable, "-c", "import sys; from perifem.cli import main; sys.exit(main())",
                "accessibility", "--dim", "3", family, *sets, *options, "--json"]
-        try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=BRACKET_TIMEOUT, check=True)
-        except subprocess.TimeoutExpired:
-            print(f"{family} {params}: certified bracket past {BRACKET_TIMEOUT:g} s with {' '.join(options)}",
+        cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        done = subprocess.run(cmd, capture_output=True, text=True, preexec_fn=_cpu_cap)
+        cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime
+        if done.returncode == -signal.SIGXCPU:
+            print(f"{family} {params}: certified bracket past {BRACKET_CPU} CPU s with {' '.join(options)}",
                   flush=True)
             continue
+        if done.returncode:
+            raise RuntimeError(f"{family} {params}: certified bracket failed ({done.returncode}): {done.stderr[-2000:]}")
         res = json.loads(done.stdout.strip().splitlines()[-1])
         return {"bracket": res["inaccessibility_bracket"], "estimate": res["inaccessibility"], "width": res["width"],
                 "options": list(options), "fallback": options is BRACKET_FALLBACK, "seconds": res["seconds"],
-                "work": res["work"], "code": LOADED}
-    raise RuntimeError(f"{family} {params}: no certified bracket within {BRACKET_TIMEOUT:g} s, even unrefined")
+                "cpu_seconds": cpu, "work": res["work"], "code": LOADED}
+    raise RuntimeError(f"{family} {params}: no certified bracket within {BRACKET_CPU} CPU s, even unrefined")
 
 
 def brackets(shape_list: list[tuple[str, dict]], path: Path) -> dict:
@@ -123,7 +135,8 @@ def brackets(shape_list: list[tuple[str, dict]], path: Path) -> dict:
             cache[label] = {"family": family, "params": params, **certified_bracket(family, params)}
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(cache, indent=2))
-            print(f"{label}: I in {cache[label]['bracket']} ({cache[label]['seconds']:.0f} s)", flush=True)
+            print(f"{label}: I in {cache[label]['bracket']} ({cache[label]['seconds']:.0f} s wall, "
+                  f"{cache[label]['cpu_seconds']:.0f} s CPU)", flush=True)
     return cache
 
 
