@@ -337,8 +337,10 @@ def plot(summary: list[dict], runs: list[dict], out: Path) -> list[Path]:
                     continue
                 ax.errorbar([x], [s["mean"]], xerr=[[x - lo], [hi - x]], yerr=[[s["se"] or 0]] * 2, fmt="o",
                             color=colours[fam], mfc=face, capsize=3, ms=6)
-                ax.annotate(e["shape"].split("_")[-1], (x, s["mean"]), fontsize=6, xytext=(4, 3),
-                            textcoords="offset points")
+                r0 = next(r for r in runs if r["shape"] == e["shape"])
+                tag = ", ".join(f"{k} {math.degrees(v):.0f} deg" if k == "mouth" else f"{k} {v:g}"
+                                for k, v in r0["params"].items())
+                ax.annotate(tag, (x, s["mean"]), fontsize=6, xytext=(4, 3), textcoords="offset points")
             for r in (r for r in runs if r["shape"] == e["shape"] and r[key] is not None):
                 ax.plot([x], [r[key]], ".", color=colours[fam], alpha=0.35, ms=3)
         for fam in families:
