@@ -227,7 +227,8 @@ def settling_3d() -> str:
             st = e[group]
             if st is None:
                 continue
-            rows.append([e["shape"], _br(e["I_bracket"], ".3f") + (" (unrefined)" if e["bracket_fallback"] else ""),
+            bracket = "not yet" if e["I_bracket"] is None else _br(e["I_bracket"], ".3f")
+            rows.append([e["shape"], bracket + (" (unrefined)" if e["bracket_fallback"] else ""),
                          f"{st['height_change']['n']}/{e['runs']} {group}", cell(st, "height_change", 1e3),
                          cell(st, "solid_fraction", fmt=".4f"), cell(st, "coordination_number"),
                          cell(st, "coordination_number_no_rattlers"), cell(st, "entangled_pairs_per_grain", fmt=".3f"),
@@ -236,7 +237,8 @@ def settling_3d() -> str:
                     "coordination without rattlers", "entangled pairs / grain", "column height kept"], rows)
             + f"\n\n{data['grains']} rigid grains per run, {data['seeds']} seeds, t_end "
               f"{' then '.join(f'{t:g}' for t in data['t_end'])} s; mean ± standard error of the mean over the "
-              f"settled runs, the unsettled runs in their own row.")
+              f"settled runs, the unsettled runs in their own row"
+              + (f"; not run yet: {', '.join(data['missing'])}." if data["missing"] else "."))
 
 
 def paper_scene_rigid() -> str:
