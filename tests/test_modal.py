@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from perifem.compiled import configure
 from perifem.mesh.nodes import NodeCloud
+from perifem.mesh.ring_disk import ring_disk_mesh
 from perifem.modal.body import MAX_PHASE, ModalSystem, contact_inverse_mass, contact_step, spring_step_map
 from perifem.modal.eigen import rigid_modes
 from perifem.modal.modes import ModeSet, grain_modes, solve_modes
@@ -38,18 +39,6 @@ def box_mesh(counts: tuple[int, ...], length: float = 1.0) -> tuple[np.ndarray, 
             chain.append(np.ravel_multi_index(p.T, shape))
         cells.append(np.column_stack(chain))
     return points, np.vstack(cells)
-
-
-def disk_mesh(radius: float, rings: int) -> tuple[np.ndarray, np.ndarray]:
-    """A disk of concentric node rings (6 r nodes on ring r), triangulated by Delaunay."""
-    from scipy.spatial import Delaunay
-
-    pts = [np.zeros((1, 2))]
-    for r in range(1, rings + 1):
-        a = 2 * np.pi * (np.arange(6 * r) + 0.5 * (r % 2)) / (6 * r)
-        pts.append(radius * r / rings * np.column_stack([np.cos(a), np.sin(a)]))
-    points = np.vstack(pts)
-    return points, Delaunay(points).simplices
 
 
 def pmb(dim: int, h: float, m: float = 3.0) -> PMB:
@@ -112,7 +101,7 @@ def test_pd_mode_frequencies_match_a_full_pd_simulation():
     # each linearized mode, set as a small displacement of the full (nonlinear) PD grain, oscillates
     # at its frequency (that of the Verlet map, (2/dt) asin(w dt/2)): the period is measured from
     # the zero crossings of the modal coordinate phi^T M (y - X)
-    points, cells = disk_mesh(1e-3, 5)
+    points, cells = ring_disk_mesh(1e-3, 5)
     h = 1e-3 / 5
     mat = pmb(2, h)
     volume = lumped_volumes(points, cells)
@@ -140,7 +129,7 @@ def test_pd_mode_frequencies_match_a_full_pd_simulation():
 
 
 def test_pd_and_p1_modes_agree_on_a_disk():
-    points, cells = disk_mesh(1e-3, 6)
+    points, cells = ring_disk_mesh(1e-3, 6)
     mat = pmb(2, 1e-3 / 6)
     pd = grain_modes(points, cells, mat, "pd", k=6, use_cache=False)
     p1 = grain_modes(points, cells, mat, "p1", k=6, use_cache=False)
@@ -180,7 +169,7 @@ def test_cutoff_cache_and_errors(tmp_path):
 
 
 def test_modal_strain_is_the_linearized_bond_stretch():
-    points, cells = disk_mesh(1e-3, 5)
+    points, cells = ring_disk_mesh(1e-3, 5)
     mat = pmb(2, 1e-3 / 5)
     modes = grain_modes(points, cells, mat, "pd", k=4, use_cache=False)
     volume = lumped_volumes(points, cells)
@@ -203,7 +192,7 @@ def test_modal_strain_is_the_linearized_bond_stretch():
 # --- the modal body ------------------------------------------------------------------------------
 def modal_disk(dim: int, k: int = 6) -> ModeSet:
     if dim == 2:
-        points, cells = disk_mesh(1e-3, 4)
+        points, cells = ring_disk_mesh(1e-3, 4)
         mat = pmb(2, 1e-3 / 4)
     else:
         points, cells = box_mesh((3, 3, 3), length=1e-3)
@@ -281,7 +270,7 @@ def test_impact_of_two_modal_grains_conserves_energy_and_momentum(mixed):
     # mixed: the second grain is of another type (another mesh, 3 modes instead of 6)
     modes = [modal_disk(2, k=6)]
     if mixed:
-        points, cells = disk_mesh(1e-3, 3)
+        points, cells = ring_disk_mesh(1e-3, 3)
         modes.append(grain_modes(points, cells, pmb(2, 1e-3 / 3), "pd", k=3, use_cache=False))
     store = {"energy": 0.0}
     rc = 0.6e-3 / 4
@@ -323,7 +312,7 @@ def test_a_mode_set_without_grains_is_left_out():
 def test_compiled_and_numpy_steps_agree():
     """The 2D numba loops (node states, loads, modal forces) against the numpy path: a collision of
     two grains of two types (k = 6 and 3, zero-padded) with rotation, to rounding."""
-    points, cells = disk_mesh(1e-3, 3)
+    points, cells = ring_disk_mesh(1e-3, 3)
     modes = [modal_disk(2, k=6), grain_modes(points, cells, pmb(2, 1e-3 / 3), "pd", k=3, use_cache=False)]
     rc = 0.6e-3 / 4
     states = []

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from perifem.mesh.ring_disk import ring_disk_mesh
 from perifem.modal import ModalSystem, grain_modes
 from perifem.modal.body import contact_inverse_mass, contact_step, spring_step_map
 from perifem.pd.material import PMB
@@ -42,20 +43,8 @@ FACTORS = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0)
 STEPS = 4000
 
 
-def disk(radius: float = 1e-3, rings: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """A disk of concentric node rings (6 r nodes on ring r), triangulated by Delaunay."""
-    from scipy.spatial import Delaunay
-
-    pts = [np.zeros((1, 2))]
-    for r in range(1, rings + 1):
-        a = 2 * np.pi * (np.arange(6 * r) + 0.5 * (r % 2)) / (6 * r)
-        pts.append(radius * r / rings * np.column_stack([np.cos(a), np.sin(a)]))
-    points = np.vstack(pts)
-    return points, Delaunay(points).simplices
-
-
 def spring_rows() -> list[dict]:
-    points, cells = disk()
+    points, cells = ring_disk_mesh(1e-3, 4)
     modes = grain_modes(points, cells, PMB(E=1e9, rho=1e3, delta=3e-3 / 4, dim=2), "pd", k=8, use_cache=False)
     s = ModalSystem([modes], [0], np.zeros((1, 2)), np.zeros(1), dt=1e-9)
     rows = []

@@ -1,1 +1,1 @@
-"""Grain meshes: Gmsh reference grains (:mod:`.grain`), many-grain assembly (:mod:`.assembly`), DOLFINx P1 data (:mod:`.fem`), node clouds (:mod:`.nodes`)."""
+"""Grain meshes: Gmsh reference grains (:mod:`.grain`), many-grain assembly (:mod:`.assembly`), DOLFINx P1 data (:mod:`.fem`), node clouds (:mod:`.nodes`), a ring-disk test mesh (:mod:`.ring_disk`)."""
