@@ -38,7 +38,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from mpi_child import machine, rerun  # beside this script
+from mpi_child import machine, parse_or_child, rerun  # beside this script
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "modal.json"
@@ -211,11 +211,8 @@ def main() -> None:
     p.add_argument("--paper-modes", type=int, nargs="*", default=[4])
     p.add_argument("--paper-steps", type=int, default=2000)
     p.add_argument("--paper-pd-steps", type=int, default=200)
-    p.add_argument("--out", type=Path, default=OUT)
-    p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.child:
-        child(args)
+    args = parse_or_child(p, OUT, child)
+    if args is None:
         return
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)

@@ -33,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mpi_child import machine, rerun  # beside this script
+from mpi_child import machine, parse_or_child, rerun  # beside this script
 
 HERE = Path(__file__).resolve().parent
 
@@ -160,11 +160,8 @@ def main() -> None:
     p.add_argument("--safety", type=float, default=0.35)
     p.add_argument("--adaptive-steps", type=int, default=None, help="cap on the adaptive legs (a window)")
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
-    p.add_argument("--out", type=Path, default=OUT)
-    p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.child:
-        child(args)
+    args = parse_or_child(p, OUT, child)
+    if args is None:
         return
     before = machine()
     got = rerun(__file__, args.ranks, ["--fixed-steps", str(args.fixed_steps), "--safety", str(args.safety),

@@ -1,6 +1,8 @@
-"""Shared by the benchmarks: re-run a benchmark script under ``mpirun -n P``, describe the machine."""
+"""Shared by the benchmarks: re-run a benchmark script under ``mpirun -n P`` and take its child branch
+there (:func:`rerun`, :func:`parse_or_child`), describe the machine."""
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -8,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 
 def rerun(script: str, ranks: int, args: list[str] | None = None) -> Any:
@@ -20,6 +22,21 @@ def rerun(script: str, ranks: int, args: list[str] | None = None) -> Any:
         subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), sys.executable,
                         script, *(args or []), "--child", str(child)], env=env, check=True)
         return json.loads(child.read_text())
+
+
+def parse_or_child(parser: argparse.ArgumentParser, out: Path,
+                   child: Callable[[argparse.Namespace], None]) -> argparse.Namespace | None:
+    """Add ``--out PATH`` (the JSON report, default ``out``) and the hidden ``--child PATH`` (set by
+    :func:`rerun`) to ``parser`` and parse the command line. In a re-run (``--child`` given) run
+    ``child(args)``, which writes its JSON to ``args.child`` on rank 0, and return None; else the
+    arguments."""
+    parser.add_argument("--out", type=Path, default=out)
+    parser.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        child(args)
+        return None
+    return args
 
 
 def machine() -> dict:

@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mpi_child import machine, rerun  # beside this script
+from mpi_child import machine, parse_or_child, rerun  # beside this script
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "profile_rigid_step.json"
@@ -136,11 +136,8 @@ def main() -> None:
     p.add_argument("--warm", type=int, default=2000)
     p.add_argument("--warm-time", type=float, default=0.0, help="then steps until this simulated time (s)")
     p.add_argument("--adaptive", action="store_true")
-    p.add_argument("--out", type=Path, default=OUT)
-    p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.child:
-        child(args)
+    args = parse_or_child(p, OUT, child)
+    if args is None:
         return
     result = {"machine_before": machine(), "runs": []}
     for ranks in args.ranks:
