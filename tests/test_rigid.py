@@ -165,3 +165,28 @@ def test_2d_node_state_and_loads_match_the_matrix_form():
     x_before = sys_.x.copy()
     sys_.step(3)
     assert np.all(sys_.x[2] == x_before[2])  # held at rest under the loads
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_system_without_bodies_steps_as_nothing(dim, kernel):
+    """A rank that owns no grain: the dimension from the (0, dim) positions, steps, node states,
+    loads, state rows and invariants all empty or zero; positions of another shape are refused."""
+    if kernel == "numba":
+        pytest.importorskip("numba")
+    from perifem.compiled import configure
+
+    configure(kernel)
+    try:
+        s = RigidSystem([], np.zeros(0, np.int64), np.zeros((0, dim)), np.zeros((0, dim)),
+                        np.zeros((0,) if dim == 2 else (0, 4)), gravity=np.ones(dim), dt=1e-3,
+                        force_fn=lambda x, v, t: np.zeros_like(x))
+        s.step(3)
+        x, v = s.node_state()
+        assert s.dim == dim and x.shape == v.shape == (0, dim)
+        assert s.state().shape == (0, 9 if dim == 2 else 19) and s.t == pytest.approx(3e-3) and s.steps == 3
+        assert s.kinetic_energy() == 0.0 and not np.any(s.momentum()) and not np.any(s.angular_momentum())
+    finally:
+        configure(None)
+    with pytest.raises(ValueError, match="position"):
+        RigidSystem([], np.zeros(0, np.int64), np.zeros((0, dim)), np.zeros(0), np.zeros(0))

@@ -38,7 +38,7 @@ PAPER = HERE.parents[0] / "scenes" / "paper_crosses_400.toml"
 #: (file suffix, function) of the parts of a step, cumulative seconds.
 PARTS = {
     "step": ("rigid/integrator.py", "step"),
-    "update_loads": ("rigid/integrator.py", "_update_loads"),
+    "update_loads": ("rigid/integrator.py", "update_loads"),
     "move_nodes": ("rigid/integrator.py", "_move_nodes_2d"),
     "node_state_3d": ("rigid/integrator.py", "node_state"),
     "free_rotor_drift": ("rigid/integrator.py", "free_rotor_drift"),

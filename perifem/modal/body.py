@@ -452,12 +452,12 @@ class ModalSystem:
     # --- stepping --------------------------------------------------------------------------------
     def kick(self, h: float) -> None:
         """Kick of the rigid velocities and the modal rates over ``h`` (s) by the current loads."""
-        self.rigid._kick(h)
+        self.rigid.kick(h)
         self.qdot += (h / self.mass_scale) * self._modal_force
 
     def drift(self) -> None:
         """Free motion over ``dt``: the rigid drift and the exact damped flow of every mode."""
-        self.rigid._drift(self._dt)
+        self.rigid.drift(self._dt)
         a, b, c, d = self._flow
         self.q[:], self.qdot[:] = a * self.q + b * self.qdot, c * self.q + d * self.qdot
 

@@ -109,13 +109,13 @@ class RigidSystem:
     Parameters
     ----------
     bodies : sequence of RigidBody
-        One per grain.
+        One per grain; none is allowed (a rank that owns no grain: every step then does nothing).
     node_body : ndarray (n,), int
         Body of each contact node.
     node_ref : ndarray (n, dim)
         Node positions in the body's reference frame (m; the frame of ``RigidBody.centroid``).
     position : ndarray (N, dim)
-        Centroid positions (m).
+        Centroid positions (m); with no bodies, its shape (0, dim) gives the dimension.
     orientation : ndarray (N,) or (N, 4)
         2D angles (rad) or 3D unit quaternions (w, x, y, z) of the reference frames.
     velocity : ndarray (N, dim), optional
@@ -138,11 +138,14 @@ class RigidSystem:
                  omega: np.ndarray | None = None, force_fn: ForceFn | None = None,
                  gravity: Sequence[float] | None = None, dt: float = 1e-6,
                  fixed: np.ndarray | None = None) -> None:
-        self.dim = dim = len(bodies[0].centroid)
         nb = len(bodies)
+        if nb == 0 and (np.ndim(position) != 2 or np.shape(position)[1] not in (2, 3)):
+            raise ValueError(f"RigidSystem: without bodies, position must be a (0, dim) array (dim 2 or 3), "
+                             f"not of shape {np.shape(position)}")
+        self.dim = dim = len(bodies[0].centroid) if nb else np.shape(position)[1]
         self.mass = np.array([b.mass for b in bodies], float)
         self.node_body = np.asarray(node_body, dtype=np.int64)
-        centroid = np.array([b.centroid for b in bodies], float)
+        centroid = np.array([b.centroid for b in bodies], float).reshape(nb, dim)
         r0 = np.asarray(node_ref, float) - centroid[self.node_body]
         self.force_fn, self.dt, self.t, self.steps = force_fn, float(dt), 0.0, 0
         self.last_dt = self.dt
@@ -174,11 +177,11 @@ class RigidSystem:
             self._force_index = (2 * self.node_body[:, None] + np.arange(2)).ravel()
         else:
             self.x = np.array(position, float).reshape(nb, dim)
-            self.inertia, axes = principal_frames(np.array([b.inertia for b in bodies], float))
+            self.inertia, axes = principal_frames(np.array([b.inertia for b in bodies], float).reshape(nb, 3, 3))
             # principal frame Q = R(q_user) P; node offsets in the principal frame
             self.r_body = np.einsum("nji,nj->ni", axes[self.node_body], r0)
             q_user = np.array(orientation, float).reshape(nb, 4)
-            q_axes = np.array([matrix_to_quaternion(P) for P in axes])
+            q_axes = np.array([matrix_to_quaternion(P) for P in axes]).reshape(nb, 4)
             self.q = quaternion_multiply(q_user / np.linalg.norm(q_user, axis=1, keepdims=True), q_axes)
             w_space = np.zeros((nb, 3)) if omega is None else np.array(omega, float).reshape(nb, 3)
             self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q, normalise=False), w_space)
@@ -189,11 +192,12 @@ class RigidSystem:
             self._free = (~self.fixed).astype(float)[:, None]
         if velocity is not None:
             self.v[:] = np.asarray(velocity, float).reshape(nb, dim)
-        self.v[self.fixed] = 0.0
-        self._zero_spin_of_fixed()
-        self._update_loads()
+        self.hold_fixed()
+        self.update_loads()
 
-    def _zero_spin_of_fixed(self) -> None:
+    def hold_fixed(self) -> None:
+        """Zero the centre velocity and the spin of the fixed bodies."""
+        self.v[self.fixed] = 0.0
         if self.dim == 2:
             self.omega[self.fixed] = 0.0
         else:
@@ -221,7 +225,7 @@ class RigidSystem:
     def set_force_fn(self, force_fn: ForceFn | None) -> None:
         """Set the nodal force callback and re-evaluate the loads of the current state."""
         self.force_fn = force_fn
-        self._update_loads()
+        self.update_loads()
 
     # --- kinematics --------------------------------------------------------------------------
     def rotation(self) -> np.ndarray:
@@ -276,7 +280,7 @@ class RigidSystem:
         xn, vn = self._move_nodes_3d()
         return xn.copy(), vn.copy()
 
-    def _update_loads(self) -> None:
+    def update_loads(self) -> None:
         """Body forces (gravity plus the node forces) and torques of the current state."""
         nb, dim = len(self.mass), self.dim
         weight = self.mass[:, None] * self.gravity[None, :]
@@ -316,14 +320,18 @@ class RigidSystem:
                 self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
 
     # --- stepping ----------------------------------------------------------------------------
-    def _kick(self, h: float) -> None:
+    def kick(self, h: float) -> None:
+        """Advance the centre velocities and the spins by ``h`` seconds of the current loads (fixed
+        bodies stay at rest)."""
         if self.dim == 2:
             self._vel += h * self._load / self._divisor
             return
         self.v += h * self.force / self._mass_divisor
         body_torque_kick(self.q, self.pi, self.torque * self._free, h)
 
-    def _drift(self, h: float) -> None:
+    def drift(self, h: float) -> None:
+        """Advance the centres and the orientations by ``h`` seconds of free motion (2D: constant
+        velocities; 3D: the free-rotor flow)."""
         if self.dim == 2:
             self._pos += h * self._vel
             return
@@ -335,12 +343,12 @@ class RigidSystem:
         step taken, s); the force callback may set ``dt`` for the next step."""
         for _ in range(n):
             h = self.last_dt = self.dt
-            self._kick(0.5 * h)
-            self._drift(h)
+            self.kick(0.5 * h)
+            self.drift(h)
             self.t += h
             self.steps += 1
-            self._update_loads()
-            self._kick(0.5 * h)
+            self.update_loads()
+            self.kick(0.5 * h)
 
     # --- checkpoints -------------------------------------------------------------------------
     def state(self) -> np.ndarray:

@@ -79,9 +79,9 @@ class RigidNodes:
 
     Parameters
     ----------
-    bodies : RigidSystem or None
-        One body per rigid grain, its contact nodes in the order of ``nodes``; None on a rank that
-        owns no rigid grain of a scene that has some (every method then does nothing).
+    bodies : RigidSystem
+        One body per rigid grain, its contact nodes in the order of ``nodes`` (none on a rank that
+        owns no rigid grain of a scene that has some).
     nodes : ndarray (n,), int
         The stepper's indices of those nodes.
     gid : ndarray (n_rigid,), int
@@ -89,11 +89,10 @@ class RigidNodes:
     dim : int
     """
 
-    def __init__(self, bodies: RigidSystem | None, nodes: np.ndarray, gid: np.ndarray, dim: int) -> None:
+    def __init__(self, bodies: RigidSystem, nodes: np.ndarray, gid: np.ndarray, dim: int) -> None:
         self.bodies, self.nodes, self.gid, self.dim = bodies, nodes, gid, dim
         self._f = np.zeros((len(nodes), dim))
-        if bodies is not None:
-            bodies.set_force_fn(lambda x, v, t: self._f)  # the stepper's forces on the nodes
+        bodies.set_force_fn(lambda x, v, t: self._f)  # the stepper's forces on the nodes
 
     @property
     def n(self) -> int:
@@ -103,27 +102,19 @@ class RigidNodes:
     def collect(self, f: np.ndarray) -> None:
         """Sum the nodal forces (N) ``f`` of the last evaluation (all the stepper's nodes) into body
         forces and torques (with the weight)."""
-        if self.bodies is None:
-            return
         self._f[:] = f[self.nodes]
-        self.bodies._update_loads()
+        self.bodies.update_loads()
 
     def kick(self, h: float) -> None:
         """Advance the body velocities by ``h`` seconds of the collected loads."""
-        if self.bodies is None:
-            return
-        self.bodies._kick(h)
+        self.bodies.kick(h)
 
     def drift(self, h: float) -> None:
         """Advance centres and orientations by ``h`` seconds."""
-        if self.bodies is None:
-            return
-        self.bodies._drift(h)
+        self.bodies.drift(h)
 
     def place(self, x: np.ndarray, v: np.ndarray, positions: bool = True) -> None:
         """Write the rigid nodes' positions (optionally) and velocities into ``x``, ``v``."""
-        if self.bodies is None:
-            return
         xn, vn = self.bodies.node_state()
         if positions:
             x[self.nodes] = xn
@@ -132,8 +123,6 @@ class RigidNodes:
     def fit_velocity(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray) -> None:
         """Set each body's centre velocity and spin to the rigid motion closest to the nodal
         velocities ``v`` (m/s; mass-weighted least squares, exact for a rigid velocity field)."""
-        if self.bodies is None:
-            return
         s = self.bodies
         b, m = s.node_body, mass[self.nodes]
         r, u = x[self.nodes] - s.x[b], v[self.nodes]
@@ -154,23 +143,18 @@ class RigidNodes:
                                    - np.einsum("ni,nj->nij", r, r).reshape(-1, 9))).reshape(n, 3, 3)
             w = np.linalg.solve(J, sums(m[:, None] * np.cross(r, u))[..., None])[..., 0]
             s.pi[:] = s.inertia * np.einsum("nji,nj->ni", s.rotation(), w)
-        s._zero_spin_of_fixed()
-        s.v[s.fixed] = 0.0
+        s.hold_fixed()
 
     def energy(self) -> np.ndarray:
         """Rigid-body kinetic energy (J) of each grain on this rank, (n_rigid,)."""
-        return rigid_body_energy(self.bodies) if self.bodies is not None else np.zeros(0)
+        return rigid_body_energy(self.bodies)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(global grain ids, :meth:`RigidSystem.state` rows) for checkpoints."""
-        if self.bodies is None:
-            return self.gid, np.zeros((0, 9 if self.dim == 2 else 19))
         return self.gid, self.bodies.state()
 
     def set_state(self, rows: np.ndarray) -> None:
         """Restore :meth:`state` rows (same grain order), without evaluating the forces."""
-        if self.bodies is None:
-            return
         self.bodies.set_state(rows)
 
 
@@ -182,14 +166,12 @@ def rigid_nodes(scene: Any, system: GrainSystem, rigid_grain: np.ndarray) -> Rig
     cloud = system.cloud
     dim = cloud.dim
     nodes = np.flatnonzero(np.asarray(rigid_grain, bool)[cloud.grain])
-    gid = np.unique(cloud.grain[nodes])
-    if len(gid) == 0:
-        return RigidNodes(None, nodes, gid, dim)
+    gid = np.unique(cloud.grain[nodes])  # none on a rank that owns no rigid grain
     bodies = mesh_bodies(scene, system, gid)
     position, orientation, _ = grain_poses(scene, system, gid, np.array([b.centroid for b in bodies]))
     b = np.searchsorted(gid, cloud.grain[nodes])
-    R = np.array([system.transforms[g].rotation for g in gid])
-    shift = np.array([system.transforms[g].translation for g in gid])
+    R = np.array([system.transforms[g].rotation for g in gid]).reshape(-1, dim, dim)
+    shift = np.array([system.transforms[g].translation for g in gid]).reshape(-1, dim)
     node_ref = np.einsum("nji,nj->ni", R[b], cloud.x[nodes] - shift[b])
     return RigidNodes(RigidSystem(bodies, b, node_ref, position, orientation, gravity=scene.loads.gravity),
                       nodes, gid, dim)
