@@ -63,3 +63,24 @@ def test_compiled_rigid_step_equals_numpy_bit_for_bit(dim):
     for a, b in zip(*states):
         assert np.array_equal(a, b)
     assert np.abs(states[0][0][:, dim]).max() > 0  # the grains moved and touched the floor
+
+
+@pytest.mark.parametrize("kernel", ["numba", "numpy"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_loads_of_given_node_forces_equal_the_callback_loads_bit_for_bit(dim, kernel):
+    """apply_node_forces at the nodes of node_state (as a mixed run's rigid grains are loaded, the
+    nodes placed once) gives the loads update_loads gets from the force callback, to the bit."""
+    try:
+        configure(kernel=kernel)
+        s = _system(dim)
+        s.step(200)  # some nodes below the floor: forces and torques
+        s.update_loads()
+        expected = s.state()
+        xn, vn = s.node_state()
+        f = _floor_springs(xn, vn, s.t)
+        s.force[:], s.torque[:] = np.nan, np.nan
+        s.apply_node_forces(f, xn)
+    finally:
+        configure()
+    assert np.array_equal(s.state(), expected)
+    assert np.abs(s.torque).max() > 0

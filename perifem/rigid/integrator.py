@@ -281,43 +281,51 @@ class RigidSystem:
         return xn.copy(), vn.copy()
 
     def update_loads(self) -> None:
-        """Body forces (gravity plus the node forces) and torques of the current state."""
-        nb, dim = len(self.mass), self.dim
-        weight = self.mass[:, None] * self.gravity[None, :]
+        """Body forces (gravity plus the node forces of ``force_fn``) and torques of the current state."""
         if self.force_fn is None:
-            self.force[:] = weight
+            self.force[:] = self.mass[:, None] * self.gravity[None, :]
             self.torque[:] = 0.0
-        elif dim == 2:
+            return
+        if self.dim == 2:
             self._move_nodes_2d()
             n = len(self.node_body)
-            xn = self._xn.view(float).reshape(n, 2)
-            f = np.ascontiguousarray(self.force_fn(xn, self._vn.view(float).reshape(n, 2), self.t), dtype=float)
-            kernels = _kernels()
+            xn, vn = self._xn.view(float).reshape(n, 2), self._vn.view(float).reshape(n, 2)
+        else:
+            xn, vn = self._move_nodes_3d()
+        self.apply_node_forces(self.force_fn(xn, vn, self.t), xn)
+
+    def apply_node_forces(self, f: np.ndarray, xn: np.ndarray) -> None:
+        """Body forces (gravity plus the nodal forces ``f``, N, (n, dim)) and the torques of ``f``
+        acting at the contact node positions ``xn`` (m, (n, dim): those of the current state, as
+        :meth:`node_state` gives them)."""
+        nb, dim = len(self.mass), self.dim
+        weight = self.mass[:, None] * self.gravity[None, :]
+        f = np.ascontiguousarray(f, dtype=float)
+        kernels = _kernels()
+        if dim == 2:
             if kernels is not None:
                 kernels.loads_2d(xn, f, self._pos, self.node_body, weight, self._load)
                 return
-            # lever arm x - c recomputed from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
-            lever = np.subtract(self._xn, self._node_rows[1], out=self._arm)
+            # lever arm x - c from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
+            n = len(self.node_body)
+            lever = self._arm
+            np.subtract(xn, self.x[self.node_body], out=lever.view(float).reshape(n, 2))
             np.conjugate(lever, out=lever)
             moment = np.multiply(lever, f.view(complex).reshape(n), out=self._moment)  # not in place: rounding
             np.add(weight, np.bincount(self._force_index, weights=f.reshape(-1), minlength=2 * nb).reshape(nb, 2),
                    out=self.force)
             self.torque[:] = np.bincount(self.node_body, weights=moment.imag, minlength=nb)
-        else:
-            xn, vn = self._move_nodes_3d()
-            f = self.force_fn(xn, vn, self.t)
-            kernels = _kernels()
-            if kernels is not None:
-                kernels.loads_3d(xn, np.ascontiguousarray(f, dtype=float), self.x, self.node_body, weight,
-                                 self.force, self.torque)
-                return
-            arm = xn - self.x[self.node_body]
-            self.force[:] = weight
-            for k in range(dim):  # spatial dimension only
-                self.force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
-            tn = np.cross(arm, f)
-            for k in range(3):
-                self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
+            return
+        if kernels is not None:
+            kernels.loads_3d(xn, f, self.x, self.node_body, weight, self.force, self.torque)
+            return
+        arm = xn - self.x[self.node_body]
+        self.force[:] = weight
+        for k in range(dim):  # spatial dimension only
+            self.force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
+        tn = np.cross(arm, f)
+        for k in range(3):
+            self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
 
     # --- stepping ----------------------------------------------------------------------------
     def kick(self, h: float) -> None:

@@ -15,7 +15,7 @@ splits its step in RigidSystem's own order:
     half kick   :meth:`RigidNodes.kick` (the loads of the last evaluation and the weight)
     drift       :meth:`RigidNodes.drift`, then :meth:`RigidNodes.place` (x = c + R r0, v = V + w x r)
     forces      the stepper's nodal forces on the grain's nodes, summed into force and torque
-                (:meth:`RigidNodes.collect`)
+                at the nodes just placed (:meth:`RigidNodes.collect`)
     half kick   and the nodes' velocities placed
 
 so a free rigid grain in a mixed run follows the all-rigid run to rounding: the same bodies
@@ -91,8 +91,7 @@ class RigidNodes:
 
     def __init__(self, bodies: RigidSystem, nodes: np.ndarray, gid: np.ndarray, dim: int) -> None:
         self.bodies, self.nodes, self.gid, self.dim = bodies, nodes, gid, dim
-        self._f = np.zeros((len(nodes), dim))
-        bodies.set_force_fn(lambda x, v, t: self._f)  # the stepper's forces on the nodes
+        self._x = bodies.node_state()[0]  # the nodes' positions at the last placement
 
     @property
     def n(self) -> int:
@@ -101,9 +100,8 @@ class RigidNodes:
 
     def collect(self, f: np.ndarray) -> None:
         """Sum the nodal forces (N) ``f`` of the last evaluation (all the stepper's nodes) into body
-        forces and torques (with the weight)."""
-        self._f[:] = f[self.nodes]
-        self.bodies.update_loads()
+        forces and torques (with the weight), at the node positions of the last :meth:`place`."""
+        self.bodies.apply_node_forces(f[self.nodes], self._x)
 
     def kick(self, h: float) -> None:
         """Advance the body velocities by ``h`` seconds of the collected loads."""
@@ -116,6 +114,7 @@ class RigidNodes:
     def place(self, x: np.ndarray, v: np.ndarray, positions: bool = True) -> None:
         """Write the rigid nodes' positions (optionally) and velocities into ``x``, ``v``."""
         xn, vn = self.bodies.node_state()
+        self._x = xn
         if positions:
             x[self.nodes] = xn
         v[self.nodes] = vn
@@ -156,6 +155,7 @@ class RigidNodes:
     def set_state(self, rows: np.ndarray) -> None:
         """Restore :meth:`state` rows (same grain order), without evaluating the forces."""
         self.bodies.set_state(rows)
+        self._x = self.bodies.node_state()[0]
 
 
 def rigid_nodes(scene: Any, system: GrainSystem, rigid_grain: np.ndarray) -> RigidNodes | None:
