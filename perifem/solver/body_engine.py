@@ -268,7 +268,8 @@ def calibrated_body_step(scene: Any, system: GrainSystem, comm: MPI.Comm, log: C
                          calibrated: str = "") -> tuple[LawTable, dict, TimeStep, float, float]:
     """Contact laws, time step and admissible speed of a body model (collective).
 
-    ``limit_of(laws, wall_laws)`` is the model's stable step (s); ``name`` names it in the step's
+    ``limit_of(laws, wall_laws)`` is the model's stable step (s), called last with the calibrated
+    laws (the time step's contact limit ``ts.contact``); ``name`` names it in the step's
     source. A run above ``time.max_steps`` or a contact too soft for the weight is refused before
     the calibration; the laws are those of rigid pairs (``calibrated``: a note on the log line).
 

@@ -269,17 +269,20 @@ def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str]
         + ", ".join(f"{m.k}" for m in modes) + f" {scene.model.mode_method} modes per reference mesh "
         f"(highest {top:.4g} rad/s, modal damping {zeta:g}) on {comm.size} rank(s)")
 
-    def limit_of(laws: LawTable, wall_laws: dict) -> float:
-        return modal_time_step(scene, system, modes, bodies, laws, wall_laws)[0]
+    kept: list[int] = []
 
+    def limit_of(laws: LawTable, wall_laws: dict) -> float:
+        limit, kept[:] = modal_time_step(scene, system, modes, bodies, laws, wall_laws)
+        return limit
+
+    # the last evaluation is that of the calibrated laws: ``kept`` holds the modes its step resolves
     laws, wall_laws, ts, v_admissible, _ = calibrated_body_step(
         scene, system, comm, log, max_steps, limit_of, "modal contact (contact springs on the effective mass)",
         " (calibrated on rigid pairs)")
-    limit, kept = modal_time_step(scene, system, modes, bodies, laws, wall_laws)
     if kept != [m.k for m in modes]:
         log(f"modes resolved by the contact step (at most {MAX_PHASE:g} rad per step): " + ", ".join(
             f"{j} of {m.k}" for m, j in zip(modes, kept)) + " per reference mesh; the faster ones are left out")
         modes = [m.lowest(j) for m, j in zip(modes, kept)]
-    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {limit:.4g} s)")
+    log(f"dt = {ts.dt:.4g} s ({ts.source}; modal contact limit {ts.contact:.4g} s)")
     engine = ModalEngine(scene, system, modes, bodies, ts.dt, comm, laws, wall_laws)
     return BodyModel(system, engine, ts, v_admissible, laws, wall_laws, modes=modes)
