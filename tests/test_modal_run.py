@@ -117,7 +117,7 @@ def test_mass_scaled_modes_keep_the_static_deformation_at_a_larger_step(tmp_path
         t_end = 6000 * 1.0e-7
         while engine.time < t_end:
             engine.step()
-        settled[mu] = (model.ts.dt, engine.modal.q.copy(), engine.modal.qdot.copy())
+        settled[mu] = (model.ts.dt, engine.bodies.q.copy(), engine.bodies.qdot.copy())
     (dt1, q1, v1), (dt25, q25, v25) = settled[1.0], settled[25.0]
     assert dt25 > 1.5 * dt1
     assert np.abs(q1).max() > 0
@@ -139,15 +139,15 @@ def test_outputs_place_every_node_on_the_deformed_grain(tmp_path):
     for _ in range(20):
         engine.step()
     x, v = engine.node_state()
-    xc, vc = engine.modal.node_state()
+    xc, vc = engine.bodies.node_state()
     idx = np.searchsorted(engine.cloud.global_index, engine.nodes.gid)
     np.testing.assert_allclose(x[idx], xc, rtol=0, atol=1e-15)
     np.testing.assert_allclose(v[idx], vc, rtol=0, atol=1e-12)
-    q = engine.modal.q.copy()
+    q = engine.bodies.q.copy()
     assert np.abs(q).max() > 0  # in contact: deformed
-    engine.modal.q[:] = 0.0
+    engine.bodies.q[:] = 0.0
     x_rigid, _ = engine.node_state()  # the same frame, undeformed
-    engine.modal.q[:] = q
+    engine.bodies.q[:] = q
     u = np.linalg.norm(x - x_rigid, axis=1)
     interior = ~engine.cloud.boundary
     assert u[interior].max() > 0.1 * u.max() > 0  # every node, interior ones too, moves with the modes

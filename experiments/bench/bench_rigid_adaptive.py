@@ -70,7 +70,7 @@ def window(args: argparse.Namespace, adaptive: bool, steps: int, seed: int) -> d
     start = time.perf_counter()
     model = build_rigid(_scene(args, adaptive, seed), comm)
     engine = model.engine
-    r = engine.rigid
+    r = engine.bodies
     comm.Barrier()
     setup = time.perf_counter() - start
     start = time.perf_counter()

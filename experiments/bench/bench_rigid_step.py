@@ -50,7 +50,7 @@ def main() -> None:
         c = engine.forces.contact
         blocks.append({"steps": engine.step_count, "wall_s": wall, "cpu_s": cpu, "candidates": len(c.pa),
                        "active_pairs": len(c.last_active[0])})
-    digest = hashlib.sha256(engine.rigid.state().tobytes()).hexdigest()
+    digest = hashlib.sha256(engine.bodies.state().tobytes()).hexdigest()
     rows = comm.gather({"rank": comm.rank, "blocks": blocks, "state_sha256": digest}, root=0)
     if comm.rank == 0:
         cpu = [sum(b["cpu_s"] for b in r["blocks"]) for r in rows]

@@ -109,9 +109,9 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
     c = engine.forces.contact
     out = {"case": case, "rank": comm.rank, "ranks": comm.size, "adaptive": args.adaptive,
            "warm_steps": args.warm, "warm_time": args.warm_time, "steps_before": engine.step_count - args.steps,
-           "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "contact_nodes": len(engine.rigid.node_body),
+           "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "contact_nodes": len(engine.bodies.node_body),
            "candidates": len(c.pa), "active_pairs": len(c.last_active[0]), "verlet_builds": c.builds,
-           "simulated_time": engine.time, "dt_last": engine.rigid.last_dt,
+           "simulated_time": engine.time, "dt_last": engine.bodies.last_dt,
            "parts_cumulative_s": {k: cum(*v) for k, v in PARTS.items()},
            "top_own_s": [{"function": f"{f.split('perifem/')[-1]}:{n}", "calls": v[1], "own_s": v[2],
                           "cumulative_s": v[3]}

@@ -51,7 +51,7 @@ OUT = Path(__file__).resolve().parents[1] / "results" / "rigid_vs_pd"
 # %%
 def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Jacobian rows (springs, 3 N) of the active normal and tangential springs and their stiffness (N/m)."""
-    r, c, w = model.engine.rigid, model.engine.forces.contact, model.engine.forces.walls
+    r, c, w = model.engine.bodies, model.engine.forces.contact, model.engine.forces.walls
     nb = len(r.mass)
     arm = x - r.x[r.node_body]
     d = x[c.pb] - x[c.pa]
@@ -83,7 +83,7 @@ def spring_rows(model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def omega_max(model) -> float:
     """Largest contact frequency (rad/s) of the current configuration, linearized, undamped."""
-    r = model.engine.rigid
+    r = model.engine.bodies
     x, _ = r.node_state()
     J, k = spring_rows(model, x)
     m = np.column_stack([r.mass, r.mass, r.inertia]).ravel()
@@ -107,7 +107,7 @@ def hold(scene, factor: float, base_dt: float, hold_time: float, t_max: float, t
     dt = factor * base_dt
     model = build_rigid(dataclasses.replace(scene, time=dataclasses.replace(scene.time, dt=dt, force_dt=True)),
                         MPI.COMM_SELF)
-    r = model.engine.rigid
+    r = model.engine.bodies
     calm = settled = None
     held: list[float] = []
     status = "jitter"

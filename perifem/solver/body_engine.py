@@ -89,9 +89,9 @@ class BodyEngine:
 
     A subclass builds its integrator (``bodies``: ``step()``, ``dt``, ``t``, ``steps``,
     ``state()``, ``set_force_fn``) from :meth:`initial_poses` and calls :meth:`attach`; it gives
-    ``frame`` (the :class:`RigidSystem` of the grains' rigid motion), ``kind`` (the checkpoint's
-    engine name), :meth:`node_state`, :meth:`restore_bodies`, and the energies its bodies add
-    (:meth:`internal_energy`).
+    ``kind`` (the checkpoint's engine name), :meth:`node_state`, :meth:`restore_bodies`, the
+    energies its bodies add (:meth:`internal_energy`) and, when its bodies are not a
+    :class:`RigidSystem`, :attr:`frame`.
 
     A step is one step of the bodies, then of the walls over the same step; the reactions of the
     walls and of the fixed grain types (the sums of the nodal forces on their contact nodes) are
@@ -107,6 +107,8 @@ class BodyEngine:
     ----------
     grain : ndarray
         The global grain ids owned here, sorted: the order of the bodies.
+    bodies
+        The integrator (set by :meth:`attach`).
     nodes : ContactNodes
         The contact nodes (set by :meth:`attach`).
     forces : BodyForces
@@ -147,6 +149,12 @@ class BodyEngine:
         self._body_nodes = np.flatnonzero(node_body >= 0)
         self._body, self.n_bodies = node_body[self._body_nodes], len(kinematic)
         self.reactions = ReactionSums(len(self.forces.reactions), self.n_bodies, self.dim, self.comm)
+
+    @property
+    def frame(self) -> Any:
+        """The :class:`~perifem.rigid.RigidSystem` of the grains' rigid motion: the bodies
+        themselves (a subclass whose bodies carry more gives their rigid part)."""
+        return self.bodies
 
     @property
     def time(self) -> float:

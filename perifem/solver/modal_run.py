@@ -182,7 +182,7 @@ class ModalEngine(BodyEngine):
 
     Attributes
     ----------
-    modal : ModalSystem
+    bodies : ModalSystem
         Bodies in the order of ``grain`` (global grain ids owned here, sorted).
     """
 
@@ -195,10 +195,8 @@ class ModalEngine(BodyEngine):
         cloud = self.cloud
         refs = system.grain_ref[self.grain]
         position, orientation, velocity = self.initial_poses(scene, np.array([bodies[r].centroid for r in refs]))
-        self.modal = ModalSystem(modes, refs, position, orientation, velocity=velocity,
-                                 zeta=scene.model.modal_damping, gravity=scene.loads.gravity, dt=dt, bodies=bodies,
-                                 mass_scale=scene.model.mode_mass_scale)
-        self.frame = self.modal.rigid
+        modal = ModalSystem(modes, refs, position, orientation, velocity=velocity, zeta=scene.model.modal_damping,
+                            gravity=scene.loads.gravity, dt=dt, bodies=bodies, mass_scale=scene.model.mode_mass_scale)
         # each cloud node's reference node: the key (local body, reference node) -> cloud index
         body = np.searchsorted(self.grain, cloud.grain)
         ref_xy = np.einsum("nji,nj->ni", self.R[body], cloud.x - self.shift[body])
@@ -215,32 +213,37 @@ class ModalEngine(BodyEngine):
         def cloud_index(b: np.ndarray, node: np.ndarray) -> np.ndarray:
             return order[np.searchsorted(key[order], b * width + node)]
 
-        idx = cloud_index(self.modal.node_body, self.modal.node_index)
+        idx = cloud_index(modal.node_body, modal.node_index)
         if not np.array_equal(np.sort(idx), np.flatnonzero(cloud.boundary)):
             raise ValueError("ModalEngine: the modes' boundary nodes are not the cloud's boundary nodes")
-        _, _, g_mesh, n_mesh = self.modal.mesh_node_state()
+        _, _, g_mesh, n_mesh = modal.mesh_node_state()
         self._mesh_index = cloud_index(g_mesh, n_mesh)
         vol = cloud.volume[idx]
         rho = np.array([scene.materials[g.material].rho for g in scene.grains])[system.node_type[idx]]
-        self.attach(scene, self.modal, ContactNodes(comm, vol, rho * vol, cloud.grain[idx], system.node_type[idx],
-                                                    cloud.global_index[idx], np.ones(len(idx), bool)),
+        self.attach(scene, modal, ContactNodes(comm, vol, rho * vol, cloud.grain[idx], system.node_type[idx],
+                                               cloud.global_index[idx], np.ones(len(idx), bool)),
                     laws, wall_laws)
+
+    @property
+    def frame(self) -> Any:
+        """The :class:`~perifem.rigid.RigidSystem` of the grains' rigid motion (the bodies' rigid part)."""
+        return self.bodies.rigid
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of every owned mesh node on the deformed grains (n, dim)."""
-        xm, vm, _, _ = self.modal.mesh_node_state()
+        xm, vm, _, _ = self.bodies.mesh_node_state()
         x, v = np.empty_like(xm), np.empty_like(vm)
         x[self._mesh_index], v[self._mesh_index] = xm, vm
         return x, v
 
     def internal_energy(self) -> tuple[float, float]:
         """Modal kinetic and strain energy (J) of this rank's grains."""
-        return self.modal.modal_energy()
+        return self.bodies.modal_energy()
 
     def restore_bodies(self, rows: np.ndarray, t: float, steps: int) -> None:
         """Set the bodies' and amplitudes' checkpoint rows (:meth:`ModalSystem.state`), time (s) and
         step count."""
-        self.modal.restore(rows, t, steps)
+        self.bodies.restore(rows, t, steps)
 
 
 def build_modal(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log: Callable[[str], None] | None = None,

@@ -76,7 +76,7 @@ class RigidEngine(BodyEngine):
 
     Attributes
     ----------
-    rigid : RigidSystem
+    bodies : RigidSystem
         Bodies in the order of ``grain`` (global grain ids owned here, sorted).
     """
 
@@ -97,18 +97,18 @@ class RigidEngine(BodyEngine):
         vol, gid = cloud.volume[node_index], cloud.global_index[node_index]
         if surfaces is not None:  # contact.surface = "sampled"
             nb, node_ref, vol, gid = surfaces.nodes(self.grain, cloud.n_global)
-        self.rigid = self.frame = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
-                                              gravity=scene.loads.gravity, dt=dt, fixed=fixed)
-        self.attach(scene, self.rigid, ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb],
-                                                    gid, np.ones(len(nb), bool)), laws, wall_laws)
+        rigid = RigidSystem(bodies, nb, node_ref, position, orientation, velocity=velocity,
+                            gravity=scene.loads.gravity, dt=dt, fixed=fixed)
+        self.attach(scene, rigid, ContactNodes(comm, vol, rho_t[types[nb]] * vol, self.grain[nb], types[nb],
+                                               gid, np.ones(len(nb), bool)), laws, wall_laws)
         # every mesh node, for outputs: offsets from the centroid in the space frame at t = 0
         self.all_body = np.searchsorted(self.grain, cloud.grain)
         self.arm0 = cloud.x - position[self.all_body]
-        self.q0 = self.rigid.rotation()
+        self.q0 = rigid.rotation()
 
     def node_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m) and velocities (m/s) of every owned mesh node (n, dim)."""
-        s, b = self.rigid, self.all_body
+        s, b = self.bodies, self.all_body
         turn = np.einsum("bij,bkj->bik", s.rotation(), self.q0)
         arm = np.einsum("nij,nj->ni", turn[b], self.arm0)
         w = s.angular_velocity()[b]
@@ -117,8 +117,8 @@ class RigidEngine(BodyEngine):
 
     def restore_bodies(self, rows: np.ndarray, t: float, steps: int) -> None:
         """Set the bodies' checkpoint rows (:meth:`RigidSystem.state`), time (s) and step count."""
-        self.rigid.set_state(rows)
-        self.rigid.t, self.rigid.steps = t, steps
+        self.bodies.set_state(rows)
+        self.bodies.t, self.bodies.steps = t, steps
 
 
 def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps: int | None = None) -> BodyModel:
@@ -140,8 +140,8 @@ def build_rigid(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD, log=None, max_steps
     surfaces = SampledSurfaces(scene, system, laws) if scene.contact.surface == "sampled" else None
     engine = RigidEngine(scene, system, ts.dt, comm, laws, wall_laws, surfaces)
     if scene.time.adaptive:
-        engine.adaptive = adaptive = AdaptiveStep(scene, engine.rigid, engine.forces, rc)
-        engine.rigid.set_force_fn(adaptive)
-        log(f"time.adaptive: dt re-estimated at each contact-list rebuild, first {engine.rigid.dt:.4g} s "
+        engine.adaptive = adaptive = AdaptiveStep(scene, engine.bodies, engine.forces, rc)
+        engine.bodies.set_force_fn(adaptive)
+        log(f"time.adaptive: dt re-estimated at each contact-list rebuild, first {engine.bodies.dt:.4g} s "
             f"(safety {adaptive.safety:g}, static cap {adaptive.cap:.4g} s)")
     return BodyModel(system, engine, ts, v_admissible, laws, wall_laws)
