@@ -255,6 +255,21 @@ def test_rigid_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     assert s["momentum_final"] == whole["momentum_final"] and s["height_change"] == whole["height_change"]
 
 
+def test_max_steps_between_outputs_then_resume_writes_the_rows_of_the_uninterrupted_run(tmp_path):
+    """A ``--max-steps`` stop between the outputs of steps 110 and 120 (the disks in contact) writes
+    no output row there, as a signal: the resumed run's CSVs are the uninterrupted run's."""
+    run_scene(_rigid_scene(), tmp_path / "whole", quiet=True, max_steps=RIGID_N, comm=MPI.COMM_SELF)
+    s = run_scene(_rigid_scene(), tmp_path / "part", quiet=True, max_steps=115, comm=MPI.COMM_SELF)
+    assert s["steps"] == 115 and s["interrupted"] is None
+    steps = np.loadtxt(tmp_path / "part" / "energy.csv", delimiter=",", skiprows=1)[:, 0]
+    assert steps[-1] == 110
+    s = run_scene(_rigid_scene(), tmp_path / "part", quiet=True, max_steps=RIGID_N, comm=MPI.COMM_SELF, resume=True)
+    assert s["resumed_from_step"] == 115 and s["steps"] == RIGID_N
+    _same(_rigid_state(tmp_path / "whole"), _rigid_state(tmp_path / "part"))
+    for name in ("energy.csv", "grains.csv", "bulk.csv"):
+        assert (tmp_path / "whole" / name).read_text() == (tmp_path / "part" / name).read_text(), name
+
+
 @pytest.mark.slow
 def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, monkeypatch):
     scene = _sliding_ball(tmp_path)
@@ -277,8 +292,7 @@ def test_rigid_3d_sigterm_between_outputs_then_resume_is_bit_for_bit(tmp_path, m
 @pytest.mark.slow
 def test_peridynamic_3d_resume_equals_uninterrupted_run_bit_for_bit(tmp_path):
     """The sliding ball as a peridynamic grain (dt 0.7 us: it is on the floor from the first
-    steps), stopped at the output of step 240 (``max_steps``: a stop between outputs would add an
-    output row) with the floor's friction loaded."""
+    steps), stopped at the output of step 240 (``max_steps``) with the floor's friction loaded."""
     scene = _sliding_ball(tmp_path, "peridynamic")
     whole = run_scene(scene, tmp_path / "whole", quiet=True, comm=MPI.COMM_SELF)
     run_scene(scene, tmp_path / "part", quiet=True, max_steps=240, comm=MPI.COMM_SELF)
@@ -372,7 +386,7 @@ def test_adaptive_rigid_resume_on_two_ranks_equals_uninterrupted(tmp_path_factor
     comm = MPI.COMM_WORLD
     whole, part = (_out(tmp_path_factory, comm, name) for name in ("adaptive_whole", "adaptive_part"))
     run_scene(_adaptive_pile(), whole, quiet=True, max_steps=ADAPTIVE_N, comm=comm)
-    run_scene(_adaptive_pile(), part, quiet=True, max_steps=600, comm=comm)  # at an output: no extra row
+    run_scene(_adaptive_pile(), part, quiet=True, max_steps=600, comm=comm)
     run_scene(_adaptive_pile(), part, quiet=True, max_steps=ADAPTIVE_N, comm=comm, resume=True)
     if comm.rank == 0:
         _same(_adaptive_state(whole), _adaptive_state(part))

@@ -13,7 +13,8 @@ The run, in order, with every check before the first step:
 3. step with velocity Verlet, whatever the engine; every ``output.every`` steps: XDMF fields,
    energy history, time-averaged wall reactions, grain centres, bulk measures and a progress
    line (step, simulated time, kinetic energy, contacts, ETA) on rank 0; checkpoints every
-   ``output.checkpoint_every`` steps and on SIGTERM/SIGINT; stop at ``t_end``/``steps`` or when
+   ``output.checkpoint_every`` steps and on SIGTERM/SIGINT (which, as ``--max-steps``, stop the run
+   between outputs: a resume writes the rows of the uninterrupted run); stop at ``t_end``/``steps`` or when
    every grain's rigid-body kinetic energy stays below ``stop.settle_tolerance`` for
    ``stop.settle_window``; NaN/Inf stops with an error;
 4. write ``summary.json`` (heights, packing fraction, steps, seconds, provenance; the same keys
@@ -102,8 +103,12 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     system, ts, engine = model.system, model.ts, model.engine
     cloud, dim = system.cloud, system.cloud.dim
     adaptive = model.adaptive
-    n_steps = run_length(scene.time, ts.dt, max_steps) if adaptive is None else adaptive.step_budget(max_steps,
-                                                                                                     scene.time)
+
+    def budget(cap: int | None) -> int:
+        return run_length(scene.time, ts.dt, cap) if adaptive is None else adaptive.step_budget(cap, scene.time)
+
+    n_steps = budget(max_steps)
+    cut = n_steps < budget(None)  # --max-steps ends this leg before the run's end: no output row there
     every = max(1, scene.output.every)
     out = Path(out)
     if comm.rank == 0:
@@ -149,7 +154,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     p0, t0, seconds0 = record.p0, time.perf_counter(), record.seconds
     leg = (engine.step_count, engine.time)  # where this leg starts (a resume: the checkpoint)
     t_end = scene.time.t_end if scene.time.t_end is not None else math.inf
-    checkpoint_every, signum = scene.output.checkpoint_every, 0
+    checkpoint_every, signum, capped = scene.output.checkpoint_every, 0, False
 
     def checkpoint() -> None:
         record.seconds = seconds0 + time.perf_counter() - start
@@ -161,8 +166,9 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
                 engine.step()
             except FloatingPointError:
                 raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1]) from None
-            last = k == n_steps or (adaptive is not None and adaptive.finished())
-            if k % every == 0 or last:
+            # the run's own end (not a --max-steps cut: that stops as a signal does, between outputs)
+            end = (k == n_steps and not cut) or (adaptive is not None and adaptive.finished())
+            if k % every == 0 or end:
                 if not engine.finite():
                     raise non_finite_error(engine.non_finite, k, engine.time, xdmf, history.rows[-1][1])
                 ke, contacts = output()
@@ -174,14 +180,17 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
             signum = stop.requested(comm)
             if signum:
                 break
-            if last:
+            if end:
+                break
+            if k == n_steps:
+                capped = True
                 break
             if checkpoint_every and k % checkpoint_every == 0:
                 checkpoint()
         checkpoint()
-    if signum:
-        log(f"stopped by {signal.Signals(signum).name} at step {engine.step_count} (t = {engine.time:.6g} s); "
-            f"checkpoint {out / CHECKPOINT}: continue with --resume")
+    if signum or capped:
+        log(f"stopped by {signal.Signals(signum).name if signum else '--max-steps'} at step {engine.step_count} "
+            f"(t = {engine.time:.6g} s); checkpoint {out / CHECKPOINT}: continue with --resume")
     penetration = engine.penetration.reduced(comm)
     log(penetration.report())
     if series is not None:
