@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mpi_child import machine, rerun  # beside this script
+from mpi_child import machine, parse_or_child, rerun  # beside this script
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "profile_rigid_step.json"
@@ -38,7 +38,7 @@ PAPER = HERE.parents[0] / "scenes" / "paper_crosses_400.toml"
 #: (file suffix, function) of the parts of a step, cumulative seconds.
 PARTS = {
     "step": ("rigid/integrator.py", "step"),
-    "update_loads": ("rigid/integrator.py", "_update_loads"),
+    "update_loads": ("rigid/integrator.py", "update_loads"),
     "move_nodes": ("rigid/integrator.py", "_move_nodes_2d"),
     "node_state_3d": ("rigid/integrator.py", "node_state"),
     "free_rotor_drift": ("rigid/integrator.py", "free_rotor_drift"),
@@ -109,9 +109,9 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
     c = engine.forces.contact
     out = {"case": case, "rank": comm.rank, "ranks": comm.size, "adaptive": args.adaptive,
            "warm_steps": args.warm, "warm_time": args.warm_time, "steps_before": engine.step_count - args.steps,
-           "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "contact_nodes": len(engine.node_body),
+           "steps": args.steps, "wall_s": wall, "cpu_s": cpu, "contact_nodes": len(engine.bodies.node_body),
            "candidates": len(c.pa), "active_pairs": len(c.last_active[0]), "verlet_builds": c.builds,
-           "simulated_time": engine.time, "dt_last": engine.rigid.last_dt,
+           "simulated_time": engine.time, "dt_last": engine.bodies.last_dt,
            "parts_cumulative_s": {k: cum(*v) for k, v in PARTS.items()},
            "top_own_s": [{"function": f"{f.split('perifem/')[-1]}:{n}", "calls": v[1], "own_s": v[2],
                           "cumulative_s": v[3]}
@@ -136,11 +136,8 @@ def main() -> None:
     p.add_argument("--warm", type=int, default=2000)
     p.add_argument("--warm-time", type=float, default=0.0, help="then steps until this simulated time (s)")
     p.add_argument("--adaptive", action="store_true")
-    p.add_argument("--out", type=Path, default=OUT)
-    p.add_argument("--child", type=str, default=None, help=argparse.SUPPRESS)
-    args = p.parse_args()
-    if args.child:
-        child(args)
+    args = parse_or_child(p, OUT, child)
+    if args is None:
         return
     result = {"machine_before": machine(), "runs": []}
     for ranks in args.ranks:

@@ -109,13 +109,13 @@ class RigidSystem:
     Parameters
     ----------
     bodies : sequence of RigidBody
-        One per grain.
+        One per grain; none is allowed (a rank that owns no grain: every step then does nothing).
     node_body : ndarray (n,), int
         Body of each contact node.
     node_ref : ndarray (n, dim)
         Node positions in the body's reference frame (m; the frame of ``RigidBody.centroid``).
     position : ndarray (N, dim)
-        Centroid positions (m).
+        Centroid positions (m); with no bodies, its shape (0, dim) gives the dimension.
     orientation : ndarray (N,) or (N, 4)
         2D angles (rad) or 3D unit quaternions (w, x, y, z) of the reference frames.
     velocity : ndarray (N, dim), optional
@@ -138,11 +138,14 @@ class RigidSystem:
                  omega: np.ndarray | None = None, force_fn: ForceFn | None = None,
                  gravity: Sequence[float] | None = None, dt: float = 1e-6,
                  fixed: np.ndarray | None = None) -> None:
-        self.dim = dim = len(bodies[0].centroid)
         nb = len(bodies)
+        if nb == 0 and (np.ndim(position) != 2 or np.shape(position)[1] not in (2, 3)):
+            raise ValueError(f"RigidSystem: without bodies, position must be a (0, dim) array (dim 2 or 3), "
+                             f"not of shape {np.shape(position)}")
+        self.dim = dim = len(bodies[0].centroid) if nb else np.shape(position)[1]
         self.mass = np.array([b.mass for b in bodies], float)
         self.node_body = np.asarray(node_body, dtype=np.int64)
-        centroid = np.array([b.centroid for b in bodies], float)
+        centroid = np.array([b.centroid for b in bodies], float).reshape(nb, dim)
         r0 = np.asarray(node_ref, float) - centroid[self.node_body]
         self.force_fn, self.dt, self.t, self.steps = force_fn, float(dt), 0.0, 0
         self.last_dt = self.dt
@@ -174,11 +177,11 @@ class RigidSystem:
             self._force_index = (2 * self.node_body[:, None] + np.arange(2)).ravel()
         else:
             self.x = np.array(position, float).reshape(nb, dim)
-            self.inertia, axes = principal_frames(np.array([b.inertia for b in bodies], float))
+            self.inertia, axes = principal_frames(np.array([b.inertia for b in bodies], float).reshape(nb, 3, 3))
             # principal frame Q = R(q_user) P; node offsets in the principal frame
             self.r_body = np.einsum("nji,nj->ni", axes[self.node_body], r0)
             q_user = np.array(orientation, float).reshape(nb, 4)
-            q_axes = np.array([matrix_to_quaternion(P) for P in axes])
+            q_axes = np.array([matrix_to_quaternion(P) for P in axes]).reshape(nb, 4)
             self.q = quaternion_multiply(q_user / np.linalg.norm(q_user, axis=1, keepdims=True), q_axes)
             w_space = np.zeros((nb, 3)) if omega is None else np.array(omega, float).reshape(nb, 3)
             self.pi = self.inertia * np.einsum("nji,nj->ni", quaternion_to_matrix(self.q, normalise=False), w_space)
@@ -189,11 +192,12 @@ class RigidSystem:
             self._free = (~self.fixed).astype(float)[:, None]
         if velocity is not None:
             self.v[:] = np.asarray(velocity, float).reshape(nb, dim)
-        self.v[self.fixed] = 0.0
-        self._zero_spin_of_fixed()
-        self._update_loads()
+        self.hold_fixed()
+        self.update_loads()
 
-    def _zero_spin_of_fixed(self) -> None:
+    def hold_fixed(self) -> None:
+        """Zero the centre velocity and the spin of the fixed bodies."""
+        self.v[self.fixed] = 0.0
         if self.dim == 2:
             self.omega[self.fixed] = 0.0
         else:
@@ -221,7 +225,7 @@ class RigidSystem:
     def set_force_fn(self, force_fn: ForceFn | None) -> None:
         """Set the nodal force callback and re-evaluate the loads of the current state."""
         self.force_fn = force_fn
-        self._update_loads()
+        self.update_loads()
 
     # --- kinematics --------------------------------------------------------------------------
     def rotation(self) -> np.ndarray:
@@ -276,54 +280,66 @@ class RigidSystem:
         xn, vn = self._move_nodes_3d()
         return xn.copy(), vn.copy()
 
-    def _update_loads(self) -> None:
-        """Body forces (gravity plus the node forces) and torques of the current state."""
-        nb, dim = len(self.mass), self.dim
-        weight = self.mass[:, None] * self.gravity[None, :]
+    def update_loads(self) -> None:
+        """Body forces (gravity plus the node forces of ``force_fn``) and torques of the current state."""
         if self.force_fn is None:
-            self.force[:] = weight
+            self.force[:] = self.mass[:, None] * self.gravity[None, :]
             self.torque[:] = 0.0
-        elif dim == 2:
+            return
+        if self.dim == 2:
             self._move_nodes_2d()
             n = len(self.node_body)
-            xn = self._xn.view(float).reshape(n, 2)
-            f = np.ascontiguousarray(self.force_fn(xn, self._vn.view(float).reshape(n, 2), self.t), dtype=float)
-            kernels = _kernels()
+            xn, vn = self._xn.view(float).reshape(n, 2), self._vn.view(float).reshape(n, 2)
+        else:
+            xn, vn = self._move_nodes_3d()
+        self.apply_node_forces(self.force_fn(xn, vn, self.t), xn)
+
+    def apply_node_forces(self, f: np.ndarray, xn: np.ndarray) -> None:
+        """Body forces (gravity plus the nodal forces ``f``, N, (n, dim)) and the torques of ``f``
+        acting at the contact node positions ``xn`` (m, (n, dim): those of the current state, as
+        :meth:`node_state` gives them)."""
+        nb, dim = len(self.mass), self.dim
+        weight = self.mass[:, None] * self.gravity[None, :]
+        f = np.ascontiguousarray(f, dtype=float)
+        kernels = _kernels()
+        if dim == 2:
             if kernels is not None:
                 kernels.loads_2d(xn, f, self._pos, self.node_body, weight, self._load)
                 return
-            # lever arm x - c recomputed from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
-            lever = np.subtract(self._xn, self._node_rows[1], out=self._arm)
+            # lever arm x - c from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
+            n = len(self.node_body)
+            lever = self._arm
+            np.subtract(xn, self.x[self.node_body], out=lever.view(float).reshape(n, 2))
             np.conjugate(lever, out=lever)
             moment = np.multiply(lever, f.view(complex).reshape(n), out=self._moment)  # not in place: rounding
             np.add(weight, np.bincount(self._force_index, weights=f.reshape(-1), minlength=2 * nb).reshape(nb, 2),
                    out=self.force)
             self.torque[:] = np.bincount(self.node_body, weights=moment.imag, minlength=nb)
-        else:
-            xn, vn = self._move_nodes_3d()
-            f = self.force_fn(xn, vn, self.t)
-            kernels = _kernels()
-            if kernels is not None:
-                kernels.loads_3d(xn, np.ascontiguousarray(f, dtype=float), self.x, self.node_body, weight,
-                                 self.force, self.torque)
-                return
-            arm = xn - self.x[self.node_body]
-            self.force[:] = weight
-            for k in range(dim):  # spatial dimension only
-                self.force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
-            tn = np.cross(arm, f)
-            for k in range(3):
-                self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
+            return
+        if kernels is not None:
+            kernels.loads_3d(xn, f, self.x, self.node_body, weight, self.force, self.torque)
+            return
+        arm = xn - self.x[self.node_body]
+        self.force[:] = weight
+        for k in range(dim):  # spatial dimension only
+            self.force[:, k] += np.bincount(self.node_body, weights=f[:, k], minlength=nb)
+        tn = np.cross(arm, f)
+        for k in range(3):
+            self.torque[:, k] = np.bincount(self.node_body, weights=tn[:, k], minlength=nb)
 
     # --- stepping ----------------------------------------------------------------------------
-    def _kick(self, h: float) -> None:
+    def kick(self, h: float) -> None:
+        """Advance the centre velocities and the spins by ``h`` seconds of the current loads (fixed
+        bodies stay at rest)."""
         if self.dim == 2:
             self._vel += h * self._load / self._divisor
             return
         self.v += h * self.force / self._mass_divisor
         body_torque_kick(self.q, self.pi, self.torque * self._free, h)
 
-    def _drift(self, h: float) -> None:
+    def drift(self, h: float) -> None:
+        """Advance the centres and the orientations by ``h`` seconds of free motion (2D: constant
+        velocities; 3D: the free-rotor flow)."""
         if self.dim == 2:
             self._pos += h * self._vel
             return
@@ -335,12 +351,12 @@ class RigidSystem:
         step taken, s); the force callback may set ``dt`` for the next step."""
         for _ in range(n):
             h = self.last_dt = self.dt
-            self._kick(0.5 * h)
-            self._drift(h)
+            self.kick(0.5 * h)
+            self.drift(h)
             self.t += h
             self.steps += 1
-            self._update_loads()
-            self._kick(0.5 * h)
+            self.update_loads()
+            self.kick(0.5 * h)
 
     # --- checkpoints -------------------------------------------------------------------------
     def state(self) -> np.ndarray:
