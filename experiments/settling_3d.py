@@ -57,7 +57,8 @@ LOADED = code_version()
 # ## Shapes
 #
 # Size 1 mm: sphere pacmen with mouth 30, 60, 90, 120 deg; branched cubes and branched spheres with
-# branch length 0.8 and 1.0 (cap angle 25 deg); dumbbells with neck 0.6 and 1.0.
+# branch length 0.8 and 1.0 (cap angle 25 deg); dumbbells with neck 0.6 and 1.0; and a branched
+# sphere of length 1.0 with wide caps (cap angle 40 deg), whose caps overhang the branches.
 
 
 # %%
@@ -67,7 +68,8 @@ def shapes(quick: bool) -> list[tuple[str, dict]]:
         return [("sphere_pacman", {"mouth": 90 * DEG}), ("branched_cube", {"length": 1.0})]
     return ([("sphere_pacman", {"mouth": m * DEG}) for m in (30, 60, 90, 120)]
             + [(f, {"length": L}) for f in ("branched_cube", "branched_sphere") for L in (0.8, 1.0)]
-            + [("dumbbell", {"neck": n}) for n in (0.6, 1.0)])
+            + [("dumbbell", {"neck": n}) for n in (0.6, 1.0)]
+            + [("branched_sphere", {"length": 1.0, "cap_angle": 40 * DEG})])
 
 
 def shape_label(family: str, params: dict) -> str:
