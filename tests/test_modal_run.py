@@ -158,7 +158,7 @@ def test_a_resting_modal_grain_holds_the_static_energy_of_its_modes_and_misses_t
     scene = _scene("resting_grain", "modal", **{"model.modes": 8, "model.modal_damping": 0.5, "time.dt": ...,
                                                 "time.steps": 6000})
     model = _settled_modal(scene, 6.0e-4)
-    modal, f = model.engine.modal, model.engine.forces.nodal
+    modal, f = model.engine.bodies, model.engine.forces.nodal
     kinetic, strain = modal.modal_energy()
     assert strain > 0 and kinetic < 1e-6 * strain
     weight = 5000.0 * modal.rigid.mass[0]  # N/m
@@ -184,7 +184,7 @@ def test_a_resting_pd_disk_holds_the_static_energy_of_all_its_modes(tmp_path):
     u_pd = np.sqrt(tail).mean() ** 2
     scene = _scene("resting_grain", "modal", **soft, **{"model.modes": 8, "model.modal_damping": 0.5})
     model = _settled_modal(scene, 2.0e-3)
-    modal, f = model.engine.modal, model.engine.forces.nodal
+    modal, f = model.engine.bodies, model.engine.forces.nodal
     full = modal.static_energy(f, _all_modes(scene, model)).sum()
     assert full == pytest.approx(u_pd, rel=0.1)
     assert modal.modal_energy()[1] < 0.2 * u_pd

@@ -82,7 +82,7 @@ def profile(args: argparse.Namespace) -> dict:
     return {"code": code_version(), "rank": comm.rank, "ranks": comm.size, "steps_before": engine.step_count - args.steps,
             "steps": args.steps, "simulated_time": engine.time, "dt": engine.dt, "wall_s": wall, "cpu_s": cpu,
             "cpu_ms_per_step": 1e3 * cpu / args.steps, "mpi_cpu_s": mpi,
-            "work_cpu_ms": 1e3 * (cpu - mpi) / args.steps, "contact_nodes": engine.modal.n,
+            "work_cpu_ms": 1e3 * (cpu - mpi) / args.steps, "contact_nodes": engine.bodies.n,
             "candidates": len(contact.pa), "active_pairs": len(contact.last_active[0]),
             "verlet_builds": contact.builds - builds,
             "top_own_s": [{"function": f"{f.split('perifem/')[-1]}:{n}", "calls": v[1], "own_s": v[2],

@@ -99,7 +99,7 @@ def strain_energy_history(sc, samples: int = 2000) -> dict:
         engine = model.engine
 
         def strain() -> float:
-            return engine.modal.modal_energy()[1]
+            return engine.bodies.modal_energy()[1]
     else:
         model = build_model(sc, comm, lambda s, system: contact_laws(s, system, comm, choice.kinds, damping_mode(s),
                                                                        lambda line: None))
@@ -119,8 +119,8 @@ def strain_energy_history(sc, samples: int = 2000) -> dict:
            "centres_final": np.asarray(xc).tolist()}
     if choice.all_modal:  # the static energy of the retained and of (almost) all modes under the last contact load
         f = engine.forces.nodal
-        out["static_retained"] = float(engine.modal.static_energy(f).sum())
-        out["static_all_modes"] = float(engine.modal.static_energy(f, all_modes(sc, model.system)).sum())
+        out["static_retained"] = float(engine.bodies.static_energy(f).sum())
+        out["static_all_modes"] = float(engine.bodies.static_energy(f, all_modes(sc, model.system)).sum())
     return out
 
 
