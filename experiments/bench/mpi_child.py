@@ -1,5 +1,6 @@
 """Shared by the benchmarks: re-run a benchmark script under ``mpirun -n P`` and take its child branch
-there (:func:`rerun`, :func:`parse_or_child`), describe the machine."""
+there (:func:`rerun`, :func:`parse_or_child`), profile an engine's steps (:func:`profiled_steps`),
+describe the machine."""
 from __future__ import annotations
 
 import argparse
@@ -37,6 +38,27 @@ def parse_or_child(parser: argparse.ArgumentParser, out: Path,
         child(args)
         return None
     return args
+
+
+def profiled_steps(engine: Any, steps: int, comm: Any, timer: Callable[[], float] | None = None
+                   ) -> tuple[dict, float, float]:
+    """``steps`` steps of ``engine`` under cProfile between two barriers of ``comm``: the pstats table
+    (``pstats.Stats(...).stats``), the wall seconds and the CPU seconds (``time.process_time``) of
+    this rank. ``timer``: cProfile's clock (default its wall clock)."""
+    import cProfile
+    import pstats
+    import time
+
+    comm.Barrier()
+    prof = cProfile.Profile(timer) if timer is not None else cProfile.Profile()
+    wall, cpu = time.perf_counter(), time.process_time()
+    prof.enable()
+    for _ in range(steps):
+        engine.step()
+    prof.disable()
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    comm.Barrier()
+    return pstats.Stats(prof).stats, wall, cpu
 
 
 def machine() -> dict:

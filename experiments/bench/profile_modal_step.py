@@ -22,17 +22,15 @@ Usage: ``python experiments/bench/profile_modal_step.py [--checkpoint DIR] [--ra
 from __future__ import annotations
 
 import argparse
-import cProfile
 import json
 import os
-import pstats
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from mpi_child import machine  # beside this script
+from mpi_child import machine, profiled_steps  # beside this script
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "profile_modal_step.json"
@@ -68,16 +66,7 @@ def profile(args: argparse.Namespace) -> dict:
         engine.step()
     contact = engine.forces.contact
     builds = contact.builds
-    comm.Barrier()
-    prof = cProfile.Profile(time.process_time)
-    wall, cpu = time.perf_counter(), time.process_time()
-    prof.enable()
-    for _ in range(args.steps):
-        engine.step()
-    prof.disable()
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    comm.Barrier()
-    stats = pstats.Stats(prof).stats
+    stats, wall, cpu = profiled_steps(engine, args.steps, comm, time.process_time)
     mpi = sum(v[2] for (f, _, n), v in stats.items() if "mpi4py.MPI.Comm" in n)
     return {"code": code_version(), "rank": comm.rank, "ranks": comm.size, "steps_before": engine.step_count - args.steps,
             "steps": args.steps, "simulated_time": engine.time, "dt": engine.dt, "wall_s": wall, "cpu_s": cpu,

@@ -21,15 +21,12 @@ The machine may be shared: the shares of a step are what to read, not the absolu
 from __future__ import annotations
 
 import argparse
-import cProfile
 import dataclasses
 import json
-import pstats
 import tempfile
-import time
 from pathlib import Path
 
-from mpi_child import machine, parse_or_child, rerun  # beside this script
+from mpi_child import machine, parse_or_child, profiled_steps, rerun  # beside this script
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "profile_rigid_step.json"
@@ -92,16 +89,7 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
         engine.step()
     while engine.time < args.warm_time:
         engine.step()
-    comm.Barrier()
-    prof = cProfile.Profile()
-    wall, cpu = time.perf_counter(), time.process_time()
-    prof.enable()
-    for _ in range(args.steps):
-        engine.step()
-    prof.disable()
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    comm.Barrier()
-    stats = pstats.Stats(prof).stats
+    stats, wall, cpu = profiled_steps(engine, args.steps, comm)
 
     def cum(suffix: str, name: str) -> float:
         return sum(v[3] for (f, _, n), v in stats.items() if f.endswith(suffix) and n == name)
