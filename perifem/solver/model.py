@@ -104,10 +104,10 @@ def contact_time_limit(scene: Any, system: GrainSystem, laws: Any, wall_laws: di
         rigid = {t for t, g in enumerate(scene.grains) if rigid_type[t] or g.fixed}
         limit = rigid_time_step(scene, system, laws, wall_laws, rigid)[0]
     vmax, partners = {}, {}
+    every_node = scene.contact.surface == "all_nodes"  # every node a contact candidate
     for t, ref in refs.items():
         vol = lumped_volumes(ref.points, ref.cells)
         vmax[t] = float(vol.max())
-        every_node = scene.contact.surface == "all_nodes"
         partners[t] = ref.points if every_node else ref.points[boundary_mask(ref.cells, len(ref.points))]
     rho = {t: scene.materials[g.material].rho for t, g in enumerate(scene.grains)}
     for (a, b), law in laws.laws.items():
