@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from perifem.mesh.assembly import RigidTransform, distribute, grain_blocks, stack_grains
+from perifem.mesh.assembly import RigidTransform, distribute, grain_parts, stack_grains
 from perifem.mesh.fem import global_measure, node_cloud, reference_to_dolfinx, scalar_space, write_xdmf
 from perifem.mesh.grain import mesh_grain, mesh_size_from_horizon
 
@@ -74,15 +74,35 @@ def test_msh_written(tmp_path):
     assert len(tags) == len(ref.points)
 
 
-def test_grain_blocks_keep_grains_whole_and_balanced():
-    cell_grain = np.repeat(np.arange(10), [5, 50, 5, 50, 5, 50, 5, 50, 5, 50])
+def test_grain_parts_keep_neighbours_together_and_balance_work():
+    # a 12 x 3 lattice of grains of unequal work, numbered column by column so that index blocks
+    # would interleave in x
+    ix, iy = np.meshgrid(np.arange(12), np.arange(3), indexing="ij")
+    centres = np.column_stack([ix.ravel(), iy.ravel()]).astype(float)
+    weights = np.where(np.arange(36) % 2, 50.0, 5.0)
     for parts in (1, 2, 3, 4):
-        dest = grain_blocks(cell_grain, parts)
-        for g in range(10):
-            assert len(np.unique(dest[cell_grain == g])) == 1
-        load = np.bincount(dest, minlength=parts)
+        part = grain_parts(centres, weights, parts)
+        load = np.bincount(part, weights, minlength=parts)
         assert load.max() - load.min() <= 55
-        assert np.all(np.diff(dest) >= 0)  # contiguous blocks
+        # cuts normal to x (the long axis): each part is a range of columns
+        for p in range(parts):
+            cols = np.unique(ix.ravel()[part == p])
+            assert np.array_equal(cols, np.arange(cols.min(), cols.max() + 1))
+            assert np.all(np.isin(ix.ravel()[np.isin(ix.ravel(), cols)], cols))
+    # cuts restricted to y give horizontal layers
+    part = grain_parts(centres, np.ones(36), 3, axes=[1])
+    assert np.array_equal(part, iy.ravel())
+
+
+def test_cell_ranks_send_whole_grains_by_position():
+    ref = mesh_grain("cross", {"hook": 0.75}, size=1e-3, h=3e-4)
+    # grain g at x = 3 mm * (g % 4), y = 3 mm * (g // 4): index blocks would mix rows
+    transforms = [RigidTransform.planar(0.3 * g, (3e-3 * (g % 4), 3e-3 * (g // 4))) for g in range(8)]
+    asm = stack_grains([ref], [0] * 8, transforms)
+    dest = asm.cell_ranks(2)
+    per_grain = [np.unique(dest[asm.cell_grain == g]) for g in range(8)]
+    assert all(len(p) == 1 for p in per_grain)
+    assert [int(p[0]) for p in per_grain] == [0, 0, 1, 1] * 2
 
 
 def test_rigid_copies_preserve_area_and_tag_grains():

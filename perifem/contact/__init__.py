@@ -125,8 +125,7 @@ class ContactModel:
     def _rebuild(self, xb: np.ndarray, vb: np.ndarray, replay: bool = False) -> tuple[np.ndarray, np.ndarray]:
         dim = xb.shape[1]
         radius = self.verlet.radius
-        ints_h, floats_h = self.halo.build(xb, self._ints[:, 1], self._ints,
-                                           np.hstack([xb, vb, self._vm]), radius)
+        ints_h, floats_h = self.halo.build(xb, self._ints, np.hstack([xb, vb, self._vm]), radius)
         ints = np.vstack([self._ints, ints_h])
         self.c_gid, self.c_grain, self.c_type = ints[:, 0], ints[:, 1], ints[:, 2]
         vol = np.concatenate([self._vm[:, 0], floats_h[:, 2 * dim]])

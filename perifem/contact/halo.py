@@ -1,9 +1,12 @@
 """MPI halo of contact nodes: boundary nodes of other ranks' grains that may touch this rank's.
 
-Grains (with all their nodes) live on one rank. At every Verlet rebuild each rank gathers the
-bounding boxes of every rank's grains, enlarged by half the search radius on each side, and sends
-the boundary nodes of each of its grains whose box overlaps a box of rank *q* to *q* (static data:
-global id, grain, type, volume, mass; and positions, velocities). Between rebuilds only positions
+Grains (with all their nodes) live on one rank. At every Verlet rebuild the ranks lay one grid of
+cells twice the search radius wide over all contact nodes and gather the cells each rank's
+nodes occupy; each rank sends to rank *q* its contact nodes in a cell that *q* occupies or
+neighbours (a node pair closer than the search radius lies in one cell or two neighbouring
+ones), with their static data (global id, grain, type, volume, mass) and positions and
+velocities. Box tests per grain would send every node to the rank of a wall body or container
+that encloses the others; the cells follow the nodes themselves. Between rebuilds only positions
 and velocities of the same nodes travel (:meth:`Halo.update`). All calls are collective.
 
 A pair with one halo node is evaluated on both ranks with the same canonical formula (first
@@ -15,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
-from perifem.contact.search import grain_boxes
 
 __all__ = ["Halo"]
 
@@ -49,7 +51,7 @@ class Halo:
         self.comm.Alltoallv([send, (sc, sd), mpi_type], [recv, (rc, rd), mpi_type])
         return recv.reshape(-1, width)
 
-    def build(self, x: np.ndarray, grain: np.ndarray, ints: np.ndarray, floats: np.ndarray,
+    def build(self, x: np.ndarray, ints: np.ndarray, floats: np.ndarray,
               radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Choose the nodes to send and exchange their data.
 
@@ -57,13 +59,12 @@ class Halo:
         ----------
         x : ndarray (n, dim)
             Positions of the local contact nodes (m).
-        grain : ndarray (n,)
-            Their grain ids.
         ints, floats : ndarray (n, p), (n, q)
             Per-node data sent along (int64 and float64 columns; positions and velocities go
             in ``floats`` for the first exchange).
         radius : float
-            Search radius (m): boxes are padded by ``radius / 2`` on each side.
+            Search radius (m): a node goes to every rank with a node in its cell or a neighbouring
+            one, the cells of a grid of side ``2 radius``.
 
         Returns
         -------
@@ -73,19 +74,16 @@ class Halo:
         comm = self.comm
         if comm.size == 1:
             return ints[:0], floats[:0]
-        ids, lower, upper = grain_boxes(x, grain)
-        pad = 0.5 * radius
-        boxes = comm.allgather(np.hstack([lower - pad, upper + pad]))
-        dim = x.shape[1]
-        slot = np.searchsorted(ids, grain) if len(ids) else np.zeros(len(grain), dtype=np.int64)
+        grid = _CellGrid(x, 2.0 * radius, comm)
+        key = grid.keys(x)
+        occupied = comm.allgather(np.unique(key))
         send, counts = [], np.zeros(comm.size, dtype=np.int64)
-        mine = np.hstack([lower - pad, upper + pad])
-        for q, other in enumerate(boxes):  # loop over ranks, not nodes
-            if q == comm.rank or len(other) == 0 or len(mine) == 0:
+        for q, cells in enumerate(occupied):  # loop over ranks, not nodes
+            if q == comm.rank:
                 continue
-            hit = np.all((mine[:, None, :dim] <= other[None, :, dim:]) &
-                         (other[None, :, :dim] <= mine[:, None, dim:]), axis=2).any(axis=1)
-            idx = np.flatnonzero(hit[slot])
+            near = grid.neighbourhood(cells)
+            idx = np.flatnonzero(near[np.minimum(np.searchsorted(near, key), len(near) - 1)] == key) \
+                if len(near) else np.zeros(0, dtype=np.int64)
             send.append(idx)
             counts[q] = len(idx)
         self.send_index = np.concatenate(send) if send else np.zeros(0, dtype=np.int64)
@@ -102,3 +100,35 @@ class Halo:
         packed = np.hstack([a[self.send_index] for a in arrays])
         got = self._exchange(packed, sum(widths), np.float64)
         return np.split(got, np.cumsum(widths)[:-1], axis=1)
+
+
+class _CellGrid:
+    """A grid of cubic cells of side ``side`` (m) over the nodes of every rank (collective set-up).
+
+    Cell coordinates are shifted by one, so that a cell's neighbours never wrap across the
+    grid's edge, and flattened to one int64 key.
+    """
+
+    def __init__(self, x: np.ndarray, side: float, comm: MPI.Comm) -> None:
+        dim = x.shape[1]
+        lo = np.full(dim, np.inf) if len(x) == 0 else x.min(axis=0)
+        hi = np.full(dim, -np.inf) if len(x) == 0 else x.max(axis=0)
+        comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+        extent = np.maximum(hi - lo, 0.0) if np.all(np.isfinite(lo)) else np.zeros(dim)
+        # no more than 2^60 cells in all: coarsen the grid if the side is tiny against the box
+        side = max(side, float(extent.max()) / 2.0 ** (60 // dim - 2), np.finfo(float).tiny)
+        self.lo, self.side = np.where(np.isfinite(lo), lo, 0.0), side
+        self.shape = (extent // side).astype(np.int64) + 3
+        self.stride = np.concatenate([np.cumprod(self.shape[::-1])[::-1][1:], [1]]).astype(np.int64)
+        steps = np.stack(np.meshgrid(*[[-1, 0, 1]] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+        self.offsets = steps @ self.stride
+
+    def keys(self, x: np.ndarray) -> np.ndarray:
+        """The key of the cell of each point (int64)."""
+        cell = np.floor((x - self.lo) / self.side).astype(np.int64) + 1
+        return cell @ self.stride
+
+    def neighbourhood(self, keys: np.ndarray) -> np.ndarray:
+        """Sorted keys of the given cells and of their neighbours (3^dim block around each)."""
+        return np.unique((keys[:, None] + self.offsets[None, :]).ravel())

@@ -3,7 +3,8 @@
 Every grain is a rigid copy (rotation, translation) of the reference mesh of its type. The copies
 are stacked on rank 0 into one (disconnected) simplex mesh with a per-cell grain tag and handed
 to :func:`dolfinx.mesh.create_mesh` with a *grain-aware* partitioner: whole grains go to one rank,
-in contiguous blocks balanced by cell count. Grains share no facet, so no ghost layer is needed
+neighbouring grains to the same rank (recursive coordinate bisection of the grain centres,
+balanced by cell count). Grains share no facet, so no ghost layer is needed
 (``GhostMode.none``); peridynamic horizons that cross ranks (a single grain split by the default
 partitioner) are served by PETSc's scatters inside MatMult.
 
@@ -70,6 +71,17 @@ class GrainAssembly:
         """Number of grains."""
         return len(self.grain_type)
 
+    def cell_ranks(self, n_parts: int, axes: Sequence[int] | None = None) -> np.ndarray:
+        """Destination rank of each cell: whole grains, split in space by :func:`grain_parts`.
+
+        Each grain is placed at the mean of its cell centres and weighted by its cell count.
+        """
+        counts = np.bincount(self.cell_grain, minlength=self.n_grains)
+        centre_of_cell = self.points[self.cells].mean(axis=1)
+        centres = np.column_stack([np.bincount(self.cell_grain, centre_of_cell[:, k], self.n_grains)
+                                   for k in range(self.points.shape[1])]) / np.maximum(counts, 1)[:, None]
+        return grain_parts(centres, counts, n_parts, axes)[self.cell_grain]
+
 
 def stack_grains(references: Sequence[ReferenceMesh], grain_type: Sequence[int],
                  transforms: Sequence[RigidTransform]) -> GrainAssembly:
@@ -106,38 +118,76 @@ def stack_grains(references: Sequence[ReferenceMesh], grain_type: Sequence[int],
                          np.concatenate(tags), types)
 
 
-def grain_blocks(cell_grain: np.ndarray, n_parts: int) -> np.ndarray:
-    """Destination rank of each cell: whole grains, contiguous blocks balanced by cell count.
+def grain_parts(centres: np.ndarray, weights: np.ndarray, n_parts: int,
+                axes: Sequence[int] | None = None) -> np.ndarray:
+    """Rank of each grain by recursive coordinate bisection of the grain centres.
 
-    A grain goes to the part in which the midpoint of its cell range falls, so that parts
-    hold nearly equal numbers of cells and no grain is split.
+    The grains are split in two along the axis (among ``axes``) of their largest centre extent,
+    at the weighted position that gives each half its share of the parts; each half is split
+    again until every part has one rank. Neighbouring grains thus share a rank, so the contact
+    halo between ranks is the band of grains along the cuts rather than the whole box.
+
+    Parameters
+    ----------
+    centres : ndarray, shape (n_grains, dim)
+        A point of each grain (m), e.g. its node mean.
+    weights : ndarray, shape (n_grains,)
+        Work of each grain (e.g. its cell count); parts get nearly equal sums.
+    n_parts : int
+        Number of ranks.
+    axes : sequence of int, optional
+        Axes a cut may be normal to (default all). Scenes under gravity cut only across it,
+        so that grains falling or settling stay on their rank.
+
+    Returns
+    -------
+    ndarray, shape (n_grains,), int32
+        Rank of each grain, in ``0 .. n_parts - 1``.
     """
-    if cell_grain.size == 0:
-        return np.zeros(0, dtype=np.int32)
-    n_grains = int(cell_grain.max()) + 1
-    counts = np.bincount(cell_grain, minlength=n_grains)
-    mid = np.cumsum(counts) - 0.5 * counts
-    part_of_grain = np.minimum((mid / counts.sum() * n_parts).astype(np.int32), n_parts - 1)
-    return part_of_grain[cell_grain]
+    centres = np.asarray(centres, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    axes = list(range(centres.shape[1])) if axes is None else list(axes)
+    part = np.zeros(len(centres), dtype=np.int32)
+
+    def split(idx: np.ndarray, first: int, count: int) -> None:
+        if count == 1 or len(idx) == 0:
+            part[idx] = first
+            return
+        span = np.ptp(centres[np.ix_(idx, axes)], axis=0)
+        axis = axes[int(np.argmax(span))]
+        order = idx[np.argsort(centres[idx, axis], kind="stable")]
+        left = count // 2
+        w = np.cumsum(weights[order])
+        # grains whose weight midpoint falls in the first share go left
+        cut = int(np.searchsorted(w - 0.5 * weights[order], w[-1] * left / count))
+        split(order[:cut], first, left)
+        split(order[cut:], first + left, count - left)
+
+    split(np.arange(len(centres)), 0, int(n_parts))
+    return part
 
 
-def grain_partitioner(cell_grain: np.ndarray):
-    """A DOLFINx cell partitioner sending whole grains to one rank (see :func:`grain_blocks`).
+def grain_partitioner(cell_part: np.ndarray):
+    """A DOLFINx cell partitioner sending each cell to the given rank (whole grains per rank).
 
-    ``cell_grain`` holds the grain index of the cells *this* rank passes to ``create_mesh``
-    (all of them on the building rank, none elsewhere).
+    ``cell_part`` holds the destination of the cells *this* rank passes to ``create_mesh``
+    (all of them on the building rank, none elsewhere); see :func:`grain_parts`.
     """
     from dolfinx import cpp, graph
 
     def partition(comm, n_parts, local_graph, ghosting):  # signature fixed by DOLFINx 0.5
-        dest = grain_blocks(np.asarray(cell_grain, dtype=np.int64), n_parts)
-        return graph.create_adjacencylist(dest.astype(np.int32).reshape(-1, 1))
+        return graph.create_adjacencylist(np.asarray(cell_part, dtype=np.int32).reshape(-1, 1))
 
     return cpp.mesh.create_cell_partitioner(partition)
 
 
-def distribute(assembly: GrainAssembly | None, comm: MPI.Comm, root: int = 0):
+def distribute(assembly: GrainAssembly | None, comm: MPI.Comm, root: int = 0,
+               cut_axes: Sequence[int] | None = None):
     """Create the distributed DOLFINx mesh of an assembly built on ``root``.
+
+    Whole grains go to one rank, neighbouring grains to the same rank
+    (:meth:`GrainAssembly.cell_ranks`); ``cut_axes`` are the axes the cuts between ranks may be
+    normal to (default all).
 
     Returns
     -------
@@ -151,14 +201,15 @@ def distribute(assembly: GrainAssembly | None, comm: MPI.Comm, root: int = 0):
     dim = comm.bcast(assembly.points.shape[1] if comm.rank == root else None, root=root)
     if comm.rank == root:
         cells, x, tags = assembly.cells, assembly.points, assembly.cell_grain
+        dest = assembly.cell_ranks(comm.size, cut_axes)
     else:
         cells = np.empty((0, dim + 1), dtype=np.int64)
         x = np.empty((0, dim))
-        tags = np.empty(0, dtype=np.int32)
+        tags = dest = np.empty(0, dtype=np.int32)
     cell = "triangle" if dim == 2 else "tetrahedron"
     domain = ufl.Mesh(ufl.VectorElement("Lagrange", cell, 1))
     msh = dmesh.create_mesh(comm, cells, x, domain, ghost_mode=dmesh.GhostMode.none,
-                            partitioner=grain_partitioner(tags))
+                            partitioner=grain_partitioner(dest))
     # original cell index -> grain, carried through the redistribution
     local, values = cpp.io.distribute_entity_data(msh._mesh, dim, cells, tags)
     msh.topology.create_connectivity(dim, 0)

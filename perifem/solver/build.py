@@ -239,16 +239,24 @@ def _contact_radius(scene: Any, grain: Any) -> float:
     return law.contact_radius if law.contact_radius is not None else law.contact_radius_factor * grain.mesh_size
 
 
+def _cut_axes(gravity) -> list[int] | None:
+    """Axes the rank cuts may be normal to: those across gravity (grains fall along their cut), or all."""
+    g = np.asarray(gravity, dtype=float)
+    across = [k for k in range(len(g)) if g[k] == 0.0]
+    return across if np.any(g != 0.0) and across else None
+
+
 def build_grains(scene: Any, comm: MPI.Comm = MPI.COMM_WORLD) -> GrainSystem:
     """Mesh, place and distribute the grains of ``scene`` (collective).
 
     Gmsh and the packing run on rank 0; the result is broadcast, then the DOLFINx mesh is
-    distributed whole grains per rank.
+    distributed whole grains per rank, neighbouring grains on one rank, the cuts between ranks
+    along gravity.
     """
     grain_ref, transforms, references, reference_type = on_root(
         comm, lambda: place_grains(scene, [reference_mesh(g) for g in scene.grains]))
     asm = stack_grains(references, grain_ref, transforms) if comm.rank == 0 else None
-    msh, tags = distribute(asm, comm)
+    msh, tags = distribute(asm, comm, cut_axes=_cut_axes(scene.loads.gravity))
     cloud = node_cloud(scalar_space(msh), tags)
     return GrainSystem(references, np.asarray(reference_type, dtype=np.int64),
                        np.asarray(grain_ref, dtype=np.int64), transforms, msh, tags, cloud)
