@@ -110,6 +110,32 @@ def test_lattice_packing_methods_place_every_grain_apart(tmp_path, method):
         load_scene(tmp_path / "bad.toml")
 
 
+def test_deposition_scenes_start_at_the_requested_bulk_fraction(tmp_path):
+    """`packing.method = "deposition"` places the grains of a scene by :func:`deposition_packing`
+    (same seed, same placements) apart from each other, and refuses a scene without its fraction."""
+    from perifem.packing import deposition_packing
+    from perifem.scene import SceneError
+    from perifem.solver.build import _outline, place_grains, reference_mesh
+
+    tall = LATTICE.replace("0.012, 0.03]", "0.012, 0.08]")
+    (tmp_path / "s.toml").write_text(tall.format(method="deposition", extra="packing_fraction = 0.12"))
+    scene = load_scene(tmp_path / "s.toml")
+    refs = [reference_mesh(g) for g in scene.grains]
+    grain_ref, transforms, references, _ = place_grains(scene, refs)
+    gap = 0.95 * 2.5e-4  # the contact radius: Rc = 0.95 h by default
+    direct = deposition_packing(_outline(refs[0]), 20, scene.packing.container, packing_fraction=0.12,
+                                seed=scene.packing.seed, gap=gap)
+    np.testing.assert_allclose([t.translation for t in transforms], direct.positions, rtol=0, atol=1e-15)
+    import shapely
+
+    polys = [shapely.affinity.affine_transform(_outline(references[k]), [*t.rotation.ravel(), *t.translation])
+             for k, t in zip(grain_ref, transforms)]
+    assert min(shapely.distance(a, b) for i, a in enumerate(polys) for b in polys[i + 1:]) >= gap * (1 - 1e-9)
+    (tmp_path / "bad.toml").write_text(tall.format(method="deposition", extra=""))
+    with pytest.raises(SceneError, match="packing.method = 'deposition' needs packing.packing_fraction"):
+        load_scene(tmp_path / "bad.toml")
+
+
 def test_rigid_runs_report_the_same_measures(tmp_path):
     """The rigid runner writes the same coordination/entanglement keys and final placements."""
     d = 1.8e-3 / math.sqrt(2)

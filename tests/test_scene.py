@@ -114,6 +114,8 @@ BAD = [
     ("packing.height", 0.06, ["packing.packing_fraction and packing.height are mutually exclusive"]),
     ("packing.packing_fraction", 0.1, ["packing.packing_fraction = 0.1 needs a filled height of",
                                        "above the container height 0.08 m"]),
+    ("packing.method", "deposition", ["packing.method = 'deposition' places one 2D grain type by count; this "
+                                      "scene has 2 such types"]),
     ("walls.0.bounds", [0, 0, 1, 1], ["walls[0].bounds does not apply to walls[0].kind = 'plane' (only to: box)"]),
     ("walls.0.normal", [0.0, 0.0], ["walls[0].normal = [0.0, 0.0] must be non-zero"]),
     ("walls.1.force", [0.0, -1.0], ["walls[1].velocity and walls[1].force are mutually exclusive"]),

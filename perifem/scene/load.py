@@ -494,7 +494,14 @@ def _check_fill(pk: dict[str, Any], packed: list[Any]) -> None:
                          "packing.height")
     if not packed:
         return
-    if pk["method"] != "random":  # the lattice fills from the floor; whether the grains fit is checked there
+    if pk["method"] == "deposition":
+        if dim != 2 or len(packed) != 1:
+            raise SceneError(f"packing.method = 'deposition' places one 2D grain type by count; this scene has "
+                             f"{len(packed)} such types in {dim}D", "packing.method")
+        if pk["packing_fraction"] is None or pk["height"] is not None:
+            raise SceneError("packing.method = 'deposition' needs packing.packing_fraction (the bulk fraction of "
+                             "the start) and no packing.height", "packing.packing_fraction")
+    elif pk["method"] != "random":  # the lattice fills from the floor; whether the grains fit is checked there
         for key in ("packing_fraction", "height"):
             if pk[key] is not None:
                 raise SceneError(f"packing.{key} is not used by packing.method = {pk['method']!r} (the lattice "

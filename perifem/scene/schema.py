@@ -276,10 +276,13 @@ PACKING = Section(
                 "(full width, from the bottom up; that part must fit in the container)"),
         Key("height", "float", None, POSITIVE, unit="m",
             doc="height of the filled part instead (at most the container's; the grains must fit in it)"),
-        Key("method", "str", "random", choices=("random", "lattice", "compact"),
+        Key("method", "str", "random", choices=("random", "lattice", "compact", "deposition"),
             doc="random sequential addition (needs packing_fraction or height), a jittered hexagonal "
-                "(3D: face-centred cubic) lattice from the floor up, or that lattice compacted (each grain "
-                "dropped and pushed sideways to first contact; denser, but some grains start entangled)"),
+                "(3D: face-centred cubic) lattice from the floor up, that lattice compacted (each grain "
+                "dropped and pushed sideways to first contact; denser, but some grains start entangled), "
+                "or a dilute deposition start (2D, one grain type placed by count; needs packing_fraction: "
+                "the same bulk fraction, away from the walls, for any shape, where the lattice's follows "
+                "the grain's outer radius)"),
     ),
     groups=(Group(("packing_fraction", "height"), "at most one"),),
 )

@@ -27,7 +27,7 @@ from perifem.mesh.grain import ReferenceMesh, mesh_grain, mesh_shape
 from perifem.mesh.nodes import NodeCloud
 from perifem.mesh.rotations import quaternion_to_matrix
 from perifem.packing.lattice_2d import lattice_packing
-from perifem.packing.random_2d import random_packing
+from perifem.packing.random_2d import deposition_packing, random_packing
 from perifem.packing.placed_3d import intersecting_pairs, pack_3d
 from perifem.shapes.user import read_shape
 from perifem.solver.bodies import is_body
@@ -171,6 +171,9 @@ def place_grains(scene: Any, refs: list[ReferenceMesh]
                 packing = random_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
                                          packing_fraction=pk.packing_fraction if len(random_types) == 1 else None,
                                          height=pk.height, gap=gap, obstacles=obstacles)
+            elif pk.method == "deposition":
+                packing = deposition_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
+                                             packing_fraction=pk.packing_fraction, gap=gap, obstacles=obstacles)
             else:
                 packing = lattice_packing(_outline(refs[t]), g.count, pk.container, seed=pk.seed + 7919 * n,
                                           gap=gap, layout="hexagonal", compact=pk.method == "compact",
