@@ -163,15 +163,29 @@ def random_grains(n_grains: int, rng) -> tuple[np.ndarray, np.ndarray]:
     return x, np.repeat(np.arange(n_grains), 30)
 
 
-def test_kdtree_search_matches_brute_force():
+@pytest.mark.parametrize("kernel", ["numba", "numpy"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_search_matches_brute_force(kernel, dim, monkeypatch):
+    """The compiled cell list and the k-d tree path give the brute-force pairs, in its order."""
+    from perifem.compiled import configure
+
+    from perifem.contact.kernels import search_kernel
+
+    monkeypatch.setenv("PERIFEM_CONTACT_KERNEL", kernel)
+    configure()
+    assert (search_kernel() is None) == (kernel == "numpy")
     rng = np.random.default_rng(3)
     x, grain = random_grains(40, rng)
+    if dim == 3:  # the same rings, spread in z by a grain size and tilted
+        x = np.column_stack([x, rng.normal(0, 0.3 * RC, len(x)) + 2 * RC * (grain % 3)])
     gid = rng.permutation(len(x))
     a = candidate_pairs(x, grain, gid, 1.5 * RC)
     b = brute_force_pairs(x, grain, gid, 1.5 * RC)
     assert len(a) > 50
     np.testing.assert_array_equal(a, b)
     assert np.all(gid[a[:, 0]] < gid[a[:, 1]]) and np.all(grain[a[:, 0]] != grain[a[:, 1]])
+    monkeypatch.delenv("PERIFEM_CONTACT_KERNEL")
+    configure()
 
 
 def test_verlet_skin_rebuilds_on_displacement_and_stays_exact():

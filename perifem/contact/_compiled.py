@@ -257,3 +257,42 @@ def max_distance(a, b):
             acc += (a[i, d] - b[i, d]) ** 2
         best = max(best, acc)
     return np.sqrt(best)
+
+
+@_JIT
+def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b, fill):
+    """Cross-grain node pairs closer than sqrt(r2) among the cell-sorted nodes ``xs`` (count
+    only unless ``fill``): the nodes of cell c (``ustart[c]:ustart[c + 1]``) against the later
+    ones of c and all of the cells ``neighbour[c]`` (the half stencil; -1: no such cell)."""
+    dim = xs.shape[1]
+    count = 0
+    for c in range(ustart.shape[0] - 1):
+        for i in range(ustart[c], ustart[c + 1]):
+            for o in range(neighbour.shape[1]):
+                cj = neighbour[c, o]
+                if cj < 0:
+                    continue
+                j0 = i + 1 if cj == c else ustart[cj]
+                for j in range(j0, ustart[cj + 1]):
+                    if gs[j] == gs[i]:
+                        continue
+                    d2 = 0.0
+                    for d in range(dim):
+                        t = xs[i, d] - xs[j, d]
+                        d2 += t * t
+                    if d2 <= r2:
+                        if fill:
+                            out_a[count] = i
+                            out_b[count] = j
+                        count += 1
+    return count
+
+
+@_JIT
+def cell_pairs(xs, gs, ustart, neighbour, r2):
+    empty = np.zeros(0, dtype=np.int64)
+    m = _cell_sweep(xs, gs, ustart, neighbour, r2, empty, empty, False)
+    a = np.empty(m, dtype=np.int64)
+    b = np.empty(m, dtype=np.int64)
+    _cell_sweep(xs, gs, ustart, neighbour, r2, a, b, True)
+    return a, b

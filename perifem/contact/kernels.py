@@ -24,7 +24,7 @@ import numpy as np
 
 from perifem.compiled import kernel_choice, kernel_loader
 
-__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance"]
+__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance", "search_kernel"]
 
 PairKernel = Callable[..., None]
 """``kernel(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, Rc, zeta, mu, kt_ratio,
@@ -33,14 +33,14 @@ filled."""
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled() -> tuple[PairKernel, Callable, Callable, Callable] | None:
+def _compiled() -> tuple[PairKernel, Callable, Callable, Callable, Callable] | None:
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
             warnings.simplefilter("ignore", DeprecationWarning)
             from perifem.contact import _compiled as jitted
     except ImportError:
         return None
-    return jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance
+    return jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance, jitted.cell_pairs
 
 
 @kernel_loader
@@ -73,6 +73,13 @@ def grain_kernel() -> Callable | None:
     and statistics), or None as :func:`pair_kernel`."""
     kernels = _selected()
     return None if kernels is None else kernels[2]
+
+
+def search_kernel() -> Callable | None:
+    """The compiled cell-list sweep of :func:`perifem.contact.search.candidate_pairs`
+    (``cell_pairs(xs, gs, ustart, neighbour, r2) -> (a, b)``), or None as :func:`pair_kernel`."""
+    kernels = _selected()
+    return None if kernels is None else kernels[4]
 
 
 def max_distance(a: np.ndarray, b: np.ndarray) -> float:

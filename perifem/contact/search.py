@@ -5,17 +5,20 @@ nodes of different grains closer than ``cutoff + skin``; it stays valid while no
 more than ``skin / 2`` since it was built (two nodes then approach by at most ``skin``), so the
 rebuild is triggered by the largest displacement, never by a fixed interval.
 
-The broad phase keeps only nodes of grains whose boxes, enlarged by half the search radius on
-each side, overlap another grain's; the narrow phase is :meth:`scipy.spatial.cKDTree.query_pairs`
-on those nodes. :func:`brute_force_pairs` (all pairs, chunked) is the reference and the benchmark
-baseline.
+With the compiled kernels (numba), one cell list does it: the nodes sorted into cells of side
+the search radius, each node tested against its own cell and half of the neighbouring ones,
+pairs of one grain skipped inside the loop. Without them (or ``PERIFEM_CONTACT_KERNEL=numpy``) a
+broad phase keeps only nodes of grains whose boxes, enlarged by half the search radius on each
+side, overlap another grain's, and :meth:`scipy.spatial.cKDTree.query_pairs` on those nodes is the
+narrow phase. Both give the same pairs, in the same canonical order. :func:`brute_force_pairs`
+(all pairs, chunked) is the reference and the benchmark baseline.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from perifem.contact.kernels import max_distance
+from perifem.contact.kernels import max_distance, search_kernel
 
 __all__ = ["grain_boxes", "overlapping_grains", "candidate_pairs", "brute_force_pairs", "VerletList"]
 
@@ -62,9 +65,15 @@ def _canonical(pairs: np.ndarray, gid: np.ndarray) -> np.ndarray:
     """Orient pairs so that the first node has the smaller global id; sort by (gid_a, gid_b)."""
     if len(pairs) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    swap = gid[pairs[:, 0]] > gid[pairs[:, 1]]
+    ga, gb = gid[pairs[:, 0]], gid[pairs[:, 1]]
+    swap = ga > gb
     pairs = np.where(swap[:, None], pairs[:, ::-1], pairs)
-    order = np.lexsort((gid[pairs[:, 1]], gid[pairs[:, 0]]))
+    first, second = np.minimum(ga, gb).astype(np.int64), np.maximum(ga, gb).astype(np.int64)
+    span = int(second.max()) + 1
+    if span < 2**31:  # one int64 key sorts as (first, second)
+        order = np.argsort(first * span + second, kind="stable")
+    else:
+        order = np.lexsort((second, first))
     return np.ascontiguousarray(pairs[order], dtype=np.int64)
 
 
@@ -90,20 +99,59 @@ def candidate_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: f
     ndarray (m, 2), int64
         Indices into ``x``, first node of smaller global id, sorted by (gid_a, gid_b).
     """
-    ids, lower, upper = grain_boxes(x, grain)
-    gpairs = overlapping_grains(lower, upper, 0.5 * radius)
-    if len(gpairs) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    active_grain = np.zeros(len(ids), dtype=bool)
-    active_grain[gpairs.ravel()] = True
-    slot = np.searchsorted(ids, grain)
-    sel = np.flatnonzero(active_grain[slot])
-    pairs = cKDTree(x[sel]).query_pairs(radius, output_type="ndarray")
-    pairs = sel[pairs] if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+    pairs = _cell_list_pairs(x, grain, radius)
+    if pairs is None:
+        ids, lower, upper = grain_boxes(x, grain)
+        gpairs = overlapping_grains(lower, upper, 0.5 * radius)
+        if len(gpairs) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        active_grain = np.zeros(len(ids), dtype=bool)
+        active_grain[gpairs.ravel()] = True
+        slot = np.searchsorted(ids, grain)
+        sel = np.flatnonzero(active_grain[slot])
+        pairs = cKDTree(x[sel]).query_pairs(radius, output_type="ndarray")
+        pairs = sel[pairs] if len(pairs) else np.zeros((0, 2), dtype=np.int64)
     keep = grain[pairs[:, 0]] != grain[pairs[:, 1]]
     if need is not None:
         keep &= need[pairs[:, 0]] | need[pairs[:, 1]]
     return _canonical(pairs[keep], gid)
+
+
+def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float) -> np.ndarray | None:
+    """Node pairs of different grains at most ``radius`` apart by the compiled cell list (cells of
+    side ``radius``: a pair lies in one cell or two neighbouring ones), or None where the compiled
+    kernels are off or the grid would overflow its int64 keys (then the k-d tree path runs)."""
+    kernel = search_kernel()
+    if kernel is None or len(x) == 0 or not radius > 0:
+        return None
+    dim = x.shape[1]
+    lo = np.array([x[:, d].min() for d in range(dim)])  # per column: numpy's axis-0 reduce is slow here
+    cell = np.floor((x - lo) / radius)
+    shape = np.array([cell[:, d].max() for d in range(dim)]) + 3
+    if not np.all(np.isfinite(shape)) or float(np.prod(shape)) > 2.0**62:
+        return None
+    shape = shape.astype(np.int64)
+    stride = np.concatenate([np.cumprod(shape[::-1])[::-1][1:], [1]]).astype(np.int64)
+    key = (cell.astype(np.int64) + 1) @ stride
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    ukeys, ustart = np.unique(ks, return_index=True)
+    steps = np.stack(np.meshgrid(*[[-1, 0, 1]] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+    offsets = steps @ stride
+    offsets = offsets[offsets >= 0]  # each neighbouring cell pair once (0: the cell itself)
+    want = ukeys[:, None] + offsets[None, :]
+    cells = int(np.prod(shape))
+    if cells <= 8 * len(x) + 100_000:  # a dense table of the occupied cells
+        slot = np.full(cells, -1, dtype=np.int64)
+        slot[ukeys] = np.arange(len(ukeys))
+        neighbour = slot[np.minimum(want, cells - 1)]
+    else:
+        found = np.minimum(np.searchsorted(ukeys, want), len(ukeys) - 1)
+        neighbour = np.where(ukeys[found] == want, found, -1).astype(np.int64)
+    a, b = kernel(np.ascontiguousarray(x[order], dtype=np.float64),
+                  np.ascontiguousarray(grain[order], dtype=np.int64),
+                  np.append(ustart, len(x)).astype(np.int64), neighbour, float(radius) ** 2)
+    return np.column_stack([order[a], order[b]])
 
 
 def brute_force_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: float,

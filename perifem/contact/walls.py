@@ -97,12 +97,14 @@ class WallSet:
     n_types : int
         Number of grain types.
     skin : float, optional
-        Search skin (m), > 0; default half the largest contact radius.
+        Search skin (m), > 0; default ``skin_factor`` times the largest contact radius.
+    skin_factor : float
+        The default skin in units of the largest contact radius (0.5).
     """
 
     def __init__(self, nodes: ContactNodes, walls: Sequence[AnalyticWall],
                  laws: Mapping[tuple[int, int], PairLaw] | PairLaw, n_types: int = 1,
-                 skin: float | None = None) -> None:
+                 skin: float | None = None, skin_factor: float = 0.5) -> None:
         self.nodes, self.walls = nodes, list(walls)
         self.comm = nodes.comm
         self.bidx = np.flatnonzero(nodes.boundary)
@@ -128,7 +130,7 @@ class WallSet:
         self.reactions = np.zeros((nw, dim or 0))
         self.history = PairHistory(dim or 1)
         self.max_overlap, self.energy = 0.0, 0.0
-        self.skin = 0.5 * float(self.table["Rc"].max(initial=0.0)) if skin is None else float(skin)
+        self.skin = skin_factor * float(self.table["Rc"].max(initial=0.0)) if skin is None else float(skin)
         if nw and not self.skin > 0:
             raise ValueError(f"WallSet: skin = {self.skin} must be > 0")
         self.builds = 0

@@ -464,7 +464,12 @@ CONTACT = Section(
                 "(imported PeriDEM scenes)"),
         Key("surface_tolerance", "float", 0.1, UNIT_OPEN,
             doc="with surface = \"sampled\": largest relative error of the force of a flat contact at a gap of "
-                "half the contact radius, which sets the sample spacing"),),
+                "half the contact radius, which sets the sample spacing"),
+        Key("skin", "float", 0.5, POSITIVE,
+            doc="Verlet skin of the contact search (grain pairs and walls), in units of the largest contact "
+                "radius: candidates are kept within radius + skin and rebuilt once a node has moved half "
+                "the skin. Larger: fewer rebuilds of more candidates (fast, dilute flows); the forces do "
+                "not depend on it"),),
 )
 
 STOP = Section(

@@ -59,9 +59,9 @@ class BodyForces:
 
     def __init__(self, bodies: Any, nodes: ContactNodes, laws: LawTable, scene: Any, wall_laws: dict) -> None:
         self.bodies, self.comm = bodies, nodes.comm
-        self.contact = ContactModel(nodes, laws, reduce_stats=False)
+        self.contact = ContactModel(nodes, laws, skin=scene.contact.skin * laws.max_rc, reduce_stats=False)
         self.walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws,
-                             len(scene.grains)) if scene.walls else None
+                             len(scene.grains), skin_factor=scene.contact.skin) if scene.walls else None
         self.monitor = PenetrationMonitor()
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), bodies.dim))

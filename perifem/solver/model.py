@@ -202,11 +202,11 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     kinematic = fixed_grain[cloud.grain]  # infinite mass in the pair dashpots, one grain id for the search
     contact = ContactModel(dataclasses.replace(nodes, grain=body_contact_grain(cloud.grain, fixed_grain),
                                                mass=np.where(kinematic, np.inf, nodes.mass)), laws,
-                           damping="node" if mode == "peridem" else mode)
+                           skin=scene.contact.skin * laws.max_rc, damping="node" if mode == "peridem" else mode)
     if mode == "peridem" and np.any(beta > 0):  # without damping PeriDEM's dashpot force is zero
         providers.append(peridem_dashpots(scene, system, cloud, grain_rho, fixed_grain, beta, laws, contact))
-    walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains)) \
-        if scene.walls else None
+    walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws, len(scene.grains),
+                    skin_factor=scene.contact.skin) if scene.walls else None
     ts = choose_pd_time_step(scene, ops, contact_time_limit(scene, system, laws, wall_laws, rigid_type), rc)
     check_run_length(scene, ts.dt, max_steps)
     log(f"dt = {ts.dt:.4g} s ({ts.source}; stability margin limit/dt = {ts.limit / ts.dt:.3g}; PD limit "
