@@ -1,0 +1,266 @@
+"""The 400-grain entanglement study: scenes, runs and their rows (``experiments/entanglement_study.py``).
+
+Design (what the study holds fixed and what it varies):
+
+* every shape starts from the same bulk packing fraction ``phi0`` (a dilute random deposition,
+  ``packing.method = "deposition"``), not from a lattice whose cell follows the outer radius;
+* boxes ``width_grains`` outer diameters wide (15-20 keeps the walls' share of the weight small);
+* replicate k of a shape draws its positions and orientations from
+  :func:`perifem.studies.design.replicate_seed` of the shape's label and k, so no two shapes share
+  draws;
+* the free-standing column is a separate, smaller pile of fixed aspect ratio (height over width
+  ``column_aspect`` at the shape's settled windowed fraction, :func:`column_grains`), so that the
+  column test does not follow each shape's area; its piles are small enough for the kinematic
+  interlocking measures (at most 100 grains);
+* rigid grains; the peridynamic check reruns a subset with deformable grains.
+
+:func:`run_folder` runs one scene with ``perifem run`` in a fresh process (two at a time on two
+cores, see :func:`run_all`) and reuses a folder whose scene text is unchanged and whose summary is
+complete, so an interrupted study continues where it stopped; a run stopped mid-way resumes from
+its checkpoint.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Iterable
+
+from perifem.studies.design import grains_for_aspect, replicate_seed
+from perifem.studies.settling import DEG, GRAIN, Shape, circumradius, grain_area
+
+__all__ = ["BulkSettings", "study_shapes", "settle_scene", "column_scene_text", "column_grains", "Job",
+           "run_folder", "run_all", "ROW_KEYS", "row_of"]
+
+
+@dataclass(frozen=True)
+class BulkSettings:
+    """Everything a run needs besides the shape and the replicate (SI units: m, kg/m^3, Pa, N/m^7, s).
+
+    ``Kn`` is the node-pair stiffness; the deepest penetration of every run is reported so that a
+    too-soft contact shows. ``skin`` is the Verlet skin over Rc (a dilute fall rebuilds less often).
+    """
+
+    grains: int = 400
+    seeds: int = 10
+    model: str = "rigid"
+    size: float = 1.0e-3
+    mesh_size: float = 2.0e-4
+    rc_factor: float = 0.95
+    width_grains: float = 18.0
+    phi0: float = 0.15
+    rho: float = 1200.0
+    K: float = 2.0e9
+    Kn: float = 2.0e21
+    friction: float = 0.5
+    restitution: float = 0.5
+    gravity: float = 9.81
+    settle_speed: float = 1.0e-3
+    settle_window: float = 0.01
+    t_end: float = 0.6
+    skin: float = 1.0
+    column_aspect: float = 1.0
+    column_width_grains: float = 8.0
+    column_time: float = 0.1
+    every: int = 2000
+    checkpoint_every: int = 20000
+
+    @property
+    def contact_radius(self) -> float:
+        """Rc = rc_factor h (m)."""
+        return self.rc_factor * self.mesh_size
+
+
+def study_shapes(per_family: int = 3) -> list[Shape]:
+    """Crosses (arm 1, width 0.25) by hook 0.25-1.25, C-shapes (inner radius 0.75) by mouth
+    20-60 deg, pacmen by mouth 20-90 deg: ``per_family`` evenly spaced values of each (3 or 5)."""
+    def spread(lo: float, hi: float) -> list[float]:
+        return [lo + (hi - lo) * k / (per_family - 1) for k in range(per_family)] if per_family > 1 else [lo]
+
+    cross = (("arm", 1.0), ("width", 0.25))
+    return ([Shape("cross", "hook", round(h, 4), cross) for h in spread(0.25, 1.25)]
+            + [Shape("cshape", "mouth", round(m, 4) * DEG, (("inner", 0.75),)) for m in spread(20.0, 60.0)]
+            + [Shape("pacman", "mouth", round(m, 4) * DEG) for m in spread(20.0, 90.0)])
+
+
+def _width(shape: Shape, s: BulkSettings, grains_wide: float) -> float:
+    return grains_wide * 2.0 * circumradius(shape) * s.size
+
+
+def _common(shape: Shape, s: BulkSettings, count: int) -> str:
+    """The scene text after the container and walls: grains, loads, contact, stop and output."""
+    tol = 0.5 * s.rho * grain_area(shape) * s.size**2 * s.settle_speed**2  # J per m of thickness
+    return f"""[model]
+kind = "{s.model}"
+[materials.grain]
+rho = {s.rho!r}
+K = {s.K!r}
+G = {0.665 * s.K!r}
+model = "pmb"
+[[grains]]
+name = "{GRAIN}"
+family = "{shape.family}"
+params = {shape.toml_params()}
+size = {s.size!r}
+mesh_size = {s.mesh_size!r}
+material = "grain"
+count = {count}
+[loads]
+gravity = [0.0, {-s.gravity!r}]
+[time]
+t_end = {s.t_end!r}
+[contact]
+Kn = {s.Kn!r}
+restitution = {s.restitution!r}
+friction = {s.friction!r}
+contact_radius_factor = {s.rc_factor!r}
+skin = {s.skin!r}
+[stop]
+settle_tolerance = {tol!r}
+settle_window = {s.settle_window!r}
+[output]
+every = {s.every}
+checkpoint_every = {s.checkpoint_every}
+xdmf = false
+png = true
+"""
+
+
+def _box(width: float, height: float, extra: str, seed: int, method: str, description: str) -> str:
+    """[packing] and the three planes of an open box ``width`` x ``height`` (m)."""
+    walls = [("floor", [0.0, 0.0], [0.0, 1.0]), ("left", [0.0, 0.0], [1.0, 0.0]),
+             ("right", [width, 0.0], [-1.0, 0.0])]
+    planes = "".join(f'[[walls]]\nkind = "plane"\nname = "{name}"\npoint = {point}\nnormal = {normal}\n'
+                     for name, point, normal in walls)
+    return (f'description = "{description}"\n[packing]\ndim = 2\ncontainer = {[0.0, 0.0, width, height]}\n'
+            f'method = "{method}"\nseed = {seed}\n{extra}' + planes)
+
+
+def settle_scene(shape: Shape, s: BulkSettings, replicate: int) -> str:
+    """Scene text of replicate ``replicate`` (0-based) of ``shape``: ``s.grains`` grains deposited at
+    the bulk fraction ``s.phi0`` in a box ``s.width_grains`` outer diameters wide (floor and two side
+    planes), settling under gravity until every grain's kinetic energy stays below that of the grain
+    at ``s.settle_speed`` for ``s.settle_window`` (capped at ``s.t_end``)."""
+    width = _width(shape, s, s.width_grains)
+    r = circumradius(shape) * s.size + s.contact_radius
+    fill = s.grains * grain_area(shape) * s.size**2 / (s.phi0 * (width - 2 * r))
+    text = _box(width, 1.1 * fill + 6 * r, f"packing_fraction = {s.phi0!r}\n", replicate_seed(shape.label, replicate),
+                "deposition", f"entanglement study: {shape.label}, replicate {replicate}")
+    return text + _common(shape, s, s.grains)
+
+
+def column_grains(shape: Shape, s: BulkSettings, phi: float) -> int:
+    """Grains of a column pile of height over width ``s.column_aspect`` at the settled fraction ``phi``."""
+    return grains_for_aspect(grain_area(shape) * s.size**2, _width(shape, s, s.column_width_grains),
+                             s.column_aspect, phi)
+
+
+def column_scene_text(shape: Shape, s: BulkSettings, replicate: int, phi: float) -> str:
+    """Scene text of the column pile of ``shape``: :func:`column_grains` grains deposited as the
+    settle piles are, in a box ``s.column_width_grains`` diameters wide, settled, then the
+    free-standing-column test (``[column]``: side walls removed) for ``s.column_time``."""
+    s_col = replace(s, grains=column_grains(shape, s, phi), width_grains=s.column_width_grains)
+    text = settle_scene(shape, s_col, replicate).replace("entanglement study:", "entanglement study column:")
+    return text + f"[column]\nduration = {s.column_time!r}\n"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run: its scene text and folder, and the summary keys a finished run must have."""
+
+    text: str
+    folder: Path
+    require: tuple[str, ...] = ("settled",)
+
+
+def _finished(job: Job) -> dict | None:
+    path, done = job.folder / "scene.toml", job.folder / "summary.json"
+    if not (done.exists() and path.exists() and path.read_text() == job.text):
+        return None
+    summary = json.loads(done.read_text())
+    if summary.get("interrupted") or not all(k in summary for k in job.require):
+        return None
+    return summary
+
+
+def run_folder(job: Job, perifem: str | None = None, ranks: int = 1) -> dict:
+    """Run ``job`` with ``perifem run`` in a fresh process (``ranks`` MPI ranks), or return the summary
+    of the identical finished run in its folder; a run with a checkpoint and no complete summary
+    resumes from it. Returns the summary with ``wall_seconds`` (0 for a reused run)."""
+    summary = _finished(job)
+    if summary is not None:
+        return {**summary, "wall_seconds": 0.0}
+    job.folder.mkdir(parents=True, exist_ok=True)
+    scene = job.folder / "scene.toml"
+    resume = scene.exists() and scene.read_text() == job.text and (job.folder / "checkpoint.h5").exists()
+    scene.write_text(job.text)
+    (job.folder / "summary.json").unlink(missing_ok=True)
+    exe = perifem or str(Path(sys.executable).with_name("perifem"))
+    cmd = [exe, "run", str(scene), "--out", str(job.folder), "--quiet"] + (["--resume"] if resume else [])
+    if ranks > 1:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks)] + cmd
+    t0 = time.perf_counter()
+    with open(job.folder / "run.log", "a") as log:
+        code = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy()).returncode
+    if code != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed (exit {code}); see {job.folder / 'run.log'}")
+    summary = _finished(job)
+    if summary is None:
+        raise RuntimeError(f"{job.folder}: the run ended without a complete summary.json")
+    return {**summary, "wall_seconds": time.perf_counter() - t0}
+
+
+def run_all(jobs: Iterable[Job], workers: int = 2, done: Callable[[Job, dict], None] | None = None) -> list[dict]:
+    """Run the jobs ``workers`` at a time (one rank each); ``done(job, summary)`` after each."""
+    jobs = list(jobs)
+
+    def one(job: Job) -> dict:
+        summary = run_folder(job)
+        if done is not None:
+            done(job, summary)
+        return summary
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        return list(pool.map(one, jobs))
+
+
+#: Summary keys kept per run.
+ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "deepest_penetration_ratio",
+            "height_max", "height_max_initial", "height_change", "height_window", "height_window_error",
+            "height_window_initial", "packing_fraction_window", "packing_fraction_window_error",
+            "packing_fraction_window_initial", "packing_fraction", "coordination_number",
+            "coordination_number_rc110", "coordination_number_rc125", "coordination_number_force",
+            "coordination_number_no_rattlers", "rattler_fraction", "hull_overlap_pairs_per_grain",
+            "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_fraction", "locked_undetermined",
+            "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
+
+
+def row_of(shape: Shape, replicate: int, summary: dict, kind: str) -> dict:
+    """One table row: the shape, the replicate, ``kind`` ("settle" or "column") and :data:`ROW_KEYS`;
+    ``window_height_change`` is the change of the windowed height (from the grain area over width
+    times the windowed fraction: the same for every start at one phi0, unlike the node maximum)."""
+    row = {"shape": shape.label, "family": shape.family, "param": shape.param, "value": shape.value,
+           "replicate": replicate, "kind": kind, "wall_seconds": summary.get("wall_seconds")}
+    row.update({k: summary.get(k) for k in ROW_KEYS})
+    h0, h = summary.get("height_window_initial"), summary.get("height_window")
+    row["window_height_change"] = (h0 - h) / h0 if h0 and h is not None else None
+    return row
+
+
+def phi_of(rows: list[dict], label: str, first: int = 2) -> float | None:
+    """Mean settled windowed fraction of a shape's settle replicates ``0 .. first - 1`` (None until
+    all of them are done): the column pile's size, fixed once those runs exist."""
+    vals = [r["packing_fraction_window"] for r in rows if r["shape"] == label and r["kind"] == "settle"
+            and r["replicate"] < first and r.get("packing_fraction_window") is not None]
+    return sum(vals) / len(vals) if len(vals) == first else None
+
+
+def isfinite(value) -> bool:
+    """A number that is not None, NaN or infinite."""
+    return value is not None and math.isfinite(value)

@@ -1,0 +1,230 @@
+"""Statistics, tables and figures of the 400-grain entanglement study (:mod:`perifem.studies.bulk`).
+
+* :func:`certified_table`: the certified inaccessibility bracket of each shape, nominal and of
+  the contact-effective shape D + disk(Rc / 2), cached in a JSON file;
+* :func:`shape_rows`: per shape and kind (settle or column), the mean of each measure over the
+  settled replicates with its 95 % percentile-bootstrap interval, and the unsettled count;
+* :func:`trend_tests`: Spearman's rank correlation of the shape means against I_eff (pooled and
+  per family), permutation p-values, Holm-adjusted over every test of the table;
+* :func:`report`: ``runs.json``, ``summary.json`` and ``table.md``; :func:`write_figures`: the
+  Figure-12-like panel (windowed height change against I_eff) and the measures' panels.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from perifem.studies.statistics import bootstrap_ci, correlation_test, holm
+
+__all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "small_study_comparison", "report",
+           "write_figures"]
+
+#: (kind, key, label) of the measures the study reads.
+MEASURES = (
+    ("settle", "window_height_change", "relative height change (windowed)"),
+    ("settle", "packing_fraction_window", "settled packing fraction (windowed)"),
+    ("settle", "coordination_number", "coordination number (Rc)"),
+    ("settle", "coordination_number_rc125", "coordination number (1.25 Rc)"),
+    ("settle", "coordination_number_force", "force-carrying coordination"),
+    ("settle", "hull_overlap_pairs_per_grain", "hull-overlap pairs per grain"),
+    ("column", "interlocked_pairs_per_grain", "interlocked pairs per grain (column pile)"),
+    ("column", "locked_fraction", "locked grains (column pile)"),
+    ("column", "column_height_ratio", "column height ratio (H/W = 1)"),
+)
+
+
+def certified_table(shapes: list, s, cache: Path, width: float = 1e-3) -> dict[str, dict]:
+    """Per shape label: ``I`` and ``I_eff`` (certified brackets, width ``width``) with their point
+    estimates and seconds; computed once and kept in ``cache``."""
+    from perifem.accessibility.certified import accessibility_certified_family
+
+    table = json.loads(cache.read_text()) if cache.exists() else {}
+    offset = s.contact_radius / 2 / s.size
+    for sh in shapes:
+        row = table.get(sh.label)
+        if row is not None and row.get("offset") == offset and row.get("width") == width:
+            continue
+        row = {"offset": offset, "width": width}
+        for name, off in (("I", 0.0), ("I_eff", offset)):
+            r = accessibility_certified_family(sh.family, sh.params, width=width, offset=off)
+            row[name] = r.extra["bracket"]["inaccessibility"]
+            row[f"{name}_estimate"] = r.extra["estimate"]["inaccessibility"]
+            row[f"{name}_seconds"] = r.seconds
+        table[sh.label] = row
+        cache.write_text(json.dumps(table, indent=1))
+    return table
+
+
+def _values(rows: list[dict], label: str, kind: str, key: str) -> np.ndarray:
+    vals = [r.get(key) for r in rows if r["shape"] == label and r["kind"] == kind and r.get("settled")]
+    return np.array([v for v in vals if v is not None and math.isfinite(v)], float)
+
+
+def shape_rows(rows: list[dict], shapes: list, acc: dict) -> list[dict]:
+    """Per shape: I, I_eff (bracket midpoints and brackets), and for each measure of
+    :data:`MEASURES` its mean, 95 % bootstrap interval and count over the settled replicates; the
+    counts of runs and of unsettled runs per kind."""
+    out = []
+    for sh in shapes:
+        row = {"shape": sh.label, "family": sh.family, "value": sh.value,
+               "I": float(np.mean(acc[sh.label]["I"])), "I_bracket": acc[sh.label]["I"],
+               "I_eff": float(np.mean(acc[sh.label]["I_eff"])), "I_eff_bracket": acc[sh.label]["I_eff"]}
+        for kind in ("settle", "column"):
+            mine = [r for r in rows if r["shape"] == sh.label and r["kind"] == kind]
+            row[f"{kind}_runs"] = len(mine)
+            row[f"{kind}_unsettled"] = sum(1 for r in mine if not r.get("settled"))
+        for kind, key, _ in MEASURES:
+            v = _values(rows, sh.label, kind, key)
+            ci = bootstrap_ci(v) if len(v) >= 2 else None
+            row[key] = {"mean": float(v.mean()) if len(v) else None, "n": int(len(v)),
+                        "ci": [ci.low, ci.high] if ci is not None else None}
+        out.append(row)
+    return out
+
+
+def trend_tests(table: list[dict], against: str = "I_eff") -> list[dict]:
+    """Spearman's rho of each measure's shape means against ``against``, pooled over the families
+    and per family, with permutation p-values and Holm's adjustment over all of them."""
+    tests = []
+    for kind, key, label in MEASURES:
+        for family in (None, "cross", "cshape", "pacman"):
+            pts = [(r[against], r[key]["mean"]) for r in table
+                   if (family is None or r["family"] == family) and r[key]["mean"] is not None]
+            if len(pts) < 3 or len({x for x, _ in pts}) < 2:
+                continue
+            x, y = np.array(pts).T
+            rho, p = correlation_test(x, y)
+            tests.append({"measure": key, "label": label, "family": family or "all", "n": len(pts),
+                          "spearman": rho, "p": p})
+    if tests:
+        for t, q in zip(tests, holm([t["p"] for t in tests])):
+            t["p_holm"] = float(q)
+    return tests
+
+
+def _cell(m: dict) -> str:
+    if m["mean"] is None:
+        return "-"
+    ci = f" [{m['ci'][0]:.3g}, {m['ci'][1]:.3g}]" if m["ci"] else ""
+    return f"{m['mean']:.3g}{ci} (n={m['n']})"
+
+
+def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
+    """The study's table (shape means with 95 % intervals) and its trend tests, as markdown."""
+    head = ["shape", "I", "I_eff", "runs (unsettled)"] + [label for _, _, label in MEASURES]
+    lines = ["# Entanglement at 400 grains", "",
+             f"{meta['grains']} rigid grains per settle pile, box {meta['width_grains']:g} outer diameters wide, "
+             f"deposition start at bulk packing fraction {meta['phi0']:g}; column piles of H/W = "
+             f"{meta['column_aspect']:g}, {meta['column_width_grains']:g} diameters wide. Means over the settled "
+             "replicates with 95 % bootstrap intervals; I and I_eff are the midpoints of certified brackets of "
+             "width <= 1e-3. Code " + str(meta.get("code", {}).get("describe", "?")) + ".", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table:
+        runs = f"{r['settle_runs']} ({r['settle_unsettled']}) / {r['column_runs']} ({r['column_unsettled']})"
+        lines.append("| " + " | ".join([r["shape"], f"{r['I']:.4f}", f"{r['I_eff']:.4f}", runs]
+                                       + [_cell(r[key]) for _, key, _ in MEASURES]) + " |")
+    lines += ["", "## Trends against I_eff (Spearman's rho of the shape means, permutation p, Holm-adjusted)", "",
+              "| measure | family | n shapes | rho | p | p (Holm) |", "|---|---|---|---|---|---|"]
+    for t in tests:
+        lines.append(f"| {t['label']} | {t['family']} | {t['n']} | {t['spearman']:+.2f} | {t['p']:.3g} | "
+                     f"{t['p_holm']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+#: 400-grain measure -> the 30-grain study's closest measure (its summary's ``hypothesis`` keys).
+SMALL_STUDY = {"window_height_change": "relative_height_change", "packing_fraction_window": "packing_fraction",
+               "hull_overlap_pairs_per_grain": "entangled_pairs_per_grain", "column_height_ratio": "column_height_ratio"}
+
+
+def small_study_comparison(tests: list[dict], small_summary: Path) -> list[dict]:
+    """For the measures both studies have, the pooled and per-family Spearman rho against I_eff
+    here (shape means) and in the 30-grain study (its per-run trend; its own p), side by side."""
+    if not small_summary.exists():
+        return []
+    small = json.loads(small_summary.read_text())["hypothesis"]["I_eff"]
+    out = []
+    for t in tests:
+        key = SMALL_STUDY.get(t["measure"])
+        other = small.get(key, {}).get(t["family"]) if key else None
+        if other is None:
+            continue
+        out.append({"measure": t["label"], "family": t["family"], "rho_400": t["spearman"], "p_holm_400": t["p_holm"],
+                    "rho_30": other["spearman"], "p_30": other["spearman_p"], "n_30": other["n"],
+                    "same_sign": bool(np.sign(t["spearman"]) == np.sign(other["spearman"]))})
+    return out
+
+
+def comparison_md(rows: list[dict]) -> str:
+    """The side-by-side table of :func:`small_study_comparison`."""
+    if not rows:
+        return ""
+    lines = ["", "## Against the 30-grain study (lattice start, 3 seeds; its Spearman rho over runs)", "",
+             "| measure | family | rho, 400 grains | p (Holm) | rho, 30 grains | p | same sign |",
+             "|---|---|---|---|---|---|---|"]
+    for c in rows:
+        lines.append(f"| {c['measure']} | {c['family']} | {c['rho_400']:+.2f} | {c['p_holm_400']:.3g} | "
+                     f"{c['rho_30']:+.2f} | {c['p_30']:.3g} | {'yes' if c['same_sign'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def report(rows: list[dict], shapes: list, acc: dict, s, meta: dict, out: Path,
+           small_summary: Path | None = None) -> str:
+    """Write ``runs.json``, ``summary.json`` and ``table.md`` into ``out``; return the table text.
+    ``small_summary``: the 30-grain study's summary.json, compared with where both have a measure."""
+    table = shape_rows(rows, shapes, acc)
+    tests = trend_tests(table)
+    compare = small_study_comparison(tests, small_summary) if small_summary is not None else []
+    meta = {**meta}
+    (out / "runs.json").write_text(json.dumps({"settings": meta, "runs": rows}, indent=1, default=float))
+    (out / "summary.json").write_text(json.dumps({"settings": meta, "shapes": table, "tests": tests,
+                                                  "small_study": compare, "accessibility": acc},
+                                                 indent=1, default=float))
+    text = table_md(table, tests, meta) + comparison_md(compare)
+    (out / "table.md").write_text(text)
+    return text
+
+
+def write_figures(rows: list[dict], shapes: list, acc: dict, out: Path) -> None:
+    """``figure12.png`` (windowed height change against I_eff, per family, replicates and means with
+    95 % intervals) and ``measures.png`` (every measure of :data:`MEASURES` the same way)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = shape_rows(rows, shapes, acc)
+    colours = {"cross": "tab:blue", "cshape": "tab:orange", "pacman": "tab:green"}
+
+    def panel(ax, kind: str, key: str, label: str) -> None:
+        for fam, c in colours.items():
+            mine = [r for r in table if r["family"] == fam and r[key]["mean"] is not None]
+            for r in mine:
+                v = _values(rows, r["shape"], kind, key)
+                ax.plot(np.full(len(v), r["I_eff"]), v, ".", color=c, alpha=0.3, ms=4)
+            if mine:
+                x = [r["I_eff"] for r in mine]
+                y = [r[key]["mean"] for r in mine]
+                err = np.array([[m - r[key]["ci"][0], r[key]["ci"][1] - m] if r[key]["ci"] else [0, 0]
+                                for r, m in zip(mine, y)]).T
+                ax.errorbar(x, y, yerr=err, fmt="o-", color=c, capsize=3, label=fam)
+        ax.set_xlabel("certified I_eff")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    panel(ax, *MEASURES[0])
+    ax.legend()
+    ax.set_title("Height change against inaccessibility (400 grains)")
+    fig.tight_layout()
+    fig.savefig(out / "figure12.png", dpi=150)
+    plt.close(fig)
+    fig, axes = plt.subplots(3, 3, figsize=(13, 11))
+    for ax, m in zip(axes.ravel(), MEASURES):
+        panel(ax, *m)
+    axes[0, 0].legend()
+    fig.tight_layout()
+    fig.savefig(out / "measures.png", dpi=120)
+    plt.close(fig)

@@ -1,0 +1,96 @@
+"""The 400-grain study's design pieces: scenes, replicate seeds, column sizing, run reuse, statistics."""
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from perifem.scene import validate
+from perifem.studies.bulk import (BulkSettings, Job, column_grains, column_scene_text, phi_of, row_of, run_folder,
+                                  settle_scene, study_shapes)
+from perifem.studies.bulk_report import shape_rows, trend_tests
+from perifem.studies.settling import grain_area
+
+
+def test_shapes_span_the_issue_ranges():
+    shapes = study_shapes(5)
+    by = {f: [s.value for s in shapes if s.family == f] for f in ("cross", "cshape", "pacman")}
+    assert by["cross"] == [0.25, 0.5, 0.75, 1.0, 1.25]
+    np.testing.assert_allclose(np.degrees(by["cshape"]), [20, 30, 40, 50, 60])
+    np.testing.assert_allclose(np.degrees(by["pacman"]), [20, 37.5, 55, 72.5, 90])
+
+
+def test_settle_scenes_validate_and_draw_their_own_seeds():
+    s = BulkSettings()
+    shapes = study_shapes(3)
+    seeds = set()
+    for sh in shapes:
+        for k in range(3):
+            data = tomllib.loads(settle_scene(sh, s, k))
+            scene = validate(data, source="study")
+            assert scene.packing.method == "deposition" and scene.packing.packing_fraction == s.phi0
+            assert scene.grains[0].count == 400 and scene.contact.skin == s.skin
+            seeds.add(scene.packing.seed)
+    assert len(seeds) == 3 * len(shapes)  # no two shapes or replicates share draws
+
+
+def test_column_piles_have_the_asked_aspect_ratio():
+    s = BulkSettings()
+    for sh in study_shapes(3):
+        phi = 0.4
+        n = column_grains(sh, s, phi)
+        scene = validate(tomllib.loads(column_scene_text(sh, s, 0, phi)), source="column")
+        width = scene.packing.container[2]
+        height = n * grain_area(sh) * s.size**2 / (phi * width)
+        assert height / width == pytest.approx(s.column_aspect, rel=0.6 / n + 1e-9)
+        assert scene.grains[0].count == n and scene.column.duration == s.column_time
+
+
+def test_finished_runs_are_reused_and_changed_scenes_rerun(tmp_path):
+    job = Job("description = 'x'\n", tmp_path / "run")
+    job.folder.mkdir()
+    (job.folder / "scene.toml").write_text(job.text)
+    (job.folder / "summary.json").write_text(json.dumps({"settled": True, "steps": 7}))
+    assert run_folder(job, perifem="/bin/false")["steps"] == 7  # not run again
+    changed = Job("description = 'y'\n", job.folder)
+    with pytest.raises(RuntimeError, match="failed"):
+        run_folder(changed, perifem="/bin/false")
+    incomplete = Job(job.text, tmp_path / "other", require=("settled", "column_height_ratio"))
+    incomplete.folder.mkdir()
+    (incomplete.folder / "scene.toml").write_text(job.text)
+    (incomplete.folder / "summary.json").write_text(json.dumps({"settled": True}))
+    with pytest.raises(RuntimeError):
+        run_folder(incomplete, perifem="/bin/false")
+
+
+def _rows(shapes, values, settled=True):
+    rows = []
+    for sh, v in zip(shapes, values):
+        for k, noise in enumerate((-0.01, 0.0, 0.01)):
+            summary = {"settled": settled if k < 2 else True, "packing_fraction_window": v + noise,
+                       "height_window_initial": 1.0, "height_window": 1.0 - v - noise}
+            rows.append(row_of(sh, k, summary, "settle"))
+    return rows
+
+
+def test_shape_statistics_leave_out_unsettled_runs_and_trend_tests_see_a_monotone_measure():
+    shapes = study_shapes(3)[:3] + study_shapes(3)[6:]
+    acc = {sh.label: {"I": [0.01 * i, 0.01 * i + 1e-3], "I_eff": [0.02 * i, 0.02 * i + 1e-3]}
+           for i, sh in enumerate(shapes)}
+    rows = _rows(shapes, [0.3 + 0.05 * i for i in range(6)])
+    table = shape_rows(rows, shapes, acc)
+    assert table[2]["packing_fraction_window"]["mean"] == pytest.approx(0.4)
+    lo, hi = table[2]["packing_fraction_window"]["ci"]
+    assert lo < 0.4 < hi and hi - lo < 0.03
+    tests = {(t["measure"], t["family"]): t for t in trend_tests(table)}
+    pooled = tests[("packing_fraction_window", "all")]
+    assert pooled["spearman"] == pytest.approx(1.0) and pooled["p"] < 0.01 and pooled["p_holm"] >= pooled["p"]
+    # the first two replicates unsettled: only the third counts, and its interval is undefined
+    unsettled = shape_rows(_rows(shapes, [0.3] * 6, settled=False), shapes, acc)
+    assert unsettled[0]["packing_fraction_window"]["n"] == 1 and unsettled[0]["settle_unsettled"] == 2
+    assert unsettled[0]["packing_fraction_window"]["ci"] is None
+    # the column piles are sized from the first two replicates (settled or not) only
+    assert phi_of(rows, shapes[0].label) == pytest.approx(0.3 - 0.005)
+    assert phi_of(rows[:1], shapes[0].label) is None
