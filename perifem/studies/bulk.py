@@ -248,6 +248,7 @@ def row_of(shape: Shape, replicate: int, summary: dict, kind: str) -> dict:
     row = {"shape": shape.label, "family": shape.family, "param": shape.param, "value": shape.value,
            "replicate": replicate, "kind": kind, "wall_seconds": summary.get("wall_seconds")}
     row.update({k: summary.get(k) for k in ROW_KEYS})
+    row["code"] = (summary.get("provenance") or {}).get("code")
     h0, h = summary.get("height_window_initial"), summary.get("height_window")
     row["window_height_change"] = (h0 - h) / h0 if h0 and h is not None else None
     return row

@@ -170,6 +170,18 @@ def comparison_md(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _runs_code(rows: list[dict], report_code: dict | None) -> dict | None:
+    """The code record of the study's results: that of its runs when they share one commit, else the
+    first one found, flagged ``dirty`` when any run or the report came from a changed working tree;
+    ``run_commits`` lists every commit the runs were made with."""
+    codes = [r["code"] for r in rows if r.get("code")] or ([report_code] if report_code else [])
+    if not codes:
+        return None
+    commits = sorted({c["commit"] for c in codes})
+    return {**codes[0], "dirty": any(c.get("dirty") for c in codes) or bool((report_code or {}).get("dirty")),
+            "run_commits": commits}
+
+
 def report(rows: list[dict], shapes: list, acc: dict, s, meta: dict, out: Path,
            small_summary: Path | None = None) -> str:
     """Write ``runs.json``, ``summary.json`` and ``table.md`` into ``out``; return the table text.
@@ -178,8 +190,9 @@ def report(rows: list[dict], shapes: list, acc: dict, s, meta: dict, out: Path,
     tests = trend_tests(table)
     compare = small_study_comparison(tests, small_summary) if small_summary is not None else []
     meta = {**meta}
-    (out / "runs.json").write_text(json.dumps({"settings": meta, "runs": rows}, indent=1, default=float))
-    (out / "summary.json").write_text(json.dumps({"settings": meta, "shapes": table, "tests": tests,
+    code = _runs_code(rows, meta.get("code"))
+    (out / "runs.json").write_text(json.dumps({"code": code, "settings": meta, "runs": rows}, indent=1, default=float))
+    (out / "summary.json").write_text(json.dumps({"code": code, "settings": meta, "shapes": table, "tests": tests,
                                                   "small_study": compare, "accessibility": acc},
                                                  indent=1, default=float))
     text = table_md(table, tests, meta) + comparison_md(compare)
