@@ -62,3 +62,31 @@ steps = 1
     p = provenance(load_scene(tmp_path / "s.toml"), MPI.COMM_SELF)
     assert p["code"] == code_version() and p["code"]["commit"] == HEAD
     assert p["scene_text"] == text and len(p["scene_sha256"]) == 64
+
+
+def test_dirty_means_changed_code_not_changed_results(tmp_path, monkeypatch):
+    """A study that rewrites its committed results while its runs go on records clean code; a
+    changed module makes it dirty."""
+    import subprocess
+
+    import perifem.io.provenance as prov
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    (tmp_path / "perifem").mkdir()
+    (tmp_path / "experiments" / "results").mkdir(parents=True)
+    (tmp_path / "perifem" / "m.py").write_text("x = 1\n")
+    (tmp_path / "experiments" / "study.py").write_text("y = 1\n")
+    (tmp_path / "experiments" / "results" / "r.json").write_text("{}\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    monkeypatch.setattr(prov, "ROOT", tmp_path)
+    assert prov.code_version()["dirty"] is False
+    (tmp_path / "experiments" / "results" / "r.json").write_text('{"new": 1}\n')
+    clean = prov.code_version()
+    assert clean["dirty"] is False and not clean["describe"].endswith("-dirty")
+    (tmp_path / "experiments" / "study.py").write_text("y = 2\n")
+    dirty = prov.code_version()
+    assert dirty["dirty"] is True and dirty["describe"].endswith("-dirty")

@@ -1,7 +1,7 @@
 """Provenance of results: the code's commit and the digest of the files a run read.
 
 :func:`code_version` asks git about the working tree the ``perifem`` package is imported from
-(``git describe --always --dirty``, the full commit and whether tracked files differ from it);
+(``git describe --always``, the full commit and whether tracked code files differ from it);
 outside a git checkout every entry is None. :func:`file_digest` is the SHA-256 of a file's bytes.
 """
 from __future__ import annotations
@@ -22,14 +22,22 @@ def _git(*args: str) -> str | None:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
+#: The tracked paths whose changes make the code ``dirty``: what a run or a study executes, not the
+#: results and pages it writes (a study that commits its results while its runs go on stays clean).
+CODE = ("perifem", "experiments", ":(exclude)experiments/results", "pyproject.toml", "meshes")
+
+
 def code_version() -> dict:
-    """``{"describe", "commit", "dirty"}`` of the code (None outside a git checkout)."""
+    """``{"describe", "commit", "dirty"}`` of the code (None outside a git checkout); ``dirty``:
+    tracked files under :data:`CODE` differ from the commit (``describe`` then ends in ``-dirty``)."""
     commit = _git("rev-parse", "HEAD")
     if commit is None:
         return {"describe": None, "commit": None, "dirty": None}
-    status = _git("status", "--porcelain", "--untracked-files=no")
-    return {"describe": _git("describe", "--always", "--dirty"), "commit": commit,
-            "dirty": None if status is None else bool(status)}
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE)
+    short = _git("describe", "--always")
+    dirty = None if status is None else bool(status)
+    return {"describe": None if short is None else short + ("-dirty" if dirty else ""), "commit": commit,
+            "dirty": dirty}
 
 
 def file_digest(path: str | Path) -> str:

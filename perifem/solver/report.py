@@ -61,9 +61,10 @@ def snapshot(path: Path, x: np.ndarray, grain: np.ndarray, title: str, comm: MPI
     plt.close(fig)
 
 
-def provenance(scene: Any, comm: MPI.Comm) -> dict:
-    """Versions, code commit, scene file (its text and digest, and the digests of the placement
-    files it names), seed and rank count for summary.json (:mod:`perifem.io.provenance`)."""
+def provenance(scene: Any, comm: MPI.Comm, code: dict | None = None) -> dict:
+    """Versions, code commit (``code``: as recorded when the run started, default now), scene file
+    (its text and digest, and the digests of the placement files it names), seed and rank count for
+    summary.json (:mod:`perifem.io.provenance`)."""
     import dolfinx
     import petsc4py
 
@@ -74,7 +75,7 @@ def provenance(scene: Any, comm: MPI.Comm) -> dict:
     inputs = {str(g.placement): file_digest(g.placement) for g in scene.grains
               if g.placement is not None and Path(g.placement).is_file()}
     return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
-            "numpy": np.__version__, "code": code_version(), "scene": str(scene.source),
+            "numpy": np.__version__, "code": code or code_version(), "scene": str(scene.source),
             "scene_sha256": file_digest(source) if source.is_file() else None,
             "scene_text": source.read_text() if source.is_file() else None, "placement_sha256": inputs,
             "overrides": list(scene.overrides), "seed": scene.packing.seed, "ranks": comm.size}

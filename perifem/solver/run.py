@@ -35,6 +35,7 @@ from mpi4py import MPI
 
 from perifem.compiled import configure
 from perifem.contact.law import damping_mode, laws_from_scene
+from perifem.io.provenance import code_version
 from perifem.io.xdmf import FieldSeries
 from perifem.pd.history import EnergyHistory
 from perifem.scene.load import load_scene
@@ -81,6 +82,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     cleanly); ``resume`` continues from it (same rank count; :mod:`perifem.solver.checkpoint`).
     """
     start = time.perf_counter()
+    code = code_version() if comm.rank == 0 else None  # the code this run imported, not the tree at its end
     log = run_logger(comm, quiet)
     scene = with_mesh_bodies(scene)
     configure(scene.solver.kernel, scene.solver.pd_fused)
@@ -234,7 +236,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
         "interrupted": signal.Signals(signum).name if signum else None,
         "png": [str(out / p) for p in ("initial.png", "final.png")
                 if scene.output.png and not (resume and p == "initial.png")],
-        "provenance": provenance(scene, comm), "contact_zeta": named_zetas(scene, model.laws, model.wall_laws),
+        "provenance": provenance(scene, comm, code), "contact_zeta": named_zetas(scene, model.laws, model.wall_laws),
         "grain_velocity_final": engine.grain_centres()[1].tolist() if grain_history.active else None,
     }
     if comm.rank == 0:
