@@ -666,3 +666,23 @@ def test_compiled_rigid_moves_and_loads_equal_numpy(disk, monkeypatch):
     reference = evaluate()
     scale = np.abs(reference).max()
     np.testing.assert_allclose(compiled, reference, rtol=1e-14, atol=1e-15 * scale)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_cell_grid_keys_neighbours_by_its_offsets(dim):
+    """Points closer than the cell side lie in one cell or two whose keys differ by a stencil offset;
+    the half stencil holds offset 0 and one of each opposite pair."""
+    from perifem.contact.cells import CellGrid
+
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0.0, 1e-3, (400, dim))
+    grid = CellGrid.over(x, 1e-4)
+    full, half = grid.offsets(), grid.offsets(half=True)
+    assert len(full) == 3**dim and len(half) == (3**dim + 1) // 2 and 0 in half
+    assert set(np.abs(full)) == set(half)
+    key = grid.keys(x)
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    i, j = np.nonzero(d < 1e-4)
+    assert np.all(np.isin(key[j] - key[i], full))
+    assert not CellGrid.over(np.array([[0.0] * dim, [1.0] * dim]), 1e-30).fits
+    assert CellGrid.over(np.array([[0.0] * dim, [1.0] * dim]), 1e-30, coarsen=True).fits

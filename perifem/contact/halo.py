@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
+from perifem.contact.cells import CellGrid
 
 __all__ = ["Halo"]
 
@@ -74,14 +75,15 @@ class Halo:
         comm = self.comm
         if comm.size == 1:
             return ints[:0], floats[:0]
-        grid = _CellGrid(x, 2.0 * radius, comm)
+        grid = CellGrid.over(x, 2.0 * radius, comm, coarsen=True)
         key = grid.keys(x)
         occupied = comm.allgather(np.unique(key))
+        offsets = grid.offsets()
         send, counts = [], np.zeros(comm.size, dtype=np.int64)
         for q, cells in enumerate(occupied):  # loop over ranks, not nodes
             if q == comm.rank:
                 continue
-            near = grid.neighbourhood(cells)
+            near = np.unique((cells[:, None] + offsets[None, :]).ravel())  # q's cells and their neighbours
             idx = np.flatnonzero(near[np.minimum(np.searchsorted(near, key), len(near) - 1)] == key) \
                 if len(near) else np.zeros(0, dtype=np.int64)
             send.append(idx)
@@ -101,34 +103,3 @@ class Halo:
         got = self._exchange(packed, sum(widths), np.float64)
         return np.split(got, np.cumsum(widths)[:-1], axis=1)
 
-
-class _CellGrid:
-    """A grid of cubic cells of side ``side`` (m) over the nodes of every rank (collective set-up).
-
-    Cell coordinates are shifted by one, so that a cell's neighbours never wrap across the
-    grid's edge, and flattened to one int64 key.
-    """
-
-    def __init__(self, x: np.ndarray, side: float, comm: MPI.Comm) -> None:
-        dim = x.shape[1]
-        lo = np.full(dim, np.inf) if len(x) == 0 else x.min(axis=0)
-        hi = np.full(dim, -np.inf) if len(x) == 0 else x.max(axis=0)
-        comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
-        comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
-        extent = np.maximum(hi - lo, 0.0) if np.all(np.isfinite(lo)) else np.zeros(dim)
-        # no more than 2^60 cells in all: coarsen the grid if the side is tiny against the box
-        side = max(side, float(extent.max()) / 2.0 ** (60 // dim - 2), np.finfo(float).tiny)
-        self.lo, self.side = np.where(np.isfinite(lo), lo, 0.0), side
-        self.shape = (extent // side).astype(np.int64) + 3
-        self.stride = np.concatenate([np.cumprod(self.shape[::-1])[::-1][1:], [1]]).astype(np.int64)
-        steps = np.stack(np.meshgrid(*[[-1, 0, 1]] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
-        self.offsets = steps @ self.stride
-
-    def keys(self, x: np.ndarray) -> np.ndarray:
-        """The key of the cell of each point (int64)."""
-        cell = np.floor((x - self.lo) / self.side).astype(np.int64) + 1
-        return cell @ self.stride
-
-    def neighbourhood(self, keys: np.ndarray) -> np.ndarray:
-        """Sorted keys of the given cells and of their neighbours (3^dim block around each)."""
-        return np.unique((keys[:, None] + self.offsets[None, :]).ravel())

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from perifem.contact.cells import CellGrid
 from perifem.contact.kernels import max_distance, search_kernel
 
 __all__ = ["grain_boxes", "overlapping_grains", "candidate_pairs", "brute_force_pairs", "VerletList"]
@@ -124,23 +125,16 @@ def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float) -> np.ndar
     kernel = search_kernel()
     if kernel is None or len(x) == 0 or not radius > 0:
         return None
-    dim = x.shape[1]
-    lo = np.array([x[:, d].min() for d in range(dim)])  # per column: numpy's axis-0 reduce is slow here
-    cell = np.floor((x - lo) / radius)
-    shape = np.array([cell[:, d].max() for d in range(dim)]) + 3
-    if not np.all(np.isfinite(shape)) or float(np.prod(shape)) > 2.0**62:
+    grid = CellGrid.over(x, radius)
+    if not grid.fits:
         return None
-    shape = shape.astype(np.int64)
-    stride = np.concatenate([np.cumprod(shape[::-1])[::-1][1:], [1]]).astype(np.int64)
-    key = (cell.astype(np.int64) + 1) @ stride
+    key = grid.keys(x)
     order = np.argsort(key, kind="stable")
     ks = key[order]
     ukeys, ustart = np.unique(ks, return_index=True)
-    steps = np.stack(np.meshgrid(*[[-1, 0, 1]] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
-    offsets = steps @ stride
-    offsets = offsets[offsets >= 0]  # each neighbouring cell pair once (0: the cell itself)
+    offsets = grid.offsets(half=True)  # each neighbouring cell pair once (0: the cell itself)
     want = ukeys[:, None] + offsets[None, :]
-    cells = int(np.prod(shape))
+    cells = int(np.prod(grid.shape))
     if cells <= 8 * len(x) + 100_000:  # a dense table of the occupied cells
         slot = np.full(cells, -1, dtype=np.int64)
         slot[ukeys] = np.arange(len(ukeys))
