@@ -230,6 +230,14 @@ def settling_study() -> str:
             f"Spearman rank correlation with I:\n\n" + "\n".join(lines))
 
 
+def entanglement_study() -> str:
+    from perifem.studies.bulk_report import comparison_md, table_md
+
+    data = _load(RESULTS / "entanglement_study" / "summary.json")
+    text = table_md(data["shapes"], data["tests"], data["settings"]) + comparison_md(data["small_study"])
+    return "\n".join(text.splitlines()[2:]).rstrip().replace("\n## ", "\n### ")
+
+
 def _run_summary(s: dict) -> list[list]:
     return [["grains, nodes, bonds", f"{s['grains']}, {s['nodes']:,}, {s['bonds']:,}"],
             ["steps, dt (s), simulated time (ms)", f"{s['steps']:,}, {s['dt']:.3g}, {s['simulated_time'] * 1e3:.2f}"],
@@ -556,7 +564,7 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
-    resting_energy, resolution_study, settling_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
+    resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
     bench_rigid_vs_pd, scene_reference)}

@@ -10,7 +10,7 @@ import pytest
 from perifem.scene import validate
 from perifem.studies.bulk import (BulkSettings, Job, column_grains, column_scene_text, phi_of, row_of, run_folder,
                                   settle_scene, study_shapes)
-from perifem.studies.bulk_report import shape_rows, trend_tests
+from perifem.studies.bulk_report import shape_rows, table_md, trend_tests
 from perifem.studies.settling import grain_area
 
 
@@ -87,6 +87,11 @@ def test_shape_statistics_leave_out_unsettled_runs_and_trend_tests_see_a_monoton
     tests = {(t["measure"], t["family"]): t for t in trend_tests(table)}
     pooled = tests[("packing_fraction_window", "all")]
     assert pooled["spearman"] == pytest.approx(1.0) and pooled["p"] < 0.01 and pooled["p_holm"] >= pooled["p"]
+    meta = {"grains": 400, "width_grains": 18, "phi0": 0.15, "column_aspect": 1.0, "column_width_grains": 8,
+            "code": {"describe": "abc"}}
+    text = table_md(table, list(tests.values()), meta)
+    assert "| cross hook=0.75 | 0.0105 ± 0.0005 | 0.0205 ± 0.0005 | 3 (0) / 0 (0) |" in text
+    assert "Code abc." in text and "| settled packing fraction (windowed) | all | 6 | +1.00 |" in text
     # the first two replicates unsettled: only the third counts, and its interval is undefined
     unsettled = shape_rows(_rows(shapes, [0.3] * 6, settled=False), shapes, acc)
     assert unsettled[0]["packing_fraction_window"]["n"] == 1 and unsettled[0]["settle_unsettled"] == 2

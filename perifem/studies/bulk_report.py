@@ -112,6 +112,11 @@ def _cell(m: dict) -> str:
     return f"{m['mean']:.3g}{ci} (n={m['n']})"
 
 
+def _bracket(pair) -> str:
+    lo, hi = pair
+    return f"{0.5 * (lo + hi):.4f} ± {0.5 * (hi - lo):.4f}"
+
+
 def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
     """The study's table (shape means with 95 % intervals) and its trend tests, as markdown."""
     head = ["shape", "I", "I_eff", "runs (unsettled)"] + [label for _, _, label in MEASURES]
@@ -119,12 +124,13 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
              f"{meta['grains']} rigid grains per settle pile, box {meta['width_grains']:g} outer diameters wide, "
              f"deposition start at bulk packing fraction {meta['phi0']:g}; column piles of H/W = "
              f"{meta['column_aspect']:g}, {meta['column_width_grains']:g} diameters wide. Means over the settled "
-             "replicates with 95 % bootstrap intervals; I and I_eff are the midpoints of certified brackets of "
-             "width <= 1e-3. Code " + str(meta.get("code", {}).get("describe", "?")) + ".", "",
+             "replicates with 95 % bootstrap intervals; I and I_eff are certified brackets (midpoint ± half "
+             "the width; asked width 1e-3, the dilated shapes stop at the time limit). Code "
+             + str((meta.get("code") or {}).get("describe", "?")) + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:
         runs = f"{r['settle_runs']} ({r['settle_unsettled']}) / {r['column_runs']} ({r['column_unsettled']})"
-        lines.append("| " + " | ".join([r["shape"], f"{r['I']:.4f}", f"{r['I_eff']:.4f}", runs]
+        lines.append("| " + " | ".join([r["shape"], _bracket(r["I_bracket"]), _bracket(r["I_eff_bracket"]), runs]
                                        + [_cell(r[key]) for _, key, _ in MEASURES]) + " |")
     lines += ["", "## Trends against I_eff (Spearman's rho of the shape means, permutation p, Holm-adjusted)", "",
               "| measure | family | n shapes | rho | p | p (Holm) |", "|---|---|---|---|---|---|"]
