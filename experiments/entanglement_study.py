@@ -49,8 +49,8 @@ from pathlib import Path
 import numpy as np
 
 from perifem.io.provenance import code_version
-from perifem.studies.bulk import (BulkSettings, Job, column_scene_text, phi_of, row_of, run_all, settle_scene,
-                                  study_shapes)
+from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text, control_settings,
+                                  finished_summary, phi_of, row_of, run_all, settle_scene, study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,39 +66,51 @@ WORK = ROOT / "results" / "entanglement_study"
 
 
 # %%
-def settle_jobs(shapes, s: BulkSettings, work: Path) -> list[tuple]:
-    """(shape, replicate, Job) of every settle pile."""
-    return [(sh, k, Job(settle_scene(sh, s, k), work / "settle" / f"{sh.slug}_r{k}"))
-            for k in range(s.seeds) for sh in shapes]
+def settle_jobs(entries: list[tuple], work: Path) -> list[tuple]:
+    """(shape, settings, replicate, Job) of every settle pile of the (shape, settings) entries."""
+    seeds = max(st.seeds for _, st in entries)
+    return [(sh, st, k, Job(settle_scene(sh, st, k), _folder(work, "settle", sh, st, k)))
+            for k in range(seeds) for sh, st in entries if k < st.seeds]
 
 
-def column_jobs(shapes, s: BulkSettings, work: Path, rows: list[dict]) -> list[tuple]:
-    """(shape, replicate, Job) of every column pile, sized at the settled windowed fraction of the
-    shape's first two 400-grain replicates (shapes without them yet get none)."""
-    phi = {sh.label: phi_of(rows, sh.label) for sh in shapes}
-    return [(sh, k, Job(column_scene_text(sh, s, k, round(phi[sh.label], 3)),
-                        work / "column" / f"{sh.slug}_r{k}", ("settled", "column_height_ratio")))
-            for k in range(s.seeds) for sh in shapes if phi[sh.label] is not None]
+def column_jobs(entries: list[tuple], work: Path, rows: list[dict]) -> list[tuple]:
+    """(shape, settings, replicate, Job) of every column pile, sized at the settled windowed fraction
+    of the entry's first two 400-grain replicates (entries without them yet get none)."""
+    phi = {sh.label + st.label_suffix: phi_of(rows, sh.label + st.label_suffix) for sh, st in entries}
+    seeds = max(st.seeds for _, st in entries)
+    return [(sh, st, k, Job(column_scene_text(sh, st, k, round(phi[sh.label + st.label_suffix], 3)),
+                            _folder(work, "column", sh, st, k), ("settled", "column_height_ratio")))
+            for k in range(seeds) for sh, st in entries if k < st.seeds and phi[sh.label + st.label_suffix] is not None]
 
 
-def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool) -> list[dict]:
-    """Run the jobs; one row per job (finished ones reused)."""
+def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
+    return work / (f"control_{st.variant}" if st.variant else ".") / kind / f"{shape.slug}_r{k}"
+
+
+def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True) -> list[dict]:
+    """Run the jobs (``run=False``: only collect the finished ones); one row per job done."""
     rows: dict[Path, dict] = {}
     t0 = time.perf_counter()
 
     def done(job: Job, summary: dict) -> None:
-        shape, k = next((sh, k) for sh, k, j in jobs if j is job)
-        rows[job.folder] = row_of(shape, k, summary, kind)
+        shape, st, k = next((sh, st, k) for sh, st, k, j in jobs if j is job)
+        rows[job.folder] = row_of(shape, k, summary, kind, st.variant)
         if not quiet:
             r = rows[job.folder]
             shown = ", ".join(f"{name} {_num(r.get(key))}" for name, key in
                               (("phi_w", "packing_fraction_window"), ("dh_w", "window_height_change"),
                                ("Z", "coordination_number"), ("column", "column_height_ratio")))
-            print(f"{kind} {shape.label:22s} r{k}: {shown}, settled {r['settled']}, {r['steps']} steps, "
+            print(f"{kind} {r['shape']:22s} r{k}: {shown}, settled {r['settled']}, {r['steps']} steps, "
                   f"{r['wall_seconds']:.0f} s ({len(rows)}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)", flush=True)
 
-    run_all([j for _, _, j in jobs], workers=workers, done=done)
-    return [rows[j.folder] for _, _, j in jobs]
+    if run:
+        run_all([j for *_, j in jobs], workers=workers, done=done)
+    else:
+        for *_, job in jobs:
+            summary = finished_summary(job)
+            if summary is not None:
+                done(job, {**summary, "wall_seconds": None})
+    return [rows[j.folder] for *_, j in jobs if j.folder in rows]
 
 
 def _num(value) -> str:
@@ -118,6 +130,9 @@ def main() -> int:
     ap.add_argument("--grains", type=int, default=None, help="grains per settle pile (default 400)")
     ap.add_argument("--workers", type=int, default=2, help="runs at a time, one core each")
     ap.add_argument("--quick", action="store_true", help="40 grains, two crosses, 2 replicates")
+    ap.add_argument("--controls", action="store_true", help="also the controls of the crosses: contact radius "
+                    "0.75 and 1.25 times, grains scaled to one area or one outer radius")
+    ap.add_argument("--control-seeds", type=int, default=5, help="replicates per control (default 5)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()
@@ -127,39 +142,32 @@ def main() -> int:
         s = replace(s, grains=40, seeds=2, t_end=0.2, column_width_grains=5.0)
         shapes = [shapes[0], shapes[args.per_family - 1]]
     s = replace(s, seeds=args.seeds or s.seeds, grains=args.grains or s.grains)
+    entries = [(sh, s) for sh in shapes]
+    if args.controls:  # the crosses again, each control with its own draws
+        crosses = [sh for sh in shapes if sh.family == "cross"]
+        reference = crosses[len(crosses) // 2]
+        entries += [(sh, replace(control_settings(sh, s, c, reference), seeds=args.control_seeds))
+                    for c in CONTROLS for sh in crosses]
     out = args.out or (OUT / "quick" if args.quick else OUT)
     work = WORK / ("quick" if args.quick else f"n{s.grains}")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    acc = certified_table(shapes, s, out / "accessibility.json") if args.part in ("all", "accessibility", "report") \
+    acc = certified_table(entries, out / "accessibility.json") if args.part in ("all", "accessibility", "report") \
         else None
     rows: list[dict] = []
-    if args.part in ("all", "settle", "column", "report"):
-        rows = run_part(settle_jobs(shapes, s, work), "settle", args.workers, args.quiet or args.part == "report") \
-            if args.part != "report" else _finished_rows(settle_jobs(shapes, s, work), "settle")
-    if args.part in ("all", "column"):
-        rows += run_part(column_jobs(shapes, s, work, rows), "column", args.workers, args.quiet)
-    elif args.part == "report":
-        rows += _finished_rows(column_jobs(shapes, s, work, rows), "column")
+    if args.part != "accessibility":
+        rows = run_part(settle_jobs(entries, work), "settle", args.workers, args.quiet,
+                        run=args.part in ("all", "settle"))
+        rows += run_part(column_jobs(entries, work, rows), "column", args.workers, args.quiet,
+                         run=args.part in ("all", "column"))
     if acc is not None and args.part in ("all", "report"):
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
-                            "code": code_version(), "seconds": time.perf_counter() - t0}
-        text = report(rows, shapes, acc, s, meta, out, ROOT / "experiments" / "results" / "settling_study" / "summary.json")
-        write_figures(rows, shapes, acc, out)
+                            "controls": list(CONTROLS) if args.controls else [], "code": code_version(),
+                            "seconds": time.perf_counter() - t0}
+        text = report(rows, entries, acc, meta, out, ROOT / "experiments" / "results" / "settling_study" / "summary.json")
+        write_figures(rows, entries, acc, out)
         print(text)
     return 0
-
-
-def _finished_rows(jobs: list[tuple], kind: str) -> list[dict]:
-    """Rows of the finished jobs only (``--part report`` runs nothing)."""
-    from perifem.studies.bulk import _finished
-
-    out = []
-    for sh, k, job in jobs:
-        summary = _finished(job)
-        if summary is not None:
-            out.append(row_of(sh, k, {**summary, "wall_seconds": None}, kind))
-    return out
 
 
 if __name__ == "__main__":

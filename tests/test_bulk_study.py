@@ -80,7 +80,8 @@ def test_shape_statistics_leave_out_unsettled_runs_and_trend_tests_see_a_monoton
     acc = {sh.label: {"I": [0.01 * i, 0.01 * i + 1e-3], "I_eff": [0.02 * i, 0.02 * i + 1e-3]}
            for i, sh in enumerate(shapes)}
     rows = _rows(shapes, [0.3 + 0.05 * i for i in range(6)])
-    table = shape_rows(rows, shapes, acc)
+    entries = [(sh, BulkSettings()) for sh in shapes]
+    table = shape_rows(rows, entries, acc)
     assert table[2]["packing_fraction_window"]["mean"] == pytest.approx(0.4)
     lo, hi = table[2]["packing_fraction_window"]["ci"]
     assert lo < 0.4 < hi and hi - lo < 0.03
@@ -93,9 +94,32 @@ def test_shape_statistics_leave_out_unsettled_runs_and_trend_tests_see_a_monoton
     assert "| cross hook=0.75 | 0.0105 ± 0.0005 | 0.0205 ± 0.0005 | 3 (0) / 0 (0) |" in text
     assert "Code abc." in text and "| settled packing fraction (windowed) | all | 6 | +1.00 |" in text
     # the first two replicates unsettled: only the third counts, and its interval is undefined
-    unsettled = shape_rows(_rows(shapes, [0.3] * 6, settled=False), shapes, acc)
+    unsettled = shape_rows(_rows(shapes, [0.3] * 6, settled=False), entries, acc)
     assert unsettled[0]["packing_fraction_window"]["n"] == 1 and unsettled[0]["settle_unsettled"] == 2
     assert unsettled[0]["packing_fraction_window"]["ci"] is None
     # the column piles are sized from the first two replicates (settled or not) only
     assert phi_of(rows, shapes[0].label) == pytest.approx(0.3 - 0.005)
     assert phi_of(rows[:1], shapes[0].label) is None
+
+
+def test_controls_hold_area_or_outer_radius_or_move_the_contact_radius():
+    from perifem.studies.bulk import CONTROLS, control_settings
+    from perifem.studies.settling import circumradius
+
+    s = BulkSettings()
+    crosses = [sh for sh in study_shapes(3) if sh.family == "cross"]
+    ref = crosses[1]
+    for sh in crosses:
+        area = control_settings(sh, s, "area", ref)
+        assert grain_area(sh) * area.size**2 == pytest.approx(grain_area(ref) * s.size**2, rel=1e-12)
+        outer = control_settings(sh, s, "circumradius", ref)
+        assert circumradius(sh) * outer.size == pytest.approx(circumradius(ref) * s.size, rel=1e-12)
+        assert area.mesh_size == s.mesh_size and area.contact_radius == s.contact_radius  # same node spacing, Rc
+        rc = control_settings(sh, s, "rc1.25", ref)
+        assert rc.contact_radius == pytest.approx(1.25 * s.contact_radius) and rc.size == s.size
+        seeds = {validate(tomllib.loads(settle_scene(sh, control_settings(sh, s, c, ref), 0)), source="c").packing.seed
+                 for c in CONTROLS}
+        seeds.add(validate(tomllib.loads(settle_scene(sh, s, 0)), source="m").packing.seed)
+        assert len(seeds) == len(CONTROLS) + 1  # every control draws its own start
+    with pytest.raises(ValueError, match="not one of"):
+        control_settings(crosses[0], s, "volume", ref)

@@ -35,8 +35,8 @@ from typing import Callable, Iterable
 from perifem.studies.design import grains_for_aspect, replicate_seed
 from perifem.studies.settling import DEG, GRAIN, Shape, circumradius, grain_area
 
-__all__ = ["BulkSettings", "study_shapes", "settle_scene", "column_scene_text", "column_grains", "Job",
-           "run_folder", "run_all", "ROW_KEYS", "row_of"]
+__all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "column_scene_text",
+           "column_grains", "Job", "finished_summary", "run_folder", "run_all", "ROW_KEYS", "row_of", "phi_of"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,12 @@ class BulkSettings:
     column_time: float = 0.1
     every: int = 2000
     checkpoint_every: int = 20000
+    variant: str = ""
+
+    @property
+    def label_suffix(self) -> str:
+        """`` (variant)`` for a control run, empty for the main study."""
+        return f" ({self.variant})" if self.variant else ""
 
     @property
     def contact_radius(self) -> float:
@@ -150,9 +156,30 @@ def settle_scene(shape: Shape, s: BulkSettings, replicate: int) -> str:
     width = _width(shape, s, s.width_grains)
     r = circumradius(shape) * s.size + s.contact_radius
     fill = s.grains * grain_area(shape) * s.size**2 / (s.phi0 * (width - 2 * r))
-    text = _box(width, 1.1 * fill + 6 * r, f"packing_fraction = {s.phi0!r}\n", replicate_seed(shape.label, replicate),
-                "deposition", f"entanglement study: {shape.label}, replicate {replicate}")
+    label = shape.label + s.label_suffix  # a control draws its own positions and orientations
+    text = _box(width, 1.1 * fill + 6 * r, f"packing_fraction = {s.phi0!r}\n", replicate_seed(label, replicate),
+                "deposition", f"entanglement study: {label}, replicate {replicate}")
     return text + _common(shape, s, s.grains)
+
+
+#: The controls: contact radius 0.75 and 1.25 times the study's (the shapes' I_eff move with it),
+#: and grains scaled to the reference shape's area or outer radius (the node spacing, hence Rc, kept).
+CONTROLS = ("rc0.75", "rc1.25", "area", "circumradius")
+
+
+def control_settings(shape: Shape, s: BulkSettings, control: str, reference: Shape) -> BulkSettings:
+    """The settings of ``shape`` in the control run ``control`` (one of :data:`CONTROLS`):
+    ``rcF`` multiplies the contact radius factor by F; ``area`` and ``circumradius`` scale the grain
+    size so that its area or its outer radius is that of ``reference`` at the study's size."""
+    if control.startswith("rc"):
+        return replace(s, rc_factor=s.rc_factor * float(control[2:]), variant=control)
+    if control == "area":
+        scale = math.sqrt(grain_area(reference) / grain_area(shape))
+    elif control == "circumradius":
+        scale = circumradius(reference) / circumradius(shape)
+    else:
+        raise ValueError(f"control {control!r} is not one of {', '.join(CONTROLS)}")
+    return replace(s, size=s.size * scale, variant=control)
 
 
 def column_grains(shape: Shape, s: BulkSettings, phi: float) -> int:
@@ -179,7 +206,8 @@ class Job:
     require: tuple[str, ...] = ("settled",)
 
 
-def _finished(job: Job) -> dict | None:
+def finished_summary(job: Job) -> dict | None:
+    """The summary of ``job``'s finished run in its folder (same scene text, complete), or None."""
     path, done = job.folder / "scene.toml", job.folder / "summary.json"
     if not (done.exists() and path.exists() and path.read_text() == job.text):
         return None
@@ -193,7 +221,7 @@ def run_folder(job: Job, perifem: str | None = None, ranks: int = 1) -> dict:
     """Run ``job`` with ``perifem run`` in a fresh process (``ranks`` MPI ranks), or return the summary
     of the identical finished run in its folder; a run with a checkpoint and no complete summary
     resumes from it. Returns the summary with ``wall_seconds`` (0 for a reused run)."""
-    summary = _finished(job)
+    summary = finished_summary(job)
     if summary is not None:
         return {**summary, "wall_seconds": 0.0}
     job.folder.mkdir(parents=True, exist_ok=True)
@@ -210,7 +238,7 @@ def run_folder(job: Job, perifem: str | None = None, ranks: int = 1) -> dict:
         code = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy()).returncode
     if code != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed (exit {code}); see {job.folder / 'run.log'}")
-    summary = _finished(job)
+    summary = finished_summary(job)
     if summary is None:
         raise RuntimeError(f"{job.folder}: the run ended without a complete summary.json")
     return {**summary, "wall_seconds": time.perf_counter() - t0}
@@ -241,12 +269,14 @@ ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "de
             "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
 
 
-def row_of(shape: Shape, replicate: int, summary: dict, kind: str) -> dict:
-    """One table row: the shape, the replicate, ``kind`` ("settle" or "column") and :data:`ROW_KEYS`;
-    ``window_height_change`` is the change of the windowed height (from the grain area over width
-    times the windowed fraction: the same for every start at one phi0, unlike the node maximum)."""
-    row = {"shape": shape.label, "family": shape.family, "param": shape.param, "value": shape.value,
-           "replicate": replicate, "kind": kind, "wall_seconds": summary.get("wall_seconds")}
+def row_of(shape: Shape, replicate: int, summary: dict, kind: str, variant: str = "") -> dict:
+    """One table row: the shape (its label with `` (variant)`` for a control), the replicate,
+    ``kind`` ("settle" or "column") and :data:`ROW_KEYS`; ``window_height_change`` is the change
+    of the windowed height (from the grain area over width times the windowed fraction: the same
+    for every start at one phi0, unlike the node maximum)."""
+    row = {"shape": shape.label + (f" ({variant})" if variant else ""), "family": shape.family, "param": shape.param,
+           "value": shape.value, "variant": variant, "replicate": replicate, "kind": kind,
+           "wall_seconds": summary.get("wall_seconds")}
     row.update({k: summary.get(k) for k in ROW_KEYS})
     row["code"] = (summary.get("provenance") or {}).get("code")
     h0, h = summary.get("height_window_initial"), summary.get("height_window")

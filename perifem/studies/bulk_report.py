@@ -36,15 +36,16 @@ MEASURES = (
 )
 
 
-def certified_table(shapes: list, s, cache: Path, width: float = 1e-3) -> dict[str, dict]:
-    """Per shape label: ``I`` and ``I_eff`` (certified brackets, width ``width``) with their point
-    estimates and seconds; computed once and kept in ``cache``."""
+def certified_table(entries: list, cache: Path, width: float = 1e-3) -> dict[str, dict]:
+    """Per (shape, settings) entry, under the shape's label (with a control's suffix): ``I`` and
+    ``I_eff`` (certified brackets asked to width ``width``; I_eff of the shape dilated by Rc / 2 in
+    its own units) with their point estimates and seconds; computed once and kept in ``cache``."""
     from perifem.accessibility.certified import accessibility_certified_family
 
     table = json.loads(cache.read_text()) if cache.exists() else {}
-    offset = s.contact_radius / 2 / s.size
-    for sh in shapes:
-        row = table.get(sh.label)
+    for sh, s in entries:
+        key, offset = sh.label + s.label_suffix, s.contact_radius / 2 / s.size
+        row = table.get(key)
         if row is not None and row.get("offset") == offset and row.get("width") == width:
             continue
         row = {"offset": offset, "width": width}
@@ -53,7 +54,7 @@ def certified_table(shapes: list, s, cache: Path, width: float = 1e-3) -> dict[s
             row[name] = r.extra["bracket"]["inaccessibility"]
             row[f"{name}_estimate"] = r.extra["estimate"]["inaccessibility"]
             row[f"{name}_seconds"] = r.seconds
-        table[sh.label] = row
+        table[key] = row
         cache.write_text(json.dumps(table, indent=1))
     return table
 
@@ -63,21 +64,22 @@ def _values(rows: list[dict], label: str, kind: str, key: str) -> np.ndarray:
     return np.array([v for v in vals if v is not None and math.isfinite(v)], float)
 
 
-def shape_rows(rows: list[dict], shapes: list, acc: dict) -> list[dict]:
-    """Per shape: I, I_eff (bracket midpoints and brackets), and for each measure of
-    :data:`MEASURES` its mean, 95 % bootstrap interval and count over the settled replicates; the
-    counts of runs and of unsettled runs per kind."""
+def shape_rows(rows: list[dict], entries: list, acc: dict) -> list[dict]:
+    """Per (shape, settings) entry: I, I_eff (bracket midpoints and brackets), and for each measure
+    of :data:`MEASURES` its mean, 95 % bootstrap interval and count over the settled replicates;
+    the counts of runs and of unsettled runs per kind."""
     out = []
-    for sh in shapes:
-        row = {"shape": sh.label, "family": sh.family, "value": sh.value,
-               "I": float(np.mean(acc[sh.label]["I"])), "I_bracket": acc[sh.label]["I"],
-               "I_eff": float(np.mean(acc[sh.label]["I_eff"])), "I_eff_bracket": acc[sh.label]["I_eff"]}
+    for sh, s in entries:
+        label = sh.label + s.label_suffix
+        row = {"shape": label, "family": sh.family, "value": sh.value, "variant": s.variant,
+               "I": float(np.mean(acc[label]["I"])), "I_bracket": acc[label]["I"],
+               "I_eff": float(np.mean(acc[label]["I_eff"])), "I_eff_bracket": acc[label]["I_eff"]}
         for kind in ("settle", "column"):
-            mine = [r for r in rows if r["shape"] == sh.label and r["kind"] == kind]
+            mine = [r for r in rows if r["shape"] == label and r["kind"] == kind]
             row[f"{kind}_runs"] = len(mine)
             row[f"{kind}_unsettled"] = sum(1 for r in mine if not r.get("settled"))
         for kind, key, _ in MEASURES:
-            v = _values(rows, sh.label, kind, key)
+            v = _values(rows, label, kind, key)
             ci = bootstrap_ci(v) if len(v) >= 2 else None
             row[key] = {"mean": float(v.mean()) if len(v) else None, "n": int(len(v)),
                         "ci": [ci.low, ci.high] if ci is not None else None}
@@ -87,7 +89,9 @@ def shape_rows(rows: list[dict], shapes: list, acc: dict) -> list[dict]:
 
 def trend_tests(table: list[dict], against: str = "I_eff") -> list[dict]:
     """Spearman's rho of each measure's shape means against ``against``, pooled over the families
-    and per family, with permutation p-values and Holm's adjustment over all of them."""
+    and per family, with permutation p-values and Holm's adjustment over all of them (the main
+    study's shapes; controls are compared in their own table)."""
+    table = [r for r in table if not r.get("variant")]
     tests = []
     for kind, key, label in MEASURES:
         for family in (None, "cross", "cshape", "pacman"):
@@ -188,11 +192,12 @@ def _runs_code(rows: list[dict], report_code: dict | None) -> dict | None:
             "run_commits": commits}
 
 
-def report(rows: list[dict], shapes: list, acc: dict, s, meta: dict, out: Path,
+def report(rows: list[dict], entries: list, acc: dict, meta: dict, out: Path,
            small_summary: Path | None = None) -> str:
-    """Write ``runs.json``, ``summary.json`` and ``table.md`` into ``out``; return the table text.
-    ``small_summary``: the 30-grain study's summary.json, compared with where both have a measure."""
-    table = shape_rows(rows, shapes, acc)
+    """Write ``runs.json``, ``summary.json`` and ``table.md`` into ``out`` for the (shape, settings)
+    ``entries`` (the main study's and the controls'); return the table text. ``small_summary``: the
+    30-grain study's summary.json, compared with where both have a measure."""
+    table = shape_rows(rows, entries, acc)
     tests = trend_tests(table)
     compare = small_study_comparison(tests, small_summary) if small_summary is not None else []
     meta = {**meta}
@@ -206,15 +211,16 @@ def report(rows: list[dict], shapes: list, acc: dict, s, meta: dict, out: Path,
     return text
 
 
-def write_figures(rows: list[dict], shapes: list, acc: dict, out: Path) -> None:
+def write_figures(rows: list[dict], entries: list, acc: dict, out: Path) -> None:
     """``figure12.png`` (windowed height change against I_eff, per family, replicates and means with
-    95 % intervals) and ``measures.png`` (every measure of :data:`MEASURES` the same way)."""
+    95 % intervals) and ``measures.png`` (every measure of :data:`MEASURES` the same way), for the
+    main study's entries (no controls)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    table = shape_rows(rows, shapes, acc)
+    table = shape_rows(rows, [(sh, st) for sh, st in entries if not st.variant], acc)
     colours = {"cross": "tab:blue", "cshape": "tab:orange", "pacman": "tab:green"}
 
     def panel(ax, kind: str, key: str, label: str) -> None:
