@@ -10,20 +10,31 @@
 #
 # * 400 rigid grains per pile, in a box 18 outer diameters wide (floor and two side planes);
 # * every shape starts from the same bulk packing fraction phi0 = 0.15 (a dilute random
-#   deposition), so the height change carries information about the settled state only;
+#   deposition, `packing.method = "deposition"`), so the height change carries information about
+#   the settled state only: with the windowed heights it is exactly 1 - phi0 / phi;
 # * 10 replicates per shape, each with its own positions and orientations (seeds drawn from the
 #   shape's label and the replicate number);
 # * crosses (arm 1, width 0.25) with hook 0.25-1.25, C-shapes (inner radius 0.75) with mouth
-#   20-60 deg, pacmen with mouth 20-90 deg: `--per-family` evenly spaced values (default 5);
+#   20-60 deg, pacmen with mouth 20-90 deg: `--per-family` evenly spaced values (default 3; 5 adds
+#   the values between, and reuses the runs of the 3);
 # * the free-standing column is a separate pile of height over width 1 at the shape's settled
-#   windowed fraction (8 diameters wide), so every shape stands the same aspect ratio; those piles
-#   are small enough for the kinematic interlocking measures;
-# * the inaccessibility is the certified bracket (width 1e-3) of the nominal shape and of the
-#   contact-effective shape D + disk(Rc/2);
+#   windowed fraction (8 diameters wide, side walls removed for 0.1 s after it settles), so every
+#   shape stands the same aspect ratio; those piles are small enough (at most ~100 grains) for the
+#   kinematic interlocking measures (interlocked pairs, grains locked in by their neighbours);
+# * the inaccessibility is the certified bracket (asked width 1e-3) of the nominal shape and of
+#   the contact-effective shape D + disk(Rc/2);
 # * statistics at the shape level: per-shape means with 95 % bootstrap intervals over the
 #   replicates, Spearman's rank correlation of the shape means against I_eff with permutation
 #   p-values, Holm's correction over every test made; unsettled runs are counted apart and left
 #   out of the means.
+#
+# The grains: size 1 mm (the family's unit outer radius), contact node spacing h = 0.2 mm, contact
+# radius Rc = 0.95 h, Kn = 2e21 N/m^7 (the deepest penetration of every run is reported), density
+# 1200 kg/m^3, friction 0.5, restitution 0.5, g = 9.81 m/s^2; a run stops once every grain's
+# kinetic energy stays below that of the grain moving at 1 mm/s for 0.01 s (at most 0.6 s).
+# `--controls` adds the crosses again with the contact radius 0.75 and 1.25 times, and scaled to
+# one area or one outer radius (5 replicates each); `--pd-check` adds 100-grain piles of the two
+# extreme crosses with peridynamic grains (K = 2e6 Pa) and with rigid grains from the same starts.
 #
 # Run from the repository root (each part skips what is finished, so an interrupted study
 # continues where it stopped):
@@ -50,7 +61,8 @@ import numpy as np
 
 from perifem.io.provenance import code_version
 from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text, control_settings,
-                                  finished_summary, phi_of, row_of, run_all, settle_scene, study_shapes)
+                                  finished_summary, pd_check_settings, phi_of, row_of, run_all, settle_scene,
+                                  study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,7 +137,7 @@ def _num(value) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description="The 400-grain entanglement study")
     ap.add_argument("--part", choices=("all", "accessibility", "settle", "column", "report"), default="all")
-    ap.add_argument("--per-family", type=int, default=5, help="shapes per family (default 5)")
+    ap.add_argument("--per-family", type=int, default=3, help="shapes per family (default 3)")
     ap.add_argument("--seeds", type=int, default=None, help="replicates per shape (default 10)")
     ap.add_argument("--grains", type=int, default=None, help="grains per settle pile (default 400)")
     ap.add_argument("--workers", type=int, default=2, help="runs at a time, one core each")
@@ -133,6 +145,8 @@ def main() -> int:
     ap.add_argument("--controls", action="store_true", help="also the controls of the crosses: contact radius "
                     "0.75 and 1.25 times, grains scaled to one area or one outer radius")
     ap.add_argument("--control-seeds", type=int, default=5, help="replicates per control (default 5)")
+    ap.add_argument("--pd-check", action="store_true", help="also 100-grain piles of two crosses, 2 replicates, "
+                    "with peridynamic and with rigid grains from the same starts")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()
@@ -148,23 +162,30 @@ def main() -> int:
         reference = crosses[len(crosses) // 2]
         entries += [(sh, replace(control_settings(sh, s, c, reference), seeds=args.control_seeds))
                     for c in CONTROLS for sh in crosses]
+    checks = []
+    if args.pd_check:  # two crosses, 100 grains, 2 replicates: peridynamic and rigid grains from the same starts
+        crosses = [sh for sh in shapes if sh.family == "cross"]
+        rigid, pd = pd_check_settings(replace(s, seeds=2))
+        checks = [(sh, st) for sh in (crosses[0], crosses[-1]) for st in (rigid, pd)]
     out = args.out or (OUT / "quick" if args.quick else OUT)
     work = WORK / ("quick" if args.quick else f"n{s.grains}")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    acc = certified_table(entries, out / "accessibility.json") if args.part in ("all", "accessibility", "report") \
-        else None
+    acc = certified_table(entries + checks, out / "accessibility.json") \
+        if args.part in ("all", "accessibility", "report") else None
     rows: list[dict] = []
     if args.part != "accessibility":
-        rows = run_part(settle_jobs(entries, work), "settle", args.workers, args.quiet,
+        rows = run_part(settle_jobs(entries + checks, work), "settle", args.workers, args.quiet,
                         run=args.part in ("all", "settle"))
         rows += run_part(column_jobs(entries, work, rows), "column", args.workers, args.quiet,
                          run=args.part in ("all", "column"))
     if acc is not None and args.part in ("all", "report"):
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
-                            "controls": list(CONTROLS) if args.controls else [], "code": code_version(),
+                            "controls": list(CONTROLS) if args.controls else [], "pd_check": bool(checks),
+                            "code": code_version(),
                             "seconds": time.perf_counter() - t0}
-        text = report(rows, entries, acc, meta, out, ROOT / "experiments" / "results" / "settling_study" / "summary.json")
+        text = report(rows, entries + checks, acc, meta, out,
+                      ROOT / "experiments" / "results" / "settling_study" / "summary.json")
         write_figures(rows, entries, acc, out)
         print(text)
     return 0

@@ -35,7 +35,7 @@ from typing import Callable, Iterable
 from perifem.studies.design import grains_for_aspect, replicate_seed
 from perifem.studies.settling import DEG, GRAIN, Shape, circumradius, grain_area
 
-__all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "column_scene_text",
+__all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "pd_check_settings", "column_scene_text",
            "column_grains", "Job", "finished_summary", "run_folder", "run_all", "ROW_KEYS", "row_of", "phi_of"]
 
 
@@ -71,11 +71,18 @@ class BulkSettings:
     every: int = 2000
     checkpoint_every: int = 20000
     variant: str = ""
+    draws: str | None = None
 
     @property
     def label_suffix(self) -> str:
-        """`` (variant)`` for a control run, empty for the main study."""
+        """`` (variant)`` for a control or check run, empty for the main study."""
         return f" ({self.variant})" if self.variant else ""
+
+    @property
+    def seed_suffix(self) -> str:
+        """What the replicate seeds are drawn from beside the shape's label: ``draws`` when given
+        (runs that must start alike, e.g. rigid and peridynamic grains), else the variant's suffix."""
+        return self.label_suffix if self.draws is None else f" ({self.draws})"
 
     @property
     def contact_radius(self) -> float:
@@ -157,7 +164,8 @@ def settle_scene(shape: Shape, s: BulkSettings, replicate: int) -> str:
     r = circumradius(shape) * s.size + s.contact_radius
     fill = s.grains * grain_area(shape) * s.size**2 / (s.phi0 * (width - 2 * r))
     label = shape.label + s.label_suffix  # a control draws its own positions and orientations
-    text = _box(width, 1.1 * fill + 6 * r, f"packing_fraction = {s.phi0!r}\n", replicate_seed(label, replicate),
+    seed = replicate_seed(shape.label + s.seed_suffix, replicate)
+    text = _box(width, 1.1 * fill + 6 * r, f"packing_fraction = {s.phi0!r}\n", seed,
                 "deposition", f"entanglement study: {label}, replicate {replicate}")
     return text + _common(shape, s, s.grains)
 
@@ -180,6 +188,15 @@ def control_settings(shape: Shape, s: BulkSettings, control: str, reference: Sha
     else:
         raise ValueError(f"control {control!r} is not one of {', '.join(CONTROLS)}")
     return replace(s, size=s.size * scale, variant=control)
+
+
+def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6) -> tuple[BulkSettings, BulkSettings]:
+    """The peridynamic check: ``grains`` grains as peridynamic PMB grains of bulk modulus ``K`` (Pa:
+    soft enough for a step near the rigid one's, stiff enough for contact strains below ~1e-3)
+    and the same piles with rigid grains, both from the same draws."""
+    draws = f"n{grains}"
+    return (replace(s, grains=grains, model="rigid", variant=f"rigid {grains}", draws=draws),
+            replace(s, grains=grains, model="peridynamic", K=K, variant=f"pd {grains}", draws=draws))
 
 
 def column_grains(shape: Shape, s: BulkSettings, phi: float) -> int:
