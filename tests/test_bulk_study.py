@@ -123,3 +123,16 @@ def test_controls_hold_area_or_outer_radius_or_move_the_contact_radius():
         assert len(seeds) == len(CONTROLS) + 1  # every control draws its own start
     with pytest.raises(ValueError, match="not one of"):
         control_settings(crosses[0], s, "volume", ref)
+
+
+def test_pd_check_starts_rigid_and_peridynamic_piles_alike():
+    from perifem.studies.bulk import pd_check_settings
+
+    s = BulkSettings()
+    rigid, pd = pd_check_settings(s)
+    sh = study_shapes(3)[0]
+    a = validate(tomllib.loads(settle_scene(sh, rigid, 1)), source="r")
+    b = validate(tomllib.loads(settle_scene(sh, pd, 1)), source="p")
+    assert (a.model.kind, b.model.kind) == ("rigid", "peridynamic") and a.grains[0].count == b.grains[0].count == 100
+    assert a.packing.seed == b.packing.seed and a.packing.container == b.packing.container
+    assert a.packing.seed != validate(tomllib.loads(settle_scene(sh, s, 1)), source="m").packing.seed
