@@ -18,7 +18,7 @@
 #   20-60 deg, pacmen with mouth 20-90 deg: `--per-family` evenly spaced values (default 3; 5 adds
 #   the values between, and reuses the runs of the 3);
 # * the free-standing column is a separate pile of height over width 1 at the shape's settled
-#   windowed fraction (8 diameters wide, side walls removed for 0.1 s after it settles), so every
+#   windowed fraction (7 diameters wide, side walls removed for 0.1 s after it settles), so every
 #   shape stands the same aspect ratio; those piles are small enough (at most ~100 grains) for the
 #   kinematic interlocking measures (interlocked pairs, grains locked in by their neighbours);
 # * the inaccessibility is the certified bracket (asked width 1e-3) of the nominal shape and of

@@ -66,7 +66,7 @@ class BulkSettings:
     t_end: float = 0.6
     skin: float = 1.0
     column_aspect: float = 1.0
-    column_width_grains: float = 8.0
+    column_width_grains: float = 7.0
     column_time: float = 0.1
     every: int = 2000
     checkpoint_every: int = 20000
