@@ -113,15 +113,15 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
                               (("phi_w", "packing_fraction_window"), ("dh_w", "window_height_change"),
                                ("Z", "coordination_number"), ("column", "column_height_ratio")))
             print(f"{kind} {r['shape']:22s} r{k}: {shown}, settled {r['settled']}, {r['steps']} steps, "
-                  f"{r['wall_seconds']:.0f} s ({len(rows)}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)", flush=True)
+                  f"{_num(r['wall_seconds'])} s ({len(rows)}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)", flush=True)
 
     if run:
         run_all([j for *_, j in jobs], workers=workers, done=done)
     else:
-        for *_, job in jobs:
+        for shape, st, k, job in jobs:
             summary = finished_summary(job)
             if summary is not None:
-                done(job, {**summary, "wall_seconds": None})
+                rows[job.folder] = row_of(shape, k, {**summary, "wall_seconds": None}, kind, st.variant)
     return [rows[j.folder] for *_, j in jobs if j.folder in rows]
 
 
