@@ -296,6 +296,8 @@ def row_of(shape: Shape, replicate: int, summary: dict, kind: str, variant: str 
            "wall_seconds": summary.get("wall_seconds")}
     row.update({k: summary.get(k) for k in ROW_KEYS})
     row["code"] = (summary.get("provenance") or {}).get("code")
+    n, undecided = summary.get("grains"), summary.get("locked_undetermined")
+    row["locked_undetermined_fraction"] = undecided / n if n and undecided is not None else None
     h0, h = summary.get("height_window_initial"), summary.get("height_window")
     row["window_height_change"] = (h0 - h) / h0 if h0 and h is not None else None
     return row

@@ -32,6 +32,7 @@ MEASURES = (
     ("settle", "hull_overlap_pairs_per_grain", "hull-overlap pairs per grain"),
     ("column", "interlocked_pairs_per_grain", "interlocked pairs per grain (column pile)"),
     ("column", "locked_fraction", "locked grains (column pile)"),
+    ("column", "locked_undetermined_fraction", "grains without a locking verdict (column pile)"),
     ("column", "column_height_ratio", "column height ratio (H/W = 1)"),
 )
 
@@ -246,9 +247,11 @@ def write_figures(rows: list[dict], entries: list, acc: dict, out: Path) -> None
     fig.tight_layout()
     fig.savefig(out / "figure12.png", dpi=150)
     plt.close(fig)
-    fig, axes = plt.subplots(3, 3, figsize=(13, 11))
+    fig, axes = plt.subplots(4, 3, figsize=(13, 14))
     for ax, m in zip(axes.ravel(), MEASURES):
         panel(ax, *m)
+    for ax in axes.ravel()[len(MEASURES):]:
+        ax.axis("off")
     axes[0, 0].legend()
     fig.tight_layout()
     fig.savefig(out / "measures.png", dpi=120)
