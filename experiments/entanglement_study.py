@@ -99,8 +99,10 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
     return work / (f"control_{st.variant}" if st.variant else ".") / kind / f"{shape.slug}_r{k}"
 
 
-def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True) -> list[dict]:
-    """Run the jobs (``run=False``: only collect the finished ones); one row per job done."""
+def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
+             rerun_stale: bool = False) -> list[dict]:
+    """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
+    finished ones whose recorded code no longer matches); one row per job done."""
     rows: dict[Path, dict] = {}
     t0 = time.perf_counter()
 
@@ -116,7 +118,7 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
                   f"{_num(r['wall_seconds'])} s ({len(rows)}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)", flush=True)
 
     if run:
-        run_all([j for *_, j in jobs], workers=workers, done=done)
+        run_all([j for *_, j in jobs], workers=workers, done=done, rerun_stale=rerun_stale)
     else:
         for shape, st, k, job in jobs:
             summary = finished_summary(job)
@@ -149,6 +151,8 @@ def main() -> int:
                     "with peridynamic and with rigid grains from the same starts")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--rerun-stale", action="store_true", help="run again the finished runs whose recorded code "
+                    "no longer matches (made from changed code, or before a later commit touched the solver)")
     args = ap.parse_args()
     s = BulkSettings()
     shapes = study_shapes(args.per_family)
@@ -176,9 +180,9 @@ def main() -> int:
     rows: list[dict] = []
     if args.part != "accessibility":
         rows = run_part(settle_jobs(entries + checks, work), "settle", args.workers, args.quiet,
-                        run=args.part in ("all", "settle"))
+                        run=args.part in ("all", "settle"), rerun_stale=args.rerun_stale)
         rows += run_part(column_jobs(entries, work, rows), "column", args.workers, args.quiet,
-                         run=args.part in ("all", "column"))
+                         run=args.part in ("all", "column"), rerun_stale=args.rerun_stale)
     if acc is not None and args.part in ("all", "report"):
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
                             "controls": list(CONTROLS) if args.controls else [], "pd_check": bool(checks),

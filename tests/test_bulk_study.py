@@ -57,6 +57,15 @@ def test_finished_runs_are_reused_and_changed_scenes_rerun(tmp_path):
     changed = Job("description = 'y'\n", job.folder)
     with pytest.raises(RuntimeError, match="failed"):
         run_folder(changed, perifem="/bin/false")
+    # a finished run made from uncommitted code is reused, unless stale runs are asked to run again
+    stale = Job("description = 'z'\n", tmp_path / "stale")
+    stale.folder.mkdir()
+    (stale.folder / "scene.toml").write_text(stale.text)
+    (stale.folder / "summary.json").write_text(json.dumps({"settled": True, "steps": 3,
+                                                           "provenance": {"code": {"commit": "x", "dirty": True}}}))
+    assert run_folder(stale, perifem="/bin/false")["steps"] == 3
+    with pytest.raises(RuntimeError, match="failed"):
+        run_folder(stale, perifem="/bin/false", rerun_stale=True)
     incomplete = Job(job.text, tmp_path / "other", require=("settled", "column_height_ratio"))
     incomplete.folder.mkdir()
     (incomplete.folder / "scene.toml").write_text(job.text)

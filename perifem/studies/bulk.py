@@ -234,15 +234,21 @@ def finished_summary(job: Job) -> dict | None:
     return summary
 
 
-def run_folder(job: Job, perifem: str | None = None, ranks: int = 1) -> dict:
+def run_folder(job: Job, perifem: str | None = None, ranks: int = 1, rerun_stale: bool = False) -> dict:
     """Run ``job`` with ``perifem run`` in a fresh process (``ranks`` MPI ranks), or return the summary
     of the identical finished run in its folder; a run with a checkpoint and no complete summary
-    resumes from it. Returns the summary with ``wall_seconds`` (0 for a reused run)."""
+    resumes from it. ``rerun_stale``: a finished run whose recorded code no longer matches
+    (:func:`perifem.studies.provenance.stale_reason`) runs again from its start. Returns the
+    summary with ``wall_seconds`` (0 for a reused run)."""
+    from perifem.studies.provenance import stale_reason
+
     summary = finished_summary(job)
-    if summary is not None:
+    if summary is not None and not (rerun_stale and stale_reason((summary.get("provenance") or {}).get("code"))):
         return {**summary, "wall_seconds": 0.0}
     job.folder.mkdir(parents=True, exist_ok=True)
     scene = job.folder / "scene.toml"
+    if summary is not None:  # stale: from the start, not from its final checkpoint
+        (job.folder / "checkpoint.h5").unlink(missing_ok=True)
     resume = scene.exists() and scene.read_text() == job.text and (job.folder / "checkpoint.h5").exists()
     scene.write_text(job.text)
     (job.folder / "summary.json").unlink(missing_ok=True)
@@ -261,12 +267,14 @@ def run_folder(job: Job, perifem: str | None = None, ranks: int = 1) -> dict:
     return {**summary, "wall_seconds": time.perf_counter() - t0}
 
 
-def run_all(jobs: Iterable[Job], workers: int = 2, done: Callable[[Job, dict], None] | None = None) -> list[dict]:
-    """Run the jobs ``workers`` at a time (one rank each); ``done(job, summary)`` after each."""
+def run_all(jobs: Iterable[Job], workers: int = 2, done: Callable[[Job, dict], None] | None = None,
+            rerun_stale: bool = False) -> list[dict]:
+    """Run the jobs ``workers`` at a time (one rank each, :func:`run_folder`); ``done(job, summary)``
+    after each."""
     jobs = list(jobs)
 
     def one(job: Job) -> dict:
-        summary = run_folder(job)
+        summary = run_folder(job, rerun_stale=rerun_stale)
         if done is not None:
             done(job, summary)
         return summary

@@ -50,6 +50,27 @@ def _record_of(path: Path, cache: dict) -> dict | None:
     return cache[summary]
 
 
+def stale_reason(code: dict | None, code_paths: Sequence[str] = CODE_PATHS, cache: dict | None = None) -> str | None:
+    """Why a result recorded with ``code`` does not match the code now (module doc), or None.
+
+    ``cache`` (commit -> the newest later commit touching ``code_paths``) saves git calls over
+    many results."""
+    cache = {} if cache is None else cache
+    commit = code.get("commit") if code else None
+    if not commit:
+        return "no provenance"
+    if code.get("dirty"):
+        return f"uncommitted code (made at {code.get('describe') or commit})"
+    if commit not in cache:
+        known = _git("cat-file", "-e", f"{commit}^{{commit}}") is not None
+        cache[commit] = _git("log", "-1", "--format=%h %s", f"{commit}..HEAD", "--", *code_paths) if known else None
+    if cache[commit] is None:
+        return f"unknown commit {commit[:12]}"
+    if cache[commit]:
+        return f"code changed since {commit[:12]}: {cache[commit]}"
+    return None
+
+
 def stale_results(folder: str | Path, code_paths: Sequence[str] = CODE_PATHS) -> list[tuple[Path, str]]:
     """(file, reason) for every result file under ``folder`` that does not match the code (module doc).
 
@@ -62,21 +83,9 @@ def stale_results(folder: str | Path, code_paths: Sequence[str] = CODE_PATHS) ->
     newest: dict = {}
     out = []
     for path in sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".")):
-        code = _record_of(path, cache)
-        commit = code.get("commit") if code else None
-        if not commit:
-            out.append((path, "no provenance"))
-        elif code.get("dirty"):
-            out.append((path, f"uncommitted code (made at {code.get('describe') or commit})"))
-        else:
-            if commit not in newest:
-                known = _git("cat-file", "-e", f"{commit}^{{commit}}") is not None
-                newest[commit] = _git("log", "-1", "--format=%h %s", f"{commit}..HEAD", "--", *code_paths) \
-                    if known else None
-            if newest[commit] is None:
-                out.append((path, f"unknown commit {commit[:12]}"))
-            elif newest[commit]:
-                out.append((path, f"code changed since {commit[:12]}: {newest[commit]}"))
+        why = stale_reason(_record_of(path, cache), code_paths, newest)
+        if why is not None:
+            out.append((path, why))
     return out
 
 
