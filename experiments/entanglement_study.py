@@ -34,7 +34,10 @@
 # kinetic energy stays below that of the grain moving at 1 mm/s for 0.01 s (at most 0.6 s).
 # `--controls` adds the crosses again with the contact radius 0.75 and 1.25 times, and scaled to
 # one area or one outer radius (5 replicates each); `--pd-check` adds 100-grain piles of the two
-# extreme crosses with peridynamic grains (K = 2e6 Pa) and with rigid grains from the same starts.
+# extreme crosses with peridynamic grains (K = 2e6 Pa) and with rigid grains from the same starts;
+# `--kn-check` reruns the first 3 replicates of the two shapes with the deepest penetrations
+# (r/Rc down to 0.19 in the fall's impacts) at 4 Kn from the same starts: whether the measures
+# depend on the contact stiffness.
 #
 # Run from the repository root (each part skips what is finished, so an interrupted study
 # continues where it stopped):
@@ -61,8 +64,8 @@ import numpy as np
 
 from perifem.io.provenance import code_version
 from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text, control_settings,
-                                  finished_summary, pd_check_settings, phi_of, row_of, run_all, settle_scene,
-                                  study_shapes)
+                                  finished_summary, kn_check_settings, pd_check_settings, phi_of, row_of, run_all,
+                                  settle_scene, study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +99,7 @@ def column_jobs(entries: list[tuple], work: Path, rows: list[dict]) -> list[tupl
 
 
 def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
-    return work / (f"control_{st.variant}" if st.variant else ".") / kind / f"{shape.slug}_r{k}"
+    return work / (f"control_{st.variant.replace(' ', '_')}" if st.variant else ".") / kind / f"{shape.slug}_r{k}"
 
 
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
@@ -147,6 +150,8 @@ def main() -> int:
     ap.add_argument("--controls", action="store_true", help="also the controls of the crosses: contact radius "
                     "0.75 and 1.25 times, grains scaled to one area or one outer radius")
     ap.add_argument("--control-seeds", type=int, default=5, help="replicates per control (default 5)")
+    ap.add_argument("--kn-check", action="store_true", help="also two shapes at 4 Kn, 3 replicates, from the main "
+                    "study's starts: do the measures depend on the contact stiffness?")
     ap.add_argument("--pd-check", action="store_true", help="also 100-grain piles of two crosses, 2 replicates, "
                     "with peridynamic and with rigid grains from the same starts")
     ap.add_argument("--out", type=Path, default=None)
@@ -171,6 +176,9 @@ def main() -> int:
         crosses = [sh for sh in shapes if sh.family == "cross"]
         rigid, pd = pd_check_settings(replace(s, seeds=2))
         checks = [(sh, st) for sh in (crosses[0], crosses[-1]) for st in (rigid, pd)]
+    if args.kn_check:  # the shapes of deepest penetration at 4 Kn, from the main study's starts
+        picks = [sh for sh in shapes if sh.label in ("cross hook=0.75", "pacman mouth=55deg")] or shapes[:1]
+        checks += [(sh, replace(kn_check_settings(s), seeds=3)) for sh in picks]
     out = args.out or (OUT / "quick" if args.quick else OUT)
     work = WORK / ("quick" if args.quick else f"n{s.grains}")
     out.mkdir(parents=True, exist_ok=True)

@@ -145,3 +145,15 @@ def test_pd_check_starts_rigid_and_peridynamic_piles_alike():
     assert (a.model.kind, b.model.kind) == ("rigid", "peridynamic") and a.grains[0].count == b.grains[0].count == 100
     assert a.packing.seed == b.packing.seed and a.packing.container == b.packing.container
     assert a.packing.seed != validate(tomllib.loads(settle_scene(sh, s, 1)), source="m").packing.seed
+
+
+def test_kn_check_pairs_with_the_main_study_runs():
+    from perifem.studies.bulk import kn_check_settings
+
+    s = BulkSettings()
+    stiff = kn_check_settings(s)
+    sh = study_shapes(3)[1]
+    a = validate(tomllib.loads(settle_scene(sh, s, 2)), source="m")
+    b = validate(tomllib.loads(settle_scene(sh, stiff, 2)), source="k")
+    assert a.packing.seed == b.packing.seed and b.contact.Kn == 4 * a.contact.Kn
+    assert stiff.label_suffix == " (Kn x4)"

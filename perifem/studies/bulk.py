@@ -35,7 +35,7 @@ from typing import Callable, Iterable
 from perifem.studies.design import grains_for_aspect, replicate_seed
 from perifem.studies.settling import DEG, GRAIN, Shape, circumradius, grain_area
 
-__all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "pd_check_settings", "column_scene_text",
+__all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "pd_check_settings", "kn_check_settings", "column_scene_text",
            "column_grains", "Job", "finished_summary", "run_folder", "run_all", "ROW_KEYS", "row_of", "phi_of"]
 
 
@@ -81,8 +81,11 @@ class BulkSettings:
     @property
     def seed_suffix(self) -> str:
         """What the replicate seeds are drawn from beside the shape's label: ``draws`` when given
-        (runs that must start alike, e.g. rigid and peridynamic grains), else the variant's suffix."""
-        return self.label_suffix if self.draws is None else f" ({self.draws})"
+        (runs that must start alike, e.g. rigid and peridynamic grains; "" for the main study's
+        starts), else the variant's suffix."""
+        if self.draws is None:
+            return self.label_suffix
+        return f" ({self.draws})" if self.draws else ""
 
     @property
     def contact_radius(self) -> float:
@@ -197,6 +200,12 @@ def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6) -> t
     draws = f"n{grains}"
     return (replace(s, grains=grains, model="rigid", variant=f"rigid {grains}", draws=draws),
             replace(s, grains=grains, model="peridynamic", K=K, variant=f"pd {grains}", draws=draws))
+
+
+def kn_check_settings(s: BulkSettings, factor: float = 4.0) -> BulkSettings:
+    """The contact-stiffness check: ``factor`` times Kn (the deepest penetrations shrink by about its
+    square root, the step too) from the main study's own starts, so each run pairs with one of it."""
+    return replace(s, Kn=s.Kn * factor, variant=f"Kn x{factor:g}", draws="")
 
 
 def column_grains(shape: Shape, s: BulkSettings, phi: float) -> int:
