@@ -46,8 +46,10 @@ def certified_table(entries: list, cache: Path, width: float = 1e-3) -> dict[str
     table = json.loads(cache.read_text()) if cache.exists() else {}
     for sh, s in entries:
         key, offset = sh.label + s.label_suffix, s.contact_radius / 2 / s.size
-        row = table.get(key)
-        if row is not None and row.get("offset") == offset and row.get("width") == width:
+        same = [table[k] for k in (key, sh.label) if k in table and table[k].get("offset") == offset
+                and table[k].get("width") == width]
+        if same:  # this shape at this offset is known (a check run of a main shape shares its values)
+            table[key] = same[0]
             continue
         row = {"offset": offset, "width": width}
         for name, off in (("I", 0.0), ("I_eff", offset)):
