@@ -231,10 +231,11 @@ def settling_study() -> str:
 
 
 def entanglement_study() -> str:
-    from perifem.studies.bulk_report import comparison_md, table_md
+    from perifem.studies.bulk_report import checks_md, comparison_md, table_md
 
     data = _load(RESULTS / "entanglement_study" / "summary.json")
-    text = table_md(data["shapes"], data["tests"], data["settings"]) + comparison_md(data["small_study"])
+    text = (table_md(data["shapes"], data["tests"], data["settings"]) + checks_md(data["checks"])
+            + comparison_md(data["small_study"]))
     return "\n".join(text.splitlines()[2:]).rstrip().replace("\n## ", "\n### ")
 
 

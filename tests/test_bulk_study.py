@@ -157,3 +157,18 @@ def test_kn_check_pairs_with_the_main_study_runs():
     b = validate(tomllib.loads(settle_scene(sh, stiff, 2)), source="k")
     assert a.packing.seed == b.packing.seed and b.contact.Kn == 4 * a.contact.Kn
     assert stiff.label_suffix == " (Kn x4)"
+
+
+def test_paired_checks_difference_the_same_replicates():
+    from perifem.studies.bulk import kn_check_settings
+    from perifem.studies.bulk_report import paired_checks
+
+    s = BulkSettings()
+    sh = study_shapes(3)[1]
+    stiff = kn_check_settings(s)
+    rows = [row_of(sh, k, {"settled": True, "packing_fraction_window": 0.30 + 0.01 * k}, "settle") for k in range(4)]
+    rows += [row_of(sh, k, {"settled": True, "packing_fraction_window": 0.29 + 0.01 * k}, "settle", stiff.variant)
+             for k in range(2)]
+    [phi] = [c for c in paired_checks(rows, [(sh, s), (sh, stiff)]) if c["measure"].startswith("settled packing")]
+    assert phi["pairs"] == 2 and phi["mean_difference"] == pytest.approx(-0.01)
+    assert phi["main_seed_std"] == pytest.approx(np.std([0.30, 0.31, 0.32, 0.33], ddof=1))

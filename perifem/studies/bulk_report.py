@@ -19,8 +19,8 @@ import numpy as np
 
 from perifem.studies.statistics import bootstrap_ci, correlation_test, holm
 
-__all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "small_study_comparison", "report",
-           "write_figures"]
+__all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "paired_checks", "small_study_comparison",
+           "report", "write_figures"]
 
 #: (kind, key, label) of the measures the study reads.
 MEASURES = (
@@ -147,6 +147,44 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_checks(rows: list[dict], entries: list) -> list[dict]:
+    """For every check entry that starts from the main study's draws (``draws == ""``, e.g. the
+    Kn check): per settle measure, the mean difference check - main over the replicates both
+    have, the number of pairs, and the main runs' seed spread (sample standard deviation over its
+    replicates) to set it against."""
+    out = []
+    for sh, st in entries:
+        if not st.variant or st.draws != "":
+            continue
+        for kind, key, label in MEASURES:
+            if kind != "settle":
+                continue
+            main = {r["replicate"]: r.get(key) for r in rows if r["shape"] == sh.label and r["kind"] == kind}
+            check = {r["replicate"]: r.get(key) for r in rows if r["shape"] == sh.label + st.label_suffix
+                     and r["kind"] == kind}
+            diffs = [check[k] - main[k] for k in sorted(set(main) & set(check))
+                     if main[k] is not None and check[k] is not None]
+            spread = [v for v in main.values() if v is not None]
+            out.append({"shape": sh.label, "check": st.variant, "measure": label, "pairs": len(diffs),
+                        "mean_difference": float(np.mean(diffs)) if diffs else None,
+                        "differences": diffs,
+                        "main_seed_std": float(np.std(spread, ddof=1)) if len(spread) > 1 else None})
+    return out
+
+
+def checks_md(checks: list[dict]) -> str:
+    """The table of :func:`paired_checks`."""
+    if not checks:
+        return ""
+    lines = ["", "## Checks from the main study's starts (difference check - main, paired by replicate)", "",
+             "| shape | check | measure | pairs | mean difference | main seed spread (std) |", "|---|---|---|---|---|---|"]
+    for c in checks:
+        md = "-" if c["mean_difference"] is None else f"{c['mean_difference']:+.3g}"
+        sd = "-" if c["main_seed_std"] is None else f"{c['main_seed_std']:.3g}"
+        lines.append(f"| {c['shape']} | {c['check']} | {c['measure']} | {c['pairs']} | {md} | {sd} |")
+    return "\n".join(lines) + "\n"
+
+
 #: 400-grain measure -> the 30-grain study's closest measure (its summary's ``hypothesis`` keys).
 SMALL_STUDY = {"window_height_change": "relative_height_change", "packing_fraction_window": "packing_fraction",
                "hull_overlap_pairs_per_grain": "entangled_pairs_per_grain", "column_height_ratio": "column_height_ratio"}
@@ -203,13 +241,15 @@ def report(rows: list[dict], entries: list, acc: dict, meta: dict, out: Path,
     table = shape_rows(rows, entries, acc)
     tests = trend_tests(table)
     compare = small_study_comparison(tests, small_summary) if small_summary is not None else []
+    checks = paired_checks(rows, entries)
     meta = {**meta}
     code = _runs_code(rows, meta.get("code"))
     (out / "runs.json").write_text(json.dumps({"code": code, "settings": meta, "runs": rows}, indent=1, default=float))
     (out / "summary.json").write_text(json.dumps({"code": code, "settings": meta, "shapes": table, "tests": tests,
-                                                  "small_study": compare, "accessibility": acc},
+                                                  "small_study": compare, "checks": checks,
+                                                  "accessibility": acc},
                                                  indent=1, default=float))
-    text = table_md(table, tests, meta) + comparison_md(compare)
+    text = table_md(table, tests, meta) + checks_md(checks) + comparison_md(compare)
     (out / "table.md").write_text(text)
     return text
 
