@@ -95,6 +95,7 @@ def test_shape_statistics_leave_out_unsettled_runs_and_trend_tests_see_a_monoton
     lo, hi = table[2]["packing_fraction_window"]["ci"]
     assert lo < 0.4 < hi and hi - lo < 0.03
     tests = {(t["measure"], t["family"]): t for t in trend_tests(table)}
+    assert not any(m == "coordination_number" for m, _ in tests)  # absent everywhere: no test
     pooled = tests[("packing_fraction_window", "all")]
     assert pooled["spearman"] == pytest.approx(1.0) and pooled["p"] < 0.01 and pooled["p_holm"] >= pooled["p"]
     meta = {"grains": 400, "width_grains": 18, "phi0": 0.15, "column_aspect": 1.0, "column_width_grains": 8,

@@ -100,8 +100,8 @@ def trend_tests(table: list[dict], against: str = "I_eff") -> list[dict]:
         for family in (None, "cross", "cshape", "pacman"):
             pts = [(r[against], r[key]["mean"]) for r in table
                    if (family is None or r["family"] == family) and r[key]["mean"] is not None]
-            if len(pts) < 3 or len({x for x, _ in pts}) < 2:
-                continue
+            if len(pts) < 3 or len({x for x, _ in pts}) < 2 or len({y for _, y in pts}) < 2:
+                continue  # too few shapes, or a constant measure (e.g. no interlocked pair anywhere): no test
             x, y = np.array(pts).T
             rho, p = correlation_test(x, y)
             tests.append({"measure": key, "label": label, "family": family or "all", "n": len(pts),
