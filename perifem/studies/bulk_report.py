@@ -268,7 +268,8 @@ def write_figures(rows: list[dict], entries: list, acc: dict, out: Path) -> None
 
     def panel(ax, kind: str, key: str, label: str) -> None:
         for fam, c in colours.items():
-            mine = [r for r in table if r["family"] == fam and r[key]["mean"] is not None]
+            mine = sorted((r for r in table if r["family"] == fam and r[key]["mean"] is not None),
+                          key=lambda r: r["I_eff"])  # the line follows I_eff
             for r in mine:
                 v = _values(rows, r["shape"], kind, key)
                 ax.plot(np.full(len(v), r["I_eff"]), v, ".", color=c, alpha=0.3, ms=4)
