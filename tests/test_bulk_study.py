@@ -173,3 +173,17 @@ def test_paired_checks_difference_the_same_replicates():
     [phi] = [c for c in paired_checks(rows, [(sh, s), (sh, stiff)]) if c["measure"].startswith("settled packing")]
     assert phi["pairs"] == 2 and phi["mean_difference"] == pytest.approx(-0.01)
     assert phi["main_seed_std"] == pytest.approx(np.std([0.30, 0.31, 0.32, 0.33], ddof=1))
+
+
+def test_a_failing_run_does_not_stop_the_others(tmp_path):
+    from perifem.studies.bulk import run_all
+
+    done_before = Job("description = 'a'\n", tmp_path / "a")
+    done_before.folder.mkdir()
+    (done_before.folder / "scene.toml").write_text(done_before.text)
+    (done_before.folder / "summary.json").write_text(json.dumps({"settled": True, "steps": 1}))
+    failing = Job("description = 'b'\n", tmp_path / "b")
+    seen = []
+    out = run_all([failing, done_before], workers=1, done=lambda job, s: seen.append(job.folder.name),
+                  perifem="/bin/false")
+    assert out[0] is None and out[1]["steps"] == 1 and seen == ["a"]

@@ -277,13 +277,18 @@ def run_folder(job: Job, perifem: str | None = None, ranks: int = 1, rerun_stale
 
 
 def run_all(jobs: Iterable[Job], workers: int = 2, done: Callable[[Job, dict], None] | None = None,
-            rerun_stale: bool = False) -> list[dict]:
+            rerun_stale: bool = False, perifem: str | None = None) -> list[dict | None]:
     """Run the jobs ``workers`` at a time (one rank each, :func:`run_folder`); ``done(job, summary)``
-    after each."""
+    after each. A run that fails (e.g. a start whose packing cannot place every grain) is reported
+    on stderr with its log and gives None; the others go on, and the next call tries it again."""
     jobs = list(jobs)
 
-    def one(job: Job) -> dict:
-        summary = run_folder(job, rerun_stale=rerun_stale)
+    def one(job: Job) -> dict | None:
+        try:
+            summary = run_folder(job, perifem=perifem, rerun_stale=rerun_stale)
+        except RuntimeError as err:
+            print(f"run failed, the others go on: {err}", file=sys.stderr, flush=True)
+            return None
         if done is not None:
             done(job, summary)
         return summary
