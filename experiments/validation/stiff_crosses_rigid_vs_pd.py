@@ -37,6 +37,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
+from perifem.io.provenance import code_version
 from perifem.scene.load import load_scene
 from perifem.solver.run import run_scene
 from perifem.studies.statistics import mean_std
@@ -115,6 +116,7 @@ def main() -> None:
     if "peridynamic" not in args.models:
         raise ValueError("--models must include peridynamic: the other models are compared with it")
     rows: dict[str, dict[int, dict]] = {name: {} for name in args.models}
+    args.code = code_version()  # the code the runs use, recorded before the first one
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models:  # model by model, in the given order (the spread of the first first)
             for seed in args.seeds:
@@ -143,7 +145,7 @@ def write(rows: dict, args: argparse.Namespace) -> None:
         spread = max(summary[name]["std"], pd["std"])
         checks[name] = {"mean_difference": diff, "difference_over_h": diff / args.h,
                         "seed_spread": spread, "within_spread": abs(diff) <= spread}
-    result = {"scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height], "K": args.K,
+    result = {"code": args.code, "scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height], "K": args.K,
                         "seeds": seeds, "tol": args.tol, "t_end": args.t_end},
               "runs": done, "summary": summary, "vs_pd": checks}
     args.out.mkdir(parents=True, exist_ok=True)
