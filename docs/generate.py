@@ -446,14 +446,14 @@ def bench_accessibility_certified3d() -> str:
             tree = sum(v for key, v in w["by_level"].items() if key.isdigit())
             fine = "—" if r["refine"] == 1 else f"{r['fine_voxel_size']:.4f}"
             rows.append([k, "certified", r["voxel_size"], fine, "yes" if r.get("exact_test") else "no",
-                         f"{r['aligned_spins']} ({w['critical_rotations']})", tree, w.get("refined_rotations", "—"),
+                         r.get("flush_spins", 0) or "—", f"{r['aligned_spins']} ({w['critical_rotations']})", tree, w.get("refined_rotations", "—"),
                          f"{r['seconds']:.0f}", f"{r['seconds'] / load:.0f}", f"{r['cpu_seconds_all_ranks']:.0f}",
                          _br(r["bracket"]), f"{r['width']:.4f} ({r['width_voxel']:.4f} + {r['width_rotation']:.4f})"])
         for r in data["fft_sampled"]:
-            rows.append([k, "voxel FFT", r["voxel_size"], "—", "no", "—", f"{r['rotations']} rotations", "—",
+            rows.append([k, "voxel FFT", r["voxel_size"], "—", "no", "—", "—", f"{r['rotations']} rotations", "—",
                          f"{r['seconds']:.0f}", f"{r['seconds'] / load:.0f}", f"{r['cpu_seconds_all_ranks']:.0f}",
                          _br(r["certified_bracket"]), f"{r['certified_width']:.4f}"])
-    head = ["run", "method", "h", "fine h", "exact test", "spins (critical rotations)", "tree cells",
+    head = ["run", "method", "h", "fine h", "exact test", "flush spins", "spins (critical rotations)", "tree cells",
             "refined rotations", "wall s", "projected s", "CPU s (all ranks)", "bracket", "width (voxel + rotation)"]
     return _table(head, rows) + "\n\n" + "; ".join(notes) + (
         ". Projected s = wall s over the load factor (a fixed FFT workload's wall over CPU seconds, "

@@ -198,7 +198,7 @@ def test_exact_free_test_nests_and_lowers_the_upper_end():
 
     surf = family_surface("sphere_pacman", {"mouth": "60deg"}, MESH)
     P = family_pieces("sphere_pacman", {"mouth": "60deg"})
-    kw = dict(width=0.0, max_cells=17, aligned_spins=8)
+    kw = dict(width=0.0, max_cells=17, aligned_spins=8, flush_spins=0)
     base = certified_3d(surf, 0.15, pieces=None, **kw)
     exact = certified_3d(surf, 0.15, pieces=P, **kw)
     fine = certified_3d(surf, 0.15, pieces=None, refine=3, **kw)
@@ -210,6 +210,12 @@ def test_exact_free_test_nests_and_lowers_the_upper_end():
     w = both.extra["work"]
     assert w["exact_pieces"] == 2 and 0 < w["exact_margin"] < 1e-6 and 0 < w["exact_free"] < w["exact_candidates"]
     assert base.extra["work"]["exact_candidates"] == 0
+    # copies resting face to face on the mouth planes decide most of the layer along them
+    flush = certified_3d(surf, 0.15, pieces=P, refine=3, **(kw | {"flush_spins": 8}))
+    l4, h4 = flush.inaccessibility_bracket
+    assert l4 == pytest.approx(l0, abs=1e-12) and h4 < h3 - 0.01
+    assert 0 < flush.extra["work"]["flush_free"] < flush.extra["work"]["flush_tested"]
+    assert both.extra["work"]["flush_tested"] == 0
     with pytest.raises(ValueError, match="pieces"):
         certified_3d(surf, 0.15, pieces="exact", **kw)
 

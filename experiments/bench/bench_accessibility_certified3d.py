@@ -2,10 +2,11 @@
 
 Sphere pacman, mouth 60 degrees. In one run (run it on 2 MPI ranks):
 
-1. the certified branch and bound for each ``--runs`` entry ``h:refine:spins:seconds[:exact]``
+1. the certified branch and bound for each ``--runs`` entry ``h:refine:spins:seconds[:exact[:flush]]``
    (coarse voxel, odd voxel refinement of the undecided band, face-to-face spins, wall seconds of
    branch and bound before the refinement, 1/0: with/without the exact free test on the
-   pacman's two half balls, :mod:`perifem.accessibility.pieces`; default 1): the bracket after
+   pacman's two half balls, :mod:`perifem.accessibility.pieces`, default 1; spins of the flush
+   cover of the mouth planes, :mod:`perifem.accessibility.flush`, default 24): the bracket after
    every chunk of cells and after the refinement (width against wall and CPU time), and the final
    width split into its voxel part and rotation part;
 2. beside it, the voxel FFT method with sampled rotations (:func:`.fft3d.accessibility_3d`) at
@@ -38,6 +39,7 @@ from perifem.accessibility.cli3d import summary
 from perifem.accessibility.fft3d import accessibility_3d
 from perifem.accessibility.pieces import family_pieces
 from perifem.accessibility.voxel import family_surface
+from perifem.io.provenance import code_version
 
 OUT = Path(__file__).parent / "results" / "accessibility_certified3d.json"
 PARAMS = {"mouth": "60deg"}
@@ -67,13 +69,14 @@ def reference(comm) -> dict:
 
 
 def certified_run(surf, spec: str, comm) -> dict:
-    h, refine, spins, budget, exact = (float(x) for x in (spec + ":1").split(":")[:5])
+    fields = spec.split(":")
+    h, refine, spins, budget, exact, flush = (float(x) for x in (fields + ["1", "24"][len(fields) - 4:])[:6])
     r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm, refine=int(refine), aligned_spins=int(spins),
-                     pieces=family_pieces("sphere_pacman", PARAMS) if exact else None)
+                     pieces=family_pieces("sphere_pacman", PARAMS) if exact else None, flush_spins=int(flush))
     s = summary(r)
     lo, hi = r.inaccessibility_bracket
     return {"voxel_size": h, "refine": int(refine), "fine_voxel_size": h / int(refine), "aligned_spins": int(spins),
-            "budget_seconds": budget, "exact_test": bool(exact), "bracket": [lo, hi], "width": hi - lo,
+            "budget_seconds": budget, "exact_test": bool(exact), "flush_spins": int(flush) if exact else 0, "bracket": [lo, hi], "width": hi - lo,
             "width_voxel": s["width_voxel"], "width_rotation": s["width_rotation"], "estimate": r.inaccessibility,
             "seconds": r.seconds, "cpu_seconds_all_ranks": s["work"]["cpu_seconds_all_ranks"],
             "work": {k: v for k, v in s["work"].items() if k != "trace"},
@@ -134,7 +137,8 @@ def main() -> None:
         pass
     rank = 0 if comm is None else comm.Get_rank()
     surf = family_surface("sphere_pacman", PARAMS)
-    res = {"machine": platform.processor() or platform.machine(), "ranks": 1 if comm is None else comm.Get_size(),
+    res = {"code": code_version(), "machine": platform.processor() or platform.machine(),
+           "ranks": 1 if comm is None else comm.Get_size(),
            "load_average_before": os.getloadavg(), "reference_before": reference(comm),
            "case": {"family": "sphere_pacman", "params": PARAMS}, "certified": [], "fft_sampled": []}
     for spec in a.runs:

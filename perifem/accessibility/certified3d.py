@@ -126,6 +126,7 @@ from scipy.spatial.transform import Rotation
 
 from perifem.accessibility import rotations as rot
 from perifem.accessibility.fft3d import Correlator, grain_symmetry, volumes
+from perifem.accessibility.flush import flush_cover
 from perifem.accessibility.pieces import ConvexPieces, pieces_for
 from perifem.accessibility.result import AccessibilityResult
 from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, SurfaceMesh, VoxelGrid, as_surface
@@ -234,7 +235,7 @@ def exact_free(free: np.ndarray, free_pt: np.ndarray, misses: np.ndarray, pieces
 
 def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np.ndarray], band: np.ndarray,
                   comm=None, *, fine: int = 2, surface_tol: float = 0.25, workers: int | None = None,
-                  pieces: ConvexPieces | None = None, stats: dict | None = None) -> np.ndarray:
+                  pieces: ConvexPieces | None = None, flush_spins: int = 0, stats: dict | None = None) -> np.ndarray:
     """Fraction of each band voxel's free weight covered by certified subsets on a grid ``m`` times finer.
 
     The fine lattice (side ``h / m``, ``m`` odd, centred at the origin) splits each coarse voxel
@@ -256,8 +257,11 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
         Coarse voxels to refine (the undecided ones).
     pieces : ConvexPieces, optional
         Convex pieces containing the grain (exact free test near contact).
+    flush_spins : int
+        With ``pieces``: spins of the copies resting face to face on the grain's flat faces
+        (:func:`.flush.flush_cover`, on the fine lattice; 0: none).
     stats : dict, optional
-        Accumulates the exact test's counts on this rank.
+        Accumulates the exact test's and the flush cover's counts on this rank.
 
     Returns
     -------
@@ -293,8 +297,13 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
         comm.Allreduce(MPI.IN_PLACE, cover.view(np.uint8), op=MPI.MAX)
     blocks = (2 * K + 1, m) * 3
     free_f = np.clip(w_H - w_D, 0.0, None)
+    covered = free_f * cover
+    if pieces is not None and flush_spins:
+        band_f = np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2)
+        covered = np.maximum(covered, flush_cover(pieces, surf, fgrid, band_f & ~cover, free_f, int(flush_spins),
+                                                  comm=comm, stats=stats))
     total = free_f.reshape(blocks).sum(axis=(1, 3, 5))
-    inside = (free_f * cover).reshape(blocks).sum(axis=(1, 3, 5))
+    inside = covered.reshape(blocks).sum(axis=(1, 3, 5))
     phi = np.zeros((n,) * 3)
     phi[sl] = np.divide(inside, total, out=np.zeros_like(total), where=total > 0)
     return np.where(band, phi, 0.0)
@@ -306,7 +315,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
                  mesh_size: float = DEFAULT_MESH_SIZE, fine: int = 2, surface_tol: float = 0.25,
                  max_slack: float = 0.2, start_level: int = 2, chunk: int = 8,
                  aligned_spins: int = 8, refine: int = 1, refine_rotations: int | None = None,
-                 pieces: Any = "auto", workers: int | None = None) -> AccessibilityResult:
+                 pieces: Any = "auto", flush_spins: int = 24, workers: int | None = None) -> AccessibilityResult:
     """Certified bracket of the inaccessibility of a 3D grain by branch and bound over SO(3) cells.
 
     Parameters
@@ -350,6 +359,10 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         docstring; :func:`.pieces.pieces_for`): "auto" uses a family's analytic pieces
         (:func:`.pieces.family_pieces`) when ``mesh_or_family`` is a family name, None the voxel
         test alone. Pieces are grown to contain the mesh and checked (ValueError otherwise).
+    flush_spins : int
+        With pieces: spins of the copies resting face to face on the grain's flat faces, which
+        decide the fine voxels along them (:mod:`.flush`; 0: none). The band is then refined
+        (and decided this way) at ``refine`` 1 too.
     workers : int, optional
         ``scipy.fft`` threads.
 
@@ -378,8 +391,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         raise ValueError(f"start_level = {start_level!r} must be >= 0 and chunk = {chunk!r} >= 1")
     if int(refine) < 1 or int(refine) % 2 == 0:
         raise ValueError(f"refine = {refine!r} must be an odd integer >= 1")
-    if int(aligned_spins) < 0 or (refine_rotations is not None and int(refine_rotations) < 0):
-        raise ValueError(f"aligned_spins = {aligned_spins!r} and refine_rotations = {refine_rotations!r} must be >= 0")
+    if int(aligned_spins) < 0 or int(flush_spins) < 0 or (refine_rotations is not None and int(refine_rotations) < 0):
+        raise ValueError(f"aligned_spins = {aligned_spins!r}, flush_spins = {flush_spins!r} and refine_rotations = "
+                         f"{refine_rotations!r} must be >= 0")
     surf = as_surface(mesh_or_family, params, mesh_size)
     rho = surf.rho
     pieces = pieces_for(pieces, surf, mesh_or_family, params)
@@ -506,12 +520,14 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
             if cells:
                 run(cells)
     fine_h = None
-    if int(refine) > 1:
+    flush = pieces is not None and int(flush_spins) > 0
+    if int(refine) > 1 or flush:
         todo = (exact[1:] + exact[:1] + productive)[:refine_rotations]
         band = tree.undecided()
-        if todo and band.any():
+        if (todo or flush) and band.any():
             phi = band_fraction(surf, grid, int(refine), todo, band.reshape((n,) * 3), comm, fine=fine,
-                                surface_tol=surface_tol, workers=workers, pieces=pieces, stats=exact_stats).ravel()
+                                surface_tol=surface_tol, workers=workers, pieces=pieces,
+                                flush_spins=int(flush_spins), stats=exact_stats).ravel()
         fine_h = h / int(refine)
         work["refined_rotations"] = len(todo)
         lo_, hi_ = bracket()
@@ -521,7 +537,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
     w_total = I_hi - I_lo
     w_vox = min(w_total, float((tree.free_w * (1.0 - phi))[und & tree.V0].sum()))
     cpu = time.process_time() - c0
-    counts = [exact_stats.get(k, 0) for k in ("exact_candidates", "exact_free")]
+    counts = [exact_stats.get(k, 0) for k in ("exact_candidates", "exact_free", "flush_tested", "flush_free")]
     if size > 1:
         from mpi4py import MPI
 
@@ -529,6 +545,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         counts = [comm.allreduce(c, op=MPI.SUM) for c in counts]
     work.update(exact_pieces=0 if pieces is None else len(pieces),
                 exact_margin=None if pieces is None else pieces.margin, exact_candidates=counts[0], exact_free=counts[1],
+                flush_spins=int(flush_spins) if flush else 0, flush_tested=counts[2], flush_free=counts[3],
                 open_leaves=len(tree.heap), closed_leaves=tree.closed,
                 cpu_seconds_all_ranks=cpu, ranks=size,
                 grid_size=n, fft_size=corr.N, fine_voxel_size=fine_h, finest_level=max((int(k) for k in work["by_level"] if k.isdigit()),

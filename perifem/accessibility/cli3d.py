@@ -54,6 +54,9 @@ def add_3d_options(parser: argparse.ArgumentParser) -> None:
                    help="odd voxel refinement factor of the undecided band (1: none)")
     c.add_argument("--exact-test", choices=("auto", "none"), default="auto",
                    help="exact free test near contact on the family's convex pieces (auto: where known)")
+    c.add_argument("--flush-spins", type=int, default=24,
+                   help="with the exact test: spins of the copies resting face to face on the grain's flat "
+                        "faces, which decide the voxels along them (0: none)")
 
 
 def options_3d(args: argparse.Namespace) -> dict[str, Any]:
@@ -76,6 +79,7 @@ def options_certified(args: argparse.Namespace) -> dict[str, Any]:
                         ("--max-cells", args.max_cells, args.max_cells is None or args.max_cells >= 1),
                         ("--max-seconds", args.max_seconds, args.max_seconds is None or args.max_seconds > 0),
                         ("--aligned-spins", args.aligned_spins, args.aligned_spins >= 0),
+                        ("--flush-spins", args.flush_spins, args.flush_spins >= 0),
                         ("--refine", args.refine, args.refine >= 1 and args.refine % 2 == 1)):
         if not ok:
             raise ValueError(f"{name} = {v!r} is out of range (voxel size, seconds > 0; width, spins >= 0; "
@@ -83,7 +87,7 @@ def options_certified(args: argparse.Namespace) -> dict[str, Any]:
     return {"voxel_size": args.voxel_size, "width": width, "max_cells": args.max_cells,
             "max_seconds": args.max_seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
             "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine,
-            "aligned_spins": args.aligned_spins, "refine": args.refine,
+            "aligned_spins": args.aligned_spins, "refine": args.refine, "flush_spins": args.flush_spins,
             "pieces": "auto" if getattr(args, "exact_test", "auto") == "auto" else None}
 
 
