@@ -146,3 +146,28 @@ def test_rigid_runs_report_the_same_measures(tmp_path):
     assert s["hull_overlap_pairs_initial"] == s["hull_overlap_pairs"] == 1 and s["contacts_initial"] == 1
     final = np.loadtxt(tmp_path / "out" / "final_cross.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(final[2, :3], [0.0045, -0.002, 0.3], atol=1e-12)  # untouched, at rest
+
+
+def test_deposition_in_a_narrow_box_raises_the_corrected_height(tmp_path):
+    """A narrow box of few grains (a column pile of the 400-grain study: 44 C-shapes, 14 diameters
+    wide) whose corrected fill height cannot hold the grains: the height is raised until they fit,
+    and every grain is placed apart from the others."""
+    import shapely
+
+    from perifem.solver.build import _outline, place_grains, reference_mesh
+
+    text = "\n".join([
+        "[packing]", "dim = 2", "container = [0.0, 0.0, 0.014, 0.03894494570652318]", 'method = "deposition"',
+        "seed = 519214253", "packing_fraction = 0.15",
+        "[materials.grain]", "rho = 1200.0", "K = 2.0e9",
+        "[[grains]]", 'name = "g"', 'family = "cshape"', "params = { mouth = 1.0471975511965976, inner = 0.75 }",
+        "size = 0.001", "mesh_size = 0.0002", 'material = "grain"', "count = 44",
+        "[[walls]]", 'kind = "box"', 'name = "box"', "[time]", "t_end = 0.01", ""])
+    (tmp_path / "s.toml").write_text(text)
+    scene = load_scene(tmp_path / "s.toml")
+    refs = [reference_mesh(g) for g in scene.grains]
+    grain_ref, transforms, references, _ = place_grains(scene, refs)
+    polys = [shapely.affinity.affine_transform(_outline(references[k]), [*t.rotation.ravel(), *t.translation])
+             for k, t in zip(grain_ref, transforms)]
+    assert len(polys) == 44
+    assert min(shapely.distance(a, b) for i, a in enumerate(polys) for b in polys[i + 1:]) > 0.0

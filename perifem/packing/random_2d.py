@@ -200,7 +200,9 @@ def deposition_packing(grain: Polygon, count: int, container: tuple[float, float
     the ratio of the grain's area to its outer radius. Rejecting overlapping candidates raises
     the density near the region's edges, where a candidate has fewer neighbours, and lowers it in
     the bulk, by more for grains of larger excluded area (crosses at phi = 0.15: 8 %); so a first
-    draw measures the bulk fraction phi_1 and the start is drawn again with H phi_1 / phi. (The
+    draw measures the bulk fraction phi_1 and the start is drawn again with H phi_1 / phi (where
+    that height cannot hold the grains, as in a narrow box of few grains, it is raised by 5 % at a
+    time, and the first draw is kept once it reaches H). (The
     fraction over the whole fill height, :attr:`Packing2D.packing_fraction`, counts the empty rims
     near the walls and is lower by a shape-dependent amount; a lattice start's spacing follows the
     outer radius, so its fraction does too.)
@@ -236,4 +238,13 @@ def deposition_packing(grain: Polygon, count: int, container: tuple[float, float
         return first
     phi = bulk_fraction(first.polygons(grain), (xmin + 2 * radius, ymin + 2 * radius, xmax - 2 * radius,
                                                 ymin + centres))
-    return draw(centres * phi / packing_fraction) if phi > 0 else first
+    if not phi > 0:
+        return first
+    h = centres * phi / packing_fraction
+    while True:  # a narrow box may not hold the grains in the corrected height: raise it 5% at a time
+        try:
+            return draw(h)
+        except ValueError:
+            if h >= centres:
+                return first
+            h = min(1.05 * h, centres)
