@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import tempfile
 import time
@@ -67,17 +68,22 @@ RUNS = {"rigid": ("rigid", 0.5, 0, 1.0), "rigid_dt_limit": ("rigid", 1.0, 0, 1.0
         **{f"modal_k{k}{'' if mu == 1 else f'_mu{mu}'}": ("modal", 0.5, k, float(mu)) for k in (4, 8, 16) for mu in (1, 30)}}
 
 
-def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path) -> dict:
-    """One settling run of model ``name`` (a key of RUNS); the bulk figures of its summary and its
-    CPU time (s, this process)."""
+def settle_text(name: str, h: float, seed: int, args: argparse.Namespace) -> str:
+    """Scene text of one settling run of model ``name`` (a key of RUNS)."""
     kind, safety, modes, mu = RUNS[name]
     # output (and the settle test) every 200 steps for rigid and modal grains; PD every 2000 steps
     # at K = 2 GPa, at the same simulated interval on softer grains (the PD step goes as 1/sqrt(K))
     every = 200 if kind != "peridynamic" else max(200, round(2000 * math.sqrt(args.K / 2.0e9)))
     text = scene_text(kind, h, args.grains, seed, args.width, args.height, args.t_end, args.tol, every, K=args.K,
                       modes=modes, mode_mass_scale=mu)
+    return text.replace("[time]\n", f"[time]\nsafety_factor = {safety}\n")
+
+
+def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path) -> dict:
+    """One settling run of model ``name`` (a key of RUNS); the bulk figures of its summary and its
+    CPU time (s, this process)."""
     path = work / f"{name}_{seed}.toml"
-    path.write_text(text.replace("[time]\n", f"[time]\nsafety_factor = {safety}\n"))
+    path.write_text(settle_text(name, h, seed, args))
     cpu = time.process_time()
     s = run_scene(load_scene(path), work / path.stem, quiet=True, max_steps=args.max_steps, comm=MPI.COMM_SELF)
     keys = ("settled", "height_change", "height_change_p95", "packing_fraction", "simulated_time", "steps", "dt",
@@ -87,6 +93,40 @@ def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path)
           f"height change {s['height_change'] * 1e3:.4f} mm, {s['seconds']:.0f} s wall, "
           f"{row['cpu_seconds']:.0f} s CPU", flush=True)
     return row
+
+
+# %% [markdown]
+# Each finished run is kept as a row file (`--rows`, default `OUT/NAME_rows/`) with its scene
+# text, and reused while the text is the same; a run being made holds a claim file with its
+# process id, so several processes started on the same command share the runs (one core each),
+# and an interrupted comparison goes on where it stopped.
+
+
+# %%
+def cached_row(rows_dir: Path, name: str, seed: int, text: str) -> dict | None:
+    """The finished row of ``(name, seed)`` made from ``text``, or None."""
+    path = rows_dir / f"{name}_{seed}.json"
+    if not path.exists():
+        return None
+    data = json.loads(path.read_text())
+    return data["row"] if data.get("text") == text else None
+
+
+def claim(rows_dir: Path, name: str, seed: int) -> bool:
+    """Claim ``(name, seed)`` for this process; False while a live process holds it."""
+    path = rows_dir / f"{name}_{seed}.claim"
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        try:
+            os.kill(int(path.read_text() or 0), 0)
+            return False
+        except (ValueError, ProcessLookupError):  # the holder is gone: take it over
+            path.write_text(str(os.getpid()))
+            return True
+    with os.fdopen(fd, "w") as f:
+        f.write(str(os.getpid()))
+    return True
 
 
 # %% [markdown]
@@ -112,16 +152,36 @@ def main() -> None:
     p.add_argument("--models", nargs="+", choices=list(RUNS), default=["rigid", "rigid_dt_limit", "peridynamic"])
     p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--name", default="stiff_crosses", help="stem of the output files")
+    p.add_argument("--rows", type=Path, default=None, help="folder of the finished runs (default OUT/NAME_rows)")
     args = p.parse_args()
     if "peridynamic" not in args.models:
         raise ValueError("--models must include peridynamic: the other models are compared with it")
+    rows_dir = args.rows or args.out / f"{args.name}_rows"
+    rows_dir.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict[int, dict]] = {name: {} for name in args.models}
     args.code = code_version()  # the code the runs use, recorded before the first one
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.models:  # model by model, in the given order (the spread of the first first)
             for seed in args.seeds:
-                rows[name][seed] = settle(name, args.h, seed, args, Path(tmp))
+                text = settle_text(name, args.h, seed, args)
+                if cached_row(rows_dir, name, seed, text) is not None or not claim(rows_dir, name, seed):
+                    continue
+                row = settle(name, args.h, seed, args, Path(tmp)) | {"code": args.code}
+                (rows_dir / f"{name}_{seed}.json").write_text(json.dumps({"text": text, "row": row}, indent=1))
+                (rows_dir / f"{name}_{seed}.claim").unlink(missing_ok=True)
+                collect(rows, rows_dir, args)
                 write(rows, args)  # after every run
+    collect(rows, rows_dir, args)
+    write(rows, args)
+
+
+def collect(rows: dict, rows_dir: Path, args: argparse.Namespace) -> None:
+    """Fill ``rows`` with every finished run of the asked models and seeds (this process's or another's)."""
+    for name in args.models:
+        for seed in args.seeds:
+            row = cached_row(rows_dir, name, seed, settle_text(name, args.h, seed, args))
+            if row is not None:
+                rows[name][seed] = row
 
 
 def write(rows: dict, args: argparse.Namespace) -> None:
