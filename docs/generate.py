@@ -70,8 +70,8 @@ def mesh_convergence() -> str:
 
 def accessibility_2d_table2() -> str:
     data = _load(RESULTS / "accessibility_2d" / "summary.json")
-    return _table(["hook", "I exact [bracket]", "I, replica of the paper's Algorithm 1", "I, paper (Table 2)"],
-                  [[r["hook"], f"{r['I_exact']:.4f} {_br(r['bracket'])}", f"{r['I_baseline_replica']:.4f}",
+    return _table(["hook", "I certified [bracket]", "I, replica of the paper's Algorithm 1", "I, paper (Table 2)"],
+                  [[r["hook"], f"{r['I_certified']:.4f} {_br(r['bracket'])}", f"{r['I_baseline_replica']:.4f}",
                     r["I_paper"]] for r in data["table2"]])
 
 

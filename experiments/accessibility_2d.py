@@ -281,18 +281,19 @@ def coverage_figure(rotations: int) -> list[dict]:
 # The paper reports I = 0.0473, 0.0166, 0.0078 for crosses with hook 1, 0.75, 0.5, and says its
 # brute-force numbers over-estimate I by 2.5-10x. Its Algorithm 1 is replicated in
 # `perifem.accessibility.baseline` (translation grid 0.2, rotation step 5 degrees, touching
-# counted as overlap); we list the converged exact value, the replica, and the paper.
+# counted as overlap); we list the certified bracket (the branch and bound of Figure 3, to
+# `--width`), the replica, and the paper.
 
 # %%
 PAPER_TABLE2 = {1.0: 0.0473, 0.75: 0.0166, 0.5: 0.0078}
 
 
-def table2() -> list[dict]:
+def table2(width: float = 1e-3, max_seconds: float = 60.0) -> list[dict]:
     rows = []
     for hook, paper in PAPER_TABLE2.items():
-        r = accessibility_family("cross", {"hook": hook}, rotations=144, tol=1e-4, coverage=False)
+        r = accessibility_certified_family("cross", {"hook": hook}, width=width, max_seconds=max_seconds)
         b = accessibility_baseline(get_family("cross").make({"hook": hook}))
-        rows.append({"hook": hook, "I_exact": r.inaccessibility, "bracket": list(r.inaccessibility_bracket),
+        rows.append({"hook": hook, "I_certified": r.inaccessibility, "bracket": list(r.inaccessibility_bracket),
                      "I_baseline_replica": b.inaccessibility, "I_paper": paper})
     return rows
 
@@ -424,6 +425,8 @@ def main() -> None:
     ap.add_argument("--max-seconds", type=float, default=60.0, help="certified time limit per value (s)")
     ap.add_argument("--figure2-only", action="store_true",
                     help="only Figure 2; the other entries of summary.json (and summary.md) are kept")
+    ap.add_argument("--table2-only", action="store_true",
+                    help="only Table 2; the other entries of summary.json (and summary.md) are kept")
     ap.add_argument("--out", default=str(OUT), help="output folder")
     args = ap.parse_args()
     OUT = Path(args.out)
@@ -437,6 +440,13 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     n_values = args.values or (12 if args.quick else 46)
+    if args.table2_only:
+        if rank == 0:
+            summary = json.loads((OUT / "summary.json").read_text())
+            summary["table2"] = table2(args.width, args.max_seconds)
+            (OUT / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+            write_summary_md(summary)
+        return
     if args.figure2_only:
         if rank == 0:
             summary = json.loads((OUT / "summary.json").read_text())
@@ -460,7 +470,7 @@ def main() -> None:
                                  args.width, args.max_seconds)
     figure45(12 if args.quick else 36)
     summary["coverage"] = coverage_figure(24 if args.quick else 72)
-    summary["table2"] = table2()
+    summary["table2"] = table2(args.width, args.max_seconds)
     summary["discontinuities"] = discontinuities(args.quick)
     discontinuity_figure()
     summary["seconds"] = time.perf_counter() - t0
@@ -471,9 +481,9 @@ def main() -> None:
 
 def write_summary_md(summary: dict) -> None:
     """``summary.md``: Table 2, the Figure 2 cases and the located jumps, from ``summary.json``."""
-    lines = ["| hook | I exact [bracket] | I Algorithm 1 replica | I paper (Table 2) |", "|---|---|---|---|"]
+    lines = ["| hook | I certified [bracket] | I Algorithm 1 replica | I paper (Table 2) |", "|---|---|---|---|"]
     for r in summary["table2"]:
-        lines.append(f"| {r['hook']} | {r['I_exact']:.4f} [{r['bracket'][0]:.4f}, {r['bracket'][1]:.4f}] | "
+        lines.append(f"| {r['hook']} | {r['I_certified']:.4f} [{r['bracket'][0]:.5f}, {r['bracket'][1]:.5f}] | "
                      f"{r['I_baseline_replica']:.4f} | {r['I_paper']} |")
     lines += ["", "| figure 2 case | method | A [bracket] | I [bracket] |", "|---|---|---|---|"]
     for r in summary["figure2"]:
