@@ -36,6 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mpi4py import MPI
 
 from perifem.io.provenance import code_version
@@ -88,14 +90,33 @@ def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path)
     s = run_scene(load_scene(path), work / path.stem, quiet=True, max_steps=args.max_steps, comm=MPI.COMM_SELF)
     keys = ("settled", "height_change", "height_change_p95", "packing_fraction", "simulated_time", "steps", "dt",
             "seconds")
-    row = {k: s[k] for k in keys} | {"cpu_seconds": time.process_time() - cpu}
+    row = {k: s[k] for k in keys} | {"cpu_seconds": time.process_time() - cpu,
+                                     "height_spread_end": height_spread(work / path.stem / "bulk.csv")}
     print(f"seed {seed} {name}: settled {s['settled']} at t = {s['simulated_time']:.4g} s, "
           f"height change {s['height_change'] * 1e3:.4f} mm, {s['seconds']:.0f} s wall, "
           f"{row['cpu_seconds']:.0f} s CPU", flush=True)
     return row
 
 
+def height_spread(bulk_csv: Path, fraction: float = 0.25) -> float:
+    """Range (m) of the pile's height (95th percentile of the node heights, which one grain rattling
+    on top does not move) over the last ``fraction`` of a run's simulated time (``bulk.csv``): how
+    still the pile's surface is at the end."""
+    data = np.genfromtxt(bulk_csv, delimiter=",", names=True)
+    t, top = np.atleast_1d(data["time"]), np.atleast_1d(data["height_p95"])
+    last = top[t >= t[-1] * (1 - fraction)]
+    return float(last.max() - last.min())
+
+
 # %% [markdown]
+# A peridynamic pile whose bonds are undamped keeps ringing: its grains' kinetic energy stays
+# above the settle test's bound long after the pile stops moving (the 50 soft crosses: the
+# pile's height stays within 0.04 mm from 0.02 s to the end, 0.079 s, while the largest grain
+# energy swings between 2e-6 and 1e-4 J). So a run also counts as at rest when its height (95th
+# percentile of the node heights) moved by less than half the mesh size over the last quarter of
+# its simulated time (`height_spread_end`), and the models are compared over the runs settled or
+# at rest.
+#
 # Each finished run is kept as a row file (`--rows`, default `OUT/NAME_rows/`) with its scene
 # text, and reused while the text is the same; a run being made holds a claim file with its
 # process id, so several processes started on the same command share the runs (one core each),
@@ -184,6 +205,11 @@ def collect(rows: dict, rows_dir: Path, args: argparse.Namespace) -> None:
                 rows[name][seed] = row
 
 
+def at_rest(row: dict, h: float) -> bool:
+    """Settled, or its height still to half the mesh size ``h`` at the end (:func:`height_spread`)."""
+    return bool(row["settled"]) or row.get("height_spread_end", math.inf) < 0.5 * h
+
+
 def write(rows: dict, args: argparse.Namespace) -> None:
     """The JSON, MD table and PNG of the runs done so far (each model over the seeds it has run)."""
     done = {name: by_seed for name, by_seed in rows.items() if by_seed}
@@ -192,8 +218,9 @@ def write(rows: dict, args: argparse.Namespace) -> None:
     seeds = [s for s in args.seeds if any(s in r for r in done.values())]
     summary = {}
     for name, by_seed in done.items():
-        ok = [r["height_change"] for r in by_seed.values() if r["settled"]]
-        summary[name] = {**dict(zip(("mean", "std"), mean_std(ok))), "settled": len(ok), "runs": len(by_seed),
+        ok = [r["height_change"] for r in by_seed.values() if at_rest(r, args.h)]
+        summary[name] = {**dict(zip(("mean", "std"), mean_std(ok))), "at_rest": len(ok),
+                         "settled": sum(bool(r["settled"]) for r in by_seed.values()), "runs": len(by_seed),
                          "seeds": list(by_seed), "seconds": sum(r["seconds"] for r in by_seed.values()),
                          "cpu_seconds": sum(r["cpu_seconds"] for r in by_seed.values())}
     pd = summary["peridynamic"]
@@ -214,7 +241,8 @@ def write(rows: dict, args: argparse.Namespace) -> None:
              "|---|" + "---|" * len(done)]
     for seed in seeds:
         cells = [("-" if seed not in done[n] else f"{done[n][seed]['height_change'] * 1e3:.4f}"
-                  + ("" if done[n][seed]["settled"] else " (not settled)")) for n in done]
+                  + ("" if done[n][seed]["settled"] else " (not settled" + (", at rest)" if at_rest(done[n][seed], args.h)
+                                                                         else ")"))) for n in done]
         lines.append(f"| {seed} | " + " | ".join(cells) + " |")
     lines.append("| mean +- std | " + " | ".join(f"{summary[n]['mean'] * 1e3:.4f} +- {summary[n]['std'] * 1e3:.4f}"
                                              for n in done) + " |")
