@@ -88,6 +88,8 @@ def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path)
     path.write_text(settle_text(name, h, seed, args))
     cpu = time.process_time()
     s = run_scene(load_scene(path), work / path.stem, quiet=True, max_steps=args.max_steps, comm=MPI.COMM_SELF)
+    if s.get("interrupted"):  # stopped by a signal: no row (the next start runs it again)
+        raise SystemExit(f"seed {seed} {name}: interrupted by {s['interrupted']}")
     keys = ("settled", "height_change", "height_change_p95", "packing_fraction", "simulated_time", "steps", "dt",
             "seconds")
     row = {k: s[k] for k in keys} | {"cpu_seconds": time.process_time() - cpu,
