@@ -247,14 +247,26 @@ def test_wall_candidates_miss_no_contact():
 
 # --- MPI ----------------------------------------------------------------------------------------
 @pytest.mark.mpi
-def test_rigid_run_serial_equals_two_ranks(tmp_path_factory):
-    """Velocities after a 300-step collision agree to 1e-12 m/s (relative speed 1 m/s)."""
+def test_rigid_run_serial_equals_two_ranks(tmp_path_factory, monkeypatch):
+    """Velocities after a 300-step collision agree to 1e-12 m/s (relative speed 1 m/s); the code
+    version is read on rank 0 only and recorded by every rank."""
+    import perifem.io.provenance as prov
+    import perifem.solver.run as run_module
+
     comm = MPI.COMM_WORLD
     out = Path(comm.bcast(str(tmp_path_factory.mktemp("rigid_mpi")) if comm.rank == 0 else None))
     scene = load_scene(VALIDATION / "two_grain_collision.toml")
+    if comm.rank > 0:
+        def no_git():
+            raise AssertionError("code_version called on a rank other than 0")
+
+        monkeypatch.setattr(prov, "code_version", no_git)
+        monkeypatch.setattr(run_module, "code_version", no_git)
     par = run_scene(scene, out / "par", quiet=True, max_steps=300, comm=comm)
+    monkeypatch.undo()
     ser = run_scene(scene, out / f"serial{comm.rank}", quiet=True, max_steps=300, comm=MPI.COMM_SELF)
     assert par["provenance"]["ranks"] == comm.size
+    assert par["provenance"]["code"] == comm.bcast(par["provenance"]["code"], root=0) == ser["provenance"]["code"]
     assert ser["grain_velocity_final"][0][0] < 0  # the collision (across ranks: one grain each) is over
     np.testing.assert_allclose(par["grain_velocity_final"], ser["grain_velocity_final"], rtol=0, atol=1e-12)
     assert par["kinetic_energy_final"] == pytest.approx(ser["kinetic_energy_final"], rel=1e-12)

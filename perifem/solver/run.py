@@ -82,7 +82,7 @@ def run_model(scene: Any, out: Path, quiet: bool = False, max_steps: int | None 
     cleanly); ``resume`` continues from it (same rank count; :mod:`perifem.solver.checkpoint`).
     """
     start = time.perf_counter()
-    code = code_version() if comm.rank == 0 else None  # the code this run imported, not the tree at its end
+    code = comm.bcast(code_version() if comm.rank == 0 else None, root=0)  # the code this run imported (git on rank 0)
     log = run_logger(comm, quiet)
     scene = with_mesh_bodies(scene)
     configure(scene.solver.kernel, scene.solver.pd_fused)
