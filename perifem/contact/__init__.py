@@ -180,20 +180,22 @@ class ContactModel:
         rebuilt = moved > 0.5 * self.verlet.skin or self.verlet.builds == 0
         if rebuilt:
             X, V = self._rebuild(xb, vb)
+            xb, vb, hx, hv = X[:self.nb], V[:self.nb], X[self.nb:], V[self.nb:]
         else:
             if self.verlet.stale:  # restored: the saved list, from its build positions (collective)
                 self._rebuild(self.verlet.x_built, vb, replay=True)
             hx, hv = self.halo.update(xb, vb)
+        kernel = grain_kernel() if self.damping == "node" else None
+        if kernel is not None:  # owned and halo rows apart: no copy of the owned ones
+            return self._compiled_forces(kernel, (xb, vb, hx, hv), out, every,
+                                         ContactStats(n_candidates=self.n_candidates, rebuilt=bool(rebuilt)))
+        if not rebuilt:
             X, V = self._with_halo(xb, vb, hx, hv) if len(hx) else (xb, vb)
         a, b = self.pa, self.pb
-        kernel = grain_kernel() if self.damping == "node" else None
-        if kernel is not None:
-            return self._compiled_forces(kernel, X, V, out, every, ContactStats(n_candidates=self.n_candidates,
-                                                                                rebuilt=bool(rebuilt)))
         d = X[b] - X[a]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         act = np.flatnonzero(r < self.plaw["Rc"])
-        self.last_active = (a[act], b[act], X, V)  # for grain-level providers (PeriDEM's dashpots)
+        self._last = (a[act], b[act], X, V)
         stats = ContactStats(n_candidates=self.n_candidates, rebuilt=bool(rebuilt))
         if len(act):
             aa, bb, ra = a[act], b[act], r[act]
@@ -233,20 +235,35 @@ class ContactModel:
             self.history.store(np.zeros(0, np.int64), np.zeros((0, dim)), np.zeros((0, dim)))
         return stats.reduce(self.comm) if self.reduce_stats else stats
 
-    def _compiled_forces(self, kernel, X: np.ndarray, V: np.ndarray, out: np.ndarray, every: bool,
+    @property
+    def last_active(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The active pairs of the last evaluation ``(a, b)`` and the positions and velocities of the
+        owned then halo nodes they index (for grain-level providers: PeriDEM's dashpots)."""
+        if not hasattr(self, "_last"):
+            raise AttributeError("last_active: no evaluation yet")
+        a, b, *rows = self._last
+        if len(rows) == 4:  # the compiled pass keeps the owned and halo rows apart
+            xb, vb, hx, hv = rows
+            rows = [np.vstack([xb, hx]), np.vstack([vb, hv])] if len(hx) else [xb, vb]
+            self._last = (a, b, *rows)
+        return a, b, rows[0], rows[1]
+
+    def _compiled_forces(self, kernel, rows: tuple[np.ndarray, ...], out: np.ndarray, every: bool,
                          stats: ContactStats) -> ContactStats:
-        """:meth:`forces` by the compiled pass (node damping; the same forces as the numpy path)."""
+        """:meth:`forces` by the compiled pass (node damping; the same forces as the numpy path) over
+        ``rows`` = owned positions, velocities, halo positions, velocities."""
         h, law = self.history, self.plaw
-        dim = X.shape[1]
+        xb, vb, hx, hv = (np.ascontiguousarray(r) for r in rows)
+        dim = xb.shape[1]
         if self._scratch is None or self._scratch[0].shape != (self.nb, dim):
             self._scratch = (np.zeros((self.nb, dim)), np.zeros(self.nb, np.int64))
         sums = out if every else np.zeros((self.nb, dim))  # the kernel adds at the touched nodes only
         keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, energy = kernel(
-            np.ascontiguousarray(X), np.ascontiguousarray(V), self.pa, self.pb, law["Rc"], law["zeta"], law["mu"],
+            xb, vb, hx, hv, self.pa, self.pb, law["Rc"], law["zeta"], law["mu"],
             law["kt_ratio"], self.pk, self.pm, self.pkey, self.pweight, self.nb, h.keys, h.xi, h.rel, sums,
             *self._scratch)
         self.history.store(keys, xi, rel)
-        self.last_active = (self.pa[act], self.pb[act], X, V)
+        self._last = (self.pa[act], self.pb[act], xb, vb, hx, hv)
         if len(act):
             if not every:
                 out[self.bidx] += sums

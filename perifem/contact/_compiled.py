@@ -156,16 +156,26 @@ def walls(xb, v, bidx, node, plane, wall, keys, normal, P, Rc, zeta, mu, kt_rati
 
 
 @_JIT
-def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel, out, acc, partners):
-    """The grain-pair pass; adds the nodal sums into ``out`` (nb, dim) at the touched nodes only.
-    ``acc`` (nb, dim) and ``partners`` (nb,) are zero scratch arrays, left zero on return."""
+def _row(X, HX, i, c):
+    """Component ``c`` of node ``i``: an owned row of ``X``, then the halo rows ``HX``."""
+    n = X.shape[0]
+    return X[i, c] if i < n else HX[i - n, c]
+
+
+@_JIT
+def grains(X, V, HX, HV, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel, out, acc,
+           partners):
+    """The grain-pair pass over the owned nodes ``X``, ``V`` and the halo nodes ``HX``, ``HV`` (node
+    ``i >= len(X)`` is halo row ``i - len(X)``); adds the nodal sums into ``out`` (nb, dim) at the
+    touched nodes only. ``acc`` (nb, dim) and ``partners`` (nb,) are zero scratch arrays, left
+    zero on return."""
     dim = X.shape[1]
     m = pa.shape[0]
     r = np.empty(m)
     for p in range(m):
         acc2 = 0.0
         for c in range(dim):
-            dc = X[pb[p], c] - X[pa[p], c]
+            dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
             acc2 += dc * dc
         r[p] = np.sqrt(acc2)
     act = _below(r, Rc)
@@ -174,10 +184,10 @@ def grains(X, V, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_ke
         p = act[i]
         inv = max(r[p], 1e-300)
         for c in range(dim):
-            dc = X[pb[p], c] - X[pa[p], c]
+            dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
             vectors[0, i, c] = dc / inv
             vectors[1, i, c] = -dc
-            vectors[4, i, c] = V[pa[p], c] - V[pb[p], c]
+            vectors[4, i, c] = _row(V, HV, pa[p], c) - _row(V, HV, pb[p], c)
     force, xi, energy, sliding = _evaluate(scalars, vectors, row, h_xi, h_rel)
     n_act = act.shape[0]
     touched = np.empty(2 * n_act, np.int64)

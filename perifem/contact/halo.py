@@ -35,6 +35,7 @@ class Halo:
         self.send_index = np.zeros(0, dtype=np.int64)
         self.counts_send = np.zeros(comm.size, dtype=np.int64)
         self.counts_recv = np.zeros(comm.size, dtype=np.int64)
+        self._layout: dict[int, tuple] = {}  # width -> counts and displacements of an exchange
 
     @property
     def n_halo(self) -> int:
@@ -46,9 +47,11 @@ class Halo:
         send = np.ascontiguousarray(rows, dtype=dtype).reshape(-1)
         recv = np.empty(self.n_halo * width, dtype=dtype)
         mpi_type = MPI.DOUBLE if dtype == np.float64 else MPI.INT64_T
-        sc, rc = self.counts_send * width, self.counts_recv * width
-        sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
-        rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
+        if width not in self._layout:
+            sc, rc = self.counts_send * width, self.counts_recv * width
+            self._layout[width] = (sc, np.concatenate([[0], np.cumsum(sc)[:-1]]),
+                                   rc, np.concatenate([[0], np.cumsum(rc)[:-1]]))
+        sc, sd, rc, rd = self._layout[width]
         self.comm.Alltoallv([send, (sc, sd), mpi_type], [recv, (rc, rd), mpi_type])
         return recv.reshape(-1, width)
 
@@ -91,6 +94,7 @@ class Halo:
         self.send_index = np.concatenate(send) if send else np.zeros(0, dtype=np.int64)
         self.counts_send = counts
         self.counts_recv = np.asarray(comm.alltoall(counts.tolist()), dtype=np.int64)
+        self._layout = {}
         return (self._exchange(ints[self.send_index], ints.shape[1], np.int64),
                 self._exchange(floats[self.send_index], floats.shape[1], np.float64))
 
@@ -99,7 +103,15 @@ class Halo:
         if self.comm.size == 1:
             return [a[:0] for a in arrays]
         widths = [a.shape[1] for a in arrays]
-        packed = np.hstack([a[self.send_index] for a in arrays])
-        got = self._exchange(packed, sum(widths), np.float64)
-        return np.split(got, np.cumsum(widths)[:-1], axis=1)
+        packed = np.empty((len(self.send_index), sum(widths)))
+        start = 0
+        for a, w in zip(arrays, widths):  # gathered straight into the send rows
+            packed[:, start:start + w] = a[self.send_index]
+            start += w
+        got = self._exchange(packed, start, np.float64)
+        out, start = [], 0
+        for w in widths:
+            out.append(got[:, start:start + w])
+            start += w
+        return out
 
