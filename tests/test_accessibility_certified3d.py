@@ -235,3 +235,20 @@ def test_exact_free_test_serial_equals_mpi():
     assert ref.inaccessibility_bracket == par.inaccessibility_bracket
     assert np.array_equal(ref.extra["refined_fraction"], par.extra["refined_fraction"])
     assert ref.extra["work"]["exact_free"] == par.extra["work"]["exact_free"] > 0
+
+
+def test_cli_3d_certified_defaults_bound_the_branch_and_bound():
+    # without a cost limit the 3D branch and bound would run on (its coarse bracket stays wide until
+    # the refinement and flush cover that follow it): 20 s of it, unless cells or seconds are given
+    import argparse
+
+    from perifem.accessibility.cli3d import DEFAULT_TREE_SECONDS, add_3d_options, options_certified
+
+    parser = argparse.ArgumentParser()
+    add_3d_options(parser)
+    assert options_certified(parser.parse_args([]))["max_seconds"] == DEFAULT_TREE_SECONDS == 20.0
+    assert options_certified(parser.parse_args(["--max-cells", "9"]))["max_seconds"] is None
+    opts = options_certified(parser.parse_args(["--max-seconds", "5", "--flush-spins", "3"]))
+    assert opts["max_seconds"] == 5.0 and opts["flush_spins"] == 3 and opts["width"] == 0.01
+    with pytest.raises(ValueError, match="--flush-spins"):
+        options_certified(parser.parse_args(["--flush-spins", "-1"]))

@@ -252,7 +252,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=float, default=None,
                    help="certified: requested bracket width on I (absolute; default 1e-3 in 2D, 0.01 in 3D)")
     p.add_argument("--max-seconds", type=float, default=None,
-                   help="certified: cost limit, wall time per grain (s; default 120 in 2D, none in 3D)")
+                   help="certified: cost limit, wall time per grain (s; default 120 in 2D; in 3D 20 s of "
+                        "branch and bound before the voxel refinement, unless --max-cells is given)")
     p.add_argument("--max-intervals", type=int, default=100_000,
                    help="certified: cost limit, rotation intervals per grain (default 100000)")
     p.add_argument("--pixel", type=float, default=0.01, help="pixel size for --method fft (nominal units)")

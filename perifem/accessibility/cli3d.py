@@ -70,6 +70,11 @@ def options_3d(args: argparse.Namespace) -> dict[str, Any]:
             "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine}
 
 
+DEFAULT_TREE_SECONDS = 20.0
+"""Wall seconds of branch and bound of ``--method certified`` in 3D without a cost limit given: the
+coarse bracket stays wide until the voxel refinement and the flush cover that follow it."""
+
+
 def options_certified(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword arguments of :func:`.certified3d.certified_3d` from the 3D options."""
     from perifem.accessibility.voxel import DEFAULT_MESH_SIZE
@@ -84,8 +89,9 @@ def options_certified(args: argparse.Namespace) -> dict[str, Any]:
         if not ok:
             raise ValueError(f"{name} = {v!r} is out of range (voxel size, seconds > 0; width, spins >= 0; "
                              f"cells >= 1; refine odd >= 1)")
+    seconds = args.max_seconds if args.max_seconds is not None or args.max_cells is not None else DEFAULT_TREE_SECONDS
     return {"voxel_size": args.voxel_size, "width": width, "max_cells": args.max_cells,
-            "max_seconds": args.max_seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
+            "max_seconds": seconds, "symmetry": {"auto": "auto", "none": None, "full": "full"}[args.symmetry3d],
             "mesh_size": args.mesh_size or DEFAULT_MESH_SIZE, "fine": args.fine,
             "aligned_spins": args.aligned_spins, "refine": args.refine, "flush_spins": args.flush_spins,
             "pieces": "auto" if getattr(args, "exact_test", "auto") == "auto" else None}
