@@ -83,3 +83,17 @@ def test_flush_cover_lies_in_free_copies_of_the_mesh(pacman):
         assert np.all(winding(surf, copy_pts) < 0.5)
         assert np.all(winding(surf, (inside_grain - z) @ R) < 0.5)
         assert np.all(winding(surf, surf.points @ R.T + z) < 0.5 + 1e-6)
+
+
+def test_flush_cover_needs_half_balls_about_one_centre(pacman):
+    from perifem.accessibility.flush import applies
+    from perifem.accessibility.pieces import ConvexPieces
+
+    surf, P = pacman
+    assert applies(P) and not applies(None)
+    moved = ConvexPieces(P.centres + [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], P.radii, P.normals, P.margin)
+    ball = ConvexPieces(np.zeros((1, 3)), np.ones(1), np.zeros((1, 3)))
+    assert not applies(moved) and not applies(ball)
+    grid = VoxelGrid(0.2, 6)
+    with pytest.raises(ValueError, match="one centre"):
+        flush_cover(moved, surf, grid, np.ones((13,) * 3, bool), np.ones((13,) * 3))

@@ -126,7 +126,7 @@ from scipy.spatial.transform import Rotation
 
 from perifem.accessibility import rotations as rot
 from perifem.accessibility.fft3d import Correlator, grain_symmetry, volumes
-from perifem.accessibility.flush import flush_cover
+from perifem.accessibility.flush import applies as flush_applies, flush_cover
 from perifem.accessibility.pieces import ConvexPieces, pieces_for
 from perifem.accessibility.result import AccessibilityResult
 from perifem.accessibility.voxel import DEFAULT_MESH_SIZE, Solid, SurfaceMesh, VoxelGrid, as_surface
@@ -298,7 +298,7 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     blocks = (2 * K + 1, m) * 3
     free_f = np.clip(w_H - w_D, 0.0, None)
     covered = free_f * cover
-    if pieces is not None and flush_spins:
+    if flush_applies(pieces) and flush_spins:
         band_f = np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2)
         covered = np.maximum(covered, flush_cover(pieces, surf, fgrid, band_f & ~cover, free_f, int(flush_spins),
                                                   comm=comm, stats=stats))
@@ -360,8 +360,9 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
         (:func:`.pieces.family_pieces`) when ``mesh_or_family`` is a family name, None the voxel
         test alone. Pieces are grown to contain the mesh and checked (ValueError otherwise).
     flush_spins : int
-        With pieces: spins of the copies resting face to face on the grain's flat faces, which
-        decide the fine voxels along them (:mod:`.flush`; 0: none). The band is then refined
+        With pieces about one centre (:func:`.flush.applies`): spins of the copies resting face to
+        face on the grain's flat faces, which decide the fine voxels along them (:mod:`.flush`;
+        0: none). The band is then refined
         (and decided this way) at ``refine`` 1 too.
     workers : int, optional
         ``scipy.fft`` threads.
@@ -520,7 +521,7 @@ def certified_3d(mesh_or_family: Any, voxel_size: float = 0.1, width: float = 1e
             if cells:
                 run(cells)
     fine_h = None
-    flush = pieces is not None and int(flush_spins) > 0
+    flush = flush_applies(pieces) and int(flush_spins) > 0
     if int(refine) > 1 or flush:
         todo = (exact[1:] + exact[:1] + productive)[:refine_rotations]
         band = tree.undecided()

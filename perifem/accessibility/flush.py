@@ -20,8 +20,11 @@ Which fine voxels it covers
 ---------------------------
 The mesh copy contains the half ball ``B(C, r_in) ∩ {(x - C)·m_j >= 0}``, where ``r_in`` is the
 smallest distance from the piece's centre to the plane of a curved (non-flat) mesh triangle: the
-mesh's curved triangles have their vertices on the piece's sphere, so every ray from the centre
-meets them at ``r_in`` or beyond. A fine voxel (a box of side ``h``) whose corners all lie in
+mesh's curved triangles have their vertices on the piece's sphere, so every point of them is at
+``r_in`` or beyond, and a segment from a point of the shrunk half ball to a point inside both half
+balls stays in the shrunk half ball, which no flat face but its own crosses. That needs half
+balls about one centre whose flat faces pass through it (:func:`applies`: the sphere pacman's);
+other pieces get no flush cover. A fine voxel (a box of side ``h``) whose corners all lie in
 ``B(C, r_in)`` for a free ``C`` is covered on the free side of the lifted plane. Its part on the
 grain's side of face ``j`` must lie in the grain: so the box lies either wholly on the free side
 (beyond ``gap``), or wholly in ``B(c_j, r_in)``, where the grain's side of the plane is the
@@ -42,6 +45,14 @@ from perifem.accessibility.pieces import ConvexPieces
 from perifem.accessibility.voxel import SurfaceMesh, VoxelGrid
 
 SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
+
+
+def applies(pieces: ConvexPieces | None) -> bool:
+    """Whether the flush cover's argument holds for ``pieces``: two or more half balls about one
+    centre (their flat faces through it)."""
+    if pieces is None or len(pieces) < 2 or not np.all(np.any(pieces.normals, axis=1)):
+        return False
+    return bool(np.all(pieces.centres == pieces.centres[0]))
 
 
 def inner_radii(pieces: ConvexPieces, surf: SurfaceMesh, tol: float = 1e-9) -> np.ndarray:
@@ -130,6 +141,8 @@ def flush_cover(pieces: ConvexPieces, surf: SurfaceMesh, grid: VoxelGrid, target
     ndarray (n, n, n)
         Covered free weight per voxel (0 outside the cover), in voxel volumes.
     """
+    if not applies(pieces):
+        raise ValueError("flush cover: the pieces must be half balls about one centre (flush.applies)")
     h = grid.h
     spacing = h if spacing is None else float(spacing)
     gap = 1e-6 * surf.rho if gap is None else float(gap)
