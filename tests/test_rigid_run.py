@@ -276,3 +276,29 @@ def test_rigid_run_serial_equals_two_ranks(tmp_path_factory, monkeypatch):
                         for d in (par, ser))
         assert e_ser[1] > 0
         np.testing.assert_allclose(e_par, e_ser, rtol=1e-10, atol=0)
+
+
+@pytest.mark.mpi
+def test_pile_wall_reactions_reduced_at_outputs_on_two_ranks(tmp_path_factory):
+    """With no force-driven wall the walls keep their reactions on each rank (no collective a
+    step) and the reaction sums are reduced at outputs: on 2 ranks the pile's walls.csv is the
+    serial one (to the summation order), and the global reactions are the sum of the ranks' parts."""
+    comm = MPI.COMM_WORLD
+    tmp = Path(comm.bcast(str(tmp_path_factory.mktemp("pile_mpi")) if comm.rank == 0 else None))
+    (tmp / f"r{comm.rank}").mkdir()
+    scene = _pile(tmp / f"r{comm.rank}")  # each rank its own placement file
+    run_scene(scene, tmp / "par", quiet=True, comm=comm)
+    run_scene(scene, tmp / f"ser{comm.rank}", quiet=True, comm=MPI.COMM_SELF)
+    comm.barrier()
+    par = np.loadtxt(tmp / "par" / "walls.csv", delimiter=",", skiprows=1)
+    ser = np.loadtxt(tmp / f"ser{comm.rank}" / "walls.csv", delimiter=",", skiprows=1)
+    weight = 3 * _grain_mass(scene) * 5000.0
+    assert np.abs(ser[-1, 3]) == pytest.approx(weight, rel=1e-4)
+    np.testing.assert_allclose(par[:, 2:], ser[:, 2:], rtol=0, atol=1e-6 * weight)
+    engine = build_rigid(scene, comm).engine
+    assert engine.walls.defer and comm.allreduce(len(engine.grain)) == 3
+    for _ in range(3200):
+        engine.step()
+    total = comm.allreduce(engine.walls.reactions)
+    np.testing.assert_allclose(engine.walls.global_values()[0], total, rtol=1e-12, atol=1e-12 * weight)
+    assert np.abs(total).max() > 0.1 * weight

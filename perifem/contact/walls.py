@@ -134,6 +134,7 @@ class WallSet:
         if nw and not self.skin > 0:
             raise ValueError(f"WallSet: skin = {self.skin} must be > 0")
         self.builds = 0
+        self.defer = False  # keep the reactions, energy and overlap local (see forces)
         self._moving = np.array([w.force is None for w in self.walls], dtype=bool)[self.plane_wall]
         self._built: tuple[np.ndarray, np.ndarray] | None = None  # node and plane positions at the build
 
@@ -167,8 +168,10 @@ class WallSet:
     def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
         """Add wall forces (N) on the owned nodes to ``out``; return the reactions (n_walls, dim).
 
-        Collective (one gather of the reactions, energy and overlap). Also sets ``max_overlap`` (m)
-        and ``energy`` (J, global).
+        Collective (one gather of the reactions, energy and overlap), unless ``defer`` is set:
+        then the three stay this rank's (no collective each step; :meth:`global_values` reduces
+        them when asked; only for walls that no force drives, whose motion needs the reactions).
+        Also sets ``max_overlap`` (m) and ``energy`` (J).
         """
         dim = x.shape[1]
         nw = len(self.walls)
@@ -209,17 +212,29 @@ class WallSet:
         overlap = float((law["Rc"] - s).max()) if len(node) else 0.0
         return self._reduced(react, overlap, float(res.energy.sum()))
 
+    def global_values(self) -> tuple[np.ndarray, float, float]:
+        """The reactions (n_walls, dim), spring energy (J) and deepest overlap (m) of the last
+        evaluation over all ranks (collective when ``defer`` is set)."""
+        if self.defer and self.comm.size > 1:
+            return self._gather(self.reactions, self.energy, self.max_overlap)
+        return self.reactions, self.energy, self.max_overlap
+
+    def _gather(self, react: np.ndarray, energy: float, overlap: float) -> tuple[np.ndarray, float, float]:
+        """Every rank's reactions and energy summed in rank order (the same sums on every rank) and
+        the largest overlap: one collective."""
+        mine = np.concatenate([react.ravel(), [energy, overlap]])
+        every = np.empty((self.comm.size, len(mine)))
+        self.comm.Allgather(mine, every)
+        total = every[0, :-2].reshape(react.shape).copy()
+        for row in every[1:]:
+            total += row[:-2].reshape(react.shape)
+        return total, float(every[:, -2].sum()), float(every[:, -1].max())
+
     def _reduced(self, react: np.ndarray, overlap: float, energy: float) -> np.ndarray:
-        """Sum the reactions and energy and take the largest overlap over ranks (one collective: every
-        rank's values gathered and summed in rank order); keep and return."""
-        if self.comm.size > 1:
-            mine = np.concatenate([react.ravel(), [energy, overlap]])
-            every = np.empty((self.comm.size, len(mine)))
-            self.comm.Allgather(mine, every)
-            react = every[0, :-2].reshape(react.shape).copy()
-            for row in every[1:]:  # rank order: the same sums on every rank
-                react += row[:-2].reshape(react.shape)
-            energy, overlap = float(every[:, -2].sum()), float(every[:, -1].max())
+        """The reactions, energy and overlap over ranks (:meth:`_gather`; this rank's with
+        ``defer``); keep and return the reactions."""
+        if self.comm.size > 1 and not self.defer:
+            react, energy, overlap = self._gather(react, energy, overlap)
         self.reactions, self.max_overlap, self.energy = react, overlap, energy
         return react
 

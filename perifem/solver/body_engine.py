@@ -44,8 +44,10 @@ class BodyForces:
 
     The contact statistics of each evaluation stay local to the rank (no reduction per step):
     :meth:`global_stats` reduces the last one at output time, ``monitor.reduced`` the
-    penetration record at the end. Walls reduce their reactions every evaluation (force-driven
-    lids need them). ``nodal`` holds the nodal forces of the last evaluation.
+    penetration record at the end. Walls reduce their reactions every evaluation only when a force
+    drives one of them (its motion needs them); otherwise they stay local too
+    (:attr:`perifem.contact.walls.WallSet.defer`), and the reaction sums and energies are reduced at
+    output time. ``nodal`` holds the nodal forces of the last evaluation.
 
     Parameters
     ----------
@@ -62,6 +64,8 @@ class BodyForces:
         self.contact = ContactModel(nodes, laws, skin=scene.contact.skin * laws.max_rc, reduce_stats=False)
         self.walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws,
                              len(scene.grains), skin_factor=scene.contact.skin) if scene.walls else None
+        if self.walls is not None:
+            self.walls.defer = all(w.force is None for w in self.walls.walls)
         self.monitor = PenetrationMonitor()
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), bodies.dim))
@@ -80,7 +84,7 @@ class BodyForces:
         """Active pairs and the elastic energy of the contact and wall springs (J) of the last
         evaluation, over all ranks (collective)."""
         st = self.stats.reduce(self.comm)
-        return st.n_active, st.energy + (self.walls.energy if self.walls is not None else 0.0)
+        return st.n_active, st.energy + (self.walls.global_values()[1] if self.walls is not None else 0.0)
 
 
 class BodyEngine:
@@ -148,7 +152,8 @@ class BodyEngine:
         node_body = body_of_type[nodes.gtype]
         self._body_nodes = np.flatnonzero(node_body >= 0)
         self._body, self.n_bodies = node_body[self._body_nodes], len(kinematic)
-        self.reactions = ReactionSums(len(self.forces.reactions), self.n_bodies, self.dim, self.comm)
+        self.reactions = ReactionSums(len(self.forces.reactions), self.n_bodies, self.dim, self.comm,
+                                      local_walls=self.walls is not None and self.walls.defer)
 
     @property
     def frame(self) -> Any:
@@ -221,7 +226,8 @@ class BodyEngine:
         the last call (the current ones if none); resets the sums (collective)."""
         def current() -> np.ndarray:
             bodies = self.comm.allreduce(self._local_body_forces(), op=MPI.SUM)
-            return np.vstack([np.reshape(self.forces.reactions, (-1, self.dim)), bodies])
+            walls = self.walls.global_values()[0] if self.walls is not None else self.forces.reactions
+            return np.vstack([np.reshape(walls, (-1, self.dim)), bodies])
 
         return self.reactions.mean(current)
 

@@ -37,10 +37,12 @@ class ReactionSums:
     Parameters
     ----------
     n_walls, n_bodies : int
-        Rows: the walls first (their reactions are global every step), then the bodies (this
-        rank's part, reduced at :meth:`mean`).
+        Rows: the walls first (their reactions are global every step unless ``local_walls``),
+        then the bodies (this rank's part, reduced at :meth:`mean`).
     dim : int
     comm : MPI.Comm
+    local_walls : bool
+        The walls' reactions added are this rank's part too (reduced at :meth:`mean`).
 
     Attributes
     ----------
@@ -50,15 +52,16 @@ class ReactionSums:
         Steps summed.
     """
 
-    def __init__(self, n_walls: int, n_bodies: int, dim: int, comm: MPI.Comm) -> None:
+    def __init__(self, n_walls: int, n_bodies: int, dim: int, comm: MPI.Comm, local_walls: bool = False) -> None:
         self.n_walls, self.n_bodies, self.comm = n_walls, n_bodies, comm
+        self._local_from = 0 if local_walls else n_walls  # the rows reduced at mean()
         self.total = np.zeros((n_walls + n_bodies, dim))
         self._walls, self._bodies = self.total[:n_walls], self.total[n_walls:]  # views: one add a step each
         self.steps = 0
 
     def add(self, walls: np.ndarray, bodies: np.ndarray | None) -> None:
-        """Add one step: the walls' global reactions (n_walls, dim) and this rank's body forces
-        (n_bodies, dim; None when there are no bodies)."""
+        """Add one step: the walls' reactions (n_walls, dim; global, or this rank's with
+        ``local_walls``) and this rank's body forces (n_bodies, dim; None when there are no bodies)."""
         if self.n_walls:
             np.add(self._walls, walls, out=self._walls)
         if self.n_bodies:
@@ -71,7 +74,8 @@ class ReactionSums:
         if self.steps == 0:
             return current()
         total = self.total.copy()
-        total[self.n_walls:] = self.comm.allreduce(total[self.n_walls:], op=MPI.SUM)
+        lo = self._local_from
+        total[lo:] = self.comm.allreduce(total[lo:], op=MPI.SUM)
         self.total[:] = 0.0
         steps, self.steps = self.steps, 0
         return total / steps
