@@ -164,18 +164,40 @@ def dt_stability() -> str:
             f"linearised contact frequency is {data['omega_bound_over_settled']:.1f}x below the bound's.")
 
 
-def stiff_crosses() -> str:
-    data = _load(RESULTS / "rigid_vs_pd" / "stiff_crosses.json")
+def _models_vs_pd(path: Path) -> str:
+    """Height change per seed and model of a models-against-PD comparison
+    (``experiments/validation/stiff_crosses_rigid_vs_pd.py``), the means over the runs at rest, and
+    each model's difference from PD against the seed spread."""
+    data = _load(path)
     models = list(data["summary"])
-    seeds = sorted(data["runs"][models[0]], key=int)
-    rows = [[s] + [f"{data['runs'][m][s]['height_change'] * 1e3:.3f}" for m in models] for s in seeds]
+    seeds = sorted({s for m in models for s in data["runs"][m]}, key=int)
+    h = data["scene"]["h"]
+
+    def cell(m: str, s: str) -> str:
+        r = data["runs"][m].get(s)
+        if r is None:
+            return "-"
+        rest = r["settled"] or r.get("height_spread_end", math.inf) < 0.5 * h
+        return f"{r['height_change'] * 1e3:.3f}" + ("" if r["settled"] else " (at rest)" if rest else " (moving)")
+
+    rows = [[s] + [cell(m, s) for m in models] for s in seeds]
     rows.append(["mean ± std"] + [_pm(data["summary"][m]["mean"], data["summary"][m]["std"], ".3f", 1e3)
                                   for m in models])
-    rows.append(["wall time (s, all seeds)"] + [f"{data['summary'][m]['seconds']:.0f}" for m in models])
+    for key, label in (("seconds", "wall"), ("cpu_seconds", "CPU")):
+        if all(key in data["summary"][m] for m in models):
+            rows.append([f"{label} time (s, all seeds)"] + [f"{data['summary'][m][key]:.0f}" for m in models])
     notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
              f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
              for m, d in data.get("vs_pd", data.get("rigid_vs_pd", {})).items()]  # the key before modal grains
     return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
+
+
+def stiff_crosses() -> str:
+    return _models_vs_pd(RESULTS / "rigid_vs_pd" / "stiff_crosses.json")
+
+
+def pile50() -> str:
+    return _models_vs_pd(RESULTS / "modal_run" / "pile50.json")
 
 
 def resting_energy() -> str:
@@ -564,7 +586,7 @@ def scene_reference() -> str:
 
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
-    accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses,
+    accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses, pile50,
     resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
