@@ -25,7 +25,12 @@ def test_results_check_names_stale_dirty_unknown_and_unrecorded_files(tmp_path):
     _summary(tmp_path / "dirty", {"commit": HEAD, "dirty": True, "describe": "x-dirty"})
     _summary(tmp_path / "lost", {"commit": "0" * 40, "dirty": False})
     (tmp_path / "loose.json").write_text("{}")
+    (tmp_path / "old" / "pile.json").write_text(json.dumps({"code": {"commit": HEAD, "dirty": False}}))
+    (tmp_path / "old" / "pile.md").write_text("| a |\n")  # takes its own JSON's record, not the folder's
+    (tmp_path / "old" / "other.md").write_text("| b |\n")
     named = {p.relative_to(tmp_path).as_posix(): why for p, why in stale_results(tmp_path)}
+    assert "old/pile.md" not in named and "old/pile.json" not in named
+    assert named["old/other.md"] == named["old/summary.json"]
     assert not any(k.startswith("fresh/") for k in named)
     assert named["old/summary.json"].startswith(f"code changed since {before[:12]}")
     assert named["old/bulk.csv"] == named["old/summary.json"]

@@ -2,8 +2,8 @@
 
 A result file records the commit that made it: a JSON file holds ``{"code": {"commit", "dirty"}}``
 (a run's ``summary.json`` under ``provenance``; any JSON object with a ``code`` entry at its top
-or under ``provenance`` counts); any other file takes the record of the ``summary.json`` in its
-folder. :func:`stale_results` names each file
+or under ``provenance`` counts); any other file takes the record of the JSON file of its own
+stem beside it (``pile50.md`` of ``pile50.json``), else of the ``summary.json`` in its folder. :func:`stale_results` names each file
 
 * ``no provenance``: no record found (made before commits were recorded, or by hand);
 * ``uncommitted code``: made from a working tree with changes (``dirty``);
@@ -44,10 +44,12 @@ def _record_of(path: Path, cache: dict) -> dict | None:
             return recorded_code(json.loads(path.read_text()))
         except (OSError, ValueError):
             return None
-    summary = path.parent / "summary.json"
-    if summary not in cache:
-        cache[summary] = _record_of(summary, cache) if summary.is_file() else None
-    return cache[summary]
+    for source in (path.with_suffix(".json"), path.parent / "summary.json"):  # its own JSON, then the folder's
+        if source not in cache:
+            cache[source] = _record_of(source, cache) if source.is_file() else None
+        if cache[source] is not None:
+            return cache[source]
+    return None
 
 
 def stale_reason(code: dict | None, code_paths: Sequence[str] = CODE_PATHS, cache: dict | None = None) -> str | None:
