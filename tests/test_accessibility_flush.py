@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from perifem.accessibility.fft3d import volumes
-from perifem.accessibility.flush import SQRT2, face_rotations, flush_cover, inner_radii
+from perifem.accessibility.flush import SQRT2, flush_cover, inner_radii
 from perifem.accessibility.pieces import pieces_for
+from perifem.accessibility.rotations import face_to_face
 from perifem.accessibility.voxel import Solid, VoxelGrid, family_surface
 
 PARAMS = {"mouth": "60deg"}
@@ -36,7 +37,7 @@ def test_face_rotations_turn_the_copy_face_against_the_grain_face():
     rng = np.random.default_rng(3)
     for a, b in [rng.normal(size=(2, 3)), [[1.0, 0, 0], [1.0, 0, 0]], [[1.0, 0, 0], [-1.0, 0, 0]]]:
         a, b = np.asarray(a) / np.linalg.norm(a), np.asarray(b) / np.linalg.norm(b)
-        Rs = face_rotations(a, b, 6)
+        Rs = face_to_face(a, b, 6)  # the rotations the flush cover uses
         assert all(np.allclose(R @ a, -b, atol=1e-14) and np.allclose(R.T @ R, np.eye(3), atol=1e-14) for R in Rs)
         spins = [math.acos(np.clip((np.trace(Rs[0].T @ R) - 1) / 2, -1, 1)) for R in Rs]
         assert spins == pytest.approx([0, math.pi / 3, 2 * math.pi / 3, math.pi, 2 * math.pi / 3, math.pi / 3], abs=1e-7)

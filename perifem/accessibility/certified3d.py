@@ -278,8 +278,9 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     obst = solid.rasters(fgrid, None, {"out": ("outer", hf / 2), "pt": ("inner", solid.lookup_radius)})
     D_hat = {k: corr.spectrum(v) for k, v in obst.items() if pieces is not None or k == "out"}
     sl = (slice(M - K, M + K + 1),) * 3  # the coarse voxels of the fine window
-    if pieces is not None:  # target of the exact test: the fine voxels of the band
-        D_hat["band"] = corr.spectrum(np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2))
+    band_f = np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2)  # the fine voxels of the band
+    if pieces is not None:  # target of the exact test
+        D_hat["band"] = corr.spectrum(band_f)
     w_D, w_H, _, _ = volumes(solid, fgrid)
     cover = np.zeros((fgrid.n,) * 3, dtype=bool)
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
@@ -299,7 +300,6 @@ def band_fraction(surf: SurfaceMesh, grid: VoxelGrid, m: int, rotations: list[np
     free_f = np.clip(w_H - w_D, 0.0, None)
     covered = free_f * cover
     if flush_applies(pieces) and flush_spins:
-        band_f = np.repeat(np.repeat(np.repeat(band[sl], m, 0), m, 1), m, 2)
         covered = np.maximum(covered, flush_cover(pieces, surf, fgrid, band_f & ~cover, free_f, int(flush_spins),
                                                   comm=comm, stats=stats))
     total = free_f.reshape(blocks).sum(axis=(1, 3, 5))

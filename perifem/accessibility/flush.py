@@ -39,9 +39,9 @@ import math
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from perifem.accessibility.pieces import ConvexPieces
+from perifem.accessibility.rotations import face_to_face
 from perifem.accessibility.voxel import SurfaceMesh, VoxelGrid
 
 SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
@@ -79,21 +79,6 @@ def inner_radii(pieces: ConvexPieces, surf: SurfaceMesh, tol: float = 1e-9) -> n
                              f"of piece {i} (radius {r:g}); the inner ball is not certain")
         out[i] = float(np.abs(np.einsum("ij,ij->i", curved[:, 0] - c, nrm)).min())
     return out
-
-
-def face_rotations(m_copy: np.ndarray, m_grain: np.ndarray, spins: int) -> list[np.ndarray]:
-    """The rotations ``R`` with ``R m_copy = -m_grain``, spun about ``m_grain`` by ``2 pi k / spins``."""
-    a, b = np.asarray(m_copy, float), -np.asarray(m_grain, float)
-    axis = np.cross(a, b)
-    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
-    if sin > 1e-12:
-        base = Rotation.from_rotvec(axis / sin * math.atan2(sin, cos))
-    elif cos > 0:  # already opposite to the grain's normal
-        base = Rotation.identity()
-    else:  # a half turn about any axis normal to a
-        normal = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
-        base = Rotation.from_rotvec(normal / np.linalg.norm(normal) * math.pi)
-    return [(Rotation.from_rotvec(m_grain * (2 * math.pi * k / spins)) * base).as_matrix() for k in range(spins)]
 
 
 def _plane_basis(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +139,7 @@ def flush_cover(pieces: ConvexPieces, surf: SurfaceMesh, grid: VoxelGrid, target
     centres = grid.coords[np.column_stack(np.unravel_index(idx, target.shape))]
     half_diag = SQRT3 * h / 2
     flat = [i for i in range(len(pieces)) if np.any(pieces.normals[i])]
-    pairs = [(i, j, R) for i in flat for j in flat for R in face_rotations(pieces.normals[i], pieces.normals[j], spins)]
+    pairs = [(i, j, R) for i in flat for j in flat for R in face_to_face(pieces.normals[i], pieces.normals[j], spins)]
     rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
     covered = np.zeros(len(idx), dtype=bool)
     straddle = np.zeros(len(idx), dtype=bool)
