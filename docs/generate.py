@@ -171,13 +171,12 @@ def _models_vs_pd(path: Path) -> str:
     data = _load(path)
     models = list(data["summary"])
     seeds = sorted({s for m in models for s in data["runs"][m]}, key=int)
-    h = data["scene"]["h"]
 
     def cell(m: str, s: str) -> str:
         r = data["runs"][m].get(s)
         if r is None:
             return "-"
-        rest = r["settled"] or r.get("height_spread_end", math.inf) < 0.5 * h
+        rest = r.get("at_rest", r["settled"])  # recorded by the script (older files: settled runs only)
         return f"{r['height_change'] * 1e3:.3f}" + ("" if r["settled"] else " (at rest)" if rest else " (moving)")
 
     rows = [[s] + [cell(m, s) for m in models] for s in seeds]

@@ -236,7 +236,7 @@ def write(rows: dict, args: argparse.Namespace) -> None:
                         "seed_spread": spread, "within_spread": abs(diff) <= spread}
     result = {"code": args.code, "scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height], "K": args.K,
                         "seeds": seeds, "tol": args.tol, "t_end": args.t_end},
-              "runs": done, "summary": summary, "vs_pd": checks}
+              "runs": {n: {sd: r | {"at_rest": at_rest(r, args.h)} for sd, r in by.items()} for n, by in done.items()}, "summary": summary, "vs_pd": checks}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=2))
     lines = ["| seed | " + " | ".join(f"{n} height change (mm)" for n in done) + " |",
