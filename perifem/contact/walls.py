@@ -100,11 +100,15 @@ class WallSet:
         Search skin (m), > 0; default ``skin_factor`` times the largest contact radius.
     skin_factor : float
         The default skin in units of the largest contact radius (0.5).
+    defer : bool
+        Keep the reactions, spring energy and deepest overlap of each evaluation on this rank
+        (:meth:`global_values` reduces them when asked): for walls that no force drives, whose
+        motion needs no reaction. Default: reduced every evaluation.
     """
 
     def __init__(self, nodes: ContactNodes, walls: Sequence[AnalyticWall],
                  laws: Mapping[tuple[int, int], PairLaw] | PairLaw, n_types: int = 1,
-                 skin: float | None = None, skin_factor: float = 0.5) -> None:
+                 skin: float | None = None, skin_factor: float = 0.5, defer: bool = False) -> None:
         self.nodes, self.walls = nodes, list(walls)
         self.comm = nodes.comm
         self.bidx = np.flatnonzero(nodes.boundary)
@@ -134,7 +138,9 @@ class WallSet:
         if nw and not self.skin > 0:
             raise ValueError(f"WallSet: skin = {self.skin} must be > 0")
         self.builds = 0
-        self.defer = False  # keep the reactions, energy and overlap local (see forces)
+        if defer and any(w.force is not None for w in self.walls):
+            raise ValueError("WallSet: defer keeps the reactions local; a force-driven wall needs them every step")
+        self.defer = bool(defer)
         self._moving = np.array([w.force is None for w in self.walls], dtype=bool)[self.plane_wall]
         self._built: tuple[np.ndarray, np.ndarray] | None = None  # node and plane positions at the build
 

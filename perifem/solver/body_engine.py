@@ -62,10 +62,9 @@ class BodyForces:
     def __init__(self, bodies: Any, nodes: ContactNodes, laws: LawTable, scene: Any, wall_laws: dict) -> None:
         self.bodies, self.comm = bodies, nodes.comm
         self.contact = ContactModel(nodes, laws, skin=scene.contact.skin * laws.max_rc, reduce_stats=False)
-        self.walls = WallSet(nodes, [AnalyticWall.from_scene(w) for w in scene.walls], wall_laws,
-                             len(scene.grains), skin_factor=scene.contact.skin) if scene.walls else None
-        if self.walls is not None:
-            self.walls.defer = all(w.force is None for w in self.walls.walls)
+        walls = [AnalyticWall.from_scene(w) for w in scene.walls]
+        self.walls = WallSet(nodes, walls, wall_laws, len(scene.grains), skin_factor=scene.contact.skin,
+                             defer=all(w.force is None for w in walls)) if walls else None
         self.monitor = PenetrationMonitor()
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), bodies.dim))
