@@ -195,7 +195,7 @@ class ContactModel:
         d = X[b] - X[a]
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         act = np.flatnonzero(r < self.plaw["Rc"])
-        self._last = (a[act], b[act], X, V)
+        self._last = (a[act], b[act], xb, vb, hx, hv)
         stats = ContactStats(n_candidates=self.n_candidates, rebuilt=bool(rebuilt))
         if len(act):
             aa, bb, ra = a[act], b[act], r[act]
@@ -238,15 +238,13 @@ class ContactModel:
     @property
     def last_active(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The active pairs of the last evaluation ``(a, b)`` and the positions and velocities of the
-        owned then halo nodes they index (for grain-level providers: PeriDEM's dashpots)."""
+        owned then halo nodes they index (for grain-level providers: PeriDEM's dashpots; valid
+        until the next evaluation)."""
         if not hasattr(self, "_last"):
             raise AttributeError("last_active: no evaluation yet")
-        a, b, *rows = self._last
-        if len(rows) == 4:  # the compiled pass keeps the owned and halo rows apart
-            xb, vb, hx, hv = rows
-            rows = [np.vstack([xb, hx]), np.vstack([vb, hv])] if len(hx) else [xb, vb]
-            self._last = (a, b, *rows)
-        return a, b, rows[0], rows[1]
+        a, b, xb, vb, hx, hv = self._last
+        X, V = self._with_halo(xb, vb, hx, hv) if len(hx) else (xb, vb)
+        return a, b, X, V
 
     def _compiled_forces(self, kernel, rows: tuple[np.ndarray, ...], out: np.ndarray, every: bool,
                          stats: ContactStats) -> ContactStats:
