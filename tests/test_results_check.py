@@ -64,7 +64,7 @@ count = 2
 steps = 1
 """
     (tmp_path / "s.toml").write_text(text)
-    p = provenance(load_scene(tmp_path / "s.toml"), MPI.COMM_SELF)
+    p = provenance(load_scene(tmp_path / "s.toml"), MPI.COMM_SELF, code_version())
     assert p["code"] == code_version() and p["code"]["commit"] == HEAD
     assert p["scene_text"] == text and len(p["scene_sha256"]) == 64
 

@@ -61,21 +61,22 @@ def snapshot(path: Path, x: np.ndarray, grain: np.ndarray, title: str, comm: MPI
     plt.close(fig)
 
 
-def provenance(scene: Any, comm: MPI.Comm, code: dict | None = None) -> dict:
-    """Versions, code commit (``code``: as recorded when the run started, default now), scene file
+def provenance(scene: Any, comm: MPI.Comm, code: dict) -> dict:
+    """Versions, code commit (``code``: :func:`perifem.io.provenance.code_version` as recorded when
+    the run started, before any result was written), scene file
     (its text and digest, and the digests of the placement files it names), seed and rank count for
     summary.json (:mod:`perifem.io.provenance`)."""
     import dolfinx
     import petsc4py
 
     import perifem
-    from perifem.io.provenance import code_version, file_digest
+    from perifem.io.provenance import file_digest
 
     source = Path(str(scene.source))
     inputs = {str(g.placement): file_digest(g.placement) for g in scene.grains
               if g.placement is not None and Path(g.placement).is_file()}
     return {"perifem": perifem.__version__, "dolfinx": dolfinx.__version__, "petsc4py": petsc4py.__version__,
-            "numpy": np.__version__, "code": code or code_version(), "scene": str(scene.source),
+            "numpy": np.__version__, "code": code, "scene": str(scene.source),
             "scene_sha256": file_digest(source) if source.is_file() else None,
             "scene_text": source.read_text() if source.is_file() else None, "placement_sha256": inputs,
             "overrides": list(scene.overrides), "seed": scene.packing.seed, "ranks": comm.size}
