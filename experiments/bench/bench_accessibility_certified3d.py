@@ -32,6 +32,7 @@ import json
 import os
 import platform
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from perifem.accessibility.certified3d import certified_3d
@@ -68,9 +69,30 @@ def reference(comm) -> dict:
     return {"wall_seconds": wall, "cpu_seconds": cpu, "load_factor": wall / max(cpu, 1e-9)}
 
 
-def certified_run(surf, spec: str, comm) -> dict:
-    fields = spec.split(":")
-    h, refine, spins, budget, exact, flush = (float(x) for x in (fields + ["1", "24"][len(fields) - 4:])[:6])
+@dataclass(frozen=True)
+class RunSpec:
+    """One certified run: voxel size (m), refinement, aligned spins, budget (s), the exact free
+    test and the flush cover's spins (with the exact test)."""
+
+    h: float
+    refine: int
+    spins: int
+    budget: float
+    exact: bool = True
+    flush: int = 24
+
+    @staticmethod
+    def parse(text: str) -> "RunSpec":
+        """``h:refine:spins:seconds[:exact[:flush]]`` (exact 0 or 1, default 1; flush default 24)."""
+        f = text.split(":")
+        if not 4 <= len(f) <= 6:
+            raise argparse.ArgumentTypeError(f"run {text!r}: expected h:refine:spins:seconds[:exact[:flush]]")
+        return RunSpec(float(f[0]), int(f[1]), int(f[2]), float(f[3]), bool(int(f[4])) if len(f) > 4 else True,
+                       int(f[5]) if len(f) > 5 else 24)
+
+
+def certified_run(surf, spec: RunSpec, comm) -> dict:
+    h, refine, spins, budget, exact, flush = (spec.h, spec.refine, spec.spins, spec.budget, spec.exact, spec.flush)
     r = certified_3d(surf, h, width=1e-3, max_seconds=budget, comm=comm, refine=int(refine), aligned_spins=int(spins),
                      pieces=family_pieces("sphere_pacman", PARAMS) if exact else None, flush_spins=int(flush))
     s = summary(r)
@@ -123,8 +145,10 @@ def plot(res: dict, path: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", nargs="+", default=["0.1:1:0:60", "0.1:1:8:60", "0.1:3:8:60", "0.1:5:8:60"],
-                    help="certified runs h:refine:spins:seconds")
+    ap.add_argument("--runs", nargs="+", type=RunSpec.parse,
+                    default=[RunSpec.parse(r) for r in ("0.1:1:0:60", "0.1:1:8:60", "0.1:3:8:60", "0.1:5:8:60")],
+                    help="certified runs h:refine:spins:seconds[:exact[:flush]] (exact 0/1, default 1; flush spins, "
+                         "default 24)")
     ap.add_argument("--fft", nargs="*", default=["0.1:0"], help="voxel size:nested Hopf level pairs")
     ap.add_argument("--out", type=Path, default=OUT, help="results JSON (the PNG goes beside it)")
     a = ap.parse_args()
