@@ -33,7 +33,8 @@ from perifem.studies import peridem_parity as pp  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results" / "peridem_parity"
 COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
-QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000, "sphere_wall_impact": 10000}
+QUICK = {"twop_circ": 40000, "compression_large_set": 1000, "twop_circ_3D": 16000, "twop_circ_3D_full": 16000,
+         "sphere_wall_impact": 10000}
 #: PeriDEM's 3D deck stored with perifem (its meshes are made again from the .geo files).
 STORED = ROOT / "experiments" / "scenes" / "peridem"
 
@@ -72,6 +73,11 @@ def deck_folder(name: str) -> Path:
 #   the flight after it; PeriDEM needs one to two hours of one core for the whole deck). Observed
 #   and targets as for `twop_circ`, the sideways drift in the horizontal plane (x, z); there is
 #   no resting height to compare (without contact damping the sphere bounces on).
+# * `twop_circ_3D_full`: the same deck as shipped, 200,000 steps (60 ms), output every 1000 steps:
+#   the later bounces, where a difference in the contact or the integration would put the two
+#   codes out of phase. Targets: as `twop_circ_3D` at every output (the restitution of the first
+#   bounce from the coarser output). PeriDEM's run for it (about an hour of one core) can be made
+#   beforehand and read with `--peridem-output` (its output folders, e.g. a run and its restart).
 
 # %%
 def plot_twop(p: pp.Rows, q: pp.Rows, path: Path, name: str = "twop_circ") -> None:
@@ -131,12 +137,13 @@ def plot_compression(p: pp.Rows, q: pp.Rows, ensemble: list[pp.Rows], path: Path
 
 # %%
 def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path, noise: float,
-          noise_runs: int) -> dict:
+          noise_runs: int, outputs: list[Path] = ()) -> dict:
     """Run and compare one scene for ``steps`` steps; the comparison as a dict. With ``noise``
     (m), compression_large_set runs ``noise_runs`` more times from positions perturbed by that
-    much (seeds 1, 2, ...): the spread of perifem's own runs (``pp.compare_compression``)."""
+    much (seeds 1, 2, ...): the spread of perifem's own runs (``pp.compare_compression``).
+    ``outputs``: PeriDEM's output folders of its full run made beforehand (recorded, then compared)."""
     plan = pp.PLAN[name]
-    deck = deck_folder(name)
+    deck = deck_folder(plan.deck or name)
     twop, impact = name.startswith("twop_circ"), name == "sphere_wall_impact"
     conv = pp.convert(deck, folder)
     reduce = pp.twop_rows if twop else pp.impact_rows if impact else (lambda s: pp.compression_rows(conv, s))
@@ -144,7 +151,7 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
     p = reduce(states)
     ensemble = [reduce(pp.perifem_states(conv, plan.every, steps, noise, seed)[0])
                 for seed in range(1, noise_runs + 1)] if noise > 0 and name == "compression_large_set" else []
-    q, peridem_seconds = pp.peridem_rows(deck, binary, commit, steps, folder, reduce, RESULTS)
+    q, peridem_seconds = pp.peridem_rows(name, deck, binary, commit, steps, folder, reduce, RESULTS, outputs)
     if twop:
         c = pp.compare_twop(p, q)
         c["targets"] = pp.twop_targets(c, steps == plan.steps and name == "twop_circ")
@@ -159,7 +166,7 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
         plot_compression(p, q, ensemble, RESULTS / f"{name}.png")
     c.update({"steps": steps, "nodes": nodes, "perifem_step_seconds": seconds,
               "peridem": "run here" if binary is not None else
-              f"recorded ({pp.recorded_csv(RESULTS, name, commit).name})"})
+              f"recorded ({pp.recorded_csv(RESULTS, name, commit).name})" + (" from its outputs" if outputs else "")})
     if peridem_seconds is not None:
         c["peridem_seconds_whole_run"] = peridem_seconds
     return c
@@ -174,7 +181,7 @@ def scene(name: str, binary: Path | None, commit: str, steps: int, folder: Path,
 def markdown(summary: dict) -> str:
     """The comparison as a short Markdown report."""
     lines = ["# perifem against PeriDEM on PeriDEM's decks (experiments/peridem_scenes.py)", ""]
-    for name in ("twop_circ", "twop_circ_3D"):
+    for name in ("twop_circ", "twop_circ_3D", "twop_circ_3D_full"):
         if name not in summary:
             continue
         c = summary[name]
@@ -279,7 +286,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="start displacement (m) of compression_large_set's perturbed runs (0: none)")
     parser.add_argument("--noise-runs", type=int, default=5,
                         help="number of compression_large_set's perturbed runs (seeds 1, 2, ...)")
+    parser.add_argument("--peridem-output", type=Path, nargs="+", default=[],
+                        help="PeriDEM's output folders of the one scene's full run made beforehand (a run, then "
+                             "its restarts): its figures are recorded from them")
     args = parser.parse_args(argv)
+    if args.peridem_output and (len(args.scenes) != 1 or args.quick or args.peridem):
+        parser.error("--peridem-output reads the full run of one scene: give one --scenes, without --quick or --peridem")
     RESULTS.mkdir(parents=True, exist_ok=True)
     suffix = "_quick" if args.quick else ""
     previous = RESULTS / f"summary{suffix}.json"
@@ -287,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.scenes:
             steps = QUICK[name] if args.quick else pp.PLAN[name].steps
-            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp), args.noise, args.noise_runs)
+            summary[name] = scene(name, args.peridem, args.commit, steps, Path(tmp), args.noise, args.noise_runs,
+                                  args.peridem_output)
             print(name, json.dumps(summary[name]["targets"]), flush=True)
     (RESULTS / f"summary{suffix}.json").write_text(json.dumps(summary, indent=2) + "\n")
     (RESULTS / f"summary{suffix}.md").write_text(markdown(summary))

@@ -25,9 +25,10 @@ COMMIT = "0c16b1e"  # PeriDEM commit of the recorded figures
 TWOP_STEPS = 18000  # the first impact is at about 4.2 ms (14,000 steps), the rebound done by 4.5 ms
 
 
-def _peridem_rows(deck: Path, steps: int, tmp_path: Path, reduce) -> dict:
+def _peridem_rows(deck: Path, steps: int, tmp_path: Path, reduce, plan: str | None = None) -> dict:
     binary = os.environ.get("PERIDEM")
-    return pp.peridem_rows(deck, Path(binary) if binary else None, COMMIT, steps, tmp_path, reduce, RESULTS)[0]
+    return pp.peridem_rows(plan or deck.name, deck, Path(binary) if binary else None, COMMIT, steps, tmp_path, reduce,
+                           RESULTS)[0]
 
 
 def _compression(tmp_path: Path, steps: int) -> dict:
@@ -97,6 +98,25 @@ def test_recorded_twop3d_run_is_complete():
     np.testing.assert_allclose(rows["time"], np.arange(plan.steps // plan.every + 1) * plan.every * plan.dt,
                                rtol=1e-9, atol=1e-12)
     assert set(rows) == {"time", "x", "y", "z", "vy", "y_max"}
+
+
+def test_outputs_of_a_run_and_its_restart_read_as_one_run(monkeypatch, tmp_path):
+    """PeriDEM's output folders of a run and its restart read as one run: a restart's repeated first
+    output counted once, and outputs that are not the plan's (a gap, another interval) refused."""
+    plan = pp.PLAN["twop_circ_3D_full"]
+    dt = plan.every * plan.dt
+    folders = {"run": np.arange(0, 123) * dt, "restart": np.arange(122, 201) * dt}
+
+    def fake_states(folder, dim):
+        one = np.zeros((1, dim))
+        return [pp.NodeState(t, one, one, one, np.ones(1), np.zeros(1, np.int64)) for t in folders[Path(folder).name]]
+
+    monkeypatch.setattr(pp, "peridem_states", fake_states)
+    states = pp._outside_states([tmp_path / "run", tmp_path / "restart"], 3, plan, plan.steps)
+    np.testing.assert_allclose([s.time for s in states], np.arange(201) * dt, rtol=1e-12)
+    folders["restart"] = np.arange(124, 201) * dt  # output 123 missing
+    with pytest.raises(ValueError, match="expected 201, every 1000 steps"):
+        pp._outside_states([tmp_path / "run", tmp_path / "restart"], 3, plan, plan.steps)
 
 
 def test_twop3d_free_fall_is_peridem_step_for_step(tmp_path):

@@ -22,7 +22,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import yaml
@@ -46,19 +46,23 @@ Rows = dict[str, np.ndarray]
 
 @dataclass(frozen=True)
 class Plan:
-    """How a scene is compared: output interval and full length (steps), time step (s)."""
+    """How a scene is compared: output interval and full length (steps), time step (s), and the
+    deck it runs (its folder's name; default: the plan's own name)."""
 
     every: int
     steps: int
     dt: float
+    deck: str = ""
 
 
-#: PeriDEM's example decks compared here: the 2D ones as shipped; of ``twop_circ_3D`` (200,000
-#: steps, one to two hours of one core in PeriDEM) the first 20,000 steps, the fall, the first
-#: bounce and the flight after it; of ``sphere_wall_impact`` (100,000 steps) the first 20,000
-#: (0.16 ms: the approach and the impact on the beam).
+#: PeriDEM's example decks compared here: the 2D ones as shipped; ``twop_circ_3D`` twice: its first
+#: 20,000 steps output every 100 (the fall, the first bounce and the flight after it), and as
+#: shipped (200,000 steps, about an hour of one core in PeriDEM) output every 1000 instead of the
+#: deck's 5000 (``twop_circ_3D_full``: the later bounces and the rest); of ``sphere_wall_impact``
+#: (100,000 steps) the first 20,000 (0.16 ms: the approach and the impact on the beam).
 PLAN = {"twop_circ": Plan(100, 200000, 3e-7), "compression_large_set": Plan(500, 10000, 2.5e-6),
-        "twop_circ_3D": Plan(100, 20000, 3e-7), "sphere_wall_impact": Plan(500, 20000, 8e-9)}
+        "twop_circ_3D": Plan(100, 20000, 3e-7),
+        "twop_circ_3D_full": Plan(1000, 200000, 3e-7, "twop_circ_3D"), "sphere_wall_impact": Plan(500, 20000, 8e-9)}
 
 
 def _has_meshes(deck_dir: Path) -> bool:
@@ -171,29 +175,55 @@ def recorded_csv(results: Path, name: str, commit: str) -> Path:
     return results / f"peridem_{commit}_{name}.csv"
 
 
-def peridem_rows(deck_dir: Path, binary: Path | None, commit: str, steps: int, folder: Path,
-                 reduce: Callable[[list[NodeState]], Rows], results: Path) -> tuple[Rows, float | None]:
-    """PeriDEM's figures of a deck's first ``steps`` steps, and its wall-clock seconds.
+def _outside_states(outputs: Sequence[Path], dim: int, plan: Plan, steps: int) -> list[NodeState]:
+    """PeriDEM's outputs in the folders ``outputs`` (a run and its restarts, in order) as one run:
+    each output time once (a restart that rewrites its first output keeps the earlier one), checked
+    to be every ``plan.every`` steps from 0 to ``steps``."""
+    states: list[NodeState] = []
+    for folder in outputs:
+        states += [s for s in peridem_states(folder, dim) if not states or s.time > states[-1].time + 1e-12]
+    times = np.array([s.time for s in states])
+    expected = plan.every * plan.dt * np.arange(steps // plan.every + 1)
+    if len(times) != len(expected) or not np.allclose(times, times[0] + expected, rtol=0, atol=1e-3 * plan.dt):
+        raise ValueError(f"PeriDEM outputs in {', '.join(map(str, outputs))}: {len(times)} outputs to "
+                         f"t = {times[-1]:.6g} s; expected {len(expected)}, every {plan.every} steps of "
+                         f"{plan.dt:g} s to step {steps}")
+    return states
+
+
+def peridem_rows(name: str, deck_dir: Path, binary: Path | None, commit: str, steps: int, folder: Path,
+                 reduce: Callable[[list[NodeState]], Rows], results: Path,
+                 outputs: Sequence[Path] = ()) -> tuple[Rows, float | None]:
+    """PeriDEM's figures of the first ``steps`` steps of the plan ``name`` (a key of :data:`PLAN`)
+    on its deck ``deck_dir``, and its wall-clock seconds.
 
     With ``binary`` PeriDEM runs a copy of the deck in ``folder`` (one thread) and, for the
-    full run, its figures are recorded in ``results``; without it they are read from there
+    full run, its figures are recorded in ``results``; with ``outputs`` (folders of a full run made
+    beforehand with the plan's output interval, e.g. a run and its restart from one of its outputs)
+    they are read from those and recorded (no seconds); otherwise they are read from ``results``
     (:func:`recorded_csv`, cut to ``steps``).
     """
-    name = deck_dir.name
     plan = PLAN[name]
+    model = yaml.safe_load((deck_dir / "input_0.yaml").read_text())["Model"]
+    dim, shipped = int(model["Dimension"]), int(model["Time_Steps"])
+    length = "as shipped" if steps == shipped else f"its first {steps} of {shipped} steps"
+    comment = f"PeriDEM {commit}, deck {deck_dir.name} {length}, one thread, output every {plan.every} steps"
+    if outputs:
+        if steps != plan.steps:
+            raise ValueError(f"PeriDEM outputs of a run made beforehand are the full {plan.steps} steps of {name}")
+        rows = reduce(_outside_states(outputs, dim, plan, steps))
+        restarts = f", restarted {len(outputs) - 1} time(s) from its own output" if len(outputs) > 1 else ""
+        write_csv(recorded_csv(results, name, commit), rows, comment + restarts)
+        return rows, None
     if binary is None:
         rows = read_csv(recorded_csv(results, name, commit))
         keep = rows["time"] <= rows["time"][0] + 1e-12 + steps * plan.dt
         return {k: v[keep] for k, v in rows.items()}, None
     deck = prepare_deck(deck_dir, folder / f"peridem_{name}", steps=steps, every=plan.every)
     seconds = run_peridem(binary, deck, threads=1)
-    model = yaml.safe_load((deck_dir / "input_0.yaml").read_text())["Model"]
-    rows = reduce(peridem_states(deck.parent / "out", int(model["Dimension"])))
+    rows = reduce(peridem_states(deck.parent / "out", dim))
     if steps == plan.steps:
-        shipped = int(model["Time_Steps"])
-        length = "as shipped" if steps == shipped else f"its first {steps} of {shipped} steps"
-        write_csv(recorded_csv(results, name, commit), rows,
-                  f"PeriDEM {commit}, deck {name} {length}, one thread, output every {plan.every} steps")
+        write_csv(recorded_csv(results, name, commit), rows, comment)
     return rows, seconds
 
 
