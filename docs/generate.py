@@ -318,6 +318,8 @@ def demo_accessibility() -> str:
 
 
 def peridem_scenes() -> str:
+    from perifem.studies.peridem_parity import PLAN
+
     data = _load(RESULTS / "peridem_parity" / "summary.json")
     tw, co = data["twop_circ"], data["compression_large_set"]
     r, h, d = tw["restitution_first"], tw["final_height_mm"], tw["drift_mm"]
@@ -334,18 +336,22 @@ def peridem_scenes() -> str:
     second = _table([f"compression_large_set to t = {co['time_end'] * 1e3:.1f} ms", "perifem (end)",
                      "PeriDEM (end)", "largest relative difference"], rows)
     out = f"PeriDEM: {tw['peridem']}; {co['peridem']}.\n\n{first}\n\n{second}"
-    if "twop_circ_3D" in data:
-        t3 = data["twop_circ_3D"]
+    for key, length in (("twop_circ_3D", "first"), ("twop_circ_3D_full", "as shipped,")):
+        if key not in data:
+            continue
+        t3 = data[key]
         r, h, d = t3["restitution_first"], t3["final_height_mm"], t3["drift_mm"]
-        rows = [["first-bounce restitution", f"{r['perifem']:.6f}", f"{r['peridem']:.6f}",
-                 f"{r['relative_difference']:.2g} (relative)"],
+        rows = [[f"first-bounce restitution (from outputs every {PLAN[key].every:,} steps)", f"{r['perifem']:.6f}",
+                 f"{r['peridem']:.6f}", f"{r['relative_difference']:.2g} (relative)"],
+                ["bounces (approached at over a tenth of the first speed)", str(len(t3["bounces"]["perifem"])),
+                 str(len(t3["bounces"]["peridem"])), ""],
                 [f"centre height at {t3['time_end'] * 1e3:.1f} ms (mm)", f"{h['perifem']:.6f}", f"{h['peridem']:.6f}",
                  f"{h['difference']:.2g} mm"],
                 ["sideways (x, z) drift (mm)", f"{d['perifem']:.6f}", f"{d['peridem']:.6f}",
                  f"{t3['drift_max_difference_mm']:.2g} mm (largest over the run)"],
                 ["centre height, largest difference over the run (mm)", "", "", f"{t3['height_max_difference_mm']:.2g} mm"]]
-        out += "\n\n" + _table([f"twop_circ_3D, first {t3['steps']:,} steps ({t3['peridem']})", "perifem", "PeriDEM",
-                                 "difference"], rows)
+        out += "\n\n" + _table([f"twop_circ_3D, {length} {t3['steps']:,} steps ({t3['peridem']})", "perifem",
+                                 "PeriDEM", "difference"], rows)
     if "sphere_wall_impact" in data:
         im = data["sphere_wall_impact"]
         h, bm = im["final_height_mm"], im["beam_y_min_final_mm"]

@@ -100,6 +100,20 @@ def test_recorded_twop3d_run_is_complete():
     assert set(rows) == {"time", "x", "y", "z", "vy", "y_max"}
 
 
+def test_recorded_twop3d_full_run_is_complete_and_agrees_with_the_prefix():
+    """The recorded full-length PeriDEM run (200,000 steps, output every 1000) covers every output
+    and, where it overlaps the recorded 20,000-step prefix (output every 100), is that run's figures
+    to the digits written (the same deterministic PeriDEM run, whatever its restarts)."""
+    full = pp.read_csv(pp.recorded_csv(RESULTS, "twop_circ_3D_full", COMMIT))
+    plan = pp.PLAN["twop_circ_3D_full"]
+    np.testing.assert_allclose(full["time"], np.arange(plan.steps // plan.every + 1) * plan.every * plan.dt,
+                               rtol=1e-9, atol=1e-12)
+    prefix = pp.read_csv(pp.recorded_csv(RESULTS, "twop_circ_3D", COMMIT))
+    ratio = plan.every // pp.PLAN["twop_circ_3D"].every
+    for k in prefix:
+        np.testing.assert_allclose(full[k][:len(prefix[k][::ratio])], prefix[k][::ratio], rtol=1e-12, atol=0, err_msg=k)
+
+
 def test_outputs_of_a_run_and_its_restart_read_as_one_run(monkeypatch, tmp_path):
     """PeriDEM's output folders of a run and its restart read as one run: a restart's repeated first
     output counted once, and outputs that are not the plan's (a gap, another interval) refused."""
