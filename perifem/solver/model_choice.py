@@ -15,6 +15,13 @@ strain estimates:
 * static load: :math:`\varepsilon_{st} = \rho |g| H / E`, the weight of a full column at the
   bottom.
 
+Since :math:`v^2 \ge 2|g|H`, :math:`\varepsilon_{st} \le \varepsilon_{imp}^2 / 2`: a type whose
+impact strain is below the linear bound (``LINEAR_STRAIN``) strains less than 5e-5 under the
+weight of the container's column. Modal grains chosen by ``auto`` therefore carry the impacts'
+vibrations and strains (restitution, contact duration, the strain watched against :math:`s_0`)
+more than a changed settled shape: where the weight deforms the grains enough to change the
+packing, the impacts strain them beyond the linear range and ``auto`` takes peridynamics.
+
 The larger of the two is compared with the critical stretch :math:`s_0` of the type's PMB
 material (from Gc and the horizon): rigid below ``RIGID_FRACTION`` times :math:`s_0`, modal
 below ``MODAL_FRACTION`` times :math:`s_0` (a margin for the stress concentrations the estimates
