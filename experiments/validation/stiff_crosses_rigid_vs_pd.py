@@ -42,6 +42,7 @@ from mpi4py import MPI
 
 from perifem.io.provenance import code_version
 from perifem.scene.load import load_scene
+from perifem.solver.model_choice import choose_models
 from perifem.solver.run import run_scene
 from perifem.studies.statistics import mean_std
 from perifem.studies.stiff_crosses import scene_text
@@ -79,6 +80,14 @@ def settle_text(name: str, h: float, seed: int, args: argparse.Namespace) -> str
     text = scene_text(kind, h, args.grains, seed, args.width, args.height, args.t_end, args.tol, every, K=args.K,
                       modes=modes, mode_mass_scale=mu)
     return text.replace("[time]\n", f"[time]\nsafety_factor = {safety}\n")
+
+
+def auto_choice(args: argparse.Namespace, work: Path) -> dict:
+    """What ``[model] kind = "auto"`` takes for this pile, and why (its log line)."""
+    path = work / "auto.toml"
+    path.write_text(settle_text("rigid", args.h, args.seeds[0], args).replace('kind = "rigid"', 'kind = "auto"'))
+    choice = choose_models(load_scene(path))
+    return {"kind": choice.kinds[0], "reason": choice.reasons[0]}
 
 
 def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path) -> dict:
@@ -184,6 +193,8 @@ def main() -> None:
     rows: dict[str, dict[int, dict]] = {name: {} for name in args.models}
     args.code = code_version()  # the code the runs use, recorded before the first one
     with tempfile.TemporaryDirectory() as tmp:
+        args.auto = auto_choice(args, Path(tmp))
+        print(f"auto: {args.auto['reason']}", flush=True)
         for name in args.models:  # model by model, in the given order (the spread of the first first)
             for seed in args.seeds:
                 text = settle_text(name, args.h, seed, args)
@@ -235,7 +246,7 @@ def write(rows: dict, args: argparse.Namespace) -> None:
         checks[name] = {"mean_difference": diff, "difference_over_h": diff / args.h,
                         "seed_spread": spread, "within_spread": abs(diff) <= spread}
     result = {"code": args.code, "scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height], "K": args.K,
-                        "seeds": seeds, "tol": args.tol, "t_end": args.t_end},
+                        "seeds": seeds, "tol": args.tol, "t_end": args.t_end, "auto": args.auto},
               "runs": {n: {sd: r | {"at_rest": at_rest(r, args.h)} for sd, r in by.items()} for n, by in done.items()}, "summary": summary, "vs_pd": checks}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=2))
