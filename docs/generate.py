@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import re
+import statistics
 import sys
 from pathlib import Path
 from typing import Callable
@@ -182,12 +183,20 @@ def _models_vs_pd(path: Path) -> str:
     rows = [[s] + [cell(m, s) for m in models] for s in seeds]
     rows.append(["mean ± std"] + [_pm(data["summary"][m]["mean"], data["summary"][m]["std"], ".3f", 1e3)
                                   for m in models])
+    if all("kinetic_end" in r for m in models for r in data["runs"][m].values()):  # recorded by later runs
+        rows.append(["kinetic + elastic energy at the end (J/m, mean)"]
+                    + [f"{statistics.fmean(r['kinetic_end'] + r['elastic_end'] for r in data['runs'][m].values()):.3g}"
+                       for m in models])
     for key, label in (("seconds", "wall"), ("cpu_seconds", "CPU")):
         if all(key in data["summary"][m] for m in models):
             rows.append([f"{label} time (s, all seeds)"] + [f"{data['summary'][m][key]:.0f}" for m in models])
     notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
              f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
              for m, d in data.get("vs_pd", data.get("rigid_vs_pd", {})).items()]  # the key before modal grains
+    auto = data["scene"].get("auto")
+    if auto:  # recorded by the script (older files: none)
+        why = auto["reason"].split(f"-> {auto['kind']}: ", 1)[-1]
+        notes.append(f"- `auto` takes {auto['kind']} for this pile: {why}")
     return _table(["seed"] + [f"{m}: height change (mm)" for m in models], rows) + "\n\n" + "\n".join(notes)
 
 

@@ -102,11 +102,22 @@ def settle(name: str, h: float, seed: int, args: argparse.Namespace, work: Path)
     keys = ("settled", "height_change", "height_change_p95", "packing_fraction", "simulated_time", "steps", "dt",
             "seconds")
     row = {k: s[k] for k in keys} | {"cpu_seconds": time.process_time() - cpu,
-                                     "height_spread_end": height_spread(work / path.stem / "bulk.csv")}
+                                     "height_spread_end": height_spread(work / path.stem / "bulk.csv"),
+                                     **energy_end(work / path.stem / "energy.csv")}
     print(f"seed {seed} {name}: settled {s['settled']} at t = {s['simulated_time']:.4g} s, "
           f"height change {s['height_change'] * 1e3:.4f} mm, {s['seconds']:.0f} s wall, "
           f"{row['cpu_seconds']:.0f} s CPU", flush=True)
     return row
+
+
+def energy_end(energy_csv: Path) -> dict:
+    """The pile's kinetic and elastic energy (J per m of thickness) at the end of a run
+    (``energy.csv``): rigid grains', their translation and rotation; modal grains' with their
+    modes'; peridynamic grains' with every node's motion and the bonds' (the vibration an
+    impact leaves in undamped bonds stays there)."""
+    data = np.genfromtxt(energy_csv, delimiter=",", names=True)
+    return {"kinetic_end": float(np.atleast_1d(data["kinetic"])[-1]),
+            "elastic_end": float(np.atleast_1d(data["elastic"])[-1])}
 
 
 def height_spread(bulk_csv: Path, fraction: float = 0.25) -> float:
