@@ -306,6 +306,10 @@ MATERIALS = Section(
         Key("convention", "str", "continuum", choices=("continuum", "peridem"),
             doc="lps in 2D: plane stress from the 3D K and G (continuum), or PeriDEM's PDState, which "
                 "applies the 3D formulas in 2D (imported scenes)"),
+        Key("internal_damping", "float", 0.0, NONNEGATIVE, "1/s",
+            doc="material damping rate gamma: a grain's node velocities relative to its rigid motion decay as "
+                "exp(-gamma t) (peridynamic grains; modal grains: damping ratio gamma / (2 omega) per mode; "
+                "0: vibrations never die out)"),
     ),
     groups=(Group(("K", "E"), "exactly one"), Group(("nu", "G"), "at most one")),
 )

@@ -8,7 +8,9 @@ correction and the mesh's segment filter, as the peridynamic run builds its bond
 elasticity on the same mesh (``"p1"``, with the material's Poisson's ratio, else the bond-based
 value). ``model.modes`` (default 8) or ``model.mode_cutoff`` (rad/s) chooses them; each mode is
 damped with the ratio ``model.modal_damping``; ``model.mode_mass_scale`` multiplies the modal
-masses (slower modes, the same static compliance: a larger step for settling). Zero modes leave the rigid body of
+masses (slower modes, the same static compliance: a larger step for settling); a material's
+``internal_damping`` gamma adds gamma sqrt(mu) / (2 omega_k) to the ratio of each mode
+(:func:`modal_damping_ratios`). Zero modes leave the rigid body of
 :mod:`perifem.solver.rigid_run` with the same mass, centroid and inertia (those of the mesh).
 
 Contact: the boundary nodes of the :class:`~perifem.solver.build.GrainSystem` cloud, placed on
@@ -64,7 +66,8 @@ from perifem.rigid.body import body_from_mesh
 from perifem.solver.body_engine import BodyEngine, BodyModel, calibrated_body_step
 from perifem.solver.build import GrainSystem, build_grains
 
-__all__ = ["DEFAULT_MODES", "ModalEngine", "build_modal", "modal_time_step", "reference_modes"]
+__all__ = ["DEFAULT_MODES", "ModalEngine", "build_modal", "modal_damping_ratios", "modal_time_step",
+           "reference_modes"]
 
 #: Elastic modes per grain type when the scene gives neither ``model.modes`` nor ``model.mode_cutoff``.
 DEFAULT_MODES = 8
@@ -164,6 +167,17 @@ def modal_time_step(scene: Any, system: GrainSystem, modes: list[ModeSet], bodie
     return best
 
 
+def modal_damping_ratios(scene: Any, system: GrainSystem, modes: list[ModeSet]) -> list[np.ndarray]:
+    """Damping ratio of every retained mode of each reference mesh: ``model.modal_damping`` plus
+    the material's internal damping gamma as gamma sqrt(mu) / (2 omega_k)
+    (:mod:`perifem.solver.internal_damping`; mu = ``model.mode_mass_scale``: each mode's amplitude
+    decays at gamma / 2, as the peridynamic grain's)."""
+    mu = scene.model.mode_mass_scale
+    rates = [scene.materials[scene.grains[int(t)].material].internal_damping for t in system.reference_type]
+    return [scene.model.modal_damping + gamma * math.sqrt(mu) / (2.0 * m.omega) if gamma > 0 and m.k
+            else np.full(m.k, float(scene.model.modal_damping)) for m, gamma in zip(modes, rates)]
+
+
 class ModalEngine(BodyEngine):
     """The grains of this rank as modal bodies carrying the cloud's boundary nodes: the run loop's
     engine of an all-modal scene (:class:`~perifem.solver.body_engine.BodyEngine`).
@@ -195,8 +209,9 @@ class ModalEngine(BodyEngine):
         cloud = self.cloud
         refs = system.grain_ref[self.grain]
         position, orientation, velocity = self.initial_poses(scene, np.array([bodies[r].centroid for r in refs]))
-        modal = ModalSystem(modes, refs, position, orientation, velocity=velocity, zeta=scene.model.modal_damping,
-                            gravity=scene.loads.gravity, dt=dt, bodies=bodies, mass_scale=scene.model.mode_mass_scale)
+        modal = ModalSystem(modes, refs, position, orientation, velocity=velocity,
+                            zeta=modal_damping_ratios(scene, system, modes), gravity=scene.loads.gravity, dt=dt,
+                            bodies=bodies, mass_scale=scene.model.mode_mass_scale)
         # each cloud node's reference node: the key (local body, reference node) -> cloud index
         body = np.searchsorted(self.grain, cloud.grain)
         ref_xy = np.einsum("nji,nj->ni", self.R[body], cloud.x - self.shift[body])

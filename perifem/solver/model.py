@@ -40,6 +40,7 @@ from perifem.pd.operator import BondOperator
 from perifem.pd.segment import mesh_segment_filter
 from perifem.solver.bodies import body_contact_grain, fixed_grains, fixed_types, held_nodes, is_body
 from perifem.solver.build import GrainSystem, build_grains
+from perifem.solver.internal_damping import InternalDamping
 from perifem.solver.model_choice import choose_models
 from perifem.solver.rigid_nodes import rigid_nodes
 from perifem.solver.stepper import CoupledStepper, stable_time_step
@@ -217,9 +218,12 @@ def build_model(scene: Any, comm: MPI.Comm, laws_of: LawsOf | None = None, log=l
     body_of_type = {t: k for k, t in enumerate(fixed_types(scene))}
     body = np.array([body_of_type.get(int(t), -1) for t in system.grain_type], np.int64)[cloud.grain]
     kinematic_node = fixed_grain[cloud.grain] | held_nodes(scene, system.grain_type[cloud.grain], cloud.x)
+    rigid = rigid_nodes(scene, system, rigid_type[system.grain_type])
+    rate = np.array([scene.materials[g.material].internal_damping for g in scene.grains])[system.grain_type]
+    skip = kinematic_node | (rigid_type[system.grain_type][cloud.grain])
     stepper = CoupledStepper(cloud, mass, ops, contact, walls, scene.loads.gravity, ts.dt, kinematic_node,
-                             body, providers, rigid_nodes(scene, system, rigid_type[system.grain_type]),
-                             scene.solver.runaway_factor, scheme=scene.time.scheme)
+                             body, providers, rigid, scene.solver.runaway_factor, scheme=scene.time.scheme,
+                             internal=InternalDamping(cloud.grain, mass, rate[cloud.grain], skip))
     velocity = np.array([scene.grains[t].velocity for t in system.grain_type], float).reshape(-1, dim)
     stepper.set_velocity(velocity[cloud.grain])
     vmax = comm.allreduce(float(np.abs(stepper.v).max()) if cloud.n else 0.0, op=MPI.MAX)

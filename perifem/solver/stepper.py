@@ -42,6 +42,7 @@ from perifem.mesh.nodes import NodeCloud
 from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
 from perifem.solver.engine import ReactionSums, body_sums
+from perifem.solver.internal_damping import InternalDamping
 from perifem.solver.rigid_nodes import RigidNodes
 
 
@@ -95,6 +96,10 @@ class CoupledStepper:
         stops the run (:meth:`finite`; ``[solver] runaway_factor``).
     scheme : {"verlet", "central_difference"}
         Velocity Verlet, or PeriDEM's central difference (module docstring; ``time.scheme``).
+    internal : InternalDamping, optional
+        The grains' material damping (:mod:`perifem.solver.internal_damping`): their internal
+        velocities decay over each half step, before the first kick and after the second
+        (velocity Verlet only).
 
     The contact model sees the node velocities, or, when its ``damping`` is ``"centre"``, the
     velocity of each node's grain centre (mass-weighted mean over the grain; grains are whole on
@@ -105,10 +110,14 @@ class CoupledStepper:
                  contact: ContactModel | None, walls: WallSet | None, gravity: Sequence[float],
                  dt: float, fixed: np.ndarray | None = None, body: np.ndarray | None = None,
                  providers: Sequence = (), rigid: RigidNodes | None = None, runaway_factor: float = 1e6,
-                 scheme: str = "verlet") -> None:
+                 scheme: str = "verlet", internal: InternalDamping | None = None) -> None:
         if scheme not in ("verlet", "central_difference"):
             raise ValueError(f"time.scheme = {scheme!r} is not 'verlet' or 'central_difference'")
+        if internal is not None and internal.active and scheme != "verlet":
+            raise ValueError("materials.*.internal_damping needs time.scheme = 'verlet' (the damping decays the "
+                             "velocities over each half step)")
         self.scheme = scheme
+        self.internal = internal if internal is not None and internal.active else None
         self.cloud, self.comm, self.dim = cloud, cloud.comm, cloud.dim
         self.mass = np.asarray(mass, dtype=float)
         self.operators, self.contact, self.walls = list(operators), contact, walls
@@ -189,6 +198,8 @@ class CoupledStepper:
         """
         verlet, body, kernels = self.scheme == "verlet", self.rigid, _kernels()
         half = 0.5 * self.dt if verlet else self.dt  # the first kick
+        if self.internal is not None:
+            self.internal.decay(self.x, self.v, half)
         if kernels is not None:
             kernels.kick_drift(self.v.reshape(-1), self.a.reshape(-1), self.x.reshape(-1), half, self.dt)
         else:
@@ -213,6 +224,8 @@ class CoupledStepper:
             if body is not None:
                 body.kick(half)
                 body.place(self.x, self.v, positions=False)
+            if self.internal is not None:
+                self.internal.decay(self.x, self.v, half)
         self.penetration.update(self.stats.contact, self.step_count)
         self.reactions.add(self.stats.wall_reactions, self._local_body_forces() if self.n_bodies else None)
 
