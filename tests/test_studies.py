@@ -85,6 +85,9 @@ def test_stiff_crosses_scene_per_model(kind, damping, zeta_from, tmp_path):
     assert scene.grains[0].count == 6 and scene.loads.gravity[1] == -5000.0
     assert (scene.model.modes, scene.model.modal_damping, scene.model.mode_mass_scale) == (
         (5, 0.1, 30.0) if kind == "modal" else (None, 0.0, 1.0))
+    assert scene.materials["stiff"].internal_damping == 0.0 and "internal_damping" not in text  # the old scenes' text
+    damped = scene_text(kind, 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-7, 200, internal_damping=1e4)
+    assert build_scene(tomllib.loads(damped), base_dir=tmp_path).materials["stiff"].internal_damping == 1e4
 
 
 def test_stiff_crosses_scene_refuses_an_unknown_model():

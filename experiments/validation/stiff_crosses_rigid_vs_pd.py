@@ -78,7 +78,7 @@ def settle_text(name: str, h: float, seed: int, args: argparse.Namespace) -> str
     # at K = 2 GPa, at the same simulated interval on softer grains (the PD step goes as 1/sqrt(K))
     every = 200 if kind != "peridynamic" else max(200, round(2000 * math.sqrt(args.K / 2.0e9)))
     text = scene_text(kind, h, args.grains, seed, args.width, args.height, args.t_end, args.tol, every, K=args.K,
-                      modes=modes, mode_mass_scale=mu)
+                      modes=modes, mode_mass_scale=mu, internal_damping=args.internal_damping)
     return text.replace("[time]\n", f"[time]\nsafety_factor = {safety}\n")
 
 
@@ -191,6 +191,8 @@ def main() -> None:
     p.add_argument("--height", type=float, default=12e-3)
     p.add_argument("--t-end", type=float, default=0.02)
     p.add_argument("--tol", type=float, default=1e-7)
+    p.add_argument("--internal-damping", type=float, default=0.0,
+                   help="the grains' material damping rate (1/s; 0: undamped bonds and modes)")
     p.add_argument("--max-steps", type=int, default=1000000)
     p.add_argument("--models", nargs="+", choices=list(RUNS), default=["rigid", "rigid_dt_limit", "peridynamic"])
     p.add_argument("--out", type=Path, default=OUT)
@@ -257,7 +259,8 @@ def write(rows: dict, args: argparse.Namespace) -> None:
         checks[name] = {"mean_difference": diff, "difference_over_h": diff / args.h,
                         "seed_spread": spread, "within_spread": abs(diff) <= spread}
     result = {"code": args.code, "scene": {"grains": args.grains, "h": args.h, "container": [args.width, args.height], "K": args.K,
-                        "seeds": seeds, "tol": args.tol, "t_end": args.t_end, "auto": args.auto},
+                        "seeds": seeds, "tol": args.tol, "t_end": args.t_end, "auto": args.auto,
+                        "internal_damping": args.internal_damping},
               "runs": {n: {sd: r | {"at_rest": at_rest(r, args.h)} for sd, r in by.items()} for n, by in done.items()}, "summary": summary, "vs_pd": checks}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=2))

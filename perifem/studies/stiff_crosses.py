@@ -29,7 +29,7 @@ kind = "{kind}"
 {modal}[materials.stiff]
 rho = 1200.0
 K = {K}
-[[grains]]
+{internal}[[grains]]
 name = "cross"
 family = "cross"
 params = {{ hook = 1.0, arm = 1.0, width = 0.25 }}
@@ -61,7 +61,7 @@ png = false
 
 def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height: float, t_end: float, tol: float,
                every: int, K: float = 2.0e9, modes: int = 8, modal_damping: float = 0.0,
-               mode_mass_scale: float = 1.0) -> str:
+               mode_mass_scale: float = 1.0, internal_damping: float = 0.0) -> str:
     """The scene (TOML text) for one grain model and mesh size.
 
     Parameters
@@ -84,12 +84,15 @@ def scene_text(kind: str, h: float, grains: int, seed: int, width: float, height
         Bulk modulus (Pa).
     modes, modal_damping, mode_mass_scale : int, float, float
         ``model.modes``, ``model.modal_damping`` and ``model.mode_mass_scale`` of modal grains.
+    internal_damping : float
+        The material's ``internal_damping`` (1/s; 0: undamped grains, the key left out).
     """
     if kind not in ("rigid", "peridynamic", "modal"):
         raise ValueError(f"[model] kind = {kind!r}: expected 'rigid', 'peridynamic' or 'modal'")
     bodies = kind != "peridynamic"  # rigid and modal grains: node dashpots calibrated on rigid pairs
     return _SCENE.format(kind=kind, h=h, grains=grains, seed=seed, width=width, height=height, t_end=t_end, tol=tol,
                          every=every, K=K, gravity=-GRAVITY, window=SETTLE_WINDOW,
+                         internal=f"internal_damping = {internal_damping}\n" if internal_damping else "",
                          modal=(f"modes = {modes}\nmodal_damping = {modal_damping}\nmode_mass_scale = {mode_mass_scale}\n"
                                 if kind == "modal" else ""),
                          damping="node" if bodies else "centre", zeta_from="calibrated" if bodies else "formula")
