@@ -123,3 +123,28 @@ def test_bad_internal_damping_is_refused(tmp_path):
         _scene(tmp_path, -1.0)
     with pytest.raises(ValueError, match="internal_damping needs time.scheme = 'verlet'"):
         build_model(_scene(tmp_path, 1.0e3, scheme='scheme = "central_difference"\n'), MPI.COMM_SELF)
+
+
+@pytest.mark.mpi
+def test_damped_collision_keeps_momentum_loses_energy_and_is_the_serial_run(tmp_path_factory):
+    """The two-disk head-on collision with damped grains: momentum kept (the damping forces sum to
+    zero on every grain); energy lost in the impact (the undamped disks keep all but 0.1 % of it,
+    kinetic plus elastic: the damping takes the deformation rates of the contact); on the ranks
+    the same run as serially."""
+    from pathlib import Path
+
+    from perifem.solver.run import run_scene
+
+    comm = MPI.COMM_WORLD
+    deck = Path(__file__).resolve().parents[1] / "experiments" / "validation" / "pd_two_disks.toml"
+    out = Path(comm.bcast(str(tmp_path_factory.mktemp("damped")) if comm.rank == 0 else None))
+    damped = ["materials.stiff.internal_damping=2e5"]
+    s = run_scene(load_scene(deck, damped), out / "ranks", quiet=True, comm=comm)
+    p0, p1 = np.array(s["momentum_initial"]), np.array(s["momentum_final"])
+    grain_momentum = s["kinetic_energy_initial"] / 0.5  # |m v| of one disk at 0.5 m/s (the total is zero)
+    assert np.abs(p1 - p0).max() < 1e-12 * grain_momentum
+    energy = s["kinetic_energy_final"] + s["elastic_energy_final"]
+    assert energy < 0.99 * s["kinetic_energy_initial"]
+    if comm.rank == 0 and comm.size > 1:
+        serial = run_scene(load_scene(deck, damped), out / "serial", quiet=True, comm=MPI.COMM_SELF)
+        assert serial["kinetic_energy_final"] == pytest.approx(s["kinetic_energy_final"], rel=1e-9)
