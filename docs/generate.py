@@ -193,6 +193,9 @@ def _models_vs_pd(path: Path) -> str:
     notes = [f"- {m} - peridynamic: {d['mean_difference'] * 1e3:+.3f} mm ({d['difference_over_h']:+.2f} h), "
              f"{'within' if d['within_spread'] else 'outside'} the seed spread {d['seed_spread'] * 1e3:.3f} mm"
              for m, d in data.get("vs_pd", data.get("rigid_vs_pd", {})).items()]  # the key before modal grains
+    if data["scene"].get("internal_damping"):
+        notes.append(f"- every model's grains with the material damping internal_damping = "
+                     f"{data['scene']['internal_damping']:g} 1/s")
     auto = data["scene"].get("auto")
     if auto:  # recorded by the script (older files: none)
         why = auto["reason"].split(f"-> {auto['kind']}: ", 1)[-1]
@@ -206,6 +209,10 @@ def stiff_crosses() -> str:
 
 def pile50() -> str:
     return _models_vs_pd(RESULTS / "modal_run" / "pile50.json")
+
+
+def shallow50() -> str:
+    return _models_vs_pd(RESULTS / "modal_run" / "shallow50.json")
 
 
 def resting_energy() -> str:
@@ -601,6 +608,7 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses, pile50,
+    shallow50,
     resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,

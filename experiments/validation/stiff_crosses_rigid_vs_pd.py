@@ -21,7 +21,16 @@
 #
 #     .venv/bin/python experiments/validation/stiff_crosses_rigid_vs_pd.py --grains 50 --K 2e7 \
 #         --width 16e-3 --height 40e-3 --t-end 0.1 --models peridynamic rigid modal_k4 modal_k8 \
-#         modal_k4_mu30 modal_k8_mu30 --out experiments/results/modal_run --name pile50
+#         modal_k16 modal_k4_mu30 modal_k8_mu30 modal_k16_mu30 --out experiments/results/modal_run --name pile50
+#
+# Its impacts strain the grains far beyond the modes' linear range (`auto` takes peridynamics for
+# it). The shallow pile of `shallow50.*` is within it (`auto` takes modal grains): 50 crosses at
+# K = 1e9 Pa in an 80 x 9 mm box, undamped grains as above; `--internal-damping 1e4` gives every
+# model's grains the material damping 1e4 1/s (`--name shallow50_damped`):
+#
+#     .venv/bin/python experiments/validation/stiff_crosses_rigid_vs_pd.py --grains 50 --K 1e9 \
+#         --width 80e-3 --height 9e-3 --t-end 0.012 [--internal-damping 1e4] --models peridynamic rigid \
+#         modal_k4 modal_k8 modal_k16 --out experiments/results/modal_run --name shallow50[_damped]
 
 
 # %%
