@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from perifem.compiled import configure
 from perifem.scene.load import load_scene
 from perifem.solver.build import build_grains
 from perifem.solver.internal_damping import InternalDamping
 from perifem.solver.modal_run import modal_damping_ratios, reference_modes
 from perifem.solver.model import build_model
+from perifem.solver.rigid_fit import rigid_fit
 
 SCENE = """
 [packing]
@@ -106,6 +108,33 @@ def test_rigid_motion_is_left_alone_and_the_sums_are_kept_in_3d():
         np.testing.assert_allclose((mass[on, None] * v[on]).sum(0), (mass[on, None] * before[on]).sum(0), atol=1e-12)
         np.testing.assert_allclose((mass[on, None] * np.cross(x[on] - c, v[on])).sum(0),
                                    (mass[on, None] * np.cross(x[on] - c, before[on])).sum(0), atol=1e-11)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_and_numpy_decay_give_the_same_bits(dim):
+    """The numba loops of the decay and of the rigid fit (about the mass centre and about a given
+    centre) do numpy's operations in numpy's order: the same velocities to the last bit."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(dim)
+    n = 500
+    x, v = rng.normal(size=(n, dim)), rng.normal(size=(n, dim))
+    grain, mass = rng.integers(0, 7, n) * 3, rng.uniform(0.5, 2.0, n)
+    rate = np.where(rng.random(n) < 0.2, 0.0, rng.uniform(1.0, 50.0, n))
+    group = np.unique(grain, return_inverse=True)[1]
+    centre = rng.normal(size=(7, dim))
+    out = {}
+    try:
+        for kernel in ("numpy", "numba"):
+            configure(kernel=kernel)
+            w = v.copy()
+            InternalDamping(grain, mass, rate).decay(x, w, 0.01)
+            out[kernel] = w, rigid_fit(group[::2], 7, mass[::2], x, v, nodes=np.arange(0, n, 2), centre=centre)
+    finally:
+        configure()
+    assert np.abs(out["numpy"][0] - v).max() > 0.01
+    assert np.array_equal(out["numpy"][0], out["numba"][0])
+    for a, b in zip(out["numpy"][1], out["numba"][1]):
+        assert np.array_equal(a, b)
 
 
 def test_modal_grains_of_the_material_get_its_ratio(tmp_path):

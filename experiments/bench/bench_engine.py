@@ -11,7 +11,11 @@ For each repeat and each tree, in turn (so that both see the same load on a shar
 * rigid: the stiff-crosses scene of ``perifem.studies.stiff_crosses`` (6 hooked crosses, h = 2e-4 m)
   run by the tree's ``run_scene`` once for one step (calibration, compilation) and then for
   ``--rigid-steps`` N1 and N2 steps; the figure is the process CPU seconds per step of the
-  difference, (cpu(N2) - cpu(N1)) / (N2 - N1), set-up and output cancelling.
+  difference, (cpu(N2) - cpu(N1)) / (N2 - N1), set-up and output cancelling;
+* damped peridynamic pile (``--damped``): the same measure on the shallow pile of the grain-models
+  comparison (50 peridynamic crosses, K = 1e9 Pa, h = 2e-4 m, 80 x 9 mm box, seed 1) with
+  ``internal_damping`` = 1e4 1/s, and on the same pile undamped, so that the damping's share of
+  the step is read off both trees.
 
 Each child runs with ``PYTHONPATH`` set to its tree. Prints one line per measurement and writes
 ``results/engine_before_after.json`` with the per-repeat values and the after/before ratios of
@@ -34,20 +38,20 @@ from perifem.studies.stiff_crosses import scene_text
 
 OUT = Path(__file__).resolve().parent / "results" / "engine_before_after.json"
 
-RIGID_CHILD = r"""
+STEP_CHILD = r"""
 import json, sys, time
 from pathlib import Path
 from mpi4py import MPI
 from perifem.scene.load import load_scene
 from perifem.solver.run import run_scene
 work = Path(sys.argv[1])
-scene = load_scene(work / "rigid.toml")
+scene = load_scene(work / sys.argv[2])
 cpu = {}
-for n in [1] + [int(a) for a in sys.argv[2:]]:
+for n in [1] + [int(a) for a in sys.argv[3:]]:
     t = time.process_time()
-    s = run_scene(scene, work / f"rigid_{n}", quiet=True, max_steps=n, comm=MPI.COMM_SELF)
+    s = run_scene(scene, work / f"run_{n}", quiet=True, max_steps=n, comm=MPI.COMM_SELF)
     cpu[n] = time.process_time() - t
-n1, n2 = (int(a) for a in sys.argv[2:])
+n1, n2 = (int(a) for a in sys.argv[3:])
 print(json.dumps({"dt": s["dt"], "steps": [n1, n2], "cpu_seconds_per_step": (cpu[n2] - cpu[n1]) / (n2 - n1),
                   "kinetic_energy_final": s["kinetic_energy_final"]}))
 """
@@ -74,13 +78,23 @@ def pd_rate(tree: Path, work: Path, legs: list[int]) -> dict:
             "setup_seconds": case["setup_seconds"], "kinetic_energy_final": case["kinetic_energy_final"]}
 
 
-def rigid_rate(tree: Path, work: Path, steps: list[int]) -> dict:
-    """CPU seconds per step of the rigid settling scene run by the tree's run_scene (the same scene file
-    for every tree, written from this tree's :func:`perifem.studies.stiff_crosses.scene_text`)."""
-    (work / "rigid.toml").write_text(scene_text("rigid", 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-30, 10**9))
-    done = subprocess.run([sys.executable, "-c", RIGID_CHILD, str(work), *map(str, steps)], cwd=tree, env=_env(tree),
-                          check=True, capture_output=True, text=True)
+def step_cost(tree: Path, work: Path, text: str, steps: list[int]) -> dict:
+    """CPU seconds per step of the scene ``text`` run by the tree's run_scene (the same scene file for
+    every tree, written from this tree's :func:`perifem.studies.stiff_crosses.scene_text`)."""
+    (work / "scene.toml").write_text(text)
+    done = subprocess.run([sys.executable, "-c", STEP_CHILD, str(work), "scene.toml", *map(str, steps)], cwd=tree,
+                          env=_env(tree), check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def cases(args: argparse.Namespace) -> dict[str, tuple[str, list[int]]]:
+    """Step-cost cases: name -> (scene text, the two run lengths)."""
+    out = {"rigid": (scene_text("rigid", 2e-4, 6, 3, 8e-3, 12e-3, 0.02, 1e-30, 10**9), args.rigid_steps)}
+    if args.damped:
+        for name, gamma in (("pd_pile_undamped", 0.0), ("pd_pile_damped", 1.0e4)):
+            out[name] = (scene_text("peridynamic", 2e-4, 50, 1, 80e-3, 9e-3, 0.02, 1e-30, 10**9, K=1.0e9,
+                                    internal_damping=gamma), args.damped_steps)
+    return out
 
 
 def main() -> int:
@@ -90,24 +104,30 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--pd-legs", type=int, nargs=2, default=[100, 300], help="bench_peridem leg ends")
     p.add_argument("--rigid-steps", type=int, nargs=2, default=[2000, 6000], help="the two rigid run lengths")
-    p.add_argument("--skip-pd", action="store_true", help="rigid only")
+    p.add_argument("--skip-pd", action="store_true", help="no paper scene")
+    p.add_argument("--damped", action="store_true", help="also the damped and undamped peridynamic pile")
+    p.add_argument("--damped-steps", type=int, nargs=2, default=[300, 900], help="the two pile run lengths")
     p.add_argument("--out", type=Path, default=OUT)
     args = p.parse_args()
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
-    rows: dict[str, dict[str, list]] = {name: {"pd": [], "rigid": []} for name in trees}
+    steps = cases(args)
+    rows: dict[str, dict[str, list]] = {name: {"pd": [], **{c: [] for c in steps}} for name in trees}
     for r in range(args.repeats):
         for name, tree in trees.items():
             with tempfile.TemporaryDirectory() as tmp:
-                rigid = rigid_rate(tree, Path(tmp), args.rigid_steps)
-                rows[name]["rigid"].append(rigid)
-                print(f"repeat {r} {name}: rigid {1e3 * rigid['cpu_seconds_per_step']:.4f} ms/step (cpu)", flush=True)
+                for case, (text, lengths) in steps.items():
+                    cost = step_cost(tree, Path(tmp), text, lengths)
+                    rows[name][case].append(cost)
+                    print(f"repeat {r} {name}: {case} {1e3 * cost['cpu_seconds_per_step']:.4f} ms/step (cpu)",
+                          flush=True)
                 if not args.skip_pd:
                     pd = pd_rate(tree, Path(tmp), args.pd_legs)
                     rows[name]["pd"].append(pd)
                     print(f"repeat {r} {name}: paper scene {pd['steps_per_second']:.2f} steps/s", flush=True)
-    best_rigid = {n: min(x["cpu_seconds_per_step"] for x in rows[n]["rigid"]) for n in trees}
-    result = {"trees": {n: str(t) for n, t in trees.items()}, "runs": rows, "load_average": os.getloadavg(),
-              "rigid_step_cost_after_over_before": best_rigid["after"] / best_rigid["before"]}
+    result = {"trees": {n: str(t) for n, t in trees.items()}, "runs": rows, "load_average": os.getloadavg()}
+    for case in steps:
+        best = {n: min(x["cpu_seconds_per_step"] for x in rows[n][case]) for n in trees}
+        result[f"{case}_step_cost_after_over_before"] = best["after"] / best["before"]
     if not args.skip_pd:
         best_pd = {n: max(x["steps_per_second"] for x in rows[n]["pd"]) for n in trees}
         result["paper_scene_steps_per_second_after_over_before"] = best_pd["after"] / best_pd["before"]

@@ -59,3 +59,65 @@ def within(x, x0, span):
         if not abs(x[k] - x0[k]) < span:
             return False
     return True
+
+
+@_JIT
+def rigid_moments(nodes, group, mass, total, x, v, centre, given, mean, moment, inertia):
+    """Per group of the nodes ``nodes`` (rows of ``x``, ``v``; ``group``, ``mass`` per entry): the
+    centre of mass into ``centre`` (unless ``given``), the mean velocity ``mean``, the angular
+    momentum ``moment`` about the centre ((g, 1) 2D z, (g, 3) 3D) and the inertia ``inertia``
+    ((g, 1): sum m |r|^2; (g, 9): the tensor); outputs zeroed on entry; every sum in node order,
+    as bincount's (:mod:`perifem.solver.rigid_fit`)."""
+    dim = x.shape[1]
+    for q in range(nodes.shape[0]):
+        k, g = nodes[q], group[q]
+        for d in range(dim):
+            if not given:
+                centre[g, d] += mass[q] * x[k, d]
+            mean[g, d] += mass[q] * v[k, d]
+    for g in range(total.shape[0]):
+        for d in range(dim):
+            if not given:
+                centre[g, d] = centre[g, d] / total[g]
+            mean[g, d] = mean[g, d] / total[g]
+    r = np.empty(3)
+    u = np.empty(3)
+    for q in range(nodes.shape[0]):
+        k, g = nodes[q], group[q]
+        if dim == 2:
+            r0, r1 = x[k, 0] - centre[g, 0], x[k, 1] - centre[g, 1]
+            u0, u1 = v[k, 0] - mean[g, 0], v[k, 1] - mean[g, 1]
+            moment[g, 0] += mass[q] * (r0 * u1 - r1 * u0)
+            inertia[g, 0] += mass[q] * (r0 * r0 + r1 * r1)
+            continue
+        for d in range(3):
+            r[d] = x[k, d] - centre[g, d]
+            u[d] = v[k, d] - mean[g, d]
+        rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+        for i in range(3):
+            a, b = (i + 1) % 3, (i + 2) % 3
+            moment[g, i] += mass[q] * (r[a] * u[b] - r[b] * u[a])
+            for j in range(3):
+                inertia[g, 3 * i + j] += mass[q] * (rr * (1.0 if i == j else 0.0) - r[i] * r[j])
+
+
+@_JIT
+def relax_to_rigid(nodes, group, x, v, centre, mean, spin, factor):
+    """``v[nodes] <- rigid + (v[nodes] - rigid) factor`` with the rigid velocity
+    ``mean + spin x (x - centre)`` of each node's group (spin (g, 1) 2D, (g, 3) 3D; ``group`` per
+    entry of ``nodes``; :mod:`perifem.solver.internal_damping`)."""
+    dim = x.shape[1]
+    w = np.empty(dim)
+    for q in range(nodes.shape[0]):
+        k, g = nodes[q], group[q]
+        if dim == 2:
+            r0, r1 = x[k, 0] - centre[g, 0], x[k, 1] - centre[g, 1]
+            w[0] = mean[g, 0] + (-spin[g, 0] * r1)
+            w[1] = mean[g, 1] + spin[g, 0] * r0
+        else:
+            r0, r1, r2 = x[k, 0] - centre[g, 0], x[k, 1] - centre[g, 1], x[k, 2] - centre[g, 2]
+            w[0] = mean[g, 0] + (spin[g, 1] * r2 - spin[g, 2] * r1)
+            w[1] = mean[g, 1] + (spin[g, 2] * r0 - spin[g, 0] * r2)
+            w[2] = mean[g, 2] + (spin[g, 0] * r1 - spin[g, 1] * r0)
+        for d in range(dim):
+            v[k, d] = w[d] + (v[k, d] - w[d]) * factor[q]

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from perifem.solver.rigid_fit import _kernels, rigid_fit
+
 __all__ = ["InternalDamping"]
 
 
@@ -54,36 +56,38 @@ class InternalDamping:
         self._rate = rate[self.nodes]
         self._n = int(self._grain.max()) + 1 if len(self.nodes) else 0
         self._total = np.bincount(self._grain, weights=self._mass, minlength=self._n)
+        self._factor: tuple[float, np.ndarray] = (np.nan, np.ones(0))
 
     @property
     def active(self) -> bool:
         """Whether any node is damped."""
         return len(self.nodes) > 0
 
-    def _sum(self, values: np.ndarray) -> np.ndarray:
-        """Per-grain sums of per-node ``values`` (n, ...) -> (grains, ...)."""
-        flat = values.reshape(len(values), -1)
-        return np.stack([np.bincount(self._grain, weights=flat[:, j], minlength=self._n)
-                         for j in range(flat.shape[1])], 1).reshape((self._n,) + values.shape[1:])
+    def _fit(self, x: np.ndarray, v: np.ndarray):
+        return rigid_fit(self._grain, self._n, self._mass, x, v, nodes=self.nodes, total=self._total)
 
     def rigid_velocity(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The best-fitting rigid velocity of each damped node's grain at that node, (k, dim) (m/s)."""
-        x, v, m, g = x[self.nodes], v[self.nodes], self._mass, self._grain
-        centre = self._sum(m[:, None] * x) / self._total[:, None]
-        mean = self._sum(m[:, None] * v) / self._total[:, None]
-        r, u = x - centre[g], v - mean[g]
+        fit, g = self._fit(x, v), self._grain
+        r = x[self.nodes] - fit.centre[g]
         if x.shape[1] == 2:
-            spin = self._sum(m * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0])) / self._sum(m * (r * r).sum(1))
-            w = spin[g]
-            return mean[g] + np.column_stack([-w * r[:, 1], w * r[:, 0]])
-        inertia = self._sum(m[:, None, None] * ((r * r).sum(1)[:, None, None] * np.eye(3) - r[:, :, None] * r[:, None, :]))
-        omega = np.linalg.solve(inertia, self._sum(m[:, None] * np.cross(r, u))[:, :, None])[:, :, 0]
-        return mean[g] + np.cross(omega[g], r)
+            w = fit.spin[g]
+            return fit.velocity[g] + np.column_stack([-w * r[:, 1], w * r[:, 0]])
+        return fit.velocity[g] + np.cross(fit.spin[g], r)
 
     def decay(self, x: np.ndarray, v: np.ndarray, h: float) -> None:
         """Multiply the internal part of the damped nodes' velocities ``v`` (in place) by
         exp(-gamma h), at positions ``x`` (m), over ``h`` (s)."""
         if not self.active:
             return
+        if self._factor[0] != h:
+            self._factor = (h, np.exp(-self._rate * h))
+        factor = self._factor[1]
+        kernels = _kernels()
+        if kernels is not None and v.flags.c_contiguous:
+            fit = self._fit(x, v)
+            kernels.relax_to_rigid(self.nodes, self._grain, x, v, fit.centre, fit.velocity,
+                                   fit.spin.reshape(self._n, -1), factor)
+            return
         rigid = self.rigid_velocity(x, v)
-        v[self.nodes] = rigid + (v[self.nodes] - rigid) * np.exp(-self._rate * h)[:, None]
+        v[self.nodes] = rigid + (v[self.nodes] - rigid) * factor[:, None]

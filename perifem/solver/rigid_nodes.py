@@ -38,6 +38,7 @@ from perifem.mesh.rotations import matrix_to_quaternion
 from perifem.rigid import RigidBody, RigidSystem
 from perifem.rigid.body import body_from_mesh
 from perifem.solver.build import GrainSystem
+from perifem.solver.rigid_fit import rigid_fit
 
 __all__ = ["RigidNodes", "grain_poses", "mesh_bodies", "rigid_body_energy", "rigid_nodes"]
 
@@ -123,25 +124,12 @@ class RigidNodes:
         """Set each body's centre velocity and spin to the rigid motion closest to the nodal
         velocities ``v`` (m/s; mass-weighted least squares, exact for a rigid velocity field)."""
         s = self.bodies
-        b, m = s.node_body, mass[self.nodes]
-        r, u = x[self.nodes] - s.x[b], v[self.nodes]
-        dim, n = s.dim, self.n
-
-        def sums(values: np.ndarray) -> np.ndarray:
-            return np.stack([np.bincount(b, weights=values[:, d], minlength=n) for d in range(values.shape[1])], 1)
-
-        M = np.bincount(b, weights=m, minlength=n)
-        s.v[:] = sums(m[:, None] * u) / M[:, None]
-        u = u - s.v[b]
-        if dim == 2:
-            J = np.bincount(b, weights=m * np.einsum("nd,nd->n", r, r), minlength=n)
-            s.omega[:] = np.bincount(b, weights=m * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0]), minlength=n) / J
+        fit = rigid_fit(s.node_body, self.n, mass[self.nodes], x, v, nodes=self.nodes, centre=s.x)
+        s.v[:] = fit.velocity
+        if s.dim == 2:
+            s.omega[:] = fit.spin
         else:
-            rr = np.einsum("nd,nd->n", r, r)
-            J = sums(m[:, None] * (rr[:, None] * np.eye(3).reshape(1, 9)
-                                   - np.einsum("ni,nj->nij", r, r).reshape(-1, 9))).reshape(n, 3, 3)
-            w = np.linalg.solve(J, sums(m[:, None] * np.cross(r, u))[..., None])[..., 0]
-            s.pi[:] = s.inertia * np.einsum("nji,nj->ni", s.rotation(), w)
+            s.pi[:] = s.inertia * np.einsum("nji,nj->ni", s.rotation(), fit.spin)
         s.hold_fixed()
 
     def energy(self) -> np.ndarray:
