@@ -599,6 +599,19 @@ def bench_rigid_vs_pd() -> str:
               f"for {sc['settle_window'] * 1e3:g} ms. CPU seconds are the process's own (one thread).")
 
 
+def bench_engine_damping() -> str:
+    """Step cost of the damped and undamped peridynamic pile, two trees side by side (bench_engine.py --damped)."""
+    data = _load(BENCH / "engine_before_after_damping.json")
+    best = {tree: {case: min(r["cpu_seconds_per_step"] for r in runs) for case, runs in by.items() if runs}
+            for tree, by in data["runs"].items()}
+    rows = [[case, *(f"{best[t][case] * 1e3:.3f}" for t in ("before", "after")),
+             f"{data[f'{case}_step_cost_after_over_before']:.2f}"] for case in best["after"]]
+    load = data["load_average"][0]
+    return (_table(["case", "before: CPU ms/step", "after: CPU ms/step", "after / before"], rows)
+            + f"\n\nBest of {len(data['runs']['after']['rigid'])} repeats per tree, the trees alternating; "
+              f"1-min load average at the end {load:.1f} on 2 cores.")
+
+
 def scene_reference() -> str:
     from perifem.scene import schema_markdown
 
@@ -612,7 +625,7 @@ BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
-    bench_rigid_vs_pd, scene_reference)}
+    bench_rigid_vs_pd, bench_engine_damping, scene_reference)}
 
 
 # -- pages ----------------------------------------------------------------------------------------
