@@ -67,6 +67,7 @@ from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text
                                   finished_summary, kn_check_settings, pd_check_settings, phi_of, row_of, run_all,
                                   settle_scene, study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
+from perifem.studies.locking import locking_table, with_locking
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "entanglement_study"
@@ -103,15 +104,17 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
 
 
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
-             rerun_stale: bool = False) -> list[dict]:
+             rerun_stale: bool = False, locking: dict | None = None) -> list[dict]:
     """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
-    finished ones whose recorded code no longer matches); one row per job done."""
+    finished ones whose recorded code no longer matches); one row per job done, its locking
+    measures replaced by the finer ones of ``locking`` (by folder) where it has them."""
+    locking = locking or {}
     rows: dict[Path, dict] = {}
     t0 = time.perf_counter()
 
     def done(job: Job, summary: dict) -> None:
         shape, st, k = next((sh, st, k) for sh, st, k, j in jobs if j is job)
-        rows[job.folder] = row_of(shape, k, summary, kind, st.variant)
+        rows[job.folder] = row_of(shape, k, with_locking(summary, locking.get(job.folder)), kind, st.variant)
         if not quiet:
             r = rows[job.folder]
             shown = ", ".join(f"{name} {_num(r.get(key))}" for name, key in
@@ -126,8 +129,24 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
         for shape, st, k, job in jobs:
             summary = finished_summary(job)
             if summary is not None:
-                rows[job.folder] = row_of(shape, k, {**summary, "wall_seconds": None}, kind, st.variant)
+                rows[job.folder] = row_of(shape, k, with_locking({**summary, "wall_seconds": None},
+                                                                 locking.get(job.folder)), kind, st.variant)
     return [rows[j.folder] for *_, j in jobs if j.folder in rows]
+
+
+def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Namespace) -> dict:
+    """The finer locking measures of the finished column piles (`locking.json` in ``out``): measured
+    with ``--part all`` or ``locking``, else only those already measured."""
+    t0 = time.perf_counter()
+
+    def done(folder: Path, entry: dict) -> None:
+        if not args.quiet:
+            print(f"locking {folder.relative_to(work)}: {entry['locked_grains']} locked, {entry['locked_undetermined']} "
+                  f"undetermined of {entry['grains']}, {entry['interlocked_pairs']} interlocked pairs "
+                  f"({entry['cpu_seconds']:.0f} s CPU, {time.perf_counter() - t0:.0f} s)", flush=True)
+
+    return locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine,
+                         workers=args.workers, root=work, measure=args.part in ("all", "locking"), done=done)
 
 
 def _num(value) -> str:
@@ -141,7 +160,7 @@ def _num(value) -> str:
 # %%
 def main() -> int:
     ap = argparse.ArgumentParser(description="The 400-grain entanglement study")
-    ap.add_argument("--part", choices=("all", "accessibility", "settle", "column", "report"), default="all")
+    ap.add_argument("--part", choices=("all", "accessibility", "settle", "column", "locking", "report"), default="all")
     ap.add_argument("--per-family", type=int, default=3, help="shapes per family (default 3)")
     ap.add_argument("--seeds", type=int, default=None, help="replicates per shape (default 10)")
     ap.add_argument("--grains", type=int, default=None, help="grains per settle pile (default 400)")
@@ -154,6 +173,8 @@ def main() -> int:
                     "study's starts: do the measures depend on the contact stiffness?")
     ap.add_argument("--pd-check", action="store_true", help="also 100-grain piles of two crosses, 2 replicates, "
                     "with peridynamic and with rigid grains from the same starts")
+    ap.add_argument("--lock-refine", type=int, default=2, help="pixel halvings of the column piles' locking "
+                    "tests, measured again from their final placements (default 2; a run itself uses 0)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--rerun-stale", action="store_true", help="run again the finished runs whose recorded code "
@@ -189,12 +210,16 @@ def main() -> int:
     if args.part != "accessibility":
         rows = run_part(settle_jobs(entries + checks, work), "settle", args.workers, args.quiet,
                         run=args.part in ("all", "settle"), rerun_stale=args.rerun_stale)
-        rows += run_part(column_jobs(entries, work, rows), "column", args.workers, args.quiet,
-                         run=args.part in ("all", "column"), rerun_stale=args.rerun_stale)
+        columns = column_jobs(entries, work, rows)
+        if args.part in ("all", "column"):
+            run_part(columns, "column", args.workers, args.quiet, rerun_stale=args.rerun_stale)
+        locking = measure_locking(columns, work, out, args)
+        rows += run_part(columns, "column", args.workers, args.quiet, run=False, locking=locking)
     if acc is not None and args.part in ("all", "report"):
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
                             "controls": list(CONTROLS) if args.controls else [], "pd_check": bool(checks),
-                            "code": code_version(),
+                            "code": code_version(), "lock_refine": args.lock_refine,
+                            "locked_measured": sum(r.get("lock_refine") is not None for r in rows if r["kind"] == "column"),
                             "seconds": time.perf_counter() - t0}
         text = report(rows, entries + checks, acc, meta, out,
                       ROOT / "experiments" / "results" / "settling_study" / "summary.json")

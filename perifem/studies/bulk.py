@@ -305,7 +305,7 @@ ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "de
             "coordination_number_rc110", "coordination_number_rc125", "coordination_number_force",
             "coordination_number_no_rattlers", "rattler_fraction", "hull_overlap_pairs_per_grain",
             "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_fraction", "locked_undetermined",
-            "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
+            "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
 
 
 def row_of(shape: Shape, replicate: int, summary: dict, kind: str, variant: str = "") -> dict:

@@ -32,6 +32,7 @@ MEASURES = (
     ("settle", "hull_overlap_pairs_per_grain", "hull-overlap pairs per grain"),
     ("column", "interlocked_pairs_per_grain", "interlocked pairs per grain (column pile)"),
     ("column", "locked_fraction", "locked grains (column pile)"),
+    ("column", "locked_fraction_upper", "locked grains, undetermined counted locked (column pile)"),
     ("column", "locked_undetermined_fraction", "grains without a locking verdict (column pile)"),
     ("column", "column_height_ratio", "column height ratio (H/W = 1)"),
 )
@@ -132,7 +133,12 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
              f"deposition start at bulk packing fraction {meta['phi0']:g}; column piles of H/W = "
              f"{meta['column_aspect']:g}, {meta['column_width_grains']:g} diameters wide. Means over the settled "
              "replicates with 95 % bootstrap intervals; I and I_eff are certified brackets (midpoint ± half "
-             "the width; asked width 1e-3, the dilated shapes stop at the time limit). Code "
+             "the width; asked width 1e-3, the dilated shapes stop at the time limit). "
+             + (f"The column piles' locking tests (in their settled, walled state) are measured again from "
+                f"their final placements with the starting pixel halved {meta['lock_refine']} times "
+                f"({meta.get('locked_measured', '?')} of the column piles so far; the others keep their "
+                "run's own, unrefined verdicts). " if meta.get("lock_refine") else "")
+             + "Code "
              + str((meta.get("code") or {}).get("describe", "?")) + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:

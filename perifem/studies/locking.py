@@ -1,0 +1,151 @@
+"""Kinematic locking of finished 2D piles, measured again from their final placements at a finer
+resolution than a run measures it.
+
+A run's summary gives interlocked pairs and grains locked into the pile
+(:func:`perifem.measures.interlock.interlocked_pairs`, :func:`~perifem.measures.interlock.locked_grains`)
+at the escape test's starting pixel without refinement, so that a run of up to 100 grains is not
+held up at its end: in a settled pile most grains then get no verdict. :func:`pile_locking` repeats
+both tests on the run's final placements (``final_<type>.csv``: the fitted rigid poses the run's own
+measures used, placed on the same reference outlines, against the same walls and contact radius)
+with ``refine`` halvings of the pixel, which decide most of them. With ``refine = 0`` it gives the
+run's own counts.
+
+The locked share is reported as a bracket: certainly locked grains over all grains (lower end),
+and with the undetermined ones counted locked (upper end).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from perifem.io.provenance import code_version
+from perifem.measures import grain_polygons
+from perifem.measures.contacts import scene_planes
+from perifem.measures.interlock import interlocked_pairs, locked_grains
+from perifem.scene.load import load_scene
+
+__all__ = ["LOCKING_KEYS", "pile_locking", "pile_polygons", "locking_table", "with_locking"]
+
+#: The summary keys :func:`pile_locking` measures again.
+LOCKING_KEYS = ("interlocked_pairs", "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_grains",
+                "locked_fraction", "locked_undetermined")
+
+
+def _digest(paths: Iterable[Path]) -> str:
+    h = hashlib.sha256()
+    for p in sorted(paths):
+        h.update(p.name.encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _placements(folder: Path) -> list[Path]:
+    paths = sorted(folder.glob("final_*.csv"))
+    if not paths:
+        raise FileNotFoundError(f"{folder}: no final_<type>.csv (the run has not finished)")
+    return paths
+
+
+def pile_polygons(folder: Path) -> tuple[np.ndarray, float, list]:
+    """The grain outlines (m) at a finished 2D run's final placements, its largest contact radius
+    (m) and its planar walls, as the run's own measures had them."""
+    import dataclasses
+
+    from perifem.solver.build import _contact_radius, _outline, place_grains, reference_mesh
+    from perifem.solver.packing_measures import settled_grains
+
+    scene = load_scene(folder / "scene.toml")
+    if scene.packing.dim != 2:
+        raise ValueError(f"{folder}: locking is measured in 2D only (dim = {scene.packing.dim})")
+    grains = settled_grains(scene, _placements(folder), "pile_locking")
+    if any(g.fixed for g in grains):
+        raise ValueError(f"{folder}: scenes with fixed grain types are not supported")
+    placed = dataclasses.replace(scene, grains=tuple(grains))
+    grain_ref, transforms, references, _ = place_grains(placed, [reference_mesh(g) for g in placed.grains])
+    outlines = np.array([_outline(r) for r in references], dtype=object)
+    rot = np.array([t.rotation for t in transforms]).reshape(-1, 2, 2)
+    shift = np.array([t.translation for t in transforms]).reshape(-1, 2)
+    polygons = grain_polygons(outlines, rot, shift, kind=np.asarray(grain_ref))
+    gap = max(_contact_radius(scene, g) for g in scene.grains)
+    return polygons, gap, scene_planes(scene.walls, scene.packing.container)
+
+
+def pile_locking(folder: Path, refine: int = 2) -> dict:
+    """Interlocked pairs and locked grains of the finished run in ``folder`` (module docstring).
+
+    Parameters
+    ----------
+    folder : Path
+        A run folder with ``scene.toml`` and the run's ``final_<type>.csv``.
+    refine : int
+        Halvings of the escape tests' starting pixel (>= 0; 0 = the run's own resolution).
+
+    Returns
+    -------
+    dict
+        :data:`LOCKING_KEYS`, ``grains``, ``locked_fraction_upper`` (undetermined counted locked),
+        ``refine``, ``cpu_seconds`` and ``placements`` (a digest of the final placements measured).
+    """
+    if refine < 0:
+        raise ValueError(f"refine = {refine} must be >= 0")
+    cpu = time.process_time()
+    polygons, gap, walls = pile_polygons(folder)
+    pairs = interlocked_pairs(polygons, refine=refine)
+    pile = locked_grains(polygons, gap, walls=walls, refine=refine)
+    n = len(polygons)
+    return {"grains": n, "interlocked_pairs": pairs.n_interlocked, "interlocked_pairs_per_grain": pairs.pairs_per_grain,
+            "interlock_undetermined_pairs": pairs.n_undetermined, "locked_grains": int(pile.locked.sum()),
+            "locked_fraction": pile.fraction, "locked_undetermined": pile.n_undetermined,
+            "locked_fraction_upper": (int(pile.locked.sum()) + pile.n_undetermined) / n if n else float("nan"),
+            "refine": refine, "cpu_seconds": time.process_time() - cpu,
+            "placements": _digest(_placements(folder))}
+
+
+def _measure(args: tuple[Path, int]) -> dict:
+    return pile_locking(*args)
+
+
+def locking_table(folders: list[Path], cache: Path, refine: int = 2, workers: int = 1, root: Path | None = None,
+                  measure: bool = True, done=None) -> dict[Path, dict]:
+    """:func:`pile_locking` of every folder of ``folders`` that has finished, kept in the JSON
+    ``cache`` under the folder's path relative to ``root`` (default: as given).
+
+    An entry is valid while its placements and ``refine`` are the folder's; ``measure``: measure
+    the folders without a valid entry (``workers`` processes at a time; ``done(folder, entry)``
+    after each), else leave them out. Returns the valid entries by folder.
+    """
+    table = json.loads(cache.read_text()) if cache.exists() else {}
+    code = code_version() if measure else None
+    valid, todo = {}, []
+    for f in folders:
+        key = str(f.relative_to(root) if root is not None else f)
+        if not list(f.glob("final_*.csv")):
+            continue
+        old = table.get(key)
+        if old is not None and old.get("refine") == refine and old.get("placements") == _digest(_placements(f)):
+            valid[f] = old
+        elif measure:
+            todo.append((key, f))
+    if not todo:
+        return valid
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        for (key, f), entry in zip(todo, pool.map(_measure, [(f, refine) for _, f in todo])):
+            table[key] = valid[f] = entry | {"code": code}
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.write_text(json.dumps(table, indent=1, sort_keys=True))
+            if done is not None:
+                done(f, valid[f])
+    return valid
+
+
+def with_locking(summary: dict, entry: dict | None) -> dict:
+    """A run's summary with its locking keys replaced by a :func:`pile_locking` entry (and
+    ``locked_fraction_upper``, ``lock_refine`` added); as it is without one."""
+    if entry is None:
+        return summary
+    return summary | {k: entry[k] for k in LOCKING_KEYS + ("locked_fraction_upper",)} | {"lock_refine": entry["refine"]}
