@@ -106,15 +106,18 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
              rerun_stale: bool = False, locking: dict | None = None) -> list[dict]:
     """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
-    finished ones whose recorded code no longer matches); one row per job done, its locking
-    measures replaced by the finer ones of ``locking`` (by folder) where it has them."""
-    locking = locking or {}
+    finished ones whose recorded code no longer matches); one row per job done. With ``locking``
+    (by folder) the locking measures are its finer ones, None where it has none."""
+
+    def summarized(job: Job, summary: dict) -> dict:
+        return summary if locking is None else with_locking(summary, locking.get(job.folder))
+
     rows: dict[Path, dict] = {}
     t0 = time.perf_counter()
 
     def done(job: Job, summary: dict) -> None:
         shape, st, k = next((sh, st, k) for sh, st, k, j in jobs if j is job)
-        rows[job.folder] = row_of(shape, k, with_locking(summary, locking.get(job.folder)), kind, st.variant)
+        rows[job.folder] = row_of(shape, k, summarized(job, summary), kind, st.variant)
         if not quiet:
             r = rows[job.folder]
             shown = ", ".join(f"{name} {_num(r.get(key))}" for name, key in
@@ -129,15 +132,17 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
         for shape, st, k, job in jobs:
             summary = finished_summary(job)
             if summary is not None:
-                rows[job.folder] = row_of(shape, k, with_locking({**summary, "wall_seconds": None},
-                                                                 locking.get(job.folder)), kind, st.variant)
+                rows[job.folder] = row_of(shape, k, summarized(job, {**summary, "wall_seconds": None}), kind,
+                                          st.variant)
     return [rows[j.folder] for *_, j in jobs if j.folder in rows]
 
 
 def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Namespace) -> dict:
-    """The finer locking measures of the finished column piles (`locking.json` in ``out``): measured
-    with ``--part all`` or ``locking``, else only those already measured."""
+    """The finer locking measures of the finished column piles (`locking.json` in ``out``): with
+    ``--part all`` or ``locking`` those of the first ``--lock-seeds`` replicates not measured yet
+    are measured, else only those already measured are read."""
     t0 = time.perf_counter()
+    picked = [j.folder for _, _, k, j in jobs if args.lock_seeds is None or k < args.lock_seeds]
 
     def done(folder: Path, entry: dict) -> None:
         if not args.quiet:
@@ -145,8 +150,12 @@ def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Nam
                   f"undetermined of {entry['grains']}, {entry['interlocked_pairs']} interlocked pairs "
                   f"({entry['cpu_seconds']:.0f} s CPU, {time.perf_counter() - t0:.0f} s)", flush=True)
 
-    return locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine,
-                         workers=args.workers, root=work, measure=args.part in ("all", "locking"), done=done)
+    found = locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine, root=work,
+                          measure=False)
+    if args.part in ("all", "locking"):
+        found |= locking_table(picked, out / "locking.json", refine=args.lock_refine, workers=args.workers,
+                               root=work, done=done)
+    return found
 
 
 def _num(value) -> str:
@@ -175,6 +184,8 @@ def main() -> int:
                     "with peridynamic and with rigid grains from the same starts")
     ap.add_argument("--lock-refine", type=int, default=2, help="pixel halvings of the column piles' locking "
                     "tests, measured again from their final placements (default 2; a run itself uses 0)")
+    ap.add_argument("--lock-seeds", type=int, default=None, help="measure the locking of the first N replicates "
+                    "only (default all)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--rerun-stale", action="store_true", help="run again the finished runs whose recorded code "

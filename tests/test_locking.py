@@ -107,4 +107,4 @@ def test_refinement_decides_a_grain_the_runs_resolution_leaves_open(tmp_path):
     row = row_of(study_shapes(3)[0], 0, with_locking(summary, table[folder]), "column")
     assert row["lock_refine"] == 1 and row["locked_fraction"] == 0.25
     assert row["locked_undetermined_fraction"] == fine["locked_undetermined"] / 4
-    assert with_locking(summary, None) is summary
+    assert with_locking(summary, None)["locked_fraction"] is None and with_locking(summary, None)["settled"]

@@ -145,7 +145,9 @@ def locking_table(folders: list[Path], cache: Path, refine: int = 2, workers: in
 
 def with_locking(summary: dict, entry: dict | None) -> dict:
     """A run's summary with its locking keys replaced by a :func:`pile_locking` entry (and
-    ``locked_fraction_upper``, ``lock_refine`` added); as it is without one."""
+    ``locked_fraction_upper``, ``lock_refine`` added); without an entry they are None (not
+    measured at the finer resolution)."""
+    keys = LOCKING_KEYS + ("locked_fraction_upper",)
     if entry is None:
-        return summary
-    return summary | {k: entry[k] for k in LOCKING_KEYS + ("locked_fraction_upper",)} | {"lock_refine": entry["refine"]}
+        return summary | dict.fromkeys(keys + ("lock_refine",))
+    return summary | {k: entry[k] for k in keys} | {"lock_refine": entry["refine"]}
