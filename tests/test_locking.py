@@ -108,3 +108,11 @@ def test_refinement_decides_a_grain_the_runs_resolution_leaves_open(tmp_path):
     assert row["lock_refine"] == 1 and row["locked_fraction"] == 0.25
     assert row["locked_undetermined_fraction"] == fine["locked_undetermined"] / 4
     assert with_locking(summary, None)["locked_fraction"] is None and with_locking(summary, None)["settled"]
+
+
+def test_the_command_line_prints_one_record_per_run(capsys):
+    from perifem.studies.locking import main
+
+    assert main([str(DATA), "--refine", "1"]) == 0
+    record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert record["run"] == str(DATA) and record["locked_grains"] == 1 and record["refine"] == 1

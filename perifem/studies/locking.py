@@ -151,3 +151,21 @@ def with_locking(summary: dict, entry: dict | None) -> dict:
     if entry is None:
         return summary | dict.fromkeys(keys + ("lock_refine",))
     return summary | {k: entry[k] for k in keys} | {"lock_refine": entry["refine"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m perifem.studies.locking RUN_DIR [RUN_DIR ...] [--refine K]``: the locking
+    measures of finished runs, one JSON line each."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Kinematic locking of finished 2D piles, at a finer pixel")
+    ap.add_argument("runs", type=Path, nargs="+", help="run folders (scene.toml and final_<type>.csv)")
+    ap.add_argument("--refine", type=int, default=2, help="halvings of the starting pixel (default 2; a run uses 0)")
+    args = ap.parse_args(argv)
+    for folder in args.runs:
+        print(json.dumps({"run": str(folder)} | pile_locking(folder, args.refine)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
