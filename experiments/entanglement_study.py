@@ -37,13 +37,19 @@
 # extreme crosses with peridynamic grains (K = 2e6 Pa) and with rigid grains from the same starts;
 # `--kn-check` reruns the first 3 replicates of the two shapes with the deepest penetrations
 # (r/Rc down to 0.19 in the fall's impacts) at 4 Kn from the same starts: whether the measures
-# depend on the contact stiffness.
+# depend on the contact stiffness. A run measures its grains' locking at a coarse pixel, which
+# leaves most grains of a settled pile undetermined; the column piles' locking (in their settled,
+# walled state) is measured again from their final placements with the pixel halved
+# `--lock-refine` times (default 2; `--lock-seeds N`: the first N replicates only), and the table
+# reads only those finer measures: the locked share as a bracket, certainly locked to locked or
+# undetermined.
 #
 # Run from the repository root (each part skips what is finished, so an interrupted study
 # continues where it stopped):
 #
 #     .venv/bin/python experiments/entanglement_study.py                  # everything
 #     .venv/bin/python experiments/entanglement_study.py --part settle    # the 400-grain piles only
+#     .venv/bin/python experiments/entanglement_study.py --part locking   # the column piles' locking, finer
 #     .venv/bin/python experiments/entanglement_study.py --part report    # tables and figures from what is done
 #     .venv/bin/python experiments/entanglement_study.py --quick          # smoke run: 40 grains, 2 shapes, 2 replicates
 #

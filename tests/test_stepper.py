@@ -62,7 +62,7 @@ def test_compiled_step_equals_numpy_bitwise(scene, monkeypatch):
     """Through a grain-grain impact and the floor contact (centre damping, friction, gravity),
     the compiled kicks, drift, accelerations, centre velocities and runaway check give the numpy
     trajectory bit for bit."""
-    if stepper_mod._kernels() is None:
+    if stepper_mod.step_kernels() is None:
         pytest.skip("numba not importable (the numpy path is then the only one)")
 
     def trajectory() -> tuple[np.ndarray, int, float]:
@@ -76,7 +76,7 @@ def test_compiled_step_equals_numpy_bitwise(scene, monkeypatch):
         return np.concatenate([st.x.ravel(), st.v.ravel(), st.a.ravel(), centre.ravel()]), contacts, floor
 
     compiled, contacts, floor = trajectory()
-    monkeypatch.setattr(stepper_mod, "_kernels", lambda: None)
+    monkeypatch.setattr(stepper_mod, "step_kernels", lambda: None)
     reference, contacts_ref, floor_ref = trajectory()
     assert contacts_ref > 0 and floor_ref > 0  # both contacts happened
     assert (contacts, floor) == (contacts_ref, floor_ref)

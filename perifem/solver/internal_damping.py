@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perifem.solver.rigid_fit import _kernels, rigid_fit
+from perifem.solver.rigid_fit import rigid_fit, step_kernels
 
 __all__ = ["InternalDamping"]
 
@@ -83,7 +83,7 @@ class InternalDamping:
         if self._factor[0] != h:
             self._factor = (h, np.exp(-self._rate * h))
         factor = self._factor[1]
-        kernels = _kernels()
+        kernels = step_kernels()
         if kernels is not None and v.flags.c_contiguous:
             fit = self._fit(x, v)
             kernels.relax_to_rigid(self.nodes, self._grain, x, v, fit.centre, fit.velocity,

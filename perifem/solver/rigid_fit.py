@@ -22,12 +22,13 @@ import numpy as np
 
 from perifem.compiled import kernel_loader, optional_kernels
 
-__all__ = ["RigidFit", "rigid_fit"]
+__all__ = ["RigidFit", "rigid_fit", "step_kernels"]
 
 
 @kernel_loader
-def _kernels():
-    """:mod:`perifem.solver._compiled`, or None (the step's kernel choice, ``PERIFEM_STEP_KERNEL``)."""
+def step_kernels():
+    """The node step's numba loops, :mod:`perifem.solver._compiled`, or None (no numba, or the
+    numpy kernel chosen: ``[solver] kernel``, else ``PERIFEM_STEP_KERNEL``)."""
     return optional_kernels("perifem.solver._compiled", "PERIFEM_STEP_KERNEL")
 
 
@@ -89,7 +90,7 @@ def rigid_fit(group: np.ndarray, count: int, mass: np.ndarray, x: np.ndarray, v:
     if total is None:
         total = np.bincount(group, weights=mass, minlength=count)
     dim = x.shape[1]
-    kernels = _kernels()
+    kernels = step_kernels()
     if kernels is not None:
         given = centre is not None
         c = np.array(centre, float) if given else np.zeros((count, dim))

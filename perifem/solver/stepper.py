@@ -34,7 +34,6 @@ from typing import Sequence
 import numpy as np
 from mpi4py import MPI
 
-from perifem.compiled import kernel_loader, optional_kernels
 from perifem.contact import ContactModel, ContactStats
 from perifem.contact.timestep import PenetrationMonitor
 from perifem.contact.walls import WallSet
@@ -43,14 +42,8 @@ from perifem.pd.integrator import silling_askari_time_step
 from perifem.pd.operator import BondOperator
 from perifem.solver.engine import ReactionSums, body_sums
 from perifem.solver.internal_damping import InternalDamping
+from perifem.solver.rigid_fit import step_kernels
 from perifem.solver.rigid_nodes import RigidNodes
-
-
-@kernel_loader
-def _kernels():
-    """:mod:`perifem.solver._compiled`, or None (no numba, or the numpy kernel chosen:
-    ``[solver] kernel``, else ``PERIFEM_STEP_KERNEL``)."""
-    return optional_kernels("perifem.solver._compiled", "PERIFEM_STEP_KERNEL")
 
 
 @dataclass
@@ -177,7 +170,7 @@ class CoupledStepper:
             provider.forces(self.x, v, f)
         reactions = self.walls.forces(self.x, v, self.time, f) if self.walls is not None else np.zeros((0, self.dim))
         self.stats = StepStats(st.n_active, st.min_distance_ratio, reactions, st)
-        kernels = _kernels()
+        kernels = step_kernels()
         if kernels is not None:
             kernels.accelerate(f, self.mass, self.gravity, self.fixed, self.a)
         else:
@@ -196,7 +189,7 @@ class CoupledStepper:
         (:meth:`finite`; checked after the drift, before the forces, so that the neighbour search
         never sees it).
         """
-        verlet, body, kernels = self.scheme == "verlet", self.rigid, _kernels()
+        verlet, body, kernels = self.scheme == "verlet", self.rigid, step_kernels()
         half = 0.5 * self.dt if verlet else self.dt  # the first kick
         if self.internal is not None:
             self.internal.decay(self.x, self.v, half)
@@ -232,7 +225,7 @@ class CoupledStepper:
     def centre_velocity(self, v: np.ndarray) -> np.ndarray:
         """Per node: the velocity of its grain's centre of mass (m/s)."""
         g = self._local_grain
-        kernels = _kernels()
+        kernels = step_kernels()
         if kernels is not None:
             out = np.empty_like(v)
             kernels.grain_mean_velocity(g, self.mass, v, self._grain_mass, out)
@@ -364,7 +357,7 @@ class CoupledStepper:
     def finite(self) -> bool:
         """Whether every node stayed within ``runaway_span`` of its reference position on every
         rank (False for NaN/Inf too, and before squares overflow in the neighbour search)."""
-        kernels = _kernels()
+        kernels = step_kernels()
         if kernels is not None:
             ok = bool(kernels.within(self.x.reshape(-1), self.cloud.x.reshape(-1), self.runaway_span))
         else:
