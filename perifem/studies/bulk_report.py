@@ -136,8 +136,8 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
              "the width; asked width 1e-3, the dilated shapes stop at the time limit). "
              + (f"The column piles' locking tests (in their settled, walled state) are measured again from "
                 f"their final placements with the starting pixel halved {meta['lock_refine']} times "
-                f"({meta.get('locked_measured', '?')} of the column piles so far; the others keep their "
-                "run's own, unrefined verdicts). " if meta.get("lock_refine") else "")
+                f"({meta.get('locked_measured', '?')} of the column piles so far; the locking columns read "
+                "only those). " if meta.get("lock_refine") else "")
              + "Code "
              + str((meta.get("code") or {}).get("describe", "?")) + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
