@@ -215,6 +215,10 @@ def shallow50() -> str:
     return _models_vs_pd(RESULTS / "modal_run" / "shallow50.json")
 
 
+def shallow50_damped() -> str:
+    return _models_vs_pd(RESULTS / "modal_run" / "shallow50_damped.json")
+
+
 def resting_energy() -> str:
     data = _load(RESULTS / "modal_run" / "resting_energy.json")
     ks = sorted({r["k"] for case in data["cases"].values() for r in case["modal"]})
@@ -621,7 +625,7 @@ def scene_reference() -> str:
 BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     mesh_convergence, accessibility_2d_table2, accessibility_2d_figure2, accessibility_2d_jumps,
     accessibility_reachable, accessibility_3d, pd_verification, pd_restitution, dt_stability, stiff_crosses, pile50,
-    shallow50,
+    shallow50, shallow50_damped,
     resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
