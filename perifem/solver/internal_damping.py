@@ -11,7 +11,9 @@ are kept exactly.
 
 Stepping: as the velocity damping of :class:`perifem.pd.integrator.VelocityVerlet`, the internal
 velocity decays exactly, :math:`v - v^{rig} \leftarrow (v - v^{rig})\,e^{-\gamma h}` over
-:math:`h` = dt/2 before the first half kick and after the second: no step limit.
+:math:`h` = dt/2 before the first half kick and after the second: no step limit. The fit
+(:func:`perifem.solver.rigid_fit.rigid_fit`) and the decay run as the step's numba loops when
+those are on, with numpy's operations in numpy's order (the same bits).
 
 Modes: on the elastic modes (mass-orthogonal to the rigid ones) the force is :math:`-\gamma\dot q_k`,
 the modal damping ratio :math:`\zeta_k = \gamma / (2\omega_k)` (every mode's amplitude decays at
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perifem.solver.rigid_fit import rigid_fit, step_kernels
+from perifem.solver.rigid_fit import RigidFit, rigid_fit, step_kernels
 
 __all__ = ["InternalDamping"]
 
@@ -63,7 +65,8 @@ class InternalDamping:
         """Whether any node is damped."""
         return len(self.nodes) > 0
 
-    def _fit(self, x: np.ndarray, v: np.ndarray):
+    def _fit(self, x: np.ndarray, v: np.ndarray) -> RigidFit:
+        """The damped grains' best-fitting rigid motions at positions ``x``, velocities ``v``."""
         return rigid_fit(self._grain, self._n, self._mass, x, v, nodes=self.nodes, total=self._total)
 
     def rigid_velocity(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -84,7 +87,7 @@ class InternalDamping:
             self._factor = (h, np.exp(-self._rate * h))
         factor = self._factor[1]
         kernels = step_kernels()
-        if kernels is not None and v.flags.c_contiguous:
+        if kernels is not None and x.flags.c_contiguous and v.flags.c_contiguous:
             fit = self._fit(x, v)
             kernels.relax_to_rigid(self.nodes, self._grain, x, v, fit.centre, fit.velocity,
                                    fit.spin.reshape(self._n, -1), factor)

@@ -15,6 +15,7 @@ and with the undetermined ones counted locked (upper end).
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -54,8 +55,6 @@ def _placements(folder: Path) -> list[Path]:
 def pile_polygons(folder: Path) -> tuple[np.ndarray, float, list]:
     """The grain outlines (m) at a finished 2D run's final placements, its largest contact radius
     (m) and its planar walls, as the run's own measures had them."""
-    import dataclasses
-
     from perifem.solver.build import _contact_radius, _outline, place_grains, reference_mesh
     from perifem.solver.packing_measures import settled_grains
 
