@@ -83,6 +83,11 @@ def rigid_fit(group: np.ndarray, count: int, mass: np.ndarray, x: np.ndarray, v:
         The centre of each group's rotation (m); default the nodes' centre of mass.
     total : ndarray (count,), optional
         Each group's mass (``bincount(group, mass)``), when known.
+
+    Returns
+    -------
+    RigidFit
+        Per group: the centre, the velocity of the centre and the angular velocity.
     """
     group, mass = np.asarray(group), np.asarray(mass, float)
     if nodes is None:
