@@ -156,12 +156,9 @@ def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Nam
                   f"undetermined of {entry['grains']}, {entry['interlocked_pairs']} interlocked pairs "
                   f"({entry['cpu_seconds']:.0f} s CPU, {time.perf_counter() - t0:.0f} s)", flush=True)
 
-    found = locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine, root=work,
-                          measure=False)
-    if args.part in ("all", "locking"):
-        found |= locking_table(picked, out / "locking.json", refine=args.lock_refine, workers=args.workers,
-                               root=work, done=done)
-    return found
+    return locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine,
+                         workers=args.workers, root=work,
+                         measure=picked if args.part in ("all", "locking") else (), done=done)
 
 
 def _num(value) -> str:

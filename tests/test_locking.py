@@ -102,7 +102,7 @@ def test_refinement_decides_a_grain_the_runs_resolution_leaves_open(tmp_path):
     assert seen == [folder] and table[folder]["locked_grains"] == 1
     assert locking_table([folder], cache, refine=1, root=tmp_path, done=lambda f, e: seen.append(f)) == table
     assert seen == [folder] and "pile" in json.loads(cache.read_text())
-    assert locking_table([folder], cache, refine=0, root=tmp_path, measure=False) == {}  # another refine: not valid
+    assert locking_table([folder], cache, refine=0, root=tmp_path, measure=()) == {}  # another refine: not valid
     summary = {"grains": 4, "locked_undetermined": 9, "settled": True}
     row = row_of(study_shapes(3)[0], 0, with_locking(summary, table[folder]), "column")
     assert row["lock_refine"] == 1 and row["locked_fraction"] == 0.25

@@ -110,16 +110,17 @@ def _measure(args: tuple[Path, int]) -> dict:
 
 
 def locking_table(folders: list[Path], cache: Path, refine: int = 2, workers: int = 1, root: Path | None = None,
-                  measure: bool = True, done=None) -> dict[Path, dict]:
+                  measure: Iterable[Path] | None = None, done=None) -> dict[Path, dict]:
     """:func:`pile_locking` of every folder of ``folders`` that has finished, kept in the JSON
     ``cache`` under the folder's path relative to ``root`` (default: as given).
 
-    An entry is valid while its placements and ``refine`` are the folder's; ``measure``: measure
-    the folders without a valid entry (``workers`` processes at a time; ``done(folder, entry)``
-    after each), else leave them out. Returns the valid entries by folder.
+    An entry is valid while its placements and ``refine`` are the folder's. The folders of
+    ``measure`` (default: all of ``folders``; ``()``: none) without a valid entry are measured
+    (``workers`` processes at a time; ``done(folder, entry)`` after each); the others without one
+    are left out. Returns the valid entries by folder.
     """
     table = json.loads(cache.read_text()) if cache.exists() else {}
-    code = code_version() if measure else None
+    wanted = set(folders if measure is None else measure)
     valid, todo = {}, []
     for f in folders:
         key = str(f.relative_to(root) if root is not None else f)
@@ -128,10 +129,11 @@ def locking_table(folders: list[Path], cache: Path, refine: int = 2, workers: in
         old = table.get(key)
         if old is not None and old.get("refine") == refine and old.get("placements") == _digest(_placements(f)):
             valid[f] = old
-        elif measure:
+        elif f in wanted:
             todo.append((key, f))
     if not todo:
         return valid
+    code = code_version()
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
         for (key, f), entry in zip(todo, pool.map(_measure, [(f, refine) for _, f in todo])):
             table[key] = valid[f] = entry | {"code": code}
