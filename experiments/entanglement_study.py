@@ -45,7 +45,9 @@
 # undetermined.
 #
 # Run from the repository root (each part skips what is finished, so an interrupted study
-# continues where it stopped):
+# continues where it stopped; a run whose folder is gone but whose scene is in the committed
+# `runs.json`, by the digest of its scene text, counts as finished, so the study continues on
+# another machine too; `--rerun-stale` runs such a row again when its recorded code is stale):
 #
 #     .venv/bin/python experiments/entanglement_study.py                  # everything
 #     .venv/bin/python experiments/entanglement_study.py --part settle    # the 400-grain piles only
@@ -70,8 +72,8 @@ import numpy as np
 
 from perifem.io.provenance import code_version
 from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text, control_settings,
-                                  finished_summary, kn_check_settings, pd_check_settings, phi_of, row_of, run_all,
-                                  settle_scene, study_shapes)
+                                  finished_summary, kn_check_settings, pd_check_settings, phi_of, recorded_rows,
+                                  recorded_runs, row_of, run_all, scene_digest, settle_scene, study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
 from perifem.studies.locking import locking_table, with_locking
 
@@ -110,20 +112,23 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
 
 
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
-             rerun_stale: bool = False, locking: dict | None = None) -> list[dict]:
+             rerun_stale: bool = False, locking: dict | None = None, record: dict | None = None) -> list[dict]:
     """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
-    finished ones whose recorded code no longer matches); one row per job done. With ``locking``
-    (by folder) the locking measures are its finer ones, None where it has none."""
+    finished ones whose recorded code no longer matches); one row per job done. A job whose folder
+    holds no finished run and whose scene is in ``record`` (rows by scene digest, the committed
+    ``runs.json``) is done: its recorded row stands for it (run again with ``rerun_stale`` when its
+    code is stale). With ``locking`` (by folder) the locking measures of the runs in their folders
+    are its finer ones, None where it has none."""
 
     def summarized(job: Job, summary: dict) -> dict:
         return summary if locking is None else with_locking(summary, locking.get(job.folder))
 
-    rows: dict[Path, dict] = {}
+    rows = recorded_runs([j for *_, j in jobs], record or {}, rerun_stale)
     t0 = time.perf_counter()
 
     def done(job: Job, summary: dict) -> None:
         shape, st, k = next((sh, st, k) for sh, st, k, j in jobs if j is job)
-        rows[job.folder] = row_of(shape, k, summarized(job, summary), kind, st.variant)
+        rows[job.folder] = row_of(shape, k, summarized(job, summary), kind, st.variant, scene_digest(job.text))
         if not quiet:
             r = rows[job.folder]
             shown = ", ".join(f"{name} {_num(r.get(key))}" for name, key in
@@ -132,14 +137,15 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
             print(f"{kind} {r['shape']:22s} r{k}: {shown}, settled {r['settled']}, {r['steps']} steps, "
                   f"{_num(r['wall_seconds'])} s ({len(rows)}/{len(jobs)}, {time.perf_counter() - t0:.0f} s)", flush=True)
 
+    todo = [(sh, st, k, j) for sh, st, k, j in jobs if j.folder not in rows]
     if run:
-        run_all([j for *_, j in jobs], workers=workers, done=done, rerun_stale=rerun_stale)
+        run_all([j for *_, j in todo], workers=workers, done=done, rerun_stale=rerun_stale)
     else:
-        for shape, st, k, job in jobs:
+        for shape, st, k, job in todo:
             summary = finished_summary(job)
             if summary is not None:
                 rows[job.folder] = row_of(shape, k, summarized(job, {**summary, "wall_seconds": None}), kind,
-                                          st.variant)
+                                          st.variant, scene_digest(job.text))
     return [rows[j.folder] for *_, j in jobs if j.folder in rows]
 
 
@@ -222,17 +228,18 @@ def main() -> int:
         if args.part in ("all", "accessibility", "report") else None
     rows: list[dict] = []
     if args.part != "accessibility":
+        record = recorded_rows(out / "runs.json")
         rows = run_part(settle_jobs(entries + checks, work), "settle", args.workers, args.quiet,
-                        run=args.part in ("all", "settle"), rerun_stale=args.rerun_stale)
+                        run=args.part in ("all", "settle"), rerun_stale=args.rerun_stale, record=record)
         columns = column_jobs(entries, work, rows)
         if args.part in ("all", "column"):
-            run_part(columns, "column", args.workers, args.quiet, rerun_stale=args.rerun_stale)
+            run_part(columns, "column", args.workers, args.quiet, rerun_stale=args.rerun_stale, record=record)
         locking = measure_locking(columns, work, out, args)
-        rows += run_part(columns, "column", args.workers, args.quiet, run=False, locking=locking)
+        rows += run_part(columns, "column", args.workers, args.quiet, run=False, locking=locking, record=record)
     if acc is not None and args.part in ("all", "report"):
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
-                            "controls": list(CONTROLS) if args.controls else [], "pd_check": bool(checks),
-                            "code": code_version(), "lock_refine": args.lock_refine,
+                            "controls": list(CONTROLS) if args.controls else [], "pd_check": args.pd_check,
+                            "kn_check": args.kn_check, "code": code_version(), "lock_refine": args.lock_refine,
                             "locked_measured": sum(r.get("lock_refine") is not None for r in rows if r["kind"] == "column"),
                             "seconds": time.perf_counter() - t0}
         text = report(rows, entries + checks, acc, meta, out,

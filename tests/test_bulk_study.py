@@ -187,3 +187,36 @@ def test_a_failing_run_does_not_stop_the_others(tmp_path):
     out = run_all([failing, done_before], workers=1, done=lambda job, s: seen.append(job.folder.name),
                   perifem="/bin/false")
     assert out[0] is None and out[1]["steps"] == 1 and seen == ["a"]
+
+
+def test_recorded_rows_stand_for_runs_whose_folders_are_gone(tmp_path):
+    from perifem.studies.bulk import recorded_rows, recorded_runs, scene_digest
+    sh = study_shapes(3)[0]
+    text = settle_scene(sh, BulkSettings(), 0)
+    gone, other = Job(text, tmp_path / "gone"), Job(text + "# changed\n", tmp_path / "other")
+    row = {**row_of(sh, 0, {"settled": True, "steps": 11}, "settle", scene=scene_digest(text)),
+           "code": {"commit": "abc", "dirty": True}}
+    record = tmp_path / "runs.json"
+    record.write_text(json.dumps({"runs": [row, {**row, "scene": None}]}))
+    rows = recorded_rows(record)
+    assert list(rows) == [scene_digest(text)] and recorded_rows(tmp_path / "none.json") == {}
+    assert recorded_runs([gone, other], rows) == {gone.folder: row}  # a changed scene is not the same run
+    assert recorded_runs([gone], rows, rerun_stale=True) == {}  # its code is stale: run it again
+    # a finished run in its folder is read from there, not from the record
+    gone.folder.mkdir()
+    (gone.folder / "scene.toml").write_text(text)
+    (gone.folder / "summary.json").write_text(json.dumps({"settled": True, "steps": 12}))
+    assert recorded_runs([gone], rows) == {}
+    assert run_folder(gone, perifem="/bin/false")["steps"] == 12
+
+
+def test_the_pd_check_damps_its_grains_and_pairs_its_starts():
+    from perifem.studies.bulk import pd_check_settings
+    sh = study_shapes(3)[0]
+    rigid, pd = pd_check_settings(BulkSettings(seeds=2))
+    texts = [settle_scene(sh, st, 1) for st in (rigid, pd)]
+    scenes = [validate(tomllib.loads(t), source="pd check") for t in texts]
+    assert [sc.model.kind for sc in scenes] == ["rigid", "peridynamic"]
+    assert scenes[1].materials["grain"].internal_damping == pd.internal_damping > 0
+    assert scenes[0].packing.seed == scenes[1].packing.seed and scenes[0].grains[0].count == 100
+    assert "internal_damping" not in settle_scene(sh, BulkSettings(), 0)  # the main study's scenes keep their text

@@ -17,10 +17,13 @@ Design (what the study holds fixed and what it varies):
 :func:`run_folder` runs one scene with ``perifem run`` in a fresh process (two at a time on two
 cores, see :func:`run_all`) and reuses a folder whose scene text is unchanged and whose summary is
 complete, so an interrupted study continues where it stopped; a run stopped mid-way resumes from
-its checkpoint.
+its checkpoint. Every row carries the digest of its scene text (:func:`scene_digest`), so that the
+study's committed record (``runs.json``) stands for its runs where their folders are gone
+(:func:`recorded_rows`): another machine continues the study without running them again.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -36,14 +39,16 @@ from perifem.studies.design import grains_for_aspect, replicate_seed
 from perifem.studies.settling import DEG, GRAIN, Shape, circumradius, grain_area
 
 __all__ = ["BulkSettings", "study_shapes", "settle_scene", "CONTROLS", "control_settings", "pd_check_settings", "kn_check_settings", "column_scene_text",
-           "column_grains", "Job", "finished_summary", "run_folder", "run_all", "ROW_KEYS", "row_of", "phi_of"]
+           "column_grains", "Job", "finished_summary", "run_folder", "run_all", "ROW_KEYS", "row_of", "phi_of",
+           "scene_digest", "recorded_rows", "recorded_runs"]
 
 
 @dataclass(frozen=True)
 class BulkSettings:
     """Everything a run needs besides the shape and the replicate (SI units: m, kg/m^3, Pa, N/m^7, s).
 
-    ``Kn`` is the node-pair stiffness; the deepest penetration of every run is reported so that a
+    ``internal_damping`` (1/s) is the material damping of peridynamic grains (0: none, the key left
+    out; rigid grains have no internal motion). ``Kn`` is the node-pair stiffness; the deepest penetration of every run is reported so that a
     too-soft contact shows. ``skin`` is the Verlet skin over Rc (a dilute fall rebuilds less often).
     """
 
@@ -57,6 +62,7 @@ class BulkSettings:
     phi0: float = 0.15
     rho: float = 1200.0
     K: float = 2.0e9
+    internal_damping: float = 0.0
     Kn: float = 2.0e21
     friction: float = 0.5
     restitution: float = 0.5
@@ -112,6 +118,7 @@ def _width(shape: Shape, s: BulkSettings, grains_wide: float) -> float:
 def _common(shape: Shape, s: BulkSettings, count: int) -> str:
     """The scene text after the container and walls: grains, loads, contact, stop and output."""
     tol = 0.5 * s.rho * grain_area(shape) * s.size**2 * s.settle_speed**2  # J per m of thickness
+    damping = f"internal_damping = {s.internal_damping!r}\n" if s.internal_damping else ""
     return f"""[model]
 kind = "{s.model}"
 [materials.grain]
@@ -119,7 +126,7 @@ rho = {s.rho!r}
 K = {s.K!r}
 G = {0.665 * s.K!r}
 model = "pmb"
-[[grains]]
+{damping}[[grains]]
 name = "{GRAIN}"
 family = "{shape.family}"
 params = {shape.toml_params()}
@@ -193,13 +200,17 @@ def control_settings(shape: Shape, s: BulkSettings, control: str, reference: Sha
     return replace(s, size=s.size * scale, variant=control)
 
 
-def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6) -> tuple[BulkSettings, BulkSettings]:
+def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6,
+                      internal_damping: float = 1.0e3) -> tuple[BulkSettings, BulkSettings]:
     """The peridynamic check: ``grains`` grains as peridynamic PMB grains of bulk modulus ``K`` (Pa:
     soft enough for a step near the rigid one's, stiff enough for contact strains below ~1e-3)
-    and the same piles with rigid grains, both from the same draws."""
+    with the material damping ``internal_damping`` (1/s: their vibrations decay within a tenth of
+    the settle window, as a real grain's do, instead of ringing on as kinetic energy that the
+    settle test would wait for), and the same piles with rigid grains, both from the same draws."""
     draws = f"n{grains}"
     return (replace(s, grains=grains, model="rigid", variant=f"rigid {grains}", draws=draws),
-            replace(s, grains=grains, model="peridynamic", K=K, variant=f"pd {grains}", draws=draws))
+            replace(s, grains=grains, model="peridynamic", K=K, internal_damping=internal_damping,
+                    variant=f"pd {grains}", draws=draws))
 
 
 def kn_check_settings(s: BulkSettings, factor: float = 4.0) -> BulkSettings:
@@ -308,14 +319,44 @@ ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "de
             "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
 
 
-def row_of(shape: Shape, replicate: int, summary: dict, kind: str, variant: str = "") -> dict:
+def scene_digest(text: str) -> str:
+    """The digest of a run's scene text (16 hex digits): the key of its row in the study's record."""
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def recorded_rows(record: Path) -> dict[str, dict]:
+    """The rows of a study's record (its ``runs.json``) by their scene digest; rows without one
+    (written before rows carried it) and a missing record give none."""
+    if not record.exists():
+        return {}
+    return {r["scene"]: r for r in json.loads(record.read_text())["runs"] if r.get("scene")}
+
+
+def recorded_runs(jobs: Iterable[Job], record: dict[str, dict], rerun_stale: bool = False) -> dict[Path, dict]:
+    """The recorded rows, by folder, of the jobs whose folder holds no finished run and whose scene
+    text is in ``record`` (:func:`recorded_rows`): those runs are done. ``rerun_stale``: not those
+    whose recorded code is stale (:func:`perifem.studies.provenance.stale_reason`)."""
+    from perifem.studies.provenance import stale_reason
+
+    rows, cache = {}, {}
+    for job in jobs:
+        row = record.get(scene_digest(job.text))
+        if row is None or finished_summary(job) is not None:
+            continue
+        if not (rerun_stale and stale_reason(row.get("code"), cache=cache)):
+            rows[job.folder] = row
+    return rows
+
+
+def row_of(shape: Shape, replicate: int, summary: dict, kind: str, variant: str = "", scene: str | None = None) -> dict:
     """One table row: the shape (its label with `` (variant)`` for a control), the replicate,
-    ``kind`` ("settle" or "column") and :data:`ROW_KEYS`; ``window_height_change`` is the change
+    ``kind`` ("settle" or "column"), the digest of the run's scene text ``scene`` (see
+    :func:`scene_digest`) and :data:`ROW_KEYS`; ``window_height_change`` is the change
     of the windowed height (from the grain area over width times the windowed fraction: the same
     for every start at one phi0, unlike the node maximum)."""
     row = {"shape": shape.label + (f" ({variant})" if variant else ""), "family": shape.family, "param": shape.param,
            "value": shape.value, "variant": variant, "replicate": replicate, "kind": kind,
-           "wall_seconds": summary.get("wall_seconds")}
+           "wall_seconds": summary.get("wall_seconds"), "scene": scene}
     row.update({k: summary.get(k) for k in ROW_KEYS})
     row["code"] = (summary.get("provenance") or {}).get("code")
     n, undecided = summary.get("grains"), summary.get("locked_undetermined")
