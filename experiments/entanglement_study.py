@@ -34,7 +34,8 @@
 # kinetic energy stays below that of the grain moving at 1 mm/s for 0.01 s (at most 0.6 s).
 # `--controls` adds the crosses again with the contact radius 0.75 and 1.25 times, and scaled to
 # one area or one outer radius (5 replicates each); `--pd-check` adds 100-grain piles of the two
-# extreme crosses with peridynamic grains (K = 2e6 Pa) and with rigid grains from the same starts;
+# extreme crosses, in the column piles' 7-diameter box, with peridynamic grains (K = 2e6 Pa,
+# material damping 1e3 1/s) and with rigid grains from the same starts;
 # `--kn-check` reruns the first 3 replicates of the two shapes with the deepest penetrations
 # (r/Rc down to 0.19 in the fall's impacts) at 4 Kn from the same starts: whether the measures
 # depend on the contact stiffness. A run measures its grains' locking at a coarse pixel, which

@@ -202,12 +202,14 @@ def control_settings(shape: Shape, s: BulkSettings, control: str, reference: Sha
 
 def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6,
                       internal_damping: float = 1.0e3) -> tuple[BulkSettings, BulkSettings]:
-    """The peridynamic check: ``grains`` grains as peridynamic PMB grains of bulk modulus ``K`` (Pa:
-    soft enough for a step near the rigid one's, stiff enough for contact strains below ~1e-3)
-    with the material damping ``internal_damping`` (1/s: their vibrations decay within a tenth of
+    """The peridynamic check: ``grains`` grains, in the column piles' box (``column_width_grains``
+    outer diameters wide, so that the pile is deep enough for the windowed packing fraction), as
+    peridynamic PMB grains of bulk modulus ``K`` (Pa: soft enough for a step near the rigid one's,
+    stiff enough for contact strains below ~1e-3) with the material damping ``internal_damping`` (1/s: their vibrations decay within a tenth of
     the settle window, as a real grain's do, instead of ringing on as kinetic energy that the
     settle test would wait for), and the same piles with rigid grains, both from the same draws."""
     draws = f"n{grains}"
+    s = replace(s, width_grains=s.column_width_grains)
     return (replace(s, grains=grains, model="rigid", variant=f"rigid {grains}", draws=draws),
             replace(s, grains=grains, model="peridynamic", K=K, internal_damping=internal_damping,
                     variant=f"pd {grains}", draws=draws))
