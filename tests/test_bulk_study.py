@@ -220,3 +220,22 @@ def test_the_pd_check_damps_its_grains_and_pairs_its_starts():
     assert scenes[1].materials["grain"].internal_damping == pd.internal_damping > 0
     assert scenes[0].packing.seed == scenes[1].packing.seed and scenes[0].grains[0].count == 100
     assert "internal_damping" not in settle_scene(sh, BulkSettings(), 0)  # the main study's scenes keep their text
+
+
+def test_a_check_moves_a_trend_only_when_its_change_spans_the_gaps_between_shapes():
+    from perifem.studies.bulk_report import check_robustness
+    shapes = study_shapes(3)
+    acc = {sh.label: {"I": [0.01 * i, 0.01 * i], "I_eff": [0.02 * i, 0.02 * i]} for i, sh in enumerate(shapes)}
+    rows = _rows(shapes, [0.30 + 0.05 * i for i in range(len(shapes))])  # pooled: rising with I_eff, 0.05 apart
+    table = shape_rows(rows, [(sh, BulkSettings()) for sh in shapes], acc)
+    tests = [t for t in trend_tests(table) if t["measure"] == "packing_fraction_window" and t["family"] == "all"]
+    label = tests[0]["label"]
+
+    def robust(change: float) -> dict:
+        checks = [{"check": "Kn x4", "measure": label, "differences": [0.1 * change, -change]}]
+        return check_robustness(table, tests, checks)[0]
+
+    small = robust(0.024)  # below half the gap: no two shape means can swap
+    assert small["spearman_range"] == pytest.approx([1.0, 1.0]) and small["sign_kept"] and small["shift"] == 0.024
+    assert not robust(1.0)["sign_kept"]  # larger than the whole spread: any order is reachable
+    assert check_robustness(table, tests, []) == []

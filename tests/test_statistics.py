@@ -1,6 +1,7 @@
 """Shape-level statistics on synthetic data with known answers."""
 import numpy as np
 import pytest
+from scipy import stats
 
 from perifem.studies.statistics import (benjamini_hochberg, bootstrap_ci, correlation_test, holm, mean_std,
                                        permutation_test)
@@ -71,3 +72,25 @@ def test_mean_std_is_the_sample_deviation_and_skips_missing_runs():
     assert mean_std([1.0, None, 3.0]) == (2.0, pytest.approx(np.sqrt(2.0)))  # ddof = 1: ((1)^2 + (1)^2) / 1
     assert mean_std([5.0]) == (5.0, 0.0)
     assert all(np.isnan(mean_std([None])))
+
+
+def test_spearman_range_is_the_reach_of_bounded_shifts():
+    from perifem.studies.statistics import spearman_range
+    x = np.arange(5.0)
+    y = np.arange(5.0)  # spaced 1: no two can swap while each moves less than 0.5
+    assert spearman_range(x, y, 0.0) == pytest.approx((1.0, 1.0))
+    assert spearman_range(x, y, 0.49) == pytest.approx((1.0, 1.0))
+    # at 0.5 neighbours may swap, at most two disjoint pairs at once: 1 - 6 * 4 / (5 * 24) = 0.8
+    assert spearman_range(x, y, 0.5) == pytest.approx((0.8, 1.0))
+    assert spearman_range(x, y, 10.0) == pytest.approx((-1.0, 1.0))
+    # against sampled shifts: the range holds every sampled rho and is reached
+    rng = np.random.default_rng(3)
+    u, v = rng.random(6), rng.random(6)
+    lo, hi = spearman_range(u, v, 0.08)
+    ranks = np.argsort(np.argsort(v + rng.uniform(-0.08, 0.08, (50_000, 6)), axis=1), axis=1) - 2.5
+    ru = stats.rankdata(u) - 3.5
+    sampled = ranks @ ru / np.sqrt((ranks[0] ** 2).sum() * (ru ** 2).sum())
+    assert lo - 1e-12 <= min(sampled) and max(sampled) <= hi + 1e-12
+    assert min(sampled) == pytest.approx(lo) and max(sampled) == pytest.approx(hi)
+    with pytest.raises(ValueError, match="shift"):
+        spearman_range(x, y, -1.0)

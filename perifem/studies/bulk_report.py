@@ -6,6 +6,8 @@
   settled replicates with its 95 % percentile-bootstrap interval, and the unsettled count;
 * :func:`trend_tests`: Spearman's rank correlation of the shape means against I_eff (pooled and
   per family), permutation p-values, Holm-adjusted over every test of the table;
+* :func:`paired_checks` and :func:`check_robustness`: the checks run from the main study's starts
+  (e.g. 4 Kn), paired by replicate, and whether the largest change they show could move a trend;
 * :func:`report`: ``runs.json``, ``summary.json`` and ``table.md``; :func:`write_figures`: the
   Figure-12-like panel (windowed height change against I_eff) and the measures' panels.
 """
@@ -17,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from perifem.studies.statistics import bootstrap_ci, correlation_test, holm
+from perifem.studies.statistics import bootstrap_ci, correlation_test, holm, spearman_range
 
-__all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "paired_checks", "small_study_comparison",
-           "report", "write_figures"]
+__all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "paired_checks", "check_robustness",
+           "small_study_comparison", "report", "write_figures"]
 
 #: (kind, key, label) of the measures the study reads.
 MEASURES = (
@@ -191,6 +193,46 @@ def checks_md(checks: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def check_robustness(table: list[dict], tests: list[dict], checks: list[dict]) -> list[dict]:
+    """For every trend test whose measure a paired check measured (:func:`paired_checks`): the
+    largest change of one replicate in any of the check's shapes, ``shift``, and the range of
+    Spearman's rho the test's shape means can give when each is moved by up to ``shift``
+    (:func:`perifem.studies.statistics.spearman_range`); ``sign_kept`` when every rho of that range
+    has the measured rho's sign. The check's shapes stand for all (they are picked as the most
+    sensitive ones, e.g. the deepest penetrations for the contact stiffness)."""
+    table = [r for r in table if not r.get("variant")]
+    out = []
+    for check in sorted({c["check"] for c in checks}):
+        for t in tests:
+            diffs = [abs(d) for c in checks if c["check"] == check and c["measure"] == t["label"]
+                     for d in c["differences"]]
+            if not diffs:
+                continue
+            pts = [(r["I_eff"], r[t["measure"]]["mean"]) for r in table
+                   if t["family"] in ("all", r["family"]) and r[t["measure"]]["mean"] is not None]
+            x, y = np.array(pts).T
+            lo, hi = spearman_range(x, y, max(diffs))
+            out.append({"check": check, "measure": t["label"], "family": t["family"], "n": t["n"],
+                        "spearman": t["spearman"], "shift": max(diffs), "spearman_range": [lo, hi],
+                        "sign_kept": bool(lo * t["spearman"] > 0 and hi * t["spearman"] > 0)})
+    return out
+
+
+def robustness_md(rows: list[dict]) -> str:
+    """The table of :func:`check_robustness`."""
+    if not rows:
+        return ""
+    lines = ["", "## Could the checks move the trends? (every shape mean moved by up to the check's largest "
+             "paired change)", "",
+             "| check | measure | family | shapes | rho | largest change | rho range | sign kept |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lo, hi = r["spearman_range"]
+        lines.append(f"| {r['check']} | {r['measure']} | {r['family']} | {r['n']} | {r['spearman']:+.2f} | "
+                     f"{r['shift']:.3g} | {lo:+.2f} .. {hi:+.2f} | {'yes' if r['sign_kept'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
 #: 400-grain measure -> the 30-grain study's closest measure (its summary's ``hypothesis`` keys).
 SMALL_STUDY = {"window_height_change": "relative_height_change", "packing_fraction_window": "packing_fraction",
                "hull_overlap_pairs_per_grain": "entangled_pairs_per_grain", "column_height_ratio": "column_height_ratio"}
@@ -248,14 +290,16 @@ def report(rows: list[dict], entries: list, acc: dict, meta: dict, out: Path,
     tests = trend_tests(table)
     compare = small_study_comparison(tests, small_summary) if small_summary is not None else []
     checks = paired_checks(rows, entries)
+    robust = check_robustness(table, tests, checks)
     meta = {**meta}
     code = _runs_code(rows, meta.get("code"))
     (out / "runs.json").write_text(json.dumps({"code": code, "settings": meta, "runs": rows}, indent=1, default=float))
     (out / "summary.json").write_text(json.dumps({"code": code, "settings": meta, "shapes": table, "tests": tests,
                                                   "small_study": compare, "checks": checks,
+                                                  "check_robustness": robust,
                                                   "accessibility": acc},
                                                  indent=1, default=float))
-    text = table_md(table, tests, meta) + checks_md(checks) + comparison_md(compare)
+    text = table_md(table, tests, meta) + checks_md(checks) + robustness_md(robust) + comparison_md(compare)
     (out / "table.md").write_text(text)
     return text
 

@@ -9,6 +9,8 @@ per-run values. All resampling is seeded (numpy's default generator) and vectori
   exact (every relabelling) when there are at most ``n_perm`` of them.
 * :func:`correlation_test`: permutation test of Spearman's rank correlation (a trend of a measure
   against a shape parameter such as I), exact for few points.
+* :func:`spearman_range`: the smallest and largest Spearman rho that values each moved by at
+  most a given shift can have (is a trend robust to a systematic error of that size?).
 * :func:`trend`: Spearman's rank correlation (asymptotic p) and the least-squares slope with its
   standard error, for tables of many measures against one shape parameter.
 * :func:`holm` and :func:`benjamini_hochberg`: p-values adjusted for the number of tests
@@ -141,6 +143,45 @@ def correlation_test(x, y, *, alternative: str = "two-sided", n_perm: int = 10_0
     null = rv[perms] @ ru
     rho = float(ru @ rv)
     return rho, _p_value(rho, null, alternative, exact)
+
+
+def spearman_range(x, y, shift: float) -> tuple[float, float]:
+    """The smallest and largest Spearman rho of ``y`` against ``x`` over every ordering of ``y``
+    that moving each value by at most ``shift`` (>= 0, same units as ``y``) can give.
+
+    Two values keep their order unless they are within ``2 shift`` of each other; an ordering is
+    reachable exactly when every pair it puts in order ``i`` before ``j`` has
+    ``y_i - shift <= y_j + shift`` (the orderings of intervals), and all of those are searched
+    (at most n! of them). Ties in ``x`` get average ranks; ``y``'s reachable orderings are strict.
+    """
+    u, v = _sample(x, "spearman_range x", 3), _sample(y, "spearman_range y", 3)
+    if len(u) != len(v):
+        raise ValueError(f"spearman_range: x has {len(u)} values, y {len(v)}")
+    if not shift >= 0:
+        raise ValueError(f"spearman_range: shift = {shift} must be >= 0")
+    ru = stats.rankdata(u)
+    ru = (ru - ru.mean()) / np.linalg.norm(ru - ru.mean())
+    n = len(v)
+    ranks = np.arange(n) - (n - 1) / 2.0
+    ranks /= np.linalg.norm(ranks)
+    lo, hi = np.inf, -np.inf
+    order: list[int] = []
+    left = set(range(n))
+
+    def place() -> None:  # depth-first over the reachable orderings, lowest value first
+        nonlocal lo, hi
+        if not left:
+            rho = float(ranks @ ru[order])
+            lo, hi = min(lo, rho), max(hi, rho)
+            return
+        for j in sorted(left):  # j next: below every value still left, once each is moved
+            if all(v[j] - shift <= v[i] + shift for i in left):
+                order.append(j), left.remove(j)
+                place()
+                order.pop(), left.add(j)
+
+    place()
+    return lo, hi
 
 
 def trend(x: Sequence[float], y: Sequence[float]) -> dict:
