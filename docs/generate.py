@@ -272,11 +272,11 @@ def settling_study() -> str:
 
 
 def entanglement_study() -> str:
-    from perifem.studies.bulk_report import checks_md, comparison_md, table_md
+    from perifem.studies.bulk_report import checks_md, comparison_md, robustness_md, table_md
 
     data = _load(RESULTS / "entanglement_study" / "summary.json")
     text = (table_md(data["shapes"], data["tests"], data["settings"]) + checks_md(data["checks"])
-            + comparison_md(data["small_study"]))
+            + robustness_md(data["check_robustness"]) + comparison_md(data["small_study"]))
     return "\n".join(text.splitlines()[2:]).rstrip().replace("\n## ", "\n### ")
 
 
