@@ -43,7 +43,14 @@
 # walled state) is measured again from their final placements with the pixel halved
 # `--lock-refine` times (default 2; `--lock-seeds N`: the first N replicates only), and the table
 # reads only those finer measures: the locked share as a bracket, certainly locked to locked or
-# undetermined.
+# undetermined. The mechanical measure of holding together is the pull-out force: from the column
+# piles of the first `--pull-seeds` replicates (default 2), in their settled, walled state,
+# `--pull-grains` grains (default 3) whose centres lie nearest two grain sizes below the highest
+# one of the pile's middle third (the same overburden for every shape) are pulled up, one after
+# the other, four sizes at 0.02 m/s; the peak resistance is read in units of the grain's weight
+# and the work in units of its weight times its size, each pile's mean over its grains
+# (`pullout.json`; a column pile whose folder is gone is run again for it, and its new run
+# replaces its recorded row).
 #
 # Run from the repository root (each part skips what is finished, so an interrupted study
 # continues where it stopped; a run whose folder is gone but whose scene is in the committed
@@ -53,6 +60,7 @@
 #     .venv/bin/python experiments/entanglement_study.py                  # everything
 #     .venv/bin/python experiments/entanglement_study.py --part settle    # the 400-grain piles only
 #     .venv/bin/python experiments/entanglement_study.py --part locking   # the column piles' locking, finer
+#     .venv/bin/python experiments/entanglement_study.py --part pullout   # the pull-out forces
 #     .venv/bin/python experiments/entanglement_study.py --part report    # tables and figures from what is done
 #     .venv/bin/python experiments/entanglement_study.py --quick          # smoke run: 40 grains, 2 shapes, 2 replicates
 #
@@ -77,6 +85,8 @@ from perifem.studies.bulk import (CONTROLS, BulkSettings, Job, column_scene_text
                                   recorded_runs, row_of, run_all, scene_digest, settle_scene, study_shapes)
 from perifem.studies.bulk_report import certified_table, report, write_figures
 from perifem.studies.locking import locking_table, with_locking
+from perifem.studies.pile_pullout import DEFAULTS as PULL_DEFAULTS
+from perifem.studies.pile_pullout import pullout_table, with_pullout
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "entanglement_study"
@@ -113,16 +123,16 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
 
 
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
-             rerun_stale: bool = False, locking: dict | None = None, record: dict | None = None) -> list[dict]:
+             rerun_stale: bool = False, finer=None, record: dict | None = None) -> list[dict]:
     """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
     finished ones whose recorded code no longer matches); one row per job done. A job whose folder
     holds no finished run and whose scene is in ``record`` (rows by scene digest, the committed
     ``runs.json``) is done: its recorded row stands for it (run again with ``rerun_stale`` when its
-    code is stale). With ``locking`` (by folder) the locking measures of the runs in their folders
-    are its finer ones, None where it has none."""
+    code is stale). ``finer(job, summary)``: the summary of a run in its folder with the measures
+    taken again after it (locking, pull-out)."""
 
     def summarized(job: Job, summary: dict) -> dict:
-        return summary if locking is None else with_locking(summary, locking.get(job.folder))
+        return summary if finer is None else finer(job, summary)
 
     rows = recorded_runs([j for *_, j in jobs], record or {}, rerun_stale)
     t0 = time.perf_counter()
@@ -150,12 +160,15 @@ def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool 
     return [rows[j.folder] for *_, j in jobs if j.folder in rows]
 
 
-def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Namespace) -> dict:
+def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Namespace,
+                    remade: list[Path] = ()) -> dict:
     """The finer locking measures of the finished column piles (`locking.json` in ``out``): with
     ``--part all`` or ``locking`` those of the first ``--lock-seeds`` replicates not measured yet
-    are measured, else only those already measured are read."""
+    are measured, with ``--part pullout`` those of the piles it ran again (``remade``), else only
+    those already measured are read."""
     t0 = time.perf_counter()
     picked = [j.folder for _, _, k, j in jobs if args.lock_seeds is None or k < args.lock_seeds]
+    picked = picked if args.part in ("all", "locking") else list(remade)
 
     def done(folder: Path, entry: dict) -> None:
         if not args.quiet:
@@ -165,7 +178,35 @@ def measure_locking(jobs: list[tuple], work: Path, out: Path, args: argparse.Nam
 
     return locking_table([j.folder for *_, j in jobs], out / "locking.json", refine=args.lock_refine,
                          workers=args.workers, root=work,
-                         measure=picked if args.part in ("all", "locking") else (), done=done)
+                         measure=picked, done=done)
+
+
+def measure_pullout(jobs: list[tuple], work: Path, out: Path, args: argparse.Namespace) -> dict:
+    """The pull-out measures of the finished column piles (`pullout.json` in ``out``): with
+    ``--part all`` or ``pullout`` those of the first ``--pull-seeds`` replicates not measured yet
+    are measured, else only those already measured are read."""
+    t0 = time.perf_counter()
+    picked = [j.folder for _, _, k, j in jobs if k < args.pull_seeds] if args.part in ("all", "pullout") else ()
+
+    def done(folder: Path, entry: dict) -> None:
+        if not args.quiet:
+            print(f"pull-out {folder.relative_to(work)}: peak {_num(entry['pullout_peak_weight'])} grain weights, "
+                  f"work {_num(entry['pullout_work_weight'])} weight x size, {entry['pulled_grains']} grains "
+                  f"({entry['cpu_seconds']:.0f} s CPU, {time.perf_counter() - t0:.0f} s)", flush=True)
+
+    return pullout_table([j.folder for *_, j in jobs], out / "pullout.json", workers=args.workers, root=work,
+                         measure=picked, done=done, grains=args.pull_grains)
+
+
+def remake_piles(jobs: list[tuple], args: argparse.Namespace) -> list[Path]:
+    """With ``--part all`` or ``pullout``: run again the column piles of the first ``--pull-seeds``
+    replicates whose folders are gone (the pull-out needs their placements; their recorded rows
+    give way to the new runs); the folders run."""
+    if args.part not in ("all", "pullout"):
+        return []
+    gone = [(sh, st, k, j) for sh, st, k, j in jobs if k < args.pull_seeds and finished_summary(j) is None]
+    run_part(gone, "column", args.workers, args.quiet)
+    return [j.folder for *_, j in gone]
 
 
 def _num(value) -> str:
@@ -179,7 +220,8 @@ def _num(value) -> str:
 # %%
 def main() -> int:
     ap = argparse.ArgumentParser(description="The 400-grain entanglement study")
-    ap.add_argument("--part", choices=("all", "accessibility", "settle", "column", "locking", "report"), default="all")
+    ap.add_argument("--part", choices=("all", "accessibility", "settle", "column", "locking", "pullout", "report"),
+                    default="all")
     ap.add_argument("--per-family", type=int, default=3, help="shapes per family (default 3)")
     ap.add_argument("--seeds", type=int, default=None, help="replicates per shape (default 10)")
     ap.add_argument("--grains", type=int, default=None, help="grains per settle pile (default 400)")
@@ -196,6 +238,9 @@ def main() -> int:
                     "tests, measured again from their final placements (default 2; a run itself uses 0)")
     ap.add_argument("--lock-seeds", type=int, default=None, help="measure the locking of the first N replicates "
                     "only (default all)")
+    ap.add_argument("--pull-seeds", type=int, default=2, help="pull grains out of the column piles of the first N "
+                    "replicates (default 2)")
+    ap.add_argument("--pull-grains", type=int, default=3, help="grains pulled per column pile (default 3)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--rerun-stale", action="store_true", help="run again the finished runs whose recorded code "
@@ -235,14 +280,23 @@ def main() -> int:
         columns = column_jobs(entries, work, rows)
         if args.part in ("all", "column"):
             run_part(columns, "column", args.workers, args.quiet, rerun_stale=args.rerun_stale, record=record)
-        locking = measure_locking(columns, work, out, args)
-        rows += run_part(columns, "column", args.workers, args.quiet, run=False, locking=locking, record=record)
+        remade = remake_piles(columns, args)
+        locking = measure_locking(columns, work, out, args, remade)
+        pullout = measure_pullout(columns, work, out, args)
+
+        def finer(job: Job, summary: dict) -> dict:
+            return with_pullout(with_locking(summary, locking.get(job.folder)), pullout.get(job.folder))
+
+        rows += run_part(columns, "column", args.workers, args.quiet, run=False, finer=finer, record=record)
     if acc is not None and args.part in ("all", "report"):
+        column_rows = [r for r in rows if r["kind"] == "column"]
         meta = asdict(s) | {"contact_radius": s.contact_radius, "per_family": args.per_family,
                             "controls": list(CONTROLS) if args.controls else [], "pd_check": args.pd_check,
                             "kn_check": args.kn_check, "code": code_version(), "lock_refine": args.lock_refine,
-                            "locked_measured": sum(r.get("lock_refine") is not None for r in rows if r["kind"] == "column"),
+                            "locked_measured": sum(r.get("lock_refine") is not None for r in column_rows),
+                            "pulled_piles": sum(bool(r.get("pulled_grains")) for r in column_rows),
                             "seconds": time.perf_counter() - t0}
+        meta |= {f"pull_{k}": v for k, v in PULL_DEFAULTS.items()} | {"pull_grains": args.pull_grains}
         text = report(rows, entries + checks, acc, meta, out,
                       ROOT / "experiments" / "results" / "settling_study" / "summary.json")
         write_figures(rows, entries, acc, out)

@@ -13,7 +13,8 @@ from perifem.solver.vertical import Vertical
 
 
 def heights(x: np.ndarray, volume: np.ndarray, vertical: Vertical, comm: MPI.Comm) -> tuple[float, float]:
-    """Maximum node height and the volume-weighted 95th percentile height (m) above the floor.
+    """Maximum node height and the volume-weighted 95th percentile height (m) above the floor (both
+    NaN without nodes, e.g. a scene whose only grains are kinematic).
 
     Parameters
     ----------
@@ -29,10 +30,11 @@ def heights(x: np.ndarray, volume: np.ndarray, vertical: Vertical, comm: MPI.Com
     out = None
     if comm.rank == 0:
         z_all, w_all = np.concatenate(zs), np.concatenate(ws)
-        order = np.argsort(z_all)
-        cw = np.cumsum(w_all[order])
-        p95 = float(z_all[order][np.searchsorted(cw, 0.95 * cw[-1])])
-        out = (float(z_all.max()), p95)
+        out = (math.nan, math.nan)
+        if len(z_all):
+            order = np.argsort(z_all)
+            cw = np.cumsum(w_all[order])
+            out = (float(z_all.max()), float(z_all[order][np.searchsorted(cw, 0.95 * cw[-1])]))
     return comm.bcast(out, root=0)
 
 

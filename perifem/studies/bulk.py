@@ -318,7 +318,8 @@ ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "de
             "coordination_number_rc110", "coordination_number_rc125", "coordination_number_force",
             "coordination_number_no_rattlers", "rattler_fraction", "hull_overlap_pairs_per_grain",
             "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_fraction", "locked_undetermined",
-            "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse")
+            "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse",
+            "pullout_peak_weight", "pullout_work_weight", "pulled_grains")
 
 
 def scene_digest(text: str) -> str:

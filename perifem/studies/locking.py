@@ -16,40 +16,25 @@ and with the undetermined ones counted locked (upper end).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
+import functools
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
 
-from perifem.io.provenance import code_version
 from perifem.measures import grain_polygons
 from perifem.measures.contacts import scene_planes
 from perifem.measures.interlock import interlocked_pairs, locked_grains
 from perifem.scene.load import load_scene
+from perifem.studies.pile_cache import cached_measures, final_placements, placements_digest
 
 __all__ = ["LOCKING_KEYS", "pile_locking", "pile_polygons", "locking_table", "with_locking"]
 
 #: The summary keys :func:`pile_locking` measures again.
 LOCKING_KEYS = ("interlocked_pairs", "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_grains",
                 "locked_fraction", "locked_undetermined")
-
-
-def _digest(paths: Iterable[Path]) -> str:
-    h = hashlib.sha256()
-    for p in sorted(paths):
-        h.update(p.name.encode() + b"\0" + p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _placements(folder: Path) -> list[Path]:
-    paths = sorted(folder.glob("final_*.csv"))
-    if not paths:
-        raise FileNotFoundError(f"{folder}: no final_<type>.csv (the run has not finished)")
-    return paths
 
 
 def pile_polygons(folder: Path) -> tuple[np.ndarray, float, list]:
@@ -61,7 +46,7 @@ def pile_polygons(folder: Path) -> tuple[np.ndarray, float, list]:
     scene = load_scene(folder / "scene.toml")
     if scene.packing.dim != 2:
         raise ValueError(f"{folder}: locking is measured in 2D only (dim = {scene.packing.dim})")
-    grains = settled_grains(scene, _placements(folder), "pile_locking")
+    grains = settled_grains(scene, final_placements(folder), "pile_locking")
     if any(g.fixed for g in grains):
         raise ValueError(f"{folder}: scenes with fixed grain types are not supported")
     placed = dataclasses.replace(scene, grains=tuple(grains))
@@ -102,46 +87,19 @@ def pile_locking(folder: Path, refine: int = 2) -> dict:
             "locked_fraction": pile.fraction, "locked_undetermined": pile.n_undetermined,
             "locked_fraction_upper": (int(pile.locked.sum()) + pile.n_undetermined) / n if n else float("nan"),
             "refine": refine, "cpu_seconds": time.process_time() - cpu,
-            "placements": _digest(_placements(folder))}
-
-
-def _measure(args: tuple[Path, int]) -> dict:
-    return pile_locking(*args)
+            "placements": placements_digest(folder)}
 
 
 def locking_table(folders: list[Path], cache: Path, refine: int = 2, workers: int = 1, root: Path | None = None,
                   measure: Iterable[Path] | None = None, done=None) -> dict[Path, dict]:
     """:func:`pile_locking` of every folder of ``folders`` that has finished, kept in the JSON
-    ``cache`` under the folder's path relative to ``root`` (default: as given).
-
-    An entry is valid while its placements and ``refine`` are the folder's. The folders of
-    ``measure`` (default: all of ``folders``; ``()``: none) without a valid entry are measured
-    (``workers`` processes at a time; ``done(folder, entry)`` after each); the others without one
-    are left out. Returns the valid entries by folder.
+    ``cache`` under the folder's path relative to ``root`` (default: as given): see
+    :func:`perifem.studies.pile_cache.cached_measures` (an entry is valid while its placements and
+    ``refine`` are the folder's; the folders of ``measure``, default all, without one are measured).
+    Returns the valid entries by folder.
     """
-    table = json.loads(cache.read_text()) if cache.exists() else {}
-    wanted = set(folders if measure is None else measure)
-    valid, todo = {}, []
-    for f in folders:
-        key = str(f.relative_to(root) if root is not None else f)
-        if not list(f.glob("final_*.csv")):
-            continue
-        old = table.get(key)
-        if old is not None and old.get("refine") == refine and old.get("placements") == _digest(_placements(f)):
-            valid[f] = old
-        elif f in wanted:
-            todo.append((key, f))
-    if not todo:
-        return valid
-    code = code_version()
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        for (key, f), entry in zip(todo, pool.map(_measure, [(f, refine) for _, f in todo])):
-            table[key] = valid[f] = entry | {"code": code}
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.write_text(json.dumps(table, indent=1, sort_keys=True))
-            if done is not None:
-                done(f, valid[f])
-    return valid
+    return cached_measures(folders, cache, functools.partial(pile_locking, refine=refine), {"refine": refine},
+                           workers=workers, root=root, measure=measure, done=done)
 
 
 def with_locking(summary: dict, entry: dict | None) -> dict:
