@@ -239,3 +239,22 @@ def test_a_check_moves_a_trend_only_when_its_change_spans_the_gaps_between_shape
     assert small["spearman_range"] == pytest.approx([1.0, 1.0]) and small["sign_kept"] and small["shift"] == 0.024
     assert not robust(1.0)["sign_kept"]  # larger than the whole spread: any order is reachable
     assert check_robustness(table, tests, []) == []
+
+
+def test_the_pd_check_pairs_with_its_rigid_twin_from_the_same_draws():
+    from perifem.studies.bulk import pd_check_settings
+    from perifem.studies.bulk_report import checks_md, paired_checks
+
+    sh = study_shapes(3)[0]
+    rigid, pd = pd_check_settings(BulkSettings(seeds=2))
+    rows = [row_of(sh, k, {"settled": True, "packing_fraction_window": 0.31 + 0.01 * k}, "settle", rigid.variant)
+            for k in range(2)]
+    rows += [row_of(sh, k, {"settled": True, "packing_fraction_window": 0.30 + 0.02 * k}, "settle", pd.variant)
+             for k in range(2)]
+    rows += [row_of(sh, k, {"settled": True, "packing_fraction_window": 0.5}, "settle") for k in range(2)]  # main
+    checks = paired_checks(rows, [(sh, BulkSettings()), (sh, rigid), (sh, pd)])
+    [phi] = [c for c in checks if c["measure"].startswith("settled packing")]
+    assert phi["check"] == "pd 100" and phi["reference"] == sh.label + " (rigid 100)"
+    np.testing.assert_allclose(phi["differences"], [-0.01, 0.0], atol=1e-12)  # pd - rigid, not pd - main
+    assert all(c["check"] == "pd 100" for c in checks)  # the rigid twin is the reference, not a check
+    assert f"| {sh.label} | pd 100 | rigid 100 | settled packing fraction (windowed) | 2 | -0.005 |" in checks_md(checks)

@@ -161,26 +161,41 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _reference(sh, st, entries: list) -> str | None:
+    """The label a check entry is paired with: the main study's shape for a check from its draws
+    (``draws == ""``, e.g. the Kn check), the rigid twin from the same draws for a check of
+    another grain model (the peridynamic check); None for the others."""
+    if not st.variant:
+        return None
+    if st.draws == "":
+        return sh.label
+    if st.draws and st.model != "rigid":
+        return next((sh.label + s2.label_suffix for sh2, s2 in entries
+                     if sh2 == sh and s2.draws == st.draws and s2.model == "rigid"), None)
+    return None
+
+
 def paired_checks(rows: list[dict], entries: list) -> list[dict]:
-    """For every check entry that starts from the main study's draws (``draws == ""``, e.g. the
-    Kn check): per settle measure, the mean difference check - main over the replicates both
-    have, the number of pairs, and the main runs' seed spread (sample standard deviation over its
-    replicates) to set it against."""
+    """For every check entry with a reference (the main study's runs from the same draws, e.g. the
+    Kn check, or the rigid twin of the peridynamic check): per settle measure, the mean difference
+    check - reference over the replicates both have, the number of pairs, and the reference's
+    seed spread (sample standard deviation over its replicates) to set it against."""
     out = []
     for sh, st in entries:
-        if not st.variant or st.draws != "":
+        ref = _reference(sh, st, entries)
+        if ref is None:
             continue
         for kind, key, label in MEASURES:
             if kind != "settle":
                 continue
-            main = {r["replicate"]: r.get(key) for r in rows if r["shape"] == sh.label and r["kind"] == kind}
+            main = {r["replicate"]: r.get(key) for r in rows if r["shape"] == ref and r["kind"] == kind}
             check = {r["replicate"]: r.get(key) for r in rows if r["shape"] == sh.label + st.label_suffix
                      and r["kind"] == kind}
             diffs = [check[k] - main[k] for k in sorted(set(main) & set(check))
                      if main[k] is not None and check[k] is not None]
             spread = [v for v in main.values() if v is not None]
-            out.append({"shape": sh.label, "check": st.variant, "measure": label, "pairs": len(diffs),
-                        "mean_difference": float(np.mean(diffs)) if diffs else None,
+            out.append({"shape": sh.label, "check": st.variant, "reference": ref, "measure": label,
+                        "pairs": len(diffs), "mean_difference": float(np.mean(diffs)) if diffs else None,
                         "differences": diffs,
                         "main_seed_std": float(np.std(spread, ddof=1)) if len(spread) > 1 else None})
     return out
@@ -190,12 +205,14 @@ def checks_md(checks: list[dict]) -> str:
     """The table of :func:`paired_checks`."""
     if not checks:
         return ""
-    lines = ["", "## Checks from the main study's starts (difference check - main, paired by replicate)", "",
-             "| shape | check | measure | pairs | mean difference | main seed spread (std) |", "|---|---|---|---|---|---|"]
+    lines = ["", "## Checks from the same starts (difference check - reference, paired by replicate)", "",
+             "| shape | check | reference | measure | pairs | mean difference | reference seed spread (std) |",
+             "|---|---|---|---|---|---|---|"]
     for c in checks:
         md = "-" if c["mean_difference"] is None else f"{c['mean_difference']:+.3g}"
         sd = "-" if c["main_seed_std"] is None else f"{c['main_seed_std']:.3g}"
-        lines.append(f"| {c['shape']} | {c['check']} | {c['measure']} | {c['pairs']} | {md} | {sd} |")
+        ref = c["reference"][len(c["shape"]):].strip(" ()") or "main"  # the variant of the reference
+        lines.append(f"| {c['shape']} | {c['check']} | {ref} | {c['measure']} | {c['pairs']} | {md} | {sd} |")
     return "\n".join(lines) + "\n"
 
 
