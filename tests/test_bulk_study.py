@@ -258,3 +258,35 @@ def test_the_pd_check_pairs_with_its_rigid_twin_from_the_same_draws():
     np.testing.assert_allclose(phi["differences"], [-0.01, 0.0], atol=1e-12)  # pd - rigid, not pd - main
     assert all(c["check"] == "pd 100" for c in checks)  # the rigid twin is the reference, not a check
     assert f"| {sh.label} | pd 100 | rigid 100 | settled packing fraction (windowed) | 2 | -0.005 |" in checks_md(checks)
+
+
+def _study_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "entanglement_study.py"
+    spec = importlib.util.spec_from_file_location("entanglement_study", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_study_takes_recorded_runs_as_done_and_runs_what_is_missing(tmp_path):
+    from perifem.studies.bulk import recorded_rows, scene_digest
+
+    study = _study_script()
+    shapes = study_shapes(3)[:2]
+    s = BulkSettings(seeds=1)
+    jobs = study.settle_jobs([(sh, s) for sh in shapes], tmp_path / "work")
+    (sh0, _, _, job0), (sh1, _, _, job1) = jobs
+    row = row_of(sh0, 0, {"settled": True, "packing_fraction_window": 0.3}, "settle", scene=scene_digest(job0.text))
+    record = tmp_path / "runs.json"
+    record.write_text(json.dumps({"runs": [row]}))
+    # the recorded run stands for its job; the other has neither folder nor record: not done
+    assert study.run_part(jobs, "settle", 1, True, run=False, record=recorded_rows(record)) == [row]
+    # a finished run in its folder is collected, with its scene's digest
+    job1.folder.mkdir(parents=True)
+    (job1.folder / "scene.toml").write_text(job1.text)
+    (job1.folder / "summary.json").write_text(json.dumps({"settled": True, "packing_fraction_window": 0.4}))
+    got = study.run_part(jobs, "settle", 1, True, run=False, record=recorded_rows(record))
+    assert got[0] == row and got[1]["packing_fraction_window"] == 0.4 and got[1]["scene"] == scene_digest(job1.text)

@@ -363,7 +363,8 @@ def write_figures(rows: list[dict], entries: list, acc: dict, out: Path) -> None
     fig.tight_layout()
     fig.savefig(out / "figure12.png", dpi=150)
     plt.close(fig)
-    fig, axes = plt.subplots(4, 3, figsize=(13, 14))
+    n_rows = math.ceil(len(MEASURES) / 3)
+    fig, axes = plt.subplots(n_rows, 3, figsize=(13, 3.5 * n_rows))
     for ax, m in zip(axes.ravel(), MEASURES):
         panel(ax, *m)
     for ax in axes.ravel()[len(MEASURES):]:
