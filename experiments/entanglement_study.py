@@ -48,7 +48,8 @@
 # `--pull-grains` grains (default 3) whose centres lie nearest two grain sizes below the highest
 # one of the pile's middle third (the same overburden for every shape) are pulled up, one after
 # the other, four sizes at 0.02 m/s; the peak resistance is read in units of the grain's weight
-# and the work in units of its weight times its size, each pile's mean over its grains
+# and the work in units of its weight times its size, each pile's median over its grains (the
+# pulls are heavy-tailed: a grain whose hooks catch can jam at a hundred times another's force)
 # (`pullout.json`; a column pile whose folder is gone is run again for it, and its new run
 # replaces its recorded row).
 #

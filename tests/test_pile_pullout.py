@@ -46,6 +46,8 @@ def test_the_peak_of_a_disk_held_by_friction_is_the_coulomb_force_in_grain_weigh
     assert entry["pullout_work_weight"] == pytest.approx(entry["pullout_works"][0] / (weight * R))
     # held by friction only: the peak is MU times the walls' normal force on the disk
     assert peak == pytest.approx(MU * _squeeze(folder), rel=1e-3)
+    with pytest.raises(ValueError, match="statistic"):
+        pile_pullout(folder, grains=1, statistic="max")
 
 
 def _squeeze(folder):
@@ -65,7 +67,7 @@ def _squeeze(folder):
 def test_the_pullout_cache_measures_once_per_placement_and_setting(tmp_path):
     folder = _squeezed_disk(tmp_path / "pile")
     cache, seen = tmp_path / "pullout.json", []
-    settings = {"grains": 1, "depth": 0.0, "speed": 0.05, "distance": 0.1}
+    settings = {"grains": 1, "depth": 0.0, "speed": 0.05, "distance": 0.1, "statistic": "mean"}
     first = pullout_table([folder], cache, done=lambda f, e: seen.append(f), **settings)[folder]
     assert seen == [folder] and first["pulled_grains"] == 1 and first["code"]
     again = pullout_table([folder], cache, **settings)[folder]  # from the cache

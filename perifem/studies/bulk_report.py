@@ -37,8 +37,8 @@ MEASURES = (
     ("column", "locked_fraction_upper", "locked grains, undetermined counted locked (column pile)"),
     ("column", "locked_undetermined_fraction", "grains without a locking verdict (column pile)"),
     ("column", "column_height_ratio", "column height ratio (H/W = 1)"),
-    ("column", "pullout_peak_weight", "pull-out peak force over grain weight (column pile)"),
-    ("column", "pullout_work_weight", "pull-out work over grain weight x size (column pile)"),
+    ("column", "pullout_peak_weight", "pull-out peak force over grain weight, pile median (column pile)"),
+    ("column", "pullout_work_weight", "pull-out work over grain weight x size, pile median (column pile)"),
 )
 
 
@@ -144,8 +144,8 @@ def table_md(table: list[dict], tests: list[dict], meta: dict) -> str:
                 "only those). " if meta.get("lock_refine") else "")
              + (f"Pull-out: {meta['pull_grains']} grains a pile, their centres nearest {meta['pull_depth']:g} grain "
                 f"sizes below the highest one in the middle third, pulled up {meta['pull_distance']:g} sizes at "
-                f"{meta['pull_speed']:g} m/s from the settled, walled column pile ({meta['pulled_piles']} piles so "
-                "far). " if meta.get("pulled_piles") else "")
+                f"{meta['pull_speed']:g} m/s from the settled, walled column pile, the pile's {meta['pull_statistic']} "
+                f"over them ({meta['pulled_piles']} piles so far). " if meta.get("pulled_piles") else "")
              + "Code "
              + str((meta.get("code") or {}).get("describe", "?")) + ".", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

@@ -7,11 +7,14 @@ lie closest to ``depth`` grain sizes (the outer radius) below the highest centre
 the bottom, where a pulled grain would lift the whole column), pulls each in turn with
 :func:`perifem.studies.pullout.pull_out` (the whole pile free, its walls in place) against gravity
 at ``speed`` over ``distance`` sizes, and reports the peak resistance and the work of each, and
-their means over the grains in units of the pulled grain's weight rho |D| g (N per m of
-thickness) and of its weight times its size (J per m). Each pull runs in a fresh process.
+their medians over the grains in units of the pulled grain's weight rho |D| g (N per m of
+thickness) and of its weight times its size (J per m). The median, because the pulls are
+heavy-tailed: in a settled pile of hooked crosses one grain of three came out at 2 weights and
+another jammed at 200 (its hooks caught, the grains above arched against the walls). Each pull
+runs in a fresh process.
 
 ``python -m perifem.studies.pile_pullout RUN_DIR [--grains 3] [--depth 2] [--speed 0.02]
-[--distance 4]`` prints the measure as one JSON line.
+[--distance 4] [--statistic median]`` prints the measure as one JSON line.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ __all__ = ["PULLOUT_KEYS", "depth_grains", "pile_pullout", "pullout_table", "wit
 PULLOUT_KEYS = ("pullout_peak_weight", "pullout_work_weight", "pulled_grains")
 
 #: The settings a pull-out measure depends on (:func:`pile_pullout`'s keywords).
-DEFAULTS = {"grains": 3, "depth": 2.0, "speed": 0.02, "distance": 4.0}
+DEFAULTS = {"grains": 3, "depth": 2.0, "speed": 0.02, "distance": 4.0, "statistic": "median"}
 
 
 def depth_grains(placement: Path, count: int, depth: float) -> list[int]:
@@ -51,7 +54,7 @@ def depth_grains(placement: Path, count: int, depth: float) -> list[int]:
 
 
 def pile_pullout(folder: Path, grains: int = 3, depth: float = 2.0, speed: float = 0.02,
-                 distance: float = 4.0) -> dict:
+                 distance: float = 4.0, statistic: str = "median") -> dict:
     """The pull-out measure of the finished run in ``folder`` (module docstring; in this process).
 
     Parameters
@@ -65,15 +68,20 @@ def pile_pullout(folder: Path, grains: int = 3, depth: float = 2.0, speed: float
         grain size (its outer radius, m).
     speed : float
         Pull speed (m/s, > 0).
+    statistic : {"median", "mean"}
+        How the pulled grains' values are summed up.
 
     Returns
     -------
     dict
-        ``pullout_peaks`` (N/m) and ``pullout_works`` (J/m) per pulled grain, their means over the
-        grain's weight (``pullout_peak_weight``) and over its weight times size
-        (``pullout_work_weight``), ``pulled_grains``, ``rows``, ``grain_weight`` (N/m), the settings
-        under :data:`DEFAULTS`' names, ``cpu_seconds`` and ``placements`` (a digest).
+        ``pullout_peaks`` (N/m) and ``pullout_works`` (J/m) per pulled grain, their ``statistic``
+        over the grain's weight (``pullout_peak_weight``) and over its weight times its size
+        (``pullout_work_weight``), ``pulled_grains``, ``rows``, ``grain_weight`` (N/m),
+        ``grain_size`` (m), the settings under :data:`DEFAULTS`' names, ``cpu_seconds`` and
+        ``placements`` (a digest).
     """
+    if statistic not in ("median", "mean"):
+        raise ValueError(f"pile_pullout: statistic = {statistic!r} is not 'median' or 'mean'")
     from mpi4py import MPI
 
     from perifem.scene.load import load_scene
@@ -96,10 +104,12 @@ def pile_pullout(folder: Path, grains: int = 3, depth: float = 2.0, speed: float
         pulls = pull_out(scene, placements, [(name, r) for r in rows], Path(tmp), speed=speed,
                          distance=distance * g.size, comm=MPI.COMM_SELF)
     peaks, works = [p["peak"] for p in pulls], [p["work"] for p in pulls]
+    total = np.median if statistic == "median" else np.mean
     return {"pullout_peaks": peaks, "pullout_works": works, "rows": rows, "pulled_grains": len(rows),
-            "pullout_peak_weight": float(np.mean(peaks)) / weight,
-            "pullout_work_weight": float(np.mean(works)) / (weight * g.size), "grain_weight": weight,
-            "grains": grains, "depth": depth, "speed": speed, "distance": distance,
+            "pullout_peak_weight": float(total(peaks)) / weight,
+            "pullout_work_weight": float(total(works)) / (weight * g.size), "grain_weight": weight,
+            "grain_size": g.size, "grains": grains, "depth": depth, "speed": speed, "distance": distance,
+            "statistic": statistic,
             "cpu_seconds": time.process_time() - cpu, "placements": placements_digest(folder)}
 
 
@@ -145,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed", type=float, default=DEFAULTS["speed"], help="pull speed, m/s (default 0.02)")
     ap.add_argument("--distance", type=float, default=DEFAULTS["distance"],
                     help="pull distance, in grain sizes (default 4)")
+    ap.add_argument("--statistic", choices=("median", "mean"), default=DEFAULTS["statistic"],
+                    help="how the pulled grains' values are summed up (default median)")
     args = ap.parse_args(argv)
-    entry = pile_pullout(args.run, args.grains, args.depth, args.speed, args.distance)
+    entry = pile_pullout(args.run, args.grains, args.depth, args.speed, args.distance, args.statistic)
     print(json.dumps(entry), flush=True)
     return 0
 
