@@ -77,6 +77,7 @@ import json
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -124,7 +125,8 @@ def _folder(work: Path, kind: str, shape, st: BulkSettings, k: int) -> Path:
 
 
 def run_part(jobs: list[tuple], kind: str, workers: int, quiet: bool, run: bool = True,
-             rerun_stale: bool = False, finer=None, record: dict | None = None) -> list[dict]:
+             rerun_stale: bool = False, finer: Callable[[Job, dict], dict] | None = None,
+             record: dict | None = None) -> list[dict]:
     """Run the jobs (``run=False``: only collect the finished ones; ``rerun_stale``: run again the
     finished ones whose recorded code no longer matches); one row per job done. A job whose folder
     holds no finished run and whose scene is in ``record`` (rows by scene digest, the committed

@@ -48,8 +48,9 @@ class BulkSettings:
     """Everything a run needs besides the shape and the replicate (SI units: m, kg/m^3, Pa, N/m^7, s).
 
     ``internal_damping`` (1/s) is the material damping of peridynamic grains (0: none, the key left
-    out; rigid grains have no internal motion). ``Kn`` is the node-pair stiffness; the deepest penetration of every run is reported so that a
-    too-soft contact shows. ``skin`` is the Verlet skin over Rc (a dilute fall rebuilds less often).
+    out; rigid grains have no internal motion). ``Kn`` is the node-pair stiffness; the deepest
+    penetration of every run is reported so that a too-soft contact shows. ``skin`` is the Verlet
+    skin over Rc (a dilute fall rebuilds less often).
     """
 
     grains: int = 400
@@ -205,9 +206,10 @@ def pd_check_settings(s: BulkSettings, grains: int = 100, K: float = 2.0e6,
     """The peridynamic check: ``grains`` grains, in the column piles' box (``column_width_grains``
     outer diameters wide, so that the pile is deep enough for the windowed packing fraction), as
     peridynamic PMB grains of bulk modulus ``K`` (Pa: soft enough for a step near the rigid one's,
-    stiff enough for contact strains below ~1e-3) with the material damping ``internal_damping`` (1/s: their vibrations decay within a tenth of
-    the settle window, as a real grain's do, instead of ringing on as kinetic energy that the
-    settle test would wait for), and the same piles with rigid grains, both from the same draws."""
+    stiff enough for contact strains below ~1e-3) with the material damping ``internal_damping``
+    (1/s: their vibrations decay within a tenth of the settle window, as a real grain's do,
+    instead of ringing on and shaking their neighbours), and the same piles with rigid grains,
+    both from the same draws."""
     draws = f"n{grains}"
     s = replace(s, width_grains=s.column_width_grains)
     return (replace(s, grains=grains, model="rigid", variant=f"rigid {grains}", draws=draws),
@@ -318,8 +320,8 @@ ROW_KEYS = ("grains", "settled", "steps", "seconds", "simulated_time", "dt", "de
             "coordination_number_rc110", "coordination_number_rc125", "coordination_number_force",
             "coordination_number_no_rattlers", "rattler_fraction", "hull_overlap_pairs_per_grain",
             "interlocked_pairs_per_grain", "interlock_undetermined_pairs", "locked_fraction", "locked_undetermined",
-            "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread", "column_collapse",
-            "pullout_peak_weight", "pullout_work_weight", "pulled_grains")
+            "locked_fraction_upper", "lock_refine", "column_height_ratio", "column_height_ratio_p95", "column_spread",
+            "column_collapse", "pullout_peak_weight", "pullout_work_weight", "pulled_grains")
 
 
 def scene_digest(text: str) -> str:
