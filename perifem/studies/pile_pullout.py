@@ -10,8 +10,8 @@ at ``speed`` over ``distance`` sizes, and reports the peak resistance and the wo
 their medians over the grains in units of the pulled grain's weight rho |D| g (N per m of
 thickness) and of its weight times its size (J per m). The median, because the pulls are
 heavy-tailed: in a settled pile of hooked crosses one grain of three came out at 2 weights and
-another jammed at 200 (its hooks caught, the grains above arched against the walls). Each pull
-runs in a fresh process.
+another jammed at 200 (its hooks caught, the grains above arched against the walls).
+:func:`pullout_table` measures each pile in a fresh process.
 
 ``python -m perifem.studies.pile_pullout RUN_DIR [--grains 3] [--depth 2] [--speed 0.02]
 [--distance 4] [--statistic median]`` prints the measure as one JSON line.
@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -125,7 +126,8 @@ def _in_process(folder: Path, **settings) -> dict:
 
 
 def pullout_table(folders: list[Path], cache: Path, workers: int = 1, root: Path | None = None,
-                  measure=None, done=None, **settings) -> dict[Path, dict]:
+                  measure: Iterable[Path] | None = None, done: Callable[[Path, dict], None] | None = None,
+                  **settings) -> dict[Path, dict]:
     """:func:`pile_pullout` of the finished folders, cached in the JSON ``cache`` by folder
     (:func:`perifem.studies.pile_cache.cached_measures`: valid while the placements and the
     settings, :data:`DEFAULTS` updated by ``settings``, are the folder's; the folders of
