@@ -42,13 +42,13 @@ DEFAULTS = {"grains": 3, "depth": 2.0, "speed": 0.02, "distance": 4.0, "statisti
 
 def depth_grains(placement: Path, count: int, depth: float) -> list[int]:
     """Rows of the ``count`` grains of a final placement in the middle third of the pile's width
-    whose centres lie closest to ``depth`` (m, >= 0) below the highest centre of that third,
+    (:func:`perifem.studies.pullout.middle_third`) whose centres lie closest to ``depth`` (m, >= 0) below the highest centre of that third,
     shallowest first."""
+    from perifem.studies.pullout import middle_third
+
     if count < 1 or not depth >= 0:
         raise ValueError(f"depth_grains: count = {count} must be >= 1 and depth = {depth} >= 0")
-    xy = np.loadtxt(placement, delimiter=",", skiprows=1, ndmin=2)[:, :2]
-    lo, hi = np.quantile(xy[:, 0], [1 / 3, 2 / 3])
-    middle = np.flatnonzero((xy[:, 0] >= lo) & (xy[:, 0] <= hi))
+    xy, middle = middle_third(placement)
     below = xy[middle, 1].max() - xy[middle, 1]
     pick = middle[np.argsort(np.abs(below - depth), kind="stable")[:count]]
     return [int(r) for r in pick[np.argsort(-xy[pick, 1], kind="stable")]]

@@ -40,7 +40,7 @@ from mpi4py import MPI
 from perifem.measures.pullout import pullout_resistance
 from perifem.solver.packing_measures import settled_grains
 
-__all__ = ["choose_grains", "pull_direction", "pullout_scene", "pull_out"]
+__all__ = ["choose_grains", "middle_third", "pull_direction", "pullout_scene", "pull_out"]
 
 
 def pull_direction(scene: Any) -> np.ndarray:
@@ -163,14 +163,21 @@ def pull_out(scene: Any, placements: Sequence, grains: Sequence[tuple[str, int]]
     return results
 
 
+def middle_third(placement: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The centres (m, (n, 2)) of a final placement and the rows of those in the middle third of
+    the pile's width (between the 1/3 and 2/3 quantiles of x)."""
+    xy = np.loadtxt(placement, delimiter=",", skiprows=1, ndmin=2)[:, :2]
+    lo, hi = np.quantile(xy[:, 0], [1 / 3, 2 / 3])
+    return xy, np.flatnonzero((xy[:, 0] >= lo) & (xy[:, 0] <= hi))
+
+
 def choose_grains(placement: Path, count: int) -> list[int]:
     """Rows of ``count`` grains of a final placement to pull: from the middle third of the pile's
-    width, at heights spread evenly from the bottom to the top of those (lowest first)."""
-    xy = np.loadtxt(placement, delimiter=",", skiprows=1, ndmin=2)[:, :2]
+    width (:func:`middle_third`), at heights spread evenly from the bottom to the top of those
+    (lowest first)."""
     if count < 1:
         raise ValueError(f"count = {count} must be >= 1")
-    lo, hi = np.quantile(xy[:, 0], [1 / 3, 2 / 3])
-    middle = np.flatnonzero((xy[:, 0] >= lo) & (xy[:, 0] <= hi))
+    xy, middle = middle_third(placement)
     middle = middle[np.argsort(xy[middle, 1])]
     pick = np.unique(np.round(np.linspace(0, len(middle) - 1, min(count, len(middle)))).astype(int))
     return [int(r) for r in middle[pick]]
