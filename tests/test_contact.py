@@ -183,6 +183,9 @@ def test_search_matches_brute_force(kernel, dim, monkeypatch):
     b = brute_force_pairs(x, grain, gid, 1.5 * RC)
     assert len(a) > 50
     np.testing.assert_array_equal(a, b)
+    assert len(b) > 64  # the first sweep's room without an expected count: too small, then ample
+    for expected in (0, 10 * len(b)):
+        np.testing.assert_array_equal(candidate_pairs(x, grain, gid, 1.5 * RC, expected=expected), b)
     assert np.all(gid[a[:, 0]] < gid[a[:, 1]]) and np.all(grain[a[:, 0]] != grain[a[:, 1]])
     monkeypatch.delenv("PERIFEM_CONTACT_KERNEL")
     configure()

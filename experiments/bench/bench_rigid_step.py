@@ -1,8 +1,10 @@
 """Benchmark: cost of a rigid step, in CPU seconds, and a digest of the trajectory it gives.
 
 Runs ``--steps`` fixed steps of the paper scene (``paper``: 400 hooked crosses, rigid, as in
-:mod:`bench_rigid_adaptive`) or of :mod:`bench_3d`'s 200 branched cubes (``cubes``) on the ranks
-of ``mpirun`` and records, per block of ``--block`` steps, the wall and CPU seconds of every rank
+:mod:`bench_rigid_adaptive`), of :mod:`bench_3d`'s 200 branched cubes (``cubes``) or of a settle
+pile of the entanglement study (``study``: 400 crosses of hook 1.25) on the ranks of ``mpirun``,
+after untimed steps up to ``--warm-time`` simulated seconds (a later phase of the run: the fall,
+the pile), and records, per block of ``--block`` steps, the wall and CPU seconds of every rank
 (the set-up timed apart), and the SHA-256 of every rank's body state (``RigidSystem.state()``)
 at the end. Meant to be run twice side by side on the same ranks, once with ``PYTHONPATH`` on
 the code before a change and once after: equal digests say the trajectories are the same bit for
@@ -10,7 +12,7 @@ bit, the CPU seconds per step say what the change saved (CPU time, not wall time
 be shared; the two runs see the same load when started together).
 
 Usage: ``mpirun -n 2 python experiments/bench/bench_rigid_step.py --case paper --steps 2000
---label after --out PATH``; writes one JSON object to ``PATH``.
+[--warm-time T] --label after --out PATH``; writes one JSON object to ``PATH``.
 """
 from __future__ import annotations
 
@@ -23,12 +25,13 @@ from pathlib import Path
 from mpi4py import MPI
 
 from mpi_child import machine  # beside this script
-from profile_rigid_step import cubes_scene, paper_scene
+from profile_rigid_step import SCENES
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--case", choices=("paper", "cubes"), default="paper")
+    p.add_argument("--case", choices=tuple(SCENES), default="paper")
+    p.add_argument("--warm-time", type=float, default=0.0, help="untimed steps up to this simulated time (s)")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--block", type=int, default=250)
     p.add_argument("--label", default="")
@@ -37,9 +40,12 @@ def main() -> None:
     from perifem.solver.rigid_run import build_rigid
 
     comm = MPI.COMM_WORLD
-    scene = (paper_scene if args.case == "paper" else cubes_scene)(False)
+    scene = SCENES[args.case](False)
     model = build_rigid(scene, comm)
     engine = model.engine
+    while engine.time < args.warm_time:
+        engine.step()
+    warm_steps = engine.step_count
     blocks = []
     for start in range(0, args.steps, args.block):
         comm.Barrier()
@@ -54,7 +60,8 @@ def main() -> None:
     rows = comm.gather({"rank": comm.rank, "blocks": blocks, "state_sha256": digest}, root=0)
     if comm.rank == 0:
         cpu = [sum(b["cpu_s"] for b in r["blocks"]) for r in rows]
-        out = {"case": args.case, "label": args.label, "ranks": comm.size, "steps": args.steps, "dt": model.ts.dt,
+        out = {"case": args.case, "label": args.label, "ranks": comm.size, "warm_time": args.warm_time,
+               "warm_steps": warm_steps, "steps": args.steps, "dt": model.ts.dt,
                "simulated_time": engine.time, "cpu_s_per_step_max_rank": max(cpu) / args.steps,
                "wall_s_per_step": sum(b["wall_s"] for b in rows[0]["blocks"]) / args.steps,
                "machine": machine(), "ranks_detail": rows}

@@ -8,7 +8,9 @@ Cases (``--cases``):
   run first, then more up to ``--warm-time`` simulated seconds (the fall, to reach a pile with
   contacts), then ``--steps`` steps under cProfile on every rank;
 * ``cubes``: the 200 branched cubes of :mod:`bench_3d`'s settle (serial or on the ranks), the same
-  warm-up and profiled steps.
+  warm-up and profiled steps;
+* ``study``: a settle pile of the entanglement study (400 crosses of hook 1.25 dropped from the
+  study's dilute start), the same warm-up and profiled steps.
 
 Every rank writes the cProfile table of its profiled steps (own seconds, ``tottime``, of the 25
 costliest functions and the cumulative seconds of the step's parts: node placement and load sums in
@@ -75,6 +77,23 @@ def cubes_scene(adaptive: bool):
     return dataclasses.replace(scene, time=dataclasses.replace(scene.time, adaptive=adaptive))
 
 
+def study_scene(adaptive: bool, shape: int = 2, replicate: int = 0):
+    """A settle pile of the entanglement study (``perifem.studies.bulk``; shape 2: crosses of hook
+    1.25, 400 grains, 43,200 contact nodes) at the study's settings."""
+    from perifem.scene.load import load_scene
+    from perifem.studies.bulk import BulkSettings, settle_scene, study_shapes
+
+    text = settle_scene(study_shapes()[shape], BulkSettings(), replicate)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "scene.toml"
+        path.write_text(text.replace("[time]\n", "[time]\nadaptive = true\n") if adaptive else text)
+        scene = load_scene(path)
+    return dataclasses.replace(scene, output=dataclasses.replace(scene.output, png=False, xdmf=False))
+
+
+SCENES = {"paper": paper_scene, "cubes": cubes_scene, "study": study_scene}
+
+
 def profile_case(case: str, args: argparse.Namespace) -> dict:
     """Warm-up, then ``args.steps`` profiled steps of ``case`` on COMM_WORLD (every rank)."""
     from mpi4py import MPI
@@ -82,7 +101,7 @@ def profile_case(case: str, args: argparse.Namespace) -> dict:
     from perifem.solver.rigid_run import build_rigid
 
     comm = MPI.COMM_WORLD
-    scene = (paper_scene if case == "paper" else cubes_scene)(args.adaptive)
+    scene = SCENES[case](args.adaptive)
     model = build_rigid(scene, comm)
     engine = model.engine
     for _ in range(args.warm):
@@ -119,7 +138,7 @@ def child(args: argparse.Namespace) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--cases", nargs="+", choices=("paper", "cubes"), default=["paper", "cubes"])
+    p.add_argument("--cases", nargs="+", choices=tuple(SCENES), default=["paper", "cubes"])
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--warm", type=int, default=2000)
     p.add_argument("--warm-time", type=float, default=0.0, help="then steps until this simulated time (s)")

@@ -160,7 +160,21 @@ class ContactModel:
         w = float(self.pweight[which].sum())
         return w if self.comm.size > 1 else int(round(w))
 
-    def forces(self, x: np.ndarray, v: np.ndarray, out: np.ndarray) -> ContactStats:
+    def rebuild_due(self, moved: float) -> bool:
+        """Whether the candidate list is rebuilt when no node of any rank has moved more than
+        ``moved`` (m) since its build."""
+        return self.verlet.builds == 0 or moved > 0.5 * self.verlet.skin
+
+    @property
+    def candidate_nodes(self) -> np.ndarray:
+        """Indices (into the owned nodes) of the owned nodes that the current candidate pairs or the
+        halo sent to other ranks read, sorted."""
+        mask = np.zeros(self.nb, bool)
+        for side in (self.pa, self.pb, self.halo.send_index):
+            mask[side[side < self.nb]] = True
+        return self.bidx[mask]
+
+    def forces(self, x: np.ndarray, v: np.ndarray, out: np.ndarray, moved: float | None = None) -> ContactStats:
         """Add the contact forces (N) of the current state to ``out`` (collective).
 
         Parameters
@@ -169,14 +183,20 @@ class ContactModel:
             Positions (m) and velocities (m/s) of the owned nodes.
         out : ndarray (n, dim)
             Nodal forces, added to in place.
+        moved : float, optional
+            A bound (m) on how far any node of any rank has moved since the candidate list was
+            built, given by a caller that knows it without measuring (:meth:`rebuild_due` then says
+            whether this evaluation rebuilds; when it does not, only the rows of
+            :attr:`candidate_nodes` are read). Default: measured from ``x`` (collective).
         """
         every = self.nb == len(x)  # every node is a boundary node: no copies
         xb, vb = (x, v) if every else (x[self.bidx], v[self.bidx])
         dim = x.shape[1]
         if self.history is None:
             self.history = PairHistory(dim)
-        moved = self.verlet.max_displacement(xb) if self.nb else 0.0
-        moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
+        if moved is None:
+            moved = self.verlet.max_displacement(xb) if self.nb else 0.0
+            moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
         rebuilt = moved > 0.5 * self.verlet.skin or self.verlet.builds == 0
         if rebuilt:
             X, V = self._rebuild(xb, vb)

@@ -85,17 +85,22 @@ def _below(dist, Rc):
 def _gather(idx, dist, keys, k, m_red, Rc, zeta, mu, kt_ratio, h_keys, dim):
     """The active pairs' keys, scalars (rows r, k, m_red, Rc, zeta, mu, kt_ratio), per-pair vector
     buffers (e, rel, rel_prev, xi_old, v_rel) and the row of each in the sorted history (-1: new)."""
-    n = idx.shape[0]
+    n, nh = idx.shape[0], h_keys.shape[0]
     active_keys = np.empty(n, np.int64)
     scalars = np.empty((7, n))
     row = np.empty(n, np.int64)
+    q = 0
     for i in range(n):
         c = idx[i]
-        active_keys[i] = keys[c]
+        key = keys[c]
+        active_keys[i] = key
         scalars[0, i], scalars[1, i], scalars[2, i], scalars[3, i] = dist[c], k[c], m_red[c], Rc[c]
         scalars[4, i], scalars[5, i], scalars[6, i] = zeta[c], mu[c], kt_ratio[c]
-        q = np.searchsorted(h_keys, keys[c]) if h_keys.shape[0] else 0
-        row[i] = q if q < h_keys.shape[0] and h_keys[q] == keys[c] else -1
+        if i == 0 or key < active_keys[i - 1]:  # keys out of order: a binary search
+            q = np.searchsorted(h_keys, key) if nh else 0
+        while q < nh and h_keys[q] < key:  # keys in order (the callers' case): a merge with the history
+            q += 1
+        row[i] = q if q < nh and h_keys[q] == key else -1
     return active_keys, scalars, np.empty((5, n, dim)), row
 
 
@@ -155,6 +160,10 @@ def walls(xb, v, bidx, node, plane, wall, keys, normal, P, Rc, zeta, mu, kt_rati
     return hk, xi, vectors[1].copy(), overlap, total
 
 
+#: A pair with squared distance above NEAR Rc^2 is not within Rc, whatever the rounding of the root.
+NEAR = 1.0 + 1e-9
+
+
 @_JIT
 def _row(X, HX, i, c):
     """Component ``c`` of node ``i``: an owned row of ``X``, then the halo rows ``HX``."""
@@ -172,13 +181,19 @@ def grains(X, V, HX, HV, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, 
     dim = X.shape[1]
     m = pa.shape[0]
     r = np.empty(m)
+    near = np.empty(m, np.int64)
+    n_near = 0
     for p in range(m):
         acc2 = 0.0
         for c in range(dim):
             dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
             acc2 += dc * dc
-        r[p] = np.sqrt(acc2)
-    act = _below(r, Rc)
+        if acc2 < NEAR * Rc[p] * Rc[p]:  # far pairs skip the root: sqrt(acc2) > Rc for them
+            r[p] = np.sqrt(acc2)
+            if r[p] < Rc[p]:
+                near[n_near] = p
+                n_near += 1
+    act = near[:n_near]
     keys, scalars, vectors, row = _gather(act, r, pkey, pk, pm, Rc, zeta, mu, kt_ratio, h_keys, dim)
     for i in range(act.shape[0]):
         p = act[i]
@@ -270,11 +285,13 @@ def max_distance(a, b):
 
 
 @_JIT
-def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b, fill):
-    """Cross-grain node pairs closer than sqrt(r2) among the cell-sorted nodes ``xs`` (count
-    only unless ``fill``): the nodes of cell c (``ustart[c]:ustart[c + 1]``) against the later
-    ones of c and all of the cells ``neighbour[c]`` (the half stencil; -1: no such cell)."""
+def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b):
+    """Cross-grain node pairs closer than sqrt(r2) among the cell-sorted nodes ``xs``: the nodes of
+    cell c (``ustart[c]:ustart[c + 1]``) against the later ones of c and all of the cells
+    ``neighbour[c]`` (the half stencil; -1: no such cell). The first ``len(out_a)`` pairs go into
+    ``out_a``, ``out_b``; returns how many there are."""
     dim = xs.shape[1]
+    room = out_a.shape[0]
     count = 0
     for c in range(ustart.shape[0] - 1):
         for i in range(ustart[c], ustart[c + 1]):
@@ -291,7 +308,7 @@ def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b, fill):
                         t = xs[i, d] - xs[j, d]
                         d2 += t * t
                     if d2 <= r2:
-                        if fill:
+                        if count < room:
                             out_a[count] = i
                             out_b[count] = j
                         count += 1
@@ -299,10 +316,12 @@ def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b, fill):
 
 
 @_JIT
-def cell_pairs(xs, gs, ustart, neighbour, r2):
-    empty = np.zeros(0, dtype=np.int64)
-    m = _cell_sweep(xs, gs, ustart, neighbour, r2, empty, empty, False)
-    a = np.empty(m, dtype=np.int64)
-    b = np.empty(m, dtype=np.int64)
-    _cell_sweep(xs, gs, ustart, neighbour, r2, a, b, True)
-    return a, b
+def cell_pairs(xs, gs, ustart, neighbour, r2, capacity):
+    a = np.empty(capacity, dtype=np.int64)
+    b = np.empty(capacity, dtype=np.int64)
+    m = _cell_sweep(xs, gs, ustart, neighbour, r2, a, b)
+    if m > capacity:  # more pairs than room: a second sweep with room for all
+        a = np.empty(m, dtype=np.int64)
+        b = np.empty(m, dtype=np.int64)
+        _cell_sweep(xs, gs, ustart, neighbour, r2, a, b)
+    return a[:m], b[:m]

@@ -77,7 +77,8 @@ def grain_kernel() -> Callable | None:
 
 def search_kernel() -> Callable | None:
     """The compiled cell-list sweep of :func:`perifem.contact.search.candidate_pairs`
-    (``cell_pairs(xs, gs, ustart, neighbour, r2) -> (a, b)``), or None as :func:`pair_kernel`."""
+    (``cell_pairs(xs, gs, ustart, neighbour, r2, capacity) -> (a, b)``: one sweep when the pairs fit in
+    ``capacity``, two otherwise), or None as :func:`pair_kernel`."""
     kernels = _selected()
     return None if kernels is None else kernels[4]
 

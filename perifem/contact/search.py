@@ -79,7 +79,7 @@ def _canonical(pairs: np.ndarray, gid: np.ndarray) -> np.ndarray:
 
 
 def candidate_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: float,
-                    need: np.ndarray | None = None) -> np.ndarray:
+                    need: np.ndarray | None = None, expected: int = 0) -> np.ndarray:
     """Node pairs of different grains closer than ``radius`` (broad + narrow phase).
 
     Parameters
@@ -94,13 +94,16 @@ def candidate_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: f
         Search radius (m).
     need : ndarray (n,), bool, optional
         Keep only pairs with at least one such node (the owned nodes of a rank).
+    expected : int
+        About how many pairs there are (the last search's count): the compiled cell list then
+        sweeps once when they fit, twice otherwise. Only the cost depends on it.
 
     Returns
     -------
     ndarray (m, 2), int64
         Indices into ``x``, first node of smaller global id, sorted by (gid_a, gid_b).
     """
-    pairs = _cell_list_pairs(x, grain, radius)
+    pairs = _cell_list_pairs(x, grain, radius, expected)
     if pairs is None:
         ids, lower, upper = grain_boxes(x, grain)
         gpairs = overlapping_grains(lower, upper, 0.5 * radius)
@@ -118,10 +121,11 @@ def candidate_pairs(x: np.ndarray, grain: np.ndarray, gid: np.ndarray, radius: f
     return _canonical(pairs[keep], gid)
 
 
-def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float) -> np.ndarray | None:
+def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float, expected: int = 0) -> np.ndarray | None:
     """Node pairs of different grains at most ``radius`` apart by the compiled cell list (cells of
-    side ``radius``: a pair lies in one cell or two neighbouring ones), or None where the compiled
-    kernels are off or the grid would overflow its int64 keys (then the k-d tree path runs)."""
+    side ``radius``: a pair lies in one cell or two neighbouring ones; room for ``expected`` pairs
+    and a quarter more in the first sweep), or None where the compiled kernels are off or the grid
+    would overflow its int64 keys (then the k-d tree path runs)."""
     kernel = search_kernel()
     if kernel is None or len(x) == 0 or not radius > 0:
         return None
@@ -144,7 +148,8 @@ def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float) -> np.ndar
         neighbour = np.where(ukeys[found] == want, found, -1).astype(np.int64)
     a, b = kernel(np.ascontiguousarray(x[order], dtype=np.float64),
                   np.ascontiguousarray(grain[order], dtype=np.int64),
-                  np.append(ustart, len(x)).astype(np.int64), neighbour, float(radius) ** 2)
+                  np.append(ustart, len(x)).astype(np.int64), neighbour, float(radius) ** 2,
+                  max(int(1.25 * expected), 0) + 64)
     return np.column_stack([order[a], order[b]])
 
 
@@ -206,7 +211,7 @@ class VerletList:
         """Rebuild from positions ``x``; ``x_ref`` (default ``x``) are the positions whose
         displacement is watched later (the owned nodes). ``replay``: rebuild a restored list
         from its build positions, without counting a build."""
-        self.pairs = candidate_pairs(x, grain, gid, self.radius, need)
+        self.pairs = candidate_pairs(x, grain, gid, self.radius, need, expected=len(self.pairs))
         self.stale = False
         if not replay:
             self.x_built = (x if x_ref is None else x_ref).copy()

@@ -143,13 +143,28 @@ class WallSet:
         self.defer = bool(defer)
         self._moving = np.array([w.force is None for w in self.walls], dtype=bool)[self.plane_wall]
         self._built: tuple[np.ndarray, np.ndarray] | None = None  # node and plane positions at the build
+        # no wall moves: the planes stay at p0 (p0 + 0 t + 0, the same values)
+        self._static = not np.any(self.wall_velocity) and all(w.force is None for w in self.walls)
 
-    def _candidates(self, xb: np.ndarray, P: np.ndarray) -> None:
-        """(Re)build the (node, plane) candidates within Rc + skin when the old ones may miss a pair."""
+    def rebuild_due(self, node_move: float, t: float) -> bool:
+        """Whether the candidates are rebuilt at time ``t`` (s) when no node has moved more than
+        ``node_move`` (m) since their build."""
+        if self._built is None:
+            return True
+        return node_move + max_distance(self.plane_points(t), self._built[1]) > self.skin
+
+    @property
+    def candidate_nodes(self) -> np.ndarray:
+        """Indices (into the owned nodes) of the nodes of the current candidates, sorted."""
+        return self.bidx[np.unique(self._cand["node"])] if self._built is not None else np.zeros(0, np.int64)
+
+    def _candidates(self, xb: np.ndarray, P: np.ndarray, node_move: float | None) -> None:
+        """(Re)build the (node, plane) candidates within Rc + skin when the old ones may miss a pair
+        (``node_move``: a bound on the nodes' displacement since the build, m; None: measured)."""
         if self._built is not None and self._built[0].shape == xb.shape:
             x_old, p_old = self._built
-            node_move, plane_move = max_distance(xb, x_old), max_distance(P, p_old)
-            if node_move + plane_move <= self.skin:
+            node_move = max_distance(xb, x_old) if node_move is None else node_move
+            if node_move + max_distance(P, p_old) <= self.skin:
                 return
         gt = self.nodes.gtype[self.bidx]
         s = np.einsum("npd,pd->np", xb[:, None, :] - P[None, :, :], self.normal)
@@ -168,11 +183,18 @@ class WallSet:
 
     def plane_points(self, t: float) -> np.ndarray:
         """Current points of the planes (m) at time ``t`` (s)."""
+        if self._static:
+            return self.p0
         drift = np.where(self._moving[:, None], self.wall_velocity[self.plane_wall] * t, 0.0)
         return self.p0 + drift + self.offset
 
-    def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
+    def forces(self, x: np.ndarray, v: np.ndarray, t: float, out: np.ndarray,
+               moved: float | None = None) -> np.ndarray:
         """Add wall forces (N) on the owned nodes to ``out``; return the reactions (n_walls, dim).
+
+        ``moved``: a bound (m) on how far any node has moved since the candidates' build, given by
+        a caller that knows it without measuring (then only the candidates' rows of ``x`` and ``v``
+        are read); None: measured from ``x``.
 
         Collective (one gather of the reactions, energy and overlap), unless ``defer`` is set:
         then the three stay this rank's (no collective each step; :meth:`global_values` reduces
@@ -185,7 +207,7 @@ class WallSet:
             return np.zeros((0, dim))
         xb = x if len(self.bidx) == len(x) else x[self.bidx]  # every node is a boundary node: no copy
         P = self.plane_points(t)
-        self._candidates(xb, P)
+        self._candidates(xb, P, moved)
         c = self._cand
         kernel = wall_kernel()
         if kernel is not None:

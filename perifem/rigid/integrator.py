@@ -16,6 +16,12 @@ Translation: velocity Verlet. Rotation:
 
 Forces come from a callback ``force_fn(x, v, t) -> f`` on the contact nodes (positions, velocities,
 nodal forces (n, dim)); node forces are reduced to body forces and torques with ``bincount``.
+A callback that knows which nodes can carry a force before it looks (a contact provider between
+two rebuilds of its candidate lists) gives them by a method ``nodes_needed(system)`` -> sorted node
+indices, or None for all; with the compiled loops only those nodes are then placed and summed (the
+other rows of ``x`` and ``v`` keep older values, and the forces there must be zero), which gives
+the same loads bit for bit. :meth:`RigidSystem.pose` and :meth:`RigidSystem.moved_since` bound
+how far any node has gone since a recorded pose without placing one.
 
 Cost per step (2D): the body state lives in packed (N, 3) arrays (x, y, angle), so a kick or a
 drift is one array operation; the contact nodes are moved with complex arithmetic, a rotation
@@ -190,6 +196,9 @@ class RigidSystem:
             self._xn3, self._vn3 = np.zeros((n, 3)), np.zeros((n, 3))  # node buffers of the kernel
             self._mass_divisor = np.where(self.fixed, np.inf, self.mass)[:, None]
             self._free = (~self.fixed).astype(float)[:, None]
+        self._all = np.arange(n, dtype=np.int64)  # the nodes placed and summed without a plan
+        self.r_max = np.zeros(nb)  # farthest contact node from each centroid (m)
+        np.maximum.at(self.r_max, self.node_body, np.linalg.norm(self.r_body, axis=1))
         if velocity is not None:
             self.v[:] = np.asarray(velocity, float).reshape(nb, dim)
         self.hold_fixed()
@@ -241,11 +250,36 @@ class RigidSystem:
             return self.omega
         return np.einsum("nij,nj->ni", self.rotation(), self.pi / self.inertia)
 
-    def _move_nodes_2d(self) -> None:
-        """Node positions, velocities and lever arms into the complex buffers (2D)."""
+    def pose(self) -> np.ndarray:
+        """A copy of the body poses (2D: x, y, angle per body; 3D: centre, then the quaternion), for
+        :meth:`moved_since`."""
+        return self._pos.copy() if self.dim == 2 else np.hstack([self.x, self.q])
+
+    def moved_since(self, pose: np.ndarray) -> float:
+        """An upper bound (m) on how far any contact node has moved since the bodies had ``pose``
+        (:meth:`pose`): per body |c - c0| + 2 sin(phi/2) r_max, with phi the angle of the rotation
+        between the two orientations and r_max the farthest node from the centroid."""
+        if len(self.mass) == 0:
+            return 0.0
+        d = self.dim
+        kernels = _kernels()
+        if d == 2 and kernels is not None:
+            return float(kernels.moved_since_2d(self._pos, pose, self.r_max))
+        now = self.pose()
+        shift = np.sqrt(((now[:, :d] - pose[:, :d]) ** 2).sum(axis=1))
+        if d == 2:
+            chord = 2.0 * np.abs(np.sin(0.5 * (now[:, 2] - pose[:, 2])))
+        else:  # |vector part| of conj(q0) q = sin(phi/2)
+            chord = 2.0 * np.linalg.norm(quaternion_multiply(pose[:, 3:] * [1.0, -1.0, -1.0, -1.0], now[:, 3:])[:, 1:],
+                                         axis=1)
+        return float((shift + chord * self.r_max).max())
+
+    def _move_nodes_2d(self, live: np.ndarray | None = None) -> None:
+        """Node positions, velocities and lever arms into the complex buffers (2D; the compiled
+        loop places the nodes ``live`` only, when given)."""
         kernels = _kernels()
         if kernels is not None:
-            kernels.move_nodes_2d(self._pos, self._vel, self.node_body, self.r_body,
+            kernels.move_nodes_2d(self._pos, self._vel, self.node_body, self.r_body, self._all if live is None else live,
                                   self._xn.view(float).reshape(-1, 2), self._vn.view(float).reshape(-1, 2))
             return
         rows = self._body_rows
@@ -259,14 +293,16 @@ class RigidSystem:
         np.multiply(g[2], self._arm, out=self._vn)  # omega x arm = i omega arm
         np.add(g[3], self._vn, out=self._vn)
 
-    def _move_nodes_3d(self) -> tuple[np.ndarray, np.ndarray]:
-        """Node positions and velocities (n, 3) of the current state (3D; the kernel writes them into
-        buffers allocated once, the numpy path returns new arrays)."""
+    def _move_nodes_3d(self, live: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Node positions and velocities (n, 3) of the current state (3D; the kernel writes them, of
+        the nodes ``live`` only when given, into buffers allocated once, the numpy path returns
+        new arrays)."""
         R = self.rotation()
         w = np.einsum("nij,nj->ni", R, self.pi / self.inertia)  # angular_velocity() without a second R
         kernels = _kernels()
         if kernels is not None:
-            kernels.move_nodes_3d(self.x, self.v, R, w, self.node_body, self.r_body, self._xn3, self._vn3)
+            kernels.move_nodes_3d(self.x, self.v, R, w, self.node_body, self.r_body, self._all if live is None else live,
+                                  self._xn3, self._vn3)
             return self._xn3, self._vn3
         b = self.node_body
         arm = np.einsum("nij,nj->ni", R[b], self.r_body)
@@ -286,25 +322,29 @@ class RigidSystem:
             self.force[:] = self.mass[:, None] * self.gravity[None, :]
             self.torque[:] = 0.0
             return
+        plan = getattr(self.force_fn, "nodes_needed", None)
+        live = plan(self) if plan is not None and _kernels() is not None else None
         if self.dim == 2:
-            self._move_nodes_2d()
+            self._move_nodes_2d(live)
             n = len(self.node_body)
             xn, vn = self._xn.view(float).reshape(n, 2), self._vn.view(float).reshape(n, 2)
         else:
-            xn, vn = self._move_nodes_3d()
-        self.apply_node_forces(self.force_fn(xn, vn, self.t), xn)
+            xn, vn = self._move_nodes_3d(live)
+        self.apply_node_forces(self.force_fn(xn, vn, self.t), xn, live)
 
-    def apply_node_forces(self, f: np.ndarray, xn: np.ndarray) -> None:
+    def apply_node_forces(self, f: np.ndarray, xn: np.ndarray, live: np.ndarray | None = None) -> None:
         """Body forces (gravity plus the nodal forces ``f``, N, (n, dim)) and the torques of ``f``
         acting at the contact node positions ``xn`` (m, (n, dim): those of the current state, as
-        :meth:`node_state` gives them)."""
+        :meth:`node_state` gives them); ``live``: the compiled loops sum those nodes only (sorted
+        indices; ``f`` is zero elsewhere)."""
         nb, dim = len(self.mass), self.dim
         weight = self.mass[:, None] * self.gravity[None, :]
         f = np.ascontiguousarray(f, dtype=float)
         kernels = _kernels()
         if dim == 2:
             if kernels is not None:
-                kernels.loads_2d(xn, f, self._pos, self.node_body, weight, self._load)
+                kernels.loads_2d(xn, f, self._pos, self.node_body, self._all if live is None else live, weight,
+                                 self._load)
                 return
             # lever arm x - c from the positions; torque Im(conj(arm) f) = arm_x f_y - arm_y f_x
             n = len(self.node_body)
@@ -317,7 +357,8 @@ class RigidSystem:
             self.torque[:] = np.bincount(self.node_body, weights=moment.imag, minlength=nb)
             return
         if kernels is not None:
-            kernels.loads_3d(xn, f, self.x, self.node_body, weight, self.force, self.torque)
+            kernels.loads_3d(xn, f, self.x, self.node_body, self._all if live is None else live, weight, self.force,
+                             self.torque)
             return
         arm = xn - self.x[self.node_body]
         self.force[:] = weight

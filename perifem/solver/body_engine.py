@@ -42,6 +42,16 @@ __all__ = ["BodyEngine", "BodyForces", "BodyModel", "calibrated_body_step"]
 class BodyForces:
     """The nodal force callback of a body engine: grain contact and walls added into one buffer.
 
+    Between two rebuilds of the grain-contact and wall candidate lists only the nodes of those
+    candidates (and of the contact halo) can carry a force: :meth:`nodes_needed` tells a
+    :class:`~perifem.rigid.RigidSystem` so, from a bound on its bodies' motion since each list's
+    build (:meth:`~perifem.rigid.RigidSystem.moved_since`: the centre's shift plus the chord of the
+    rotation at the farthest node), and the lists take that bound for their own displacement
+    checks. An evaluation that rebuilds a list gets every node. The forces are those of the full
+    evaluation bit for bit (a list rebuilt at another step holds the same pairs within reach;
+    only pairs out of reach differ). Without a plan (modal bodies, the adaptive step) the lists
+    measure the displacement of every node.
+
     The contact statistics of each evaluation stay local to the rank (no reduction per step):
     :meth:`global_stats` reduces the last one at output time, ``monitor.reduced`` the
     penetration record at the end. Walls reduce their reactions every evaluation only when a force
@@ -69,14 +79,45 @@ class BodyForces:
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), bodies.dim))
         self.nodal = np.zeros((nodes.n, bodies.dim))
+        self._built: list = [None, None]  # body poses at the last build of the contact and wall lists
+        self._planned: tuple[float, float] | None = None  # the bounds nodes_needed gave the next call
+        self._live: np.ndarray | None = None
+
+    def nodes_needed(self, system: Any) -> np.ndarray | None:
+        """The nodes the next evaluation can put a force on, sorted, or None for all of them (an
+        evaluation that rebuilds a candidate list; collective: one reduction of the bound).
+
+        Parameters
+        ----------
+        system : RigidSystem
+            The bodies carrying the nodes (``pose``, ``moved_since``, ``t``).
+        """
+        self._planned = None
+        contact, walls = self.contact, self.walls
+        if self._built[0] is None or contact.verlet.stale or (walls is not None and self._built[1] is None):
+            return None  # the lists measure every node (first evaluation, a restored list)
+        moved = system.moved_since(self._built[0])
+        moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
+        moved_walls = system.moved_since(self._built[1]) if walls is not None else 0.0
+        due = contact.rebuild_due(moved), walls is not None and walls.rebuild_due(moved_walls, system.t)
+        self._planned = (np.inf if due[0] else moved, np.inf if due[1] else moved_walls)
+        return None if any(due) else self._live
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         f = self.nodal
         f.fill(0.0)
-        self.stats = self.contact.forces(x, v, f)
+        planned, self._planned = self._planned or (None, None), None
+        builds = self.contact.builds, self.walls.builds if self.walls is not None else 0
+        self.stats = self.contact.forces(x, v, f, moved=planned[0])
         self.monitor.update(self.stats, self.bodies.steps)
         if self.walls is not None:
-            self.reactions = self.walls.forces(x, v, t, f)
+            self.reactions = self.walls.forces(x, v, t, f, moved=planned[1])
+        rebuilt = self.contact.builds != builds[0], self.walls is not None and self.walls.builds != builds[1]
+        if any(rebuilt) and hasattr(self.bodies, "pose"):
+            pose = self.bodies.pose()
+            self._built = [pose if rebuilt[0] else self._built[0], pose if rebuilt[1] else self._built[1]]
+            live = [self.contact.candidate_nodes] + ([self.walls.candidate_nodes] if self.walls is not None else [])
+            self._live = np.union1d(*live) if len(live) == 2 else live[0]
         return f
 
     def global_stats(self) -> tuple[float, float]:
