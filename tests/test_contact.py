@@ -186,6 +186,9 @@ def test_search_matches_brute_force(kernel, dim, monkeypatch):
     assert len(b) > 64  # the first sweep's room without an expected count: too small, then ample
     for expected in (0, 10 * len(b)):
         np.testing.assert_array_equal(candidate_pairs(x, grain, gid, 1.5 * RC, expected=expected), b)
+    far = x.copy()  # one grain 3000 grain sizes away: a sparse grid (occupied cells' keys sorted)
+    far[grain == 0] += 3000 * 20 * RC
+    np.testing.assert_array_equal(candidate_pairs(far, grain, gid, 1.5 * RC), brute_force_pairs(far, grain, gid, 1.5 * RC))
     assert np.all(gid[a[:, 0]] < gid[a[:, 1]]) and np.all(grain[a[:, 0]] != grain[a[:, 1]])
     monkeypatch.delenv("PERIFEM_CONTACT_KERNEL")
     configure()

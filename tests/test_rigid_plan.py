@@ -75,9 +75,13 @@ def _pile(tmp: Path):
     return build_scene(scene_data(VALIDATION / "resting_grain.toml", changes), base_dir=VALIDATION)
 
 
-def _run(scene, comm, steps: int, plan: bool, monkeypatch) -> tuple[np.ndarray, int, int]:
+def _run(scene, comm, steps: int, plan: bool, inner: bool, monkeypatch) -> tuple[np.ndarray, int, int, int]:
     """Every body state after ``steps`` steps (by global grain id, on every rank), the steps whose
-    evaluation placed only some nodes, and the contact-list builds."""
+    evaluation placed only some nodes, the Verlet-list builds and the inner lists taken."""
+    import perifem.solver.body_engine as body_engine
+
+    if not inner:
+        monkeypatch.setattr(body_engine, "INNER_SKIN", 0.0)
     placed = []
     if plan:
         def counted(self, system):
@@ -96,20 +100,24 @@ def _run(scene, comm, steps: int, plan: bool, monkeypatch) -> tuple[np.ndarray, 
     partial = int(np.sum(np.array(placed) < len(engine.bodies.node_body)))
     rows = np.zeros((engine.n_grains, engine.bodies.state().shape[1]))
     rows[engine.grain] = engine.bodies.state()
-    return comm.allreduce(rows, op=MPI.SUM), comm.allreduce(partial, op=MPI.SUM), engine.forces.contact.builds
+    contact = engine.forces.contact
+    return comm.allreduce(rows, op=MPI.SUM), comm.allreduce(partial, op=MPI.SUM), contact.builds, contact.inner_builds
 
 
 @pytest.mark.mpi
 def test_a_step_over_the_candidates_nodes_is_the_full_step_bit_for_bit(tmp_path_factory, monkeypatch):
     """The dropped disk lands, bounces and rolls; with the plan most evaluations place only the
-    candidates' nodes, and the body states equal those of every node placed, bit for bit (on
-    two ranks: one grain each, the halo's nodes among the placed ones)."""
+    candidates' nodes, and the body states equal, bit for bit, those of every node placed, with
+    and without the inner contact list (on two ranks: one grain each, the halo's nodes among the
+    placed ones)."""
     comm = MPI.COMM_WORLD
     tmp = Path(comm.bcast(str(tmp_path_factory.mktemp("plan")) if comm.rank == 0 else None)) / f"r{comm.rank}"
     tmp.mkdir()
     scene = _pile(tmp)
-    planned, partial, builds = _run(scene, comm, 4000, True, monkeypatch)
-    full, none, _ = _run(scene, comm, 4000, False, monkeypatch)
-    assert none == 0 and partial > 3000 and builds > 5
+    planned, partial, builds, inner = _run(scene, comm, 4000, True, True, monkeypatch)
+    measured, none, _, inner_measured = _run(scene, comm, 4000, False, True, monkeypatch)
+    plain, _, _, no_inner = _run(scene, comm, 4000, False, False, monkeypatch)
+    assert none == 0 and partial > 3000 and builds > 5 and inner > 2 * builds and inner_measured > 2 * builds
+    assert no_inner == 0
     assert np.abs(planned[2, 4]) > 0.05  # the top disk is moving: (vx, vy) of body 2
-    assert np.array_equal(planned, full)
+    assert np.array_equal(planned, plain) and np.array_equal(measured, plain)

@@ -15,7 +15,7 @@ import numpy as np
 from mpi4py import MPI
 
 from perifem.contact.halo import Halo
-from perifem.contact.kernels import grain_kernel
+from perifem.contact.kernels import grain_kernel, max_distance, within_reach
 from perifem.contact.law import (ContactNodes, LawTable, PairHistory, PairLaw, bulk_modulus, evaluate_pairs,
                                  kn_from_materials, laws_from_scene, tsuji_zeta)
 from perifem.contact.search import VerletList, brute_force_pairs, candidate_pairs
@@ -95,10 +95,18 @@ class ContactModel:
         grains' reduced mass), so that zeta is the damping ratio of the grain-to-grain spring,
         peridynamic vibration is not what gets damped, and clipping each pair's normal force at
         zero is clipping the grain-to-grain force.
+    inner_skin : float
+        With the compiled pass (node damping): a second, inner list (m) of the candidates within
+        their contact radius plus ``inner_skin``, taken from the Verlet list whenever a node has
+        moved more than ``inner_skin / 2`` since it was taken; each evaluation then runs over the
+        inner list only. The Verlet list reaches ``skin + inner_skin`` beyond the contact radius
+        (so that every inner list it gives is complete) and is rebuilt, as without an inner list,
+        once a node has moved more than ``skin / 2``. Only the cost depends on it: the forces are
+        the same bit for bit. Default 0: no inner list.
     """
 
     def __init__(self, nodes: ContactNodes, laws: LawTable, skin: float | None = None,
-                 reduce_stats: bool = True, damping: str = "node") -> None:
+                 reduce_stats: bool = True, damping: str = "node", inner_skin: float = 0.0) -> None:
         if damping not in ("node", "centre"):
             raise ValueError(f"ContactModel: damping = {damping!r} is not 'node' or 'centre'")
         self.damping = damping
@@ -106,7 +114,12 @@ class ContactModel:
         self.comm = nodes.comm
         self.bidx = np.flatnonzero(nodes.boundary)
         self.nb = len(self.bidx)
-        self.verlet = VerletList(laws.max_rc, 0.5 * laws.max_rc if skin is None else skin)
+        self.skin = 0.5 * laws.max_rc if skin is None else float(skin)
+        self.inner_skin = float(inner_skin) if damping == "node" and grain_kernel() is not None else 0.0
+        self.verlet = VerletList(laws.max_rc, self.skin + self.inner_skin)
+        self._inner: tuple[np.ndarray, ...] | None = None  # the inner list's pair arrays (kernel order)
+        self._x_inner: np.ndarray | None = None  # owned positions when it was taken (measured checks)
+        self.inner_builds = 0
         self.halo = Halo(self.comm)
         self.history: PairHistory | None = None
         self.reduce_stats = reduce_stats
@@ -161,18 +174,40 @@ class ContactModel:
         return w if self.comm.size > 1 else int(round(w))
 
     def rebuild_due(self, moved: float) -> bool:
-        """Whether the candidate list is rebuilt when no node of any rank has moved more than
+        """Whether the Verlet list is rebuilt when no node of any rank has moved more than
         ``moved`` (m) since its build."""
-        return self.verlet.builds == 0 or moved > 0.5 * self.verlet.skin
+        return self.verlet.builds == 0 or moved > 0.5 * self.skin
 
-    @property
-    def candidate_nodes(self) -> np.ndarray:
-        """Indices (into the owned nodes) of the owned nodes that the current candidate pairs or the
-        halo sent to other ranks read, sorted."""
-        mask = np.zeros(self.nb, bool)
-        for side in (self.pa, self.pb, self.halo.send_index):
-            mask[side[side < self.nb]] = True
-        return self.bidx[mask]
+    def inner_due(self, moved: float) -> bool:
+        """Whether the inner list is taken again when no node of any rank has moved more than
+        ``moved`` (m) since it was taken (never without an inner list)."""
+        return self.inner_skin > 0 and (self._inner is None or moved > 0.5 * self.inner_skin)
+
+    def read_nodes(self, verlet: bool = False) -> list[np.ndarray]:
+        """Indices (into the owned nodes; unsorted, repeated) of the owned nodes that an evaluation
+        reads: those of the pairs it runs over (the inner list, if any; ``verlet``: the Verlet
+        list's, which taking an inner list reads) and those the halo sends."""
+        a, b = (self.pa, self.pb) if verlet else self._pair_arrays()[:2]
+        serial = self.comm.size == 1  # no halo: every node of a pair is owned
+        return [self.bidx[side if serial else side[side < self.nb]] for side in (a, b)] + \
+            [self.bidx[self.halo.send_index]]
+
+    def _pair_arrays(self) -> tuple[np.ndarray, ...]:
+        """The pairs an evaluation runs over: (a, b, Rc, zeta, mu, kt_ratio, k, m_red, key, weight)."""
+        if self._inner is not None:
+            return self._inner
+        law = self.plaw
+        return (self.pa, self.pb, law["Rc"], law["zeta"], law["mu"], law["kt_ratio"], self.pk, self.pm, self.pkey,
+                self.pweight)
+
+    def _take_inner(self, rows: tuple[np.ndarray, ...], measured: bool) -> None:
+        """The inner list from the Verlet list at the positions ``rows`` (owned, then halo)."""
+        self._inner = None
+        full = self._pair_arrays()
+        near = within_reach(*rows, self.pa, self.pb, self.plaw["Rc"], self.inner_skin)
+        self._inner = tuple(np.ascontiguousarray(arr[near]) for arr in full)
+        self._x_inner = rows[0].copy() if measured else None
+        self.inner_builds += 1
 
     def forces(self, x: np.ndarray, v: np.ndarray, out: np.ndarray, moved: float | None = None) -> ContactStats:
         """Add the contact forces (N) of the current state to ``out`` (collective).
@@ -183,21 +218,28 @@ class ContactModel:
             Positions (m) and velocities (m/s) of the owned nodes.
         out : ndarray (n, dim)
             Nodal forces, added to in place.
-        moved : float, optional
-            A bound (m) on how far any node of any rank has moved since the candidate list was
-            built, given by a caller that knows it without measuring (:meth:`rebuild_due` then says
-            whether this evaluation rebuilds; when it does not, only the rows of
-            :attr:`candidate_nodes` are read). Default: measured from ``x`` (collective).
+        moved : (float, float), optional
+            Bounds (m) on how far any node of any rank has moved since the Verlet list was built
+            and since the inner list was taken, given by a caller that knows them without
+            measuring (:meth:`rebuild_due` and :meth:`inner_due` then say what this evaluation
+            rebuilds; only the rows of :meth:`read_nodes`, or of ``read_nodes(verlet=True)`` when
+            the inner list is taken, are read unless the Verlet list is rebuilt). Default:
+            measured from ``x`` (collective).
         """
         every = self.nb == len(x)  # every node is a boundary node: no copies
         xb, vb = (x, v) if every else (x[self.bidx], v[self.bidx])
         dim = x.shape[1]
         if self.history is None:
             self.history = PairHistory(dim)
-        if moved is None:
-            moved = self.verlet.max_displacement(xb) if self.nb else 0.0
-            moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
-        rebuilt = moved > 0.5 * self.verlet.skin or self.verlet.builds == 0
+        measured = moved is None
+        if measured:
+            inner_old = self._x_inner is not None and self._x_inner.shape == xb.shape
+            moved = np.array([self.verlet.max_displacement(xb) if self.nb else 0.0,
+                              max_distance(xb, self._x_inner) if inner_old else np.inf])
+            if self.comm.size > 1:
+                self.comm.Allreduce(MPI.IN_PLACE, moved, op=MPI.MAX)
+        rebuilt = self.rebuild_due(moved[0])
+        inner = self.inner_due(moved[1]) or (self.inner_skin > 0 and (rebuilt or self.verlet.stale))
         if rebuilt:
             X, V = self._rebuild(xb, vb)
             xb, vb, hx, hv = X[:self.nb], V[:self.nb], X[self.nb:], V[self.nb:]
@@ -207,7 +249,10 @@ class ContactModel:
             hx, hv = self.halo.update(xb, vb)
         kernel = grain_kernel() if self.damping == "node" else None
         if kernel is not None:  # owned and halo rows apart: no copy of the owned ones
-            return self._compiled_forces(kernel, (xb, vb, hx, hv), out, every,
+            rows = tuple(np.ascontiguousarray(r) for r in (xb, vb, hx, hv))
+            if inner:
+                self._take_inner((rows[0], rows[2]), measured)
+            return self._compiled_forces(kernel, rows, out, every,
                                          ContactStats(n_candidates=self.n_candidates, rebuilt=bool(rebuilt)))
         if not rebuilt:
             X, V = self._with_halo(xb, vb, hx, hv) if len(hx) else (xb, vb)
@@ -270,18 +315,17 @@ class ContactModel:
                          stats: ContactStats) -> ContactStats:
         """:meth:`forces` by the compiled pass (node damping; the same forces as the numpy path) over
         ``rows`` = owned positions, velocities, halo positions, velocities."""
-        h, law = self.history, self.plaw
-        xb, vb, hx, hv = (np.ascontiguousarray(r) for r in rows)
+        h = self.history
+        xb, vb, hx, hv = rows
         dim = xb.shape[1]
         if self._scratch is None or self._scratch[0].shape != (self.nb, dim):
             self._scratch = (np.zeros((self.nb, dim)), np.zeros(self.nb, np.int64))
         sums = out if every else np.zeros((self.nb, dim))  # the kernel adds at the touched nodes only
+        pairs = self._pair_arrays()
         keys, xi, rel, act, w_act, w_slide, ratio, overlap, most, energy = kernel(
-            xb, vb, hx, hv, self.pa, self.pb, law["Rc"], law["zeta"], law["mu"],
-            law["kt_ratio"], self.pk, self.pm, self.pkey, self.pweight, self.nb, h.keys, h.xi, h.rel, sums,
-            *self._scratch)
+            xb, vb, hx, hv, *pairs, self.nb, h.keys, h.xi, h.rel, sums, *self._scratch)
         self.history.store(keys, xi, rel)
-        self._last = (self.pa[act], self.pb[act], xb, vb, hx, hv)
+        self._last = (pairs[0][act], pairs[1][act], xb, vb, hx, hv)
         if len(act):
             if not every:
                 out[self.bidx] += sums

@@ -172,6 +172,25 @@ def _row(X, HX, i, c):
 
 
 @_JIT
+def within_reach(X, HX, pa, pb, Rc, extra):
+    """Indices of the pairs closer than Rc + extra (squared distances against NEAR (Rc + extra)^2)."""
+    dim = X.shape[1]
+    m = pa.shape[0]
+    near = np.empty(m, np.int64)
+    n = 0
+    for p in range(m):
+        acc2 = 0.0
+        for c in range(dim):
+            dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
+            acc2 += dc * dc
+        reach = Rc[p] + extra
+        if acc2 < NEAR * reach * reach:
+            near[n] = p
+            n += 1
+    return near[:n].copy()
+
+
+@_JIT
 def grains(X, V, HX, HV, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, nb, h_keys, h_xi, h_rel, out, acc,
            partners):
     """The grain-pair pass over the owned nodes ``X``, ``V`` and the halo nodes ``HX``, ``HV`` (node
@@ -325,3 +344,52 @@ def cell_pairs(xs, gs, ustart, neighbour, r2, capacity):
         b = np.empty(m, dtype=np.int64)
         _cell_sweep(xs, gs, ustart, neighbour, r2, a, b)
     return a[:m], b[:m]
+
+
+@_JIT
+def dense_cells(x, grain, lo, side, stride, cells, offsets):
+    """The nodes ``x`` sorted into the cells of a dense grid by a counting sort (stable): their
+    order, positions and grains in it, the start of each occupied cell (and the end), and the
+    half-stencil neighbour table of the occupied cells (-1: no such cell; keys beyond the grid
+    read its last cell, of the spare layer, never occupied). The keys are those of
+    :meth:`perifem.contact.cells.CellGrid.keys`."""
+    n, dim = x.shape
+    key = np.empty(n, np.int64)
+    start = np.zeros(cells + 1, np.int64)
+    for i in range(n):
+        k = 0
+        for d in range(dim):
+            k += (np.int64(np.floor((x[i, d] - lo[d]) / side)) + 1) * stride[d]
+        key[i] = k
+        start[k + 1] += 1
+    occupied = 0
+    for c in range(cells):
+        occupied += start[c + 1] > 0
+        start[c + 1] += start[c]
+    fill = start[:cells].copy()
+    order = np.empty(n, np.int64)
+    xs = np.empty((n, dim))
+    gs = np.empty(n, np.int64)
+    for i in range(n):
+        j = fill[key[i]]
+        fill[key[i]] += 1
+        order[j] = i
+        gs[j] = grain[i]
+        for d in range(dim):
+            xs[j, d] = x[i, d]
+    slot = np.full(cells, -1, np.int64)
+    ukeys = np.empty(occupied, np.int64)
+    ustart = np.empty(occupied + 1, np.int64)
+    u = 0
+    for c in range(cells):
+        if start[c + 1] > start[c]:
+            slot[c] = u
+            ukeys[u] = c
+            ustart[u] = start[c]
+            u += 1
+    ustart[occupied] = n
+    neighbour = np.empty((occupied, offsets.shape[0]), np.int64)
+    for u in range(occupied):
+        for o in range(offsets.shape[0]):
+            neighbour[u, o] = slot[min(ukeys[u] + offsets[o], cells - 1)]
+    return order, xs, gs, ustart, neighbour

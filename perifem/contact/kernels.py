@@ -24,7 +24,8 @@ import numpy as np
 
 from perifem.compiled import kernel_choice, kernel_loader
 
-__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance", "search_kernel"]
+__all__ = ["pair_kernel", "wall_kernel", "grain_kernel", "run_pair_kernel", "max_distance", "search_kernel",
+           "within_reach"]
 
 PairKernel = Callable[..., None]
 """``kernel(e, r, v_rel, rel, rel_prev, xi_old, k, m_red, Rc, zeta, mu, kt_ratio,
@@ -33,14 +34,15 @@ filled."""
 
 
 @functools.lru_cache(maxsize=None)
-def _compiled() -> tuple[PairKernel, Callable, Callable, Callable, Callable] | None:
+def _compiled() -> tuple[PairKernel, Callable, Callable, Callable, Callable, Callable, Callable] | None:
     try:
         with warnings.catch_warnings():  # llvmlite's importlib.resources deprecation
             warnings.simplefilter("ignore", DeprecationWarning)
             from perifem.contact import _compiled as jitted
     except ImportError:
         return None
-    return jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance, jitted.cell_pairs
+    return (jitted.pairs, jitted.walls, jitted.grains, jitted.max_distance, jitted.cell_pairs, jitted.within_reach,
+            jitted.dense_cells)
 
 
 @kernel_loader
@@ -75,12 +77,22 @@ def grain_kernel() -> Callable | None:
     return None if kernels is None else kernels[2]
 
 
-def search_kernel() -> Callable | None:
-    """The compiled cell-list sweep of :func:`perifem.contact.search.candidate_pairs`
+def search_kernel() -> tuple[Callable, Callable] | None:
+    """The compiled cell list of :func:`perifem.contact.search.candidate_pairs`: the sweep
     (``cell_pairs(xs, gs, ustart, neighbour, r2, capacity) -> (a, b)``: one sweep when the pairs fit in
-    ``capacity``, two otherwise), or None as :func:`pair_kernel`."""
+    ``capacity``, two otherwise) and the counting sort into a dense grid (``dense_cells(x, grain,
+    lo, side, stride, cells, offsets) -> (order, xs, gs, ustart, neighbour)``), or None as
+    :func:`pair_kernel`."""
     kernels = _selected()
-    return None if kernels is None else kernels[4]
+    return None if kernels is None else (kernels[4], kernels[6])
+
+
+def within_reach(X: np.ndarray, HX: np.ndarray, pa: np.ndarray, pb: np.ndarray, Rc: np.ndarray,
+                 extra: float) -> np.ndarray:
+    """Indices, in order, of the pairs ``(pa, pb)`` closer than their ``Rc`` plus ``extra`` (m; a
+    relative 1e-9 more, against rounding), over the owned rows ``X`` then the halo rows ``HX``
+    (compiled; only called where the compiled kernels are)."""
+    return _selected()[5](X, HX, pa, pb, Rc, float(extra))
 
 
 def max_distance(a: np.ndarray, b: np.ndarray) -> float:

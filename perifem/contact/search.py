@@ -126,30 +126,29 @@ def _cell_list_pairs(x: np.ndarray, grain: np.ndarray, radius: float, expected: 
     side ``radius``: a pair lies in one cell or two neighbouring ones; room for ``expected`` pairs
     and a quarter more in the first sweep), or None where the compiled kernels are off or the grid
     would overflow its int64 keys (then the k-d tree path runs)."""
-    kernel = search_kernel()
-    if kernel is None or len(x) == 0 or not radius > 0:
+    kernels = search_kernel()
+    if kernels is None or len(x) == 0 or not radius > 0:
         return None
+    sweep, dense_cells = kernels
     grid = CellGrid.over(x, radius)
     if not grid.fits:
         return None
-    key = grid.keys(x)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    ukeys, ustart = np.unique(ks, return_index=True)
     offsets = grid.offsets(half=True)  # each neighbouring cell pair once (0: the cell itself)
-    want = ukeys[:, None] + offsets[None, :]
     cells = int(np.prod(grid.shape))
-    if cells <= 8 * len(x) + 100_000:  # a dense table of the occupied cells
-        slot = np.full(cells, -1, dtype=np.int64)
-        slot[ukeys] = np.arange(len(ukeys))
-        neighbour = slot[np.minimum(want, cells - 1)]
-    else:
+    if cells <= 8 * len(x) + 100_000:  # a dense grid: a counting sort into its cells
+        order, xs, gs, ustart, neighbour = dense_cells(np.ascontiguousarray(x, dtype=np.float64),
+                                                       np.ascontiguousarray(grain, dtype=np.int64), grid.lo,
+                                                       grid.side, grid.stride, cells, offsets)
+    else:  # the occupied cells' keys, sorted
+        key = grid.keys(x)
+        order = np.argsort(key, kind="stable")
+        ukeys, ustart = np.unique(key[order], return_index=True)
+        want = ukeys[:, None] + offsets[None, :]
         found = np.minimum(np.searchsorted(ukeys, want), len(ukeys) - 1)
         neighbour = np.where(ukeys[found] == want, found, -1).astype(np.int64)
-    a, b = kernel(np.ascontiguousarray(x[order], dtype=np.float64),
-                  np.ascontiguousarray(grain[order], dtype=np.int64),
-                  np.append(ustart, len(x)).astype(np.int64), neighbour, float(radius) ** 2,
-                  max(int(1.25 * expected), 0) + 64)
+        xs, gs = np.ascontiguousarray(x[order], dtype=np.float64), np.ascontiguousarray(grain[order], dtype=np.int64)
+        ustart = np.append(ustart, len(x)).astype(np.int64)
+    a, b = sweep(xs, gs, ustart, neighbour, float(radius) ** 2, max(int(1.25 * expected), 0) + 64)
     return np.column_stack([order[a], order[b]])
 
 

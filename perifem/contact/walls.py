@@ -155,8 +155,8 @@ class WallSet:
 
     @property
     def candidate_nodes(self) -> np.ndarray:
-        """Indices (into the owned nodes) of the nodes of the current candidates, sorted."""
-        return self.bidx[np.unique(self._cand["node"])] if self._built is not None else np.zeros(0, np.int64)
+        """Indices (into the owned nodes) of the nodes of the current candidates (unsorted, repeated)."""
+        return self.bidx[self._cand["node"]] if self._built is not None else np.zeros(0, np.int64)
 
     def _candidates(self, xb: np.ndarray, P: np.ndarray, node_move: float | None) -> None:
         """(Re)build the (node, plane) candidates within Rc + skin when the old ones may miss a pair

@@ -36,7 +36,10 @@ from perifem.solver.rigid_nodes import grain_poses, rigid_body_energy
 from perifem.solver.time_step import (TimeStep, check_before_calibration, check_run_length, choose_time_step,
                                       rigid_time_step)
 
-__all__ = ["BodyEngine", "BodyForces", "BodyModel", "calibrated_body_step"]
+__all__ = ["BodyEngine", "BodyForces", "BodyModel", "INNER_SKIN", "calibrated_body_step"]
+
+#: The inner contact list's skin, in units of the Verlet skin (:class:`perifem.contact.ContactModel`).
+INNER_SKIN = 0.25
 
 
 class BodyForces:
@@ -47,7 +50,9 @@ class BodyForces:
     :class:`~perifem.rigid.RigidSystem` so, from a bound on its bodies' motion since each list's
     build (:meth:`~perifem.rigid.RigidSystem.moved_since`: the centre's shift plus the chord of the
     rotation at the farthest node), and the lists take that bound for their own displacement
-    checks. An evaluation that rebuilds a list gets every node. The forces are those of the full
+    checks. An evaluation that rebuilds a list gets every node. Rigid runs without the adaptive
+    step also keep an inner contact list (skin :data:`INNER_SKIN` times the Verlet skin), so an
+    evaluation reads the nodes of the pairs within about a quarter skin of contact only. The forces are those of the full
     evaluation bit for bit (a list rebuilt at another step holds the same pairs within reach;
     only pairs out of reach differ). Without a plan (modal bodies, the adaptive step) the lists
     measure the displacement of every node.
@@ -71,7 +76,10 @@ class BodyForces:
 
     def __init__(self, bodies: Any, nodes: ContactNodes, laws: LawTable, scene: Any, wall_laws: dict) -> None:
         self.bodies, self.comm = bodies, nodes.comm
-        self.contact = ContactModel(nodes, laws, skin=scene.contact.skin * laws.max_rc, reduce_stats=False)
+        skin = scene.contact.skin * laws.max_rc
+        planned = hasattr(bodies, "moved_since") and not scene.time.adaptive  # the adaptive step reads the list
+        self.contact = ContactModel(nodes, laws, skin=skin, reduce_stats=False,
+                                    inner_skin=INNER_SKIN * skin if planned else 0.0)
         walls = [AnalyticWall.from_scene(w) for w in scene.walls]
         self.walls = WallSet(nodes, walls, wall_laws, len(scene.grains), skin_factor=scene.contact.skin,
                              defer=all(w.force is None for w in walls)) if walls else None
@@ -79,13 +87,19 @@ class BodyForces:
         self.stats = ContactStats()
         self.reactions = np.zeros((len(scene.walls), bodies.dim))
         self.nodal = np.zeros((nodes.n, bodies.dim))
-        self._built: list = [None, None]  # body poses at the last build of the contact and wall lists
-        self._planned: tuple[float, float] | None = None  # the bounds nodes_needed gave the next call
-        self._live: np.ndarray | None = None
+        # body poses when the Verlet list was built, the inner list taken, the wall list built
+        self._built: list = [None, None, None]
+        self._planned: tuple | None = None  # the bounds nodes_needed gave the next evaluation
+        self._live: tuple[np.ndarray, np.ndarray] | None = None  # nodes read: over the inner list, taking it
+
+    def _counts(self) -> tuple[int, int, int]:
+        c = self.contact
+        return c.builds, c.inner_builds, self.walls.builds if self.walls is not None else 0
 
     def nodes_needed(self, system: Any) -> np.ndarray | None:
-        """The nodes the next evaluation can put a force on, sorted, or None for all of them (an
-        evaluation that rebuilds a candidate list; collective: one reduction of the bound).
+        """The nodes the next evaluation reads and can put a force on, sorted, or None for all of
+        them (an evaluation that rebuilds the Verlet or the wall list; collective: one reduction of
+        the bounds).
 
         Parameters
         ----------
@@ -93,32 +107,47 @@ class BodyForces:
             The bodies carrying the nodes (``pose``, ``moved_since``, ``t``).
         """
         self._planned = None
-        contact, walls = self.contact, self.walls
-        if self._built[0] is None or contact.verlet.stale or (walls is not None and self._built[1] is None):
+        contact, walls, built = self.contact, self.walls, self._built
+        inner = contact.inner_skin > 0
+        if built[0] is None or (inner and built[1] is None) or (walls is not None and built[2] is None) \
+                or contact.verlet.stale:
             return None  # the lists measure every node (first evaluation, a restored list)
-        moved = system.moved_since(self._built[0])
-        moved = self.comm.allreduce(moved, op=MPI.MAX) if self.comm.size > 1 else moved
-        moved_walls = system.moved_since(self._built[1]) if walls is not None else 0.0
-        due = contact.rebuild_due(moved), walls is not None and walls.rebuild_due(moved_walls, system.t)
-        self._planned = (np.inf if due[0] else moved, np.inf if due[1] else moved_walls)
-        return None if any(due) else self._live
+        moved = np.array([system.moved_since(built[0]), system.moved_since(built[1]) if inner else 0.0])
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, moved, op=MPI.MAX)
+        moved_walls = system.moved_since(built[2]) if walls is not None else 0.0
+        due = (contact.rebuild_due(moved[0]), contact.inner_due(moved[1]),
+               walls is not None and walls.rebuild_due(moved_walls, system.t))
+        self._planned = ((np.inf if due[0] else moved[0], np.inf if due[1] else moved[1]),
+                         np.inf if due[2] else moved_walls)
+        if due[0] or due[2]:
+            return None
+        return self._live[1] if due[1] else self._live[0]
 
     def __call__(self, x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
         f = self.nodal
         f.fill(0.0)
         planned, self._planned = self._planned or (None, None), None
-        builds = self.contact.builds, self.walls.builds if self.walls is not None else 0
+        before = self._counts()
         self.stats = self.contact.forces(x, v, f, moved=planned[0])
         self.monitor.update(self.stats, self.bodies.steps)
         if self.walls is not None:
             self.reactions = self.walls.forces(x, v, t, f, moved=planned[1])
-        rebuilt = self.contact.builds != builds[0], self.walls is not None and self.walls.builds != builds[1]
+        rebuilt = [now != then for now, then in zip(self._counts(), before)]
         if any(rebuilt) and hasattr(self.bodies, "pose"):
             pose = self.bodies.pose()
-            self._built = [pose if rebuilt[0] else self._built[0], pose if rebuilt[1] else self._built[1]]
-            live = [self.contact.candidate_nodes] + ([self.walls.candidate_nodes] if self.walls is not None else [])
-            self._live = np.union1d(*live) if len(live) == 2 else live[0]
+            self._built = [pose if r else old for r, old in zip(rebuilt, self._built)]
+            verlet = self._live[1] if self._live is not None and not (rebuilt[0] or rebuilt[2]) else \
+                self._marked(self.contact.read_nodes(verlet=True))
+            self._live = self._marked(self.contact.read_nodes()), verlet
         return f
+
+    def _marked(self, contact_nodes: list[np.ndarray]) -> np.ndarray:
+        """The sorted union of the nodes ``contact_nodes`` and of the wall candidates' nodes."""
+        mask = np.zeros(len(self.nodal), bool)
+        for nodes in contact_nodes + ([self.walls.candidate_nodes] if self.walls is not None else []):
+            mask[nodes] = True
+        return np.flatnonzero(mask)
 
     def global_stats(self) -> tuple[float, float]:
         """Active pairs and the elastic energy of the contact and wall springs (J) of the last
