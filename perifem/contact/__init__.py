@@ -138,13 +138,17 @@ class ContactModel:
     def _rebuild(self, xb: np.ndarray, vb: np.ndarray, replay: bool = False) -> tuple[np.ndarray, np.ndarray]:
         dim = xb.shape[1]
         radius = self.verlet.radius
-        ints_h, floats_h = self.halo.build(xb, self._ints, np.hstack([xb, vb, self._vm]), radius)
-        ints = np.vstack([self._ints, ints_h])
+        floats = np.hstack([xb, vb, self._vm]) if self.comm.size > 1 else np.zeros((0, 2 * dim + 2))
+        ints_h, floats_h = self.halo.build(xb, self._ints, floats, radius)
+        if len(ints_h):
+            ints = np.vstack([self._ints, ints_h])
+            vol = np.concatenate([self._vm[:, 0], floats_h[:, 2 * dim]])
+            mass = np.concatenate([self._vm[:, 1], floats_h[:, 2 * dim + 1]])
+            X = np.vstack([xb, floats_h[:, :dim]])
+            V = np.vstack([vb, floats_h[:, dim:2 * dim]])
+        else:  # no halo: the owned rows themselves
+            ints, vol, mass, X, V = self._ints, self._vm[:, 0], self._vm[:, 1], xb, vb
         self.c_gid, self.c_grain, self.c_type = ints[:, 0], ints[:, 1], ints[:, 2]
-        vol = np.concatenate([self._vm[:, 0], floats_h[:, 2 * dim]])
-        mass = np.concatenate([self._vm[:, 1], floats_h[:, 2 * dim + 1]])
-        X = np.vstack([xb, floats_h[:, :dim]])
-        V = np.vstack([vb, floats_h[:, dim:2 * dim]])
         need = np.arange(len(X)) < self.nb
         pairs = self.verlet.build(X, self.c_grain, self.c_gid, need, x_ref=xb, replay=replay)
         a, b = pairs[:, 0], pairs[:, 1]

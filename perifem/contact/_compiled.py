@@ -307,16 +307,26 @@ def max_distance(a, b):
 def _cell_sweep(xs, gs, ustart, neighbour, r2, out_a, out_b):
     """Cross-grain node pairs closer than sqrt(r2) among the cell-sorted nodes ``xs``: the nodes of
     cell c (``ustart[c]:ustart[c + 1]``) against the later ones of c and all of the cells
-    ``neighbour[c]`` (the half stencil; -1: no such cell). The first ``len(out_a)`` pairs go into
-    ``out_a``, ``out_b``; returns how many there are."""
+    ``neighbour[c]`` (the half stencil; -1: no such cell), skipping two cells whose nodes are all
+    of one grain. The first ``len(out_a)`` pairs go into ``out_a``, ``out_b``; returns how many
+    there are."""
     dim = xs.shape[1]
     room = out_a.shape[0]
     count = 0
-    for c in range(ustart.shape[0] - 1):
+    n_cells = ustart.shape[0] - 1
+    only = np.empty(n_cells, np.int64)  # the one grain of a cell's nodes, -1 for several
+    for c in range(n_cells):
+        g = gs[ustart[c]]
+        for i in range(ustart[c] + 1, ustart[c + 1]):
+            if gs[i] != g:
+                g = -1
+                break
+        only[c] = g
+    for c in range(n_cells):
         for i in range(ustart[c], ustart[c + 1]):
             for o in range(neighbour.shape[1]):
                 cj = neighbour[c, o]
-                if cj < 0:
+                if cj < 0 or (only[c] >= 0 and only[c] == only[cj]):  # no cell, or one grain in both
                     continue
                 j0 = i + 1 if cj == c else ustart[cj]
                 for j in range(j0, ustart[cj + 1]):
