@@ -616,6 +616,25 @@ def bench_engine_damping() -> str:
               f"1-min load average at the end {load:.1f} on 2 cores.")
 
 
+def bench_rigid_study_pile() -> str:
+    """Rigid step of a study pile, two trees side by side (bench_rigid_step.py --case study)."""
+    data = _load(BENCH / "rigid_step_study_pile.json")
+    rows = [[f"{p['phase']} (from {p['warm_time_s']:g} s, {p['before']['warm_steps']:,} steps)",
+             f"{p['before']['cpu_ms_per_step']:.3f}", f"{p['after']['cpu_ms_per_step']:.3f}",
+             f"{p['after_over_before']:.2f}", f"{p['after']['candidates']:,} / {p['after']['active_pairs']:,}",
+             "yes" if p["same_state"] else "no"] for p in data["phases"]]
+    st = data["settle"]
+    rows.append([f"whole settle ({st['after']['steps']:,} steps)", f"{st['before']['seconds']:.1f} s",
+                 f"{st['after']['seconds']:.1f} s", f"{st['after_over_before']:.2f}", "-",
+                 "yes" if st["same_result"] else "no"])
+    load = max(p["after"]["load_average"][0] for p in data["phases"])
+    return (_table(["part of the run", "before: CPU ms/step", "after: CPU ms/step", "after / before",
+                    "Verlet pairs / active pairs (after)", "same state"], rows)
+            + f"\n\nBefore {data['before']}, after {data['after']}; each pair of runs started together, one process "
+              f"each on the 2 cores; 1-min load average at most {load:.1f}. Same state: equal SHA-256 of every body "
+              f"state after the timed steps (whole settle: equal steps, heights, packing fraction and coordination).")
+
+
 def scene_reference() -> str:
     from perifem.scene import schema_markdown
 
@@ -629,7 +648,7 @@ BLOCKS: dict[str, Callable[[], str]] = {f.__name__: f for f in (
     resting_energy, resolution_study, settling_study, entanglement_study, settling_3d, paper_scene_rigid, demo_accessibility, demo_run,
     peridem_scenes, bench_pd, bench_contact, bench_force_overlap, bench_accessibility, bench_accessibility_3d,
     bench_accessibility_certified3d, bench_peridem, bench_peridem_3d, bench_paper_scene, bench_paper_scene_before,
-    bench_rigid_vs_pd, bench_engine_damping, scene_reference)}
+    bench_rigid_vs_pd, bench_engine_damping, bench_rigid_study_pile, scene_reference)}
 
 
 # -- pages ----------------------------------------------------------------------------------------
