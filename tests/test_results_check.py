@@ -95,3 +95,21 @@ def test_dirty_means_changed_code_not_changed_results(tmp_path, monkeypatch):
     (tmp_path / "experiments" / "study.py").write_text("y = 2\n")
     dirty = prov.code_version()
     assert dirty["dirty"] is True and dirty["describe"].endswith("-dirty")
+
+
+def test_a_record_of_runs_from_several_commits_is_as_old_as_its_oldest_run(tmp_path):
+    """The study's record takes the code of its oldest run, which the check then names stale; one
+    commit not in the history counts as the oldest."""
+    from perifem.studies.bulk_report import _runs_code
+    from perifem.studies.provenance import oldest_commit
+
+    changed = _git("log", "-1", "--format=%H", "--", "perifem/measures")
+    before = _git("rev-parse", f"{changed}^")
+    rows = [{"code": {"commit": HEAD, "dirty": False}}, {"code": {"commit": before, "dirty": False}},
+            {"code": {"commit": HEAD, "dirty": False}}]
+    code = _runs_code(rows, {"commit": HEAD, "dirty": False})
+    assert code["commit"] == before and code["run_commits"] == sorted({HEAD, before}) and not code["dirty"]
+    (tmp_path / "runs.json").write_text(json.dumps({"code": code, "runs": rows}))
+    assert [p.name for p, _ in stale_results(tmp_path)] == ["runs.json"]
+    assert _runs_code(rows[:1] * 2, None)["commit"] == HEAD
+    assert oldest_commit([HEAD, "0" * 40, before]) == "0" * 40 and oldest_commit([]) is None

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perifem.studies.provenance import oldest_commit
 from perifem.studies.statistics import bootstrap_ci, correlation_test, holm, spearman_range
 
 __all__ = ["certified_table", "MEASURES", "shape_rows", "trend_tests", "paired_checks", "check_robustness",
@@ -293,14 +294,17 @@ def comparison_md(rows: list[dict]) -> str:
 
 
 def _runs_code(rows: list[dict], report_code: dict | None) -> dict | None:
-    """The code record of the study's results: that of its runs when they share one commit, else the
-    first one found, flagged ``dirty`` when any run or the report came from a changed working tree;
-    ``run_commits`` lists every commit the runs were made with."""
+    """The code record of the study's results: that of its runs when they share one commit, else of
+    the oldest of their commits (:func:`perifem.studies.provenance.oldest_commit`: the results are
+    only as recent as their oldest run), flagged ``dirty`` when any run or the report came from a
+    changed working tree; ``run_commits`` lists every commit the runs were made with."""
     codes = [r["code"] for r in rows if r.get("code")] or ([report_code] if report_code else [])
     if not codes:
         return None
     commits = sorted({c["commit"] for c in codes})
-    return {**codes[0], "dirty": any(c.get("dirty") for c in codes) or bool((report_code or {}).get("dirty")),
+    oldest = oldest_commit(commits) if len(commits) > 1 else commits[0]
+    first = next(c for c in codes if c["commit"] == oldest)
+    return {**first, "dirty": any(c.get("dirty") for c in codes) or bool((report_code or {}).get("dirty")),
             "run_commits": commits}
 
 

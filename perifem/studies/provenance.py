@@ -28,6 +28,17 @@ CODE_PATHS = ("perifem/measures", "perifem/solver", "perifem/contact", "perifem/
               "perifem/packing", "perifem/scene", "perifem/mesh", "perifem/shapes", "perifem/accessibility")
 
 
+def oldest_commit(commits: Sequence[str]) -> str | None:
+    """The commit of ``commits`` made first (by committer time), one not in this repository's
+    history counting as the oldest; None for none. A record of results made with several commits
+    is only as recent as this one."""
+    def made(commit: str) -> float:
+        when = _git("log", "-1", "--format=%ct", commit, "--")
+        return float(when) if when and when.strip().isdigit() else float("-inf")
+
+    return min(commits, key=made) if commits else None
+
+
 def recorded_code(data) -> dict | None:
     """The ``code`` record of a loaded JSON document, or None."""
     if not isinstance(data, dict):
