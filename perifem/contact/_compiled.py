@@ -172,17 +172,23 @@ def _row(X, HX, i, c):
 
 
 @_JIT
+def _distance2(X, HX, a, b):
+    """Squared distance of nodes ``a`` and ``b`` (rows of ``X`` then ``HX``), summed in axis order."""
+    acc2 = 0.0
+    for c in range(X.shape[1]):
+        dc = _row(X, HX, b, c) - _row(X, HX, a, c)
+        acc2 += dc * dc
+    return acc2
+
+
+@_JIT
 def within_reach(X, HX, pa, pb, Rc, extra):
     """Indices of the pairs closer than Rc + extra (squared distances against NEAR (Rc + extra)^2)."""
-    dim = X.shape[1]
     m = pa.shape[0]
     near = np.empty(m, np.int64)
     n = 0
     for p in range(m):
-        acc2 = 0.0
-        for c in range(dim):
-            dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
-            acc2 += dc * dc
+        acc2 = _distance2(X, HX, pa[p], pb[p])
         reach = Rc[p] + extra
         if acc2 < NEAR * reach * reach:
             near[n] = p
@@ -203,10 +209,7 @@ def grains(X, V, HX, HV, pa, pb, Rc, zeta, mu, kt_ratio, pk, pm, pkey, pweight, 
     near = np.empty(m, np.int64)
     n_near = 0
     for p in range(m):
-        acc2 = 0.0
-        for c in range(dim):
-            dc = _row(X, HX, pb[p], c) - _row(X, HX, pa[p], c)
-            acc2 += dc * dc
+        acc2 = _distance2(X, HX, pa[p], pb[p])
         if acc2 < NEAR * Rc[p] * Rc[p]:  # far pairs skip the root: sqrt(acc2) > Rc for them
             r[p] = np.sqrt(acc2)
             if r[p] < Rc[p]:
